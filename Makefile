@@ -1,0 +1,36 @@
+# Quick start:  make demo   |   make test
+# Both find a Python >= 3.12 (override with PYTHON=...), make .venv and install.
+VENV := .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.installed
+
+.PHONY: demo test test-slow bench lint clean
+
+$(STAMP): pyproject.toml
+	@py="$$(tools/find-python)" || exit 1; \
+	  if [ ! -x "$(PY)" ] || ! "$(PY)" -c 'import sys; sys.exit(sys.version_info < (3, 12))' 2>/dev/null; then \
+	    rm -rf "$(VENV)"; echo "creating $(VENV) with $$py ($$("$$py" --version))"; "$$py" -m venv "$(VENV)"; fi
+	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet -e ".[afm,test]"
+	@$(PY) -c 'import arviz, sys; v = tuple(int(p) for p in arviz.__version__.split(".")[:2]); \
+	  sys.exit(0 if v >= (1, 3) else f"arviz {arviz.__version__} installed; bayes_ves needs arviz >= 1.3")'
+	@touch $(STAMP)
+
+demo: $(STAMP)
+	mkdir -p demo-output
+	$(PY) examples/forward_model.py --out demo-output/fig2_forward_model.png
+
+test: $(STAMP)
+	$(PY) -m pytest
+
+test-slow: $(STAMP)
+	$(PY) -m pytest -m slow
+
+bench: $(STAMP)
+	for b in benchmarks/bench_*.py; do $(PY) $$b || exit 1; done
+
+lint: $(STAMP)
+	$(PY) -m pip install --quiet ruff && $(PY) -m ruff check bayes_ves tests examples benchmarks
+
+clean:
+	rm -rf $(VENV) demo-output build *.egg-info

@@ -1,0 +1,18 @@
+"""The examples run headless and write what they promise."""
+
+import runpy
+import sys
+from pathlib import Path
+
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+
+
+def test_forward_model_example(tmp_path, monkeypatch):
+    out = tmp_path / "fig2.png"
+    monkeypatch.setattr(sys, "argv", ["forward_model.py", "--out", str(out)])
+    runpy.run_path(str(EXAMPLES / "forward_model.py"), run_name="__main__")
+    assert out.stat().st_size > 50_000
+    from matplotlib.image import imread
+
+    img = imread(out)
+    assert img.shape[0] > 600 and img.shape[1] > 1000
