@@ -6,6 +6,7 @@ pressed into a giant vesicle as a function of the pre-stress T0 [N/m] and the
 area compressibility modulus K_A [N/m].  All interfaces use SI units.
 """
 
+from .forward import ForwardModel
 from .indenters import Cone, FlatPlate, Indenter, Sphere
 from .solver import (
     MAX_AREA_STRAIN,
@@ -22,6 +23,7 @@ __all__ = [
     "MAX_AREA_STRAIN",
     "Cone",
     "FlatPlate",
+    "ForwardModel",
     "Indenter",
     "Shape",
     "Sphere",

@@ -186,6 +186,32 @@ def _assemble(lam, rho, indenter: Indenter, half, n_panels) -> Family:
 
 
 def evaluate(lam: np.ndarray, indenter: Indenter, size_ratio: float | None = None) -> Family:
+    """Evaluate the shape family; members are grouped by the number of w-panels they need.
+
+    See :func:`_evaluate_group` for the parameters.
+    """
+    lam = np.atleast_1d(np.asarray(lam, dtype=float))
+    if lam.size == 0:
+        raise ValueError("evaluate needs at least one lam")
+    with np.errstate(divide="ignore"):
+        need = np.maximum(1, np.ceil(np.arcsinh(S_SPLIT / (2.0 * lam)) / _PANEL_W)).astype(int)
+    counts = np.unique(need)
+    if counts.size == 1:
+        return _evaluate_group(lam, indenter, size_ratio)
+    parts = [(need == c, _evaluate_group(lam[need == c], indenter, size_ratio)) for c in counts]
+    merged = {}
+    for name in Family.__dataclass_fields__:
+        if parts[0][1].__dict__[name] is None:
+            merged[name] = None
+            continue
+        out = np.empty(lam.shape)
+        for sel, fam in parts:
+            out[sel] = getattr(fam, name)
+        merged[name] = out
+    return Family(**merged)
+
+
+def _evaluate_group(lam: np.ndarray, indenter: Indenter, size_ratio: float | None = None) -> Family:
     """Evaluate the shape family at ``lam = a R_i`` (shape (M,), all > 0).
 
     Parameters
@@ -198,9 +224,6 @@ def evaluate(lam: np.ndarray, indenter: Indenter, size_ratio: float | None = Non
         scale (sphere).  ``rho = a * length_scale`` is then found so that the
         vesicle volume matches: ``rho = size_ratio * (a R_v)``.
     """
-    lam = np.atleast_1d(np.asarray(lam, dtype=float))
-    if lam.size == 0:
-        raise ValueError("evaluate needs at least one lam")
     n_panels = _n_panels(lam)
     half = _free_contour_half(lam, n_panels)
     if indenter.length_scale is None:

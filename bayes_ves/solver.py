@@ -109,18 +109,18 @@ _EDGE_REASONS = (
 )
 
 
-def _margins(fam: _family.Family, indenter: Indenter) -> np.ndarray:
+def _margins(fam: _family.Family, indenter: Indenter, strain_limit: float = MAX_AREA_STRAIN) -> np.ndarray:
     """Distances to the domain's edges (> 0 inside), shape (3, M), NaN -> -1."""
     wrap = np.ones_like(fam.lam)
     if indenter.length_scale is not None:
         # sin(phi_c) = R_1 / rho; unclamped, so that the margin is continuous
         wrap = _MAX_WRAP - fam.R_1 / fam.rho
-    m = np.stack([fam.height / fam.Rv, MAX_AREA_STRAIN - fam.eps, wrap])
-    return np.where(np.isfinite(m), m, -1.0)
+    m = np.stack([fam.height / fam.Rv, strain_limit - fam.eps, wrap])
+    return np.where(np.isnan(m), -1.0, m)
 
 
-def _margin(fam: _family.Family, indenter: Indenter) -> np.ndarray:
-    return np.min(_margins(fam, indenter), axis=0)
+def _margin(fam: _family.Family, indenter: Indenter, strain_limit: float = MAX_AREA_STRAIN) -> np.ndarray:
+    return np.min(_margins(fam, indenter, strain_limit), axis=0)
 
 
 @dataclass(frozen=True)
@@ -135,22 +135,23 @@ class _Table:
 
 
 @functools.lru_cache(maxsize=128)
-def _table(indenter: Indenter, size_ratio: float | None) -> _Table:
+def _table(indenter: Indenter, size_ratio: float | None, strain_limit: float = MAX_AREA_STRAIN) -> _Table:
+    """Domain and starting table; ``strain_limit=inf`` gives the purely geometric domain."""
     grid = np.logspace(-3.0, 4.0, 141)
     fam = _family.evaluate(grid, indenter, size_ratio)
-    m = _margin(fam, indenter)
+    m = _margin(fam, indenter, strain_limit)
     out = np.nonzero(m <= 0.0)[0]
     if out.size == 0 or out[0] == 0:
         raise RuntimeError(f"could not bracket the domain of {indenter!r} (size ratio {size_ratio})")
     k = out[0]
 
     def margin(lam: float) -> float:
-        return float(_margin(_family.evaluate(np.array([lam]), indenter, size_ratio), indenter)[0])
+        return float(_margin(_family.evaluate(np.array([lam]), indenter, size_ratio), indenter, strain_limit)[0])
 
     lam_max = brentq(margin, grid[k - 1], grid[k], xtol=1e-15, rtol=1e-15)
     lam_max *= 1.0 - 1e-13            # stay on the inside
     edge = _family.evaluate(np.array([lam_max]), indenter, size_ratio)
-    reason = _EDGE_REASONS[int(np.argmin(_margins(edge, indenter)[:, 0]))]
+    reason = _EDGE_REASONS[int(np.argmin(_margins(edge, indenter, strain_limit)[:, 0]))]
     dom = Domain(lam_max=lam_max, x_max=float(edge.x[0]),
                  area_strain_max=float(edge.eps[0]), reason=reason)
 
@@ -205,6 +206,20 @@ def _newton(tab: _Table, indenter: Indenter, size_ratio: float | None, target: n
         done = np.abs(r) <= _NEWTON_TOL
         u = np.where(done, u, np.where(inside, step, mid))
     raise RuntimeError(f"shape solver did not converge (worst residual {np.max(np.abs(r)):.3g})")
+
+
+def family_at(x: np.ndarray, indenter: Indenter, size_ratio: float | None = None,
+              strain_limit: float = MAX_AREA_STRAIN) -> _family.Family:
+    """Exact family members at depth ratios ``x = delta / R_v`` (all > 0, inside the domain).
+
+    For the forward model's tables; ``strain_limit=inf`` allows the family past
+    :data:`MAX_AREA_STRAIN` up to the geometric edge.
+    """
+    x = np.atleast_1d(np.asarray(x, dtype=float))
+    tab = _table(indenter, size_ratio, strain_limit)
+    if np.any(x <= 0) or np.any(x > tab.domain.x_max * (1.0 + 1e-12)):
+        raise ValueError(f"family_at needs 0 < x <= {tab.domain.x_max!r}")
+    return _newton(tab, indenter, size_ratio, x, lambda f: f.x)
 
 
 def domain(indenter: Indenter, *, radius: float | None = None) -> Domain:

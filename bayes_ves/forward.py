@@ -1,0 +1,453 @@
+"""Fast forward model: universal tables of the exact solver, interpolated.
+
+For a cone the force is (DESIGN.md §2)
+
+    f(delta) = R_v [T0 G(x) + K_A H(x)],   x = delta / R_v,
+    G = g(x),  H = g(x) eps(x),
+
+with one pair of universal functions per half-angle for every vesicle radius.
+
+Table.  ``G/x`` and ``H/x**3`` vary slowly in ``u = log x`` (like a power of
+``1/log(1/x)`` as x -> 0); they are stored as cubic-spline pieces on a uniform
+grid in ``u`` from ``X_MIN`` to the end of the domain, with an eight times finer
+grid over the last unit of ``u``, where G and H bend fast near the end of a
+blunt indenter's domain.  One more piece below ``X_MIN`` holds them constant:
+``G ∝ x``, ``H ∝ x**3``.  Nodes come from the exact solver; building a cone's
+table takes about 0.05 s.
+
+Small strains are a difference of nearly equal areas in the exact solver;
+here ``eps`` at small depths comes instead from the virtual-work identity
+``eps(x) = (1/4 pi) int_0^x g dx'``, which has no cancellation, so that H
+keeps its relative accuracy down to ``X_MIN``.
+
+Evaluation: ``f = x (a G/x + b x² H/x³)`` with ``a = R_v T0``, ``b = R_v K_A``
+costs one log, eight gathers and two cubic polynomials per point: one fused
+loop with numba (:mod:`bayes_ves._kernels`), else whole-array numpy passes.
+
+A sphere indenter's table depends on the probe-to-vesicle radius ratio: it is
+built per ratio on first use, so one call takes one vesicle radius.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.interpolate import CubicSpline
+
+from . import _kernels, solver
+from ._validation import as_finite_array, check_radius
+from .indenters import Cone, Indenter
+
+__all__ = ["X_MIN", "ForwardModel"]
+
+#: Lowest tabulated depth ratio delta / R_v (1e-7 nm on a 10 µm vesicle).
+X_MIN = 1e-14
+_DU = 0.025                 # grid step in u = log x
+_FINE_SPAN = 1.0            # the last unit of u is tabulated ...
+_FINE_FACTOR = 8            # ... with a step _DU / _FINE_FACTOR
+_DV = 0.02                  # step in log tan(theta) for the angle table (0.33° at 18°, 0.56° at 40°)
+_EPS_SWITCH = 1e-6          # below this strain, eps from virtual work
+_GEOMETRIC = math.inf       # strain limit meaning "only geometry ends the family"
+
+
+@dataclass(frozen=True)
+class _Grid:
+    """Interval 0: the extrapolation piece [u[0] - du1, u[0]]; then steps du1 up to
+    ``u_s``, then steps du2 = du1 / _FINE_FACTOR up to the top."""
+
+    u: np.ndarray           # the nodes (from X_MIN to the top)
+    u0: float               # left end of interval 0
+    inv1: float
+    u_s: float
+    n1: int                 # index of the first fine interval
+    inv2: float
+
+    @classmethod
+    def up_to(cls, x_top: float) -> _Grid:
+        u_min, u_top = math.log(X_MIN), math.log(x_top)
+        m1 = math.ceil((u_top - _FINE_SPAN - u_min) / _DU)
+        du1 = (u_top - _FINE_SPAN - u_min) / m1
+        m2 = math.ceil(_FINE_SPAN / _DU * _FINE_FACTOR)
+        u_s = u_min + m1 * du1
+        du2 = (u_top - u_s) / m2
+        u = np.concatenate([u_min + du1 * np.arange(m1), u_s + du2 * np.arange(m2 + 1)])
+        u[-1] = u_top
+        return cls(u=u, u0=u_min - du1, inv1=1.0 / du1, u_s=u_s, n1=m1 + 1, inv2=1.0 / du2)
+
+    @property
+    def n_int(self) -> int:
+        return self.u.size          # nodes - 1 spline pieces, plus the extrapolation piece
+
+    def pieces(self, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Interval index and local coordinate t of each u (u is overwritten by t)."""
+        if u.size and np.max(u) >= self.u_s:
+            s = np.where(u < self.u_s, (u - self.u0) * self.inv1, self.n1 + (u - self.u_s) * self.inv2)
+            u[...] = s
+        else:
+            u -= self.u0
+            u *= self.inv1
+        i = u.astype(np.intp)
+        np.clip(i, 0, self.n_int - 1, out=i)
+        u -= i                      # t: in [0, 1), except far below the table in interval 0
+        return i, u
+
+    def coefficients(self, gx: np.ndarray, hx: np.ndarray) -> np.ndarray:
+        """(8, n_int) ascending-power pieces in t of G/x (rows 0-3) and H/x³ (rows 4-7)."""
+        h = np.diff(self.u)
+        rows = []
+        for y in (gx, hx):
+            c = CubicSpline(self.u, y).c        # descending powers of (u - u_j)
+            head = [y[0], 0.0, 0.0, 0.0]        # interval 0: constant below X_MIN
+            for k, piece in enumerate((c[3], c[2] * h, c[1] * h**2, c[0] * h**3)):
+                rows.append(np.concatenate([[head[k]], piece]))
+        return np.ascontiguousarray(np.stack(rows))
+
+
+def _virtual_work_strain(u: np.ndarray, gx: CubicSpline) -> np.ndarray:
+    """eps(x_j) = (1/4pi) int_0^{x_j} g dx = (1/4pi) int_{-inf}^{u_j} e^{2u} (g/x)(u) du."""
+    t, w = np.polynomial.legendre.leggauss(10)
+    t, w = 0.5 * (t + 1.0), 0.5 * w
+    a, b = u[:-1, None], u[1:, None]
+    q = a + (b - a) * t
+    pieces = np.sum(np.exp(2.0 * q) * gx(q) * w, axis=1) * (b - a)[:, 0]
+    tail = math.exp(2.0 * u[0]) * (gx(u[0]) / 2.0 - gx(u[0], 1) / 4.0)
+    return (tail + np.concatenate([[0.0], np.cumsum(pieces)])) / (4.0 * math.pi)
+
+
+def _node_values(grid: _Grid, indenter: Indenter, size_ratio: float | None,
+                 strain_limit: float) -> tuple[np.ndarray, np.ndarray]:
+    """Exact G/x and H/x³ (G = g, H = g eps) at the grid's nodes."""
+    x = np.exp(grid.u)
+    fam = solver.family_at(x, indenter, size_ratio, strain_limit)
+    eps = fam.eps.copy()
+    small = eps < _EPS_SWITCH
+    if np.any(small):
+        vw = _virtual_work_strain(grid.u, CubicSpline(grid.u, fam.g / x))
+        k = int(np.nonzero(small)[0][-1]) + 1          # first node with eps >= switch
+        if k < x.size and abs(vw[k] / eps[k] - 1.0) > 1e-7:
+            raise RuntimeError(f"virtual-work strain disagrees with the exact one ({vw[k]!r} vs {eps[k]!r})")
+        eps[small] = vw[small]
+    return fam.g / x, fam.g * eps / x**3
+
+
+@dataclass(frozen=True)
+class _Table:
+    grid: _Grid
+    coef: np.ndarray        # (8, n_int)
+    x_max: float            # where the solver's domain ends (MAX_AREA_STRAIN applies)
+
+
+@functools.lru_cache(maxsize=64)
+def _table(indenter: Indenter, size_ratio: float | None) -> _Table:
+    x_max = solver._table(indenter, size_ratio).domain.x_max
+    grid = _Grid.up_to(x_max)
+    coef = grid.coefficients(*_node_values(grid, indenter, size_ratio, solver.MAX_AREA_STRAIN))
+    return _Table(grid=grid, coef=coef, x_max=x_max)
+
+
+def _angle_var(theta_deg):
+    """Interpolation variable for the half-angle: log tan(theta) (small angles enter as 1/tan)."""
+    return np.log(np.tan(np.radians(theta_deg)))
+
+
+@dataclass(frozen=True)
+class _AngleTable:
+    v: np.ndarray                  # (K,) uniform nodes in log tan(theta)
+    grid: _Grid                    # common to all angles
+    coef: np.ndarray               # (K, 8, n_int)
+
+    @property
+    def x_top(self) -> float:
+        return float(np.exp(self.grid.u[-1]))
+
+
+@functools.lru_cache(maxsize=8)
+def _angle_table(lo: float, hi: float) -> _AngleTable:
+    v_lo, v_hi = float(_angle_var(lo)), float(_angle_var(hi))
+    n = math.ceil((v_hi - v_lo) / _DV)
+    dv = (v_hi - v_lo) / n
+    v = v_lo + dv * np.arange(-1, n + 2)          # one node of padding on each side
+    thetas = np.degrees(np.arctan(np.exp(v)))
+    # one grid up to the smallest geometric edge over the nodes (the family
+    # continues past MAX_AREA_STRAIN, which is applied to the interpolated strain)
+    x_top = min(solver._table(Cone(float(t)), None, _GEOMETRIC).domain.x_max for t in thetas)
+    grid = _Grid.up_to(x_top)
+    coefs = [grid.coefficients(*_node_values(grid, Cone(float(t)), None, _GEOMETRIC)) for t in thetas]
+    return _AngleTable(v=v, grid=grid, coef=np.stack(coefs))
+
+
+def _lagrange4(theta_deg: np.ndarray, nodes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """First node index k (W,) and 4-point Lagrange weights (4, W) for nodes k..k+3 (in log tan)."""
+    step = nodes[1] - nodes[0]
+    s = (_angle_var(theta_deg) - nodes[0]) / step
+    k = np.clip(np.floor(s).astype(np.intp) - 1, 0, nodes.size - 4)
+    r = s - k
+    w = np.stack([-(r - 1) * (r - 2) * (r - 3) / 6, r * (r - 2) * (r - 3) / 2,
+                  -r * (r - 1) * (r - 3) / 2, r * (r - 1) * (r - 2) / 6])
+    return k, w
+
+
+def _reduced_basis(grid: _Grid, coef: np.ndarray, x: np.ndarray, row_offset: np.ndarray | None = None):
+    """G/x and H/x³ at x (any shape; x <= 0 gets the X_MIN values); numpy path.
+
+    ``coef`` is (8, n), or (8, W*n) with ``row_offset`` (W, 1) for per-row tables.
+    """
+    u = np.log(np.maximum(x, X_MIN))
+    i, t = grid.pieces(u)
+    if row_offset is not None:
+        i += row_offset
+    out = []
+    for c0, c1, c2, c3 in (coef[:4], coef[4:]):
+        a = np.take(c3, i)
+        a *= t
+        a += np.take(c2, i)
+        a *= t
+        a += np.take(c1, i)
+        a *= t
+        a += np.take(c0, i)
+        out.append(a)
+    return out[0], out[1]
+
+
+class ForwardModel:
+    """Fast f(delta) for one indenter, from precomputed universal tables.
+
+    Parameters
+    ----------
+    indenter : Indenter
+        ``Cone``, ``FlatPlate`` or ``Sphere``.
+    half_angle_range_deg : (float, float), optional
+        For a cone: also build a table over half-angles in this range (within
+        [2, 43] degrees), so that ``force`` and ``basis`` accept a half-angle
+        per parameter set (``half_angle_deg=``).  Building it takes about 1 s.
+
+    Notes
+    -----
+    Accuracy against the exact solver: relative error below 1e-8 in force and
+    in the basis functions from ``x = 1e-12`` to the end of the domain; the
+    test suite measures the worst case at random depths and angles off the
+    nodes.  Tables are cached in memory, per indenter.
+    """
+
+    def __init__(self, indenter: Indenter, *, half_angle_range_deg: tuple[float, float] | None = None) -> None:
+        if not isinstance(indenter, Indenter):
+            raise ValueError(f"indenter={indenter!r} is not an Indenter; use Cone(...), Sphere(...) or FlatPlate()")
+        self.indenter = indenter
+        self.half_angle_range_deg = None
+        self._angles = None
+        if half_angle_range_deg is not None:
+            if not isinstance(indenter, Cone) or indenter.half_angle_deg == 90.0:
+                raise ValueError("half_angle_range_deg needs a Cone indenter")
+            lo, hi = (float(v) for v in half_angle_range_deg)
+            if not (2.0 <= lo < hi <= 43.0):
+                raise ValueError(
+                    f"half_angle_range_deg={half_angle_range_deg!r}: expected 2 <= low < high <= 43 degrees")
+            if not lo <= indenter.half_angle_deg <= hi:
+                raise ValueError(f"the indenter's half-angle {indenter.half_angle_deg} is outside "
+                                 f"half_angle_range_deg={half_angle_range_deg!r}")
+            self.half_angle_range_deg = (lo, hi)
+            self._angles = _angle_table(lo, hi)
+        self._fixed = _table(indenter, None) if indenter.length_scale is None else None
+
+    def __repr__(self) -> str:
+        extra = "" if self._angles is None else f", half_angle_range_deg={self.half_angle_range_deg!r}"
+        return f"ForwardModel({self.indenter!r}{extra})"
+
+    # -- tables ----------------------------------------------------------------
+    def _table_for(self, radius: np.ndarray) -> _Table:
+        if self._fixed is not None:
+            return self._fixed
+        r = np.unique(radius)
+        if r.size != 1:
+            raise ValueError(
+                f"{self.indenter!r}: the table depends on probe radius / vesicle radius, so one call "
+                f"takes one vesicle radius; got {r.size} different values")
+        return _table(self.indenter, self.indenter.length_scale / check_radius(float(r[0])))
+
+    def max_depth(self, radius: float, half_angle_deg: float | None = None) -> float:
+        """Largest depth [m] inside the model's domain for a vesicle of ``radius`` [m]."""
+        radius = check_radius(radius)
+        if half_angle_deg is not None:
+            self._check_angles(np.asarray(half_angle_deg, dtype=float))
+            return solver.max_depth(radius=radius, indenter=Cone(float(half_angle_deg)))
+        return self._table_for(np.asarray(radius)).x_max * radius
+
+    def _check_angles(self, theta: np.ndarray) -> None:
+        if self._angles is None:
+            raise ValueError("half_angle_deg per parameter set needs ForwardModel(..., half_angle_range_deg=(lo, hi))")
+        lo, hi = self.half_angle_range_deg
+        bad = ~((theta >= lo) & (theta <= hi))
+        if np.any(bad):
+            raise ValueError(f"half_angle_deg contains {theta[bad].ravel()[0]!r}; "
+                             f"this model's range is [{lo}, {hi}] degrees")
+
+    # -- evaluation ------------------------------------------------------------
+    def _prepare(self, depth, radius, shift, half_angle_deg, T0=0.0, K_A=0.0):
+        """Depths as (D, N) rows and one value per row of every parameter."""
+        depth = as_finite_array("depth", depth, unit="m")
+        if depth.ndim not in (1, 2):
+            raise ValueError(f"depth must have shape (N,) or (W, N), got {depth.shape}")
+        radius = as_finite_array("radius", radius, unit="m")
+        if np.any(radius <= 0):
+            raise ValueError(f"radius must be > 0 m, got {float(radius[radius <= 0].ravel()[0])!r}")
+        if np.any(radius > 1e-3):
+            raise ValueError(f"radius {float(np.max(radius))!r} m is more than 1 mm: did you pass micrometres?")
+        shift = as_finite_array("shift", 0.0 if shift is None else shift, unit="m")
+        T0 = as_finite_array("T0", T0, unit="N/m")
+        K_A = as_finite_array("K_A", K_A, unit="N/m")
+        for name, v in (("T0", T0), ("K_A", K_A)):
+            if np.any(v < 0):
+                raise ValueError(f"{name} contains {float(v[v < 0].ravel()[0])!r}; expected values >= 0 N/m")
+        theta = None
+        if half_angle_deg is not None:
+            theta = as_finite_array("half_angle_deg", half_angle_deg)
+            self._check_angles(theta)
+        params = [radius, shift, T0, K_A] + ([] if theta is None else [theta])
+        pshape = np.broadcast_shapes(*(a.shape for a in params))
+        if len(pshape) > 1:
+            raise ValueError(f"parameters must be scalars or 1-d arrays (one per parameter set), got shape {pshape}")
+        d2 = np.atleast_2d(depth)
+        rows = max(d2.shape[0], pshape[0] if pshape else 1)
+        if d2.shape[0] not in (1, rows):
+            raise ValueError(f"depth has {d2.shape[0]} rows but the parameters have {rows} values")
+        out_shape = depth.shape if (depth.ndim == 1 and not pshape) else (rows, d2.shape[1])
+        per_row = [np.ascontiguousarray(np.broadcast_to(a, pshape).reshape(-1) * np.ones(rows)) for a in params]
+        radius_r, shift_r, T0_r, KA_r = per_row[:4]
+        theta_r = per_row[4] if theta is not None else None
+        return np.ascontiguousarray(d2), out_shape, radius_r, shift_r, T0_r, KA_r, theta_r
+
+    def _x(self, d2, shift_r, radius_r):
+        return (d2 - shift_r[:, None]) * (1.0 / radius_r)[:, None]
+
+    def _inside(self, d2, shift_r, radius_r, theta_r) -> np.ndarray:
+        """Per row: all depths inside the domain."""
+        if d2.shape[1] == 0:
+            return np.ones(radius_r.shape, dtype=bool)
+        xmax = (np.max(d2, axis=1) - shift_r) / radius_r
+        if theta_r is None:
+            return xmax <= self._table_for(radius_r).x_max * (1.0 + 1e-12)
+        # the angle table: the strain bound applies to the interpolated strain
+        # eps = H / G = x² (H/x³) / (G/x) at each row's deepest point
+        gx, hx = self._reduced_angles(np.maximum(xmax, 0.0)[:, None], theta_r)
+        eps = np.maximum(xmax, 0.0) ** 2 * hx[:, 0] / gx[:, 0]
+        # tolerances: round-off at the apex limit, interpolation error (< 1e-7) at the strain bound
+        return (xmax <= self._angles.x_top * (1.0 + 1e-12)) & (eps <= solver.MAX_AREA_STRAIN * (1.0 + 1e-7))
+
+    def _reduced_angles(self, x2, theta_r):
+        """G/x and H/x³ at x2 (W, N), one half-angle per row; numpy path."""
+        at = self._angles
+        k, w = _lagrange4(theta_r, at.v)
+        i, t = at.grid.pieces(np.log(np.maximum(x2, X_MIN)))
+        out = []
+        for rows in ((0, 1, 2, 3), (4, 5, 6, 7)):
+            c = [sum(w[m][:, None] * at.coef[k[:, None] + m, r, i] for m in range(4)) for r in rows]
+            out.append(((c[3] * t + c[2]) * t + c[1]) * t + c[0])
+        return out[0], out[1]
+
+    def _combine(self, d2, shift_r, radius_r, a_r, b_r, theta_r) -> np.ndarray:
+        """Rows of a x (G/x) + b x³ (H/x³), zero for x <= 0; shape (rows, N)."""
+        rows = radius_r.size
+        if _kernels.HAVE_NUMBA:
+            out = np.empty((rows, d2.shape[1]))
+            invr = 1.0 / radius_r
+            if theta_r is None:
+                tab = self._table_for(radius_r)
+                g = tab.grid
+                _kernels.force_rows(d2, shift_r, invr, a_r, b_r, tab.coef,
+                                    g.u0, g.inv1, g.u_s, float(g.n1), g.inv2, out)
+            else:
+                at, g = self._angles, self._angles.grid
+                k, w = _lagrange4(theta_r, at.v)
+                _kernels.force_angle_rows(d2, shift_r, invr, a_r, b_r, at.coef, k, np.ascontiguousarray(w),
+                                          g.u0, g.inv1, g.u_s, float(g.n1), g.inv2, out)
+            return out
+        x = np.maximum(self._x(d2, shift_r, radius_r), 0.0)
+        if theta_r is None:
+            tab = self._table_for(radius_r)
+            gx, hx = _reduced_basis(tab.grid, tab.coef, x)
+        else:
+            gx, hx = self._reduced_angles(x, theta_r)
+        gx *= a_r[:, None]
+        hx *= x
+        hx *= x
+        hx *= b_r[:, None]
+        gx += hx
+        gx *= x
+        return gx
+
+    def _raise_outside(self, d2, shift_r, radius_r, theta_r, inside):
+        w = int(np.argmin(inside))
+        th = None if theta_r is None else float(theta_r[w])
+        dmax = self.max_depth(float(radius_r[w]), th)
+        deepest = float(np.max(d2[w if d2.shape[0] > 1 else 0]) - shift_r[w])
+        raise ValueError(
+            f"depth {deepest:.6g} m is beyond the model's domain: the largest allowed depth is {dmax:.6g} m "
+            f"for radius {radius_r[w]:.6g} m{'' if th is None else f' and half-angle {th:g}°'}")
+
+    def force(self, depth, T0, K_A, radius, *, shift=None, half_angle_deg=None, out_of_domain: str = "raise"):
+        """Force [N] at indentation depth(s) for one or many parameter sets.
+
+        Parameters
+        ----------
+        depth : array_like, shape (N,) or (W, N)
+            Indentation depth [m]; depths <= 0 (before contact) give zero force.
+        T0, K_A : float or array_like, shape (W,)
+            Pre-stress and area compressibility modulus [N/m].
+        radius : float or array_like, shape (W,)
+            Vesicle radius [m].
+        shift : float or array_like, shape (W,), optional
+            Contact offset [m] subtracted from ``depth`` per parameter set:
+            the force is ``f(depth - shift)``.
+        half_angle_deg : float or array_like, shape (W,), optional
+            Cone half-angle per parameter set [deg] (needs ``half_angle_range_deg``).
+        out_of_domain : {"raise", "mask"}
+            "raise": a depth beyond the domain raises ``ValueError``.  "mask":
+            return ``(force, inside)``, ``inside`` a boolean per parameter set
+            (shape (W,), or () for scalar parameters); rows outside are 0.
+
+        Returns
+        -------
+        force : ndarray, shape (W, N), or (N,) when depth is (N,) and all parameters are scalars
+        """
+        if out_of_domain not in ("raise", "mask"):
+            raise ValueError(f"out_of_domain={out_of_domain!r}: expected 'raise' or 'mask'")
+        d2, shape, radius_r, shift_r, T0_r, KA_r, theta_r = self._prepare(depth, radius, shift, half_angle_deg,
+                                                                           T0, K_A)
+        inside = self._inside(d2, shift_r, radius_r, theta_r)
+        if out_of_domain == "raise" and not np.all(inside):
+            self._raise_outside(d2, shift_r, radius_r, theta_r, inside)
+        f = self._combine(d2, shift_r, radius_r, radius_r * T0_r, radius_r * KA_r, theta_r)
+        if out_of_domain == "raise":
+            return f.reshape(shape)
+        f[~inside] = 0.0
+        return f.reshape(shape), (inside if len(shape) == 2 else inside[0])
+
+    def basis(self, depth, radius, *, shift=None, half_angle_deg=None) -> tuple[np.ndarray, np.ndarray]:
+        """Basis functions (G, H) [m] with ``force = T0 * G + K_A * H``.
+
+        Parameters
+        ----------
+        depth : array_like, shape (N,) or (W, N)
+            Indentation depth [m].
+        radius : float or array_like, shape (W,)
+            Vesicle radius [m].
+        shift : float or array_like, optional
+            Contact offset [m] subtracted from ``depth``.
+        half_angle_deg : float or array_like, optional
+
+        Returns
+        -------
+        G, H : ndarray
+            ``R_v g(x)`` and ``R_v g(x) eps(x)``, zero for depth <= 0.
+        """
+        d2, shape, radius_r, shift_r, _, _, theta_r = self._prepare(depth, radius, shift, half_angle_deg)
+        inside = self._inside(d2, shift_r, radius_r, theta_r)
+        if not np.all(inside):
+            self._raise_outside(d2, shift_r, radius_r, theta_r, inside)
+        zero = np.zeros_like(radius_r)
+        G = self._combine(d2, shift_r, radius_r, radius_r, zero, theta_r)
+        H = self._combine(d2, shift_r, radius_r, zero, radius_r, theta_r)
+        return G.reshape(shape), H.reshape(shape)
