@@ -2,10 +2,15 @@
 
 The numpy evaluation in :mod:`bayes_ves.forward` makes some 25 whole-array
 passes per call and is memory-bound.  With numba installed
-(``pip install bayes_ves[fast]``) the same arithmetic - the depth ratio, one
-log, eight gathers, two cubic polynomials - runs in one fused loop, about 3x
-faster.  Both paths are tested against each other; set ``BAYES_VES_NO_NUMBA=1``
-to force the numpy path.
+(``pip install bayes_ves[fast]``) the same arithmetic - the depth ratio, the
+bucket from the float's exponent and mantissa bits, eight gathers, two cubic
+polynomials - runs in one fused loop.  A point is located without a logarithm
+(a scalar ``log`` costs ~4 ns in a numba loop; the bit arithmetic ~0.5 ns).
+The loops are written out in each kernel: a shared inlined helper made them
+six times slower.
+
+Both paths are tested against each other; set ``BAYES_VES_NO_NUMBA=1`` to force
+the numpy path.
 """
 
 from __future__ import annotations
@@ -15,11 +20,12 @@ import os
 
 import numpy as np
 
-__all__ = ["HAVE_NUMBA", "force_angle_rows", "force_rows"]
+__all__ = ["HAVE_NUMBA", "force_angle_rows", "force_rows", "residual_sums"]
 
 HAVE_NUMBA = False
 force_rows = None
 force_angle_rows = None
+residual_sums = None
 
 if os.environ.get("BAYES_VES_NO_NUMBA", "") in ("", "0"):
     try:
@@ -28,29 +34,33 @@ if os.environ.get("BAYES_VES_NO_NUMBA", "") in ("", "0"):
         numba = None
     if numba is not None:
         HAVE_NUMBA = True
+        _MANT = (1 << 52) - 1
 
         @numba.njit(cache=True, inline="always")
-        def _locate(u, u0, inv1, u_s, n1, inv2, n_int):  # pragma: no cover - compiled
-            if u < u_s:
-                s = (u - u0) * inv1
-            else:
-                s = n1 + (u - u_s) * inv2
-            if s < 0.0:
-                return 0, 0.0              # below X_MIN: interval 0 is constant
-            i = int(s)
-            if i > n_int - 1:
-                i = n_int - 1
-            return i, s - i
+        def _locate(bits, e_min, e_max, kk, off, n_b):  # pragma: no cover - compiled
+            """Bucket index and t in [0, 1) from the bits of a positive double."""
+            e = (bits >> 52) - 1023
+            if e < e_min:
+                return 0, 0.0
+            if e > e_max:
+                return n_b - 1, 1.0
+            o = e - e_min
+            shift = 52 - kk[o]
+            m = bits & _MANT
+            low = m & ((1 << shift) - 1)
+            return off[o] + (m >> shift), low * (1.0 / (1 << shift))
 
         @numba.njit(cache=True)
-        def force_rows(depth, shift, invr, a, b, coef, u0, inv1, u_s, n1, inv2, out):  # pragma: no cover
-            """out[w, j] = x (a[w] G/x + b[w] x² H/x³), x = (depth[., j] - shift[w]) invr[w]; 0 for x <= 0.
+        def force_rows(depth, shift, invr, a, b, coef, e_min, e_max, kk, off, out):  # pragma: no cover
+            """out[w, j] = f at x = (depth[., j] - shift[w]) invr[w]; 0 for x <= 0.
 
             ``depth`` has one row, or one per output row.
             """
             W, N = out.shape
             one = depth.shape[0] == 1
-            n_int = coef.shape[1]
+            n_b = coef.shape[1]
+            buf = np.empty(1)
+            bi = buf.view(np.int64)
             for w in range(W):
                 dw = 0 if one else w
                 sw, rw, aw, bw = shift[w], invr[w], a[w], b[w]
@@ -59,22 +69,59 @@ if os.environ.get("BAYES_VES_NO_NUMBA", "") in ("", "0"):
                     if x <= 0.0:
                         out[w, j] = 0.0
                         continue
-                    i, t = _locate(math.log(x), u0, inv1, u_s, n1, inv2, n_int)
+                    buf[0] = x
+                    i, t = _locate(bi[0], e_min, e_max, kk, off, n_b)
                     g = ((coef[3, i] * t + coef[2, i]) * t + coef[1, i]) * t + coef[0, i]
                     h = ((coef[7, i] * t + coef[6, i]) * t + coef[5, i]) * t + coef[4, i]
                     out[w, j] = x * (aw * g + bw * x * x * h)
 
         @numba.njit(cache=True)
-        def force_angle_rows(depth, shift, invr, a, b, nodes, k, wts, u0, inv1, u_s, n1, inv2, out):  # pragma: no cover
+        def residual_sums(depth, y, shift, invr, a, b, base, c, mode, coef, e_min, e_max, kk, off,
+                          out):  # pragma: no cover - compiled
+            """Per row w: sum_j r², or sum_j log1p(c[w] r²) (mode 1), r = y_j - base[w] - f(x_wj).
+
+            The force is never stored: one pass over the data per row.
+            """
+            W = out.shape[0]
+            N = y.shape[0]
+            one = depth.shape[0] == 1
+            n_b = coef.shape[1]
+            buf = np.empty(1)
+            bi = buf.view(np.int64)
+            for w in range(W):
+                dw = 0 if one else w
+                sw, rw, aw, bw, bb, cw = shift[w], invr[w], a[w], b[w], base[w], c[w]
+                acc = 0.0
+                for j in range(N):
+                    x = (depth[dw, j] - sw) * rw
+                    f = 0.0
+                    if x > 0.0:
+                        buf[0] = x
+                        i, t = _locate(bi[0], e_min, e_max, kk, off, n_b)
+                        g = ((coef[3, i] * t + coef[2, i]) * t + coef[1, i]) * t + coef[0, i]
+                        h = ((coef[7, i] * t + coef[6, i]) * t + coef[5, i]) * t + coef[4, i]
+                        f = x * (aw * g + bw * x * x * h)
+                    r = y[j] - bb - f
+                    if mode == 0:
+                        acc += r * r
+                    else:
+                        acc += math.log1p(cw * r * r)
+                out[w] = acc
+
+        @numba.njit(cache=True)
+        def force_angle_rows(depth, shift, invr, a, b, nodes, k, wts, e_min, e_max, kk, off,
+                             out):  # pragma: no cover - compiled
             """As force_rows, with coefficients mixed per row from angle nodes k[w]..k[w]+3.
 
-            The mixed coefficients of the last interval are kept: depths along a
+            The mixed coefficients of the last bucket are kept: depths along a
             curve are ordered, so most points reuse them.
             """
             W, N = out.shape
             one = depth.shape[0] == 1
-            n_int = nodes.shape[2]
+            n_b = nodes.shape[2]
             c = np.empty(8)
+            buf = np.empty(1)
+            bi = buf.view(np.int64)
             for w in range(W):
                 dw = 0 if one else w
                 sw, rw, aw, bw = shift[w], invr[w], a[w], b[w]
@@ -86,7 +133,8 @@ if os.environ.get("BAYES_VES_NO_NUMBA", "") in ("", "0"):
                     if x <= 0.0:
                         out[w, j] = 0.0
                         continue
-                    i, t = _locate(math.log(x), u0, inv1, u_s, n1, inv2, n_int)
+                    buf[0] = x
+                    i, t = _locate(bi[0], e_min, e_max, kk, off, n_b)
                     if i != last:
                         for r in range(8):
                             c[r] = (w0 * nodes[kw, r, i] + w1 * nodes[kw + 1, r, i]

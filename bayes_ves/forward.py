@@ -7,22 +7,27 @@ For a cone the force is (DESIGN.md §2)
 
 with one pair of universal functions per half-angle for every vesicle radius.
 
-Table.  ``G/x`` and ``H/x**3`` vary slowly in ``u = log x`` (like a power of
-``1/log(1/x)`` as x -> 0); they are stored as cubic-spline pieces on a uniform
-grid in ``u`` from ``X_MIN`` to the end of the domain, with an eight times finer
-grid over the last unit of ``u``, where G and H bend fast near the end of a
-blunt indenter's domain.  One more piece below ``X_MIN`` holds them constant:
-``G ∝ x``, ``H ∝ x**3``.  Nodes come from the exact solver; building a cone's
-table takes about 0.05 s.
+Table.  ``G/x`` and ``H/x**3`` vary slowly with ``log x`` (like a power of
+``1/log(1/x)`` as x -> 0).  They are stored as cubic Hermite pieces on an
+*octave grid*: every power of two ``[2**e, 2**(e+1))`` from ``X_MIN`` to the
+end of the domain is cut into 2**k equal buckets in x (k = 6; k = 8 in the top
+two octaves, where G and H bend fast near the end of a blunt indenter's
+domain).  A point is located from the bits of its float - exponent and top
+mantissa bits - with no logarithm.  Below ``X_MIN`` the functions are held at
+their first value: ``G ∝ x``, ``H ∝ x**3``.
 
-Small strains are a difference of nearly equal areas in the exact solver;
-here ``eps`` at small depths comes instead from the virtual-work identity
-``eps(x) = (1/4 pi) int_0^x g dx'``, which has no cancellation, so that H
-keeps its relative accuracy down to ``X_MIN``.
+Node values come from the exact solver on a grid uniform in ``log x``
+(0.025; 0.003 over the last unit), through cubic splines in ``log x`` and their
+derivatives.  Small strains are a difference of nearly equal areas in the
+exact solver; here ``eps`` at small depths comes instead from the
+virtual-work identity ``eps(x) = (1/4 pi) int_0^x g dx'``, which has no
+cancellation, so that H keeps its relative accuracy down to ``X_MIN``.
+Building a cone's table takes about 0.06 s.
 
-Evaluation: ``f = x (a G/x + b x² H/x³)`` with ``a = R_v T0``, ``b = R_v K_A``
-costs one log, eight gathers and two cubic polynomials per point: one fused
-loop with numba (:mod:`bayes_ves._kernels`), else whole-array numpy passes.
+Evaluation: ``f = x (a G/x + b x² H/x³)`` with ``a = R_v T0``, ``b = R_v K_A``:
+integer bit arithmetic, eight gathers and two cubic polynomials per point,
+in one fused loop with numba (:mod:`bayes_ves._kernels`), else as whole-array
+numpy passes.
 
 A sphere indenter's table depends on the probe-to-vesicle radius ratio: it is
 built per ratio on first use, so one call takes one vesicle radius.
@@ -45,65 +50,95 @@ __all__ = ["X_MIN", "ForwardModel"]
 
 #: Lowest tabulated depth ratio delta / R_v (1e-7 nm on a 10 µm vesicle).
 X_MIN = 1e-14
-_DU = 0.025                 # grid step in u = log x
-_FINE_SPAN = 1.0            # the last unit of u is tabulated ...
-_FINE_FACTOR = 8            # ... with a step _DU / _FINE_FACTOR
+_DU = 0.025                 # construction grid: step in u = log x ...
+_FINE_SPAN = 1.0            # ... over all but the last unit of u,
+_FINE_FACTOR = 8            # ... which has a step _DU / _FINE_FACTOR
+_K_BITS = 6                 # octave grid: 2**6 buckets per octave ...
+_K_BITS_TOP = 8             # ... 2**8 in the top two octaves
 _DV = 0.02                  # step in log tan(theta) for the angle table (0.33° at 18°, 0.56° at 40°)
 _EPS_SWITCH = 1e-6          # below this strain, eps from virtual work
 _GEOMETRIC = math.inf       # strain limit meaning "only geometry ends the family"
+_MANT_BITS = 52
+
+
+def _construction_nodes(x_top: float) -> np.ndarray:
+    """Nodes in u = log x where the exact solver is evaluated to build a table."""
+    u_min, u_top = math.log(X_MIN), math.log(x_top)
+    m1 = math.ceil((u_top - _FINE_SPAN - u_min) / _DU)
+    u_s = u_top - _FINE_SPAN
+    m2 = math.ceil(_FINE_SPAN / _DU * _FINE_FACTOR)
+    return np.concatenate([np.linspace(u_min, u_s, m1 + 1)[:-1], np.linspace(u_s, u_top, m2 + 1)])
 
 
 @dataclass(frozen=True)
-class _Grid:
-    """Interval 0: the extrapolation piece [u[0] - du1, u[0]]; then steps du1 up to
-    ``u_s``, then steps du2 = du1 / _FINE_FACTOR up to the top."""
+class _Octaves:
+    """The octave grid: bucket 0 is the constant piece below 2**e_min; then, for each
+    octave e = e_min..e_max, 2**k[e] buckets starting at index off[e]."""
 
-    u: np.ndarray           # the nodes (from X_MIN to the top)
-    u0: float               # left end of interval 0
-    inv1: float
-    u_s: float
-    n1: int                 # index of the first fine interval
-    inv2: float
+    e_min: int
+    e_max: int
+    k: np.ndarray           # (n_oct,) int64 bucket bits per octave
+    off: np.ndarray         # (n_oct,) int64 index of each octave's first bucket
+    n_buckets: int
 
     @classmethod
-    def up_to(cls, x_top: float) -> _Grid:
-        u_min, u_top = math.log(X_MIN), math.log(x_top)
-        m1 = math.ceil((u_top - _FINE_SPAN - u_min) / _DU)
-        du1 = (u_top - _FINE_SPAN - u_min) / m1
-        m2 = math.ceil(_FINE_SPAN / _DU * _FINE_FACTOR)
-        u_s = u_min + m1 * du1
-        du2 = (u_top - u_s) / m2
-        u = np.concatenate([u_min + du1 * np.arange(m1), u_s + du2 * np.arange(m2 + 1)])
-        u[-1] = u_top
-        return cls(u=u, u0=u_min - du1, inv1=1.0 / du1, u_s=u_s, n1=m1 + 1, inv2=1.0 / du2)
+    def up_to(cls, x_top: float) -> _Octaves:
+        e_min = math.floor(math.log2(X_MIN))
+        e_max = math.floor(math.log2(x_top))
+        es = np.arange(e_min, e_max + 1)
+        k = np.where(2.0**es >= x_top / 4.0, _K_BITS_TOP, _K_BITS).astype(np.int64)
+        off = 1 + np.concatenate([[0], np.cumsum(2**k)[:-1]]).astype(np.int64)
+        return cls(e_min=e_min, e_max=e_max, k=k, off=off, n_buckets=int(1 + np.sum(2**k)))
 
-    @property
-    def n_int(self) -> int:
-        return self.u.size          # nodes - 1 spline pieces, plus the extrapolation piece
+    def bucket_ends(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Left and right end x of every bucket >= 1, and the octave scale 2**e."""
+        lefts, rights, scales = [], [], []
+        for e, k in zip(range(self.e_min, self.e_max + 1), self.k, strict=True):
+            K = 2**int(k)
+            j = np.arange(K)
+            lefts.append(2.0**e * (1 + j / K))
+            rights.append(2.0**e * (1 + (j + 1) / K))
+            scales.append(np.full(K, 2.0**e / K))
+        return np.concatenate(lefts), np.concatenate(rights), np.concatenate(scales)
 
-    def pieces(self, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Interval index and local coordinate t of each u (u is overwritten by t)."""
-        if u.size and np.max(u) >= self.u_s:
-            s = np.where(u < self.u_s, (u - self.u0) * self.inv1, self.n1 + (u - self.u_s) * self.inv2)
-            u[...] = s
-        else:
-            u -= self.u0
-            u *= self.inv1
-        i = u.astype(np.intp)
-        np.clip(i, 0, self.n_int - 1, out=i)
-        u -= i                      # t: in [0, 1), except far below the table in interval 0
-        return i, u
+    def locate(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Bucket index and local t in [0, 1] of each x > 0 (numpy path; x <= 0 -> bucket 0)."""
+        x = np.ascontiguousarray(x, dtype=np.float64)
+        v = x.view(np.int64)
+        e = (v >> _MANT_BITS) - 1023
+        m = v & ((1 << _MANT_BITS) - 1)
+        low = (e < self.e_min) | (x <= 0)
+        high = e > self.e_max
+        o = np.clip(e - self.e_min, 0, self.k.size - 1)
+        k = self.k[o]
+        shift = _MANT_BITS - k
+        i = self.off[o] + (m >> shift)
+        t = (m & ((np.int64(1) << shift) - 1)) * np.exp2(-shift.astype(np.float64))
+        i = np.where(low, 0, np.where(high, self.n_buckets - 1, i))
+        t = np.where(low, 0.0, np.where(high, 1.0, t))
+        return i, t
 
-    def coefficients(self, gx: np.ndarray, hx: np.ndarray) -> np.ndarray:
-        """(8, n_int) ascending-power pieces in t of G/x (rows 0-3) and H/x³ (rows 4-7)."""
-        h = np.diff(self.u)
-        rows = []
-        for y in (gx, hx):
-            c = CubicSpline(self.u, y).c        # descending powers of (u - u_j)
-            head = [y[0], 0.0, 0.0, 0.0]        # interval 0: constant below X_MIN
-            for k, piece in enumerate((c[3], c[2] * h, c[1] * h**2, c[0] * h**3)):
-                rows.append(np.concatenate([[head[k]], piece]))
+    def coefficients(self, sg: CubicSpline, sh: CubicSpline) -> np.ndarray:
+        """(8, n_buckets) ascending-power cubic Hermite pieces in t of G/x and H/x³.
+
+        ``sg``, ``sh``: splines of G/x and H/x³ in u = log x.
+        """
+        xa, xb, scale = self.bucket_ends()
+        ua, ub = np.log(xa), np.log(xb)          # the last bucket may reach a little past the top:
+        rows = []                                # the spline's cubic extrapolation covers it
+        for sp in (sg, sh):
+            ya, yb = sp(ua), sp(ub)
+            # dy/dt = dy/du * du/dx * dx/dt, with dx/dt = bucket width
+            da, db = sp(ua, 1) * scale / xa, sp(ub, 1) * scale / xb
+            c2 = 3 * (yb - ya) - 2 * da - db
+            c3 = 2 * (ya - yb) + da + db
+            first = sp(self.e_min * math.log(2.0))      # continuous with the first bucket
+            for k, piece in enumerate((ya, da, c2, c3)):
+                rows.append(np.concatenate([[first if k == 0 else 0.0], piece]))
         return np.ascontiguousarray(np.stack(rows))
+
+    def kernel_args(self) -> tuple:
+        return (self.e_min, self.e_max, self.k, self.off)
 
 
 def _virtual_work_strain(u: np.ndarray, gx: CubicSpline) -> np.ndarray:
@@ -117,34 +152,36 @@ def _virtual_work_strain(u: np.ndarray, gx: CubicSpline) -> np.ndarray:
     return (tail + np.concatenate([[0.0], np.cumsum(pieces)])) / (4.0 * math.pi)
 
 
-def _node_values(grid: _Grid, indenter: Indenter, size_ratio: float | None,
-                 strain_limit: float) -> tuple[np.ndarray, np.ndarray]:
-    """Exact G/x and H/x³ (G = g, H = g eps) at the grid's nodes."""
-    x = np.exp(grid.u)
+def _exact_splines(indenter: Indenter, size_ratio: float | None, strain_limit: float,
+                   x_top: float) -> tuple[CubicSpline, CubicSpline]:
+    """Splines in u = log x of the exact G/x and H/x³ (G = g, H = g eps)."""
+    u = _construction_nodes(x_top)
+    x = np.exp(u)
     fam = solver.family_at(x, indenter, size_ratio, strain_limit)
+    gx = CubicSpline(u, fam.g / x)
     eps = fam.eps.copy()
     small = eps < _EPS_SWITCH
     if np.any(small):
-        vw = _virtual_work_strain(grid.u, CubicSpline(grid.u, fam.g / x))
+        vw = _virtual_work_strain(u, gx)
         k = int(np.nonzero(small)[0][-1]) + 1          # first node with eps >= switch
         if k < x.size and abs(vw[k] / eps[k] - 1.0) > 1e-7:
             raise RuntimeError(f"virtual-work strain disagrees with the exact one ({vw[k]!r} vs {eps[k]!r})")
         eps[small] = vw[small]
-    return fam.g / x, fam.g * eps / x**3
+    return gx, CubicSpline(u, fam.g * eps / x**3)
 
 
 @dataclass(frozen=True)
 class _Table:
-    grid: _Grid
-    coef: np.ndarray        # (8, n_int)
+    grid: _Octaves
+    coef: np.ndarray        # (8, n_buckets)
     x_max: float            # where the solver's domain ends (MAX_AREA_STRAIN applies)
 
 
 @functools.lru_cache(maxsize=64)
 def _table(indenter: Indenter, size_ratio: float | None) -> _Table:
     x_max = solver._table(indenter, size_ratio).domain.x_max
-    grid = _Grid.up_to(x_max)
-    coef = grid.coefficients(*_node_values(grid, indenter, size_ratio, solver.MAX_AREA_STRAIN))
+    grid = _Octaves.up_to(x_max)
+    coef = grid.coefficients(*_exact_splines(indenter, size_ratio, solver.MAX_AREA_STRAIN, x_max))
     return _Table(grid=grid, coef=coef, x_max=x_max)
 
 
@@ -156,12 +193,9 @@ def _angle_var(theta_deg):
 @dataclass(frozen=True)
 class _AngleTable:
     v: np.ndarray                  # (K,) uniform nodes in log tan(theta)
-    grid: _Grid                    # common to all angles
-    coef: np.ndarray               # (K, 8, n_int)
-
-    @property
-    def x_top(self) -> float:
-        return float(np.exp(self.grid.u[-1]))
+    grid: _Octaves                 # common to all angles
+    coef: np.ndarray               # (K, 8, n_buckets)
+    x_top: float
 
 
 @functools.lru_cache(maxsize=8)
@@ -174,9 +208,9 @@ def _angle_table(lo: float, hi: float) -> _AngleTable:
     # one grid up to the smallest geometric edge over the nodes (the family
     # continues past MAX_AREA_STRAIN, which is applied to the interpolated strain)
     x_top = min(solver._table(Cone(float(t)), None, _GEOMETRIC).domain.x_max for t in thetas)
-    grid = _Grid.up_to(x_top)
-    coefs = [grid.coefficients(*_node_values(grid, Cone(float(t)), None, _GEOMETRIC)) for t in thetas]
-    return _AngleTable(v=v, grid=grid, coef=np.stack(coefs))
+    grid = _Octaves.up_to(x_top)
+    coefs = [grid.coefficients(*_exact_splines(Cone(float(t)), None, _GEOMETRIC, x_top)) for t in thetas]
+    return _AngleTable(v=v, grid=grid, coef=np.stack(coefs), x_top=x_top)
 
 
 def _lagrange4(theta_deg: np.ndarray, nodes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -190,15 +224,9 @@ def _lagrange4(theta_deg: np.ndarray, nodes: np.ndarray) -> tuple[np.ndarray, np
     return k, w
 
 
-def _reduced_basis(grid: _Grid, coef: np.ndarray, x: np.ndarray, row_offset: np.ndarray | None = None):
-    """G/x and H/x³ at x (any shape; x <= 0 gets the X_MIN values); numpy path.
-
-    ``coef`` is (8, n), or (8, W*n) with ``row_offset`` (W, 1) for per-row tables.
-    """
-    u = np.log(np.maximum(x, X_MIN))
-    i, t = grid.pieces(u)
-    if row_offset is not None:
-        i += row_offset
+def _reduced_basis(grid: _Octaves, coef: np.ndarray, x: np.ndarray):
+    """G/x and H/x³ at x (any shape; x <= 0 gets the X_MIN values); numpy path."""
+    i, t = grid.locate(x)
     out = []
     for c0, c1, c2, c3 in (coef[:4], coef[4:]):
         a = np.take(c3, i)
@@ -340,7 +368,7 @@ class ForwardModel:
         """G/x and H/x³ at x2 (W, N), one half-angle per row; numpy path."""
         at = self._angles
         k, w = _lagrange4(theta_r, at.v)
-        i, t = at.grid.pieces(np.log(np.maximum(x2, X_MIN)))
+        i, t = at.grid.locate(x2)
         out = []
         for rows in ((0, 1, 2, 3), (4, 5, 6, 7)):
             c = [sum(w[m][:, None] * at.coef[k[:, None] + m, r, i] for m in range(4)) for r in rows]
@@ -356,13 +384,12 @@ class ForwardModel:
             if theta_r is None:
                 tab = self._table_for(radius_r)
                 g = tab.grid
-                _kernels.force_rows(d2, shift_r, invr, a_r, b_r, tab.coef,
-                                    g.u0, g.inv1, g.u_s, float(g.n1), g.inv2, out)
+                _kernels.force_rows(d2, shift_r, invr, a_r, b_r, tab.coef, *g.kernel_args(), out)
             else:
                 at, g = self._angles, self._angles.grid
                 k, w = _lagrange4(theta_r, at.v)
                 _kernels.force_angle_rows(d2, shift_r, invr, a_r, b_r, at.coef, k, np.ascontiguousarray(w),
-                                          g.u0, g.inv1, g.u_s, float(g.n1), g.inv2, out)
+                                          *g.kernel_args(), out)
             return out
         x = np.maximum(self._x(d2, shift_r, radius_r), 0.0)
         if theta_r is None:
@@ -386,6 +413,35 @@ class ForwardModel:
         raise ValueError(
             f"depth {deepest:.6g} m is beyond the model's domain: the largest allowed depth is {dmax:.6g} m "
             f"for radius {radius_r[w]:.6g} m{'' if th is None else f' and half-angle {th:g}°'}")
+
+    def residual_sums(self, depth: np.ndarray, y: np.ndarray, T0: np.ndarray, K_A: np.ndarray,
+                      radius: np.ndarray, shift: np.ndarray, baseline: np.ndarray, *,
+                      half_angle_deg: np.ndarray | None = None, scale: np.ndarray | None = None):
+        """Fast path for likelihoods: per parameter set, the sum over points of r² (or of
+        ``log1p(scale r²)``), r = y - baseline - f(depth - shift), and the in-domain flag.
+
+        Unchecked: ``depth`` and ``y`` (N,) and the parameters (W,) must be finite
+        float arrays (the likelihood validates them once).  Rows outside the
+        domain get a sum of ``inf``.
+        """
+        d2 = depth.reshape(1, -1)
+        radius = np.ascontiguousarray(radius, dtype=float)
+        inside = self._inside(d2, shift, radius, half_angle_deg)
+        mode = 0 if scale is None else 1
+        c = np.zeros_like(radius) if scale is None else np.ascontiguousarray(scale, dtype=float)
+        a, b = radius * T0, radius * K_A
+        if _kernels.HAVE_NUMBA and half_angle_deg is None:
+            tab = self._table_for(radius)
+            g = tab.grid
+            out = np.empty(radius.shape)
+            _kernels.residual_sums(d2, y, np.ascontiguousarray(shift, dtype=float), 1.0 / radius, a, b,
+                                   np.ascontiguousarray(baseline, dtype=float), c, mode, tab.coef,
+                                   *g.kernel_args(), out)
+        else:
+            r = y[None, :] - baseline[:, None] - self._combine(d2, shift, radius, a, b, half_angle_deg)
+            out = np.einsum("ij,ij->i", r, r) if mode == 0 else np.sum(np.log1p(c[:, None] * r * r), axis=1)
+        out[~inside] = np.inf
+        return out, inside
 
     def force(self, depth, T0, K_A, radius, *, shift=None, half_angle_deg=None, out_of_domain: str = "raise"):
         """Force [N] at indentation depth(s) for one or many parameter sets.
