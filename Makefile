@@ -17,8 +17,7 @@ $(STAMP): pyproject.toml
 	@touch $(STAMP)
 
 demo: $(STAMP)
-	mkdir -p demo-output
-	$(PY) examples/forward_model.py --out demo-output/fig2_forward_model.png
+	$(VENV)/bin/bayes-ves demo --out demo-output
 
 test: $(STAMP)
 	$(PY) -m pytest

@@ -6,8 +6,14 @@ pressed into a giant vesicle as a function of the pre-stress T0 [N/m] and the
 area compressibility modulus K_A [N/m].  All interfaces use SI units.
 """
 
+__version__ = "0.1.0"
+
+from .data import ForceCurve, load_curve
 from .forward import ForwardModel
 from .indenters import Cone, FlatPlate, Indenter, Sphere
+from .results import FitResult, load_result
+from .sampling import fit
+from .simulate import simulate_curve
 from .solver import (
     MAX_AREA_STRAIN,
     Shape,
@@ -22,17 +28,21 @@ from .solver import (
 __all__ = [
     "MAX_AREA_STRAIN",
     "Cone",
+    "FitResult",
     "FlatPlate",
+    "ForceCurve",
     "ForwardModel",
     "Indenter",
     "Shape",
     "Sphere",
     "depth_at_force",
     "domain",
+    "fit",
     "force_curve",
+    "load_curve",
+    "load_result",
     "max_depth",
+    "simulate_curve",
     "solve_shape",
     "universal_curves",
 ]
-
-__version__ = "0.1.0"

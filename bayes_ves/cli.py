@@ -1,13 +1,61 @@
-"""The ``bayes-ves`` command: a thin layer over the library."""
+"""The ``bayes-ves`` command: a thin layer over the library.
+
+Sub-commands: ``fit`` (one or more curves), ``simulate`` (a synthetic curve),
+``demo`` (fit the bundled example and write a report).  Quantities accept
+units: ``--radius 11.4um``, ``--noise 20pN``, ``--T0 0.76mN/m``; plain numbers
+are SI.  Every command says which values it used.
+"""
 
 from __future__ import annotations
 
 import argparse
 import sys
+import warnings
+from pathlib import Path
 
 from . import __version__
 
 __all__ = ["build_parser", "main"]
+
+
+def _typed(kind):
+    """An argparse type that parses a quantity with units and keeps our error message."""
+
+    def parse(text):
+        from .data import parse_quantity
+
+        try:
+            return parse_quantity(text, kind)
+        except ValueError as exc:
+            raise argparse.ArgumentTypeError(str(exc)) from None
+
+    parse.__name__ = kind
+    return parse
+
+
+_length, _force, _tension = _typed("length"), _typed("force"), _typed("tension")
+
+
+_FROM_FILE = type("FromFile", (), {"__repr__": lambda self: "<from the file>"})()
+
+
+def _radius(text):
+    if text.strip().lower() in ("unknown", "none", "unmeasured"):
+        return None
+    return _length(text)
+
+
+def _add_model_options(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("vesicle and tip")
+    g.add_argument("--radius", type=_radius, default=_FROM_FILE,
+                   help="vesicle radius, e.g. 11.4um; 'unknown' samples it (log-uniform 2-50 µm); "
+                        "default: from the file's metadata")
+    g.add_argument("--radius-sd", type=_length, default=None, help="uncertainty of the radius, e.g. 0.5um")
+    g.add_argument("--half-angle", type=float, default=None, help="cone half-angle in degrees (default 18)")
+    g.add_argument("--half-angle-sd", type=float, default=None,
+                   help="uncertainty of the half-angle [deg]: sample it (prior truncated to 10-40°)")
+    g.add_argument("--sphere", type=_length, default=None, help="spherical probe of this radius instead of a cone")
+    g.add_argument("--plate", action="store_true", help="flat plate (parallel-plate compression)")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -17,8 +65,179 @@ def build_parser() -> argparse.ArgumentParser:
         "modulus K_A from AFM indentation of giant vesicles (tension-based membrane model).",
     )
     p.add_argument("--version", action="version", version=f"bayes-ves {__version__}")
-    p.add_subparsers(dest="command", metavar="COMMAND")
+    sub = p.add_subparsers(dest="command", metavar="COMMAND")
+
+    f = sub.add_parser("fit", help="fit force curves (two-column text/CSV)",
+                       description="Fit one or more force curves; writes <name>.nc and plots per curve.")
+    f.add_argument("files", nargs="+", type=Path, help="curve files")
+    _add_model_options(f)
+    g = f.add_argument_group("data")
+    g.add_argument("--depth-unit", default=None, help="unit of the depth column if the header has none (um, nm, m)")
+    g.add_argument("--force-unit", default=None, help="unit of the force column if the header has none (nN, pN, N)")
+    g = f.add_argument_group("inference")
+    g.add_argument("--noise", choices=("gaussian", "student"), default="gaussian", help="noise model")
+    g.add_argument("--no-baseline", action="store_true", help="do not fit a baseline offset")
+    g.add_argument("--seed", type=int, default=None, help="random seed (recorded; default: random)")
+    g.add_argument("--walkers", type=int, default=32, help="emcee walkers (default 32)")
+    g.add_argument("--max-steps", type=int, default=20000, help="step cap (default 20000)")
+    g.add_argument("--progress", action="store_true", help="show a progress bar")
+    f.add_argument("--out", type=Path, default=Path("bayes-ves-out"), help="output folder")
+    f.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    f.set_defaults(func=_cmd_fit)
+
+    s = sub.add_parser("simulate", help="write a synthetic force curve (CSV)",
+                       description="Simulate a force curve with the exact solver and Gaussian noise.")
+    s.add_argument("out", type=Path, help="CSV file to write")
+    s.add_argument("--T0", type=_tension, required=True, help="pre-stress, e.g. 0.76mN/m")
+    s.add_argument("--K-A", dest="K_A", type=_tension, required=True, help="area compressibility modulus, e.g. 0.026")
+    s.add_argument("--radius", type=_length, required=True, help="vesicle radius, e.g. 11.4um")
+    s.add_argument("--radius-sd", type=_length, default=None, help="recorded radius uncertainty")
+    s.add_argument("--half-angle", type=float, default=18.0, help="cone half-angle [deg] (default 18)")
+    s.add_argument("--noise", type=_force, default=20e-12, help="noise sd (default 20pN)")
+    s.add_argument("--ar1", type=float, default=0.0, help="lag-one correlation of the noise (default 0)")
+    s.add_argument("--contact-offset", type=_length, default=0.0, help="true contact on the depth axis (default 0)")
+    s.add_argument("--points", type=int, default=2000, help="number of points (default 2000)")
+    s.add_argument("--max-depth", type=_length, default=6e-6, help="end of the depth axis (default 6um)")
+    s.add_argument("--pre-contact", type=_length, default=0.5e-6, help="baseline before contact (default 0.5um)")
+    s.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    s.set_defaults(func=_cmd_simulate)
+
+    d = sub.add_parser("demo", help="fit the bundled example curve and write a report",
+                       description="Fit a curve resembling Schäfer et al. 2015, Fig. 4 (bare GUV, "
+                                   "R_v = 11.4 µm) and write summary, netCDF and plots.")
+    d.add_argument("--out", type=Path, default=Path("demo-output"), help="output folder (default demo-output)")
+    d.add_argument("--seed", type=int, default=1, help="sampler seed (default 1)")
+    d.add_argument("--progress", action="store_true", help="show a progress bar")
+    d.set_defaults(func=_cmd_demo)
     return p
+
+
+def _indenter(args):
+    from .indenters import Cone, FlatPlate, Sphere
+
+    chosen = [args.sphere is not None, args.plate, args.half_angle is not None]
+    if sum(chosen) > 1:
+        raise ValueError("choose one of --half-angle, --sphere and --plate")
+    if args.sphere is not None:
+        return Sphere(args.sphere), f"sphere of radius {args.sphere * 1e6:.4g} µm"
+    if args.plate:
+        return FlatPlate(), "flat plate"
+    if args.half_angle is not None:
+        return Cone(args.half_angle), f"cone, half-angle {args.half_angle:g}° (--half-angle)"
+    return None, None
+
+
+def _write_report(result, out: Path, stem: str, plots: bool) -> list[Path]:
+    written = [result.to_netcdf(out / f"{stem}.nc")]
+    summary = out / f"{stem}_summary.txt"
+    from .results import atomic_write
+
+    written.append(atomic_write(summary, lambda tmp: Path(tmp).write_text(result.format_summary() + "\n")))
+    if plots:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        from . import plots as pl
+
+        truth = result.settings.get("truth")
+        for name, fig in (("fit", pl.plot_fit(result)), ("corner", pl.plot_corner(result, truths=truth)),
+                          ("trace", pl.plot_trace(result))):
+            path = out / f"{stem}_{name}.png"
+            atomic_write(path, lambda tmp, fig=fig: fig.savefig(tmp, dpi=110, format="png"))
+            plt.close(fig)
+            written.append(path)
+    return written
+
+
+def _fit_one(curve, args, indenter, out: Path, stem: str) -> int:
+    from .sampling import FROM_CURVE, fit
+
+    radius = FROM_CURVE if args.radius is _FROM_FILE else args.radius
+    if radius is None:
+        rtxt = "not measured: sampled under a log-uniform 2-50 µm prior"
+    elif radius is FROM_CURVE:
+        rtxt = f"{curve.radius * 1e6:.4g} µm (from the file's metadata)" if curve.radius else "missing"
+    else:
+        rtxt = f"{radius * 1e6:.4g} µm (--radius)"
+    sd = args.radius_sd if args.radius_sd is not None else (curve.radius_sd if radius is FROM_CURVE else None)
+    print(f"{curve.source}: {curve.n_points} points; radius {rtxt}" + (f" ± {sd * 1e6:.3g} µm" if sd else ""))
+    ind = indenter or curve.indenter
+    print(f"  indenter: {ind!r}" if ind else "  indenter: Cone(half_angle_deg=18.0) (default: none given)")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")       # the warnings are printed with the summary
+        result = fit(curve, radius=radius, radius_sd=args.radius_sd, indenter=indenter,
+                     half_angle_sd_deg=args.half_angle_sd, noise=args.noise, baseline=not args.no_baseline,
+                     seed=args.seed, nwalkers=args.walkers, max_steps=args.max_steps, progress=args.progress)
+    print(result.format_summary())
+    for path in _write_report(result, out, stem, not args.no_plots):
+        print(f"  wrote {path}")
+    return 0
+
+
+def _cmd_fit(args) -> int:
+    from .data import load_curve
+
+    indenter, label = _indenter(args)
+    if label:
+        print(f"indenter: {label}")
+    status = 0
+    for path in args.files:
+        kwargs = {}
+        if args.depth_unit:
+            kwargs["depth_unit"] = args.depth_unit
+        if args.force_unit:
+            kwargs["force_unit"] = args.force_unit
+        curves = load_curve(path, **kwargs)
+        curves = curves if isinstance(curves, list) else [curves]
+        for k, curve in enumerate(curves):
+            stem = path.stem if len(curves) == 1 else f"{path.stem}_{k:03d}"
+            try:
+                _fit_one(curve, args, indenter, args.out, stem)
+            except ValueError as exc:
+                print(f"error: {path}: {exc}", file=sys.stderr)
+                status = 1
+    return status
+
+
+def _cmd_simulate(args) -> int:
+    from .data import save_text
+    from .indenters import Cone
+    from .simulate import simulate_curve
+
+    curve = simulate_curve(T0=args.T0, K_A=args.K_A, radius=args.radius, indenter=Cone(args.half_angle),
+                           n_points=args.points, max_depth_m=args.max_depth, pre_contact_m=args.pre_contact,
+                           noise_sd=args.noise, contact_offset=args.contact_offset, ar1_rho=args.ar1,
+                           rng=args.seed, radius_sd=args.radius_sd)
+    save_text(curve, args.out)
+    print(f"simulated T0 = {args.T0 * 1e3:.4g} mN/m, K_A = {args.K_A:.4g} N/m, R_v = {args.radius * 1e6:.4g} µm, "
+          f"half-angle {args.half_angle:g}°, noise {args.noise * 1e12:.3g} pN (AR(1) rho {args.ar1:g}), "
+          f"contact at {args.contact_offset * 1e9:.4g} nm, {args.points} points to {args.max_depth * 1e6:.4g} µm, "
+          f"seed {args.seed}")
+    print(f"wrote {args.out}")
+    return 0
+
+
+def _cmd_demo(args) -> int:
+    from .demo import demo_curve, demo_text
+
+    curve = demo_curve()
+    print(demo_text())
+    ns = argparse.Namespace(radius=_FROM_FILE, radius_sd=None, half_angle_sd=None, noise="gaussian",
+                            no_baseline=False, seed=args.seed, walkers=32, max_steps=20000,
+                            progress=args.progress, no_plots=False)
+    _fit_one(curve, ns, None, args.out, "demo")
+    truth = curve.truth
+    from .results import load_result
+
+    r = load_result(args.out / "demo.nc")
+    for name in ("T0", "K_A"):
+        row = r.summary.loc[name]
+        inside = row["q05"] <= truth[name] <= row["q95"]
+        print(f"  {name}: truth {truth[name]:.4g} N/m, posterior mean {row['mean']:.4g}, 90 % interval "
+              f"[{row['q05']:.4g}, {row['q95']:.4g}] -> {'inside' if inside else 'OUTSIDE'}")
+    return 0
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -27,7 +246,11 @@ def main(argv: list[str] | None = None) -> int:
     if args.command is None:
         parser.print_help()
         return 0
-    return args.func(args)
+    try:
+        return args.func(args)
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["plot_outline"]
+__all__ = ["plot_corner", "plot_fit", "plot_outline", "plot_trace"]
 
 
 def _axes(ax):
@@ -65,3 +65,151 @@ def plot_outline(shape, *, ax=None, index=None, mirror: bool = True, indenter: b
     ax.set_xlabel("r [µm]" if unit == 1e-6 else "r")
     ax.set_ylabel("z [µm]" if unit == 1e-6 else "z")
     return ax
+
+
+def _figure(fig, **kw):
+    if fig is None:
+        import matplotlib.pyplot as plt
+
+        fig = plt.figure(**kw)
+    return fig
+
+
+def plot_fit(result, *, fig=None, band: float = 0.9, n_draws: int = 300, inset: bool = True):
+    """Data with the posterior-predictive median and band, residuals below (the paper's Fig. 4).
+
+    Two bands: the model's uncertainty (dark) and the posterior predictive
+    including noise (light), both ``band`` central intervals.  The inset shows
+    the vesicle outline at the deepest point for the posterior medians.
+
+    Parameters
+    ----------
+    result : FitResult
+    fig : matplotlib Figure, optional
+    band : float
+        Central probability of the bands.
+    n_draws : int
+        Posterior draws used for the model band.
+    inset : bool
+        Draw the outline inset.
+
+    Returns
+    -------
+    fig : matplotlib Figure
+    """
+    from .results import posterior_median, predict
+    from .solver import solve_shape
+
+    fig = _figure(fig, figsize=(7.5, 6.0))
+    gs = fig.add_gridspec(2, 1, height_ratios=(3, 1), hspace=0.05)
+    ax = fig.add_subplot(gs[0])
+    axr = fig.add_subplot(gs[1], sharex=ax)
+    curve = result.curve
+    d_um = curve.depth * 1e6
+    f_nn = curve.force * 1e9
+    mean = predict(result, n_draws=n_draws)
+    lo_q, hi_q = 0.5 - band / 2, 0.5 + band / 2
+    med = np.median(mean, axis=0)
+    mlo, mhi = np.quantile(mean, [lo_q, hi_q], axis=0)
+    pp = result.datatree["posterior_predictive"]["force"].values.reshape(-1, curve.n_points)
+    plo, phi = np.quantile(pp, [lo_q, hi_q], axis=0)
+    ax.plot(d_um, f_nn, ".", ms=2, color="0.55", label="data", zorder=1)
+    ax.fill_between(d_um, plo * 1e9, phi * 1e9, color="C0", alpha=0.18, lw=0,
+                    label=f"{band:.0%} posterior predictive", zorder=2)
+    ax.fill_between(d_um, mlo * 1e9, mhi * 1e9, color="C0", alpha=0.5, lw=0, label=f"{band:.0%} model", zorder=3)
+    ax.plot(d_um, med * 1e9, color="C0", lw=1.4, label="posterior median", zorder=4)
+    ax.set_ylabel("force [nN]")
+    ax.legend(loc="lower right", fontsize=8, frameon=False)
+    s = result.summary
+    ax.set_title(f"$T_0$ = {s.loc['T0', 'mean'] * 1e3:.3g} ± {s.loc['T0', 'sd'] * 1e3:.2g} mN/m,  "
+                 f"$K_A$ = {s.loc['K_A', 'mean']:.3g} ± {s.loc['K_A', 'sd']:.2g} N/m", fontsize=10)
+    ax.tick_params(labelbottom=False)
+    resid = curve.force - med
+    axr.plot(d_um, resid * 1e12, ".", ms=2, color="0.55")
+    axr.fill_between(d_um, (plo - med) * 1e12, (phi - med) * 1e12, color="C0", alpha=0.18, lw=0)
+    axr.axhline(0, color="C0", lw=1)
+    axr.set_xlabel("tip displacement from the contact estimate [µm]")
+    axr.set_ylabel("residual [pN]")
+    if inset:
+        v = posterior_median(result)
+        deepest = float(np.max(curve.depth) - v["d0"])
+        if deepest > 0:
+            ind = result.indenter
+            if "half_angle_deg" in result.settings["sampled"]:
+                from .indenters import Cone
+
+                ind = Cone(v["half_angle_deg"])
+            try:
+                shape = solve_shape(deepest, radius=v["radius"], indenter=ind)
+            except ValueError:
+                shape = None
+            if shape is not None:
+                ins = ax.inset_axes([0.04, 0.42, 0.32, 0.5])    # upper left: above a convex curve
+                plot_outline(shape, ax=ins, color="C3", lw=1.2)
+                ins.set_xlabel("")
+                ins.set_ylabel("")
+                ins.tick_params(labelsize=6)
+                ins.set_title(f"δ = {deepest * 1e6:.2f} µm, ε = {float(shape.area_strain):.2%}", fontsize=7)
+    return fig
+
+
+def _display(name):
+    from .results import DISPLAY
+
+    unit, scale = DISPLAY.get(name, ("", 1.0))
+    labels = {"T0": "$T_0$", "K_A": "$K_A$", "d0": "$d_0$", "sigma": r"$\sigma$", "baseline": "$b$",
+              "radius": "$R_v$", "half_angle_deg": r"$\theta$", "nu": r"$\nu$"}
+    return f"{labels.get(name, name)} [{unit}]" if unit else labels.get(name, name), scale
+
+
+def plot_corner(result, *, truths: dict | None = None, fig=None, names=None):
+    """Corner plot of the posterior in display units (mN/m, N/m, nm, pN).
+
+    Parameters
+    ----------
+    result : FitResult
+    truths : dict, optional
+        True values in SI units (e.g. a simulated curve's ``truth``).
+    fig : matplotlib Figure, optional
+    names : list of str, optional
+        Parameters to show (default: all sampled).
+
+    Returns
+    -------
+    fig : matplotlib Figure
+    """
+    import corner
+
+    draws = result.draws()
+    names = list(draws) if names is None else list(names)
+    cols, labels, tv = [], [], []
+    for n in names:
+        label, scale = _display(n)
+        cols.append(draws[n].reshape(-1) * scale)
+        labels.append(label)
+        tv.append(None if not truths or n not in truths or truths[n] is None else truths[n] * scale)
+    data = np.column_stack(cols)
+    fig = corner.corner(data, labels=labels, truths=tv if any(t is not None for t in tv) else None,
+                        quantiles=[0.05, 0.5, 0.95], show_titles=True, title_fmt=".3g",
+                        title_kwargs={"fontsize": 9}, label_kwargs={"fontsize": 9}, fig=fig)
+    return fig
+
+
+def plot_trace(result, *, fig=None):
+    """Traces of the stored (thinned) draws of every walker, per parameter.
+
+    Returns
+    -------
+    fig : matplotlib Figure
+    """
+    draws = result.draws()
+    fig = _figure(fig, figsize=(7.5, 1.5 * len(draws) + 0.5))
+    axes = fig.subplots(len(draws), 1, sharex=True, squeeze=False)[:, 0]
+    for ax, (name, a) in zip(axes, draws.items(), strict=True):
+        label, scale = _display(name)
+        ax.plot(a.T * scale, lw=0.4, alpha=0.5)
+        ax.set_ylabel(label, fontsize=8)
+    d = result.diagnostics
+    axes[-1].set_xlabel(f"stored draw (every {max(1, (d['n_steps'] - d['burn']) // a.shape[1])} steps "
+                        f"after a burn-in of {d['burn']})")
+    return fig

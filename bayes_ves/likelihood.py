@@ -1,0 +1,198 @@
+"""The vectorized log-posterior of one force curve.
+
+Model: ``F(d) = b + f(d - d0)`` with ``f`` the tension-model force (zero before
+contact), observed with noise of scale ``sigma`` (Gaussian, or Student-t with
+``nu`` degrees of freedom).  Parameters are sampled in ``log10`` for T0, K_A,
+sigma and nu; ``theta`` has shape (W, P), one row per walker.
+
+Outside the prior support, or beyond the model's domain, the log-posterior is
+``-inf``.  A NaN is a bug and raises ``FloatingPointError``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import special
+
+from .data import ForceCurve
+from .forward import ForwardModel
+from .priors import Prior, Priors
+
+__all__ = ["NOISE_MODELS", "LogPosterior", "Param"]
+
+NOISE_MODELS = ("gaussian", "student")
+_LOG10_PARAMS = ("T0", "K_A", "sigma", "nu")
+_ORDER = ("T0", "K_A", "d0", "sigma", "baseline", "radius", "half_angle_deg", "nu")
+
+
+@dataclass(frozen=True)
+class Param:
+    """One sampled parameter: its physical name, prior and sampling variable."""
+
+    name: str
+    prior: Prior
+    log10: bool
+
+    @property
+    def sample_name(self) -> str:
+        return f"log10_{self.name}" if self.log10 else self.name
+
+    def physical(self, z: np.ndarray) -> np.ndarray:
+        return 10.0**z if self.log10 else z
+
+    def sampling(self, v: np.ndarray) -> np.ndarray:
+        return np.log10(v) if self.log10 else v
+
+    def log_prior(self, z: np.ndarray) -> np.ndarray:
+        return self.prior.logpdf_log10(z) if self.log10 else self.prior.logpdf(z)
+
+
+def _uniform_box(p: Param) -> tuple[float, float] | None:
+    """Bounds if the prior is uniform in the sampling variable (LogUniform sampled in log10)."""
+    from .priors import LogUniform, Uniform
+
+    if p.log10 and isinstance(p.prior, LogUniform):
+        return math.log10(p.prior.lo), math.log10(p.prior.hi)
+    if not p.log10 and isinstance(p.prior, Uniform):
+        return p.prior.lo, p.prior.hi
+    return None
+
+
+class LogPosterior:
+    """log p(theta | curve) up to a constant, for arrays of walkers.
+
+    Parameters
+    ----------
+    curve : ForceCurve
+    model : ForwardModel
+        With ``half_angle_range_deg`` when the half-angle is sampled.
+    priors : Priors
+    noise : {"gaussian", "student"}
+    """
+
+    def __init__(self, curve: ForceCurve, model: ForwardModel, priors: Priors, *, noise: str = "gaussian") -> None:
+        if noise not in NOISE_MODELS:
+            raise ValueError(f"noise={noise!r}: expected one of {NOISE_MODELS}")
+        if (noise == "student") != (priors.nu is not None):
+            raise ValueError("Student-t noise needs a prior for nu (and Gaussian noise none)")
+        self.curve, self.model, self.priors, self.noise = curve, model, priors, noise
+        self.depth = np.ascontiguousarray(curve.depth)
+        self.force = np.ascontiguousarray(curve.force)
+        self.params: list[Param] = []
+        self.fixed: dict[str, float] = {}
+        for name in _ORDER:
+            prior = getattr(priors, name)
+            if prior is None:
+                continue
+            if prior.fixed:
+                self.fixed[name] = float(prior.value)
+            else:
+                self.params.append(Param(name, prior, name in _LOG10_PARAMS))
+        if "half_angle_deg" not in self.fixed and model.half_angle_range_deg is None:
+            raise ValueError("a sampled half-angle needs ForwardModel(..., half_angle_range_deg=...)")
+        self._const = -0.5 * math.log(2.0 * math.pi)
+        self._box_lo = np.full(self.ndim, -np.inf)
+        self._box_hi = np.full(self.ndim, np.inf)
+        self._box_logc = 0.0
+        self._other = []
+        for k, p in enumerate(self.params):
+            box = _uniform_box(p)
+            if box is None:
+                self._other.append(k)
+            else:
+                self._box_lo[k], self._box_hi[k] = box
+                self._box_logc -= math.log(box[1] - box[0])
+
+    @property
+    def names(self) -> list[str]:
+        """Names of the sampling variables, in column order."""
+        return [p.sample_name for p in self.params]
+
+    @property
+    def ndim(self) -> int:
+        return len(self.params)
+
+    def unpack(self, theta: np.ndarray) -> dict[str, np.ndarray]:
+        """Physical values of every parameter, shape (W,) (fixed ones broadcast)."""
+        theta = np.atleast_2d(theta)
+        out = {p.name: p.physical(theta[:, k]) for k, p in enumerate(self.params)}
+        for name, v in self.fixed.items():
+            out[name] = np.full(theta.shape[0], v)
+        out.setdefault("baseline", np.zeros(theta.shape[0]))
+        return out
+
+    def pack(self, values: dict[str, float]) -> np.ndarray:
+        """Sampling vector from physical values (missing sampled names raise KeyError)."""
+        return np.array([float(p.sampling(np.float64(values[p.name]))) for p in self.params])
+
+    def log_prior(self, theta: np.ndarray) -> np.ndarray:
+        theta = np.atleast_2d(theta)
+        # uniform densities in the sampling variable (the defaults for T0, K_A, d0, sigma)
+        # are one vectorised box test; the others are evaluated one by one
+        inside = np.all((theta >= self._box_lo) & (theta <= self._box_hi), axis=1)
+        lp = np.where(inside, self._box_logc, -np.inf)
+        for k in self._other:
+            lp += self.params[k].log_prior(theta[:, k])
+        return lp
+
+    def mean_force(self, v: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+        """Model force (W, N) at physical parameters and the in-domain flag (W,)."""
+        theta_kw = {} if "half_angle_deg" in self.fixed else {"half_angle_deg": v["half_angle_deg"]}
+        f, inside = self.model.force(self.depth, v["T0"], v["K_A"], v["radius"], shift=v["d0"],
+                                     out_of_domain="mask", **theta_kw)
+        f += v["baseline"][:, None]
+        return f, inside
+
+    def _loglike(self, v: dict[str, np.ndarray]) -> np.ndarray:
+        """Summed log-likelihood per row (-inf outside the model's domain)."""
+        theta_kw = {} if "half_angle_deg" in self.fixed else {"half_angle_deg": v["half_angle_deg"]}
+        sigma = v["sigma"]
+        n = self.force.size
+        if self.noise == "gaussian":
+            sse, inside = self.model.residual_sums(self.depth, self.force, v["T0"], v["K_A"], v["radius"], v["d0"],
+                                                   v["baseline"], **theta_kw)
+            ll = -0.5 * sse / sigma**2 - n * np.log(sigma) + n * self._const
+        else:
+            nu = v["nu"]
+            s, inside = self.model.residual_sums(self.depth, self.force, v["T0"], v["K_A"], v["radius"], v["d0"],
+                                                 v["baseline"], scale=1.0 / (nu * sigma**2), **theta_kw)
+            ll = n * (special.gammaln((nu + 1) / 2) - special.gammaln(nu / 2) - 0.5 * np.log(nu * math.pi)
+                      - np.log(sigma)) - 0.5 * (nu + 1) * s
+        ll[~inside] = -np.inf
+        return ll
+
+    def pointwise(self, theta: np.ndarray) -> np.ndarray:
+        """Pointwise log-likelihood (W, N) (for LOO); -inf rows outside the domain."""
+        theta = np.atleast_2d(theta)
+        v = self.unpack(theta)
+        f, inside = self.mean_force(v)
+        resid = self.force[None, :] - f
+        sigma = v["sigma"][:, None]
+        if self.noise == "gaussian":
+            out = -0.5 * (resid / sigma) ** 2 - np.log(sigma) + self._const
+        else:
+            nu = v["nu"][:, None]
+            out = (special.gammaln((nu + 1) / 2) - special.gammaln(nu / 2) - 0.5 * np.log(nu * math.pi)
+                   - np.log(sigma) - 0.5 * (nu + 1) * np.log1p((resid / sigma) ** 2 / nu))
+        out[~inside] = -np.inf
+        return out
+
+    def __call__(self, theta: np.ndarray) -> np.ndarray:
+        """Log-posterior of each row of ``theta`` (W, P) -> (W,)."""
+        theta = np.atleast_2d(np.asarray(theta, dtype=float))
+        if theta.shape[1] != self.ndim:
+            raise ValueError(f"theta has {theta.shape[1]} columns; this posterior has {self.ndim}: {self.names}")
+        if np.isnan(theta).any():
+            raise FloatingPointError(f"NaN in the parameters passed to the log-posterior: {theta}")
+        lp = self.log_prior(theta)
+        ok = np.isfinite(lp)
+        if np.any(ok):
+            lp[ok] += self._loglike(self.unpack(theta[ok]))
+        if np.isnan(lp).any():
+            bad = theta[np.isnan(lp)][0]
+            raise FloatingPointError(f"log-posterior is NaN at {dict(zip(self.names, bad, strict=True))}; "
+                                     "this is a bug, please report it")
+        return lp

@@ -1,0 +1,86 @@
+"""Synthetic force curves from the exact solver, with known truth.
+
+Noise: white Gaussian (``noise_sd``), optionally plus AR(1) correlated noise
+along the depth axis (``ar1_rho``), as real curves show slow waves.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .data import ForceCurve
+from .indenters import Cone, Indenter
+from .solver import force_curve, max_depth
+
+__all__ = ["simulate_curve"]
+
+
+def simulate_curve(*, T0: float, K_A: float, radius: float, indenter: Indenter | None = None,
+                   n_points: int = 2000, max_depth_m: float = 6e-6, pre_contact_m: float = 0.5e-6,
+                   noise_sd: float = 20e-12, contact_offset: float = 0.0, baseline: float = 0.0,
+                   ar1_rho: float = 0.0, rng: np.random.Generator | int | None = None,
+                   radius_sd: float | None = None) -> ForceCurve:
+    """Simulate an approach curve.
+
+    The depth axis runs from ``-pre_contact_m`` to ``max_depth_m`` (tip
+    displacement relative to a first contact estimate); the true contact lies
+    at ``contact_offset``, so the indentation is ``depth - contact_offset``.
+
+    Parameters
+    ----------
+    T0, K_A : float
+        Pre-stress and area compressibility modulus [N/m].
+    radius : float
+        Vesicle radius [m].
+    indenter : Indenter, optional
+        Default ``Cone(18)``.
+    n_points : int
+        Number of points.
+    max_depth_m, pre_contact_m : float
+        Extent of the depth axis beyond and before the contact estimate [m].
+    noise_sd : float
+        Standard deviation of the noise [N].
+    contact_offset : float
+        True contact position on the depth axis [m].
+    baseline : float
+        Constant force offset [N].
+    ar1_rho : float
+        Lag-one correlation of the noise along the curve, in [0, 1); the
+        marginal standard deviation stays ``noise_sd``.
+    rng : numpy.random.Generator or int, optional
+        Source of randomness (an int seeds a new Generator).
+    radius_sd : float, optional
+        Recorded as the radius measurement's uncertainty.
+
+    Returns
+    -------
+    ForceCurve
+        With ``truth`` holding the parameters.
+    """
+    indenter = Cone(18.0) if indenter is None else indenter
+    rng = np.random.default_rng(rng)
+    if n_points < 20:
+        raise ValueError(f"n_points={n_points} is too few; a curve needs at least 20 points")
+    if not 0.0 <= ar1_rho < 1.0:
+        raise ValueError(f"ar1_rho={ar1_rho!r} must lie in [0, 1)")
+    if noise_sd < 0:
+        raise ValueError(f"noise_sd={noise_sd!r} must be >= 0 N")
+    depth = np.linspace(-pre_contact_m, max_depth_m, n_points)
+    indent = np.clip(depth - contact_offset, 0.0, None)
+    dmax = max_depth(radius=radius, indenter=indenter)
+    if indent.max() > dmax:
+        raise ValueError(f"max_depth_m - contact_offset = {indent.max():.4g} m is beyond the model's "
+                         f"domain for this vesicle ({dmax:.4g} m)")
+    clean = force_curve(indent, T0=T0, K_A=K_A, radius=radius, indenter=indenter) + baseline
+    e = rng.normal(0.0, noise_sd, n_points)
+    if ar1_rho > 0:
+        scale = np.sqrt(1.0 - ar1_rho**2)
+        noise = np.empty(n_points)
+        noise[0] = e[0]
+        for i in range(1, n_points):
+            noise[i] = ar1_rho * noise[i - 1] + scale * e[i]
+        e = noise
+    truth = {"T0": T0, "K_A": K_A, "radius": radius, "d0": contact_offset, "sigma": noise_sd,
+             "baseline": baseline, "ar1_rho": ar1_rho}
+    return ForceCurve(depth=depth, force=clean + e, radius=radius, radius_sd=radius_sd, indenter=indenter,
+                      source="simulated", steps=("simulated with bayes_ves.simulate_curve",), truth=truth)

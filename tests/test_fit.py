@@ -1,0 +1,130 @@
+"""Bayesian fits of simulated curves: recovery, reproducibility, the result, its file."""
+
+import json
+import warnings
+
+import numpy as np
+import pytest
+
+from bayes_ves import Cone, fit
+from bayes_ves.results import load_result
+from bayes_ves.sampling import ConvergenceWarning
+from bayes_ves.simulate import simulate_curve
+
+# DESIGN.md / issue 4: the paper's Fig. 4 (bare GUV) and Fig. 5 (actin shell) parameters,
+# theta = 18°, 2000 points to about 6 µm, 20 pN noise, contact offset unknown within ±200 nm.
+# A 90 % interval misses the truth one time in ten per parameter: these seeds are fixed,
+# and how often the intervals cover is measured by tests/test_calibration.py.
+CASES = {
+    "fig4": {"T0": 0.76e-3, "K_A": 0.026, "radius": 11.4e-6, "contact_offset": 140e-9, "seed": 13},
+    "fig5": {"T0": 0.53e-3, "K_A": 0.434, "radius": 10.25e-6, "contact_offset": -170e-9, "seed": 12},
+}
+
+
+@pytest.fixture(scope="module", params=sorted(CASES))
+def recovered(request):
+    p = CASES[request.param]
+    curve = simulate_curve(T0=p["T0"], K_A=p["K_A"], radius=p["radius"], indenter=Cone(18), n_points=2000,
+                           max_depth_m=6e-6, noise_sd=20e-12, contact_offset=p["contact_offset"], rng=p["seed"])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", ConvergenceWarning)
+        result = fit(curve, seed=p["seed"])
+    return request.param, curve, result
+
+
+def test_truth_inside_90_percent_interval(recovered):
+    name, curve, r = recovered
+    for par in ("T0", "K_A", "d0", "sigma"):
+        row = r.summary.loc[par]
+        assert row["q05"] <= curve.truth[par] <= row["q95"], f"{name}: {par} truth {curve.truth[par]} not in " \
+                                                            f"[{row['q05']}, {row['q95']}]"
+    assert (r.summary["r_hat"] <= 1.01).all()
+    assert r.diagnostics["converged"]
+    assert r.diagnostics["n_steps"] >= 50 * max(r.diagnostics["tau"].values())
+    if name == "fig4":
+        assert r.summary.loc["K_A", "sd"] <= 0.1 * 0.026
+
+
+def test_result_contents(recovered):
+    _, curve, r = recovered
+    dt = r.datatree
+    for group in ("posterior", "sample_stats", "log_likelihood", "posterior_predictive", "observed_data",
+                  "constant_data"):
+        assert group in dt.children, group
+    post = dt["posterior"]
+    assert set(post.data_vars) == {"T0", "K_A", "d0", "sigma", "baseline"}
+    assert post["T0"].dims == ("chain", "draw")
+    assert dt["log_likelihood"]["force"].shape[:2] == post["T0"].shape
+    np.testing.assert_array_equal(dt["observed_data"]["force"].values, curve.force)
+    np.testing.assert_array_equal(dt["constant_data"]["depth"].values, curve.depth)
+    priors = json.loads(dt.attrs["priors"])
+    assert priors["T0"] == {"kind": "LogUniform", "lo": 1e-6, "hi": 0.1}
+    s = r.summary
+    assert list(s.columns) == ["mean", "sd", "q05", "q95", "map", "ess_bulk", "ess_tail", "r_hat", "unit"]
+    assert s.loc["T0", "unit"] == "N/m" and s.loc["d0", "unit"] == "m"
+    assert (s["q05"] < s["map"]).all() and (s["map"] < s["q95"]).all()
+    assert "T0" in r.format_summary() and "mN/m" in r.format_summary()
+
+
+def test_netcdf_round_trip(recovered, tmp_path):
+    _, curve, r = recovered
+    path = r.to_netcdf(tmp_path / "sub" / "r.nc")
+    assert not list((tmp_path / "sub").glob(".*tmp"))        # no temporary left behind
+    back = load_result(path)
+    np.testing.assert_array_equal(back.samples("K_A"), r.samples("K_A"))
+    assert back.summary.equals(r.summary)
+    assert back.diagnostics == json.loads(json.dumps(r.diagnostics))
+    assert back.priors == r.priors
+    np.testing.assert_array_equal(back.curve.force, curve.force)
+
+
+def test_reproducible_from_seed():
+    curve = simulate_curve(T0=3e-4, K_A=0.05, radius=9e-6, n_points=300, rng=5)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ConvergenceWarning)
+        a = fit(curve, seed=42, max_steps=600)
+        b = fit(curve, seed=42, max_steps=600)
+        c = fit(curve, seed=43, max_steps=600)
+    np.testing.assert_array_equal(a.samples("T0"), b.samples("T0"))
+    assert not np.array_equal(a.samples("T0"), c.samples("T0"))
+    assert a.settings["seed"] == 42
+
+
+def test_step_cap_warns():
+    curve = simulate_curve(T0=3e-4, K_A=0.05, radius=9e-6, n_points=200, rng=6)
+    with pytest.warns(ConvergenceWarning, match="not converged"):
+        r = fit(curve, seed=1, max_steps=200)
+    assert not r.diagnostics["converged"]
+    assert any("not converged" in w for w in r.warnings)
+
+
+def test_lysis_warning():
+    # a soft vesicle pushed deep: the strain at the deepest point passes typical lysis strains
+    curve = simulate_curve(T0=1e-4, K_A=0.1, radius=5e-6, n_points=300, max_depth_m=5e-6, rng=7)
+    with pytest.warns(ConvergenceWarning, match="lysis"):
+        fit(curve, seed=2, max_steps=2000)
+
+
+def test_unmeasured_radius_and_half_angle_prior():
+    curve = simulate_curve(T0=5e-4, K_A=0.1, radius=8e-6, n_points=400, rng=8)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ConvergenceWarning)
+        r = fit(curve, radius=None, seed=3, max_steps=3000)
+    assert "radius" in r.summary.index
+    assert 2e-6 <= r.summary.loc["radius", "q05"] < r.summary.loc["radius", "q95"] <= 50e-6
+    assert r.priors.radius.to_dict() == {"kind": "LogUniform", "lo": 2e-6, "hi": 5e-5}
+
+
+def test_bad_input():
+    curve = simulate_curve(T0=5e-4, K_A=0.1, radius=8e-6, n_points=100, rng=9)
+    bare = curve.__class__(depth=curve.depth, force=curve.force)
+    with pytest.raises(ValueError, match="radius=None"):
+        fit(bare)
+    with pytest.raises(ValueError, match="nwalkers"):
+        fit(curve, nwalkers=6)
+    with pytest.raises(ValueError, match="metres"):
+        fit(curve, radius=11.4)
+    with pytest.raises(ValueError, match="ForceCurve"):
+        fit(np.zeros((2, 10)))
+    with pytest.raises(ValueError, match="noise"):
+        fit(curve, noise="pink")

@@ -1,0 +1,57 @@
+"""Plots take and return figures and draw what they say."""
+
+import warnings
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+import numpy as np
+import pytest
+
+from bayes_ves import (
+    Cone,
+    fit,
+    plots,
+    solve_shape,
+)
+from bayes_ves.sampling import ConvergenceWarning
+from bayes_ves.simulate import simulate_curve
+
+
+@pytest.fixture(scope="module")
+def result():
+    curve = simulate_curve(T0=5e-4, K_A=0.05, radius=10e-6, n_points=300, rng=4)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ConvergenceWarning)
+        return fit(curve, seed=1, max_steps=1500)
+
+
+def test_plot_fit(result):
+    fig = plots.plot_fit(result)
+    main, resid = fig.axes[:2]
+    assert main.get_ylabel() == "force [nN]" and "residual" in resid.get_ylabel()
+    # data points as plotted match the curve in nN
+    _, ys = main.lines[0].get_data()
+    np.testing.assert_allclose(ys, result.curve.force * 1e9)
+    assert len(main.child_axes) == 1          # the outline inset
+    plt.close(fig)
+
+
+def test_plot_corner_and_trace(result):
+    fig = plots.plot_corner(result, truths=result.settings["truth"])
+    assert len(fig.axes) == 25          # 5 x 5 parameters
+    assert "mN/m" in fig.axes[20].get_xlabel()
+    plt.close(fig)
+    fig, = [plots.plot_trace(result)]
+    assert len(fig.axes) == 5
+    plt.close(fig)
+
+
+def test_plot_outline_takes_ax():
+    fig, ax = plt.subplots()
+    s = solve_shape(3e-6, radius=10e-6, indenter=Cone(18))
+    assert plots.plot_outline(s, ax=ax) is ax
+    r, z = ax.lines[0].get_data()
+    assert np.min(z) == 0.0 and np.max(np.abs(r)) == pytest.approx(float(s.R_0) * 1e6, rel=1e-3)
+    plt.close(fig)
