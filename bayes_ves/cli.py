@@ -1,7 +1,8 @@
 """The ``bayes-ves`` command: a thin layer over the library.
 
-Sub-commands: ``fit`` (one or more curves), ``simulate`` (a synthetic curve),
-``demo`` (fit the bundled example and write a report).  Quantities accept
+Sub-commands: ``fit`` (one or more curves, text/CSV or instrument files),
+``inspect`` (an instrument file's metadata and preprocessing), ``simulate`` (a
+synthetic curve), ``demo`` (fit the bundled example and write a report).  Quantities accept
 units: ``--radius 11.4um``, ``--noise 20pN``, ``--T0 0.76mN/m``; plain numbers
 are SI.  Every command says which values it used.
 """
@@ -58,6 +59,37 @@ def _add_model_options(p: argparse.ArgumentParser) -> None:
     g.add_argument("--plate", action="store_true", help="flat plate (parallel-plate compression)")
 
 
+def _add_data_options(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("data (text/CSV)")
+    g.add_argument("--depth-unit", default=None, help="unit of the depth column if the header has none (um, nm, m)")
+    g.add_argument("--force-unit", default=None, help="unit of the force column if the header has none (nN, pN, N)")
+    g = p.add_argument_group("instrument files (via afmformats)")
+    g.add_argument("--spring-constant", type=float, default=None,
+                   help="cantilever spring constant [N/m], overriding or supplying the file's")
+    g.add_argument("--sensitivity", type=_length, default=None,
+                   help="deflection sensitivity per volt, e.g. 60nm (i.e. 60 nm/V), overriding the file's")
+    g.add_argument("--segment", choices=("approach", "retract"), default="approach", help="segment to use")
+    g.add_argument("--index", type=int, default=None, help="only this curve of a force map")
+    g.add_argument("--max-force", type=_force, default=None, help="crop at this force, e.g. 20nN")
+    g.add_argument("--points", type=int, default=None, help="bin down to about this many points")
+    g.add_argument("--no-tip-correction", action="store_true", help="do not subtract the deflection force/k")
+
+
+def _load(path: Path, args):
+    """load_curve with the command line's data options; prints what it used."""
+    from .afm import is_afm_text
+    from .data import _TEXT_SUFFIXES, load_curve
+    from .preprocess import Preprocessing
+
+    if path.suffix.lower() in _TEXT_SUFFIXES and not is_afm_text(path):
+        kwargs = {k: v for k, v in (("depth_unit", args.depth_unit), ("force_unit", args.force_unit)) if v}
+        return load_curve(path, **kwargs)
+    settings = Preprocessing(tip_correction=not args.no_tip_correction, max_force=args.max_force,
+                             n_points=args.points)
+    return load_curve(path, spring_constant=args.spring_constant, sensitivity=args.sensitivity,
+                      segment=args.segment, index=args.index, settings=settings)
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="bayes-ves",
@@ -67,13 +99,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--version", action="version", version=f"bayes-ves {__version__}")
     sub = p.add_subparsers(dest="command", metavar="COMMAND")
 
-    f = sub.add_parser("fit", help="fit force curves (two-column text/CSV)",
+    f = sub.add_parser("fit", help="fit force curves (text/CSV or instrument files)",
                        description="Fit one or more force curves; writes <name>.nc and plots per curve.")
     f.add_argument("files", nargs="+", type=Path, help="curve files")
     _add_model_options(f)
-    g = f.add_argument_group("data")
-    g.add_argument("--depth-unit", default=None, help="unit of the depth column if the header has none (um, nm, m)")
-    g.add_argument("--force-unit", default=None, help="unit of the force column if the header has none (nN, pN, N)")
+    _add_data_options(f)
     g = f.add_argument_group("inference")
     g.add_argument("--noise", choices=("gaussian", "student"), default="gaussian", help="noise model")
     g.add_argument("--no-baseline", action="store_true", help="do not fit a baseline offset")
@@ -101,6 +131,13 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--pre-contact", type=_length, default=0.5e-6, help="baseline before contact (default 0.5um)")
     s.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     s.set_defaults(func=_cmd_simulate)
+
+    i = sub.add_parser("inspect", help="print a file's metadata and plot raw and preprocessed curves",
+                       description="Show what an instrument file holds and what preprocessing makes of it.")
+    i.add_argument("file", type=Path)
+    _add_data_options(i)
+    i.add_argument("--out", type=Path, default=None, help="PNG to write (default: <file stem>_inspect.png)")
+    i.set_defaults(func=_cmd_inspect)
 
     d = sub.add_parser("demo", help="fit the bundled example curve and write a report",
                        description="Fit a curve resembling Schäfer et al. 2015, Fig. 4 (bare GUV, "
@@ -177,19 +214,18 @@ def _fit_one(curve, args, indenter, out: Path, stem: str) -> int:
 
 
 def _cmd_fit(args) -> int:
-    from .data import load_curve
 
     indenter, label = _indenter(args)
     if label:
         print(f"indenter: {label}")
     status = 0
     for path in args.files:
-        kwargs = {}
-        if args.depth_unit:
-            kwargs["depth_unit"] = args.depth_unit
-        if args.force_unit:
-            kwargs["force_unit"] = args.force_unit
-        curves = load_curve(path, **kwargs)
+        try:
+            curves = _load(path, args)
+        except ValueError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            status = 1
+            continue
         curves = curves if isinstance(curves, list) else [curves]
         for k, curve in enumerate(curves):
             stem = path.stem if len(curves) == 1 else f"{path.stem}_{k:03d}"
@@ -199,6 +235,57 @@ def _cmd_fit(args) -> int:
                 print(f"error: {path}: {exc}", file=sys.stderr)
                 status = 1
     return status
+
+
+def _cmd_inspect(args) -> int:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from .afm import is_afm_text, read_raw
+    from .data import _TEXT_SUFFIXES
+    from .results import atomic_write
+
+    path = args.file
+    raws = None
+    if not (path.suffix.lower() in _TEXT_SUFFIXES and not is_afm_text(path)):
+        raws = read_raw(path, spring_constant=args.spring_constant, sensitivity=args.sensitivity)
+        print(f"{path}: {len(raws)} curve(s)")
+        for key, val in sorted(raws[0].metadata.items()):
+            print(f"  {key}: {val}")
+    curves = _load(path, args)
+    curves = curves if isinstance(curves, list) else [curves]
+    show = curves[: 4]
+    fig, axes = plt.subplots(len(show), 2 if raws else 1, figsize=(10 if raws else 5.5, 3.2 * len(show)),
+                             squeeze=False)
+    for k, c in enumerate(show):
+        print(f"curve {k}: {c.n_points} points, depth {c.depth.min() * 1e6:.3g} to {c.depth.max() * 1e6:.3g} µm, "
+              f"force up to {c.force.max() * 1e9:.3g} nN" + (f", position {c.position}" if c.position else ""))
+        for step in c.steps:
+            print(f"    - {step}")
+        ax = axes[k, -1]
+        ax.plot(c.depth * 1e6, c.force * 1e9, ".", ms=1.5)
+        ax.axvline(0, color="C3", lw=0.8, label="first contact estimate")
+        ax.set(xlabel="depth from the contact estimate [µm]", ylabel="force [nN]", title="preprocessed")
+        ax.legend(fontsize=7)
+        if raws:
+            idx = k if args.index is None else args.index
+            r = raws[idx]
+            for seg, name in ((0, "approach"), (1, "retract")):
+                sel = r.segment == seg
+                if sel.any():
+                    axes[k, 0].plot(r.height[sel] * 1e6, r.force[sel] * 1e9, lw=0.8, label=name)
+            axes[k, 0].set(xlabel=f"{r.metadata['height channel']} [µm]", ylabel="force [nN]", title="raw")
+            axes[k, 0].legend(fontsize=7)
+    if len(curves) > len(show):
+        print(f"(plotted the first {len(show)} of {len(curves)} curves)")
+    fig.tight_layout()
+    out = args.out or path.with_name(f"{path.stem}_inspect.png")
+    atomic_write(out, lambda tmp: fig.savefig(tmp, dpi=100, format="png"))
+    plt.close(fig)
+    print(f"wrote {out}")
+    return 0
 
 
 def _cmd_simulate(args) -> int:

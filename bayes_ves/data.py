@@ -322,10 +322,27 @@ _TEXT_SUFFIXES = {".txt", ".csv", ".tsv", ".dat"}
 
 
 def load_curve(path: str | Path, **kwargs):
-    """Load a force curve from a two-column text/CSV file (see :func:`load_text`)."""
+    """Load force curve(s) from a file.
+
+    Two-column text/CSV (see :func:`load_text`), or any format afmformats reads
+    (JPK ``.jpk-force``/``.jpk-force-map``/``.jpk-qi-data``, Asylum ``.ibw``,
+    NT-MDT text, AFM Workshop CSV, ``.tab``, ``.h5``), preprocessed by
+    :func:`bayes_ves.afm.load_afm` (keywords: spring_constant, sensitivity,
+    segment, index, settings).
+
+    Returns
+    -------
+    ForceCurve, or a list of ForceCurve for a force map.
+    """
     path = Path(path)
     if not path.exists():
         raise ValueError(f"{path} does not exist")
-    if path.suffix.lower() not in _TEXT_SUFFIXES:
-        raise ValueError(f"{path}: unsupported file type {path.suffix!r}; expected one of {sorted(_TEXT_SUFFIXES)}")
-    return load_text(path, **kwargs)
+    from . import afm
+
+    suffix = path.suffix.lower()
+    if suffix in _TEXT_SUFFIXES and not afm.is_afm_text(path):
+        return load_text(path, **kwargs)
+    if suffix not in afm.AFM_SUFFIXES and suffix not in _TEXT_SUFFIXES:
+        raise ValueError(f"{path}: unsupported file type {suffix!r}; expected text/CSV or one of "
+                         f"{sorted(afm.AFM_SUFFIXES)}")
+    return afm.load_afm(path, **kwargs)
