@@ -1,7 +1,8 @@
 """The ``bayes-ves`` command: a thin layer over the library.
 
 Sub-commands: ``fit`` (one or more curves, text/CSV or instrument files),
-``inspect`` (an instrument file's metadata and preprocessing), ``simulate`` (a
+``inspect`` (an instrument file's metadata and preprocessing), ``pool``
+(hierarchical pooling of results by group), ``simulate`` (a
 synthetic curve), ``demo`` (fit the bundled example and write a report).  Quantities accept
 units: ``--radius 11.4um``, ``--noise 20pN``, ``--T0 0.76mN/m``; plain numbers
 are SI.  Every command says which values it used.
@@ -138,6 +139,17 @@ def build_parser() -> argparse.ArgumentParser:
     _add_data_options(i)
     i.add_argument("--out", type=Path, default=None, help="PNG to write (default: <file stem>_inspect.png)")
     i.set_defaults(func=_cmd_inspect)
+
+    q = sub.add_parser("pool", help="pool fitted vesicles into groups and compare the groups",
+                       description="Hierarchical pooling of fit results (netCDF) by group.")
+    q.add_argument("results", nargs="+", type=Path, help="result files written by 'bayes-ves fit'")
+    q.add_argument("--groups", type=Path, required=True, help="CSV with columns file,group")
+    q.add_argument("--method", choices=("two-stage", "joint"), default="two-stage")
+    q.add_argument("--correlated", action="store_true", help="sample a T0-K_A correlation per group")
+    q.add_argument("--reference", default=None, help="group the others are compared with")
+    q.add_argument("--seed", type=int, default=0)
+    q.add_argument("--out", type=Path, default=Path("bayes-ves-pool"), help="output folder")
+    q.set_defaults(func=_cmd_pool)
 
     d = sub.add_parser("demo", help="fit the bundled example curve and write a report",
                        description="Fit a curve resembling Schäfer et al. 2015, Fig. 4 (bare GUV, "
@@ -285,6 +297,68 @@ def _cmd_inspect(args) -> int:
     atomic_write(out, lambda tmp: fig.savefig(tmp, dpi=100, format="png"))
     plt.close(fig)
     print(f"wrote {out}")
+    return 0
+
+
+def _read_groups(path: Path) -> dict[str, str]:
+    import csv
+
+    try:
+        with open(path, newline="", encoding="utf-8-sig") as fh:
+            rows = list(csv.DictReader(fh))
+    except OSError as exc:
+        raise ValueError(f"cannot read {path}: {exc}") from None
+    if not rows or not {"file", "group"} <= set(rows[0]):
+        raise ValueError(f"{path} must be a CSV with columns 'file' and 'group'")
+    return {Path(r["file"].strip()).name: r["group"].strip() for r in rows}
+
+
+def _cmd_pool(args) -> int:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from . import plots as pl
+    from .pooling import VesiclePosterior, pool
+    from .results import atomic_write, load_result
+
+    mapping = _read_groups(args.groups)
+    results, labels = [], []
+    for path in args.results:
+        if path.name not in mapping:
+            raise ValueError(f"{path.name} has no row in {args.groups} (columns file,group)")
+        results.append(VesiclePosterior.from_result(load_result(path), name=path.name))
+        labels.append(mapping[path.name])
+    print(f"pooling {len(results)} vesicles: " + ", ".join(f"{g} {labels.count(g)}" for g in dict.fromkeys(labels))
+          + f" ({args.method}{', correlated' if args.correlated else ''})")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        pooled = pool(results, labels, method=args.method, correlated=args.correlated, seed=args.seed,
+                      reference=args.reference)
+    print(pooled.format())
+    out = args.out
+    written = [pooled.to_netcdf(out / "pooled.nc")]
+    table = out / "pooled_summary.txt"
+    written.append(atomic_write(table, lambda tmp: Path(tmp).write_text(pooled.format() + "\n")))
+    for par in ("K_A", "T0"):
+        fig, ax = plt.subplots(figsize=(7, 0.35 * len(results) + 2.5))
+        pl.plot_forest(pooled, parameter=par, ax=ax)
+        fig.tight_layout()
+        path = out / f"forest_{par}.png"
+        atomic_write(path, lambda tmp, fig=fig: fig.savefig(tmp, dpi=110, format="png"))
+        plt.close(fig)
+        written.append(path)
+    if len(pooled.groups) > 1:
+        fig, ax = plt.subplots(figsize=(6.5, 4))
+        pl.plot_group_difference(pooled, ax=ax)
+        fig.tight_layout()
+        path = out / "difference_K_A.png"
+        atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=110, format="png"))
+        plt.close(fig)
+        written.append(path)
+    for p in written:
+        print(f"  wrote {p}")
     return 0
 
 

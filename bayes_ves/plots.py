@@ -213,3 +213,83 @@ def plot_trace(result, *, fig=None):
     axes[-1].set_xlabel(f"stored draw (every {max(1, (d['n_steps'] - d['burn']) // a.shape[1])} steps "
                         f"after a burn-in of {d['burn']})")
     return fig
+
+
+def plot_forest(pooled, *, parameter: str = "K_A", ax=None):
+    """Per-vesicle estimates, own (open) and shrunken (filled), with the group posteriors.
+
+    Parameters
+    ----------
+    pooled : PoolResult
+    parameter : {"K_A", "T0"}
+    ax : matplotlib Axes, optional
+
+    Returns
+    -------
+    ax : matplotlib Axes
+    """
+    if parameter not in ("K_A", "T0"):
+        raise ValueError(f"parameter={parameter!r}: expected 'K_A' or 'T0'")
+    ax = _axes(ax)
+    v = pooled.vesicles
+    scale, unit = (1.0, "N/m") if parameter == "K_A" else (1e3, "mN/m")
+    y = 0
+    ticks, labels = [], []
+    for gi, g in enumerate(pooled.groups):
+        color = f"C{gi}"
+        rows = v[v["group"] == g]
+        for name, r in rows.iterrows():
+            ax.errorbar(r[f"{parameter}_own"] * scale, y + 0.15,
+                        xerr=[[(r[f"{parameter}_own"] - r[f"{parameter}_own_q05"]) * scale],
+                              [(r[f"{parameter}_own_q95"] - r[f"{parameter}_own"]) * scale]],
+                        fmt="o", mfc="white", color=color, ms=4, lw=0.8)
+            ax.errorbar(r[f"{parameter}_pooled"] * scale, y - 0.15,
+                        xerr=[[(r[f"{parameter}_pooled"] - r[f"{parameter}_pooled_q05"]) * scale],
+                              [(r[f"{parameter}_pooled_q95"] - r[f"{parameter}_pooled"]) * scale]],
+                        fmt="o", color=color, ms=4, lw=1.2)
+            ticks.append(y)
+            labels.append(str(name)[-18:])
+            y += 1
+        t = pooled.table.loc[g]
+        med = t[f"{parameter}_median"]
+        ax.errorbar(med * scale, y, xerr=[[(med - t[f"{parameter}_q05"]) * scale],
+                                          [(t[f"{parameter}_q95"] - med) * scale]], fmt="D", color=color, ms=7, lw=2)
+        ticks.append(y)
+        labels.append(f"{g}: population median")
+        y += 1.5
+    ax.set_xscale("log")
+    from matplotlib.ticker import NullFormatter
+
+    ax.xaxis.set_minor_formatter(NullFormatter())     # crowded minor labels on a narrow log range
+    ax.set_yticks(ticks, labels, fontsize=7)
+    ax.invert_yaxis()
+    name = "$K_A$" if parameter == "K_A" else "$T_0$"
+    ax.set_xlabel(f"{name} [{unit}]  (open: own fit, filled: shrunken; bars: 90 %)")
+    return ax
+
+
+def plot_group_difference(pooled, *, parameter: str = "K_A", ax=None):
+    """Posterior density of the difference of group means (log10), with P(> 0).
+
+    Returns
+    -------
+    ax : matplotlib Axes
+    """
+    ax = _axes(ax)
+    post = pooled.datatree["posterior"]
+    names = [n for n in post.data_vars if n.startswith(f"diff_log10_{parameter}__")]
+    if not names:
+        raise ValueError("the pooled result has a single group: there is no difference to plot")
+    for k, n in enumerate(names):
+        d = np.asarray(post[n].values).reshape(-1)
+        label = n.split("__", 1)[1].replace("_minus_", " - ")
+        ax.hist(d, bins=60, density=True, histtype="stepfilled", alpha=0.4, color=f"C{k + 1}",
+                label=f"{label}: P(> 0) = {np.mean(d > 0):.3f}")
+        lo, hi = np.quantile(d, [0.05, 0.95])
+        ax.axvspan(lo, hi, color=f"C{k + 1}", alpha=0.08)
+    ax.axvline(0, color="0.3", lw=1)
+    name = "$K_A$" if parameter == "K_A" else "$T_0$"
+    ax.set_xlabel(f"difference of group means of log10 {name} [dex] (shaded: 90 %)")
+    ax.set_ylabel("posterior density")
+    ax.legend(fontsize=8)
+    return ax

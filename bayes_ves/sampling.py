@@ -8,8 +8,9 @@ nothing here knows the physics.
    (closed form; baseline profiled out) gives the best pair.  A Nelder-Mead
    polish of the full log-posterior follows, then a finite-difference Hessian
    there gives a Laplace covariance to draw the walkers from.
-2. emcee with ``vectorize=True`` and a DE (0.8) / DE-snooker (0.2) mixture of
-   moves, seeded through a legacy ``RandomState`` state derived from ``seed``.
+2. emcee with ``vectorize=True`` and differential-evolution moves (not emcee's
+   DE-snooker, which is biased: see ``_moves``), seeded through a legacy
+   ``RandomState`` state derived from ``seed``.
 3. Run in blocks until N >= ``tau_factor`` x tau for every parameter, tau
    changed by less than ``tau_rtol`` since the last block, and R-hat <= 1.01
    and bulk ESS >= 400 (across walkers), or ``max_steps``.
@@ -42,6 +43,20 @@ __all__ = ["FROM_CURVE", "LYSIS_STRAIN", "ConvergenceWarning", "fit", "initial_e
 FROM_CURVE = "from curve"
 #: Area strain above which lipid bilayers typically lyse (2-5 %): a warning, not a limit.
 LYSIS_STRAIN = 0.03
+
+
+def _moves():
+    """emcee moves: differential evolution only.
+
+    emcee 3.1.6's DESnookerMove is not reversible (it scales the step by sqrt of the
+    distance to the anchor walker: ``u = delta / sqrt(norm)``); in a test against an exact
+    grid posterior a 0.8/0.2 DE/snooker mixture gave a 35 % too narrow posterior of a
+    population mean, while DEMove alone and the stretch move were right
+    (tests/test_pooling.py::test_two_stage_matches_exact_grid).
+    """
+    import emcee
+
+    return emcee.moves.DEMove()
 
 
 class ConvergenceWarning(UserWarning):
@@ -330,7 +345,7 @@ def _run_emcee(lpost, p0, seed, max_steps, check_every, tau_factor, tau_rtol, pr
 
     nwalkers, ndim = p0.shape
     sampler = emcee.EnsembleSampler(nwalkers, ndim, lpost, vectorize=True,
-                                    moves=[(emcee.moves.DEMove(), 0.8), (emcee.moves.DESnookerMove(), 0.2)])
+                                    moves=_moves())
     state = emcee.State(p0, random_state=np.random.RandomState(seed % (2**32)).get_state())
     tau_prev = None
     converged = False

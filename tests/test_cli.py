@@ -70,3 +70,31 @@ def test_demo_writes_report(tmp_path, capsys):
     out = capsys.readouterr().out
     assert "Fig. 4" in out and "posterior mean" in out
     assert (tmp_path / "demo" / "demo.nc").exists() and (tmp_path / "demo" / "demo_fit.png").exists()
+
+
+def test_pool_command(tmp_path, capsys):
+    import warnings
+
+    from bayes_ves import fit, simulate_curve
+    from bayes_ves.sampling import ConvergenceWarning
+
+    rows = ["file,group"]
+    rng = np.random.default_rng(0)
+    for k in range(4):
+        g = "bare" if k < 2 else "actin"
+        curve = simulate_curve(T0=6e-4, K_A=0.04 if g == "bare" else 0.3, radius=10e-6, n_points=250,
+                               max_depth_m=4e-6, rng=rng)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", ConvergenceWarning)
+            fit(curve, seed=k, max_steps=1500).to_netcdf(tmp_path / f"v{k}.nc")
+        rows.append(f"v{k}.nc,{g}")
+    (tmp_path / "groups.csv").write_text("\n".join(rows) + "\n")
+    files = [str(tmp_path / f"v{k}.nc") for k in range(4)]
+    assert main(["pool", *files, "--groups", str(tmp_path / "groups.csv"), "--out", str(tmp_path / "pool")]) == 0
+    out = capsys.readouterr().out
+    assert "pooling 4 vesicles: bare 2, actin 2" in out and "actin - bare" in out and "P(> 0)" in out
+    for name in ("pooled.nc", "pooled_summary.txt", "forest_K_A.png", "forest_T0.png", "difference_K_A.png"):
+        assert (tmp_path / "pool" / name).exists(), name
+    (tmp_path / "bad.csv").write_text("file,group\nv0.nc,bare\n")
+    assert main(["pool", *files, "--groups", str(tmp_path / "bad.csv"), "--out", str(tmp_path / "p2")]) == 2
+    assert "has no row" in capsys.readouterr().err

@@ -1,0 +1,202 @@
+"""Hierarchical pooling: recovery, two-stage vs joint, calibration, bad input."""
+
+import warnings
+
+import numpy as np
+import pytest
+from scipy import stats
+
+from bayes_ves import Cone, fit
+from bayes_ves.pooling import PoolingWarning, VesiclePosterior, pool
+from bayes_ves.priors import Fixed, LogUniform, Normal, Priors, Uniform
+from bayes_ves.sampling import ConvergenceWarning
+from bayes_ves.simulate import simulate_curve
+
+# a wide interim prior for synthetic posteriors (the default fit priors are narrower)
+INTERIM = (LogUniform(1e-9, 1.0), LogUniform(1e-5, 1e3))
+
+
+def _study(rng, groups, n_draws=1000, n_per_group=7):
+    """Synthetic posteriors: vesicle truths from the population, Gaussian measurement error."""
+    members, labels = [], []
+    for g, (mu, tau, err) in groups.items():
+        for j in range(n_per_group):
+            theta = mu + tau * rng.standard_normal(2)
+            obs = theta + err * rng.standard_normal(2)
+            members.append(VesiclePosterior(f"{g}{j}", obs + err * rng.standard_normal((n_draws, 2)), INTERIM))
+            labels.append(g)
+    return members, labels
+
+
+POP = {"bare": (np.array([-3.15, -1.4]), np.array([0.1, 0.2]), 0.05),
+       "actin": (np.array([-3.3, -0.6]), np.array([0.15, 0.4]), 0.05)}
+
+
+def test_recovers_group_means_and_spreads():
+    """Truths inside the posterior intervals: group means in the 90 % interval; spreads, which 12
+    vesicles pin down loosely (the sample sd of 12 draws scatters by 20 %), in the 98 % interval.
+    How often intervals cover is measured by the calibration tests below."""
+    members, labels = _study(np.random.default_rng(4), POP, n_per_group=12)
+    r = pool(members, labels, seed=2)
+    post = r.datatree["posterior"]
+    for g, (mu, tau, _) in POP.items():
+        row = r.table.loc[g]
+        for i, par in enumerate(("T0", "K_A")):
+            assert row[f"mu_log10_{par}_q05"] <= mu[i] <= row[f"mu_log10_{par}_q95"], (g, par)
+            lt = np.asarray(post[f"log10_tau_{par}__{g}"]).ravel()
+            lo, hi = 10 ** np.quantile(lt, [0.01, 0.99])
+            assert lo <= tau[i] <= hi, (g, par, lo, hi)
+    c = r.comparison.set_index("parameter")
+    assert c.loc["K_A", "contrast"] == "actin - bare"                     # reference: the first group seen
+    assert r.groups[0] == "bare"
+    assert c.loc["K_A", "p_positive"] > 0.99 and c.loc["K_A", "q05"] > 0
+    assert c.loc["K_A", "ratio"] == pytest.approx(10 ** c.loc["K_A", "diff_log10"])
+    assert set(r.vesicles["group"]) == {"bare", "actin"} and (r.vesicles["ess"] > 100).all()
+    assert r.predictive.loc["actin", "K_A_q95"] > r.predictive.loc["bare", "K_A_q95"]
+    assert "P(> 0)" in r.format()
+
+
+def test_shrinkage_pulls_noisy_vesicles_to_their_group(tmp_path):
+    rng = np.random.default_rng(4)
+    members, labels = _study(rng, {"g": (np.array([-3.2, -1.3]), np.array([0.05, 0.05]), 0.01)})
+    # one vesicle measured badly, far from the group: its shrunken estimate moves towards the group
+    members.append(VesiclePosterior("noisy", np.array([-3.2, -0.9]) + 0.4 * rng.standard_normal((1000, 2)), INTERIM))
+    labels.append("g")
+    r = pool(members, labels, seed=1)
+    v = r.vesicles.loc["noisy"]
+    group_median = r.table.loc["g", "K_A_median"]
+    assert abs(np.log10(v["K_A_pooled"] / group_median)) < 0.5 * abs(np.log10(v["K_A_own"] / group_median))
+    path = r.to_netcdf(tmp_path / "pooled.nc")
+    import xarray as xr
+
+    back = xr.open_datatree(path, engine="h5netcdf")
+    assert "posterior" in back.children and "table" in back.attrs
+
+
+def test_two_stage_matches_exact_grid():
+    """Well-measured vesicles: the hyperposterior of (mu, log10 tau) is known on a grid."""
+    theta = np.array([-3.281, -3.188, -3.214, -3.279])
+    rng = np.random.default_rng(0)
+    members = [VesiclePosterior(f"v{j}", np.column_stack([t + 0.003 * rng.standard_normal(1000),
+                                                          -1.3 + 0.003 * rng.standard_normal(1000)]), INTERIM)
+               for j, t in enumerate(theta)]
+    r = pool(members, ["g"] * 4, seed=1, steps=6000)
+    mu = np.linspace(-3.9, -2.6, 1200)[:, None]
+    lt = np.linspace(-3, 1, 1200)[None, :]
+    tau = 10**lt
+    ll = sum(-0.5 * ((t - mu) / tau) ** 2 - np.log(tau) for t in theta) - 0.5 * tau**2 + np.log(tau)
+    p = np.exp(ll - ll.max())
+    p /= p.sum()
+    post = r.datatree["posterior"]
+    x = np.asarray(post["mu_log10_T0__g"]).ravel()
+    y = np.asarray(post["log10_tau_T0__g"]).ravel()
+    for draws, grid, weights in ((x, mu[:, 0], p.sum(1)), (y, lt[0], p.sum(0))):
+        cdf = np.cumsum(weights)
+        iqr = np.interp(0.75, cdf, grid) - np.interp(0.25, cdf, grid)
+        for q in (0.05, 0.25, 0.5, 0.75, 0.95):
+            # quantiles (not the sd: the mean's marginal has heavy tails at large spreads); with an
+            # ESS of ~5000 the Monte Carlo error is ~0.03 IQR centrally, ~0.15 IQR at 5 % and 95 %.
+            # (emcee's biased DE-snooker mixture missed these by 0.3-0.5 IQR.)
+            tol = 0.1 if 0.2 < q < 0.8 else 0.3
+            assert np.quantile(draws, q) == pytest.approx(np.interp(q, cdf, grid), abs=tol * iqr), q
+
+
+def test_low_effective_draws_warn():
+    rng = np.random.default_rng(5)
+    members, labels = _study(rng, {"g": (np.array([-3.2, -1.3]), np.array([0.01, 0.01]), 0.001)}, n_draws=200)
+    members.append(VesiclePosterior("wide", np.array([-3.2, -1.3]) + 1.0 * rng.standard_normal((200, 2)), INTERIM))
+    labels.append("g")
+    with pytest.warns(PoolingWarning, match="wide: only"):
+        pool(members, labels, seed=1)
+
+
+def test_bad_input():
+    rng = np.random.default_rng(6)
+    members, labels = _study(rng, POP)
+    with pytest.raises(ValueError, match="single vesicle"):
+        pool(members[:8], labels[:8])
+    with pytest.raises(ValueError, match="no group given"):
+        pool(["a.nc"], {"b.nc": "x"})
+    with pytest.raises(ValueError, match="group labels"):
+        pool(members, labels[:-1])
+    with pytest.raises(ValueError, match="no interim prior"):
+        VesiclePosterior("fixed", np.zeros((100, 2)) - 3, (Fixed(1e-3), INTERIM[1]))
+    with pytest.raises(ValueError, match="outside their interim prior"):
+        VesiclePosterior("out", np.full((100, 2), 3.0), INTERIM)
+    with pytest.raises(ValueError, match="method"):
+        pool(members, labels, method="magic")
+
+
+def _fits(n, seed):
+    rng = np.random.default_rng(seed)
+    pri = Priors(T0=LogUniform(1e-5, 1e-2), K_A=LogUniform(1e-3, 1.0), d0=Uniform(-3e-7, 3e-7),
+                 sigma=LogUniform(1e-12, 1e-9), radius=Fixed(10e-6), half_angle_deg=Fixed(18.0),
+                 baseline=Normal(0.0, 1e-10))
+    results = []
+    for k in range(n):
+        T0 = 10 ** rng.normal(-3.2, 0.1)
+        KA = 10 ** rng.normal(-1.4, 0.15)
+        curve = simulate_curve(T0=T0, K_A=KA, radius=10e-6, indenter=Cone(18), n_points=400, max_depth_m=5e-6,
+                               noise_sd=20e-12, contact_offset=rng.uniform(-1e-7, 1e-7), rng=rng)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", ConvergenceWarning)
+            results.append(fit(curve, priors=pri, seed=k, max_draws=1000))
+    return results
+
+
+def test_two_stage_agrees_with_joint():
+    """Four well-measured vesicles (the joint run then centres T0 and K_A and mixes well).
+
+    With weakly measured K_A and so few vesicles the spread's lower tail is a funnel that
+    emcee explores slowly in the joint mode; the two-stage method has no such problem."""
+    results = _fits(4, seed=9)
+    labels = ["g"] * 4
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", PoolingWarning)
+        two = pool(results, labels, seed=1, steps=3000)
+        joint = pool(results, labels, method="joint", seed=2, steps=4000)
+    a, b = two.datatree["posterior"], joint.datatree["posterior"]
+    for name in a.data_vars:
+        x, y = np.asarray(a[name]).ravel(), np.asarray(b[name]).ravel()
+        # Monte Carlo error of the difference of means (ESS ~ draws / (2 tau))... plus the two-stage
+        # method's importance-sampling error: 0.15 posterior sd is well above both here
+        assert abs(x.mean() - y.mean()) < 0.15 * np.sqrt(0.5 * (x.var() + y.var())) + 0.01, name
+        assert np.std(x) == pytest.approx(np.std(y), rel=0.25), name
+
+
+def _coverage(n_studies, seed):
+    rng = np.random.default_rng(seed)
+    hits, n = 0, 0
+    for s in range(n_studies):
+        # population drawn from the hyperprior's bulk; 6 vesicles per group
+        pop = {g: (np.array([rng.uniform(-3.6, -2.8), rng.uniform(-1.8, -0.4)]),
+                   np.abs(rng.normal(0, 0.3, 2)) + 0.03, 0.05) for g in ("a", "b")}
+        members, labels = [], []
+        for g, (mu, tau, err) in pop.items():
+            for j in range(6):
+                theta = mu + tau * rng.standard_normal(2)
+                obs = theta + err * rng.standard_normal(2)
+                members.append(VesiclePosterior(f"{g}{j}", obs + err * rng.standard_normal((400, 2)), INTERIM))
+                labels.append(g)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", PoolingWarning)
+            r = pool(members, labels, seed=s, steps=1500)
+        for g, (mu, _, _) in pop.items():
+            row = r.table.loc[g]
+            for i, par in enumerate(("T0", "K_A")):
+                hits += int(row[f"mu_log10_{par}_q05"] <= mu[i] <= row[f"mu_log10_{par}_q95"])
+                n += 1
+    return hits, n
+
+
+def test_calibration_reduced():
+    hits, n = _coverage(6, seed=11)
+    lo, hi = stats.binom.interval(0.99, n, 0.9)
+    assert lo <= hits <= hi, f"{hits} of {n} 90 % intervals of group means cover the truth"
+
+
+@pytest.mark.slow
+def test_calibration_full():
+    hits, n = _coverage(25, seed=12)
+    lo, hi = stats.binom.interval(0.99, n, 0.9)
+    assert lo <= hits <= hi, f"{hits} of {n} 90 % intervals of group means cover the truth"
