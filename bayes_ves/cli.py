@@ -114,6 +114,9 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--progress", action="store_true", help="show a progress bar")
     f.add_argument("--out", type=Path, default=Path("bayes-ves-out"), help="output folder")
     f.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    f.add_argument("--jobs", type=int, default=None,
+                   help="fit in parallel on this many processes (batch mode: resumable, with manifest.csv)")
+    f.add_argument("--no-resume", action="store_true", help="batch mode: refit curves that are up to date")
     f.set_defaults(func=_cmd_fit)
 
     s = sub.add_parser("simulate", help="write a synthetic force curve (CSV)",
@@ -225,11 +228,49 @@ def _fit_one(curve, args, indenter, out: Path, stem: str) -> int:
     return 0
 
 
-def _cmd_fit(args) -> int:
+def _cmd_batch(args, indenter) -> int:
+    from .batch import fit_many, plot_map, summary_table
+    from .preprocess import Preprocessing
+    from .sampling import FROM_CURVE
 
+    radius = FROM_CURVE if args.radius is _FROM_FILE else args.radius
+    load_kwargs = {k: v for k, v in (("depth_unit", args.depth_unit), ("force_unit", args.force_unit)) if v}
+    if (args.spring_constant or args.sensitivity or args.max_force or args.points or args.no_tip_correction
+            or args.segment != "approach" or args.index is not None):
+        load_kwargs.update(spring_constant=args.spring_constant, sensitivity=args.sensitivity, segment=args.segment,
+                           settings=Preprocessing(tip_correction=not args.no_tip_correction,
+                                                  max_force=args.max_force, n_points=args.points))
+    print(f"batch: {len(args.files)} file(s) on {args.jobs} process(es) -> {args.out} "
+          f"(resume: {not args.no_resume})")
+    rows = fit_many(args.files, out_dir=args.out, jobs=args.jobs, resume=not args.no_resume,
+                    seed=args.seed or 0, load_kwargs=load_kwargs, radius=radius, radius_sd=args.radius_sd,
+                    indenter=indenter, half_angle_sd_deg=args.half_angle_sd, noise=args.noise,
+                    baseline=not args.no_baseline, nwalkers=args.walkers, max_steps=args.max_steps)
+    print(summary_table(rows))
+    print(f"  wrote {args.out / 'manifest.csv'}")
+    if not args.no_plots and sum(r.get("position_x") not in ("", None) for r in rows) >= 2:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        from .results import atomic_write
+
+        for par in ("T0", "K_A"):
+            ax = plot_map(rows, parameter=par)
+            path = args.out / f"map_{par}.png"
+            atomic_write(path, lambda tmp, fig=ax.figure: fig.savefig(tmp, dpi=110, format="png"))
+            plt.close(ax.figure)
+            print(f"  wrote {path}")
+    return 0 if all(str(r["status"]).startswith("done") for r in rows) else 1
+
+
+def _cmd_fit(args) -> int:
     indenter, label = _indenter(args)
     if label:
         print(f"indenter: {label}")
+    if args.jobs is not None:
+        return _cmd_batch(args, indenter)
     status = 0
     for path in args.files:
         try:

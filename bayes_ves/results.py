@@ -201,10 +201,11 @@ def load_result(path: str | Path) -> FitResult:
         dt = xr.open_datatree(path, engine="h5netcdf")
     except Exception as exc:  # h5py / xarray raise a variety of errors for foreign files
         raise ValueError(f"{path} is not a bayes_ves result file: {exc}") from None
+    dt.load()
+    dt.close()               # release the file (and xarray's cache entry for its name)
     for key in ("summary", "diagnostics", "settings", "priors"):
         if key not in dt.attrs:
             raise ValueError(f"{path} is not a bayes_ves fit result (no {key!r} attribute)")
-    dt.load()
     summary = pd.DataFrame(**json.loads(dt.attrs["summary"]))
     return FitResult(datatree=dt, summary=summary, diagnostics=json.loads(dt.attrs["diagnostics"]),
                      warnings=json.loads(dt.attrs["warnings"]))
