@@ -78,7 +78,8 @@ if os.environ.get("BAYES_VES_NO_NUMBA", "") in ("", "0"):
         @numba.njit(cache=True)
         def residual_sums(depth, y, shift, invr, a, b, base, c, mode, coef, e_min, e_max, kk, off,
                           out):  # pragma: no cover - compiled
-            """Per row w: sum_j r², or sum_j log1p(c[w] r²) (mode 1), r = y_j - base[w] - f(x_wj).
+            """Per row w: sum_j r² (mode 0), sum_j log1p(c[w] r²) (mode 1), or the AR(1) form
+            (1 - c²) r_0² + sum_j (r_j - c r_{j-1})² (mode 2); r = y_j - base[w] - f(x_wj).
 
             The force is never stored: one pass over the data per row.
             """
@@ -92,6 +93,7 @@ if os.environ.get("BAYES_VES_NO_NUMBA", "") in ("", "0"):
                 dw = 0 if one else w
                 sw, rw, aw, bw, bb, cw = shift[w], invr[w], a[w], b[w], base[w], c[w]
                 acc = 0.0
+                prev = 0.0
                 for j in range(N):
                     x = (depth[dw, j] - sw) * rw
                     f = 0.0
@@ -104,8 +106,15 @@ if os.environ.get("BAYES_VES_NO_NUMBA", "") in ("", "0"):
                     r = y[j] - bb - f
                     if mode == 0:
                         acc += r * r
-                    else:
+                    elif mode == 1:
                         acc += math.log1p(cw * r * r)
+                    else:                       # AR(1): (1 - rho²) r_0² + sum (r_j - rho r_{j-1})²
+                        if j == 0:
+                            acc += (1.0 - cw * cw) * r * r
+                        else:
+                            e = r - cw * prev
+                            acc += e * e
+                    prev = r
                 out[w] = acc
 
         @numba.njit(cache=True)

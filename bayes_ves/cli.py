@@ -1,7 +1,8 @@
 """The ``bayes-ves`` command: a thin layer over the library.
 
 Sub-commands: ``fit`` (one or more curves, text/CSV or instrument files),
-``inspect`` (an instrument file's metadata and preprocessing), ``pool``
+``inspect`` (an instrument file's metadata and preprocessing), ``compare``
+(rank fits of one curve by PSIS-LOO), ``pool``
 (hierarchical pooling of results by group), ``simulate`` (a
 synthetic curve), ``demo`` (fit the bundled example and write a report).  Quantities accept
 units: ``--radius 11.4um``, ``--noise 20pN``, ``--T0 0.76mN/m``; plain numbers
@@ -106,7 +107,10 @@ def build_parser() -> argparse.ArgumentParser:
     _add_model_options(f)
     _add_data_options(f)
     g = f.add_argument_group("inference")
-    g.add_argument("--noise", choices=("gaussian", "student"), default="gaussian", help="noise model")
+    g.add_argument("--noise", choices=("gaussian", "student", "ar1"), default="gaussian",
+                   help="noise model: white Gaussian, Student-t (outliers), AR(1) along the curve (slow waves)")
+    g.add_argument("--model", choices=("tension", "hertz"), default="tension",
+                   help="force model: the tension-based membrane model, or conical Hertz/Sneddon for comparison")
     g.add_argument("--no-baseline", action="store_true", help="do not fit a baseline offset")
     g.add_argument("--seed", type=int, default=None, help="random seed (recorded; default: random)")
     g.add_argument("--walkers", type=int, default=32, help="emcee walkers (default 32)")
@@ -153,6 +157,12 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("--seed", type=int, default=0)
     q.add_argument("--out", type=Path, default=Path("bayes-ves-pool"), help="output folder")
     q.set_defaults(func=_cmd_pool)
+
+    c = sub.add_parser("compare", help="rank fits of one curve by PSIS-LOO (models, noise models)",
+                       description="Compare fit results of the same curve (e.g. tension vs Hertz, white vs "
+                                   "AR(1) noise) by their expected log predictive density.")
+    c.add_argument("results", nargs="+", type=Path, help="result files of the same curve")
+    c.set_defaults(func=_cmd_compare)
 
     d = sub.add_parser("demo", help="fit the bundled example curve and write a report",
                        description="Fit a curve resembling Schäfer et al. 2015, Fig. 4 (bare GUV, "
@@ -221,7 +231,8 @@ def _fit_one(curve, args, indenter, out: Path, stem: str) -> int:
         warnings.simplefilter("ignore")       # the warnings are printed with the summary
         result = fit(curve, radius=radius, radius_sd=args.radius_sd, indenter=indenter,
                      half_angle_sd_deg=args.half_angle_sd, noise=args.noise, baseline=not args.no_baseline,
-                     seed=args.seed, nwalkers=args.walkers, max_steps=args.max_steps, progress=args.progress)
+                     seed=args.seed, nwalkers=args.walkers, max_steps=args.max_steps, progress=args.progress,
+                     model=getattr(args, "model", "tension"))
     print(result.format_summary())
     for path in _write_report(result, out, stem, not args.no_plots):
         print(f"  wrote {path}")
@@ -245,7 +256,8 @@ def _cmd_batch(args, indenter) -> int:
     rows = fit_many(args.files, out_dir=args.out, jobs=args.jobs, resume=not args.no_resume,
                     seed=args.seed or 0, load_kwargs=load_kwargs, radius=radius, radius_sd=args.radius_sd,
                     indenter=indenter, half_angle_sd_deg=args.half_angle_sd, noise=args.noise,
-                    baseline=not args.no_baseline, nwalkers=args.walkers, max_steps=args.max_steps)
+                    baseline=not args.no_baseline, nwalkers=args.walkers, max_steps=args.max_steps,
+                    model=args.model)
     print(summary_table(rows))
     print(f"  wrote {args.out / 'manifest.csv'}")
     if not args.no_plots and sum(r.get("position_x") not in ("", None) for r in rows) >= 2:
@@ -400,6 +412,26 @@ def _cmd_pool(args) -> int:
         written.append(path)
     for p in written:
         print(f"  wrote {p}")
+    return 0
+
+
+def _cmd_compare(args) -> int:
+    from .compare import compare
+    from .results import load_result
+
+    results = [load_result(p) for p in args.results]
+    names = [f"{p.stem} ({r.settings.get('model', 'tension')}/{r.settings['noise']})"
+             for p, r in zip(args.results, results, strict=True)]
+    table = compare(results, names)
+    cols = [c for c in ("rank", "elpd", "p", "elpd_diff", "dse", "weight", "note") if c in table.columns]
+    import pandas as pd
+
+    with pd.option_context("display.width", 160, "display.max_columns", 12):
+        print(table[cols].to_string(float_format=lambda v: f"{v:.4g}"))
+    best = table.index[0]
+    print(f"preferred: {best}")
+    if any(r.settings["noise"] == "ar1" for r in results):
+        print("note: AR(1) fits enter with conditional pointwise terms log p(r_i | r_i-1)")
     return 0
 
 

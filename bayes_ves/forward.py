@@ -224,6 +224,16 @@ def _lagrange4(theta_deg: np.ndarray, nodes: np.ndarray) -> tuple[np.ndarray, np
     return k, w
 
 
+def residual_sums_numpy(r: np.ndarray, c: np.ndarray, mode: int) -> np.ndarray:
+    """Row sums of residuals r (W, N): r² (mode 0), log1p(c r²) (1), AR(1) form with rho = c (2)."""
+    if mode == 0:
+        return np.einsum("ij,ij->i", r, r)
+    if mode == 1:
+        return np.sum(np.log1p(c[:, None] * r * r), axis=1)
+    e = r[:, 1:] - c[:, None] * r[:, :-1]
+    return (1.0 - c**2) * r[:, 0] ** 2 + np.einsum("ij,ij->i", e, e)
+
+
 def _reduced_basis(grid: _Octaves, coef: np.ndarray, x: np.ndarray):
     """G/x and H/x³ at x (any shape; x <= 0 gets the X_MIN values); numpy path."""
     i, t = grid.locate(x)
@@ -416,9 +426,11 @@ class ForwardModel:
 
     def residual_sums(self, depth: np.ndarray, y: np.ndarray, T0: np.ndarray, K_A: np.ndarray,
                       radius: np.ndarray, shift: np.ndarray, baseline: np.ndarray, *,
-                      half_angle_deg: np.ndarray | None = None, scale: np.ndarray | None = None):
+                      half_angle_deg: np.ndarray | None = None, scale: np.ndarray | None = None,
+                      ar1: np.ndarray | None = None):
         """Fast path for likelihoods: per parameter set, the sum over points of r² (or of
-        ``log1p(scale r²)``), r = y - baseline - f(depth - shift), and the in-domain flag.
+        ``log1p(scale r²)``, or with ``ar1=rho`` the AR(1) form ``(1 - rho²) r_0² +
+        sum (r_j - rho r_{j-1})²``), r = y - baseline - f(depth - shift), and the in-domain flag.
 
         Unchecked: ``depth`` and ``y`` (N,) and the parameters (W,) must be finite
         float arrays (the likelihood validates them once).  Rows outside the
@@ -427,19 +439,18 @@ class ForwardModel:
         d2 = depth.reshape(1, -1)
         radius = np.ascontiguousarray(radius, dtype=float)
         inside = self._inside(d2, shift, radius, half_angle_deg)
-        mode = 0 if scale is None else 1
-        c = np.zeros_like(radius) if scale is None else np.ascontiguousarray(scale, dtype=float)
+        mode = 0 if scale is None and ar1 is None else (1 if ar1 is None else 2)
+        c = np.zeros(radius.shape) if mode == 0 else np.ascontiguousarray(scale if mode == 1 else ar1, dtype=float)
         a, b = radius * T0, radius * K_A
         if _kernels.HAVE_NUMBA and half_angle_deg is None:
             tab = self._table_for(radius)
-            g = tab.grid
             out = np.empty(radius.shape)
             _kernels.residual_sums(d2, y, np.ascontiguousarray(shift, dtype=float), 1.0 / radius, a, b,
                                    np.ascontiguousarray(baseline, dtype=float), c, mode, tab.coef,
-                                   *g.kernel_args(), out)
+                                   *tab.grid.kernel_args(), out)
         else:
             r = y[None, :] - baseline[:, None] - self._combine(d2, shift, radius, a, b, half_angle_deg)
-            out = np.einsum("ij,ij->i", r, r) if mode == 0 else np.sum(np.log1p(c[:, None] * r * r), axis=1)
+            out = residual_sums_numpy(r, c, mode)
         out[~inside] = np.inf
         return out, inside
 

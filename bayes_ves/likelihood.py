@@ -1,8 +1,14 @@
 """The vectorized log-posterior of one force curve.
 
 Model: ``F(d) = b + f(d - d0)`` with ``f`` the tension-model force (zero before
-contact), observed with noise of scale ``sigma`` (Gaussian, or Student-t with
-``nu`` degrees of freedom).  Parameters are sampled in ``log10`` for T0, K_A,
+contact) - or, for comparison, the conical Hertz/Sneddon force with Young's
+modulus E - observed with noise of scale ``sigma``: Gaussian; Student-t with
+``nu`` degrees of freedom; or AR(1) along the curve (in the stored order, i.e.
+acquisition order) with lag-one correlation ``rho`` and marginal sd ``sigma``,
+whose exact likelihood is O(N):
+
+    log L = -r_0²/(2 s²) - sum_{i>0} (r_i - rho r_{i-1})² / (2 s² (1 - rho²))
+            - N log s - (N - 1)/2 log(1 - rho²) - N/2 log(2 pi).  Parameters are sampled in ``log10`` for T0, K_A,
 sigma and nu; ``theta`` has shape (W, P), one row per walker.
 
 Outside the prior support, or beyond the model's domain, the log-posterior is
@@ -23,9 +29,9 @@ from .priors import Prior, Priors
 
 __all__ = ["NOISE_MODELS", "LogPosterior", "Param"]
 
-NOISE_MODELS = ("gaussian", "student")
-_LOG10_PARAMS = ("T0", "K_A", "sigma", "nu")
-_ORDER = ("T0", "K_A", "d0", "sigma", "baseline", "radius", "half_angle_deg", "nu")
+NOISE_MODELS = ("gaussian", "student", "ar1")
+_LOG10_PARAMS = ("T0", "K_A", "E", "sigma", "nu")
+_ORDER = ("T0", "K_A", "E", "d0", "sigma", "baseline", "radius", "half_angle_deg", "nu", "rho")
 
 
 @dataclass(frozen=True)
@@ -77,7 +83,10 @@ class LogPosterior:
         if noise not in NOISE_MODELS:
             raise ValueError(f"noise={noise!r}: expected one of {NOISE_MODELS}")
         if (noise == "student") != (priors.nu is not None):
-            raise ValueError("Student-t noise needs a prior for nu (and Gaussian noise none)")
+            raise ValueError("Student-t noise needs a prior for nu (and the other noise models none)")
+        if (noise == "ar1") != (priors.rho is not None):
+            raise ValueError("AR(1) noise needs a prior for rho (and the other noise models none)")
+        self.physics = "hertz" if priors.E is not None else "tension"
         self.curve, self.model, self.priors, self.noise = curve, model, priors, noise
         self.depth = np.ascontiguousarray(curve.depth)
         self.force = np.ascontiguousarray(curve.force)
@@ -91,7 +100,7 @@ class LogPosterior:
                 self.fixed[name] = float(prior.value)
             else:
                 self.params.append(Param(name, prior, name in _LOG10_PARAMS))
-        if "half_angle_deg" not in self.fixed and model.half_angle_range_deg is None:
+        if self.physics == "tension" and "half_angle_deg" not in self.fixed and model.half_angle_range_deg is None:
             raise ValueError("a sampled half-angle needs ForwardModel(..., half_angle_range_deg=...)")
         self._const = -0.5 * math.log(2.0 * math.pi)
         self._box_lo = np.full(self.ndim, -np.inf)
@@ -140,32 +149,48 @@ class LogPosterior:
 
     def mean_force(self, v: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
         """Model force (W, N) at physical parameters and the in-domain flag (W,)."""
-        theta_kw = {} if "half_angle_deg" in self.fixed else {"half_angle_deg": v["half_angle_deg"]}
-        f, inside = self.model.force(self.depth, v["T0"], v["K_A"], v["radius"], shift=v["d0"],
-                                     out_of_domain="mask", **theta_kw)
+        if self.physics == "hertz":
+            f = self.model.force(self.depth, v["E"], shift=v["d0"])
+            inside = np.ones(f.shape[0], dtype=bool)
+        else:
+            theta_kw = {} if "half_angle_deg" in self.fixed else {"half_angle_deg": v["half_angle_deg"]}
+            f, inside = self.model.force(self.depth, v["T0"], v["K_A"], v["radius"], shift=v["d0"],
+                                         out_of_domain="mask", **theta_kw)
         f += v["baseline"][:, None]
         return f, inside
 
+    def _sums(self, v, **kw):
+        if self.physics == "hertz":
+            return self.model.residual_sums(self.depth, self.force, v["E"], v["d0"], v["baseline"], **kw)
+        theta_kw = {} if "half_angle_deg" in self.fixed else {"half_angle_deg": v["half_angle_deg"]}
+        return self.model.residual_sums(self.depth, self.force, v["T0"], v["K_A"], v["radius"], v["d0"],
+                                        v["baseline"], **theta_kw, **kw)
+
     def _loglike(self, v: dict[str, np.ndarray]) -> np.ndarray:
         """Summed log-likelihood per row (-inf outside the model's domain)."""
-        theta_kw = {} if "half_angle_deg" in self.fixed else {"half_angle_deg": v["half_angle_deg"]}
         sigma = v["sigma"]
         n = self.force.size
         if self.noise == "gaussian":
-            sse, inside = self.model.residual_sums(self.depth, self.force, v["T0"], v["K_A"], v["radius"], v["d0"],
-                                                   v["baseline"], **theta_kw)
+            sse, inside = self._sums(v)
             ll = -0.5 * sse / sigma**2 - n * np.log(sigma) + n * self._const
-        else:
+        elif self.noise == "student":
             nu = v["nu"]
-            s, inside = self.model.residual_sums(self.depth, self.force, v["T0"], v["K_A"], v["radius"], v["d0"],
-                                                 v["baseline"], scale=1.0 / (nu * sigma**2), **theta_kw)
+            s, inside = self._sums(v, scale=1.0 / (nu * sigma**2))
             ll = n * (special.gammaln((nu + 1) / 2) - special.gammaln(nu / 2) - 0.5 * np.log(nu * math.pi)
                       - np.log(sigma)) - 0.5 * (nu + 1) * s
+        else:
+            rho = v["rho"]
+            one = 1.0 - rho**2
+            s, inside = self._sums(v, ar1=rho)
+            ll = -0.5 * s / (sigma**2 * one) - n * np.log(sigma) - 0.5 * (n - 1) * np.log(one) + n * self._const
         ll[~inside] = -np.inf
         return ll
 
     def pointwise(self, theta: np.ndarray) -> np.ndarray:
-        """Pointwise log-likelihood (W, N) (for LOO); -inf rows outside the domain."""
+        """Pointwise log-likelihood (W, N) (for LOO); -inf rows outside the domain.
+
+        For AR(1) noise these are the conditional terms log p(r_i | r_{i-1}).
+        """
         theta = np.atleast_2d(theta)
         v = self.unpack(theta)
         f, inside = self.mean_force(v)
@@ -173,10 +198,18 @@ class LogPosterior:
         sigma = v["sigma"][:, None]
         if self.noise == "gaussian":
             out = -0.5 * (resid / sigma) ** 2 - np.log(sigma) + self._const
-        else:
+        elif self.noise == "student":
             nu = v["nu"][:, None]
             out = (special.gammaln((nu + 1) / 2) - special.gammaln(nu / 2) - 0.5 * np.log(nu * math.pi)
                    - np.log(sigma) - 0.5 * (nu + 1) * np.log1p((resid / sigma) ** 2 / nu))
+        else:
+            # conditional terms: r_0 given nothing, r_i given r_{i-1} (they sum to the likelihood)
+            rho = v["rho"][:, None]
+            s2 = sigma**2 * (1.0 - rho**2)
+            out = np.empty_like(resid)
+            out[:, :1] = -0.5 * (resid[:, :1] / sigma) ** 2 - np.log(sigma) + self._const
+            e = resid[:, 1:] - rho * resid[:, :-1]
+            out[:, 1:] = -0.5 * e**2 / s2 - 0.5 * np.log(s2) + self._const
         out[~inside] = -np.inf
         return out
 

@@ -20,6 +20,8 @@ baseline   Normal(0, 1e-9) N              residual offset after baseline subtrac
 radius     Fixed / Normal / LogUniform    measured, measured with sd, or 2-50 µm
 half_angle Fixed(theta)                   or Normal(theta, sd) within [10°, 40°]
 nu         LogUniform(1, 100)             Student-t degrees of freedom (noise="student")
+rho        Uniform(-0.5, 0.995)           AR(1) lag-one correlation (noise="ar1")
+E          LogUniform(1, 1e7) Pa          Young's modulus of the Hertz comparison model
 ========== ============================== =========================================
 """
 
@@ -227,14 +229,16 @@ RADIUS_UNMEASURED = LogUniform(2e-6, 50e-6)
 class Priors:
     """All priors of one fit.  ``None`` for baseline/nu means the parameter is absent."""
 
-    T0: Prior
-    K_A: Prior
+    T0: Prior | None
+    K_A: Prior | None
     d0: Prior
     sigma: Prior
     radius: Prior
-    half_angle_deg: Prior
+    half_angle_deg: Prior | None
     baseline: Prior | None = None
     nu: Prior | None = None
+    rho: Prior | None = None
+    E: Prior | None = None
 
     def to_dict(self) -> dict:
         return {k: (None if v is None else v.to_dict()) for k, v in self.__dict__.items()}
@@ -246,7 +250,8 @@ class Priors:
 
 def default_priors(depth_span: float, *, radius: float | None, radius_sd: float | None = None,
                    half_angle_deg: float = 18.0, half_angle_sd_deg: float | None = None,
-                   baseline: bool = True, student_t: bool = False) -> Priors:
+                   baseline: bool = True, student_t: bool = False, ar1: bool = False,
+                   hertz: bool = False) -> Priors:
     """The documented default priors (see the module docstring).
 
     Parameters
@@ -259,8 +264,12 @@ def default_priors(depth_span: float, *, radius: float | None, radius_sd: float 
         Uncertainty of the measured radius [m].
     half_angle_deg, half_angle_sd_deg : float
         Cone half-angle and its uncertainty [deg].
-    baseline, student_t : bool
-        Include a baseline offset; Student-t noise with free nu.
+    baseline, student_t, ar1 : bool
+        Include a baseline offset; Student-t noise with free nu; AR(1) noise with
+        free lag-one correlation rho ~ Uniform(-0.5, 0.995).
+    hertz : bool
+        The Hertz/Sneddon comparison model: Young's modulus E ~ LogUniform(1, 1e7) Pa
+        instead of T0 and K_A.
     """
     U = max(0.5e-6, 0.1 * depth_span)
     if radius is None:
@@ -274,8 +283,10 @@ def default_priors(depth_span: float, *, radius: float | None, radius_sd: float 
     else:
         ang = Normal(half_angle_deg, half_angle_sd_deg, lo=10.0, hi=40.0)
     return Priors(
-        T0=LogUniform(1e-6, 1e-1), K_A=LogUniform(1e-3, 10.0), d0=Uniform(-U, U),
-        sigma=LogUniform(1e-14, 1e-7), radius=rad, half_angle_deg=ang,
+        T0=None if hertz else LogUniform(1e-6, 1e-1), K_A=None if hertz else LogUniform(1e-3, 10.0),
+        d0=Uniform(-U, U), sigma=LogUniform(1e-14, 1e-7), radius=rad, half_angle_deg=ang,
         baseline=Normal(0.0, 1e-9) if baseline else None,
         nu=LogUniform(1.0, 100.0) if student_t else None,
+        rho=Uniform(-0.5, 0.995) if ar1 else None,
+        E=LogUniform(1.0, 1e7) if hertz else None,
     )

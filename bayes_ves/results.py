@@ -39,11 +39,12 @@ __all__ = [
 ]
 
 #: SI unit of each parameter.
-UNITS = {"T0": "N/m", "K_A": "N/m", "d0": "m", "sigma": "N", "baseline": "N", "radius": "m",
-         "half_angle_deg": "deg", "nu": "1"}
+UNITS = {"T0": "N/m", "K_A": "N/m", "E": "Pa", "d0": "m", "sigma": "N", "baseline": "N", "radius": "m",
+         "half_angle_deg": "deg", "nu": "1", "rho": "1"}
 #: Display unit and scale for printed tables and plots.
 DISPLAY = {"T0": ("mN/m", 1e3), "K_A": ("N/m", 1.0), "d0": ("nm", 1e9), "sigma": ("pN", 1e12),
-           "baseline": ("pN", 1e12), "radius": ("µm", 1e6), "half_angle_deg": ("deg", 1.0), "nu": ("", 1.0)}
+           "baseline": ("pN", 1e12), "radius": ("µm", 1e6), "half_angle_deg": ("deg", 1.0), "nu": ("", 1.0),
+           "E": ("kPa", 1e-3), "rho": ("", 1.0)}
 
 
 def _summary_json(summary: pd.DataFrame) -> str:

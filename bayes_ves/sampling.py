@@ -121,17 +121,26 @@ def initial_estimate(lpost: LogPosterior) -> dict[str, float]:
     baseline = pri.baseline is not None
     T0, KA, sse = _nnls2(G, H, curve.force, baseline)
     k = int(np.argmin(sse))
-    start = {"T0": T0[k], "K_A": KA[k], "d0": d0s[k], "radius": R, "sigma": math.sqrt(sse[k] / curve.n_points)}
+    start = {"d0": d0s[k], "radius": R, "sigma": math.sqrt(sse[k] / curve.n_points)}
+    if lpost.physics == "hertz":
+        start["E"] = T0[k]
+    else:
+        start["T0"], start["K_A"] = T0[k], KA[k]
+    resid = curve.force - T0[k] * G[k] - KA[k] * H[k]
     if baseline:
-        start["baseline"] = float(np.mean(curve.force - T0[k] * G[k] - KA[k] * H[k]))
+        start["baseline"] = float(np.mean(resid))
     if theta_kw:
         start["half_angle_deg"] = theta_kw["half_angle_deg"]
     if pri.nu is not None:
         start["nu"] = 10.0
+    if pri.rho is not None:
+        r = resid - resid.mean()
+        start["rho"] = float(np.clip(np.dot(r[1:], r[:-1]) / np.dot(r, r), pri.rho.lo + 0.01, pri.rho.hi - 0.01))
     # keep the start strictly inside the prior support
-    for name in ("T0", "K_A", "sigma"):
+    for name in ("T0", "K_A", "E", "sigma"):
         p = getattr(pri, name)
-        start[name] = float(np.clip(start[name], p.lo * 1.001, p.hi * 0.999))
+        if p is not None and name in start:
+            start[name] = float(np.clip(start[name], p.lo * 1.001, p.hi * 0.999))
     x0 = lpost.pack(start)
 
     def nlp(x):
@@ -211,7 +220,8 @@ def _initial_walkers(lpost, x, nwalkers, rng):
 
 
 # -- the fit ---------------------------------------------------------------------------
-def _resolve_priors(curve, radius, radius_sd, indenter, half_angle_sd_deg, priors, noise, baseline):
+def _resolve_priors(curve, radius, radius_sd, indenter, half_angle_sd_deg, priors, noise, baseline,
+                    model="tension"):
     if radius is FROM_CURVE or (isinstance(radius, str) and radius == FROM_CURVE):
         if curve.radius is None:
             raise ValueError("the curve has no vesicle radius: pass radius=<metres> (measured) or "
@@ -235,7 +245,8 @@ def _resolve_priors(curve, radius, radius_sd, indenter, half_angle_sd_deg, prior
         raise ValueError("half_angle_sd_deg needs a cone indenter")
     pri = default_priors(span, radius=radius, radius_sd=radius_sd,
                          half_angle_deg=indenter.half_angle_deg if cone else 18.0,
-                         half_angle_sd_deg=half_angle_sd_deg, baseline=baseline, student_t=(noise == "student"))
+                         half_angle_sd_deg=half_angle_sd_deg, baseline=baseline, student_t=(noise == "student"),
+                         ar1=(noise == "ar1"), hertz=(model == "hertz"))
     if not cone:
         pri = Priors(**{**pri.__dict__, "half_angle_deg": None})
     return pri
@@ -243,7 +254,7 @@ def _resolve_priors(curve, radius, radius_sd, indenter, half_angle_sd_deg, prior
 
 def fit(curve: ForceCurve, *, radius=FROM_CURVE, radius_sd: float | None = None,
         indenter: Indenter | None = None, half_angle_sd_deg: float | None = None,
-        priors: Priors | None = None, noise: str = "gaussian", baseline: bool = True,
+        priors: Priors | None = None, noise: str = "gaussian", baseline: bool = True, model: str = "tension",
         seed: int | None = None, nwalkers: int = 32, max_steps: int = 20000, check_every: int = 100,
         tau_factor: float = 50.0, tau_rtol: float = 0.01, max_rhat: float = 1.01, min_ess: float = 400.0,
         max_draws: int = 1000, n_predictive: int = 200, progress: bool = False) -> FitResult:
@@ -266,9 +277,13 @@ def fit(curve: ForceCurve, *, radius=FROM_CURVE, radius_sd: float | None = None,
         prior truncated to [10°, 40°].
     priors : Priors, optional
         Replace the defaults (:func:`bayes_ves.priors.default_priors`).
-    noise : {"gaussian", "student"}
+    noise : {"gaussian", "student", "ar1"}
+        White Gaussian, Student-t (outliers), or AR(1) along the curve (slow waves).
     baseline : bool
         Sample a constant baseline offset b.
+    model : {"tension", "hertz"}
+        The tension-based membrane model, or the conical Hertz/Sneddon model
+        (Young's modulus E; for comparison with :func:`bayes_ves.compare.compare`).
     seed : int, optional
         Makes the run reproducible; drawn at random (and recorded) if omitted.
     nwalkers : int
@@ -299,17 +314,27 @@ def fit(curve: ForceCurve, *, radius=FROM_CURVE, radius_sd: float | None = None,
     indenter = indenter if indenter is not None else (curve.indenter or Cone(18.0))
     if not isinstance(indenter, Indenter):
         raise ValueError(f"indenter={indenter!r} is not an Indenter")
-    pri = _resolve_priors(curve, radius, radius_sd, indenter, half_angle_sd_deg, priors, noise, baseline)
+    if model not in ("tension", "hertz"):
+        raise ValueError(f"model={model!r}: expected 'tension' or 'hertz'")
+    if noise not in ("gaussian", "student", "ar1"):
+        raise ValueError(f"noise={noise!r}: expected 'gaussian', 'student' or 'ar1'")
+    pri = _resolve_priors(curve, radius, radius_sd, indenter, half_angle_sd_deg, priors, noise, baseline, model)
     angle_free = pri.half_angle_deg is not None and not pri.half_angle_deg.fixed
-    if angle_free:
+    if model == "hertz":
+        from .hertz import HertzCone
+
+        if angle_free:
+            raise ValueError("the Hertz comparison model takes a fixed half-angle")
+        model_obj = HertzCone(indenter)
+    elif angle_free:
         if not isinstance(indenter, Cone):
             raise ValueError("a sampled half-angle needs a cone indenter")
-        model = ForwardModel(indenter, half_angle_range_deg=(10.0, 40.0))
+        model_obj = ForwardModel(indenter, half_angle_range_deg=(10.0, 40.0))
     else:
-        model = ForwardModel(indenter)
-    if indenter.length_scale is not None and not pri.radius.fixed:
+        model_obj = ForwardModel(indenter)
+    if model == "tension" and indenter.length_scale is not None and not pri.radius.fixed:
         raise ValueError(f"{indenter!r}: a spherical probe needs a fixed (measured) vesicle radius")
-    lpost = LogPosterior(curve, model, pri, noise=noise)
+    lpost = LogPosterior(curve, model_obj, pri, noise=noise)
     ndim = lpost.ndim
     if nwalkers < 2 * ndim:
         raise ValueError(f"nwalkers={nwalkers} must be at least 2 x {ndim} parameters")
@@ -453,6 +478,11 @@ def _build_result(curve, lpost, indenter, pri, chain, lps, diag, start, seed, no
         eps = rng.standard_t(v["nu"][:, None], size=mean.shape)
     else:
         eps = rng.standard_normal(mean.shape)
+        if noise == "ar1":                       # AR(1) along the curve with marginal sd 1
+            rho = v["rho"]
+            scale = np.sqrt(1.0 - rho**2)
+            for i in range(1, eps.shape[1]):
+                eps[:, i] = rho * eps[:, i - 1] + scale * eps[:, i]
     yrep = (mean + v["sigma"][:, None] * eps).reshape(nwalk, pp_draws.size, -1)
     lp_stored = lps[burn:][idx].T
     with warnings.catch_warnings():
@@ -465,11 +495,16 @@ def _build_result(curve, lpost, indenter, pri, chain, lps, diag, start, seed, no
         "seed": int(seed), "bayes_ves_version": __version__, "source": curve.source,
         "steps": list(curve.steps), "truth": curve.truth, "curve_radius": curve.radius,
         "curve_radius_sd": curve.radius_sd, "sampled": lpost.names, "fixed": lpost.fixed,
+        "model": lpost.physics,
         "initial_estimate": start, "units": UNITS,
     }
     dt.attrs["priors"] = json.dumps(pri.to_dict())
     dt.attrs["settings"] = json.dumps(settings, default=float)
-    warns = _warnings(summary, diag, lpost, map_v)
+    from .checks import model_checks
+
+    diag["checks"] = model_checks(curve.force, mean.reshape(nwalk, pp_draws.size, -1), yrep, noise,
+                                  v.get("rho"))
+    warns = _warnings(summary, diag, lpost, map_v) + diag["checks"].pop("warnings")
     for w in warns:
         warnings.warn(w, ConvergenceWarning, stacklevel=3)
     result = FitResult(datatree=dt, summary=summary, diagnostics=diag, warnings=warns)
@@ -512,7 +547,7 @@ def _warnings(summary, diag, lpost, map_v) -> list[str]:
         out.append(f"mean acceptance fraction {diag['acceptance']:.2f} is outside [0.15, 0.7]")
     # physics: the strain at the deepest point for the MAP parameters
     deepest = float(np.max(lpost.curve.depth) - map_v["d0"])
-    if deepest > 0:
+    if deepest > 0 and lpost.physics == "tension":
         from .solver import solve_shape
 
         ind = lpost.model.indenter

@@ -1,5 +1,7 @@
 """Fit benchmark: wall time for a converged posterior of a 2000-point curve, one core.
 
+Also the AR(1) noise model: the cost of one likelihood evaluation (32 walkers x 2000
+points) against white noise, and a converged AR(1) fit's wall time (goal <= 3x white).
 "Converged" as the issue states it: N >= 50 tau and ESS >= 1000 for T0 and K_A (goal <= 3 s).
 The default ``fit`` asks more - tau stable to 1 %, R-hat <= 1.01 and bulk ESS >= 400 for
 every parameter - and its time is printed too.  Imports, numba compilation and the
@@ -41,5 +43,39 @@ def main() -> None:
               f"K_A {r.summary.loc['K_A', 'ess_bulk']:.0f}, max R-hat {r.summary['r_hat'].max():.3f}")
 
 
+def ar1() -> None:
+    import numpy as np
+
+    from bayes_ves import Cone
+    from bayes_ves.forward import ForwardModel
+    from bayes_ves.likelihood import LogPosterior
+    from bayes_ves.sampling import _resolve_priors
+
+    curve = simulate_curve(T0=0.76e-3, K_A=0.026, radius=11.4e-6, n_points=2000, max_depth_m=6e-6,
+                           noise_sd=20e-12, ar1_rho=0.9, rng=7)
+    costs = {}
+    for noise in ("gaussian", "ar1"):
+        pri = _resolve_priors(curve, 11.4e-6, None, Cone(18), None, None, noise, True)
+        lp = LogPosterior(curve, ForwardModel(Cone(18)), pri, noise=noise)
+        v = {"T0": 7.6e-4, "K_A": 0.026, "d0": 0.0, "sigma": 2e-11, "baseline": 0.0, "rho": 0.9}
+        th = lp.pack(v) + np.zeros((32, lp.ndim))
+        lp(th)
+        t0 = time.perf_counter()
+        for _ in range(200):
+            lp(th)
+        costs[noise] = (time.perf_counter() - t0) / 200
+    print(f"one log-posterior call, 32 walkers x 2000 points: white {costs['gaussian'] * 1e3:.3f} ms, "
+          f"AR(1) {costs['ar1'] * 1e3:.3f} ms ({costs['ar1'] / costs['gaussian']:.2f}x)")
+    times = {}
+    for noise in ("gaussian", "ar1"):
+        t0 = time.perf_counter()
+        r = fit(curve, seed=1, noise=noise)
+        times[noise] = time.perf_counter() - t0
+        print(f"  converged fit of an AR(1) curve with noise={noise}: {times[noise]:.2f} s, "
+              f"{r.diagnostics['n_steps']} steps, K_A sd {r.summary.loc['K_A', 'sd']:.2g} N/m")
+    print(f"AR(1) fit / white fit wall time: {times['ar1'] / times['gaussian']:.2f}x (goal <= 3x)")
+
+
 if __name__ == "__main__":
     main()
+    ar1()

@@ -1,0 +1,111 @@
+"""Noise models, model checks and model comparison (tension vs Hertz)."""
+
+import math
+import warnings
+
+import numpy as np
+import pytest
+from scipy import stats
+
+from bayes_ves import Cone, ForceCurve, fit
+from bayes_ves.checks import lag1, runs_test
+from bayes_ves.cli import main
+from bayes_ves.compare import compare
+from bayes_ves.sampling import ConvergenceWarning
+from bayes_ves.simulate import simulate_curve
+
+
+def _fit(curve, **kw):
+    kw.setdefault("max_steps", 5000)          # keeps the suite's time bounded; fits here take ~2-4k steps
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ConvergenceWarning)
+        return fit(curve, **kw)
+
+
+def _ar1_coverage(n, n_points, seed):
+    """Curves with AR(1) noise (rho = 0.9): the white model's 90 % intervals of K_A miss the truth
+    far too often; the AR(1) model's cover at the nominal rate (99 % binomial bounds)."""
+    rng = np.random.default_rng(seed)
+    hits = {"gaussian": 0, "ar1": 0}
+    rhos = []
+    for i in range(n):
+        KA = 10 ** rng.uniform(-1.7, -1.0)
+        c = simulate_curve(T0=10 ** rng.uniform(-3.5, -3.0), K_A=KA, radius=rng.uniform(9e-6, 13e-6),
+                           n_points=n_points, max_depth_m=5e-6, noise_sd=40e-12, ar1_rho=0.9,
+                           contact_offset=rng.uniform(-1e-7, 1e-7), rng=rng)
+        for noise in hits:
+            r = _fit(c, seed=i, noise=noise)
+            row = r.summary.loc["K_A"]
+            hits[noise] += int(row["q05"] <= KA <= row["q95"])
+            if noise == "ar1":
+                rhos.append(r.summary.loc["rho", "mean"])
+                assert not r.diagnostics["checks"]["structured"]
+            else:
+                assert r.diagnostics["checks"]["structured"]          # the white fit's checks flag it
+                assert any("noise='ar1'" in w for w in r.warnings)
+    lo, hi = stats.binom.interval(0.99, n, 0.9)
+    assert lo <= hits["ar1"] <= hi, hits
+    assert hits["gaussian"] <= hits["ar1"] - 3, hits
+    assert np.mean(rhos) == pytest.approx(0.9, abs=0.05)
+
+
+def test_ar1_coverage_reduced():
+    _ar1_coverage(10, 400, seed=21)
+
+
+@pytest.mark.slow
+def test_ar1_coverage_full():
+    _ar1_coverage(40, 1000, seed=22)
+
+
+def test_ar1_on_white_noise_finds_no_correlation():
+    for seed in (1, 2):
+        c = simulate_curve(T0=6e-4, K_A=0.05, radius=10e-6, n_points=600, rng=seed)
+        r = _fit(c, seed=seed, noise="ar1")
+        row = r.summary.loc["rho"]
+        assert row["q05"] <= 0.0 <= row["q95"], row.to_dict()
+        w = _fit(c, seed=seed)
+        assert not w.diagnostics["checks"]["structured"]            # quiet on white residuals
+        assert 0.8 <= w.diagnostics["checks"]["coverage"] <= 0.97
+
+
+def _hertz_curve(E, rng, n=600):
+    depth = np.linspace(-0.5e-6, 5e-6, n)
+    pre = 2 / math.pi / (1 - 0.25) * math.tan(math.radians(18))
+    force = pre * E * np.clip(depth - 5e-8, 0, None) ** 2 + rng.normal(0, 20e-12, n)
+    return ForceCurve(depth=depth, force=force, radius=10e-6, indenter=Cone(18), source="hertz")
+
+
+def test_loo_prefers_the_true_force_model(tmp_path, capsys):
+    rng = np.random.default_rng(3)
+    tension = simulate_curve(T0=7e-4, K_A=0.04, radius=10e-6, n_points=600, rng=rng)
+    hertz = _hertz_curve(400.0, rng)
+    for curve, truth in ((tension, "tension"), (hertz, "hertz")):
+        fits = {m: _fit(curve, seed=1, model=m) for m in ("tension", "hertz")}
+        table = compare(fits)
+        assert table.index[0] == truth, table
+        other = next(m for m in fits if m != truth)
+        assert abs(table.loc[other, "elpd_diff"]) > 4 * table.loc[other, "dse"]
+    # the command line
+    a = _fit(hertz, seed=2, model="hertz").to_netcdf(tmp_path / "h.nc")
+    b = _fit(hertz, seed=2).to_netcdf(tmp_path / "t.nc")
+    assert main(["compare", str(a), str(b)]) == 0
+    assert "preferred: h (hertz/gaussian)" in capsys.readouterr().out
+    with pytest.raises(ValueError, match="same curve"):
+        compare([load(a), _fit(tension, seed=3, max_steps=600)])
+
+
+def load(path):
+    from bayes_ves.results import load_result
+
+    return load_result(path)
+
+
+def test_check_statistics():
+    rng = np.random.default_rng(0)
+    white = rng.standard_normal(2000)
+    assert abs(lag1(white)) < 0.1 and runs_test(white)[1] > 0.01
+    ar = np.zeros(2000)
+    for i in range(1, 2000):
+        ar[i] = 0.9 * ar[i - 1] + rng.standard_normal()
+    assert lag1(ar) > 0.8 and runs_test(ar)[1] < 1e-10
