@@ -45,10 +45,8 @@ def _posterior_of(result) -> LogPosterior:
 def sample_joint(results, layout, gidx, bounds, *, seed=0, nwalkers=None, steps=4000, progress=False,
                  max_factor=8):
     """emcee over (hyperparameters, per-vesicle parameters); returns the hyperparameter chain."""
-    import emcee
-
     from .pooling import _hyper_log_prior
-    from .sampling import _moves
+    from .sampling import run_extended
 
     if len(results) > 8:
         raise ValueError(f"the joint mode is for small studies (<= 8 vesicles); got {len(results)}: "
@@ -153,14 +151,8 @@ def sample_joint(results, layout, gidx, bounds, *, seed=0, nwalkers=None, steps=
         p0[bad] = x + scale * rng.standard_normal((int(bad.sum()), ndim))
     else:
         raise RuntimeError("could not start the joint walkers inside the support")
-    sampler = emcee.EnsembleSampler(nwalkers, ndim, log_prob, vectorize=True,
-                                    moves=_moves())
-    state = emcee.State(p0, random_state=np.random.RandomState((seed or 0) % 2**32).get_state())
-    sampler.run_mcmc(state, steps, progress=progress)
-    tau = sampler.get_autocorr_time(tol=0)
-    while sampler.iteration < 50 * np.max(tau[:nh]) and sampler.iteration < max_factor * steps:
-        sampler.run_mcmc(None, steps, progress=progress)
-        tau = sampler.get_autocorr_time(tol=0)
+    sampler, tau = run_extended(log_prob, p0, seed=seed, steps=steps, max_steps=max_factor * steps,
+                                watch=slice(0, nh), progress=progress)
     burn = min(int(3 * np.max(tau)), sampler.iteration // 2)
     thin = max(1, int(np.min(tau[:nh]) / 2))
     chain = sampler.get_chain(discard=burn, thin=thin)[:, :, :nh]

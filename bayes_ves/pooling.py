@@ -375,9 +375,7 @@ def _start(layout, members, gidx, bounds, rng, nwalkers):
 
 
 def _run(layout, log_prob, members, gidx, bounds, seed, nwalkers, steps, progress):
-    import emcee
-
-    from .sampling import _moves
+    from .sampling import run_extended
 
     ndim = len(layout.names)
     nwalkers = nwalkers or max(32, 4 * ndim)
@@ -391,14 +389,7 @@ def _run(layout, log_prob, members, gidx, bounds, seed, nwalkers, steps, progres
         p0[bad] = centre + scale * rng.standard_normal((int(bad.sum()), ndim))
     else:
         raise RuntimeError("could not start the hyperparameter walkers inside the prior support")
-    sampler = emcee.EnsembleSampler(nwalkers, ndim, log_prob, vectorize=True,
-                                    moves=_moves())
-    state = emcee.State(p0, random_state=np.random.RandomState((seed or 0) % 2**32).get_state())
-    sampler.run_mcmc(state, steps, progress=progress)
-    tau = sampler.get_autocorr_time(tol=0)
-    while sampler.iteration < 50 * np.max(tau) and sampler.iteration < 10 * steps:
-        sampler.run_mcmc(None, steps, progress=progress)
-        tau = sampler.get_autocorr_time(tol=0)
+    sampler, tau = run_extended(log_prob, p0, seed=seed, steps=steps, max_steps=10 * steps, progress=progress)
     burn = min(int(3 * np.max(tau)), sampler.iteration // 2)
     thin = max(1, int(np.min(tau) / 2))
     chain = sampler.get_chain(discard=burn, thin=thin)         # (draws, walkers, ndim)

@@ -59,6 +59,23 @@ def _moves():
     return emcee.moves.DEMove()
 
 
+def run_extended(log_prob, p0: np.ndarray, *, seed: int | None, steps: int, max_steps: int,
+                 watch: slice = slice(None), progress: bool = False):
+    """emcee (DE moves, vectorized) for ``steps``, extended by ``steps`` until N >= 50 tau of the
+    ``watch``-ed parameters or ``max_steps``; returns the sampler and the final tau."""
+    import emcee
+
+    nwalkers, ndim = p0.shape
+    sampler = emcee.EnsembleSampler(nwalkers, ndim, log_prob, vectorize=True, moves=_moves())
+    state = emcee.State(p0, random_state=np.random.RandomState((seed or 0) % 2**32).get_state())
+    sampler.run_mcmc(state, steps, progress=progress)
+    tau = sampler.get_autocorr_time(tol=0)
+    while sampler.iteration < 50 * np.max(tau[watch]) and sampler.iteration < max_steps:
+        sampler.run_mcmc(None, steps, progress=progress)
+        tau = sampler.get_autocorr_time(tol=0)
+    return sampler, tau
+
+
 class ConvergenceWarning(UserWarning):
     """The chain did not meet the convergence criteria, or diagnostics look poor."""
 
