@@ -77,19 +77,25 @@ def _add_data_options(p: argparse.ArgumentParser) -> None:
     g.add_argument("--no-tip-correction", action="store_true", help="do not subtract the deflection force/k")
 
 
-def _load(path: Path, args):
-    """load_curve with the command line's data options; prints what it used."""
+def _load_kwargs(path: Path, args) -> dict:
+    """load_curve keywords from the command line's data options, for this kind of file."""
     from .afm import is_afm_text
-    from .data import _TEXT_SUFFIXES, load_curve
+    from .data import _TEXT_SUFFIXES
     from .preprocess import Preprocessing
 
     if path.suffix.lower() in _TEXT_SUFFIXES and not is_afm_text(path):
-        kwargs = {k: v for k, v in (("depth_unit", args.depth_unit), ("force_unit", args.force_unit)) if v}
-        return load_curve(path, **kwargs)
+        return {k: v for k, v in (("depth_unit", args.depth_unit), ("force_unit", args.force_unit)) if v}
     settings = Preprocessing(tip_correction=not args.no_tip_correction, max_force=args.max_force,
                              n_points=args.points)
-    return load_curve(path, spring_constant=args.spring_constant, sensitivity=args.sensitivity,
-                      segment=args.segment, index=args.index, settings=settings)
+    return {"spring_constant": args.spring_constant, "sensitivity": args.sensitivity, "segment": args.segment,
+            "index": args.index, "settings": settings}
+
+
+def _load(path: Path, args):
+    """load_curve with the command line's data options."""
+    from .data import load_curve
+
+    return load_curve(path, **_load_kwargs(path, args))
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -241,16 +247,14 @@ def _fit_one(curve, args, indenter, out: Path, stem: str) -> int:
 
 def _cmd_batch(args, indenter) -> int:
     from .batch import fit_many, plot_map, summary_table
-    from .preprocess import Preprocessing
     from .sampling import FROM_CURVE
 
     radius = FROM_CURVE if args.radius is _FROM_FILE else args.radius
-    load_kwargs = {k: v for k, v in (("depth_unit", args.depth_unit), ("force_unit", args.force_unit)) if v}
-    if (args.spring_constant or args.sensitivity or args.max_force or args.points or args.no_tip_correction
-            or args.segment != "approach" or args.index is not None):
-        load_kwargs.update(spring_constant=args.spring_constant, sensitivity=args.sensitivity, segment=args.segment,
-                           settings=Preprocessing(tip_correction=not args.no_tip_correction,
-                                                  max_force=args.max_force, n_points=args.points))
+    kinds = {repr(_load_kwargs(p, args)) for p in args.files}
+    if len(kinds) > 1:
+        raise ValueError("batch mode reads every file with the same options: give text/CSV files and "
+                         "instrument files in separate runs")
+    load_kwargs = _load_kwargs(args.files[0], args)
     print(f"batch: {len(args.files)} file(s) on {args.jobs} process(es) -> {args.out} "
           f"(resume: {not args.no_resume})")
     rows = fit_many(args.files, out_dir=args.out, jobs=args.jobs, resume=not args.no_resume,
