@@ -11,7 +11,7 @@ $(STAMP): pyproject.toml
 	  if [ ! -x "$(PY)" ] || ! "$(PY)" -c 'import sys; sys.exit(sys.version_info < (3, 12))' 2>/dev/null; then \
 	    rm -rf "$(VENV)"; echo "creating $(VENV) with $$py ($$("$$py" --version))"; "$$py" -m venv "$(VENV)"; fi
 	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet -e ".[afm,test,fast,dask]"
+	$(PY) -m pip install --quiet -e ".[afm,test,fast,dask,gp]"
 	@$(PY) -c 'import arviz, sys; v = tuple(int(p) for p in arviz.__version__.split(".")[:2]); \
 	  sys.exit(0 if v >= (1, 3) else f"arviz {arviz.__version__} installed; bayes_ves needs arviz >= 1.3")'
 	@touch $(STAMP)

@@ -1,9 +1,13 @@
 """Model checks attached to every fit: is the noise model adequate?
 
 * coverage: the fraction of data points inside the 90 % posterior-predictive
-  band (near 0.9 when the model and noise model are adequate);
+  band (near 0.9 when the model and noise model are adequate).  For Gaussian-process
+  fits the marginal band says little (the fitted process absorbs the waves, so the data
+  sit well inside it): there it is the one-step-ahead band, the fraction of standardized
+  innovations within the central 90 % of N(0, 1);
 * lag-one autocorrelation of the residuals from the posterior-median model
-  (for AR(1) fits: of the innovations r_i - rho r_{i-1});
+  (for AR(1) fits: of the innovations r_i - rho r_{i-1}; for Gaussian-process fits:
+  of the standardized innovations (L D^1/2)^-1 r in depth order);
 * a Wald-Wolfowitz runs test on the residual signs (too few runs: structure).
 
 A warning names the better noise model when the residuals are structured.
@@ -40,8 +44,12 @@ def runs_test(r: np.ndarray) -> tuple[float, float]:
     return float(z), float(special.erfc(abs(z) / math.sqrt(2.0)))
 
 
+_BETTER = {"gaussian": "noise='ar1' or noise='gp'", "student": "noise='ar1' or noise='gp'",
+           "ar1": "noise='gp' (or 'gp_ripple' for a periodic ripple)", "gp": "noise='gp_ripple'"}
+
+
 def model_checks(y: np.ndarray, mean: np.ndarray, yrep: np.ndarray, noise: str,
-                 rho: np.ndarray | None = None, *, band: float = 0.9) -> dict:
+                 rho: np.ndarray | None = None, *, whiten=None, band: float = 0.9) -> dict:
     """Checks of a fit from posterior draws of the mean curve and of replicated data.
 
     Parameters
@@ -56,6 +64,9 @@ def model_checks(y: np.ndarray, mean: np.ndarray, yrep: np.ndarray, noise: str,
         The noise model the fit used.
     rho : ndarray, optional
         AR(1) correlation of the draws.
+    whiten : callable, optional
+        Maps residuals (N,) to the innovations the noise model says are white
+        (Gaussian-process fits).
 
     Returns
     -------
@@ -67,7 +78,12 @@ def model_checks(y: np.ndarray, mean: np.ndarray, yrep: np.ndarray, noise: str,
     lo, hi = np.quantile(rep, [0.5 - band / 2, 0.5 + band / 2], axis=0)
     coverage = float(np.mean((y >= lo) & (y <= hi)))
     r = y - m
-    if noise == "ar1" and rho is not None:
+    kind = "posterior-predictive"
+    if whiten is not None:
+        r = np.asarray(whiten(r), dtype=float)
+        coverage = float(np.mean(np.abs(r) <= special.ndtri(0.5 + band / 2)))
+        kind = "one-step-ahead predictive"
+    elif noise == "ar1" and rho is not None:
         rr = float(np.median(rho))
         r = r[1:] - rr * r[:-1]
     a1 = lag1(r)
@@ -75,12 +91,18 @@ def model_checks(y: np.ndarray, mean: np.ndarray, yrep: np.ndarray, noise: str,
     warns = []
     structured = p < 1e-3 and a1 > 0.2
     if structured:
-        better = "noise='ar1'" if noise != "ar1" else "a Gaussian-process noise model (not yet in bayes_ves)"
-        warns.append(f"the residuals are structured (lag-1 autocorrelation {a1:.2f}, runs test z = {z:.1f}, "
-                     f"p = {p:.2g}): either the noise is correlated - refit with {better}, whose intervals "
-                     "are honest - or the force model misfits the curve (compare models with bayes-ves compare)")
+        what = "innovations" if (whiten is not None or noise == "ar1") else "residuals"
+        if noise in _BETTER:
+            advice = (f"either the noise is correlated - refit with {_BETTER[noise]}, whose intervals are "
+                      "honest - or the force model misfits the curve (compare models with bayes-ves compare)")
+        else:
+            advice = ("the richest noise model leaves structure: the force model probably misfits the curve "
+                      "(compare models with bayes-ves compare; crop the curve)")
+        warns.append(f"the {what} are structured (lag-1 autocorrelation {a1:.2f}, runs test z = {z:.1f}, "
+                     f"p = {p:.2g}): {advice}")
     if not 0.8 <= coverage <= 0.97:
-        warns.append(f"{coverage:.0%} of the data lie in the {band:.0%} posterior-predictive band "
+        warns.append(f"{coverage:.0%} of the data lie in the {band:.0%} {kind} band "
                      f"(expected about {band:.0%})")
-    return {"coverage": coverage, "lag1": a1, "runs_z": z, "runs_p": p, "structured": bool(structured),
+    return {"coverage": coverage, "coverage_kind": kind, "lag1": a1, "runs_z": z, "runs_p": p,
+            "structured": bool(structured),
             "warnings": warns}

@@ -113,14 +113,17 @@ def build_parser() -> argparse.ArgumentParser:
     _add_model_options(f)
     _add_data_options(f)
     g = f.add_argument_group("inference")
-    g.add_argument("--noise", choices=("gaussian", "student", "ar1"), default="gaussian",
-                   help="noise model: white Gaussian, Student-t (outliers), AR(1) along the curve (slow waves)")
+    g.add_argument("--noise", choices=("gaussian", "student", "ar1", "gp", "gp_ripple"), default="gaussian",
+                   help="noise model: white Gaussian, Student-t (outliers), AR(1) along the curve (slow waves), "
+                        "Gaussian process along the depth: Matern-3/2 (gp), plus an interference ripple "
+                        "(gp_ripple; both need celerite2: pip install 'bayes_ves[gp]')")
     g.add_argument("--model", choices=("tension", "hertz"), default="tension",
                    help="force model: the tension-based membrane model, or conical Hertz/Sneddon for comparison")
     g.add_argument("--no-baseline", action="store_true", help="do not fit a baseline offset")
     g.add_argument("--seed", type=int, default=None, help="random seed (recorded; default: random)")
     g.add_argument("--walkers", type=int, default=32, help="emcee walkers (default 32)")
-    g.add_argument("--max-steps", type=int, default=20000, help="step cap (default 20000)")
+    g.add_argument("--max-steps", type=int, default=None,
+                   help="step cap (default 20000; 60000 for Gaussian-process noise)")
     g.add_argument("--progress", action="store_true", help="show a progress bar")
     f.add_argument("--out", type=Path, default=Path("bayes-ves-out"), help="output folder")
     f.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
@@ -139,6 +142,11 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--half-angle", type=float, default=18.0, help="cone half-angle [deg] (default 18)")
     s.add_argument("--noise", type=_force, default=20e-12, help="noise sd (default 20pN)")
     s.add_argument("--ar1", type=float, default=0.0, help="lag-one correlation of the noise (default 0)")
+    s.add_argument("--waves", type=_force, default=0.0,
+                   help="sd of slow waves along the depth, squared-exponential (default 0)")
+    s.add_argument("--waves-length", type=_length, default=0.5e-6, help="their length scale (default 0.5um)")
+    s.add_argument("--ripple", type=_force, default=0.0, help="amplitude of a sinusoidal ripple (default 0)")
+    s.add_argument("--ripple-period", type=_length, default=2e-6, help="its period (default 2um)")
     s.add_argument("--contact-offset", type=_length, default=0.0, help="true contact on the depth axis (default 0)")
     s.add_argument("--points", type=int, default=2000, help="number of points (default 2000)")
     s.add_argument("--max-depth", type=_length, default=6e-6, help="end of the depth axis (default 6um)")
@@ -436,6 +444,8 @@ def _cmd_compare(args) -> int:
     print(f"preferred: {best}")
     if any(r.settings["noise"] == "ar1" for r in results):
         print("note: AR(1) fits enter with conditional pointwise terms log p(r_i | r_i-1)")
+    if any(r.settings["noise"] in ("gp", "gp_ripple") for r in results):
+        print("note: Gaussian-process fits enter with conditional pointwise terms log p(r_i | r at smaller depths)")
     return 0
 
 
@@ -447,12 +457,16 @@ def _cmd_simulate(args) -> int:
     curve = simulate_curve(T0=args.T0, K_A=args.K_A, radius=args.radius, indenter=Cone(args.half_angle),
                            n_points=args.points, max_depth_m=args.max_depth, pre_contact_m=args.pre_contact,
                            noise_sd=args.noise, contact_offset=args.contact_offset, ar1_rho=args.ar1,
-                           rng=args.seed, radius_sd=args.radius_sd)
+                           waves_sd=args.waves, waves_length=args.waves_length, ripple_amplitude=args.ripple,
+                           ripple_period=args.ripple_period, rng=args.seed, radius_sd=args.radius_sd)
     save_text(curve, args.out)
     print(f"simulated T0 = {args.T0 * 1e3:.4g} mN/m, K_A = {args.K_A:.4g} N/m, R_v = {args.radius * 1e6:.4g} µm, "
           f"half-angle {args.half_angle:g}°, noise {args.noise * 1e12:.3g} pN (AR(1) rho {args.ar1:g}), "
           f"contact at {args.contact_offset * 1e9:.4g} nm, {args.points} points to {args.max_depth * 1e6:.4g} µm, "
           f"seed {args.seed}")
+    if args.waves > 0 or args.ripple > 0:
+        print(f"  plus slow waves of sd {args.waves * 1e12:.3g} pN (length {args.waves_length * 1e6:.3g} µm) and a "
+              f"ripple of amplitude {args.ripple * 1e12:.3g} pN (period {args.ripple_period * 1e6:.3g} µm)")
     print(f"wrote {args.out}")
     return 0
 

@@ -5,7 +5,8 @@ the *same curve* by their expected log predictive density.  For AR(1) noise the
 stored terms are the conditional ``log p(r_i | r_{i-1})`` (the likelihood does
 not factor into independent points): leaving out point i then keeps its
 neighbour, so the comparison is a one-step-ahead predictive check rather than
-an exact leave-one-out - say so when you report it.
+an exact leave-one-out - say so when you report it.  Gaussian-process fits store
+``log p(r_i | r at smaller depths)`` likewise.
 """
 
 from __future__ import annotations
@@ -55,7 +56,9 @@ def compare(results, names: list[str] | None = None) -> pd.DataFrame:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         table = azs.compare(dict(zip(names, (r.datatree for r in results), strict=True)), round_to="none")
-    notes = {n: ("conditional terms log p(r_i | r_i-1)" if r.settings["noise"] == "ar1" else "")
-             for n, r in zip(names, results, strict=True)}
+    cond = {"ar1": "conditional terms log p(r_i | r_i-1)",
+            "gp": "conditional terms log p(r_i | r at smaller depths)",
+            "gp_ripple": "conditional terms log p(r_i | r at smaller depths)"}
+    notes = {n: cond.get(r.settings["noise"], "") for n, r in zip(names, results, strict=True)}
     table["note"] = [notes[i] for i in table.index]
     return table

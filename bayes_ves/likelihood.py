@@ -8,8 +8,12 @@ acquisition order) with lag-one correlation ``rho`` and marginal sd ``sigma``,
 whose exact likelihood is O(N):
 
     log L = -r_0²/(2 s²) - sum_{i>0} (r_i - rho r_{i-1})² / (2 s² (1 - rho²))
-            - N log s - (N - 1)/2 log(1 - rho²) - N/2 log(2 pi).  Parameters are sampled in ``log10`` for T0, K_A,
-sigma and nu; ``theta`` has shape (W, P), one row per walker.
+            - N log s - (N - 1)/2 log(1 - rho²) - N/2 log(2 pi);
+
+or white noise plus a Gaussian process along the depth axis (``"gp"``: Matérn-3/2;
+``"gp_ripple"``: plus an SHO ripple term), through celerite2 (see :mod:`bayes_ves.gp`).
+Parameters are sampled in ``log10`` for T0, K_A, E, sigma, nu and the Gaussian-process
+amplitudes, lengths and quality factor; ``theta`` has shape (W, P), one row per walker.
 
 Outside the prior support, or beyond the model's domain, the log-posterior is
 ``-inf``.  A NaN is a bug and raises ``FloatingPointError``.
@@ -29,9 +33,10 @@ from .priors import Prior, Priors
 
 __all__ = ["NOISE_MODELS", "LogPosterior", "Param"]
 
-NOISE_MODELS = ("gaussian", "student", "ar1")
-_LOG10_PARAMS = ("T0", "K_A", "E", "sigma", "nu")
-_ORDER = ("T0", "K_A", "E", "d0", "sigma", "baseline", "radius", "half_angle_deg", "nu", "rho")
+NOISE_MODELS = ("gaussian", "student", "ar1", "gp", "gp_ripple")
+_GP_PARAMS = ("gp_sigma", "gp_length", "ripple_sigma", "ripple_period", "ripple_q")
+_LOG10_PARAMS = ("T0", "K_A", "E", "sigma", "nu", *_GP_PARAMS)
+_ORDER = ("T0", "K_A", "E", "d0", "sigma", "baseline", "radius", "half_angle_deg", "nu", "rho", *_GP_PARAMS)
 
 
 @dataclass(frozen=True)
@@ -76,7 +81,7 @@ class LogPosterior:
     model : ForwardModel
         With ``half_angle_range_deg`` when the half-angle is sampled.
     priors : Priors
-    noise : {"gaussian", "student"}
+    noise : {"gaussian", "student", "ar1", "gp", "gp_ripple"}
     """
 
     def __init__(self, curve: ForceCurve, model: ForwardModel, priors: Priors, *, noise: str = "gaussian") -> None:
@@ -86,6 +91,11 @@ class LogPosterior:
             raise ValueError("Student-t noise needs a prior for nu (and the other noise models none)")
         if (noise == "ar1") != (priors.rho is not None):
             raise ValueError("AR(1) noise needs a prior for rho (and the other noise models none)")
+        gp_needed = {"gp": ("gp_sigma", "gp_length"), "gp_ripple": _GP_PARAMS}.get(noise, ())
+        for name in _GP_PARAMS:
+            if (name in gp_needed) != (getattr(priors, name) is not None):
+                raise ValueError(f"noise={noise!r} needs priors for {list(gp_needed) or 'no GP parameters'}; "
+                                 f"{name} is {'missing' if name in gp_needed else 'set'}")
         self.physics = "hertz" if priors.E is not None else "tension"
         self.curve, self.model, self.priors, self.noise = curve, model, priors, noise
         self.depth = np.ascontiguousarray(curve.depth)
@@ -103,6 +113,11 @@ class LogPosterior:
         if self.physics == "tension" and "half_angle_deg" not in self.fixed and model.half_angle_range_deg is None:
             raise ValueError("a sampled half-angle needs ForwardModel(..., half_angle_range_deg=...)")
         self._const = -0.5 * math.log(2.0 * math.pi)
+        self.gp = None
+        if noise in ("gp", "gp_ripple"):
+            from .gp import GPNoise
+
+            self.gp = GPNoise(self.depth, ripple=(noise == "gp_ripple"))
         self._box_lo = np.full(self.ndim, -np.inf)
         self._box_hi = np.full(self.ndim, np.inf)
         self._box_logc = 0.0
@@ -170,6 +185,13 @@ class LogPosterior:
         """Summed log-likelihood per row (-inf outside the model's domain)."""
         sigma = v["sigma"]
         n = self.force.size
+        if self.gp is not None:
+            f, inside = self.mean_force(v)
+            ll = np.full(f.shape[0], -np.inf)
+            if np.any(inside):
+                sub = {k: a[inside] for k, a in v.items()}
+                ll[inside] = self.gp.loglike(self.force[None, :] - f[inside], sub)
+            return ll
         if self.noise == "gaussian":
             sse, inside = self._sums(v)
             ll = -0.5 * sse / sigma**2 - n * np.log(sigma) + n * self._const
@@ -189,14 +211,17 @@ class LogPosterior:
     def pointwise(self, theta: np.ndarray) -> np.ndarray:
         """Pointwise log-likelihood (W, N) (for LOO); -inf rows outside the domain.
 
-        For AR(1) noise these are the conditional terms log p(r_i | r_{i-1}).
+        For AR(1) noise these are the conditional terms log p(r_i | r_{i-1}); for
+        Gaussian-process noise log p(r_i | r at smaller depths).
         """
         theta = np.atleast_2d(theta)
         v = self.unpack(theta)
         f, inside = self.mean_force(v)
         resid = self.force[None, :] - f
         sigma = v["sigma"][:, None]
-        if self.noise == "gaussian":
+        if self.gp is not None:
+            out = self.gp.pointwise(resid, v)
+        elif self.noise == "gaussian":
             out = -0.5 * (resid / sigma) ** 2 - np.log(sigma) + self._const
         elif self.noise == "student":
             nu = v["nu"][:, None]

@@ -158,7 +158,9 @@ def _display(name):
 
     unit, scale = DISPLAY.get(name, ("", 1.0))
     labels = {"T0": "$T_0$", "K_A": "$K_A$", "d0": "$d_0$", "sigma": r"$\sigma$", "baseline": "$b$",
-              "radius": "$R_v$", "half_angle_deg": r"$\theta$", "nu": r"$\nu$"}
+              "radius": "$R_v$", "half_angle_deg": r"$\theta$", "nu": r"$\nu$", "rho": r"$\rho$",
+              "gp_sigma": r"$\sigma_{GP}$", "gp_length": r"$\ell_{GP}$", "ripple_sigma": r"$\sigma_{rip}$",
+              "ripple_period": r"$P_{rip}$", "ripple_q": r"$Q_{rip}$"}
     return f"{labels.get(name, name)} [{unit}]" if unit else labels.get(name, name), scale
 
 

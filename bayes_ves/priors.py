@@ -22,7 +22,17 @@ half_angle Fixed(theta)                   or Normal(theta, sd) within [10°, 40�
 nu         LogUniform(1, 100)             Student-t degrees of freedom (noise="student")
 rho        Uniform(-0.5, 0.995)           AR(1) lag-one correlation (noise="ar1")
 E          LogUniform(1, 1e7) Pa          Young's modulus of the Hertz comparison model
+gp_sigma   LogUniform(1e-14, 1e-7) N      Matérn-3/2 amplitude (noise="gp", "gp_ripple")
+gp_length  LogUniform(2 h, S) m           its length: from 2 point spacings h to the span S
+ripple_sigma  LogUniform(1e-14, 1e-7) N   SHO ripple amplitude (noise="gp_ripple")
+ripple_period LogUniform(4 h, S) m        its undamped period: 4 h to S
+ripple_q   LogUniform(1, 100)             its quality factor: damped .. nearly periodic
 ========== ============================== =========================================
+
+The Gaussian-process bounds follow the curve: h is the median spacing of the
+sorted depths and S the depth span (both enter through :func:`default_priors`).
+Correlations longer than the curve cannot be told apart from the force model and
+the baseline on one curve; the upper bound S keeps the process to "noise".
 """
 
 from __future__ import annotations
@@ -239,6 +249,11 @@ class Priors:
     nu: Prior | None = None
     rho: Prior | None = None
     E: Prior | None = None
+    gp_sigma: Prior | None = None
+    gp_length: Prior | None = None
+    ripple_sigma: Prior | None = None
+    ripple_period: Prior | None = None
+    ripple_q: Prior | None = None
 
     def to_dict(self) -> dict:
         return {k: (None if v is None else v.to_dict()) for k, v in self.__dict__.items()}
@@ -251,7 +266,7 @@ class Priors:
 def default_priors(depth_span: float, *, radius: float | None, radius_sd: float | None = None,
                    half_angle_deg: float = 18.0, half_angle_sd_deg: float | None = None,
                    baseline: bool = True, student_t: bool = False, ar1: bool = False,
-                   hertz: bool = False) -> Priors:
+                   hertz: bool = False, gp: str | None = None, depth_step: float | None = None) -> Priors:
     """The documented default priors (see the module docstring).
 
     Parameters
@@ -270,8 +285,28 @@ def default_priors(depth_span: float, *, radius: float | None, radius_sd: float 
     hertz : bool
         The Hertz/Sneddon comparison model: Young's modulus E ~ LogUniform(1, 1e7) Pa
         instead of T0 and K_A.
+    gp : {None, "gp", "gp_ripple"}
+        Gaussian-process noise: a Matérn-3/2 term (gp_sigma, gp_length), and with
+        "gp_ripple" an SHO term (ripple_sigma, ripple_period, ripple_q).
+    depth_step : float, optional
+        Median spacing of the sorted depths [m]; needed with ``gp`` (it bounds the
+        length and period priors from below).
     """
+    if not (math.isfinite(depth_span) and depth_span > 0):
+        raise ValueError(f"depth_span={depth_span!r} must be a positive length in metres")
     U = max(0.5e-6, 0.1 * depth_span)
+    gp_kw = {}
+    if gp is not None:
+        if gp not in ("gp", "gp_ripple"):
+            raise ValueError(f"gp={gp!r}: expected None, 'gp' or 'gp_ripple'")
+        if depth_step is None or not (math.isfinite(depth_step) and 0 < depth_step < depth_span / 8):
+            raise ValueError(f"depth_step={depth_step!r} must be a point spacing in metres, "
+                             f"0 < depth_step < depth_span / 8 = {depth_span / 8:.3g}")
+        gp_kw = {"gp_sigma": LogUniform(1e-14, 1e-7), "gp_length": LogUniform(2 * depth_step, depth_span)}
+        if gp == "gp_ripple":
+            gp_kw |= {"ripple_sigma": LogUniform(1e-14, 1e-7),
+                      "ripple_period": LogUniform(4 * depth_step, depth_span),
+                      "ripple_q": LogUniform(1.0, 100.0)}
     if radius is None:
         rad = RADIUS_UNMEASURED
     elif radius_sd is None:
@@ -288,5 +323,5 @@ def default_priors(depth_span: float, *, radius: float | None, radius_sd: float 
         baseline=Normal(0.0, 1e-9) if baseline else None,
         nu=LogUniform(1.0, 100.0) if student_t else None,
         rho=Uniform(-0.5, 0.995) if ar1 else None,
-        E=LogUniform(1.0, 1e7) if hertz else None,
+        E=LogUniform(1.0, 1e7) if hertz else None, **gp_kw,
     )

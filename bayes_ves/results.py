@@ -40,11 +40,13 @@ __all__ = [
 
 #: SI unit of each parameter.
 UNITS = {"T0": "N/m", "K_A": "N/m", "E": "Pa", "d0": "m", "sigma": "N", "baseline": "N", "radius": "m",
-         "half_angle_deg": "deg", "nu": "1", "rho": "1"}
+         "half_angle_deg": "deg", "nu": "1", "rho": "1", "gp_sigma": "N", "gp_length": "m", "ripple_sigma": "N",
+         "ripple_period": "m", "ripple_q": "1"}
 #: Display unit and scale for printed tables and plots.
 DISPLAY = {"T0": ("mN/m", 1e3), "K_A": ("N/m", 1.0), "d0": ("nm", 1e9), "sigma": ("pN", 1e12),
            "baseline": ("pN", 1e12), "radius": ("µm", 1e6), "half_angle_deg": ("deg", 1.0), "nu": ("", 1.0),
-           "E": ("kPa", 1e-3), "rho": ("", 1.0)}
+           "E": ("kPa", 1e-3), "rho": ("", 1.0), "gp_sigma": ("pN", 1e12), "gp_length": ("µm", 1e6),
+           "ripple_sigma": ("pN", 1e12), "ripple_period": ("µm", 1e6), "ripple_q": ("", 1.0)}
 
 
 def _summary_json(summary: pd.DataFrame) -> str:

@@ -33,7 +33,7 @@ from . import __version__
 from .data import ForceCurve
 from .forward import ForwardModel
 from .indenters import Cone, Indenter
-from .likelihood import LogPosterior
+from .likelihood import NOISE_MODELS, LogPosterior
 from .priors import Normal, Priors, Uniform, default_priors
 from .results import UNITS, FitResult, _summary_json, indenter_to_dict
 
@@ -153,8 +153,10 @@ def initial_estimate(lpost: LogPosterior) -> dict[str, float]:
     if pri.rho is not None:
         r = resid - resid.mean()
         start["rho"] = float(np.clip(np.dot(r[1:], r[:-1]) / np.dot(r, r), pri.rho.lo + 0.01, pri.rho.hi - 0.01))
+    if pri.gp_sigma is not None:
+        start.update(_gp_start(curve.depth, resid - resid.mean(), pri))
     # keep the start strictly inside the prior support
-    for name in ("T0", "K_A", "E", "sigma"):
+    for name in ("T0", "K_A", "E", "sigma", "gp_sigma", "gp_length", "ripple_sigma", "ripple_period", "ripple_q"):
         p = getattr(pri, name)
         if p is not None and name in start:
             start[name] = float(np.clip(start[name], p.lo * 1.001, p.hi * 0.999))
@@ -171,6 +173,36 @@ def initial_estimate(lpost: LogPosterior) -> dict[str, float]:
     best = res.x if res.fun <= nlp(x0) else x0
     out = {name: float(v[0]) for name, v in lpost.unpack(best[None, :]).items()}
     return out
+
+
+def _gp_start(depth, resid, pri) -> dict[str, float]:
+    """Moment estimates of the Gaussian-process noise parameters from least-squares residuals.
+
+    White part from successive differences, the rest of the variance to the Matérn term,
+    its length from where the residual autocorrelation falls below 1/2; the ripple from the
+    periodogram's peak (a tenth of the correlated variance, Q = 10).
+    """
+    order = np.argsort(depth, kind="stable")
+    r, d = resid[order], depth[order]
+    h = float(np.median(np.diff(d)))
+    var = float(np.dot(r, r) / r.size)
+    white = float(np.mean(np.diff(r) ** 2) / 2)
+    start = {"sigma": math.sqrt(max(min(white, var), 1e-300))}
+    corr = max(var - white, 0.05 * var)
+    start["gp_sigma"] = math.sqrt(corr)
+    n = r.size
+    f = np.fft.rfft(r, 2 * n)
+    acf = np.fft.irfft(f * np.conj(f))[:n]
+    below = np.flatnonzero(acf[1:] < 0.5 * acf[0]) if acf[0] > 0 else np.array([])
+    start["gp_length"] = (1 + int(below[0]) if below.size else n // 4) * h
+    if pri.ripple_sigma is not None:
+        spec = np.abs(np.fft.rfft(r)) ** 2
+        freq = np.fft.rfftfreq(r.size, d=h)
+        k = 1 + int(np.argmax(spec[1:]))
+        start["ripple_period"] = 1.0 / freq[k]
+        start["ripple_sigma"] = math.sqrt(0.1 * corr)
+        start["ripple_q"] = 10.0
+    return start
 
 
 def _steps(lpost: LogPosterior, x: np.ndarray) -> np.ndarray:
@@ -260,10 +292,12 @@ def _resolve_priors(curve, radius, radius_sd, indenter, half_angle_sd_deg, prior
     cone = isinstance(indenter, Cone) and indenter.half_angle_deg < 90
     if half_angle_sd_deg is not None and not cone:
         raise ValueError("half_angle_sd_deg needs a cone indenter")
+    gp = noise if noise in ("gp", "gp_ripple") else None
+    step = float(np.median(np.diff(np.sort(curve.depth)))) if gp else None
     pri = default_priors(span, radius=radius, radius_sd=radius_sd,
                          half_angle_deg=indenter.half_angle_deg if cone else 18.0,
                          half_angle_sd_deg=half_angle_sd_deg, baseline=baseline, student_t=(noise == "student"),
-                         ar1=(noise == "ar1"), hertz=(model == "hertz"))
+                         ar1=(noise == "ar1"), hertz=(model == "hertz"), gp=gp, depth_step=step)
     if not cone:
         pri = Priors(**{**pri.__dict__, "half_angle_deg": None})
     return pri
@@ -272,7 +306,7 @@ def _resolve_priors(curve, radius, radius_sd, indenter, half_angle_sd_deg, prior
 def fit(curve: ForceCurve, *, radius=FROM_CURVE, radius_sd: float | None = None,
         indenter: Indenter | None = None, half_angle_sd_deg: float | None = None,
         priors: Priors | None = None, noise: str = "gaussian", baseline: bool = True, model: str = "tension",
-        seed: int | None = None, nwalkers: int = 32, max_steps: int = 20000, check_every: int = 100,
+        seed: int | None = None, nwalkers: int = 32, max_steps: int | None = None, check_every: int = 100,
         tau_factor: float = 50.0, tau_rtol: float = 0.01, max_rhat: float = 1.01, min_ess: float = 400.0,
         max_draws: int = 1000, n_predictive: int = 200, progress: bool = False) -> FitResult:
     """Posterior of T0 and K_A (with contact offset and noise) for one force curve.
@@ -294,8 +328,10 @@ def fit(curve: ForceCurve, *, radius=FROM_CURVE, radius_sd: float | None = None,
         prior truncated to [10°, 40°].
     priors : Priors, optional
         Replace the defaults (:func:`bayes_ves.priors.default_priors`).
-    noise : {"gaussian", "student", "ar1"}
-        White Gaussian, Student-t (outliers), or AR(1) along the curve (slow waves).
+    noise : {"gaussian", "student", "ar1", "gp", "gp_ripple"}
+        White Gaussian, Student-t (outliers), AR(1) along the curve (slow waves), or
+        white plus a Gaussian process along the depth (celerite2, extra ``gp``):
+        Matérn-3/2 (slow waves), with "gp_ripple" plus an SHO term (interference ripple).
     baseline : bool
         Sample a constant baseline offset b.
     model : {"tension", "hertz"}
@@ -305,8 +341,9 @@ def fit(curve: ForceCurve, *, radius=FROM_CURVE, radius_sd: float | None = None,
         Makes the run reproducible; drawn at random (and recorded) if omitted.
     nwalkers : int
         emcee walkers (>= 2 x the number of parameters).
-    max_steps : int
-        Step cap; a run that hits it warns (ConvergenceWarning).
+    max_steps : int, optional
+        Step cap; a run that hits it warns (ConvergenceWarning).  Default 20000, and
+        60000 for Gaussian-process noise (whose posteriors mix more slowly: tau ~ 300).
     check_every : int
         Steps between convergence checks.
     tau_factor, tau_rtol : float
@@ -333,8 +370,12 @@ def fit(curve: ForceCurve, *, radius=FROM_CURVE, radius_sd: float | None = None,
         raise ValueError(f"indenter={indenter!r} is not an Indenter")
     if model not in ("tension", "hertz"):
         raise ValueError(f"model={model!r}: expected 'tension' or 'hertz'")
-    if noise not in ("gaussian", "student", "ar1"):
-        raise ValueError(f"noise={noise!r}: expected 'gaussian', 'student' or 'ar1'")
+    if noise not in NOISE_MODELS:
+        raise ValueError(f"noise={noise!r}: expected one of {NOISE_MODELS}")
+    if noise in ("gp", "gp_ripple"):
+        from .gp import require_celerite2
+
+        require_celerite2()
     pri = _resolve_priors(curve, radius, radius_sd, indenter, half_angle_sd_deg, priors, noise, baseline, model)
     angle_free = pri.half_angle_deg is not None and not pri.half_angle_deg.fixed
     if model == "hertz":
@@ -358,6 +399,10 @@ def fit(curve: ForceCurve, *, radius=FROM_CURVE, radius_sd: float | None = None,
     if seed is None:
         seed = int(np.random.default_rng().integers(2**31 - 1))
     rng = np.random.default_rng(seed)
+    if max_steps is None:
+        max_steps = 60000 if lpost.gp is not None else 20000
+    if not (isinstance(max_steps, int | np.integer) and max_steps > 0):
+        raise ValueError(f"max_steps={max_steps!r} must be a positive integer")
 
     t_start = time.perf_counter()
     start = initial_estimate(lpost)
@@ -411,14 +456,18 @@ def _run_emcee(lpost, p0, seed, max_steps, check_every, tau_factor, tau_rtol, pr
             if tau_prev is not None and np.all(np.isfinite(tau)):
                 stable = np.all(np.abs(tau - tau_prev) / tau < tau_rtol)
                 if stable and sampler.iteration >= tau_factor * np.max(tau):
-                    rhat, ess = _chain_diagnostics(sampler.get_chain(discard=int(2 * np.max(tau))))
+                    # on the chain thinned by tau_min / 2: the ESS barely changes and the check costs
+                    # ~tau/2 times less (unthinned, it took 5 s at 30000 steps x 32 walkers x 7)
+                    thin = max(1, int(0.5 * np.min(tau)))
+                    rhat, ess = _chain_diagnostics(sampler.get_chain(discard=int(2 * np.max(tau)), thin=thin))
                     history[-1] += (rhat, ess)
                     if rhat <= max_rhat and ess >= min_ess:
                         converged = True
                         break
             tau_prev = tau
-            # skip checks that cannot pass: no earlier than ~90 % of tau_factor x tau
-            next_check = sampler.iteration + max(check_every,
+            # skip checks that cannot pass (no earlier than ~90 % of tau_factor x tau), and space
+            # them geometrically (>= 5 % of the chain) so long runs spend O(log N) checks
+            next_check = sampler.iteration + max(check_every, sampler.iteration // 20,
                                                  int(0.9 * tau_factor * np.max(tau)) - sampler.iteration)
     finally:
         if bar is not None:
@@ -491,7 +540,9 @@ def _build_result(curve, lpost, indenter, pri, chain, lps, diag, start, seed, no
     sub = stored[pp_draws].transpose(1, 0, 2).reshape(-1, stored.shape[2])
     v = lpost.unpack(sub)
     mean, _ = lpost.mean_force(v)
-    if noise == "student":
+    if lpost.gp is not None:
+        eps = lpost.gp.sample(v, rng) / v["sigma"][:, None]
+    elif noise == "student":
         eps = rng.standard_t(v["nu"][:, None], size=mean.shape)
     else:
         eps = rng.standard_normal(mean.shape)
@@ -519,8 +570,12 @@ def _build_result(curve, lpost, indenter, pri, chain, lps, diag, start, seed, no
     dt.attrs["settings"] = json.dumps(settings, default=float)
     from .checks import model_checks
 
+    whiten = None
+    if lpost.gp is not None:
+        med = {k: np.array([np.median(a)]) for k, a in v.items()}
+        whiten = lambda r: lpost.gp.innovations(r[None, :], med)[0]     # noqa: E731
     diag["checks"] = model_checks(curve.force, mean.reshape(nwalk, pp_draws.size, -1), yrep, noise,
-                                  v.get("rho"))
+                                  v.get("rho"), whiten=whiten)
     warns = _warnings(summary, diag, lpost, map_v) + diag["checks"].pop("warnings")
     for w in warns:
         warnings.warn(w, ConvergenceWarning, stacklevel=3)

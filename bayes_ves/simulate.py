@@ -1,7 +1,13 @@
 """Synthetic force curves from the exact solver, with known truth.
 
-Noise: white Gaussian (``noise_sd``), optionally plus AR(1) correlated noise
-along the depth axis (``ar1_rho``), as real curves show slow waves.
+Noise: white Gaussian (``noise_sd``), optionally plus, as real curves show,
+
+* AR(1) correlated noise along the curve (``ar1_rho``);
+* slow waves: a stationary Gaussian process in depth with a squared-exponential
+  covariance (``waves_sd``, ``waves_length``), drawn by random Fourier features
+  (``_N_FEATURES`` cosines; not the Matérn-3/2 process bayes_ves fits, on purpose);
+* an interference ripple ``ripple_amplitude * sin(2 pi d / ripple_period + phase)``
+  with a random phase.
 """
 
 from __future__ import annotations
@@ -14,12 +20,15 @@ from .solver import force_curve, max_depth
 
 __all__ = ["simulate_curve"]
 
+_N_FEATURES = 400
+
 
 def simulate_curve(*, T0: float, K_A: float, radius: float, indenter: Indenter | None = None,
                    n_points: int = 2000, max_depth_m: float = 6e-6, pre_contact_m: float = 0.5e-6,
                    noise_sd: float = 20e-12, contact_offset: float = 0.0, baseline: float = 0.0,
-                   ar1_rho: float = 0.0, rng: np.random.Generator | int | None = None,
-                   radius_sd: float | None = None) -> ForceCurve:
+                   ar1_rho: float = 0.0, waves_sd: float = 0.0, waves_length: float = 0.5e-6,
+                   ripple_amplitude: float = 0.0, ripple_period: float = 2e-6,
+                   rng: np.random.Generator | int | None = None, radius_sd: float | None = None) -> ForceCurve:
     """Simulate an approach curve.
 
     The depth axis runs from ``-pre_contact_m`` to ``max_depth_m`` (tip
@@ -47,6 +56,11 @@ def simulate_curve(*, T0: float, K_A: float, radius: float, indenter: Indenter |
     ar1_rho : float
         Lag-one correlation of the noise along the curve, in [0, 1); the
         marginal standard deviation stays ``noise_sd``.
+    waves_sd, waves_length : float
+        Marginal sd [N] and length scale [m] of the slow waves (squared-exponential
+        covariance ``waves_sd² exp(-τ²/(2 waves_length²))``).
+    ripple_amplitude, ripple_period : float
+        Amplitude [N] and period [m] of the sinusoidal ripple along the depth.
     rng : numpy.random.Generator or int, optional
         Source of randomness (an int seeds a new Generator).
     radius_sd : float, optional
@@ -63,8 +77,12 @@ def simulate_curve(*, T0: float, K_A: float, radius: float, indenter: Indenter |
         raise ValueError(f"n_points={n_points} is too few; a curve needs at least 20 points")
     if not 0.0 <= ar1_rho < 1.0:
         raise ValueError(f"ar1_rho={ar1_rho!r} must lie in [0, 1)")
-    if noise_sd < 0:
-        raise ValueError(f"noise_sd={noise_sd!r} must be >= 0 N")
+    for name, val in (("noise_sd", noise_sd), ("waves_sd", waves_sd), ("ripple_amplitude", ripple_amplitude)):
+        if not (np.isfinite(val) and val >= 0):
+            raise ValueError(f"{name}={val!r} must be >= 0 N")
+    for name, val in (("waves_length", waves_length), ("ripple_period", ripple_period)):
+        if not (np.isfinite(val) and val > 0):
+            raise ValueError(f"{name}={val!r} must be > 0 m")
     depth = np.linspace(-pre_contact_m, max_depth_m, n_points)
     indent = np.clip(depth - contact_offset, 0.0, None)
     dmax = max_depth(radius=radius, indenter=indenter)
@@ -80,7 +98,18 @@ def simulate_curve(*, T0: float, K_A: float, radius: float, indenter: Indenter |
         for i in range(1, n_points):
             noise[i] = ar1_rho * noise[i - 1] + scale * e[i]
         e = noise
+    if waves_sd > 0:
+        # random Fourier features: frequencies from the spectral density of the SE kernel
+        w = rng.normal(0.0, 1.0 / waves_length, _N_FEATURES)
+        phase = rng.uniform(0.0, 2 * np.pi, _N_FEATURES)
+        e = e + waves_sd * np.sqrt(2.0 / _N_FEATURES) * np.cos(np.outer(depth, w) + phase).sum(axis=1)
+    if ripple_amplitude > 0:
+        e = e + ripple_amplitude * np.sin(2 * np.pi * depth / ripple_period + rng.uniform(0.0, 2 * np.pi))
     truth = {"T0": T0, "K_A": K_A, "radius": radius, "d0": contact_offset, "sigma": noise_sd,
              "baseline": baseline, "ar1_rho": ar1_rho}
+    if waves_sd > 0:
+        truth |= {"waves_sd": waves_sd, "waves_length": waves_length}
+    if ripple_amplitude > 0:
+        truth |= {"ripple_amplitude": ripple_amplitude, "ripple_period": ripple_period}
     return ForceCurve(depth=depth, force=clean + e, radius=radius, radius_sd=radius_sd, indenter=indenter,
                       source="simulated", steps=("simulated with bayes_ves.simulate_curve",), truth=truth)

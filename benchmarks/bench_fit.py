@@ -1,7 +1,9 @@
 """Fit benchmark: wall time for a converged posterior of a 2000-point curve, one core.
 
-Also the AR(1) noise model: the cost of one likelihood evaluation (32 walkers x 2000
-points) against white noise, and a converged AR(1) fit's wall time (goal <= 3x white).
+Also the correlated-noise models: the cost of one likelihood evaluation (32 walkers x
+2000 points) of AR(1) and of the Gaussian processes (celerite2) against white noise, a
+converged AR(1) fit's wall time (goal <= 3x white), and a converged GP fit's (no goal).
+``python benchmarks/bench_fit.py noise`` runs only the noise-model part.
 "Converged" as the issue states it: N >= 50 tau and ESS >= 1000 for T0 and K_A (goal <= 3 s).
 The default ``fit`` asks more - tau stable to 1 %, R-hat <= 1.01 and bulk ESS >= 400 for
 every parameter - and its time is printed too.  Imports, numba compilation and the
@@ -54,18 +56,21 @@ def ar1() -> None:
     curve = simulate_curve(T0=0.76e-3, K_A=0.026, radius=11.4e-6, n_points=2000, max_depth_m=6e-6,
                            noise_sd=20e-12, ar1_rho=0.9, rng=7)
     costs = {}
-    for noise in ("gaussian", "ar1"):
+    models = ("gaussian", "ar1", "gp", "gp_ripple")
+    for noise in models:
         pri = _resolve_priors(curve, 11.4e-6, None, Cone(18), None, None, noise, True)
         lp = LogPosterior(curve, ForwardModel(Cone(18)), pri, noise=noise)
-        v = {"T0": 7.6e-4, "K_A": 0.026, "d0": 0.0, "sigma": 2e-11, "baseline": 0.0, "rho": 0.9}
+        v = {"T0": 7.6e-4, "K_A": 0.026, "d0": 0.0, "sigma": 2e-11, "baseline": 0.0, "rho": 0.9,
+             "gp_sigma": 1e-10, "gp_length": 3e-7, "ripple_sigma": 3e-11, "ripple_period": 1.5e-6, "ripple_q": 10.0}
         th = lp.pack(v) + np.zeros((32, lp.ndim))
-        lp(th)
+        assert np.all(np.isfinite(lp(th)))
+        n = 200 if noise in ("gaussian", "ar1") else 20
         t0 = time.perf_counter()
-        for _ in range(200):
+        for _ in range(n):
             lp(th)
-        costs[noise] = (time.perf_counter() - t0) / 200
-    print(f"one log-posterior call, 32 walkers x 2000 points: white {costs['gaussian'] * 1e3:.3f} ms, "
-          f"AR(1) {costs['ar1'] * 1e3:.3f} ms ({costs['ar1'] / costs['gaussian']:.2f}x)")
+        costs[noise] = (time.perf_counter() - t0) / n
+    print("one log-posterior call, 32 walkers x 2000 points: "
+          + ", ".join(f"{m} {costs[m] * 1e3:.3f} ms ({costs[m] / costs['gaussian']:.2f}x)" for m in models))
     times = {}
     for noise in ("gaussian", "ar1"):
         t0 = time.perf_counter()
@@ -76,6 +81,23 @@ def ar1() -> None:
     print(f"AR(1) fit / white fit wall time: {times['ar1'] / times['gaussian']:.2f}x (goal <= 3x)")
 
 
+def gp() -> None:
+    wavy = simulate_curve(T0=0.76e-3, K_A=0.026, radius=11.4e-6, n_points=2000, max_depth_m=6e-6,
+                          noise_sd=20e-12, waves_sd=100e-12, waves_length=0.3e-6, rng=8)
+    for noise in ("gaussian", "gp"):
+        t0 = time.perf_counter()
+        r = fit(wavy, seed=1, noise=noise, max_steps=60000)
+        d = r.diagnostics
+        print(f"  converged fit of a wavy curve (SE waves 100 pN, 0.3 um) with noise={noise}: "
+              f"{time.perf_counter() - t0:.1f} s, {d['n_steps']} steps (max tau {max(d['tau'].values()):.0f}, "
+              f"converged {d['converged']}), K_A {r.summary.loc['K_A', 'mean']:.4g} sd "
+              f"{r.summary.loc['K_A', 'sd']:.2g} N/m (truth 0.026)")
+
+
 if __name__ == "__main__":
-    main()
+    import sys
+
+    if sys.argv[1:] != ["noise"]:
+        main()
     ar1()
+    gp()
