@@ -25,6 +25,12 @@ on the order.  A factorization that fails numerically (only at amplitude ratios 
 outside any real curve) gives ``-inf`` for that row and is counted in
 :attr:`GPNoise.n_failed`.
 
+A constant offset with a normal prior, b ~ N(mu_b, sd_b²), is Gaussian too: with
+``offset_sd=sd_b`` it is integrated out exactly by a constant covariance term sd_b²
+(a celerite term with c = d = 0), which removes the offset's strong coupling to the
+process' long waves from the sampler; :meth:`GPNoise.offset_draws` then draws b from its
+conditional posterior given the other parameters, so results still carry it.
+
 Pointwise terms (for LOO) are the sequential conditionals ``log p(r_i | r_j, d_j < d_i)``,
 which sum to the likelihood; they are returned in the curve's own order.
 """
@@ -66,6 +72,9 @@ class GPNoise:
         The curve's depth axis [m] (any order; at least two distinct values).
     ripple : bool
         Add the SHO ripple term to the Matérn-3/2 term.
+    offset_sd : float, optional
+        Prior sd [N] of a constant offset integrated out of the likelihood (residuals
+        passed in are then relative to its prior mean).
 
     Notes
     -----
@@ -74,8 +83,11 @@ class GPNoise:
     ``ripple_period``, ``ripple_q``.
     """
 
-    def __init__(self, depth: np.ndarray, *, ripple: bool) -> None:
+    def __init__(self, depth: np.ndarray, *, ripple: bool, offset_sd: float | None = None) -> None:
         require_celerite2()
+        if offset_sd is not None and not (math.isfinite(offset_sd) and offset_sd > 0):
+            raise ValueError(f"offset_sd={offset_sd!r} must be a positive force in newtons")
+        self.offset_sd = offset_sd
         depth = np.asarray(depth, dtype=float)
         if depth.ndim != 1 or depth.size < 2:
             raise ValueError(f"depth must be a 1-d array of >= 2 points, got shape {depth.shape}")
@@ -95,7 +107,7 @@ class GPNoise:
         self.n_failed = 0
 
     # -- one row -----------------------------------------------------------------------
-    def kernel(self, v: dict, k: int):
+    def kernel(self, v: dict, k: int, *, offset: bool = True):
         """The celerite2 kernel of row k in scaled units (force / sigma, depth / span)."""
         from celerite2 import terms
 
@@ -105,9 +117,11 @@ class GPNoise:
         if self.ripple:
             term = term + terms.SHOTerm(sigma=float(v["ripple_sigma"][k]) / s,
                                         rho=float(v["ripple_period"][k]) / self.span, Q=float(v["ripple_q"][k]))
+        if offset and self.offset_sd is not None:
+            term = term + terms.RealTerm(a=(self.offset_sd / s) ** 2, c=0.0)
         return term
 
-    def _coefficients(self, v: dict) -> tuple[np.ndarray, ...]:
+    def _coefficients(self, v: dict, offset: bool = True) -> tuple[np.ndarray, ...]:
         """celerite complex-term coefficients (a, b, c, d) of every row, each shape (W, Jc), scaled units.
 
         The same as celerite2's ``Matern32Term`` and (underdamped, Q > 1/2) ``SHOTerm``
@@ -126,6 +140,9 @@ class GPNoise:
             f = np.sqrt(4.0 * q**2 - 1.0)
             cc = 0.5 * w1 / q
             a, b, c, d = [*a, rvar], [*b, rvar / f], [*c, cc], [*d, cc * f]
+        if offset and self.offset_sd is not None:          # constant: a complex term with b = c = d = 0
+            z = np.zeros_like(s)
+            a, b, c, d = [*a, (self.offset_sd / s) ** 2], [*b, z], [*c, z], [*d, z]
         return tuple(np.ascontiguousarray(np.stack(x, axis=1)) for x in (a, b, c, d))
 
     def _factor(self, coef, k: int):
@@ -208,12 +225,13 @@ class GPNoise:
     def innovations(self, resid: np.ndarray, v: dict) -> np.ndarray:
         """Standardized innovations (L D^1/2)^-1 r / sigma, shape (W, N), in depth order.
 
-        White (iid standard normal) when the noise model is right.
+        White (iid standard normal) when the noise model is right.  Residuals here are
+        from a mean that includes the offset (the offset term is left out).
         """
         resid = np.atleast_2d(resid)
         out = np.full(resid.shape, np.nan)
         sig = np.asarray(v["sigma"], dtype=float)
-        coef = self._coefficients(v)
+        coef = self._coefficients(v, offset=False)
         for k in range(resid.shape[0]):
             fac = self._factor(coef, k)
             if fac is None:
@@ -222,12 +240,12 @@ class GPNoise:
         return out
 
     def sample(self, v: dict, rng: np.random.Generator) -> np.ndarray:
-        """Noise draws (white plus GP) [N] for each parameter row, shape (W, N), curve order."""
+        """Noise draws (white plus GP, no offset) [N] for each parameter row, shape (W, N), curve order."""
         from celerite2 import driver
 
         sig = np.asarray(v["sigma"], dtype=float)
         out = np.empty((sig.size, self.n))
-        coef = self._coefficients(v)
+        coef = self._coefficients(v, offset=False)
         for k in range(sig.size):
             fac = self._factor(coef, k)
             if fac is None:
@@ -239,8 +257,38 @@ class GPNoise:
             out[k] = sig[k] * y[self.inverse]
         return out
 
-    def dense_covariance(self, v: dict, k: int = 0) -> np.ndarray:
+    def offset_draws(self, resid: np.ndarray, v: dict, rng: np.random.Generator | None) -> np.ndarray:
+        """Draws of the integrated-out offset from its conditional posterior, one per row [N].
+
+        ``resid`` (W, N) are relative to the offset's prior mean; returns that mean's
+        correction: with K the covariance including the offset term, b | r is normal with
+        mean sd² 1ᵀK⁻¹r and variance sd² - sd⁴ 1ᵀK⁻¹1.  ``rng=None`` gives the means.
+        """
+        from celerite2 import driver
+
+        if self.offset_sd is None:
+            raise ValueError("offset_draws needs GPNoise(..., offset_sd=...)")
+        resid = np.atleast_2d(resid)
+        sig = np.asarray(v["sigma"], dtype=float)
+        coef = self._coefficients(v)
+        out = np.empty(resid.shape[0])
+        for k in range(resid.shape[0]):
+            fac = self._factor(coef, k)
+            if fac is None:
+                raise ValueError(f"the GP covariance of row {k} is numerically not positive definite")
+            c, U, W, d = fac
+            Y = np.ascontiguousarray(np.column_stack([resid[k, self.order] / sig[k], np.ones(self.n)]))
+            Z = driver.solve_lower(self.t, c, U, W, Y, np.empty_like(Y)) / d[:, None]
+            Z = driver.solve_upper(self.t, c, U, W, Z, np.empty_like(Z))     # K⁻¹ [r, 1] (scaled)
+            q = (self.offset_sd / sig[k]) ** 2
+            mean = q * Z[:, 0].sum()
+            var = max(q - q * q * Z[:, 1].sum(), 0.0)
+            draw = mean if rng is None else mean + math.sqrt(var) * rng.standard_normal()
+            out[k] = draw * sig[k]
+        return out
+
+    def dense_covariance(self, v: dict, k: int = 0, *, offset: bool = True) -> np.ndarray:
         """The full covariance matrix [N²] of row k in the curve's order (for tests; O(N²) memory)."""
         tt = self.t[self.inverse]
-        K = self.kernel(v, k).get_value(tt[:, None] - tt[None, :]) + np.eye(self.n)
+        K = self.kernel(v, k, offset=offset).get_value(tt[:, None] - tt[None, :]) + np.eye(self.n)
         return K * float(v["sigma"][k]) ** 2

@@ -15,6 +15,10 @@ or white noise plus a Gaussian process along the depth axis (``"gp"``: Matérn-3
 Parameters are sampled in ``log10`` for T0, K_A, E, sigma, nu and the Gaussian-process
 amplitudes, lengths and quality factor; ``theta`` has shape (W, P), one row per walker.
 
+With Gaussian-process noise a baseline under a (untruncated) normal prior is integrated
+out exactly (a constant covariance term, see :mod:`bayes_ves.gp`) instead of sampled:
+:attr:`LogPosterior.marginal_baseline` then holds its prior (mean, sd).
+
 Outside the prior support, or beyond the model's domain, the log-posterior is
 ``-inf``.  A NaN is a bug and raises ``FloatingPointError``.
 """
@@ -102,9 +106,15 @@ class LogPosterior:
         self.force = np.ascontiguousarray(curve.force)
         self.params: list[Param] = []
         self.fixed: dict[str, float] = {}
+        from .priors import Normal
+
+        b = priors.baseline
+        self.marginal_baseline = None
+        if noise in ("gp", "gp_ripple") and isinstance(b, Normal) and math.isinf(b.lo) and math.isinf(b.hi):
+            self.marginal_baseline = (float(b.mu), float(b.sd))
         for name in _ORDER:
             prior = getattr(priors, name)
-            if prior is None:
+            if prior is None or (name == "baseline" and self.marginal_baseline is not None):
                 continue
             if prior.fixed:
                 self.fixed[name] = float(prior.value)
@@ -117,7 +127,8 @@ class LogPosterior:
         if noise in ("gp", "gp_ripple"):
             from .gp import GPNoise
 
-            self.gp = GPNoise(self.depth, ripple=(noise == "gp_ripple"))
+            self.gp = GPNoise(self.depth, ripple=(noise == "gp_ripple"),
+                              offset_sd=None if self.marginal_baseline is None else self.marginal_baseline[1])
         self._box_lo = np.full(self.ndim, -np.inf)
         self._box_hi = np.full(self.ndim, np.inf)
         self._box_logc = 0.0
@@ -181,6 +192,20 @@ class LogPosterior:
         return self.model.residual_sums(self.depth, self.force, v["T0"], v["K_A"], v["radius"], v["d0"],
                                         v["baseline"], **theta_kw, **kw)
 
+    def _gp_resid(self, f: np.ndarray) -> np.ndarray:
+        """Residuals for the GP likelihood: relative to the integrated-out baseline's prior mean."""
+        mu = 0.0 if self.marginal_baseline is None else self.marginal_baseline[0]
+        return self.force[None, :] - f - mu
+
+    def baseline_draws(self, theta: np.ndarray, rng: np.random.Generator | None) -> np.ndarray:
+        """Draws of the integrated-out baseline given each row of ``theta`` (its conditional
+        posterior; ``rng=None``: conditional means), shape (W,) [N]."""
+        if self.marginal_baseline is None:
+            raise ValueError("the baseline is sampled (or absent) in this posterior, not integrated out")
+        v = self.unpack(np.atleast_2d(theta))
+        f, _ = self.mean_force(v)
+        return self.marginal_baseline[0] + self.gp.offset_draws(self._gp_resid(f), v, rng)
+
     def _loglike(self, v: dict[str, np.ndarray]) -> np.ndarray:
         """Summed log-likelihood per row (-inf outside the model's domain)."""
         sigma = v["sigma"]
@@ -190,7 +215,7 @@ class LogPosterior:
             ll = np.full(f.shape[0], -np.inf)
             if np.any(inside):
                 sub = {k: a[inside] for k, a in v.items()}
-                ll[inside] = self.gp.loglike(self.force[None, :] - f[inside], sub)
+                ll[inside] = self.gp.loglike(self._gp_resid(f[inside]), sub)
             return ll
         if self.noise == "gaussian":
             sse, inside = self._sums(v)
@@ -220,7 +245,7 @@ class LogPosterior:
         resid = self.force[None, :] - f
         sigma = v["sigma"][:, None]
         if self.gp is not None:
-            out = self.gp.pointwise(resid, v)
+            out = self.gp.pointwise(self._gp_resid(f), v)
         elif self.noise == "gaussian":
             out = -0.5 * (resid / sigma) ** 2 - np.log(sigma) + self._const
         elif self.noise == "student":

@@ -534,11 +534,28 @@ def _build_result(curve, lpost, indenter, pri, chain, lps, diag, start, seed, no
     posterior = _physical_chain(lpost, stored)
     flat = stored.transpose(1, 0, 2).reshape(-1, stored.shape[2])          # chain-major
     ll = lpost.pointwise(flat).reshape(nwalk, per_chain, -1).astype(np.float32)
+    b_stored = None
+    if lpost.marginal_baseline is not None:
+        # the integrated-out baseline: one draw from its conditional posterior per stored draw
+        b_stored = lpost.baseline_draws(flat, rng).reshape(nwalk, per_chain)
+        posterior["baseline"] = b_stored
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            sb = azs.summary(azb.from_dict({"posterior": {"baseline": b_stored}}), ci_prob=0.9, ci_kind="eti",
+                             round_to="none").loc["baseline"]
+        row = pd.DataFrame({"mean": sb["mean"], "sd": sb["sd"], "q05": sb["eti90_lb"], "q95": sb["eti90_ub"],
+                            "map": float(lpost.baseline_draws(x_best, None)[0]), "ess_bulk": sb["ess_bulk"],
+                            "ess_tail": sb["ess_tail"], "r_hat": sb["r_hat"], "unit": UNITS["baseline"]},
+                           index=["baseline"])
+        summary = pd.concat([summary, row])
+        map_v["baseline"] = float(row["map"].iloc[0])
     # thinned posterior predictive: evenly spaced stored draws of every walker
     m = min(per_chain, max(1, math.ceil(n_predictive / nwalk)))
     pp_draws = np.unique(np.linspace(0, per_chain - 1, m).round().astype(int))
     sub = stored[pp_draws].transpose(1, 0, 2).reshape(-1, stored.shape[2])
     v = lpost.unpack(sub)
+    if b_stored is not None:
+        v["baseline"] = b_stored[:, pp_draws].reshape(-1)
     mean, _ = lpost.mean_force(v)
     if lpost.gp is not None:
         eps = lpost.gp.sample(v, rng) / v["sigma"][:, None]
@@ -563,6 +580,7 @@ def _build_result(curve, lpost, indenter, pri, chain, lps, diag, start, seed, no
         "seed": int(seed), "bayes_ves_version": __version__, "source": curve.source,
         "steps": list(curve.steps), "truth": curve.truth, "curve_radius": curve.radius,
         "curve_radius_sd": curve.radius_sd, "sampled": lpost.names, "fixed": lpost.fixed,
+        "integrated_out": [] if lpost.marginal_baseline is None else ["baseline"],
         "model": lpost.physics,
         "initial_estimate": start, "units": UNITS,
     }

@@ -98,6 +98,33 @@ def test_sample_has_the_model_covariance():
         assert np.max(np.abs(C - K)) < 6 * math.sqrt(2 / 40000) * np.max(np.diag(K))
 
 
+def test_offset_is_integrated_out_exactly():
+    """With offset_sd the likelihood is the offset-free one integrated against N(0, sd²) (checked by
+    quadrature), and offset_draws follow the dense Gaussian conditional."""
+    from scipy import integrate
+
+    depth = _depth(120, seed=9)
+    v = {k: a[:1] for k, a in PARAMS.items()}
+    sd = 3e-10
+    plain, marg = GPNoise(depth, ripple=True), GPNoise(depth, ripple=True, offset_sd=sd)
+    r = plain.sample(v, np.random.default_rng(10)) + 2e-10        # an offset of 2/3 sd
+    ll_plain = lambda b: plain.loglike(r - b, v, backend="celerite2")[0]      # noqa: E731
+    peak = ll_plain(2e-10)
+    dens = lambda b: math.exp(ll_plain(b) - peak) * stats.norm(0, sd).pdf(b)  # noqa: E731
+    val, _ = integrate.quad(dens, -6 * sd, 6 * sd, points=[2e-10], epsabs=0, epsrel=1e-11, limit=200)
+    expected = peak + math.log(val)
+    for backend in ("celerite2", "numba"):
+        assert marg.loglike(r, v, backend=backend)[0] == pytest.approx(expected, abs=1e-6)
+    K = marg.dense_covariance(v, 0)
+    Ki = np.linalg.inv(K)
+    one = np.ones(depth.size)
+    mean, var = sd**2 * one @ Ki @ r[0], sd**2 - sd**4 * one @ Ki @ one
+    assert marg.offset_draws(r, v, None)[0] == pytest.approx(mean, rel=1e-8)
+    draws = np.array([marg.offset_draws(r, v, np.random.default_rng(i))[0] for i in range(4000)])
+    assert abs(draws.mean() - mean) < 4 * math.sqrt(var / 4000)
+    assert draws.std() == pytest.approx(math.sqrt(var), rel=0.05)
+
+
 def test_innovations_are_white_for_gp_noise():
     depth = _depth(2000, seed=5)
     gp = GPNoise(depth, ripple=True)
@@ -200,6 +227,9 @@ def test_gp_fit_pipeline_and_cli(tmp_path, capsys):
                  str(out), "--no-plots"]) == 0
     r = load_result(out / "wavy.nc")
     assert r.settings["noise"] == "gp_ripple"
+    # the baseline was integrated out of the likelihood and drawn afterwards: still in the results
+    assert r.settings["integrated_out"] == ["baseline"] and "baseline" not in r.settings["sampled"]
+    assert "baseline" in r.summary.index and r.draws()["baseline"].size == r.draws()["T0"].size
     for name, unit in (("gp_sigma", "N"), ("gp_length", "m"), ("ripple_sigma", "N"), ("ripple_period", "m"),
                        ("ripple_q", "1")):
         assert r.summary.loc[name, "unit"] == unit
