@@ -15,8 +15,9 @@ nothing here knows the physics.
    changed by less than ``tau_rtol`` since the last block, and R-hat <= 1.01
    and bulk ESS >= 400 (across walkers), or ``max_steps``.
 4. Burn-in 2 x max tau, thinning tau_min / 2; the stored posterior is thinned
-   further to at most ``max_draws`` draws; diagnostics from the whole
-   post-burn-in chain through arviz (walkers as chains).
+   further to at most ``max_draws`` draws; summary and diagnostics from the
+   post-burn-in chain thinned by tau_min / 2 through arviz (walkers as chains) -
+   the chain the convergence check judged.
 """
 
 from __future__ import annotations
@@ -507,8 +508,10 @@ def _build_result(curve, lpost, indenter, pri, chain, lps, diag, start, seed, no
 
     burn, thin = diag["burn"], diag["thin"]
     post_chain = chain[burn:]
-    full = _physical_chain(lpost, post_chain)
-    # diagnostics on the whole post-burn-in chain: walkers as chains, steps as draws
+    # summary and diagnostics on the post-burn-in chain thinned by tau_min / 2 - the chain the
+    # convergence check judged, so the reported R-hat and ESS are the ones it passed; walkers as
+    # chains, steps as draws
+    full = _physical_chain(lpost, post_chain[::thin])
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         summ = azs.summary(azb.from_dict({"posterior": full}), ci_prob=0.9, ci_kind="eti", round_to="none")
