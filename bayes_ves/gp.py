@@ -287,6 +287,21 @@ class GPNoise:
             out[k] = draw * sig[k]
         return out
 
+    def conditional_mean(self, resid: np.ndarray, v: dict, k: int = 0) -> np.ndarray:
+        """The correlated part of the noise inferred from residuals (N,) for row k of ``v`` [N].
+
+        The mean of the Gaussian process (without the white part and the offset) given
+        the residuals from a mean that includes the offset, in the curve's order.
+        """
+        import celerite2
+
+        resid = np.asarray(resid, dtype=float)
+        if resid.shape != (self.n,):
+            raise ValueError(f"resid has shape {resid.shape}; expected ({self.n},)")
+        s = float(v["sigma"][k])
+        gp = celerite2.GaussianProcess(self.kernel(v, k, offset=False), t=self.t, diag=self._ones)
+        return gp.predict(resid[self.order] / s)[self.inverse] * s
+
     def dense_covariance(self, v: dict, k: int = 0, *, offset: bool = True) -> np.ndarray:
         """The full covariance matrix [N²] of row k in the curve's order (for tests; O(N²) memory)."""
         tt = self.t[self.inverse]

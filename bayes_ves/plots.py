@@ -80,7 +80,9 @@ def plot_fit(result, *, fig=None, band: float = 0.9, n_draws: int = 300, inset: 
 
     Two bands: the model's uncertainty (dark) and the posterior predictive
     including noise (light), both ``band`` central intervals.  The inset shows
-    the vesicle outline at the deepest point for the posterior medians.
+    the vesicle outline at the deepest point for the posterior medians.  For
+    Gaussian-process noise the residual panel also shows the inferred correlated
+    noise (the process' conditional mean at the posterior medians).
 
     Parameters
     ----------
@@ -128,6 +130,14 @@ def plot_fit(result, *, fig=None, band: float = 0.9, n_draws: int = 300, inset: 
     axr.plot(d_um, resid * 1e12, ".", ms=2, color="0.55")
     axr.fill_between(d_um, (plo - med) * 1e12, (phi - med) * 1e12, color="C0", alpha=0.18, lw=0)
     axr.axhline(0, color="C0", lw=1)
+    if result.settings.get("noise") in ("gp", "gp_ripple"):
+        from .gp import GPNoise
+
+        v = {k: np.array([x]) for k, x in posterior_median(result).items()}
+        waves = GPNoise(curve.depth, ripple=result.settings["noise"] == "gp_ripple").conditional_mean(resid, v)
+        o = np.argsort(curve.depth, kind="stable")
+        axr.plot(d_um[o], waves[o] * 1e12, color="C3", lw=1.0, label="correlated noise (GP mean)")
+        axr.legend(loc="lower right", fontsize=7, frameon=False)
     axr.set_xlabel("tip displacement from the contact estimate [µm]")
     axr.set_ylabel("residual [pN]")
     if inset:
@@ -144,7 +154,7 @@ def plot_fit(result, *, fig=None, band: float = 0.9, n_draws: int = 300, inset: 
             except ValueError:
                 shape = None
             if shape is not None:
-                ins = ax.inset_axes([0.04, 0.42, 0.32, 0.5])    # upper left: above a convex curve
+                ins = ax.inset_axes([0.1, 0.42, 0.3, 0.5])     # upper left, clear of the y labels: above a convex curve
                 plot_outline(shape, ax=ins, color="C3", lw=1.2)
                 ins.set_xlabel("")
                 ins.set_ylabel("")

@@ -137,6 +137,22 @@ def test_innovations_are_white_for_gp_noise():
     assert np.std(z) == pytest.approx(1.0, abs=0.05)   # ... with unit variance
 
 
+def test_conditional_mean_recovers_the_waves():
+    """Waves well above the white floor are recovered by the process' conditional mean, and it
+    equals the dense formula K_gp (K_gp + sigma² I)⁻¹ r."""
+    depth = _depth(400, seed=11)
+    gp = GPNoise(depth, ripple=False)
+    v = {"sigma": np.array([10e-12]), "gp_sigma": np.array([100e-12]), "gp_length": np.array([0.5e-6])}
+    rng = np.random.default_rng(12)
+    K = gp.dense_covariance(v, 0)
+    Kgp = K - v["sigma"][0] ** 2 * np.eye(depth.size)
+    waves = np.linalg.cholesky(Kgp + 1e-30 * np.eye(depth.size)) @ rng.standard_normal(depth.size)
+    r = waves + rng.normal(0, 10e-12, depth.size)
+    m = gp.conditional_mean(r, v)
+    assert np.allclose(m, Kgp @ np.linalg.solve(K, r), rtol=0, atol=1e-6 * 100e-12)
+    assert np.sqrt(np.mean((m - waves) ** 2)) < 0.5 * 10e-12       # better than the white floor itself
+
+
 def test_bad_input_and_priors():
     with pytest.raises(ValueError, match="two distinct depths"):
         GPNoise(np.zeros(10), ripple=False)
