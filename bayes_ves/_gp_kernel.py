@@ -13,128 +13,123 @@ per row, keeping the J x J state and nothing else:
 for complex terms (a_j, b_j, c_j, d_j): U_n = (a cos + b sin, a sin - b cos),
 V_n = (cos, sin) of d_j t_n, and a_n = 1 + Σ a_j (unit white diagonal).  The result is
 tested against celerite2 (:mod:`bayes_ves.gp`), which stays the reference and the path
-without numba (``BAYES_VES_NO_NUMBA=1`` forces it).
+without numba (``BAYES_VES_NO_NUMBA=1`` forces it, as for :mod:`bayes_ves._kernels`).
 """
 
 from __future__ import annotations
 
 import math
-import os
 
 import numpy as np
 
+from ._kernels import HAVE_NUMBA
+
 __all__ = ["HAVE_NUMBA", "celerite_loglike"]
 
-HAVE_NUMBA = False
 celerite_loglike = None
 
-if os.environ.get("BAYES_VES_NO_NUMBA", "") in ("", "0"):
-    try:
-        import numba
-    except ImportError:  # pragma: no cover - depends on the environment
-        numba = None
-    if numba is not None:
-        HAVE_NUMBA = True
+if HAVE_NUMBA:              # the one numba switch of the package: bayes_ves._kernels
+    import numba
 
-        @numba.njit(cache=True)
-        def celerite_loglike(t, y, ac, bc, cc, dc, out):  # pragma: no cover - compiled
-            """out[w] = log N(y[w] | 0, I + K_w) for rows w; -inf where the factorization fails.
+    @numba.njit(cache=True)
+    def celerite_loglike(t, y, ac, bc, cc, dc, out):  # pragma: no cover - compiled
+        """out[w] = log N(y[w] | 0, I + K_w) for rows w; -inf where the factorization fails.
 
-            t (N,) sorted; y (W, N); ac, bc, cc, dc (W, Jc) complex-term coefficients.
-            A term whose phase step d Δt stays below 1e-3 (the Matérn term always) advances
-            cos/sin by rotation with Taylor-series step factors
-            instead of two trigonometric calls per point (error < 1e-20 per step).
-            """
-            nw, n = y.shape
-            jc = ac.shape[1]
-            J = 2 * jc
-            dtmax = 0.0
+        t (N,) sorted; y (W, N); ac, bc, cc, dc (W, Jc) complex-term coefficients.
+        A term whose phase step d Δt stays below 1e-3 (the Matérn term always) advances
+        cos/sin by rotation with Taylor-series step factors
+        instead of two trigonometric calls per point (error < 1e-20 per step).
+        """
+        nw, n = y.shape
+        jc = ac.shape[1]
+        J = 2 * jc
+        dtmax = 0.0
+        for i in range(1, n):
+            dtmax = max(dtmax, t[i] - t[i - 1])
+        cs_ = np.empty(jc)
+        sn_ = np.empty(jc)
+        rot = np.empty(jc, dtype=np.bool_)
+        S = np.empty((J, J))
+        U = np.empty(J)
+        V = np.empty(J)
+        Wp = np.empty(J)
+        f = np.empty(J)
+        tmp = np.empty(J)
+        p = np.empty(J)
+        c = np.empty(J)
+        log2pi = math.log(2.0 * math.pi)
+        for w in range(nw):
+            asum = 1.0
+            for j in range(jc):
+                asum += ac[w, j]
+                c[2 * j] = cc[w, j]
+                c[2 * j + 1] = cc[w, j]
+            S[:, :] = 0.0
+            f[:] = 0.0
+            # n = 0
+            for j in range(jc):
+                cs = math.cos(dc[w, j] * t[0])
+                sn = math.sin(dc[w, j] * t[0])
+                V[2 * j] = cs
+                V[2 * j + 1] = sn
+                cs_[j] = cs
+                sn_[j] = sn
+                rot[j] = abs(dc[w, j]) * dtmax < 1e-3
+            dprev = asum
+            if not dprev > 0.0:
+                out[w] = -np.inf
+                continue
+            for k in range(J):
+                Wp[k] = V[k] / dprev
+            zprev = y[w, 0]
+            quad = zprev * zprev / dprev
+            logdet = math.log(dprev)
+            ok = True
             for i in range(1, n):
-                dtmax = max(dtmax, t[i] - t[i - 1])
-            cs_ = np.empty(jc)
-            sn_ = np.empty(jc)
-            rot = np.empty(jc, dtype=np.bool_)
-            S = np.empty((J, J))
-            U = np.empty(J)
-            V = np.empty(J)
-            Wp = np.empty(J)
-            f = np.empty(J)
-            tmp = np.empty(J)
-            p = np.empty(J)
-            c = np.empty(J)
-            log2pi = math.log(2.0 * math.pi)
-            for w in range(nw):
-                asum = 1.0
+                dt = t[i] - t[i - 1]
                 for j in range(jc):
-                    asum += ac[w, j]
-                    c[2 * j] = cc[w, j]
-                    c[2 * j + 1] = cc[w, j]
-                S[:, :] = 0.0
-                f[:] = 0.0
-                # n = 0
-                for j in range(jc):
-                    cs = math.cos(dc[w, j] * t[0])
-                    sn = math.sin(dc[w, j] * t[0])
-                    V[2 * j] = cs
-                    V[2 * j + 1] = sn
+                    e = math.exp(-c[2 * j] * dt)
+                    p[2 * j] = e
+                    p[2 * j + 1] = e
+                    if rot[j]:
+                        x = dc[w, j] * dt
+                        x2 = x * x
+                        cd = 1.0 - x2 * (0.5 - x2 / 24.0)
+                        sd = x * (1.0 - x2 * (1.0 / 6.0 - x2 / 120.0))
+                        cs = cs_[j] * cd - sn_[j] * sd
+                        sn = sn_[j] * cd + cs_[j] * sd
+                    else:
+                        arg = dc[w, j] * t[i]
+                        cs = math.cos(arg)
+                        sn = math.sin(arg)
                     cs_[j] = cs
                     sn_[j] = sn
-                    rot[j] = abs(dc[w, j]) * dtmax < 1e-3
-                dprev = asum
-                if not dprev > 0.0:
-                    out[w] = -np.inf
-                    continue
+                    U[2 * j] = ac[w, j] * cs + bc[w, j] * sn
+                    U[2 * j + 1] = ac[w, j] * sn - bc[w, j] * cs
+                    V[2 * j] = cs
+                    V[2 * j + 1] = sn
+                # S <- P (S + d W W^T) P ;  f <- P (f + W z)
                 for k in range(J):
-                    Wp[k] = V[k] / dprev
-                zprev = y[w, 0]
-                quad = zprev * zprev / dprev
-                logdet = math.log(dprev)
-                ok = True
-                for i in range(1, n):
-                    dt = t[i] - t[i - 1]
-                    for j in range(jc):
-                        e = math.exp(-c[2 * j] * dt)
-                        p[2 * j] = e
-                        p[2 * j + 1] = e
-                        if rot[j]:
-                            x = dc[w, j] * dt
-                            x2 = x * x
-                            cd = 1.0 - x2 * (0.5 - x2 / 24.0)
-                            sd = x * (1.0 - x2 * (1.0 / 6.0 - x2 / 120.0))
-                            cs = cs_[j] * cd - sn_[j] * sd
-                            sn = sn_[j] * cd + cs_[j] * sd
-                        else:
-                            arg = dc[w, j] * t[i]
-                            cs = math.cos(arg)
-                            sn = math.sin(arg)
-                        cs_[j] = cs
-                        sn_[j] = sn
-                        U[2 * j] = ac[w, j] * cs + bc[w, j] * sn
-                        U[2 * j + 1] = ac[w, j] * sn - bc[w, j] * cs
-                        V[2 * j] = cs
-                        V[2 * j + 1] = sn
-                    # S <- P (S + d W W^T) P ;  f <- P (f + W z)
-                    for k in range(J):
-                        f[k] = p[k] * (f[k] + Wp[k] * zprev)
-                        for m in range(J):
-                            S[k, m] = p[k] * p[m] * (S[k, m] + dprev * Wp[k] * Wp[m])
-                    # tmp = S U ; d = a - U tmp
-                    dn = asum
-                    for k in range(J):
-                        s = 0.0
-                        for m in range(J):
-                            s += S[k, m] * U[m]
-                        tmp[k] = s
-                        dn -= U[k] * s
-                    if not dn > 0.0:
-                        ok = False
-                        break
-                    z = y[w, i]
-                    for k in range(J):
-                        z -= U[k] * f[k]
-                        Wp[k] = (V[k] - tmp[k]) / dn
-                    quad += z * z / dn
-                    logdet += math.log(dn)
-                    dprev = dn
-                    zprev = z
-                out[w] = -0.5 * (quad + logdet + n * log2pi) if ok else -np.inf
+                    f[k] = p[k] * (f[k] + Wp[k] * zprev)
+                    for m in range(J):
+                        S[k, m] = p[k] * p[m] * (S[k, m] + dprev * Wp[k] * Wp[m])
+                # tmp = S U ; d = a - U tmp
+                dn = asum
+                for k in range(J):
+                    s = 0.0
+                    for m in range(J):
+                        s += S[k, m] * U[m]
+                    tmp[k] = s
+                    dn -= U[k] * s
+                if not dn > 0.0:
+                    ok = False
+                    break
+                z = y[w, i]
+                for k in range(J):
+                    z -= U[k] * f[k]
+                    Wp[k] = (V[k] - tmp[k]) / dn
+                quad += z * z / dn
+                logdet += math.log(dn)
+                dprev = dn
+                zprev = z
+            out[w] = -0.5 * (quad + logdet + n * log2pi) if ok else -np.inf

@@ -194,31 +194,29 @@ class GPNoise:
             return out - self.n * np.log(sig)
         if backend != "celerite2":
             raise ValueError(f"backend={backend!r}: expected 'numba' or 'celerite2'")
-        out = np.empty(resid.shape[0])
+        return self.pointwise(resid, v).sum(axis=1)
+
+    def _rows(self, resid: np.ndarray, v: dict, *, offset: bool = True):
+        """Per row k: (k, z, d, sigma_k) with z = L⁻¹ r / sigma_k in depth order and d the factor's
+        diagonal, or (k, None, None, sigma_k) where the factorization fails."""
+        sig = np.asarray(v["sigma"], dtype=float)
+        coef = self._coefficients(v, offset=offset)
         for k in range(resid.shape[0]):
             fac = self._factor(coef, k)
             if fac is None:
-                out[k] = -np.inf
-                continue
-            z = self._whiten(fac, resid[k, self.order] / sig[k])
-            d = fac[3]
-            out[k] = -0.5 * (np.dot(z, z / d) + np.sum(np.log(d)) + self.n * _LOG2PI) - self.n * math.log(sig[k])
-        return out
+                yield k, None, None, sig[k]
+            else:
+                yield k, self._whiten(fac, resid[k, self.order] / sig[k]), fac[3], sig[k]
 
     def pointwise(self, resid: np.ndarray, v: dict) -> np.ndarray:
         """Sequential conditional terms log p(r_i | r at smaller depths), shape (W, N), curve order."""
         resid = np.atleast_2d(resid)
         out = np.empty_like(resid, dtype=float)
-        sig = np.asarray(v["sigma"], dtype=float)
-        coef = self._coefficients(v)
-        for k in range(resid.shape[0]):
-            fac = self._factor(coef, k)
-            if fac is None:
+        for k, z, d, s in self._rows(resid, v):
+            if z is None:
                 out[k] = -np.inf
                 continue
-            z = self._whiten(fac, resid[k, self.order] / sig[k])
-            d = fac[3]
-            terms = -0.5 * (z * z / d + np.log(d) + _LOG2PI) - math.log(sig[k])
+            terms = -0.5 * (z * z / d + np.log(d) + _LOG2PI) - math.log(s)
             out[k] = terms[self.inverse]
         return out
 
@@ -230,13 +228,10 @@ class GPNoise:
         """
         resid = np.atleast_2d(resid)
         out = np.full(resid.shape, np.nan)
-        sig = np.asarray(v["sigma"], dtype=float)
-        coef = self._coefficients(v, offset=False)
-        for k in range(resid.shape[0]):
-            fac = self._factor(coef, k)
-            if fac is None:
+        for k, z, d, _ in self._rows(resid, v, offset=False):
+            if z is None:
                 raise ValueError(f"the GP covariance of row {k} is numerically not positive definite")
-            out[k] = self._whiten(fac, resid[k, self.order] / sig[k]) / np.sqrt(fac[3])
+            out[k] = z / np.sqrt(d)
         return out
 
     def sample(self, v: dict, rng: np.random.Generator) -> np.ndarray:

@@ -33,7 +33,7 @@ from scipy import special
 
 from .data import ForceCurve
 from .forward import ForwardModel
-from .priors import Prior, Priors
+from .priors import LogUniform, Normal, Prior, Priors, Uniform
 
 __all__ = ["NOISE_MODELS", "LogPosterior", "Param"]
 
@@ -67,8 +67,6 @@ class Param:
 
 def _uniform_box(p: Param) -> tuple[float, float] | None:
     """Bounds if the prior is uniform in the sampling variable (LogUniform sampled in log10)."""
-    from .priors import LogUniform, Uniform
-
     if p.log10 and isinstance(p.prior, LogUniform):
         return math.log10(p.prior.lo), math.log10(p.prior.hi)
     if not p.log10 and isinstance(p.prior, Uniform):
@@ -106,8 +104,6 @@ class LogPosterior:
         self.force = np.ascontiguousarray(curve.force)
         self.params: list[Param] = []
         self.fixed: dict[str, float] = {}
-        from .priors import Normal
-
         b = priors.baseline
         self.marginal_baseline = None
         if noise in ("gp", "gp_ripple") and isinstance(b, Normal) and math.isinf(b.lo) and math.isinf(b.hi):

@@ -373,10 +373,6 @@ def fit(curve: ForceCurve, *, radius=FROM_CURVE, radius_sd: float | None = None,
         raise ValueError(f"model={model!r}: expected 'tension' or 'hertz'")
     if noise not in NOISE_MODELS:
         raise ValueError(f"noise={noise!r}: expected one of {NOISE_MODELS}")
-    if noise in ("gp", "gp_ripple"):
-        from .gp import require_celerite2
-
-        require_celerite2()
     pri = _resolve_priors(curve, radius, radius_sd, indenter, half_angle_sd_deg, priors, noise, baseline, model)
     angle_free = pri.half_angle_deg is not None and not pri.half_angle_deg.fixed
     if model == "hertz":

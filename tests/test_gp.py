@@ -113,7 +113,9 @@ def test_offset_is_integrated_out_exactly():
     dens = lambda b: math.exp(ll_plain(b) - peak) * stats.norm(0, sd).pdf(b)  # noqa: E731
     val, _ = integrate.quad(dens, -6 * sd, 6 * sd, points=[2e-10], epsabs=0, epsrel=1e-11, limit=200)
     expected = peak + math.log(val)
-    for backend in ("celerite2", "numba"):
+    from bayes_ves import _gp_kernel
+
+    for backend in ("celerite2", "numba") if _gp_kernel.HAVE_NUMBA else ("celerite2",):
         assert marg.loglike(r, v, backend=backend)[0] == pytest.approx(expected, abs=1e-6)
     K = marg.dense_covariance(v, 0)
     Ki = np.linalg.inv(K)
