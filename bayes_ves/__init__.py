@@ -6,11 +6,11 @@ pressed into a giant vesicle as a function of the pre-stress T0 [N/m] and the
 area compressibility modulus K_A [N/m].  All interfaces use SI units.
 """
 
-__version__ = "0.1.0"
-
-from .data import ForceCurve, load_curve
+from ._version import __version__
+from .data import ForceCurve
 from .forward import ForwardModel
 from .indenters import Cone, FlatPlate, Indenter, Sphere
+from .loading import load_curve
 from .results import FitResult, load_result
 from .sampling import fit
 from .simulate import simulate_curve
@@ -35,6 +35,7 @@ __all__ = [
     "Indenter",
     "Shape",
     "Sphere",
+    "__version__",
     "depth_at_force",
     "domain",
     "fit",

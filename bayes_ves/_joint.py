@@ -19,6 +19,7 @@ import numpy as np
 
 from .forward import ForwardModel
 from .likelihood import LogPosterior
+from .population import hyper_log_prior
 
 __all__ = ["sample_joint"]
 
@@ -45,7 +46,6 @@ def _posterior_of(result) -> LogPosterior:
 def sample_joint(results, layout, gidx, bounds, *, seed=0, nwalkers=None, steps=4000, progress=False,
                  max_factor=8):
     """emcee over (hyperparameters, per-vesicle parameters); returns the hyperparameter chain."""
-    from .pooling import _hyper_log_prior
     from .sampling import run_extended
 
     if len(results) > 8:
@@ -65,7 +65,7 @@ def sample_joint(results, layout, gidx, bounds, *, seed=0, nwalkers=None, steps=
     def log_prob(X):
         X = np.atleast_2d(X)
         alpha = X[:, :nh]
-        lp = _hyper_log_prior(layout, alpha, bounds)
+        lp = hyper_log_prior(layout, alpha, bounds)
         for (a, b), post, gi, cen in zip(blocks, posts, gidx, centred, strict=True):
             ok = np.isfinite(lp)
             if not ok.any():

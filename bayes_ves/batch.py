@@ -34,9 +34,9 @@ from pathlib import Path
 
 import numpy as np
 
-from . import __version__
+from ._version import __version__
 from .data import ForceCurve
-from .results import atomic_write
+from .fileio import atomic_write
 
 __all__ = ["MANIFEST_COLUMNS", "Task", "fit_many", "plot_map", "read_manifest", "summary_table"]
 
@@ -78,7 +78,7 @@ def _config_hash(fit_kwargs: dict, load_kwargs: dict) -> str:
 
 
 def _tasks(items, load_kwargs) -> list[Task]:
-    from .data import load_curve
+    from .loading import load_curve
 
     tasks, used = [], set()
 
@@ -115,7 +115,7 @@ def _run_task(task: Task, out_dir: str, fit_kwargs: dict, load_kwargs: dict, con
     """Fit one curve and write its result; never raises (runs in a worker process)."""
     import warnings
 
-    from .data import load_curve
+    from .loading import load_curve
     from .sampling import fit
 
     t0 = time.perf_counter()

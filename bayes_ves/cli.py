@@ -16,7 +16,7 @@ import sys
 import warnings
 from pathlib import Path
 
-from . import __version__
+from ._version import __version__
 
 __all__ = ["build_parser", "main"]
 
@@ -79,11 +79,10 @@ def _add_data_options(p: argparse.ArgumentParser) -> None:
 
 def _load_kwargs(path: Path, args) -> dict:
     """load_curve keywords from the command line's data options, for this kind of file."""
-    from .afm import is_afm_text
-    from .data import _TEXT_SUFFIXES
+    from .loading import is_text_file
     from .preprocess import Preprocessing
 
-    if path.suffix.lower() in _TEXT_SUFFIXES and not is_afm_text(path):
+    if is_text_file(path):
         return {k: v for k, v in (("depth_unit", args.depth_unit), ("force_unit", args.force_unit)) if v}
     settings = Preprocessing(tip_correction=not args.no_tip_correction, max_force=args.max_force,
                              n_points=args.points)
@@ -93,7 +92,7 @@ def _load_kwargs(path: Path, args) -> dict:
 
 def _load(path: Path, args):
     """load_curve with the command line's data options."""
-    from .data import load_curve
+    from .loading import load_curve
 
     return load_curve(path, **_load_kwargs(path, args))
 
@@ -206,7 +205,7 @@ def _indenter(args):
 def _write_report(result, out: Path, stem: str, plots: bool) -> list[Path]:
     written = [result.to_netcdf(out / f"{stem}.nc")]
     summary = out / f"{stem}_summary.txt"
-    from .results import atomic_write
+    from .fileio import atomic_write
 
     written.append(atomic_write(summary, lambda tmp: Path(tmp).write_text(result.format_summary() + "\n")))
     if plots:
@@ -278,7 +277,7 @@ def _cmd_batch(args, indenter) -> int:
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
 
-        from .results import atomic_write
+        from .fileio import atomic_write
 
         for par in ("T0", "K_A"):
             ax = plot_map(rows, parameter=par)
@@ -320,13 +319,13 @@ def _cmd_inspect(args) -> int:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from .afm import is_afm_text, read_raw
-    from .data import _TEXT_SUFFIXES
-    from .results import atomic_write
+    from .afm import read_raw
+    from .fileio import atomic_write
+    from .loading import is_text_file
 
     path = args.file
     raws = None
-    if not (path.suffix.lower() in _TEXT_SUFFIXES and not is_afm_text(path)):
+    if not is_text_file(path):
         raws = read_raw(path, spring_constant=args.spring_constant, sensitivity=args.sensitivity)
         print(f"{path}: {len(raws)} curve(s)")
         for key, val in sorted(raws[0].metadata.items()):
@@ -385,8 +384,9 @@ def _cmd_pool(args) -> int:
     import matplotlib.pyplot as plt
 
     from . import plots as pl
+    from .fileio import atomic_write
+    from .results import load_result
     from .pooling import VesiclePosterior, pool
-    from .results import atomic_write, load_result
 
     mapping = _read_groups(args.groups)
     results, labels = [], []

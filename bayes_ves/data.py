@@ -4,7 +4,7 @@ A :class:`ForceCurve` holds the tip displacement relative to a first contact
 estimate (``depth`` [m], positive into the vesicle; negative before contact)
 and the force on the cantilever (``force`` [N]), with what is known about the
 measurement.  Loaders for instrument files (via afmformats) live in
-:mod:`bayes_ves.afm`; :func:`load_curve` dispatches on the file type.
+:mod:`bayes_ves.afm`; :func:`bayes_ves.loading.load_curve` dispatches on the file type.
 """
 
 from __future__ import annotations
@@ -18,13 +18,14 @@ from pathlib import Path
 
 import numpy as np
 
-from .indenters import Indenter
+from .fileio import atomic_write
+from .indenters import Indenter, indenter_from_dict, indenter_to_dict
 
 __all__ = [
     "MIN_POINTS",
+    "TEXT_SUFFIXES",
     "UNITS",
     "ForceCurve",
-    "load_curve",
     "load_text",
     "parse_length",
     "parse_quantity",
@@ -241,7 +242,6 @@ def load_text(path: str | Path, *, depth_unit: str | None = None, force_unit: st
         if key in meta and key not in metadata:
             metadata[key] = meta[key]
     if "indenter" in meta and "indenter" not in metadata:
-        from .results import indenter_from_dict
 
         metadata["indenter"] = indenter_from_dict(meta["indenter"])
     lines = [ln for ln in text.splitlines() if ln.strip() and not ln.lstrip().startswith("#")]
@@ -301,7 +301,6 @@ def save_text(curve: ForceCurve, path: str | Path) -> Path:
 
     :func:`load_text` reads it back, metadata included.  Written atomically.
     """
-    from .results import atomic_write, indenter_to_dict
 
     meta = {k: getattr(curve, k) for k in ("radius", "radius_sd", "spring_constant", "truth")
             if getattr(curve, k) is not None}
@@ -318,31 +317,4 @@ def save_text(curve: ForceCurve, path: str | Path) -> Path:
     return atomic_write(path, write)
 
 
-_TEXT_SUFFIXES = {".txt", ".csv", ".tsv", ".dat"}
-
-
-def load_curve(path: str | Path, **kwargs):
-    """Load force curve(s) from a file.
-
-    Two-column text/CSV (see :func:`load_text`), or any format afmformats reads
-    (JPK ``.jpk-force``/``.jpk-force-map``/``.jpk-qi-data``, Asylum ``.ibw``,
-    NT-MDT text, AFM Workshop CSV, ``.tab``, ``.h5``), preprocessed by
-    :func:`bayes_ves.afm.load_afm` (keywords: spring_constant, sensitivity,
-    segment, index, settings).
-
-    Returns
-    -------
-    ForceCurve, or a list of ForceCurve for a force map.
-    """
-    path = Path(path)
-    if not path.exists():
-        raise ValueError(f"{path} does not exist")
-    from . import afm
-
-    suffix = path.suffix.lower()
-    if suffix in _TEXT_SUFFIXES and not afm.is_afm_text(path):
-        return load_text(path, **kwargs)
-    if suffix not in afm.AFM_SUFFIXES and suffix not in _TEXT_SUFFIXES:
-        raise ValueError(f"{path}: unsupported file type {suffix!r}; expected text/CSV or one of "
-                         f"{sorted(afm.AFM_SUFFIXES)}")
-    return afm.load_afm(path, **kwargs)
+TEXT_SUFFIXES = frozenset({".txt", ".csv", ".tsv", ".dat"})

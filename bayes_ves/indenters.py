@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["Cone", "Contact", "FlatPlate", "Indenter", "Sphere"]
+__all__ = ["Cone", "Contact", "FlatPlate", "Indenter", "Sphere", "indenter_from_dict", "indenter_to_dict"]
 
 
 @dataclass(frozen=True)
@@ -217,3 +217,26 @@ class Sphere(Indenter):
 
     def max_profile_radius(self) -> float:
         return self.radius
+
+
+def indenter_to_dict(ind: Indenter) -> dict:
+    """A plain-dict record of an indenter (stored in results and curves)."""
+    if isinstance(ind, FlatPlate):
+        return {"kind": "FlatPlate"}
+    if isinstance(ind, Cone):
+        return {"kind": "Cone", "half_angle_deg": ind.half_angle_deg}
+    if isinstance(ind, Sphere):
+        return {"kind": "Sphere", "radius": ind.radius}
+    raise ValueError(f"cannot record indenter {ind!r}")
+
+
+def indenter_from_dict(d: dict) -> Indenter:
+    """Inverse of :func:`indenter_to_dict`."""
+    kind = d.get("kind")
+    if kind == "FlatPlate":
+        return FlatPlate()
+    if kind == "Cone":
+        return Cone(d["half_angle_deg"])
+    if kind == "Sphere":
+        return Sphere(d["radius"])
+    raise ValueError(f"unknown indenter record {d!r}")

@@ -34,19 +34,17 @@ from __future__ import annotations
 import json
 import math
 import warnings
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 import pandas as pd
 from scipy.special import logsumexp
 
+from .population import TAU_SCALE_DEX, Layout, hyper_log_prior, log_normal2
 from .priors import Prior
 
 __all__ = ["TAU_SCALE_DEX", "PoolResult", "PoolingWarning", "VesiclePosterior", "pool"]
 
-#: Scale of the half-normal hyperprior of the population spreads [dex].
-TAU_SCALE_DEX = 1.0
-_LOG10_TAU_BOUNDS = (-3.0, 1.0)
 _PARS = ("T0", "K_A")
 
 
@@ -100,53 +98,6 @@ class VesiclePosterior:
         return np.array([[math.log10(p.lo), math.log10(p.hi)] for p in self.interim])
 
 
-@dataclass
-class _Layout:
-    groups: list
-    correlated: bool
-    names: list = field(default_factory=list)
-
-    def __post_init__(self):
-        for g in self.groups:
-            self.names += [f"mu_log10_T0[{g}]", f"mu_log10_K_A[{g}]", f"log10_tau_T0[{g}]", f"log10_tau_K_A[{g}]"]
-            if self.correlated:
-                self.names.append(f"rho[{g}]")
-
-    @property
-    def per_group(self) -> int:
-        return 5 if self.correlated else 4
-
-    def split(self, alpha: np.ndarray, gi: int):
-        """mu (W, 2), tau (W, 2), rho (W,) of group gi from hyperparameters (W, P)."""
-        o = gi * self.per_group
-        mu = alpha[:, o:o + 2]
-        tau = 10.0 ** alpha[:, o + 2:o + 4]
-        rho = alpha[:, o + 4] if self.correlated else np.zeros(alpha.shape[0])
-        return mu, tau, rho
-
-
-def _log_normal2(theta, mu, tau, rho):
-    """log N(theta; mu, Sigma) for theta (K, 2) and hyperparameters per walker -> (W, K)."""
-    d = (theta[None, :, :] - mu[:, None, :]) / tau[:, None, :]
-    r = rho[:, None]
-    q = (d[..., 0] ** 2 - 2 * r * d[..., 0] * d[..., 1] + d[..., 1] ** 2) / (1 - r**2)
-    return -0.5 * q - np.log(2 * math.pi * tau[:, 0] * tau[:, 1] * np.sqrt(1 - rho**2))[:, None]
-
-
-def _hyper_log_prior(layout, alpha, bounds):
-    lp = np.zeros(alpha.shape[0])
-    for gi in range(len(layout.groups)):
-        mu, tau, rho = layout.split(alpha, gi)
-        o = gi * layout.per_group
-        lt = alpha[:, o + 2:o + 4]
-        ok = np.all((mu >= bounds[:, 0]) & (mu <= bounds[:, 1]), axis=1)
-        ok &= np.all((lt >= _LOG10_TAU_BOUNDS[0]) & (lt <= _LOG10_TAU_BOUNDS[1]), axis=1)
-        ok &= np.abs(rho) < 1
-        # half-normal on tau, sampled in log10 tau (Jacobian tau ln 10)
-        lp += np.where(ok, np.sum(-0.5 * (tau / TAU_SCALE_DEX) ** 2 + np.log(tau), axis=1), -np.inf)
-    return lp
-
-
 def _quadratic_coefficients(mu, tau, rho):
     """Coefficients (W, 6) of log N(s; mu, Sigma) as a polynomial in (s0², s1², s0 s1, s0, s1, 1)."""
     t0, t1 = tau[:, 0], tau[:, 1]
@@ -198,7 +149,7 @@ def _two_stage_log_prob(layout, members, member_group, bounds):
 
     def log_prob(alpha):
         alpha = np.atleast_2d(alpha)
-        lp = _hyper_log_prior(layout, alpha, bounds)
+        lp = hyper_log_prior(layout, alpha, bounds)
         ok = np.isfinite(lp)
         if not np.any(ok):
             return lp
@@ -272,7 +223,7 @@ class PoolResult:
         return "\n".join(out)
 
     def to_netcdf(self, path):
-        from .results import atomic_write
+        from .fileio import atomic_write
 
         for key in ("table", "comparison", "vesicles", "predictive"):
             self.datatree.attrs[key] = json.dumps(getattr(self, key).to_dict(orient="split"), default=str)
@@ -351,7 +302,7 @@ def pool(results, groups, *, method: str = "two-stage", correlated: bool = False
     gidx = [order.index(g) for g in labels]
     supports = np.array([m.support() for m in members])
     bounds = np.column_stack([supports[:, :, 0].max(axis=0), supports[:, :, 1].min(axis=0)])
-    layout = _Layout(order, correlated)
+    layout = Layout(order, correlated)
     if method == "joint":
         from ._joint import sample_joint
 
@@ -451,11 +402,11 @@ def _summarise(layout, members, labels, gidx, chain, diag, method, min_ess, extr
     ves = {}
     for m, gi, g in zip(members, gidx, labels, strict=True):
         mu, tau, rho = layout.split(med, gi)
-        lw = (_log_normal2(m.samples, mu, tau, rho) - m.log_p0[None, :])[0]
+        lw = (log_normal2(m.samples, mu, tau, rho) - m.log_p0[None, :])[0]
         w = np.exp(lw - lw.max())
         ess = float(w.sum() ** 2 / np.sum(w**2))
         mu_s, tau_s, rho_s = layout.split(sub, gi)
-        lws = _log_normal2(m.samples, mu_s, tau_s, rho_s) - m.log_p0[None, :]
+        lws = log_normal2(m.samples, mu_s, tau_s, rho_s) - m.log_p0[None, :]
         ws = np.exp(lws - logsumexp(lws, axis=1, keepdims=True)).mean(axis=0)
         row = {"group": g, "ess": ess}
         for i, par in enumerate(_PARS):

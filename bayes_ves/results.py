@@ -14,8 +14,6 @@ autocorrelation time is recorded too.
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -23,7 +21,8 @@ import numpy as np
 import pandas as pd
 
 from .data import ForceCurve
-from .indenters import Cone, FlatPlate, Indenter, Sphere
+from .fileio import atomic_write
+from .indenters import Indenter, indenter_from_dict, indenter_to_dict
 from .priors import Priors
 
 __all__ = [
@@ -52,48 +51,6 @@ DISPLAY = {"T0": ("mN/m", 1e3), "K_A": ("N/m", 1.0), "d0": ("nm", 1e9), "sigma":
 def _summary_json(summary: pd.DataFrame) -> str:
     """The summary table as JSON with full float precision (pandas' to_json rounds to decimals)."""
     return json.dumps(summary.to_dict(orient="split"))
-
-
-def indenter_to_dict(ind: Indenter) -> dict:
-    if isinstance(ind, FlatPlate):
-        return {"kind": "FlatPlate"}
-    if isinstance(ind, Cone):
-        return {"kind": "Cone", "half_angle_deg": ind.half_angle_deg}
-    if isinstance(ind, Sphere):
-        return {"kind": "Sphere", "radius": ind.radius}
-    raise ValueError(f"cannot record indenter {ind!r}")
-
-
-def indenter_from_dict(d: dict) -> Indenter:
-    kind = d.get("kind")
-    if kind == "FlatPlate":
-        return FlatPlate()
-    if kind == "Cone":
-        return Cone(d["half_angle_deg"])
-    if kind == "Sphere":
-        return Sphere(d["radius"])
-    raise ValueError(f"unknown indenter record {d!r}")
-
-
-def atomic_write(path: str | Path, write) -> Path:
-    """Call ``write(tmp_path)``, then rename the temporary file onto ``path``.
-
-    A run that dies mid-write leaves the old file (or none), never half a file.
-    """
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    try:
-        write(tmp)
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)          # mkstemp makes 0600; give the usual file mode
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
 
 
 @dataclass

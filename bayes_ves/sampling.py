@@ -30,7 +30,7 @@ import warnings
 import numpy as np
 import pandas as pd
 
-from . import __version__
+from ._version import __version__
 from .data import ForceCurve
 from .forward import ForwardModel
 from .indenters import Cone, Indenter

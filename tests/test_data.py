@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 
 from bayes_ves import Cone
-from bayes_ves.data import ForceCurve, load_curve, load_text, parse_quantity, save_text
+from bayes_ves.data import ForceCurve, load_text, parse_quantity, save_text
+from bayes_ves.loading import load_curve
 from bayes_ves.simulate import simulate_curve
 
 
