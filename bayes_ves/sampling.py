@@ -32,6 +32,7 @@ import pandas as pd
 
 from ._version import __version__
 from .data import ForceCurve
+from .errors import ConvergenceWarning
 from .forward import ForwardModel
 from .indenters import Cone, Indenter
 from .likelihood import NOISE_MODELS, LogPosterior
@@ -75,10 +76,6 @@ def run_extended(log_prob, p0: np.ndarray, *, seed: int | None, steps: int, max_
         sampler.run_mcmc(None, steps, progress=progress)
         tau = sampler.get_autocorr_time(tol=0)
     return sampler, tau
-
-
-class ConvergenceWarning(UserWarning):
-    """The chain did not meet the convergence criteria, or diagnostics look poor."""
 
 
 # -- deterministic start -----------------------------------------------------------

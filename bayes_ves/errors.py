@@ -1,0 +1,58 @@
+"""The package's exceptions and warnings: the type says what went wrong.
+
+Every exception bayes_ves raises on purpose derives from :class:`BayesVesError`;
+those about a bad value are also :class:`ValueError` (and so caught by code that
+expects one), those about files and folders also :class:`OSError`.  The message
+names the value, what was expected and the fix.  Warnings derive from
+:class:`BayesVesWarning`.
+"""
+
+from __future__ import annotations
+
+__all__ = [
+    "BadValueError",
+    "BayesVesError",
+    "BayesVesWarning",
+    "ConvergenceWarning",
+    "DataFormatError",
+    "IdentifiabilityWarning",
+    "NoSignalError",
+    "OutputError",
+    "ResultFileError",
+]
+
+
+class BayesVesError(Exception):
+    """Base class of every error bayes_ves raises on purpose."""
+
+
+class BadValueError(BayesVesError, ValueError):
+    """An argument or option has a value outside what it accepts."""
+
+
+class DataFormatError(BayesVesError, ValueError):
+    """An input file cannot be read as the kind of file it claims to be (or its units are unknown)."""
+
+
+class NoSignalError(BayesVesError, ValueError):
+    """The data hold no indentation the model could be fitted to (pure noise, wrong sign or scale)."""
+
+
+class ResultFileError(BayesVesError, ValueError):
+    """A result file is missing, foreign, or damaged (its checksum does not match)."""
+
+
+class OutputError(BayesVesError, OSError):
+    """An output folder or file cannot be written."""
+
+
+class BayesVesWarning(UserWarning):
+    """Base class of the package's warnings."""
+
+
+class ConvergenceWarning(BayesVesWarning):
+    """The chain did not meet the convergence criteria, or diagnostics look poor."""
+
+
+class IdentifiabilityWarning(BayesVesWarning):
+    """A parameter is not determined by the data: piled on a prior bound, or spanning its prior."""
