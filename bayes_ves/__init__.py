@@ -4,13 +4,30 @@ The tension-based membrane model (Schäfer, Vache, Kliesch & Janshoff, Soft
 Matter 2015) gives the force of a conical (or spherical, or flat) indenter
 pressed into a giant vesicle as a function of the pre-stress T0 [N/m] and the
 area compressibility modulus K_A [N/m].  All interfaces use SI units.
+
+The public API: the physics (:func:`force_curve`, :func:`solve_shape`, the
+indenters), curves in (:func:`load_curve`, :func:`simulate_curve`), one fit
+(:func:`fit`; :class:`ModelSpec` and :class:`SamplerSettings` for the
+configuration as data), many fits (:func:`fit_many`), model comparison
+(:func:`compare`), hierarchical pooling (:func:`pool`), the priors
+(:class:`Priors`, :func:`default_priors` and the distributions) and the
+registries of force and noise models.
 """
 
 from ._version import __version__
+from .batch import fit_many
+from .compare import compare
+from .config import ModelSpec, SamplerSettings
 from .data import ForceCurve
+from .distributions import Fixed, LogUniform, Normal, Prior, Uniform
 from .forward import ForwardModel
 from .indenters import Cone, FlatPlate, Indenter, Sphere
 from .loading import load_curve
+from .models import FORCE_MODELS
+from .noise import NOISE_MODELS
+from .parameters import PARAMETERS
+from .pooling import pool
+from .priors import Priors, default_priors
 from .results import FitResult, load_result
 from .sampling import fit
 from .simulate import simulate_curve
@@ -26,23 +43,38 @@ from .solver import (
 )
 
 __all__ = [
+    "FORCE_MODELS",
     "MAX_AREA_STRAIN",
+    "NOISE_MODELS",
+    "PARAMETERS",
     "Cone",
     "FitResult",
+    "Fixed",
     "FlatPlate",
     "ForceCurve",
     "ForwardModel",
     "Indenter",
+    "LogUniform",
+    "ModelSpec",
+    "Normal",
+    "Prior",
+    "Priors",
+    "SamplerSettings",
     "Shape",
     "Sphere",
+    "Uniform",
     "__version__",
+    "compare",
+    "default_priors",
     "depth_at_force",
     "domain",
     "fit",
+    "fit_many",
     "force_curve",
     "load_curve",
     "load_result",
     "max_depth",
+    "pool",
     "simulate_curve",
     "solve_shape",
     "universal_curves",

@@ -17,9 +17,9 @@ import math
 
 import numpy as np
 
-from .forward import ForwardModel
-from .likelihood import LogPosterior
+from . import engine
 from .population import hyper_log_prior
+from .replay import posterior_of
 
 __all__ = ["sample_joint"]
 
@@ -35,23 +35,14 @@ def _log_normal2_rows(theta, mu, tau, rho):
     return -0.5 * q - np.log(2 * math.pi * tau[:, 0] * tau[:, 1] * np.sqrt(1 - rho**2))
 
 
-def _posterior_of(result) -> LogPosterior:
-    s = result.settings
-    ind = result.indenter
-    model = ForwardModel(ind, half_angle_range_deg=(10.0, 40.0)) if "half_angle_deg" in s["sampled"] \
-        else ForwardModel(ind)
-    return LogPosterior(result.curve, model, result.priors, noise=s["noise"])
-
-
 def sample_joint(results, layout, gidx, bounds, *, seed=0, nwalkers=None, steps=4000, progress=False,
                  max_factor=8):
     """emcee over (hyperparameters, per-vesicle parameters); returns the hyperparameter chain."""
-    from .sampling import run_extended
 
     if len(results) > 8:
         raise ValueError(f"the joint mode is for small studies (<= 8 vesicles); got {len(results)}: "
                          "use method='two-stage'")
-    posts = [_posterior_of(r) for r in results]
+    posts = [posterior_of(r) for r in results]
     nh = len(layout.names)
     blocks, start = [], nh
     for lp in posts:
@@ -96,7 +87,7 @@ def sample_joint(results, layout, gidx, bounds, *, seed=0, nwalkers=None, steps=
             add = np.where(inside, add, -np.inf)
             good = np.isfinite(add)
             if good.any():
-                add[good] += post._loglike(post.unpack(theta[good]))
+                add[good] += post.loglike(post.unpack(theta[good]))
             sub = lp[ok]
             sub += add
             lp[ok] = sub
@@ -142,23 +133,13 @@ def sample_joint(results, layout, gidx, bounds, *, seed=0, nwalkers=None, steps=
                 scale[a + k] = 1e-12
             elif p.name == "radius":
                 scale[a + k] = 1e-8
-    p0 = x + scale * rng.standard_normal((nwalkers, ndim))
-    for _ in range(30):
-        bad = ~np.isfinite(log_prob(p0))
-        if not bad.any():
-            break
-        scale *= 0.5
-        p0[bad] = x + scale * rng.standard_normal((int(bad.sum()), ndim))
-    else:
-        raise RuntimeError("could not start the joint walkers inside the support")
-    sampler, tau = run_extended(log_prob, p0, seed=seed, steps=steps, max_steps=max_factor * steps,
-                                watch=slice(0, nh), progress=progress)
-    burn = min(int(3 * np.max(tau)), sampler.iteration // 2)
-    thin = max(1, int(np.min(tau[:nh]) / 2))
-    chain = sampler.get_chain(discard=burn, thin=thin)[:, :, :nh]
-    diag = {"n_steps": int(sampler.iteration), "burn": burn, "thin": thin,
-            "tau": {n: float(t) for n, t in zip(layout.names, tau[:nh], strict=True)},
-            "tau_max_all": float(np.max(tau)), "acceptance": float(np.mean(sampler.acceptance_fraction)),
-            "n_walkers": nwalkers, "ndim": ndim}
-    diag["centred"] = centred
+    p0 = engine.place_walkers(log_prob, x, scale, nwalkers, rng, shrink=0.5, tries=30)
+    rule = engine.Rule(max_steps=max_factor * steps, min_steps=steps, check_every=steps)
+    run = engine.run(log_prob, p0, seed=seed, rule=rule, watch=slice(0, nh), progress=progress, desc="joint")
+    chain = run.posterior()[:, :, :nh]
+    names = list(layout.names) + [f"vesicle_{k}" for k in range(ndim - nh)]
+    diag = run.diagnostics(names)
+    diag["tau"] = {n: diag["tau"][n] for n in layout.names}
+    diag.update({"tau_max_all": float(np.nanmax(run.tau)), "n_walkers": nwalkers, "ndim": ndim,
+                 "centred": centred})
     return chain, {"joint_ndim": ndim, "centred": centred}, diag

@@ -37,12 +37,15 @@ import numpy as np
 from ._version import __version__
 from .data import ForceCurve
 from .fileio import atomic_write
+from .models import FORCE_MODELS
 
 __all__ = ["MANIFEST_COLUMNS", "Task", "fit_many", "plot_map", "read_manifest", "summary_table"]
 
+#: Amplitude parameters of every force model: their means and sds go into the manifest.
+AMPLITUDES = tuple(dict.fromkeys(a for m in FORCE_MODELS.values() for a in m.amplitudes))
 MANIFEST_COLUMNS = ["name", "input", "index", "status", "seconds", "output", "converged", "n_steps", "r_hat_max",
-                    "ess_bulk_min", "T0_mean", "T0_sd", "K_A_mean", "K_A_sd", "position_x", "position_y",
-                    "input_hash", "config_hash", "error"]
+                    "ess_bulk_min", *(f"{a}_{s}" for a in AMPLITUDES for s in ("mean", "sd")), "position_x",
+                    "position_y", "input_hash", "config_hash", "error"]
 
 
 @dataclass(frozen=True)
@@ -141,9 +144,11 @@ def _run_task(task: Task, out_dir: str, fit_kwargs: dict, load_kwargs: dict, con
         row.update({
             "status": "done", "output": str(out), "converged": d["converged"], "n_steps": d["n_steps"],
             "r_hat_max": float(s["r_hat"].max()), "ess_bulk_min": float(s["ess_bulk"].min()),
-            "T0_mean": s.loc["T0", "mean"], "T0_sd": s.loc["T0", "sd"], "K_A_mean": s.loc["K_A", "mean"],
-            "K_A_sd": s.loc["K_A", "sd"], "error": "; ".join(result.warnings),
+            "error": "; ".join(result.warnings),
         })
+        for name in AMPLITUDES:            # the force model's amplitudes (T0, K_A; or E)
+            if name in s.index:
+                row[f"{name}_mean"], row[f"{name}_sd"] = s.loc[name, "mean"], s.loc[name, "sd"]
         if curve.position is not None:
             row["position_x"], row["position_y"] = curve.position
     except Exception as exc:  # a failing curve must not stop the batch

@@ -44,12 +44,8 @@ def runs_test(r: np.ndarray) -> tuple[float, float]:
     return float(z), float(special.erfc(abs(z) / math.sqrt(2.0)))
 
 
-_BETTER = {"gaussian": "noise='ar1' or noise='gp'", "student": "noise='ar1' or noise='gp'",
-           "ar1": "noise='gp' (or 'gp_ripple' for a periodic ripple)", "gp": "noise='gp_ripple'"}
-
-
-def model_checks(y: np.ndarray, mean: np.ndarray, yrep: np.ndarray, noise: str,
-                 rho: np.ndarray | None = None, *, whiten=None, band: float = 0.9) -> dict:
+def model_checks(y: np.ndarray, mean: np.ndarray, yrep: np.ndarray, noise, v: dict, *,
+                 band: float = 0.9) -> dict:
     """Checks of a fit from posterior draws of the mean curve and of replicated data.
 
     Parameters
@@ -57,43 +53,39 @@ def model_checks(y: np.ndarray, mean: np.ndarray, yrep: np.ndarray, noise: str,
     y : ndarray, shape (N,)
         The data [N].
     mean : ndarray, shape (..., N)
-        Model mean curves of posterior draws.
+        Model mean curves of posterior draws [N].
     yrep : ndarray, shape (..., N)
-        Posterior-predictive replicates.
-    noise : str
-        The noise model the fit used.
-    rho : ndarray, optional
-        AR(1) correlation of the draws.
-    whiten : callable, optional
-        Maps residuals (N,) to the innovations the noise model says are white
-        (Gaussian-process fits).
+        Posterior-predictive replicates [N].
+    noise : NoiseModel
+        The fit's noise model (bound to the curve): it whitens the residuals
+        (:meth:`~bayes_ves.noise.base.NoiseModel.whiten`) and names the better model.
+    v : dict
+        Posterior medians of the parameters, arrays of shape (1,).
+    band : float
+        Central probability of the predictive band.
 
     Returns
     -------
-    dict with coverage, lag1, runs_z, runs_p, warnings (list of str)
+    dict with coverage, coverage_kind, lag1, runs_z, runs_p, structured, warnings (list of str)
     """
     y = np.asarray(y, dtype=float)
     m = np.median(np.reshape(mean, (-1, y.size)), axis=0)
     rep = np.reshape(yrep, (-1, y.size))
     lo, hi = np.quantile(rep, [0.5 - band / 2, 0.5 + band / 2], axis=0)
     coverage = float(np.mean((y >= lo) & (y <= hi)))
-    r = y - m
     kind = "posterior-predictive"
-    if whiten is not None:
-        r = np.asarray(whiten(r), dtype=float)
+    r = np.asarray(noise.whiten(y - m, v), dtype=float)
+    if noise.one_step_coverage:
         coverage = float(np.mean(np.abs(r) <= special.ndtri(0.5 + band / 2)))
         kind = "one-step-ahead predictive"
-    elif noise == "ar1" and rho is not None:
-        rr = float(np.median(rho))
-        r = r[1:] - rr * r[:-1]
     a1 = lag1(r)
     z, p = runs_test(r)
     warns = []
     structured = p < 1e-3 and a1 > 0.2
     if structured:
-        what = "innovations" if (whiten is not None or noise == "ar1") else "residuals"
-        if noise in _BETTER:
-            advice = (f"either the noise is correlated - refit with {_BETTER[noise]}, whose intervals are "
+        what = "innovations" if noise.whitens else "residuals"
+        if noise.better is not None:
+            advice = (f"either the noise is correlated - refit with {noise.better}, whose intervals are "
                       "honest - or the force model misfits the curve (compare models with bayes-ves compare)")
         else:
             advice = ("the richest noise model leaves structure: the force model probably misfits the curve "
@@ -104,5 +96,4 @@ def model_checks(y: np.ndarray, mean: np.ndarray, yrep: np.ndarray, noise: str,
         warns.append(f"{coverage:.0%} of the data lie in the {band:.0%} {kind} band "
                      f"(expected about {band:.0%})")
     return {"coverage": coverage, "coverage_kind": kind, "lag1": a1, "runs_z": z, "runs_p": p,
-            "structured": bool(structured),
-            "warnings": warns}
+            "structured": bool(structured), "warnings": warns}

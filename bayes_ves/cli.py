@@ -146,7 +146,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--waves-length", type=_length, default=0.5e-6, help="their length scale (default 0.5um)")
     s.add_argument("--ripple", type=_force, default=0.0, help="amplitude of a sinusoidal ripple (default 0)")
     s.add_argument("--ripple-period", type=_length, default=2e-6, help="its period (default 2um)")
-    s.add_argument("--contact-offset", type=_length, default=0.0, help="true contact on the depth axis (default 0)")
+    s.add_argument("--d0", "--contact-offset", dest="d0", type=_length, default=0.0,
+                   help="contact offset d0: the true contact on the depth axis (default 0)")
     s.add_argument("--points", type=int, default=2000, help="number of points (default 2000)")
     s.add_argument("--max-depth", type=_length, default=6e-6, help="end of the depth axis (default 6um)")
     s.add_argument("--pre-contact", type=_length, default=0.5e-6, help="baseline before contact (default 0.5um)")
@@ -385,8 +386,8 @@ def _cmd_pool(args) -> int:
 
     from . import plots as pl
     from .fileio import atomic_write
-    from .results import load_result
     from .pooling import VesiclePosterior, pool
+    from .results import load_result
 
     mapping = _read_groups(args.groups)
     results, labels = [], []
@@ -456,13 +457,13 @@ def _cmd_simulate(args) -> int:
 
     curve = simulate_curve(T0=args.T0, K_A=args.K_A, radius=args.radius, indenter=Cone(args.half_angle),
                            n_points=args.points, max_depth_m=args.max_depth, pre_contact_m=args.pre_contact,
-                           noise_sd=args.noise, contact_offset=args.contact_offset, ar1_rho=args.ar1,
+                           noise_sd=args.noise, d0=args.d0, ar1_rho=args.ar1,
                            waves_sd=args.waves, waves_length=args.waves_length, ripple_amplitude=args.ripple,
                            ripple_period=args.ripple_period, rng=args.seed, radius_sd=args.radius_sd)
     save_text(curve, args.out)
     print(f"simulated T0 = {args.T0 * 1e3:.4g} mN/m, K_A = {args.K_A:.4g} N/m, R_v = {args.radius * 1e6:.4g} µm, "
           f"half-angle {args.half_angle:g}°, noise {args.noise * 1e12:.3g} pN (AR(1) rho {args.ar1:g}), "
-          f"contact at {args.contact_offset * 1e9:.4g} nm, {args.points} points to {args.max_depth * 1e6:.4g} µm, "
+          f"contact at {args.d0 * 1e9:.4g} nm, {args.points} points to {args.max_depth * 1e6:.4g} µm, "
           f"seed {args.seed}")
     if args.waves > 0 or args.ripple > 0:
         print(f"  plus slow waves of sd {args.waves * 1e12:.3g} pN (length {args.waves_length * 1e6:.3g} µm) and a "

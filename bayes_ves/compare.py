@@ -16,6 +16,8 @@ import warnings
 import numpy as np
 import pandas as pd
 
+from .noise import noise_model
+
 __all__ = ["compare"]
 
 
@@ -37,7 +39,8 @@ def compare(results, names: list[str] | None = None) -> pd.DataFrame:
     -------
     pandas.DataFrame
         arviz's comparison table (rank, elpd, p, elpd_diff, weight, se, dse, ...)
-        with a column ``note`` for conditional (AR(1)) terms.
+        with a column ``note``: what each noise model's pointwise terms are, when they are
+        conditional rather than independent (``NoiseModel.pointwise_note``).
     """
     import arviz_stats as azs
 
@@ -56,9 +59,6 @@ def compare(results, names: list[str] | None = None) -> pd.DataFrame:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         table = azs.compare(dict(zip(names, (r.datatree for r in results), strict=True)), round_to="none")
-    cond = {"ar1": "conditional terms log p(r_i | r_i-1)",
-            "gp": "conditional terms log p(r_i | r at smaller depths)",
-            "gp_ripple": "conditional terms log p(r_i | r at smaller depths)"}
-    notes = {n: cond.get(r.settings["noise"], "") for n, r in zip(names, results, strict=True)}
+    notes = {n: noise_model(r.settings["noise"]).pointwise_note for n, r in zip(names, results, strict=True)}
     table["note"] = [notes[i] for i in table.index]
     return table

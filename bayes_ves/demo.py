@@ -19,7 +19,7 @@ __all__ = ["DEMO_FILE", "DEMO_PARAMETERS", "demo_curve", "demo_text", "make_demo
 
 DEMO_FILE = "fig4_example.csv"
 DEMO_PARAMETERS = {"T0": 0.76e-3, "K_A": 0.026, "radius": 11.4e-6, "half_angle_deg": 18.0, "n_points": 2000,
-                   "max_depth_m": 6e-6, "pre_contact_m": 0.5e-6, "noise_sd": 20e-12, "contact_offset": 120e-9,
+                   "max_depth_m": 6e-6, "pre_contact_m": 0.5e-6, "noise_sd": 20e-12, "d0": 120e-9,
                    "seed": 4487}
 
 
@@ -28,7 +28,7 @@ def make_demo_curve() -> ForceCurve:
     p = dict(DEMO_PARAMETERS)
     return simulate_curve(T0=p["T0"], K_A=p["K_A"], radius=p["radius"], indenter=Cone(p["half_angle_deg"]),
                           n_points=p["n_points"], max_depth_m=p["max_depth_m"], pre_contact_m=p["pre_contact_m"],
-                          noise_sd=p["noise_sd"], contact_offset=p["contact_offset"], rng=p["seed"])
+                          noise_sd=p["noise_sd"], d0=p["d0"], rng=p["seed"])
 
 
 def demo_curve() -> ForceCurve:
@@ -42,4 +42,4 @@ def demo_text() -> str:
     return (f"bayes-ves demo: a simulated bare GUV like Schäfer et al. 2015, Fig. 4 - R_v = "
             f"{p['radius'] * 1e6:g} µm, 18° cone, T0 = {p['T0'] * 1e3:g} mN/m, K_A = {p['K_A']:g} N/m, "
             f"{p['n_points']} points to {p['max_depth_m'] * 1e6:g} µm, {p['noise_sd'] * 1e12:g} pN noise, "
-            f"true contact {p['contact_offset'] * 1e9:g} nm past the estimate")
+            f"true contact {p['d0'] * 1e9:g} nm past the estimate")

@@ -179,7 +179,7 @@ class _Table:
 
 @functools.lru_cache(maxsize=64)
 def _table(indenter: Indenter, size_ratio: float | None) -> _Table:
-    x_max = solver._table(indenter, size_ratio).domain.x_max
+    x_max = solver.shape_table(indenter, size_ratio).domain.x_max
     grid = _Octaves.up_to(x_max)
     coef = grid.coefficients(*_exact_splines(indenter, size_ratio, solver.MAX_AREA_STRAIN, x_max))
     return _Table(grid=grid, coef=coef, x_max=x_max)
@@ -207,7 +207,7 @@ def _angle_table(lo: float, hi: float) -> _AngleTable:
     thetas = np.degrees(np.arctan(np.exp(v)))
     # one grid up to the smallest geometric edge over the nodes (the family
     # continues past MAX_AREA_STRAIN, which is applied to the interpolated strain)
-    x_top = min(solver._table(Cone(float(t)), None, _GEOMETRIC).domain.x_max for t in thetas)
+    x_top = min(solver.shape_table(Cone(float(t)), None, _GEOMETRIC).domain.x_max for t in thetas)
     grid = _Octaves.up_to(x_top)
     coefs = [grid.coefficients(*_exact_splines(Cone(float(t)), None, _GEOMETRIC, x_top)) for t in thetas]
     return _AngleTable(v=v, grid=grid, coef=np.stack(coefs), x_top=x_top)

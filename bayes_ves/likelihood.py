@@ -1,26 +1,19 @@
-"""The vectorized log-posterior of one force curve.
+"""The vectorized log-posterior of one force curve, assembled from declared components.
 
-Model: ``F(d) = b + f(d - d0)`` with ``f`` the tension-model force (zero before
-contact) - or, for comparison, the conical Hertz/Sneddon force with Young's
-modulus E - observed with noise of scale ``sigma``: Gaussian; Student-t with
-``nu`` degrees of freedom; or AR(1) along the curve (in the stored order, i.e.
-acquisition order) with lag-one correlation ``rho`` and marginal sd ``sigma``,
-whose exact likelihood is O(N):
+Model: ``F(d) = b + f(d - d0)`` with ``f`` a force model (:mod:`bayes_ves.models`:
+the tension model, or for comparison Hertz/Sneddon) and the residuals under a
+noise model (:mod:`bayes_ves.noise`: white, Student-t, AR(1), Gaussian processes).
+Every parameter is declared in :data:`bayes_ves.parameters.PARAMETERS`, which
+says whether it is sampled in ``log10``; ``theta`` has shape (W, P), one row per
+walker, columns :attr:`LogPosterior.names`.
 
-    log L = -r_0²/(2 s²) - sum_{i>0} (r_i - rho r_{i-1})² / (2 s² (1 - rho²))
-            - N log s - (N - 1)/2 log(1 - rho²) - N/2 log(2 pi);
+A noise model that can (the Gaussian processes) integrates a baseline under an
+untruncated normal prior out of the likelihood exactly instead of sampling it:
+:attr:`LogPosterior.marginal_baseline` then holds its prior (mean, sd), and
+:meth:`LogPosterior.baseline_draws` draws it afterwards.
 
-or white noise plus a Gaussian process along the depth axis (``"gp"``: Matérn-3/2;
-``"gp_ripple"``: plus an SHO ripple term), through celerite2 (see :mod:`bayes_ves.gp`).
-Parameters are sampled in ``log10`` for T0, K_A, E, sigma, nu and the Gaussian-process
-amplitudes, lengths and quality factor; ``theta`` has shape (W, P), one row per walker.
-
-With Gaussian-process noise a baseline under a (untruncated) normal prior is integrated
-out exactly (a constant covariance term, see :mod:`bayes_ves.gp`) instead of sampled:
-:attr:`LogPosterior.marginal_baseline` then holds its prior (mean, sd).
-
-Outside the prior support, or beyond the model's domain, the log-posterior is
-``-inf``.  A NaN is a bug and raises ``FloatingPointError``.
+Outside the prior support, or beyond the force model's domain, the
+log-posterior is ``-inf``.  A NaN is a bug and raises ``FloatingPointError``.
 """
 
 from __future__ import annotations
@@ -29,18 +22,16 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import special
 
 from .data import ForceCurve
+from .distributions import LogUniform, Normal, Prior, Uniform
 from .forward import ForwardModel
-from .priors import LogUniform, Normal, Prior, Priors, Uniform
+from .models import ForceModel, TensionModel, is_sharp_cone
+from .noise import NOISE_MODELS, NoiseModel, noise_model
+from .parameters import PARAMETERS
+from .priors import Priors
 
 __all__ = ["NOISE_MODELS", "LogPosterior", "Param"]
-
-NOISE_MODELS = ("gaussian", "student", "ar1", "gp", "gp_ripple")
-_GP_PARAMS = ("gp_sigma", "gp_length", "ripple_sigma", "ripple_period", "ripple_q")
-_LOG10_PARAMS = ("T0", "K_A", "E", "sigma", "nu", *_GP_PARAMS)
-_ORDER = ("T0", "K_A", "E", "d0", "sigma", "baseline", "radius", "half_angle_deg", "nu", "rho", *_GP_PARAMS)
 
 
 @dataclass(frozen=True)
@@ -74,57 +65,65 @@ def _uniform_box(p: Param) -> tuple[float, float] | None:
     return None
 
 
+def _as_force_model(model, priors: Priors) -> ForceModel:
+    """A ForceModel; a bare ForwardModel is the tension model on its tables."""
+    if isinstance(model, ForceModel):
+        return model
+    if isinstance(model, ForwardModel):
+        free = priors.half_angle_deg is not None and not priors.half_angle_deg.fixed
+        if free and model.half_angle_range_deg is None:
+            raise ValueError("a sampled half-angle needs ForwardModel(..., half_angle_range_deg=...)")
+        return TensionModel(model.indenter, angle_free=free and is_sharp_cone(model.indenter), forward=model)
+    raise ValueError(f"model={model!r}: expected a bayes_ves.models.ForceModel (or a ForwardModel)")
+
+
 class LogPosterior:
     """log p(theta | curve) up to a constant, for arrays of walkers.
 
     Parameters
     ----------
     curve : ForceCurve
-    model : ForwardModel
-        With ``half_angle_range_deg`` when the half-angle is sampled.
+    model : ForceModel or ForwardModel
+        The force model (:func:`bayes_ves.models.force_model`); a ForwardModel is
+        the tension model (with ``half_angle_range_deg`` when the half-angle is sampled).
     priors : Priors
-    noise : {"gaussian", "student", "ar1", "gp", "gp_ripple"}
+        One prior for every parameter of the force and noise models, and optionally
+        the baseline; nothing else.
+    noise : str or NoiseModel subclass
+        A name of :data:`bayes_ves.noise.NOISE_MODELS`.
     """
 
-    def __init__(self, curve: ForceCurve, model: ForwardModel, priors: Priors, *, noise: str = "gaussian") -> None:
-        if noise not in NOISE_MODELS:
-            raise ValueError(f"noise={noise!r}: expected one of {NOISE_MODELS}")
-        if (noise == "student") != (priors.nu is not None):
-            raise ValueError("Student-t noise needs a prior for nu (and the other noise models none)")
-        if (noise == "ar1") != (priors.rho is not None):
-            raise ValueError("AR(1) noise needs a prior for rho (and the other noise models none)")
-        gp_needed = {"gp": ("gp_sigma", "gp_length"), "gp_ripple": _GP_PARAMS}.get(noise, ())
-        for name in _GP_PARAMS:
-            if (name in gp_needed) != (getattr(priors, name) is not None):
-                raise ValueError(f"noise={noise!r} needs priors for {list(gp_needed) or 'no GP parameters'}; "
-                                 f"{name} is {'missing' if name in gp_needed else 'set'}")
-        self.physics = "hertz" if priors.E is not None else "tension"
-        self.curve, self.model, self.priors, self.noise = curve, model, priors, noise
+    def __init__(self, curve: ForceCurve, model, priors: Priors, *, noise: str = "gaussian") -> None:
+        if not isinstance(curve, ForceCurve):
+            raise ValueError(f"curve must be a ForceCurve, got {type(curve).__name__}")
+        if not isinstance(priors, Priors):
+            raise ValueError("priors must be a bayes_ves.priors.Priors (see default_priors)")
+        noise_cls = noise_model(noise)
+        noise_cls.check_available()
+        self.force_model = _as_force_model(model, priors)
+        self.model = getattr(self.force_model, "forward", self.force_model)
+        self._check_priors(priors, noise_cls)
+        self.physics = self.force_model.name
+        self.curve, self.priors, self.noise = curve, priors, noise_cls.name
         self.depth = np.ascontiguousarray(curve.depth)
         self.force = np.ascontiguousarray(curve.force)
-        self.params: list[Param] = []
-        self.fixed: dict[str, float] = {}
         b = priors.baseline
         self.marginal_baseline = None
-        if noise in ("gp", "gp_ripple") and isinstance(b, Normal) and math.isinf(b.lo) and math.isinf(b.hi):
+        if noise_cls.integrates_baseline and isinstance(b, Normal) and math.isinf(b.lo) and math.isinf(b.hi):
             self.marginal_baseline = (float(b.mu), float(b.sd))
-        for name in _ORDER:
-            prior = getattr(priors, name)
-            if prior is None or (name == "baseline" and self.marginal_baseline is not None):
+        self.noise_model: NoiseModel = noise_cls(self.depth, offset=self.marginal_baseline)
+        self.params: list[Param] = []
+        self.fixed: dict[str, float] = {}
+        for name, prior in priors.items():
+            if name == "baseline" and self.marginal_baseline is not None:
                 continue
             if prior.fixed:
                 self.fixed[name] = float(prior.value)
             else:
-                self.params.append(Param(name, prior, name in _LOG10_PARAMS))
-        if self.physics == "tension" and "half_angle_deg" not in self.fixed and model.half_angle_range_deg is None:
-            raise ValueError("a sampled half-angle needs ForwardModel(..., half_angle_range_deg=...)")
-        self._const = -0.5 * math.log(2.0 * math.pi)
-        self.gp = None
-        if noise in ("gp", "gp_ripple"):
-            from .gp import GPNoise
-
-            self.gp = GPNoise(self.depth, ripple=(noise == "gp_ripple"),
-                              offset_sd=None if self.marginal_baseline is None else self.marginal_baseline[1])
+                self.params.append(Param(name, prior, PARAMETERS[name].log10))
+        if getattr(self.force_model, "needs_fixed_radius", False) and "radius" not in self.fixed:
+            raise ValueError(f"{self.force_model.indenter!r}: a spherical probe needs a fixed (measured) "
+                             "vesicle radius")
         self._box_lo = np.full(self.ndim, -np.inf)
         self._box_hi = np.full(self.ndim, np.inf)
         self._box_logc = 0.0
@@ -136,6 +135,27 @@ class LogPosterior:
             else:
                 self._box_lo[k], self._box_hi[k] = box
                 self._box_logc -= math.log(box[1] - box[0])
+
+    def _check_priors(self, priors: Priors, noise_cls) -> None:
+        fm = self.force_model
+        need = (*fm.parameters, *noise_cls.parameters)
+        missing = [n for n in need if n not in priors]
+        extra = [n for n in priors if n not in need and n != "baseline"]
+        if missing or extra:
+            what = f"the {fm.name} model on {fm.indenter!r} with noise={noise_cls.name!r}"
+            raise ValueError(f"{what} needs priors for {list(need)} (and optionally baseline); "
+                             + (f"missing {missing}" if missing else "") + ("; " if missing and extra else "")
+                             + (f"not parameters of this model: {extra}" if extra else ""))
+        free_angle = "half_angle_deg" in priors and not priors["half_angle_deg"].fixed
+        if free_angle != fm.angle_free:
+            raise ValueError("a sampled half-angle needs the force model built with angle_free=True "
+                             "(ForwardModel(..., half_angle_range_deg=...)), and a fixed one angle_free=False")
+
+    # -- parameters ------------------------------------------------------------------
+    @property
+    def gp(self):
+        """The Gaussian-process algebra (:class:`bayes_ves.gp.GPNoise`) of GP noise models, else None."""
+        return getattr(self.noise_model, "gp", None)
 
     @property
     def names(self) -> list[str]:
@@ -169,29 +189,19 @@ class LogPosterior:
             lp += self.params[k].log_prior(theta[:, k])
         return lp
 
+    # -- model -----------------------------------------------------------------------
     def mean_force(self, v: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
         """Model force (W, N) at physical parameters and the in-domain flag (W,)."""
-        if self.physics == "hertz":
-            f = self.model.force(self.depth, v["E"], shift=v["d0"])
-            inside = np.ones(f.shape[0], dtype=bool)
-        else:
-            theta_kw = {} if "half_angle_deg" in self.fixed else {"half_angle_deg": v["half_angle_deg"]}
-            f, inside = self.model.force(self.depth, v["T0"], v["K_A"], v["radius"], shift=v["d0"],
-                                         out_of_domain="mask", **theta_kw)
+        f, inside = self.force_model.force(self.depth, v, v["d0"])
         f += v["baseline"][:, None]
         return f, inside
 
-    def _sums(self, v, **kw):
-        if self.physics == "hertz":
-            return self.model.residual_sums(self.depth, self.force, v["E"], v["d0"], v["baseline"], **kw)
-        theta_kw = {} if "half_angle_deg" in self.fixed else {"half_angle_deg": v["half_angle_deg"]}
-        return self.model.residual_sums(self.depth, self.force, v["T0"], v["K_A"], v["radius"], v["d0"],
-                                        v["baseline"], **theta_kw, **kw)
-
-    def _gp_resid(self, f: np.ndarray) -> np.ndarray:
-        """Residuals for the GP likelihood: relative to the integrated-out baseline's prior mean."""
+    def residuals(self, v: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+        """Residuals (W, N) the noise model sees (relative to an integrated-out baseline's prior mean)
+        and the in-domain flag (W,)."""
+        f, inside = self.mean_force(v)
         mu = 0.0 if self.marginal_baseline is None else self.marginal_baseline[0]
-        return self.force[None, :] - f - mu
+        return self.force[None, :] - f - mu, inside
 
     def baseline_draws(self, theta: np.ndarray, rng: np.random.Generator | None) -> np.ndarray:
         """Draws of the integrated-out baseline given each row of ``theta`` (its conditional
@@ -199,35 +209,13 @@ class LogPosterior:
         if self.marginal_baseline is None:
             raise ValueError("the baseline is sampled (or absent) in this posterior, not integrated out")
         v = self.unpack(np.atleast_2d(theta))
-        f, _ = self.mean_force(v)
-        return self.marginal_baseline[0] + self.gp.offset_draws(self._gp_resid(f), v, rng)
+        r, _ = self.residuals(v)
+        return self.marginal_baseline[0] + self.noise_model.offset_draws(r, v, rng)
 
-    def _loglike(self, v: dict[str, np.ndarray]) -> np.ndarray:
-        """Summed log-likelihood per row (-inf outside the model's domain)."""
-        sigma = v["sigma"]
-        n = self.force.size
-        if self.gp is not None:
-            f, inside = self.mean_force(v)
-            ll = np.full(f.shape[0], -np.inf)
-            if np.any(inside):
-                sub = {k: a[inside] for k, a in v.items()}
-                ll[inside] = self.gp.loglike(self._gp_resid(f[inside]), sub)
-            return ll
-        if self.noise == "gaussian":
-            sse, inside = self._sums(v)
-            ll = -0.5 * sse / sigma**2 - n * np.log(sigma) + n * self._const
-        elif self.noise == "student":
-            nu = v["nu"]
-            s, inside = self._sums(v, scale=1.0 / (nu * sigma**2))
-            ll = n * (special.gammaln((nu + 1) / 2) - special.gammaln(nu / 2) - 0.5 * np.log(nu * math.pi)
-                      - np.log(sigma)) - 0.5 * (nu + 1) * s
-        else:
-            rho = v["rho"]
-            one = 1.0 - rho**2
-            s, inside = self._sums(v, ar1=rho)
-            ll = -0.5 * s / (sigma**2 * one) - n * np.log(sigma) - 0.5 * (n - 1) * np.log(one) + n * self._const
-        ll[~inside] = -np.inf
-        return ll
+    def loglike(self, v: dict[str, np.ndarray]) -> np.ndarray:
+        """Summed log-likelihood (W,) at physical parameter rows ``v`` (:meth:`unpack`); -inf outside
+        the model's domain."""
+        return self.noise_model.loglike(self.force_model, self.force, v)
 
     def pointwise(self, theta: np.ndarray) -> np.ndarray:
         """Pointwise log-likelihood (W, N) (for LOO); -inf rows outside the domain.
@@ -235,27 +223,9 @@ class LogPosterior:
         For AR(1) noise these are the conditional terms log p(r_i | r_{i-1}); for
         Gaussian-process noise log p(r_i | r at smaller depths).
         """
-        theta = np.atleast_2d(theta)
-        v = self.unpack(theta)
-        f, inside = self.mean_force(v)
-        resid = self.force[None, :] - f
-        sigma = v["sigma"][:, None]
-        if self.gp is not None:
-            out = self.gp.pointwise(self._gp_resid(f), v)
-        elif self.noise == "gaussian":
-            out = -0.5 * (resid / sigma) ** 2 - np.log(sigma) + self._const
-        elif self.noise == "student":
-            nu = v["nu"][:, None]
-            out = (special.gammaln((nu + 1) / 2) - special.gammaln(nu / 2) - 0.5 * np.log(nu * math.pi)
-                   - np.log(sigma) - 0.5 * (nu + 1) * np.log1p((resid / sigma) ** 2 / nu))
-        else:
-            # conditional terms: r_0 given nothing, r_i given r_{i-1} (they sum to the likelihood)
-            rho = v["rho"][:, None]
-            s2 = sigma**2 * (1.0 - rho**2)
-            out = np.empty_like(resid)
-            out[:, :1] = -0.5 * (resid[:, :1] / sigma) ** 2 - np.log(sigma) + self._const
-            e = resid[:, 1:] - rho * resid[:, :-1]
-            out[:, 1:] = -0.5 * e**2 / s2 - 0.5 * np.log(s2) + self._const
+        v = self.unpack(np.atleast_2d(theta))
+        r, inside = self.residuals(v)
+        out = self.noise_model.pointwise(r, v)
         out[~inside] = -np.inf
         return out
 
@@ -269,7 +239,7 @@ class LogPosterior:
         lp = self.log_prior(theta)
         ok = np.isfinite(lp)
         if np.any(ok):
-            lp[ok] += self._loglike(self.unpack(theta[ok]))
+            lp[ok] += self.loglike(self.unpack(theta[ok]))
         if np.isnan(lp).any():
             bad = theta[np.isnan(lp)][0]
             raise FloatingPointError(f"log-posterior is NaN at {dict(zip(self.names, bad, strict=True))}; "

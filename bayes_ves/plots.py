@@ -99,8 +99,8 @@ def plot_fit(result, *, fig=None, band: float = 0.9, n_draws: int = 300, inset: 
     -------
     fig : matplotlib Figure
     """
-    from .results import posterior_median, predict
-    from .solver import solve_shape
+    from .noise import noise_model
+    from .results import force_model_of, posterior_median, predict
 
     fig = _figure(fig, figsize=(7.5, 6.0))
     gs = fig.add_gridspec(2, 1, height_ratios=(3, 1), hspace=0.05)
@@ -122,19 +122,16 @@ def plot_fit(result, *, fig=None, band: float = 0.9, n_draws: int = 300, inset: 
     ax.plot(d_um, med * 1e9, color="C0", lw=1.4, label="posterior median", zorder=4)
     ax.set_ylabel("force [nN]")
     ax.legend(loc="lower right", fontsize=8, frameon=False)
-    s = result.summary
-    ax.set_title(f"$T_0$ = {s.loc['T0', 'mean'] * 1e3:.3g} ± {s.loc['T0', 'sd'] * 1e3:.2g} mN/m,  "
-                 f"$K_A$ = {s.loc['K_A', 'mean']:.3g} ± {s.loc['K_A', 'sd']:.2g} N/m", fontsize=10)
+    ax.set_title(_title(result.summary), fontsize=10)
     ax.tick_params(labelbottom=False)
     resid = curve.force - med
     axr.plot(d_um, resid * 1e12, ".", ms=2, color="0.55")
     axr.fill_between(d_um, (plo - med) * 1e12, (phi - med) * 1e12, color="C0", alpha=0.18, lw=0)
     axr.axhline(0, color="C0", lw=1)
-    if result.settings.get("noise") in ("gp", "gp_ripple"):
-        from .gp import GPNoise
-
+    noise = noise_model(result.settings.get("noise", "gaussian"))(curve.depth)
+    if hasattr(noise, "conditional_mean"):
         v = {k: np.array([x]) for k, x in posterior_median(result).items()}
-        waves = GPNoise(curve.depth, ripple=result.settings["noise"] == "gp_ripple").conditional_mean(resid, v)
+        waves = noise.conditional_mean(resid, v)
         o = np.argsort(curve.depth, kind="stable")
         axr.plot(d_um[o], waves[o] * 1e12, color="C3", lw=1.0, label="correlated noise (GP mean)")
         axr.legend(loc="lower right", fontsize=7, frameon=False)
@@ -144,15 +141,7 @@ def plot_fit(result, *, fig=None, band: float = 0.9, n_draws: int = 300, inset: 
         v = posterior_median(result)
         deepest = float(np.max(curve.depth) - v["d0"])
         if deepest > 0:
-            ind = result.indenter
-            if "half_angle_deg" in result.settings["sampled"]:
-                from .indenters import Cone
-
-                ind = Cone(v["half_angle_deg"])
-            try:
-                shape = solve_shape(deepest, radius=v["radius"], indenter=ind)
-            except ValueError:
-                shape = None
+            shape = force_model_of(result).deepest_shape(deepest, v)
             if shape is not None:
                 ins = ax.inset_axes([0.1, 0.42, 0.3, 0.5])     # upper left, clear of the y labels: above a convex curve
                 plot_outline(shape, ax=ins, color="C3", lw=1.2)
@@ -164,14 +153,24 @@ def plot_fit(result, *, fig=None, band: float = 0.9, n_draws: int = 300, inset: 
 
 
 def _display(name):
-    from .results import DISPLAY
+    from .parameters import display
 
-    unit, scale = DISPLAY.get(name, ("", 1.0))
-    labels = {"T0": "$T_0$", "K_A": "$K_A$", "d0": "$d_0$", "sigma": r"$\sigma$", "baseline": "$b$",
-              "radius": "$R_v$", "half_angle_deg": r"$\theta$", "nu": r"$\nu$", "rho": r"$\rho$",
-              "gp_sigma": r"$\sigma_{GP}$", "gp_length": r"$\ell_{GP}$", "ripple_sigma": r"$\sigma_{rip}$",
-              "ripple_period": r"$P_{rip}$", "ripple_q": r"$Q_{rip}$"}
-    return f"{labels.get(name, name)} [{unit}]" if unit else labels.get(name, name), scale
+    _, scale, label = display(name)
+    return label, scale
+
+
+def _title(summary) -> str:
+    """Mean ± sd of the force model's amplitudes in display units."""
+    from .parameters import PARAMETERS
+
+    parts = []
+    for name in ("T0", "K_A", "E"):
+        if name in summary.index:
+            p = PARAMETERS[name]
+            r = summary.loc[name]
+            parts.append(f"{p.label} = {r['mean'] * p.display_scale:.3g} ± {r['sd'] * p.display_scale:.2g} "
+                         f"{p.display_unit}")
+    return ",  ".join(parts)
 
 
 def plot_corner(result, *, truths: dict | None = None, fig=None, names=None):

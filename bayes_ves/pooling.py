@@ -40,6 +40,7 @@ import numpy as np
 import pandas as pd
 from scipy.special import logsumexp
 
+from . import engine
 from .population import TAU_SCALE_DEX, Layout, hyper_log_prior, log_normal2
 from .priors import Prior
 
@@ -315,39 +316,28 @@ def pool(results, groups, *, method: str = "two-stage", correlated: bool = False
     return _summarise(layout, members, labels, gidx, chain_alpha, diag, method, min_ess, extra)
 
 
-def _start(layout, members, gidx, bounds, rng, nwalkers):
+def _start(layout, members, gidx, bounds):
+    """Hyperparameters from the vesicles' posterior medians: the walkers' centre."""
     x = []
     for gi in range(len(layout.groups)):
         own = np.array([np.median(m.samples, axis=0) for m, g in zip(members, gidx, strict=True) if g == gi])
         mu = own.mean(axis=0)
         tau = np.clip(own.std(axis=0, ddof=1), 0.05, 2.0)
         x += [*mu, *np.log10(tau)] + ([0.0] if layout.correlated else [])
-    return np.array(x) + 0.05 * rng.standard_normal((nwalkers, len(x)))
+    return np.array(x)
 
 
 def _run(layout, log_prob, members, gidx, bounds, seed, nwalkers, steps, progress):
-    from .sampling import run_extended
-
     ndim = len(layout.names)
     nwalkers = nwalkers or max(32, 4 * ndim)
     rng = np.random.default_rng(seed)
-    p0 = _start(layout, members, gidx, bounds, rng, nwalkers)
-    centre = p0.mean(axis=0)
-    for scale in np.geomspace(0.05, 1e-4, 30):
-        bad = ~np.isfinite(log_prob(p0))
-        if not bad.any():
-            break
-        p0[bad] = centre + scale * rng.standard_normal((int(bad.sum()), ndim))
-    else:
-        raise RuntimeError("could not start the hyperparameter walkers inside the prior support")
-    sampler, tau = run_extended(log_prob, p0, seed=seed, steps=steps, max_steps=10 * steps, progress=progress)
-    burn = min(int(3 * np.max(tau)), sampler.iteration // 2)
-    thin = max(1, int(np.min(tau) / 2))
-    chain = sampler.get_chain(discard=burn, thin=thin)         # (draws, walkers, ndim)
-    diag = {"n_steps": int(sampler.iteration), "burn": burn, "thin": thin,
-            "tau": {n: float(t) for n, t in zip(layout.names, tau, strict=True)},
-            "acceptance": float(np.mean(sampler.acceptance_fraction)), "n_walkers": nwalkers}
-    return chain, diag
+    centre = _start(layout, members, gidx, bounds)
+    p0 = engine.place_walkers(log_prob, centre, np.full(ndim, 0.05), nwalkers, rng, shrink=0.75, tries=30)
+    rule = engine.Rule(max_steps=10 * steps, min_steps=steps, check_every=steps)
+    run = engine.run(log_prob, p0, seed=seed, rule=rule, progress=progress, desc="pool")
+    diag = run.diagnostics(list(layout.names))
+    diag["n_walkers"] = nwalkers
+    return run.posterior(), diag
 
 
 def _summarise(layout, members, labels, gidx, chain, diag, method, min_ess, extra) -> PoolResult:
@@ -423,8 +413,8 @@ def _summarise(layout, members, labels, gidx, chain, diag, method, min_ess, extr
                          "its posterior is much wider than the population: fit it with more stored draws")
     vesicles = pd.DataFrame.from_dict(ves, orient="index")
     d = diag
-    if d["n_steps"] < 50 * max(d["tau"].values()):
-        warns.append(f"hyperparameter chain is short: {d['n_steps']} steps, tau {max(d['tau'].values()):.0f}")
+    if not d["converged"]:
+        warns.append(f"the hyperparameter chain did not converge within {d['n_steps']} steps: {d['failed']}")
     post = {}
     draws = chain.transpose(1, 0, 2)                                  # (walkers, draws, ndim)
     for k, name in enumerate(layout.names):

@@ -9,51 +9,46 @@ fit used (the interim prior that pooling needs), the settings, the
 diagnostics and the summary table.  Walkers are the chains: R-hat across emcee
 walkers is a heuristic (they are not independent), which is why the
 autocorrelation time is recorded too.
+
+Files stay small: ``log_likelihood`` and ``posterior_predictive`` (draws x
+points each) are not written; they are recomputed on first use from the
+stored posterior and data - the forward model is cheap, and the predictive's
+noise draws come from a recorded seed, so they are the same as at fit time.
+A file carries a checksum of its arrays and records
+(:mod:`bayes_ves.integrity`), verified by :func:`load_result`.
 """
 
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
 from .data import ForceCurve
+from .errors import ResultFileError
 from .fileio import atomic_write
-from .indenters import Indenter, indenter_from_dict, indenter_to_dict
+from .indenters import Indenter, indenter_from_dict
+from .integrity import CHECKSUM_ATTR, datatree_checksum, verify
+from .parameters import display
 from .priors import Priors
+from .replay import force_model_of, log_likelihood, posterior_predictive
 
-__all__ = [
-    "DISPLAY",
-    "UNITS",
-    "FitResult",
-    "atomic_write",
-    "indenter_from_dict",
-    "indenter_to_dict",
-    "load_result",
-    "posterior_median",
-    "predict",
-]
+__all__ = ["DERIVED_GROUPS", "FitResult", "force_model_of", "load_result", "posterior_median", "predict",
+           "summary_json"]
 
-#: SI unit of each parameter.
-UNITS = {"T0": "N/m", "K_A": "N/m", "E": "Pa", "d0": "m", "sigma": "N", "baseline": "N", "radius": "m",
-         "half_angle_deg": "deg", "nu": "1", "rho": "1", "gp_sigma": "N", "gp_length": "m", "ripple_sigma": "N",
-         "ripple_period": "m", "ripple_q": "1"}
-#: Display unit and scale for printed tables and plots.
-DISPLAY = {"T0": ("mN/m", 1e3), "K_A": ("N/m", 1.0), "d0": ("nm", 1e9), "sigma": ("pN", 1e12),
-           "baseline": ("pN", 1e12), "radius": ("µm", 1e6), "half_angle_deg": ("deg", 1.0), "nu": ("", 1.0),
-           "E": ("kPa", 1e-3), "rho": ("", 1.0), "gp_sigma": ("pN", 1e12), "gp_length": ("µm", 1e6),
-           "ripple_sigma": ("pN", 1e12), "ripple_period": ("µm", 1e6), "ripple_q": ("", 1.0)}
-
-
-def _summary_json(summary: pd.DataFrame) -> str:
+def summary_json(summary: pd.DataFrame) -> str:
     """The summary table as JSON with full float precision (pandas' to_json rounds to decimals)."""
     return json.dumps(summary.to_dict(orient="split"))
 
 
-@dataclass
+_FLAG_WORDS = {"on_bound": "ON PRIOR BOUND", "not_identified": "NOT IDENTIFIED"}
+
+#: Groups recomputed on demand rather than written to the file.
+DERIVED_GROUPS = ("log_likelihood", "posterior_predictive")
+
+
 class FitResult:
     """Posterior of one force curve.
 
@@ -70,15 +65,30 @@ class FitResult:
         Convergence and physics warnings.
     """
 
-    datatree: object
-    summary: pd.DataFrame
-    diagnostics: dict
-    warnings: list
+    def __init__(self, datatree, summary: pd.DataFrame, diagnostics: dict, warnings: list) -> None:
+        self._tree = datatree
+        self.summary = summary
+        self.diagnostics = diagnostics
+        self.warnings = warnings
+
+    @property
+    def datatree(self):
+        """The arviz DataTree, with the derived groups (recomputed on first use after loading)."""
+        for group in DERIVED_GROUPS:
+            if group not in self._tree.children:
+                self._attach(group)
+        return self._tree
+
+    def _attach(self, group: str) -> None:
+        if group == "log_likelihood":
+            self._tree["log_likelihood"] = log_likelihood(self)
+        else:
+            self._tree["posterior_predictive"] = posterior_predictive(self)
 
     # -- accessors -------------------------------------------------------------
     @property
     def attrs(self) -> dict:
-        return self.datatree.attrs
+        return self._tree.attrs
 
     @property
     def priors(self) -> Priors:
@@ -98,22 +108,22 @@ class FitResult:
 
     def samples(self, name: str) -> np.ndarray:
         """All stored posterior draws of ``name`` (physical units), flattened (chain, draw)."""
-        post = self.datatree["posterior"]
+        post = self._tree["posterior"]
         if name not in post.data_vars:
             raise ValueError(f"no parameter {name!r} in this result; it has {list(post.data_vars)}")
         return np.asarray(post[name].values, dtype=float).reshape(-1)
 
     def draws(self) -> dict[str, np.ndarray]:
         """Posterior draws of every parameter, as arrays of shape (chain, draw)."""
-        post = self.datatree["posterior"]
+        post = self._tree["posterior"]
         return {k: np.asarray(post[k].values, dtype=float) for k in post.data_vars}
 
     @property
     def curve(self) -> ForceCurve:
         """The fitted force curve (as stored with the result)."""
         s = self.settings
-        return ForceCurve(depth=np.asarray(self.datatree["constant_data"]["depth"].values),
-                          force=np.asarray(self.datatree["observed_data"]["force"].values),
+        return ForceCurve(depth=np.asarray(self._tree["constant_data"]["depth"].values),
+                          force=np.asarray(self._tree["observed_data"]["force"].values),
                           radius=s.get("curve_radius"), radius_sd=s.get("curve_radius_sd"),
                           indenter=self.indenter, source=s.get("source", ""),
                           steps=tuple(s.get("steps", ())), truth=s.get("truth"))
@@ -125,11 +135,13 @@ class FitResult:
                f"{'MAP':>10s} {'ess_bulk':>9s} {'ess_tail':>9s} {'r_hat':>6s}"
         rows.append(head)
         rows.append("-" * len(head))
+        flags = self.flags
         for name, r in self.summary.iterrows():
-            unit, scale = DISPLAY.get(name, ("", 1.0))
+            unit, scale, _ = display(name)
             vals = [r["mean"], r["sd"], r["q05"], r["q95"], r["map"]]
             rows.append(f"{name:16s} {unit:5s} " + " ".join(f"{v * scale:10.4g}" for v in vals)
-                        + f" {r['ess_bulk']:9.0f} {r['ess_tail']:9.0f} {r['r_hat']:6.3f}")
+                        + f" {r['ess_bulk']:9.0f} {r['ess_tail']:9.0f} {r['r_hat']:6.3f}"
+                        + (f"  {_FLAG_WORDS[flags[name]]}" if name in flags else ""))
         d = self.diagnostics
         rows.append(f"steps {d['n_steps']} x {d['n_walkers']} walkers, burn-in {d['burn']}, thin {d['thin']}; "
                     f"max autocorrelation time {max(d['tau'].values()):.1f} steps "
@@ -138,16 +150,35 @@ class FitResult:
         rows.extend(f"warning: {w}" for w in self.warnings)
         return "\n".join(rows)
 
+    @property
+    def flags(self) -> dict[str, str]:
+        """Parameters the data do not determine: name -> "on_bound" or "not_identified"
+        (:mod:`bayes_ves.identify`); empty when every parameter is determined."""
+        ident = self.diagnostics.get("identifiability", {})
+        return {k: v["status"] for k, v in ident.items() if v["status"] != "ok"}
+
     def __repr__(self) -> str:
         return f"FitResult(parameters={self.parameters}, source={self.settings.get('source', '')!r})"
 
     # -- io --------------------------------------------------------------------
+    def stored_tree(self):
+        """The DataTree as written to a file: without the derived groups, with a checksum."""
+        tree = self._tree
+        tree.attrs["summary"] = summary_json(self.summary)
+        tree.attrs["diagnostics"] = json.dumps(self.diagnostics)
+        tree.attrs["warnings"] = json.dumps(self.warnings)
+        import xarray as xr
+
+        core = xr.DataTree.from_dict({f"/{name}": child.to_dataset() for name, child in tree.children.items()
+                                      if name not in DERIVED_GROUPS})
+        core.attrs = {k: v for k, v in tree.attrs.items() if k != CHECKSUM_ATTR}
+        core.attrs[CHECKSUM_ATTR] = datatree_checksum(core)
+        return core
+
     def to_netcdf(self, path: str | Path) -> Path:
-        """Write the result to ``path`` (netCDF via h5netcdf), atomically."""
-        self.datatree.attrs["summary"] = _summary_json(self.summary)
-        self.datatree.attrs["diagnostics"] = json.dumps(self.diagnostics)
-        self.datatree.attrs["warnings"] = json.dumps(self.warnings)
-        return atomic_write(path, lambda tmp: self.datatree.to_netcdf(tmp, engine="h5netcdf"))
+        """Write the result to ``path`` (netCDF via h5netcdf), atomically, with a checksum."""
+        core = self.stored_tree()
+        return atomic_write(path, lambda tmp: core.to_netcdf(tmp, engine="h5netcdf"))
 
 
 def load_result(path: str | Path) -> FitResult:
@@ -156,28 +187,23 @@ def load_result(path: str | Path) -> FitResult:
 
     path = Path(path)
     if not path.exists():
-        raise ValueError(f"{path} does not exist")
+        raise ResultFileError(f"{path} does not exist")
     try:
         dt = xr.open_datatree(path, engine="h5netcdf")
-    except Exception as exc:  # h5py / xarray raise a variety of errors for foreign files
-        raise ValueError(f"{path} is not a bayes_ves result file: {exc}") from None
-    dt.load()
-    dt.close()               # release the file (and xarray's cache entry for its name)
+        dt.load()
+    except Exception as exc:  # h5py / xarray raise a variety of errors for foreign or damaged files
+        raise ResultFileError(f"{path} is not a readable bayes_ves result file (damaged or foreign: "
+                              f"{type(exc).__name__}: {exc})") from None
+    finally:
+        if "dt" in locals():
+            dt.close()           # release the file (and xarray's cache entry for its name)
     for key in ("summary", "diagnostics", "settings", "priors"):
         if key not in dt.attrs:
-            raise ValueError(f"{path} is not a bayes_ves fit result (no {key!r} attribute)")
+            raise ResultFileError(f"{path} is not a bayes_ves fit result (no {key!r} attribute)")
+    verify(dt, path)
     summary = pd.DataFrame(**json.loads(dt.attrs["summary"]))
     return FitResult(datatree=dt, summary=summary, diagnostics=json.loads(dt.attrs["diagnostics"]),
                      warnings=json.loads(dt.attrs["warnings"]))
-
-
-def _model_for(result: FitResult):
-    from .forward import ForwardModel
-
-    ind = result.indenter
-    if "half_angle_deg" in result.settings["sampled"]:
-        return ForwardModel(ind, half_angle_range_deg=(10.0, 40.0))
-    return ForwardModel(ind)
 
 
 def predict(result: FitResult, depth: np.ndarray | None = None, *, n_draws: int = 200,
@@ -196,8 +222,10 @@ def predict(result: FitResult, depth: np.ndarray | None = None, *, n_draws: int 
         v.setdefault(k, np.full(pick.size, val))
     v.setdefault("baseline", np.zeros(pick.size))
     depth = result.curve.depth if depth is None else np.asarray(depth, dtype=float)
-    kw = {"half_angle_deg": v["half_angle_deg"]} if "half_angle_deg" in draws else {}
-    f = _model_for(result).force(depth, v["T0"], v["K_A"], v["radius"], shift=v["d0"], **kw)
+    f, inside = force_model_of(result).force(depth, v, v["d0"])
+    if not np.all(inside):
+        raise ValueError(f"{int(np.sum(~inside))} of {inside.size} posterior draws put depth {np.max(depth):.4g} m "
+                         "beyond the model's domain; predict at smaller depths")
     return f + v["baseline"][:, None]
 
 

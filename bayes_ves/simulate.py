@@ -25,7 +25,7 @@ _N_FEATURES = 400
 
 def simulate_curve(*, T0: float, K_A: float, radius: float, indenter: Indenter | None = None,
                    n_points: int = 2000, max_depth_m: float = 6e-6, pre_contact_m: float = 0.5e-6,
-                   noise_sd: float = 20e-12, contact_offset: float = 0.0, baseline: float = 0.0,
+                   noise_sd: float = 20e-12, d0: float = 0.0, baseline: float = 0.0,
                    ar1_rho: float = 0.0, waves_sd: float = 0.0, waves_length: float = 0.5e-6,
                    ripple_amplitude: float = 0.0, ripple_period: float = 2e-6,
                    rng: np.random.Generator | int | None = None, radius_sd: float | None = None) -> ForceCurve:
@@ -33,7 +33,7 @@ def simulate_curve(*, T0: float, K_A: float, radius: float, indenter: Indenter |
 
     The depth axis runs from ``-pre_contact_m`` to ``max_depth_m`` (tip
     displacement relative to a first contact estimate); the true contact lies
-    at ``contact_offset``, so the indentation is ``depth - contact_offset``.
+    at ``d0`` (the contact offset), so the indentation is ``depth - d0``.
 
     Parameters
     ----------
@@ -49,8 +49,8 @@ def simulate_curve(*, T0: float, K_A: float, radius: float, indenter: Indenter |
         Extent of the depth axis beyond and before the contact estimate [m].
     noise_sd : float
         Standard deviation of the noise [N].
-    contact_offset : float
-        True contact position on the depth axis [m].
+    d0 : float
+        Contact offset: the true contact position on the depth axis [m].
     baseline : float
         Constant force offset [N].
     ar1_rho : float
@@ -84,10 +84,10 @@ def simulate_curve(*, T0: float, K_A: float, radius: float, indenter: Indenter |
         if not (np.isfinite(val) and val > 0):
             raise ValueError(f"{name}={val!r} must be > 0 m")
     depth = np.linspace(-pre_contact_m, max_depth_m, n_points)
-    indent = np.clip(depth - contact_offset, 0.0, None)
+    indent = np.clip(depth - d0, 0.0, None)
     dmax = max_depth(radius=radius, indenter=indenter)
     if indent.max() > dmax:
-        raise ValueError(f"max_depth_m - contact_offset = {indent.max():.4g} m is beyond the model's "
+        raise ValueError(f"max_depth_m - d0 = {indent.max():.4g} m is beyond the model's "
                          f"domain for this vesicle ({dmax:.4g} m)")
     clean = force_curve(indent, T0=T0, K_A=K_A, radius=radius, indenter=indenter) + baseline
     e = rng.normal(0.0, noise_sd, n_points)
@@ -105,7 +105,7 @@ def simulate_curve(*, T0: float, K_A: float, radius: float, indenter: Indenter |
         e = e + waves_sd * np.sqrt(2.0 / _N_FEATURES) * np.cos(np.outer(depth, w) + phase).sum(axis=1)
     if ripple_amplitude > 0:
         e = e + ripple_amplitude * np.sin(2 * np.pi * depth / ripple_period + rng.uniform(0.0, 2 * np.pi))
-    truth = {"T0": T0, "K_A": K_A, "radius": radius, "d0": contact_offset, "sigma": noise_sd,
+    truth = {"T0": T0, "K_A": K_A, "radius": radius, "d0": d0, "sigma": noise_sd,
              "baseline": baseline, "ar1_rho": ar1_rho}
     if waves_sd > 0:
         truth |= {"waves_sd": waves_sd, "waves_length": waves_length}

@@ -37,6 +37,7 @@ __all__ = [
     "domain",
     "force_curve",
     "max_depth",
+    "shape_table",
     "solve_shape",
     "universal_curves",
 ]
@@ -135,7 +136,7 @@ class _Table:
 
 
 @functools.lru_cache(maxsize=128)
-def _table(indenter: Indenter, size_ratio: float | None, strain_limit: float = MAX_AREA_STRAIN) -> _Table:
+def shape_table(indenter: Indenter, size_ratio: float | None, strain_limit: float = MAX_AREA_STRAIN) -> _Table:
     """Domain and starting table; ``strain_limit=inf`` gives the purely geometric domain."""
     grid = np.logspace(-3.0, 4.0, 141)
     fam = _family.evaluate(grid, indenter, size_ratio)
@@ -216,7 +217,7 @@ def family_at(x: np.ndarray, indenter: Indenter, size_ratio: float | None = None
     :data:`MAX_AREA_STRAIN` up to the geometric edge.
     """
     x = np.atleast_1d(np.asarray(x, dtype=float))
-    tab = _table(indenter, size_ratio, strain_limit)
+    tab = shape_table(indenter, size_ratio, strain_limit)
     if np.any(x <= 0) or np.any(x > tab.domain.x_max * (1.0 + 1e-12)):
         raise ValueError(f"family_at needs 0 < x <= {tab.domain.x_max!r}")
     return _newton(tab, indenter, size_ratio, x, lambda f: f.x)
@@ -236,7 +237,7 @@ def domain(indenter: Indenter, *, radius: float | None = None) -> Domain:
         if radius is None:
             raise ValueError(f"domain of {indenter!r} depends on the vesicle radius: pass radius=")
         ratio = _ratio(indenter, check_radius(radius))
-    return _table(indenter, ratio).domain
+    return shape_table(indenter, ratio).domain
 
 
 def max_depth(*, radius: float, indenter: Indenter) -> float:
@@ -398,7 +399,7 @@ def solve_shape(depth, *, radius: float, indenter: Indenter) -> Shape:
     radius = check_radius(radius)
     depth = check_depths(depth)
     ratio = _ratio(indenter, radius)
-    tab = _table(indenter, ratio)
+    tab = shape_table(indenter, ratio)
     x = depth / radius
     # the family continues smoothly past lam_max, so round-off in depth/radius
     # at the very edge (max_depth * radius / radius) is no reason to refuse
@@ -477,7 +478,7 @@ def depth_at_force(force, *, T0: float, K_A: float, radius: float, indenter: Ind
     if np.any(force < 0):
         raise ValueError(f"force contains {float(force[force < 0].ravel()[0])!r} N; expected forces >= 0 N")
     ratio = _ratio(indenter, radius)
-    tab = _table(indenter, ratio)
+    tab = shape_table(indenter, ratio)
     y_nodes = radius * (T0 + K_A * tab.eps) * tab.g
     if np.any(force > y_nodes[-1]):
         raise ValueError(
@@ -516,7 +517,7 @@ def universal_curves(lam, *, indenter: Indenter, size_ratio: float | None = None
         raise ValueError("lam must be > 0")
     if indenter.length_scale is not None and size_ratio is None:
         raise ValueError(f"{indenter!r} needs size_ratio = probe radius / vesicle radius")
-    dom = _table(indenter, size_ratio).domain
+    dom = shape_table(indenter, size_ratio).domain
     if np.any(lam > dom.lam_max):
         raise ValueError(f"lam {float(np.max(lam))!r} is beyond the domain: lam <= {dom.lam_max:.6g} ({dom.reason})")
     fam = _family.evaluate(np.ravel(lam), indenter, size_ratio)

@@ -26,7 +26,7 @@ from bayes_ves.simulate import simulate_curve  # noqa: E402
 
 def main() -> None:
     curve = simulate_curve(T0=0.76e-3, K_A=0.026, radius=11.4e-6, n_points=2000, max_depth_m=6e-6,
-                           noise_sd=20e-12, contact_offset=120e-9, rng=2015)
+                           noise_sd=20e-12, d0=120e-9, rng=2015)
     warnings.simplefilter("ignore")
     fit(curve, seed=0, max_steps=300)               # warm-up: imports, JIT, tables
     for label, kw in (("N >= 50 tau, ESS >= 1000 (the benchmark's criterion)",
@@ -48,18 +48,15 @@ def main() -> None:
 def ar1() -> None:
     import numpy as np
 
-    from bayes_ves import Cone
-    from bayes_ves.forward import ForwardModel
-    from bayes_ves.likelihood import LogPosterior
-    from bayes_ves.sampling import _resolve_priors
+    from bayes_ves.config import ModelSpec
+    from bayes_ves.sampling import posterior_for
 
     curve = simulate_curve(T0=0.76e-3, K_A=0.026, radius=11.4e-6, n_points=2000, max_depth_m=6e-6,
                            noise_sd=20e-12, ar1_rho=0.9, rng=7)
     costs = {}
     models = ("gaussian", "ar1", "gp", "gp_ripple")
     for noise in models:
-        pri = _resolve_priors(curve, 11.4e-6, None, Cone(18), None, None, noise, True)
-        lp = LogPosterior(curve, ForwardModel(Cone(18)), pri, noise=noise)
+        lp = posterior_for(curve, ModelSpec(radius=11.4e-6, noise=noise))
         v = {"T0": 7.6e-4, "K_A": 0.026, "d0": 0.0, "sigma": 2e-11, "baseline": 0.0, "rho": 0.9,
              "gp_sigma": 1e-10, "gp_length": 3e-7, "ripple_sigma": 3e-11, "ripple_period": 1.5e-6, "ripple_q": 10.0}
         th = lp.pack(v) + np.zeros((32, lp.ndim))

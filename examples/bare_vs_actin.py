@@ -50,7 +50,7 @@ def main(out: Path, n_points: int = 1000, seed: int = 2015) -> None:
     t0 = time.perf_counter()
     for k, (g, T0, KA, R) in enumerate(truths):
         curve = simulate_curve(T0=T0, K_A=KA, radius=R, indenter=Cone(18), n_points=n_points, max_depth_m=5e-6,
-                               noise_sd=20e-12, contact_offset=rng.uniform(-2e-7, 2e-7), rng=rng)
+                               noise_sd=20e-12, d0=rng.uniform(-2e-7, 2e-7), rng=rng)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             r = fit(curve, seed=k)

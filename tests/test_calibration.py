@@ -32,7 +32,7 @@ def _study(n_curves: int, n_points: int, seed: int):
         truth = {k: float(getattr(pri, k).sample(rng, 1)[0]) for k in ("T0", "K_A", "d0", "sigma", "baseline")}
         curve = simulate_curve(T0=truth["T0"], K_A=truth["K_A"], radius=radius, indenter=Cone(18),
                                n_points=n_points, max_depth_m=5e-6, noise_sd=truth["sigma"],
-                               contact_offset=truth["d0"], baseline=truth["baseline"], rng=rng)
+                               d0=truth["d0"], baseline=truth["baseline"], rng=rng)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", ConvergenceWarning)
             r = fit(curve, priors=pri, seed=1000 + i)

@@ -16,8 +16,8 @@ from bayes_ves.simulate import simulate_curve
 # A 90 % interval misses the truth one time in ten per parameter: these seeds are fixed,
 # and how often the intervals cover is measured by tests/test_calibration.py.
 CASES = {
-    "fig4": {"T0": 0.76e-3, "K_A": 0.026, "radius": 11.4e-6, "contact_offset": 140e-9, "seed": 13},
-    "fig5": {"T0": 0.53e-3, "K_A": 0.434, "radius": 10.25e-6, "contact_offset": -170e-9, "seed": 12},
+    "fig4": {"T0": 0.76e-3, "K_A": 0.026, "radius": 11.4e-6, "d0": 140e-9, "seed": 13},
+    "fig5": {"T0": 0.53e-3, "K_A": 0.434, "radius": 10.25e-6, "d0": -170e-9, "seed": 12},
 }
 
 
@@ -25,7 +25,7 @@ CASES = {
 def recovered(request):
     p = CASES[request.param]
     curve = simulate_curve(T0=p["T0"], K_A=p["K_A"], radius=p["radius"], indenter=Cone(18), n_points=2000,
-                           max_depth_m=6e-6, noise_sd=20e-12, contact_offset=p["contact_offset"], rng=p["seed"])
+                           max_depth_m=6e-6, noise_sd=20e-12, d0=p["d0"], rng=p["seed"])
     with warnings.catch_warnings():
         warnings.simplefilter("error", ConvergenceWarning)
         result = fit(curve, seed=p["seed"])

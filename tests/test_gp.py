@@ -192,7 +192,7 @@ def _wavy(seed, n=200, ripple=0.0):
     T0 = 10 ** rng.uniform(-3.5, -3.0)
     c = simulate_curve(T0=T0, K_A=KA, radius=rng.uniform(9e-6, 13e-6), n_points=n, max_depth_m=5e-6,
                        noise_sd=30e-12, waves_sd=120e-12, waves_length=0.3e-6, ripple_amplitude=ripple,
-                       ripple_period=1.3e-6, contact_offset=rng.uniform(-1e-7, 1e-7), rng=rng)
+                       ripple_period=1.3e-6, d0=rng.uniform(-1e-7, 1e-7), rng=rng)
     return c, T0, KA
 
 

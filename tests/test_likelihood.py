@@ -14,7 +14,7 @@ from bayes_ves.simulate import simulate_curve
 
 @pytest.fixture(scope="module")
 def curve():
-    return simulate_curve(T0=7.6e-4, K_A=0.026, radius=11.4e-6, n_points=400, contact_offset=5e-8, rng=0)
+    return simulate_curve(T0=7.6e-4, K_A=0.026, radius=11.4e-6, n_points=400, d0=5e-8, rng=0)
 
 
 def _post(curve, **kw):

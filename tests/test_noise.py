@@ -32,7 +32,7 @@ def _ar1_coverage(n, n_points, seed):
         KA = 10 ** rng.uniform(-1.7, -1.0)
         c = simulate_curve(T0=10 ** rng.uniform(-3.5, -3.0), K_A=KA, radius=rng.uniform(9e-6, 13e-6),
                            n_points=n_points, max_depth_m=5e-6, noise_sd=40e-12, ar1_rho=0.9,
-                           contact_offset=rng.uniform(-1e-7, 1e-7), rng=rng)
+                           d0=rng.uniform(-1e-7, 1e-7), rng=rng)
         for noise in hits:
             r = _fit(c, seed=i, noise=noise)
             row = r.summary.loc["K_A"]

@@ -137,7 +137,7 @@ def _fits(n, seed):
         T0 = 10 ** rng.normal(-3.2, 0.1)
         KA = 10 ** rng.normal(-1.4, 0.15)
         curve = simulate_curve(T0=T0, K_A=KA, radius=10e-6, indenter=Cone(18), n_points=400, max_depth_m=5e-6,
-                               noise_sd=20e-12, contact_offset=rng.uniform(-1e-7, 1e-7), rng=rng)
+                               noise_sd=20e-12, d0=rng.uniform(-1e-7, 1e-7), rng=rng)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", ConvergenceWarning)
             results.append(fit(curve, priors=pri, seed=k, max_draws=1000))

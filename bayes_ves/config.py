@@ -1,0 +1,239 @@
+"""Configuration as data: the model specification and the sampler settings.
+
+:class:`ModelSpec` says *what* is fitted (indenter, force model, noise model,
+priors or the knobs of the default priors: radius and angle uncertainty,
+baseline); :class:`SamplerSettings` says *how* it is sampled (walkers, the
+convergence rule, what is stored).  Both are small frozen, keyword-only
+dataclasses; :func:`canonical` turns them (and indenters, priors,
+preprocessing settings) into plain JSON-able data, which results record and
+batches hash, so that equal settings hash equally whatever their repr.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .data import ForceCurve, parse_length
+from .errors import BadValueError
+from .indenters import Cone, Indenter, indenter_to_dict
+from .models import FORCE_MODELS, ForceModel, force_model, is_sharp_cone
+from .noise import NoiseModel, noise_model
+from .parameters import PARAMETERS, PriorContext
+from .priors import Priors
+
+__all__ = ["FROM_CURVE", "ModelSpec", "SamplerSettings", "canonical", "canonical_hash"]
+
+#: Sentinel: take the vesicle radius (and its sd) from the curve's metadata.
+FROM_CURVE = "from curve"
+_UNMEASURED = ("unknown", "none", "unmeasured")
+
+
+def _radius_value(radius):
+    """FROM_CURVE, None (not measured) or a radius in metres; strings with units are parsed."""
+    if radius is None or (isinstance(radius, str) and radius == FROM_CURVE):
+        return radius
+    if isinstance(radius, str):
+        if radius.strip().lower() in _UNMEASURED:
+            return None
+        radius = parse_length(radius, name="radius")
+    try:
+        radius = float(radius)
+    except (TypeError, ValueError):
+        raise BadValueError(f"radius={radius!r} must be a length in metres (e.g. 11.4e-6 or '11.4um'), "
+                            "None (not measured) or left out (from the curve)") from None
+    if not (math.isfinite(radius) and 0 < radius <= 1e-3):
+        raise BadValueError(f"radius={radius!r} must be in (0, 1e-3] metres (e.g. 11.4e-6), or None")
+    return radius
+
+
+def _positive(name, value, unit):
+    if value is None:
+        return None
+    if isinstance(value, str) and unit == "m":
+        value = parse_length(value, name=name)
+    try:
+        value = float(value)
+    except (TypeError, ValueError):
+        raise BadValueError(f"{name}={value!r} must be a number [{unit}]") from None
+    if not (math.isfinite(value) and value > 0):
+        raise BadValueError(f"{name}={value!r} must be > 0 [{unit}]")
+    return value
+
+
+@dataclass(frozen=True, kw_only=True)
+class ModelSpec:
+    """What is fitted to a curve.
+
+    Attributes
+    ----------
+    indenter : Indenter or None
+        None: the curve's indenter, else ``Cone(18)``.
+    model : str
+        Force model, a key of :data:`bayes_ves.models.FORCE_MODELS` ("tension", "hertz").
+    noise : str
+        Noise model, a key of :data:`bayes_ves.noise.NOISE_MODELS`.
+    radius : float, None or FROM_CURVE
+        Vesicle radius [m] (strings with units such as "11.4um" are parsed); None:
+        not measured (log-uniform 2-50 µm prior); FROM_CURVE: the curve's metadata.
+    radius_sd : float, optional
+        Uncertainty of a measured radius [m] (normal prior); default: the curve's.
+    half_angle_sd_deg : float, optional
+        Uncertainty of a cone's half-angle [deg] (normal prior within 10-40°).
+    baseline : bool
+        Fit a baseline force offset.
+    priors : Priors, optional
+        Replace the default priors entirely.
+    """
+
+    indenter: Indenter | None = None
+    model: str = "tension"
+    noise: str = "gaussian"
+    radius: float | str | None = FROM_CURVE
+    radius_sd: float | None = None
+    half_angle_sd_deg: float | None = None
+    baseline: bool = True
+    priors: Priors | None = None
+
+    def __post_init__(self):
+        if self.indenter is not None and not isinstance(self.indenter, Indenter):
+            raise BadValueError(f"indenter={self.indenter!r} is not an Indenter; use Cone(...), Sphere(...) "
+                                "or FlatPlate()")
+        if self.model not in FORCE_MODELS:
+            raise BadValueError(f"model={self.model!r}: expected one of {sorted(FORCE_MODELS)}")
+        noise_model(self.noise)
+        object.__setattr__(self, "radius", _radius_value(self.radius))
+        object.__setattr__(self, "radius_sd", _positive("radius_sd", self.radius_sd, "m"))
+        object.__setattr__(self, "half_angle_sd_deg", _positive("half_angle_sd_deg", self.half_angle_sd_deg, "deg"))
+        if self.radius is None and self.radius_sd is not None:
+            raise BadValueError(f"radius_sd={self.radius_sd!r} needs a measured radius; with radius=None (not "
+                                "measured) the radius has a log-uniform 2-50 µm prior: drop radius_sd, or give "
+                                "the radius")
+        if self.priors is not None and not isinstance(self.priors, Priors):
+            raise BadValueError("priors must be a bayes_ves.priors.Priors (see default_priors)")
+
+    # -- resolved for one curve ------------------------------------------------------
+    def indenter_for(self, curve: ForceCurve) -> Indenter:
+        """The indenter used for ``curve``."""
+        return self.indenter if self.indenter is not None else (curve.indenter or Cone(18.0))
+
+    def noise_class(self) -> type[NoiseModel]:
+        return noise_model(self.noise)
+
+    def radius_for(self, curve: ForceCurve) -> tuple[float | None, float | None]:
+        """(radius, radius_sd) [m] for ``curve``."""
+        if self.radius == FROM_CURVE:
+            if curve.radius is None:
+                raise BadValueError("the curve has no vesicle radius: pass radius=<metres> (measured) or "
+                                    "radius=None (not measured: log-uniform 2-50 µm prior)")
+            return curve.radius, self.radius_sd if self.radius_sd is not None else curve.radius_sd
+        return self.radius, self.radius_sd
+
+    def priors_for(self, curve: ForceCurve) -> Priors:
+        """The priors of a fit of ``curve``: ``priors`` if given, else the documented defaults
+        (:mod:`bayes_ves.parameters`) of the force and noise models' parameters."""
+        radius, radius_sd = self.radius_for(curve)
+        if self.priors is not None:
+            return self.priors
+        indenter = self.indenter_for(curve)
+        if self.half_angle_sd_deg is not None and not is_sharp_cone(indenter):
+            raise BadValueError(f"half_angle_sd_deg needs a cone indenter, not {indenter!r}")
+        fm_cls = FORCE_MODELS[self.model]
+        if not fm_cls.applies_to(indenter):
+            raise BadValueError(f"model={self.model!r} does not apply to {indenter!r}: it describes "
+                                f"{fm_cls.describes()}")
+        names = [*fm_cls.parameters_for(indenter), *self.noise_class().parameters]
+        if self.baseline:
+            names.append("baseline")
+        step = None
+        depth = np.sort(curve.depth)
+        if any(n in names for n in ("gp_length", "ripple_period")):
+            step = float(np.median(np.diff(depth)))
+        ctx = PriorContext(depth_span=float(depth[-1] - depth[0]), depth_step=step, radius=radius,
+                           radius_sd=radius_sd,
+                           half_angle_deg=indenter.half_angle_deg if is_sharp_cone(indenter) else None,
+                           half_angle_sd_deg=self.half_angle_sd_deg)
+        return Priors({n: PARAMETERS[n].default(ctx) for n in names})
+
+    def force_model_for(self, curve: ForceCurve, priors: Priors) -> ForceModel:
+        """The force model, its half-angle sampled when its prior is not fixed."""
+        angle = priors.half_angle_deg
+        return force_model(self.model, self.indenter_for(curve), angle_free=angle is not None and not angle.fixed)
+
+
+@dataclass(frozen=True, kw_only=True)
+class SamplerSettings:
+    """How a posterior is sampled (see :mod:`bayes_ves.engine` for the convergence rule).
+
+    Attributes
+    ----------
+    nwalkers : int
+        emcee walkers (at least twice the number of sampled parameters).
+    max_steps : int or None
+        Cap on steps; None: the noise model's default (20000; 60000 for GP noise).
+    check_every : int
+        Smallest spacing of convergence checks [steps].
+    tau_factor, tau_rtol, max_rhat, min_ess : float
+        Converged when N >= tau_factor x tau for every parameter, tau changed by less
+        than tau_rtol since the last check, R-hat <= max_rhat and bulk ESS >= min_ess.
+    max_draws : int
+        Posterior draws stored in the result (all walkers together).
+    n_predictive : int
+        Posterior-predictive replicates stored.
+    """
+
+    nwalkers: int = 32
+    max_steps: int | None = None
+    check_every: int = 100
+    tau_factor: float = 50.0
+    tau_rtol: float = 0.01
+    max_rhat: float = 1.01
+    min_ess: float = 400.0
+    max_draws: int = 1000
+    n_predictive: int = 200
+
+    def __post_init__(self):
+        for name in ("nwalkers", "check_every", "max_draws", "n_predictive"):
+            v = getattr(self, name)
+            if not (isinstance(v, int | np.integer) and v > 0):
+                raise BadValueError(f"{name}={v!r} must be a positive integer")
+        if self.max_steps is not None and not (isinstance(self.max_steps, int | np.integer) and self.max_steps > 0):
+            raise BadValueError(f"max_steps={self.max_steps!r} must be a positive integer")
+        for name in ("tau_factor", "tau_rtol", "max_rhat", "min_ess"):
+            v = getattr(self, name)
+            if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
+                raise BadValueError(f"{name}={v!r} must be a positive number")
+
+
+def canonical(obj):
+    """Plain JSON-able data of settings: dataclasses field by field, indenters and priors as their
+    records, numpy scalars as numbers, tuples as lists.  Equal settings give equal data."""
+    if isinstance(obj, Indenter):
+        return indenter_to_dict(obj)
+    if isinstance(obj, Priors):
+        return {"Priors": obj.to_dict()}
+    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        return {type(obj).__name__: {f.name: canonical(getattr(obj, f.name)) for f in dataclasses.fields(obj)
+                                     if f.init}}
+    if isinstance(obj, dict):
+        return {str(k): canonical(v) for k, v in sorted(obj.items(), key=lambda kv: str(kv[0]))}
+    if isinstance(obj, list | tuple):
+        return [canonical(v) for v in obj]
+    if isinstance(obj, np.generic):
+        return obj.item()
+    if obj is None or isinstance(obj, bool | int | float | str):
+        return obj
+    if hasattr(obj, "to_dict"):
+        return canonical(obj.to_dict())
+    raise BadValueError(f"cannot record the setting {obj!r} ({type(obj).__name__}) canonically")
+
+
+def canonical_hash(obj) -> str:
+    """SHA-256 of the canonical JSON of ``obj`` (:func:`canonical`)."""
+    return hashlib.sha256(json.dumps(canonical(obj), sort_keys=True).encode()).hexdigest()
+

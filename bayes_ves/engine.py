@@ -1,0 +1,299 @@
+"""The one MCMC engine: emcee run to convergence, for single fits and both poolings.
+
+It sees only a vectorized log-probability callable ``log_prob(X (W, P)) -> (W,)``
+and knows nothing of the physics.
+
+The rule, written once (:class:`Rule`):
+
+* **moves**: emcee's differential-evolution move only (:func:`moves`; emcee
+  3.1.6's DE-snooker move is biased), ``vectorize=True``;
+* **seeding**: the emcee state is seeded from ``seed`` through a legacy
+  ``RandomState``, so a run is reproducible from its seed;
+* **start**: :func:`place_walkers` draws walkers around a centre with a given
+  covariance and shrinks it until every walker has finite density;
+* **checks**: after ``min_steps`` and then at least every ``check_every`` steps,
+  spaced geometrically (>= 5 % of the chain) and not before 90 % of
+  ``tau_factor`` x tau, so long runs spend O(log N) checks;
+* **converged** when, for every watched parameter, N >= ``tau_factor`` x tau,
+  tau changed by less than ``tau_rtol`` since the previous check, and on the
+  post-burn-in chain thinned by tau_min / 2, the rank-normalized split R-hat
+  <= ``max_rhat`` and bulk ESS >= ``min_ess`` (walkers as chains);
+  or stop at ``max_steps``;
+* **stuck walkers**: a walker that has not moved during a whole check interval
+  while the others have is moved onto the current position of a randomly chosen
+  moving walker (a repair of the burn-in phase: everything before the last repair
+  is discarded as burn-in).  An autocorrelation time that cannot be estimated
+  (a parameter that never moved: NaN) means "not converged", never a crash;
+* **burn-in** ``burn_factor`` x max tau (at least the last repair; at most half
+  the chain); **thinning** tau_min / 2.
+
+Every number that decided the run is returned in :class:`Chain` and its
+:meth:`Chain.diagnostics`.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+__all__ = ["Chain", "Rule", "chain_diagnostics", "moves", "place_walkers", "run"]
+
+
+def moves():
+    """emcee moves: differential evolution only.
+
+    emcee 3.1.6's DESnookerMove is not reversible (it scales the step by sqrt of the
+    distance to the anchor walker: ``u = delta / sqrt(norm)``); in a test against an exact
+    grid posterior a 0.8/0.2 DE/snooker mixture gave a 35 % too narrow posterior of a
+    population mean, while DEMove alone and the stretch move were right
+    (tests/test_pooling.py::test_two_stage_matches_exact_grid).
+    """
+    import emcee
+
+    return emcee.moves.DEMove()
+
+
+@dataclass(frozen=True, kw_only=True)
+class Rule:
+    """The convergence rule (see the module docstring)."""
+
+    max_steps: int = 20000
+    min_steps: int = 0
+    check_every: int = 100
+    tau_factor: float = 50.0
+    tau_rtol: float = 0.01
+    max_rhat: float = 1.01
+    min_ess: float = 400.0
+    burn_factor: float = 2.0
+
+    def __post_init__(self):
+        if not (isinstance(self.max_steps, int | np.integer) and self.max_steps > 0):
+            raise ValueError(f"max_steps={self.max_steps!r} must be a positive integer")
+
+
+def chain_diagnostics(chain: np.ndarray) -> tuple[float, float]:
+    """Worst rank-normalized split R-hat and smallest bulk ESS of a (steps, walkers, ndim) chain."""
+    import arviz_stats as azs
+
+    # arviz on raw arrays: say which axis is the chain (walkers) and which the draw (steps)
+    rhat = azs.rhat(chain, chain_axis=1, draw_axis=0)
+    ess = azs.ess(chain, chain_axis=1, draw_axis=0)
+    rhat, ess = np.asarray(rhat, dtype=float), np.asarray(ess, dtype=float)
+    worst_rhat = float(np.max(rhat)) if np.all(np.isfinite(rhat)) else math.inf
+    least_ess = float(np.min(ess)) if np.all(np.isfinite(ess)) else 0.0
+    return worst_rhat, least_ess
+
+
+def place_walkers(log_prob: Callable, centre: np.ndarray, chol: np.ndarray, nwalkers: int,
+                  rng: np.random.Generator, *, shrink: float = 0.7, tries: int = 50) -> np.ndarray:
+    """Walkers ``centre + L z`` (``chol`` = L, lower-triangular (P, P), or a vector of sds), redrawn
+    with L shrunk by ``shrink`` until all have finite log-probability."""
+    centre = np.asarray(centre, dtype=float)
+    L = np.array(chol, dtype=float)
+    if L.ndim == 1:
+        L = np.diag(L)
+    p0 = centre + rng.standard_normal((nwalkers, centre.size)) @ L.T
+    for _ in range(tries):
+        bad = ~np.isfinite(log_prob(p0))
+        if not bad.any():
+            return p0
+        L *= shrink
+        p0[bad] = centre + rng.standard_normal((int(bad.sum()), centre.size)) @ L.T
+    raise RuntimeError(f"could not place {nwalkers} walkers inside the posterior's support around {centre}")
+
+
+@dataclass
+class Chain:
+    """An emcee run and the numbers that decided it.
+
+    Attributes
+    ----------
+    samples : ndarray, shape (steps, walkers, ndim)
+        The whole chain (burn-in included).
+    log_prob : ndarray, shape (steps, walkers)
+    tau : ndarray, shape (ndim,)
+        Integrated autocorrelation times [steps] (NaN: could not be estimated).
+    converged : bool
+    burn, thin : int
+    rhat, ess : float
+        At the last full check (NaN if none was made).
+    history : list of tuple
+        (steps, max tau[, R-hat, ESS]) at each check.
+    acceptance : ndarray, shape (walkers,)
+    repairs : list of (step, n_walkers)
+        Stuck-walker repairs.
+    failed : str
+        Which criterion failed ("" when converged).
+    """
+
+    samples: np.ndarray
+    log_prob: np.ndarray
+    tau: np.ndarray
+    converged: bool
+    burn: int
+    thin: int
+    rule: Rule
+    rhat: float = math.nan
+    ess: float = math.nan
+    history: list = field(default_factory=list)
+    acceptance: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    repairs: list = field(default_factory=list)
+    failed: str = ""
+
+    @property
+    def n_steps(self) -> int:
+        return int(self.samples.shape[0])
+
+    def posterior(self, *, thin: bool = True) -> np.ndarray:
+        """Post-burn-in chain (draws, walkers, ndim), thinned by ``thin`` unless ``thin=False``."""
+        return self.samples[self.burn::self.thin if thin else 1]
+
+    def diagnostics(self, names: list[str]) -> dict:
+        """Plain-dict record of the run (JSON-able)."""
+        tau = [float(t) if math.isfinite(t) else None for t in self.tau]
+        r = self.rule
+        return {
+            "converged": bool(self.converged), "n_steps": self.n_steps, "burn": int(self.burn),
+            "thin": int(self.thin), "tau": dict(zip(names, tau, strict=True)), "tau_history": self.history,
+            "acceptance": float(np.mean(self.acceptance)),
+            "acceptance_per_walker": [float(a) for a in self.acceptance],
+            "tau_factor": r.tau_factor, "tau_rtol": r.tau_rtol, "max_steps": r.max_steps, "max_rhat": r.max_rhat,
+            "min_ess": r.min_ess, "rhat_check": None if math.isnan(self.rhat) else self.rhat,
+            "ess_check": None if math.isnan(self.ess) else self.ess, "repairs": self.repairs,
+            "failed": self.failed,
+        }
+
+
+def _tau(sampler) -> np.ndarray:
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.asarray(sampler.get_autocorr_time(tol=0), dtype=float)
+
+
+def run(log_prob: Callable, p0: np.ndarray, *, seed: int, rule: Rule, watch: slice = slice(None),
+        progress: bool = False, desc: str = "emcee") -> Chain:
+    """Run emcee from walkers ``p0`` (W, P) until ``rule`` says converged or ``max_steps``.
+
+    Parameters
+    ----------
+    log_prob : callable
+        Vectorized log-probability (W, P) -> (W,).
+    p0 : ndarray, shape (W, P)
+        Start (finite log-probability for every walker: :func:`place_walkers`).
+    seed : int
+    rule : Rule
+    watch : slice
+        The parameters the convergence rule judges (default all).
+    progress : bool
+        A tqdm progress bar (if tqdm is installed).
+    """
+    import emcee
+
+    nwalkers, ndim = p0.shape
+    sampler = emcee.EnsembleSampler(nwalkers, ndim, log_prob, vectorize=True, moves=moves())
+    state = emcee.State(p0, random_state=np.random.RandomState(int(seed) % 2**32).get_state())
+    repair_rng = np.random.default_rng([int(seed) % 2**32, 7])
+    bar = _progress_bar(rule.max_steps, desc) if progress else None
+    tau_prev = None
+    converged = False
+    history, repairs = [], []
+    rhat = ess = math.nan
+    last_repair = 0
+    failed = ""
+    try:
+        next_check = max(rule.check_every, rule.min_steps)
+        while sampler.iteration < rule.max_steps:
+            start = sampler.iteration
+            n = min(next_check - start, rule.max_steps - start)
+            before = np.array(state.coords, copy=True)
+            # after a repair two walkers may coincide (DE's small jitter separates them): no start check
+            state = sampler.run_mcmc(state, n, progress=False, skip_initial_state_check=bool(repairs))
+            if bar is not None:
+                bar.update(n)
+            # stuck walkers: not moved at all over this interval while others did
+            stuck = np.all(sampler.get_chain()[start:] == before[None], axis=(0, 2)) if n >= 50 else \
+                np.zeros(nwalkers, bool)
+            if stuck.any() and not stuck.all():
+                good = np.flatnonzero(~stuck)
+                pick = repair_rng.choice(good, size=int(stuck.sum()))
+                coords = np.array(state.coords, copy=True)
+                coords[stuck] = coords[pick]
+                lp = np.array(state.log_prob, copy=True)
+                lp[stuck] = lp[pick]
+                state = emcee.State(coords, log_prob=lp, random_state=state.random_state)
+                repairs.append((int(sampler.iteration), int(stuck.sum())))
+                last_repair = sampler.iteration
+                tau_prev = None
+            tau = _tau(sampler)
+            finite = bool(np.all(np.isfinite(tau[watch])) and np.all(tau[watch] > 0))
+            tmax = float(np.max(tau[watch])) if finite else math.inf
+            history.append((int(sampler.iteration), tmax if finite else None))
+            if bar is not None and finite:
+                bar.set_postfix(tau=f"{tmax:.1f}", need=int(rule.tau_factor * tmax))
+            if finite and tau_prev is not None:
+                stable = bool(np.all(np.abs(tau[watch] - tau_prev[watch]) / tau[watch] < rule.tau_rtol))
+                long_enough = sampler.iteration - last_repair >= rule.tau_factor * tmax
+                if stable and long_enough:
+                    burn, thin = _burn_thin(tau[watch], sampler.iteration, last_repair, rule)
+                    rhat, ess = chain_diagnostics(sampler.get_chain(discard=burn, thin=thin)[:, :, watch])
+                    history[-1] += (rhat, ess)
+                    if rhat <= rule.max_rhat and ess >= rule.min_ess:
+                        converged = True
+                        break
+            tau_prev = tau if finite else None
+            it = sampler.iteration
+            need = int(0.9 * rule.tau_factor * tmax) - (it - last_repair) if finite else 0
+            next_check = it + max(rule.check_every, it // 20, need)
+    finally:
+        if bar is not None:
+            bar.close()
+    tau = _tau(sampler)
+    finite = np.all(np.isfinite(tau[watch])) and np.all(tau[watch] > 0)
+    n_steps = sampler.iteration
+    if finite:
+        burn, thin = _burn_thin(tau[watch], n_steps, last_repair, rule)
+    else:
+        burn, thin = max(n_steps // 2, last_repair), 1
+    if not converged:
+        failed = _failed(tau[watch], n_steps - last_repair, rule, history, rhat, ess, bool(repairs))
+    return Chain(samples=sampler.get_chain(), log_prob=sampler.get_log_prob(), tau=tau, converged=converged,
+                 burn=int(min(burn, max(n_steps - 1, 0))), thin=int(thin), rule=rule, rhat=rhat, ess=ess,
+                 history=history, acceptance=np.asarray(sampler.acceptance_fraction, dtype=float),
+                 repairs=repairs, failed=failed)
+
+
+def _burn_thin(tau: np.ndarray, n_steps: int, last_repair: int, rule: Rule) -> tuple[int, int]:
+    burn = max(math.ceil(rule.burn_factor * float(np.max(tau))), last_repair)
+    if burn >= n_steps - 10:
+        burn = max(n_steps // 2, last_repair)
+    thin = max(1, int(0.5 * float(np.min(tau))))
+    return burn, thin
+
+
+def _failed(tau, n_eff, rule, history, rhat, ess, repaired=False) -> str:
+    """Which criteria of the rule the last state fails, in words."""
+    if not (np.all(np.isfinite(tau)) and np.all(tau > 0)):
+        return "the autocorrelation time could not be estimated (a parameter did not move)"
+    out = []
+    tmax = float(np.max(tau))
+    if n_eff < rule.tau_factor * tmax:
+        since = " since the last stuck-walker repair" if repaired else ""
+        out.append(f"N = {n_eff} steps{since} < {rule.tau_factor:.0f} x tau = {rule.tau_factor * tmax:.0f}")
+    taus = [h[1] for h in history[-2:] if h[1] is not None]
+    if len(taus) == 2 and abs(taus[1] - taus[0]) / taus[1] >= rule.tau_rtol:
+        out.append(f"tau not stable to {rule.tau_rtol:.0%} ({taus[0]:.1f} -> {taus[1]:.1f} steps)")
+    if not math.isnan(rhat) and rhat > rule.max_rhat:
+        out.append(f"R-hat {rhat:.3f} > {rule.max_rhat}")
+    if not math.isnan(ess) and ess < rule.min_ess:
+        out.append(f"ESS {ess:.0f} < {rule.min_ess:.0f}")
+    return "; ".join(out) or "the criteria were not all met at one check"
+
+
+def _progress_bar(total: int, desc: str):
+    try:
+        from tqdm.auto import tqdm
+    except ImportError:                      # progress is a convenience: never a reason to fail
+        return None
+    return tqdm(total=total, desc=desc, unit="step")

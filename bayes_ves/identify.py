@@ -1,0 +1,91 @@
+"""What the data identify: posteriors piled on a prior bound, or spanning the prior.
+
+For every sampled parameter with a bounded prior, in its sampling variable
+(log10 for scale parameters):
+
+* **on a bound** when at least 5 % of the posterior lies within 2 % of the prior
+  range from one end (a posterior uniform over its prior puts 2 % there): the
+  data push the parameter against the prior; its interval is set by the prior,
+  not the data;
+* **not identified** when the 90 % interval covers at least half of the prior
+  range: the data say little about it.
+
+Each flag comes with what would help, from the parameter table
+(:data:`bayes_ves.parameters.PARAMETERS`).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .parameters import PARAMETERS
+
+__all__ = ["EDGE_FRACTION", "EDGE_MASS", "SPAN_FRACTION", "identifiability"]
+
+#: Width of the zone at each end of the prior range, as a fraction of the range.
+EDGE_FRACTION = 0.02
+#: Posterior mass in that zone above which the parameter is "on the bound".
+EDGE_MASS = 0.05
+#: Fraction of the prior range a 90 % interval must cover to be "not identified".
+SPAN_FRACTION = 0.5
+
+
+def _range(prior, log10: bool) -> tuple[float, float] | None:
+    lo, hi = float(prior.lo), float(prior.hi)
+    if log10:
+        if not (lo > 0 and math.isfinite(hi)):
+            return None
+        lo, hi = math.log10(lo), math.log10(hi)
+    if not (math.isfinite(lo) and math.isfinite(hi) and hi > lo):
+        return None
+    return lo, hi
+
+
+def identifiability(draws: dict[str, np.ndarray], params) -> dict[str, dict]:
+    """Flags of the sampled parameters.
+
+    Parameters
+    ----------
+    draws : dict
+        Posterior draws by parameter name (physical units, any shape).
+    params : iterable of bayes_ves.likelihood.Param
+        The sampled parameters with their priors.
+
+    Returns
+    -------
+    dict
+        name -> {"status": "ok" | "on_bound" | "not_identified", "bound": "lower"/"upper"/None,
+        "edge_mass", "interval_fraction", "message"} for every parameter with a bounded prior.
+    """
+    out = {}
+    for p in params:
+        rng = _range(p.prior, p.log10)
+        if rng is None or p.name not in draws:
+            continue
+        z = np.asarray(draws[p.name], dtype=float).reshape(-1)
+        z = np.log10(z) if p.log10 else z
+        lo, hi = rng
+        width = hi - lo
+        low_mass = float(np.mean(z <= lo + EDGE_FRACTION * width))
+        high_mass = float(np.mean(z >= hi - EDGE_FRACTION * width))
+        q05, q95 = np.quantile(z, [0.05, 0.95])
+        frac = float((q95 - q05) / width)
+        spec = PARAMETERS[p.name]
+        bound, status, msg = None, "ok", ""
+        if max(low_mass, high_mass) >= EDGE_MASS:
+            bound = "lower" if low_mass >= high_mass else "upper"
+            value = p.prior.lo if bound == "lower" else p.prior.hi
+            mass = max(low_mass, high_mass)
+            status = "on_bound"
+            msg = (f"{p.name} piles on the {bound} bound of its prior ({value:.3g} {spec.unit}; {mass:.0%} of the "
+                   f"posterior within {EDGE_FRACTION:.0%} of the prior range from it): its interval is set by the "
+                   f"prior, not the data. {spec.advice}")
+        elif frac >= SPAN_FRACTION:
+            status = "not_identified"
+            msg = (f"{p.name} is not identified: its 90 % interval spans {frac:.0%} of the prior range "
+                   f"[{p.prior.lo:.3g}, {p.prior.hi:.3g}] {spec.unit}. {spec.advice}")
+        out[p.name] = {"status": status, "bound": bound, "edge_mass": max(low_mass, high_mass),
+                       "interval_fraction": frac, "message": msg}
+    return out

@@ -1,0 +1,38 @@
+"""Force models, one module each, registered by name.
+
+=========  =====================================================  ================
+name       model                                                  amplitudes
+=========  =====================================================  ================
+tension    tension-based membrane model, every indenter           T0, K_A [N/m]
+hertz      Hertz (sphere) / Sneddon (cone) elastic half-space     E [Pa]
+=========  =====================================================  ================
+
+A new model is one module with a :class:`~bayes_ves.models.base.ForceModel`
+subclass, its parameters in :data:`bayes_ves.parameters.PARAMETERS`, and one
+line in :data:`FORCE_MODELS`; the contract tests pick it up from there.
+"""
+
+from __future__ import annotations
+
+from ..indenters import Indenter, indenter_from_dict
+from .base import ForceModel, is_sharp_cone
+from .hertz import HertzModel
+from .tension import TensionModel
+
+__all__ = ["FORCE_MODELS", "ForceModel", "HertzModel", "TensionModel", "force_model", "force_model_from_dict",
+           "is_sharp_cone"]
+
+#: Every force model, by name.
+FORCE_MODELS: dict[str, type[ForceModel]] = {m.name: m for m in (TensionModel, HertzModel)}
+
+
+def force_model(name: str, indenter: Indenter, *, angle_free: bool = False) -> ForceModel:
+    """The force model ``name`` for ``indenter`` (ValueError naming the choices otherwise)."""
+    if name not in FORCE_MODELS:
+        raise ValueError(f"model={name!r}: expected one of {sorted(FORCE_MODELS)}")
+    return FORCE_MODELS[name](indenter, angle_free=angle_free)
+
+
+def force_model_from_dict(d: dict) -> ForceModel:
+    """Inverse of :meth:`ForceModel.to_dict`."""
+    return force_model(d["name"], indenter_from_dict(d["indenter"]), angle_free=bool(d.get("angle_free", False)))

@@ -1,0 +1,40 @@
+"""Noise models, one module each, registered by name.
+
+===========  ==========================================================  ============================
+name         model                                                       parameters
+===========  ==========================================================  ============================
+gaussian     white Gaussian noise (default)                              sigma
+student      Student-t noise (outliers)                                  sigma, nu
+ar1          AR(1) along the curve (slow waves), exact O(N)              sigma, rho
+gp           white + Matérn-3/2 GP along the depth (celerite2)           sigma, gp_sigma, gp_length
+gp_ripple    white + Matérn-3/2 + SHO ripple (celerite2)                 ... ripple_sigma/_period/_q
+===========  ==========================================================  ============================
+
+A new model is one module with a :class:`~bayes_ves.noise.base.NoiseModel`
+subclass, its parameters in :data:`bayes_ves.parameters.PARAMETERS`, and one
+line in :data:`NOISE_MODELS`; the contract tests pick it up from there.
+"""
+
+from __future__ import annotations
+
+from .ar1 import AR1Noise
+from .base import NoiseModel
+from .gaussian import GaussianNoise
+from .gaussian_process import GPNoiseModel, GPRippleNoiseModel
+from .student import StudentNoise
+
+__all__ = ["NOISE_MODELS", "AR1Noise", "GPNoiseModel", "GPRippleNoiseModel", "GaussianNoise", "NoiseModel",
+           "StudentNoise", "noise_model"]
+
+#: Every noise model, by name.
+NOISE_MODELS: dict[str, type[NoiseModel]] = {m.name: m for m in (GaussianNoise, StudentNoise, AR1Noise, GPNoiseModel,
+                                                                   GPRippleNoiseModel)}
+
+
+def noise_model(name: str) -> type[NoiseModel]:
+    """The noise-model class registered as ``name`` (ValueError naming the choices otherwise)."""
+    if isinstance(name, type) and issubclass(name, NoiseModel):
+        return name
+    if name not in NOISE_MODELS:
+        raise ValueError(f"noise={name!r}: expected one of {list(NOISE_MODELS)}")
+    return NOISE_MODELS[name]

@@ -1,0 +1,66 @@
+"""AR(1) noise along the curve (stored, i.e. acquisition, order).
+
+Lag-one correlation ``rho`` and marginal sd ``sigma`` [N]; the exact O(N)
+likelihood is
+
+    log L = -r_0²/(2 s²) - sum_{i>0} (r_i - rho r_{i-1})² / (2 s² (1 - rho²))
+            - N log s - (N - 1)/2 log(1 - rho²) - N/2 log(2 pi),
+
+fused into the forward model's residual-sum kernel.  Its pointwise terms are the
+conditionals log p(r_i | r_{i-1}), which sum to the likelihood.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .base import LOG_SQRT_2PI, NoiseModel
+
+__all__ = ["AR1Noise"]
+
+
+class AR1Noise(NoiseModel):
+    """Stationary AR(1) errors: correlation ``rho`` between neighbours, marginal sd ``sigma``."""
+
+    name = "ar1"
+    parameters = ("sigma", "rho")
+    description = "AR(1) noise along the curve (slow waves)"
+    pointwise_note = "conditional terms log p(r_i | r_i-1)"
+    better = "noise='gp' (or 'gp_ripple' for a periodic ripple)"
+    whitens = True
+
+    def loglike(self, model, y, v):
+        sigma, rho = v["sigma"], v["rho"]
+        one = 1.0 - rho**2
+        s, inside = model.residual_sums(self.depth, y, v, v["baseline"], ar1=rho)
+        ll = -0.5 * s / (sigma**2 * one) - self.n * np.log(sigma) - 0.5 * (self.n - 1) * np.log(one) \
+            - self.n * LOG_SQRT_2PI
+        ll[~inside] = -np.inf
+        return ll
+
+    def pointwise(self, resid, v):
+        sigma, rho = v["sigma"][:, None], v["rho"][:, None]
+        s2 = sigma**2 * (1.0 - rho**2)
+        out = np.empty_like(resid)
+        out[:, :1] = -0.5 * (resid[:, :1] / sigma) ** 2 - np.log(sigma) - LOG_SQRT_2PI
+        e = resid[:, 1:] - rho * resid[:, :-1]
+        out[:, 1:] = -0.5 * e**2 / s2 - 0.5 * np.log(s2) - LOG_SQRT_2PI
+        return out
+
+    def whiten(self, resid, v):
+        rho = float(np.median(v["rho"]))
+        return resid[1:] - rho * resid[:-1]
+
+    def draw(self, v, n_rows, rng):
+        eps = rng.standard_normal((n_rows, self.n))
+        rho = v["rho"]
+        scale = np.sqrt(1.0 - rho**2)
+        for i in range(1, self.n):
+            eps[:, i] = rho * eps[:, i - 1] + scale * eps[:, i]
+        return v["sigma"][:, None] * eps
+
+    def start(self, resid, priors):
+        r = resid - resid.mean()
+        lo, hi = priors.rho.lo, priors.rho.hi
+        rho = float(np.clip(np.dot(r[1:], r[:-1]) / max(float(np.dot(r, r)), 1e-300), lo + 0.01, hi - 0.01))
+        return {**super().start(resid, priors), "rho": rho}

@@ -1,0 +1,100 @@
+"""The noise-model interface: what a model of the residuals declares.
+
+A noise model, bound to one curve's depth axis, gives
+
+* ``parameters``: its parameters (every one in :data:`bayes_ves.parameters.PARAMETERS`,
+  whose default priors it uses);
+* :meth:`NoiseModel.loglike`: the vectorized log-likelihood of parameter rows
+  (fused numba kernels where they exist, behind this call);
+* :meth:`NoiseModel.pointwise`: pointwise terms for LOO, and ``pointwise_note``,
+  what :func:`bayes_ves.compare.compare` must say about them when they are
+  conditional rather than independent;
+* :meth:`NoiseModel.whiten`: the residuals the model says are white (innovations);
+* :meth:`NoiseModel.draw`: predictive noise draws;
+* :meth:`NoiseModel.start`: moment estimates of its parameters from least-squares residuals;
+* ``better``: the richer model the checks recommend when the whitened residuals
+  are still structured.
+
+Parameter values come as a dict name -> array (W,) in SI units.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import ClassVar
+
+import numpy as np
+
+__all__ = ["LOG_SQRT_2PI", "NoiseModel"]
+
+LOG_SQRT_2PI = 0.5 * math.log(2.0 * math.pi)
+
+
+class NoiseModel:
+    """Base class of noise models (see the module docstring).
+
+    Parameters
+    ----------
+    depth : ndarray, shape (N,)
+        The curve's depth axis [m] in stored (acquisition) order.
+    offset : (float, float), optional
+        For models that integrate a normal-prior baseline out of the likelihood
+        (``integrates_baseline``): its prior mean and sd [N].
+    """
+
+    #: Registry key (``fit(..., noise=name)``).
+    name: ClassVar[str] = ""
+    #: Its parameters, white-noise sd first.
+    parameters: ClassVar[tuple[str, ...]] = ("sigma",)
+    #: One line for listings.
+    description: ClassVar[str] = ""
+    #: What compare() says of the pointwise terms ("" when they are independent).
+    pointwise_note: ClassVar[str] = ""
+    #: The model the checks recommend when whitened residuals are still structured (None: the richest).
+    better: ClassVar[str | None] = None
+    #: The whitened residuals are innovations (one-step-ahead), not plain residuals.
+    whitens: ClassVar[bool] = False
+    #: Coverage check on the innovations (one-step-ahead band) rather than the marginal band.
+    one_step_coverage: ClassVar[bool] = False
+    #: A normal-prior baseline can be integrated out of the likelihood exactly.
+    integrates_baseline: ClassVar[bool] = False
+    #: Default cap on sampler steps (slow-mixing models get more).
+    default_max_steps: ClassVar[int] = 20000
+    #: Optional dependency the model needs, as a pip extra (None: none).
+    extra: ClassVar[str | None] = None
+
+    def __init__(self, depth: np.ndarray, *, offset: tuple[float, float] | None = None) -> None:
+        if offset is not None and not self.integrates_baseline:
+            raise ValueError(f"noise={self.name!r} does not integrate a baseline out")
+        self.depth = np.ascontiguousarray(depth, dtype=float)
+        self.n = self.depth.size
+        self.offset = offset
+
+    @classmethod
+    def check_available(cls) -> None:
+        """Raise a ValueError saying how to install a missing optional dependency."""
+
+    def loglike(self, model, y: np.ndarray, v: dict) -> np.ndarray:
+        """Summed log-likelihood (W,) of the data ``y`` (N,) under force ``model`` at rows ``v``;
+        ``-inf`` outside the model's domain.  ``v["baseline"]`` is the offset (zeros if absent)."""
+        raise NotImplementedError
+
+    def pointwise(self, resid: np.ndarray, v: dict) -> np.ndarray:
+        """Pointwise log-likelihood terms (W, N) of residuals ``resid`` (W, N) [N]."""
+        raise NotImplementedError
+
+    def whiten(self, resid: np.ndarray, v: dict) -> np.ndarray:
+        """The residuals (N,) -> what the model says is white noise (for the checks); ``v`` one row."""
+        return np.asarray(resid, dtype=float)
+
+    def draw(self, v: dict, n_rows: int, rng: np.random.Generator) -> np.ndarray:
+        """Predictive noise draws (W, N) [N], one row per parameter row."""
+        raise NotImplementedError
+
+    def start(self, resid: np.ndarray, priors) -> dict[str, float]:
+        """Start values of the parameters from least-squares residuals (N,) [N] in stored order,
+        inside ``priors`` (:class:`bayes_ves.priors.Priors`)."""
+        return {"sigma": math.sqrt(max(float(np.mean(resid**2)), 1e-300))}
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}(n={self.n})"

@@ -1,0 +1,32 @@
+"""White Gaussian noise of sd ``sigma`` [N]: the default noise model."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .base import LOG_SQRT_2PI, NoiseModel
+
+__all__ = ["GaussianNoise"]
+
+
+class GaussianNoise(NoiseModel):
+    """Independent normal errors of sd ``sigma``."""
+
+    name = "gaussian"
+    parameters = ("sigma",)
+    description = "white Gaussian noise"
+    better = "noise='ar1' or noise='gp'"
+
+    def loglike(self, model, y, v):
+        sigma = v["sigma"]
+        sse, inside = model.residual_sums(self.depth, y, v, v["baseline"])
+        ll = -0.5 * sse / sigma**2 - self.n * np.log(sigma) - self.n * LOG_SQRT_2PI
+        ll[~inside] = -np.inf
+        return ll
+
+    def pointwise(self, resid, v):
+        sigma = v["sigma"][:, None]
+        return -0.5 * (resid / sigma) ** 2 - np.log(sigma) - LOG_SQRT_2PI
+
+    def draw(self, v, n_rows, rng):
+        return v["sigma"][:, None] * rng.standard_normal((n_rows, self.n))

@@ -1,0 +1,94 @@
+"""Is there an indentation in the data?  Checks made before any sampling.
+
+A fit of a curve with no signal would return T0 and K_A piled on their prior
+floors with tight-looking intervals; these checks refuse such curves with a
+:class:`~bayes_ves.errors.NoSignalError` naming the problem and the fix:
+
+* **force scale**: the largest force change along the curve must lie between
+  1 pN and 10 µN (a vesicle indented by AFM; forces in nN labelled as N are
+  1e9 too large, in N labelled nN 1e9 too small);
+* **no indentation**: the best model with contact (the d0 scan with
+  non-negative amplitudes of the start) must beat the baseline-only model by
+  ``MIN_DELTA_CHI2`` in units of the white-noise variance (estimated from
+  successive differences, which slow waves barely inflate);
+* **wrong sign**: if the curve is explained far better with the force's sign
+  flipped (the force falls as the tip goes in), say so;
+* **reversed depth axis**: if it is explained far better with the depth axis
+  reversed (the force rises towards negative depths), say so.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .errors import NoSignalError
+from .linear import d0_grid, nnls2
+from .preprocess import robust_noise
+
+__all__ = ["MAX_FORCE_N", "MIN_DELTA_CHI2", "MIN_FORCE_N", "check_signal"]
+
+#: Smallest and largest plausible force change along a vesicle indentation curve [N].
+MIN_FORCE_N, MAX_FORCE_N = 1e-12, 1e-5
+#: Required improvement of chi-square (in white-noise variances) of the contact model over a flat baseline.
+MIN_DELTA_CHI2 = 30.0
+
+
+def _best_sse(lpost, force: np.ndarray, depth: np.ndarray) -> float:
+    """Smallest residual sum of squares of the force model (non-negative amplitudes, baseline free),
+    scanning the contact offset over its prior range at the geometry's prior medians."""
+    fm, pri = lpost.force_model, lpost.priors
+    geo = {name: pri[name].median() for name in fm.geometry()}
+    d0s = d0_grid(pri.d0)
+    d0s = d0s[np.max(depth) - d0s <= fm.max_depth(geo)]
+    if d0s.size == 0:
+        return np.inf
+    basis = fm.basis(depth, geo, d0s)
+    G, H = (basis[0], basis[1]) if len(basis) == 2 else (basis[0], np.zeros_like(basis[0]))
+    return float(np.min(nnls2(G, H, force, True)[2]))
+
+
+def check_signal(lpost, *, min_delta_chi2: float = MIN_DELTA_CHI2) -> dict:
+    """Raise NoSignalError if the curve of ``lpost`` shows no indentation; else return the numbers.
+
+    Returns
+    -------
+    dict
+        force_range [N], noise_sd [N] (from successive differences), delta_chi2 of the contact
+        model over a flat baseline.
+    """
+    curve = lpost.curve
+    y, d = curve.force, curve.depth
+    order = np.argsort(d, kind="stable")
+    span = float(np.ptp(y))
+    where = f"{curve.source or 'the curve'}"
+    if not span >= MIN_FORCE_N:
+        raise NoSignalError(f"{where}: the force changes by only {span:.3g} N along the curve, less than "
+                            f"{MIN_FORCE_N:g} N: no vesicle indentation is that small - were forces in N read as nN "
+                            "(units off by 1e9)? Check the force unit (CLI: --force-unit, or the header's unit)")
+    if span > MAX_FORCE_N:
+        raise NoSignalError(f"{where}: the force changes by {span:.3g} N along the curve, more than "
+                            f"{MAX_FORCE_N:g} N: far beyond an AFM indentation of a vesicle - were forces in nN "
+                            "read as N (units off by 1e9 or 1e3)? Check the force unit (CLI: --force-unit)")
+    sd = robust_noise(y[order])
+    sd = sd if sd > 0 else span * 1e-6
+    sse0 = float(np.sum((y - y.mean()) ** 2))
+    sse1 = _best_sse(lpost, y, d)
+    delta = (sse0 - sse1) / sd**2
+    out = {"force_range": span, "noise_sd": sd, "delta_chi2": delta}
+    if delta >= min_delta_chi2:
+        return out
+    flipped = (sse0 - _best_sse(lpost, -y, d)) / sd**2
+    reversed_ = (sse0 - _best_sse(lpost, y, -d)) / sd**2
+    if max(flipped, reversed_) >= min_delta_chi2 and reversed_ >= flipped:
+        raise NoSignalError(f"{where}: the force rises towards negative depths (a model with contact fits only "
+                            f"with the depth axis reversed: chi-square better by {reversed_:.0f}): the depth axis "
+                            "has the wrong sign - depth must grow as the tip goes into the vesicle")
+    if flipped >= min_delta_chi2:
+        raise NoSignalError(f"{where}: the force falls as the tip goes in (a model with contact fits the curve "
+                            f"only with its sign flipped: chi-square better by {flipped:.0f}): the force has the "
+                            "wrong sign - flip it (instrument files: Preprocessing(flip_sign=True); text files: "
+                            "negate the force column)")
+    raise NoSignalError(f"{where}: no indentation in the data: a model with contact fits no better than a flat "
+                        f"baseline (chi-square better by {delta:.1f} < {min_delta_chi2:g} white-noise variances; "
+                        f"force range {span:.3g} N, noise {sd:.3g} N); check that the curve contains the contact "
+                        "and the approach into the vesicle (crop, segment, contact estimate)")
