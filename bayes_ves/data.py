@@ -22,10 +22,12 @@ from .fileio import atomic_write
 from .indenters import Indenter, indenter_from_dict, indenter_to_dict
 
 __all__ = [
+    "MAX_POINTS",
     "MIN_POINTS",
     "TEXT_SUFFIXES",
     "UNITS",
     "ForceCurve",
+    "bin_points",
     "load_text",
     "parse_length",
     "parse_quantity",
@@ -197,24 +199,349 @@ def parse_length(text: str | float, *, name: str = "length") -> float:
     return parse_quantity(text, "length", name=name)
 
 
-def _header_unit(name: str, allowed: set[str]) -> float | None:
-    """Unit scale from a column name like 'depth [um]', 'force (nN)', 'depth_nm'."""
-    m = re.search(r"[\[(]\s*([a-zA-Zµμ]+)\s*[\])]", name) or re.search(r"[_ ]([a-zA-Zµμ]+)\s*$", name)
-    if not m:
-        return None
-    unit = m.group(1).lower()
-    return UNITS[unit] if unit in allowed else None
+_TIME_UNITS = {"s", "ms", "us", "µs", "μs", "ns", "min", "h"}
+_TIME_NAMES = {"time", "t", "zeit", "timestamp", "seconds", "sec"}
+#: Units recognised in a header but not a length or force (a column in them is refused).
+_OTHER_UNITS = _TIME_UNITS | {"v", "mv", "a", "na", "ua", "µa", "hz", "khz", "inch", "in", "ft", "mil", "lbf", "lb",
+                              "kgf", "dyn", "ozf"}
+_LENGTH_NAMES = "m, mm, um (µm), nm, pm"
+_FORCE_NAMES = "N, mN, uN (µN), nN, pN"
+_DECIMAL_COMMA = re.compile(r"^[-+]?\d*,\d+(?:[eE][-+]?\d+)?$")
+_NUMBER = re.compile(r"^[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?$|^[-+]?(?:nan|inf|infinity)$", re.IGNORECASE)
+
+#: Default cap on the points of a text/CSV curve: longer curves are binned down to this many
+#: (recorded in ``steps``, with a warning) so that a fit's memory stays bounded; pass
+#: ``n_points`` (CLI ``--points``) to choose another number.
+MAX_POINTS = 20000
+
+
+def _warn(message: str) -> None:
+    import warnings
+
+    from .errors import BayesVesWarning
+
+    warnings.warn(message, BayesVesWarning, stacklevel=3)
+
+
+def _detect_encoding(path: Path) -> tuple[str, str | None]:
+    """The text encoding of a file from its first bytes: (codec, note or None).
+
+    UTF-8 (with or without BOM) and UTF-16 (with BOM, or ASCII text with every other
+    byte zero) are read; other bytes that are not UTF-8 are read as Latin-1 (noted);
+    binary content is refused.
+    """
+    from .errors import DataFormatError
+
+    try:
+        with open(path, "rb") as fh:
+            head = fh.read(65536)
+    except IsADirectoryError:
+        raise DataFormatError(f"{path} is a folder, not a file: give the curve files in it "
+                              f"(e.g. {path}/*.csv)") from None
+    except OSError as exc:
+        raise DataFormatError(f"cannot read {path}: {exc.strerror or exc}") from None
+    if not head:
+        raise DataFormatError(f"{path} is empty (0 bytes): expected two columns, depth and force")
+    if head.startswith(b"\xef\xbb\xbf"):
+        return "utf-8-sig", None
+    if head.startswith((b"\xff\xfe", b"\xfe\xff")):
+        return "utf-16", "read as UTF-16 (byte-order mark)"
+    if b"\x00" in head:
+        even, odd = head[0::2], head[1::2]
+        if odd.count(0) > 0.9 * len(odd) and 0 not in even[:-1]:
+            return "utf-16-le", "read as UTF-16 little-endian (no byte-order mark)"
+        if even.count(0) > 0.9 * len(even) and 0 not in odd[:-1]:
+            return "utf-16-be", "read as UTF-16 big-endian (no byte-order mark)"
+        raise DataFormatError(f"{path} is a binary file, not text: expected a text/CSV file with two columns, "
+                              "depth and force (instrument files keep their own suffix, e.g. .jpk-force)")
+    try:
+        head.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        if exc.start < len(head) - 4:          # not just a character cut at the end of the sample
+            return "latin-1", "read as Latin-1 (the file is not UTF-8)"
+    return "utf-8", None
+
+
+def _scan(path: Path, encoding: str, want: int = 6) -> tuple[dict, list[tuple[int, str]]]:
+    """One pass over the file: the metadata line and the first ``want`` data lines (with line numbers)."""
+    from .errors import DataFormatError
+
+    meta, sample = {}, []
+    try:
+        with open(path, encoding=encoding, newline=None) as fh:
+            for no, ln in enumerate(fh, start=1):
+                if ln.startswith(_META_PREFIX):
+                    try:
+                        meta = json.loads(ln[len(_META_PREFIX):])
+                    except json.JSONDecodeError:
+                        raise DataFormatError(f"{path}: unreadable metadata line {no}: {ln[:80]!r}") from None
+                elif len(sample) < want and ln.strip() and not ln.lstrip().startswith("#"):
+                    sample.append((no, ln.rstrip("\r\n")))
+                elif len(sample) >= want and not ln.startswith("#"):
+                    break                       # metadata is written at the top
+    except UnicodeDecodeError as exc:
+        raise DataFormatError(f"{path} is not {encoding} text ({exc.reason} at byte {exc.start}): save it as "
+                              "UTF-8") from None
+    if not sample:
+        raise DataFormatError(f"{path} holds no data lines (only comments or blank lines): expected two "
+                              "columns, depth and force")
+    return meta, sample
+
+
+def _sniff(lines: list[str]) -> str | None:
+    """The column delimiter: ';', tab or ',' if every sample line has it equally often; else whitespace."""
+    for d in (";", "\t", ","):
+        counts = {_split_csv(ln, d, count_only=True) for ln in lines}
+        if len(counts) == 1 and counts.pop() >= 1:
+            return d
+    return None
+
+
+def _split_csv(line: str, delim: str | None, count_only: bool = False):
+    if delim is None:
+        cells = line.split()
+    else:
+        cells = next(csv.reader([line], delimiter=delim, skipinitialspace=True))
+    return len(cells) - 1 if count_only else [c.strip() for c in cells]
+
+
+def _is_number(cell: str, decimal_comma: bool) -> bool:
+    return bool(_NUMBER.match(cell.replace(",", ".") if decimal_comma else cell))
+
+
+def _header_parts(cell: str) -> tuple[str, str | None, bool]:
+    """(name, unit or None, unit was bracketed) of a column name like 'depth [um]', 'force (nN)', 'depth_nm'."""
+    m = re.search(r"[\[(]\s*([^\])]*?)\s*[\])]", cell)
+    if m:
+        return cell[: m.start()].strip().lower(), m.group(1), True
+    m = re.search(r"[_ ]([a-zA-Zµμ]+)\s*$", cell)
+    if m and m.group(1).lower() in UNITS.keys() | _OTHER_UNITS:
+        return cell[: m.start()].strip().lower(), m.group(1), False
+    return cell.strip().lower(), None, False
+
+
+def _column_scale(path: Path, label: str, position: int, cell: str | None, flag: str | None) -> tuple[float, str]:
+    """SI scale of the depth or force column from its header cell and the unit flag; (scale, note)."""
+    from .errors import BadValueError, DataFormatError
+
+    kind, allowed, names, si = (("length", _LENGTH_UNITS, _LENGTH_NAMES, "m") if label == "depth"
+                                else ("force", _FORCE_UNITS, _FORCE_NAMES, "N"))
+    expect = (f"column {position + 1} must be the {label} (a {kind}, in {names}); the file needs depth first, "
+              "then force")
+    flag_scale = None
+    if flag is not None:
+        if flag.lower() not in allowed:
+            raise BadValueError(f"{label}_unit={flag!r} (CLI --{label}-unit) is not a {kind} unit; use one of "
+                                f"{names}")
+        flag_scale = UNITS[flag.lower()]
+    if cell is None:
+        if flag_scale is not None:
+            return flag_scale, f"{label} in {flag} (given)"
+        return 1.0, f"{label} in {si} (assumed: no unit in the header)"
+    name, unit, _ = _header_parts(cell)
+    low = unit.lower() if unit else None
+    if name in _TIME_NAMES or low in _TIME_UNITS:
+        raise DataFormatError(f"{path}: column {position + 1} {cell!r} is a time, not a {label}: {expect}. "
+                              f"Convert time to {label} first (bayes_ves cannot)")
+    if low is not None and low not in allowed:
+        other = "length" if low in _LENGTH_UNITS else "force" if low in _FORCE_UNITS else None
+        if other is not None:
+            raise DataFormatError(f"{path}: column {position + 1} {cell!r} has the {other} unit {unit!r}, but "
+                                  f"{expect}; are the columns swapped? Reorder them")
+        known = "; ".join((f"lengths {_LENGTH_NAMES}", f"forces {_FORCE_NAMES}"))
+        raise DataFormatError(f"{path}: unknown unit {unit!r} in the header {cell!r} (column {position + 1}); "
+                              f"known units: {known}. Convert the column to one of them and name it in the "
+                              f"header, e.g. '{label} [{'um' if label == 'depth' else 'nN'}]'")
+    if low is None and flag_scale is None and name in ("force", "f") and label == "depth":
+        raise DataFormatError(f"{path}: column 1 is named {cell!r}, but {expect}; are the columns swapped?")
+    if low is None:
+        if flag_scale is not None:
+            return flag_scale, f"{label} in {flag} (given)"
+        return 1.0, f"{label} in {si} (assumed: no unit in the header {cell!r})"
+    scale = UNITS[low]
+    if flag_scale is not None and flag_scale != scale:
+        raise DataFormatError(f"{path}: {label}_unit={flag!r} (CLI --{label}-unit {flag}) contradicts the unit "
+                              f"{unit!r} in the header {cell!r}: drop --{label}-unit (the header's unit is then "
+                              "used) or correct the header")
+    agree = f", as given by --{label}-unit" if flag_scale is not None else ""
+    return scale, f"{label} unit from header {cell!r}{agree}"
+
+
+def _bad_line(path: Path, encoding: str, delim: str | None, columns, decimal_comma: bool,
+              start: int) -> tuple[int, str]:
+    """The first data line at or after line ``start`` that is not numbers in the wanted columns."""
+    with open(path, encoding=encoding) as fh:
+        for no, ln in enumerate(fh, start=1):
+            if no < start or not ln.strip() or ln.lstrip().startswith("#"):
+                continue
+            cells = _split_csv(ln.rstrip("\r\n"), delim)
+            try:
+                if not all(_is_number(cells[c], decimal_comma) for c in columns):
+                    return no, ln.rstrip("\r\n")
+            except IndexError:
+                return no, ln.rstrip("\r\n")
+    return -1, ""
+
+
+def _data_line(path: Path, encoding: str, start: int, row: int) -> int:
+    """The file line number of data row ``row`` (0-based) counted from line ``start``."""
+    k = -1
+    with open(path, encoding=encoding) as fh:
+        for no, ln in enumerate(fh, start=1):
+            if no >= start and ln.strip() and not ln.lstrip().startswith("#"):
+                k += 1
+                if k == row:
+                    return no
+    return -1
+
+
+def _read_numbers(path: Path, encoding: str, delim: str | None, columns, decimal_comma: bool,
+                  start: int) -> np.ndarray:
+    """The two wanted columns of every data line from line ``start`` on, as an (N, 2) float array."""
+    from .errors import DataFormatError
+
+    kw = {"delimiter": delim, "comments": "#", "usecols": columns, "ndmin": 2, "encoding": encoding,
+          "skiprows": start - 1, "dtype": float}
+    if delim is not None:
+        kw["quotechar"] = '"'
+    if decimal_comma:
+        kw["converters"] = lambda s: float(s.replace(",", "."))
+    try:
+        return np.loadtxt(path, **kw)
+    except (ValueError, IndexError):
+        no, ln = _bad_line(path, encoding, delim, columns, decimal_comma, start)
+        hint = ("; it has decimal commas: use decimal points, or ';' between the columns"
+                if re.search(r"\d,\d", ln) and not decimal_comma else "")
+        raise DataFormatError(f"{path}: line {no} is not two numbers (depth, force): {ln[:80]!r}{hint}") from None
+    except UnicodeDecodeError as exc:
+        raise DataFormatError(f"{path} is not {encoding} text ({exc.reason}): save it as UTF-8") from None
+
+
+def _check_scale(path: Path, data: np.ndarray, notes: list[str], flags: tuple) -> None:
+    """Refuse values that cannot be a vesicle indentation in the units used, with advice for this file."""
+    from .errors import DataFormatError
+
+    checks = (("depth", float(np.max(np.abs(data[:, 0]))), 1e-3, 1e-8, "m", "depth [um]", "um", flags[0]),
+              ("force", float(np.max(np.abs(data[:, 1]))), 1e-3, 1e-14, "N", "force [nN]", "nN", flags[1]))
+    for (label, top, hi, lo, si, example, unit, flag), note in zip(checks, notes, strict=True):
+        if not math.isfinite(top) or lo <= top <= hi:
+            continue
+        if top > hi:
+            guess = (("micrometres" if top < 1e3 else "nanometres") if label == "depth"
+                     else ("nanonewtons" if top < 1e6 else "piconewtons"))
+            as_si = "metres" if si == "m" else "newtons"
+            what = f"{label}s reach {top:.4g} {si}: these look like {guess} passed as {as_si}"
+        else:
+            what = f"{label}s reach only {top:.3g} {si}, too small for a vesicle indentation"
+        if "header" in note and "assumed" not in note:
+            fix = f"the header's unit ({note.split('header ')[1]}) looks wrong: correct it, e.g. {example!r}"
+        elif "given" in note:
+            fix = f"--{label}-unit {flag} looks wrong for these numbers: check it"
+        else:
+            fix = (f"the header gives no unit, so {si} was assumed: name the unit in the header, e.g. {example!r}, "
+                   f"or pass {label}_unit={unit!r} (CLI --{label}-unit {unit})")
+        raise DataFormatError(f"{path}: {what}; {fix}")
+
+
+def _deduplicate(path: Path, data: np.ndarray) -> tuple[np.ndarray, str | None]:
+    """Remove a whole-file repetition and consecutive identical rows (recorded and warned)."""
+    from .errors import DataFormatError
+
+    n = data.shape[0]
+    note = []
+    for k in range(2, 11):
+        if n % k == 0 and n // k >= 2 and np.array_equal(data, np.tile(data[: n // k], (k, 1))):
+            note.append(f"the rows repeat {k} times (a file concatenated {k} times?): kept one copy, "
+                        f"{n // k} of {n} rows")
+            data = data[: n // k]
+            break
+    same = np.all(data[1:] == data[:-1], axis=1)
+    if same.any():
+        note.append(f"removed {int(same.sum())} rows identical to the row before (duplicated depth and force)")
+        data = data[np.r_[True, ~same]]
+    if data.shape[0] > 10:
+        uniq = np.unique(data, axis=0).shape[0]
+        dup = data.shape[0] - uniq
+        if dup > max(5, 0.01 * data.shape[0]):
+            raise DataFormatError(f"{path}: {dup} rows repeat earlier (depth, force) pairs exactly: is it "
+                                  "several files concatenated? Counting them twice would fake precision; "
+                                  "remove the repeated rows")
+    if not note:
+        return data, None
+    text = f"{path.name}: " + "; ".join(note) + " - duplicated rows would count twice and shrink the posterior"
+    _warn(text)
+    return data, text
+
+
+def _finish(curve: ForceCurve, *, max_force, max_depth, n_points) -> ForceCurve:
+    """Crop, then bin to ``n_points`` (or to MAX_POINTS above it), each recorded in ``steps``."""
+    from .errors import BadValueError
+
+    if max_force is not None or max_depth is not None:
+        cropped = curve.crop(max_force=max_force, max_depth=max_depth)
+        if cropped.n_points < MIN_POINTS or np.count_nonzero(cropped.depth > 0) < 5:
+            what = (f"max_force={max_force:.4g} N (CLI --max-force)" if max_force is not None
+                    else f"max_depth={max_depth:.4g} m")
+            raise BadValueError(f"{what} keeps only {cropped.n_points} of {curve.n_points} points of "
+                                f"{curve.source} (force there starts at {curve.force[0]:.3g} N, peaks at "
+                                f"{curve.force.max():.3g} N): raise it")
+        curve = cropped
+    if n_points is None and curve.n_points > MAX_POINTS:
+        _warn(f"{curve.source}: {curve.n_points} points binned to {MAX_POINTS} (the default cap "
+              "bayes_ves.data.MAX_POINTS, to keep the fit's memory bounded); choose with --points N")
+        return bin_points(curve, MAX_POINTS, why=" (default cap MAX_POINTS; --points N to choose)")
+    if n_points is not None and curve.n_points > n_points:
+        return bin_points(curve, n_points, why=" (--points)")
+    return curve
+
+
+def bin_points(curve: ForceCurve, n_points: int, *, why: str = "") -> ForceCurve:
+    """Average consecutive points into ``n_points`` bins of (nearly) equal count, recorded in ``steps``.
+
+    Parameters
+    ----------
+    curve : ForceCurve
+    n_points : int
+        Number of bins (at least ``MIN_POINTS``); a curve with no more points is returned as is.
+    why : str
+        Appended to the step's note.
+    """
+    from .errors import BadValueError
+    from .preprocess import robust_noise
+
+    if not isinstance(n_points, int | np.integer) or n_points < MIN_POINTS:
+        raise BadValueError(f"n_points={n_points!r} (CLI --points) must be an integer >= {MIN_POINTS}")
+    n = curve.n_points
+    if n <= n_points:
+        return curve
+    starts = (np.arange(n_points) * n) // n_points
+    counts = np.diff(np.r_[starts, n])
+    d = np.add.reduceat(curve.depth, starts) / counts
+    f = np.add.reduceat(curve.force, starts) / counts
+    before, after = robust_noise(curve.force[curve.depth < 0]), robust_noise(f[d < 0])
+    return curve.with_step(f"binned {n} -> {n_points} points ({counts.min()}-{counts.max()} per bin){why}; "
+                           f"baseline noise {before:.3g} N -> {after:.3g} N (the fit estimates the binned noise "
+                           "itself)", depth=d, force=f)
 
 
 def load_text(path: str | Path, *, depth_unit: str | None = None, force_unit: str | None = None,
-              columns: tuple[int, int] = (0, 1), **metadata) -> ForceCurve:
+              columns: tuple[int, int] = (0, 1), max_force: float | None = None, max_depth: float | None = None,
+              n_points: int | None = None, **metadata) -> ForceCurve:
     """Read a two-column text or CSV file of depth and force.
 
     Convention: delimiter comma, tab, semicolon or whitespace; lines starting
     with ``#`` are comments; an optional header row names the columns with
     their units, e.g. ``depth [um], force [nN]`` or ``depth_m force_N``.
-    Units come from the header or from ``depth_unit`` / ``force_unit`` (which
-    win); with neither, SI (m, N) is assumed and recorded.
+    Units come from the header or from ``depth_unit`` / ``force_unit``; a flag
+    that contradicts the header is an error; with neither, SI (m, N) is
+    assumed and recorded.  Unknown header units, a time column, or a force
+    unit on the depth column are refused.  Semicolon- or tab-separated files
+    with decimal commas (``1,5;2,3``) are read; UTF-8 (with or without BOM)
+    and UTF-16 files are read.  Exact duplicate rows (a file concatenated
+    twice, repeated lines) are removed with a warning and a note in ``steps``.
+    The curve is then cropped (``max_force``, ``max_depth``) and binned
+    (``n_points``; by default curves longer than :data:`MAX_POINTS` are binned
+    to it, with a warning), each step recorded.
 
     Parameters
     ----------
@@ -223,77 +550,87 @@ def load_text(path: str | Path, *, depth_unit: str | None = None, force_unit: st
         e.g. "um", "nm", "m"; "nN", "pN", "N".
     columns : (int, int)
         Column indices of depth and force.
+    max_force, max_depth : float, optional
+        Crop at the first point above this force [N] or depth [m].
+    n_points : int, optional
+        Bin down to this many points (at least ``MIN_POINTS``).
     **metadata
         Passed to :class:`ForceCurve` (radius, radius_sd, indenter, ...).
+
+    Raises
+    ------
+    DataFormatError
+        The file is not such a table, or its units are unknown, contradictory or implausible.
+    BadValueError
+        A bad ``depth_unit``, ``force_unit``, ``n_points`` or crop value.
     """
+    from .errors import DataFormatError
+
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8-sig")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ValueError(f"cannot read {path}: {exc}") from None
-    meta = {}
-    for ln in text.splitlines():
-        if ln.startswith(_META_PREFIX):
-            try:
-                meta = json.loads(ln[len(_META_PREFIX):])
-            except json.JSONDecodeError:
-                raise ValueError(f"{path}: unreadable metadata line {ln[:80]!r}") from None
+    encoding, enc_note = _detect_encoding(path)
+    meta, sample = _scan(path, encoding)
     for key in ("radius", "radius_sd", "truth", "spring_constant"):
         if key in meta and key not in metadata:
             metadata[key] = meta[key]
     if "indenter" in meta and "indenter" not in metadata:
-
         metadata["indenter"] = indenter_from_dict(meta["indenter"])
-    lines = [ln for ln in text.splitlines() if ln.strip() and not ln.lstrip().startswith("#")]
-    if not lines:
-        raise ValueError(f"{path} holds no data lines")
-    sample = "\n".join(lines[:5])
-    try:
-        delim = csv.Sniffer().sniff(sample, delimiters=",;\t").delimiter
-    except csv.Error:
-        delim = None
-
-    def split(line):
-        return [c.strip() for c in (line.split(delim) if delim else line.split())]
-
+    delim = _sniff([ln for _, ln in sample])
+    rows = [_split_csv(ln, delim) for _, ln in sample]
     header = None
-    first = split(lines[0])
-    try:
-        [float(c) for c in first]
-    except ValueError:
-        header, lines = first, lines[1:]
-    rows = []
-    for k, ln in enumerate(lines):
-        cells = split(ln)
-        try:
-            rows.append([float(cells[columns[0]]), float(cells[columns[1]])])
-        except (ValueError, IndexError):
-            raise ValueError(f"{path}: line {k + 1 + (header is not None)} is not two numbers: {ln!r}") from None
-    data = np.array(rows)
-    if data.size == 0:
-        raise ValueError(f"{path} holds a header but no data")
-    scales, notes = [], []
-    for label, flag, allowed, si in (("depth", depth_unit, _LENGTH_UNITS, "m"),
-                                     ("force", force_unit, _FORCE_UNITS, "N")):
-        if flag is not None:
-            unit = flag.lower()
-            if unit not in allowed:
-                raise ValueError(f"{label}_unit={flag!r} is not a {'length' if si == 'm' else 'force'} unit")
-            scales.append(UNITS[unit])
-            notes.append(f"{label} in {flag} (given)")
-            continue
-        col = header[columns[0 if label == "depth" else 1]] if header else None
-        s = _header_unit(col, allowed) if col else None
-        if s is None:
-            scales.append(1.0)
-            notes.append(f"{label} in {si} (assumed: no unit in the header)")
+    if not all(_is_number(c, True) for c in rows[0]):
+        header, rows, start = rows[0], rows[1:], sample[0][0] + 1
+        if not rows:
+            raise DataFormatError(f"{path} holds a header but no data")
+    else:
+        start = sample[0][0]
+    comma_cells = [c for r in rows for c in r if _DECIMAL_COMMA.match(c)]
+    decimal_comma = False
+    if comma_cells:
+        if delim in (";", "\t"):
+            decimal_comma = True
         else:
-            scales.append(s)
-            notes.append(f"{label} unit from header {col!r}")
+            raise DataFormatError(f"{path}: cells like {comma_cells[0]!r} use decimal commas inside "
+                                  f"comma-separated columns, which is ambiguous: export with decimal points, "
+                                  "or with ';' between the columns")
+    width = max(columns) + 1
+    if header is not None and len(header) < width:
+        raise DataFormatError(f"{path}: the header {header!r} names {len(header)} column(s); expected depth and "
+                              "force")
+    if header is not None and rows and len(rows[0]) > len(header) and delim == ",":
+        raise DataFormatError(f"{path}: data rows have {len(rows[0])} cells but the header names {len(header)} "
+                              "columns: decimal commas in a comma-separated file? Export with decimal points")
+    if rows and len(rows[0]) < width:
+        raise DataFormatError(f"{path}: line {sample[1 if header else 0][0]} has {len(rows[0])} column(s); "
+                              "expected two, depth and force")
+    notes = []
+    scales = []
+    for label, flag, pos in (("depth", depth_unit, columns[0]), ("force", force_unit, columns[1])):
+        s, note = _column_scale(path, label, pos, header[pos] if header else None, flag)
+        scales.append(s)
+        notes.append(note)
+    data = _read_numbers(path, encoding, delim, tuple(columns), decimal_comma, start)
+    if data.shape[0] == 0:
+        raise DataFormatError(f"{path} holds a header but no data")
+    bad = ~np.isfinite(data)
+    if bad.any():
+        row, col = (int(v) for v in np.argwhere(bad)[0])
+        raise DataFormatError(f"{path}: {int(bad.sum())} value(s) are NaN or infinite (first on line "
+                              f"{_data_line(path, encoding, start, row)}, {('depth', 'force')[col]}): remove or "
+                              "repair those rows")
+    data = data * np.array(scales)
+    _check_scale(path, data, notes, (depth_unit, force_unit))
+    data, dup_note = _deduplicate(path, data)
+    extra = [n for n in (enc_note, "decimal commas read as decimal points" if decimal_comma else None) if n]
     metadata.setdefault("source", str(path))
-    steps = (f"read {path.name}: " + "; ".join(notes),)
-    return ForceCurve(depth=data[:, 0] * scales[0], force=data[:, 1] * scales[1],
-                      steps=steps + tuple(metadata.pop("steps", ())), **metadata)
+    steps = (f"read {path.name}: " + "; ".join(notes + extra),) + ((dup_note,) if dup_note else ())
+    try:
+        curve = ForceCurve(depth=data[:, 0], force=data[:, 1], steps=steps + tuple(metadata.pop("steps", ())),
+                           **metadata)
+    except DataFormatError:
+        raise
+    except ValueError as exc:
+        raise DataFormatError(str(exc)) from None
+    return _finish(curve, max_force=max_force, max_depth=max_depth, n_points=n_points)
 
 
 def save_text(curve: ForceCurve, path: str | Path) -> Path:
