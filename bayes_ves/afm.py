@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from .data import ForceCurve
+from .errors import BadValueError, DataFormatError
 from .preprocess import Preprocessing, preprocess
 
 __all__ = ["AFM_SUFFIXES", "RawCurve", "is_afm_text", "load_afm", "read_raw"]
@@ -86,15 +87,37 @@ class RawCurve:
         return None if x is None or y is None else (float(x), float(y))
 
 
+def _raw_curves(path: Path, data) -> list[RawCurve]:
+    """RawCurves of afmformats' data; the channels are read here (afmformats reads them lazily)."""
+    out = []
+    for k, fd in enumerate(data):
+        cols = fd.columns
+        if "force" not in cols or ("height (measured)" not in cols and "height (piezo)" not in cols):
+            raise DataFormatError(f"{path.name} curve {k} has no force/height channels (columns: {cols})")
+        hname = "height (measured)" if "height (measured)" in cols else "height (piezo)"
+        seg = np.asarray(fd["segment"]) if "segment" in cols else np.zeros(len(fd["force"]), dtype=int)
+        meta = {key: val for key, val in fd.metadata.items() if isinstance(val, (int, float, str))}
+        meta["height channel"] = hname
+        src = f"{path}" if len(data) == 1 else f"{path}#{k}"
+        out.append(RawCurve(np.asarray(fd[hname], dtype=float), np.asarray(fd["force"], dtype=float),
+                            seg.astype(int), meta, src))
+    return out
+
+
 def read_raw(path: str | Path, *, spring_constant: float | None = None,
              sensitivity: float | None = None) -> list[RawCurve]:
     """Read every force-distance curve of an instrument file (no preprocessing)."""
     af = _afmformats()
     path = Path(path)
+    for name, value, cli in (("spring_constant", spring_constant, "--spring-constant 0.03"),
+                             ("sensitivity", sensitivity, "--sensitivity 60nm")):
+        if value is not None and not (np.isfinite(value) and value > 0):
+            raise BadValueError(f"{name}={value!r} must be a number > 0 (CLI {cli}); it replaces the "
+                                "file's calibration")
     if not path.exists():
-        raise ValueError(f"{path} does not exist")
+        raise DataFormatError(f"{path} does not exist")
     if path.stat().st_size == 0:
-        raise ValueError(f"{path} is empty")
+        raise DataFormatError(f"{path} is empty")
     override = {}
     if spring_constant is not None:
         override["spring constant"] = float(spring_constant)
@@ -103,6 +126,9 @@ def read_raw(path: str | Path, *, spring_constant: float | None = None,
     try:
         with _quiet():
             data = af.load_data(path, meta_override=override, modality="force-distance")
+            # inside the try: the channels are read lazily, and a corrupt zip member
+            # (zipfile.BadZipFile, zlib.error) surfaces only here
+            out = _raw_curves(path, data)
     except af.errors.MissingMetaDataError as exc:
         keys = exc.meta_keys if isinstance(exc.meta_keys, (list, tuple)) else ["spring constant", "sensitivity"]
         keys = [k for k in keys if not (k == "spring constant" and spring_constant is not None)
@@ -112,35 +138,23 @@ def read_raw(path: str | Path, *, spring_constant: float | None = None,
             hint.append("spring_constant=<N/m> (CLI: --spring-constant 0.03)")
         if "sensitivity" in keys:
             hint.append("sensitivity=<m/V> (CLI: --sensitivity 60nm)")
-        raise ValueError(f"{path.name} lacks {' and '.join(keys)}: pass load_curve(path, "
+        raise DataFormatError(f"{path.name} lacks {' and '.join(keys)}: pass load_curve(path, "
                          f"{', '.join(hint)})") from None
     except af.errors.FileFormatNotSupportedError:
         if path.suffix in af.supported_extensions:
-            raise ValueError(f"{path.name} could not be read: no afmformats reader recognises its content "
+            raise DataFormatError(f"{path.name} could not be read: no afmformats reader recognises its content "
                              f"(corrupt, or not the format its suffix {path.suffix!r} says)") from None
-        raise ValueError(f"{path.name}: not a format afmformats reads; supported suffixes: "
+        raise DataFormatError(f"{path.name}: not a format afmformats reads; supported suffixes: "
                          f"{', '.join(sorted(af.supported_extensions))}") from None
     except af.errors.AFMFileFormatError as exc:       # broken or invalid files (BaseException subclasses)
-        raise ValueError(f"{path.name} could not be read ({type(exc).__name__}: {exc})") from None
-    except (KeyboardInterrupt, SystemExit):
+        raise DataFormatError(f"{path.name} could not be read ({type(exc).__name__}: {exc})") from None
+    except (KeyboardInterrupt, SystemExit, DataFormatError):
         raise
     except BaseException as exc:                     # zip, h5py, parsing errors of corrupt files
-        raise ValueError(f"{path.name} could not be read: it looks corrupt "
+        raise DataFormatError(f"{path.name} could not be read: it looks corrupt "
                          f"({type(exc).__name__}: {exc})") from None
-    out = []
-    for k, fd in enumerate(data):
-        cols = fd.columns
-        if "force" not in cols or ("height (measured)" not in cols and "height (piezo)" not in cols):
-            raise ValueError(f"{path.name} curve {k} has no force/height channels (columns: {cols})")
-        hname = "height (measured)" if "height (measured)" in cols else "height (piezo)"
-        seg = np.asarray(fd["segment"]) if "segment" in cols else np.zeros(len(fd["force"]), dtype=int)
-        meta = {key: val for key, val in fd.metadata.items() if isinstance(val, (int, float, str))}
-        meta["height channel"] = hname
-        src = f"{path}" if len(data) == 1 else f"{path}#{k}"
-        out.append(RawCurve(np.asarray(fd[hname], dtype=float), np.asarray(fd["force"], dtype=float),
-                            seg.astype(int), meta, src))
     if not out:
-        raise ValueError(f"{path.name} holds no force-distance curves")
+        raise DataFormatError(f"{path.name} holds no force-distance curves")
     return out
 
 
@@ -171,7 +185,8 @@ def load_afm(path: str | Path, *, spring_constant: float | None = None, sensitiv
     raws = read_raw(path, spring_constant=spring_constant, sensitivity=sensitivity)
     if index is not None:
         if not 0 <= index < len(raws):
-            raise ValueError(f"index={index} but {Path(path).name} holds {len(raws)} curves")
+            raise BadValueError(f"index={index} (CLI --index) but {Path(path).name} holds {len(raws)} "
+                                f"curve(s): use 0 to {len(raws) - 1}")
         raws = [raws[index]]
     curves = []
     for raw in raws:

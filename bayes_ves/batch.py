@@ -9,26 +9,45 @@ executor - by default a local process pool; a Dask cluster works through
         fit_many(paths, out_dir="results", executor=client.get_executor())
 
 Each result is written atomically (temporary file, then rename) as
-``<name>.nc``; ``manifest.csv`` (rewritten atomically after every task) lists
-input, status, timing, diagnostics and the error of failures.  A failing curve
-never stops the batch.  On a rerun, a curve whose result exists and was made
-from the same input content (SHA-256) with the same fit settings is skipped;
-changed input or settings are refitted.  Seeds are derived from the base seed
-and the curve's content, so results do not depend on order or worker count.
+``<name>.nc``.  Names are unique and do not depend on the input order: a
+file's stem, with as many parent folders as it takes to tell files of the
+same stem apart (``a/c.csv``, ``b/c.csv`` -> ``a__c``, ``b__c``), and
+``_idx003`` for curve 3 of a force map.  A result file made from a different
+input (its stored input path) is never overwritten: the new result gets a
+parent-qualified or hashed name.
+
+``manifest.csv`` lists input, status, timing, diagnostics and the error of
+failures; it is merged, never truncated (rows of curves not in this run
+stay), under a lock (``.manifest.lock``, ``fcntl.flock``) so that two batches
+writing into one folder keep both their rows.  A failing curve never stops the
+batch.  On a rerun, a curve whose result exists and was made from the same
+input content (SHA-256) with the same fit settings is skipped (its row keeps
+the result's numbers); changed input or settings are refitted.  Seeds are
+derived from the base seed and the curve's content, so results do not depend
+on order or worker count.
+
+Faults: the output folder is checked to be writable before any fit;
+temporary files of killed runs (``.<name>.*.tmp``) are removed when a batch
+starts and no other batch is running in the folder; if a worker process dies
+(killed, out of memory), the curves still queued are retried in a new pool and
+the curve that was running is retried once, then recorded as failed.
 """
 
 from __future__ import annotations
 
 import concurrent.futures as cf
+import contextlib
 import csv
 import hashlib
 import io
 import json
 import math
 import os
+import re
 import sys
 import time
 import traceback
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -36,13 +55,18 @@ import numpy as np
 
 from ._version import __version__
 from .data import ForceCurve
+from .errors import BadValueError, OutputError
 from .fileio import atomic_write
 
-__all__ = ["MANIFEST_COLUMNS", "Task", "fit_many", "plot_map", "read_manifest", "summary_table"]
+__all__ = ["MANIFEST_COLUMNS", "Task", "check_output_folder", "clean_stale_temporaries", "fit_many",
+           "folder_lock", "plot_map", "read_manifest", "result_names", "stored_input", "summary_table"]
 
 MANIFEST_COLUMNS = ["name", "input", "index", "status", "seconds", "output", "converged", "n_steps", "r_hat_max",
                     "ess_bulk_min", "T0_mean", "T0_sd", "K_A_mean", "K_A_sd", "position_x", "position_y",
                     "input_hash", "config_hash", "error"]
+
+_TMP_PATTERN = re.compile(r"^\..+\.[A-Za-z0-9_]{8}\.tmp$")      # atomic_write: mkstemp(prefix=".<name>.", ".tmp")
+_MARKER = ".{}.running"
 
 
 @dataclass(frozen=True)
@@ -54,6 +78,7 @@ class Task:
     index: int | None
     input_hash: str
     curve: ForceCurve | None = None
+    error: str = ""
 
 
 def _hash_curve(c: ForceCurve) -> str:
@@ -77,37 +102,239 @@ def _config_hash(fit_kwargs: dict, load_kwargs: dict) -> str:
     return hashlib.sha256(blob.encode()).hexdigest()
 
 
-def _tasks(items, load_kwargs) -> list[Task]:
+def _safe(text: str) -> str:
+    return re.sub(r"[^\w.+-]", "_", text) or "_"
+
+
+def result_names(paths) -> dict[Path, str]:
+    """A unique, input-order independent result name for each path.
+
+    A file's stem; files sharing a stem get as many parent folders as it takes to
+    tell them apart, joined by ``__`` (``a/c.csv`` and ``b/c.csv`` -> ``a__c``,
+    ``b__c``); paths that still collide (``c.csv`` and ``c.txt``) get the suffix too.
+
+    Parameters
+    ----------
+    paths : iterable of path
+        Duplicates (the same resolved path) get one entry.
+
+    Returns
+    -------
+    dict
+        Resolved path -> name.
+    """
+    resolved = sorted({Path(p).resolve() for p in paths})
+    names = {p: _safe(p.stem) for p in resolved}
+    by_stem: dict[str, list[Path]] = {}
+    for p in resolved:
+        by_stem.setdefault(names[p], []).append(p)
+    for group in by_stem.values():
+        if len(group) < 2:
+            continue
+        depth = max(len(p.parts) for p in group)
+        for k in range(1, depth + 1):
+            cand = {p: "__".join(_safe(x) for x in (*p.parts[-1 - k:-1], p.stem)) for p in group}
+            if len(set(cand.values())) == len(group):
+                break
+        if len(set(cand.values())) < len(group):
+            cand = {p: f"{cand[p]}__{_safe(p.suffix.lstrip('.'))}" for p in group}
+        names.update(cand)
+    return names
+
+
+def map_name(stem: str, index: int) -> str:
+    """The result name of curve ``index`` of a force map (``map_idx003``)."""
+    return f"{stem}_idx{index:03d}"
+
+
+def stored_input(result_path: Path) -> dict:
+    """The input identity stored in a result file: {'input_path', 'input_hash', ...} (empty if none/unreadable)."""
+    try:
+        # h5netcdf directly: xarray caches open files by name and could hand back a stale
+        # handle of a file that has since been replaced
+        import h5netcdf
+
+        with h5netcdf.File(result_path, "r") as fh:
+            keys = ("input_path", "input_hash", "batch_input_hash", "batch_config_hash")
+            return {k: str(fh.attrs[k]) for k in keys if k in fh.attrs}
+    except Exception:  # a damaged or foreign file: no identity
+        return {}
+
+
+def free_name(out_dir: Path, name: str, input_id: str, parents: tuple[str, ...] = ()) -> tuple[str, bool]:
+    """A result name in ``out_dir`` not taken by a result of another input.
+
+    Returns
+    -------
+    (name, replaces) : (str, bool)
+        ``replaces`` is True when ``<name>.nc`` exists and holds an earlier fit of the same input.
+    """
+    candidates = [name] + ["__".join((*parents[len(parents) - k:], name)) for k in range(1, len(parents) + 1)]
+    candidates.append(f"{name}__{hashlib.sha256(input_id.encode()).hexdigest()[:8]}")
+    for cand in candidates:
+        path = out_dir / f"{cand}.nc"
+        if not path.exists():
+            return cand, False
+        stored = stored_input(path).get("input_path")
+        if stored is None or stored == input_id:   # ours, or written before input paths were recorded
+            return cand, True
+    raise OutputError(f"{out_dir}: result names {candidates} are all taken by fits of other inputs; "
+                      "choose another --out")
+
+
+def check_output_folder(folder: str | Path) -> Path:
+    """Create ``folder`` if needed and prove it writable (write and delete a probe file) before any fit.
+
+    Raises
+    ------
+    OutputError
+        Naming the folder, the reason and the fix.
+    """
+    folder = Path(folder)
+    fix = "choose a writable folder with --out (out_dir=...) or fix its permissions"
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except FileExistsError:
+        raise OutputError(f"output folder {folder} exists as a file, not a folder: {fix}") from None
+    except OSError as exc:
+        raise OutputError(f"cannot create the output folder {folder}: {exc.strerror or exc}; {fix}") from None
+    if not folder.is_dir():
+        raise OutputError(f"output folder {folder} is not a folder: {fix}")
+    probe = folder / f".bayes-ves-probe.{os.getpid()}.tmp"
+    try:
+        probe.write_bytes(b"probe")
+        probe.unlink()
+    except OSError as exc:
+        with contextlib.suppress(OSError):
+            probe.unlink()
+        raise OutputError(f"cannot write into the output folder {folder}: {exc.strerror or exc}; {fix}") from None
+    return folder
+
+
+@contextlib.contextmanager
+def _flock(path: Path, mode: int):
+    import fcntl
+
+    fh = open(path, "a+")
+    try:
+        fcntl.flock(fh, mode)
+        yield fh
+    finally:
+        with contextlib.suppress(OSError):
+            fcntl.flock(fh, fcntl.LOCK_UN)
+        fh.close()
+
+
+@contextlib.contextmanager
+def folder_lock(out_dir: str | Path, *, clean: bool = True):
+    """Mark a run in ``out_dir`` (a shared lock on ``.bayes-ves-run.lock``) for the duration of the block.
+
+    If no other run holds the lock, stale temporary files of killed runs are
+    removed first (:func:`clean_stale_temporaries`).  Yields the list of removed files.
+    """
+    import fcntl
+
+    out_dir = Path(out_dir)
+    fh = open(out_dir / ".bayes-ves-run.lock", "a+")
+    removed: list[Path] = []
+    try:
+        try:
+            fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            if clean:
+                removed = clean_stale_temporaries(out_dir, before=time.time())
+            fcntl.flock(fh, fcntl.LOCK_SH)
+        except BlockingIOError:              # another run is active: its temporaries are live
+            fcntl.flock(fh, fcntl.LOCK_SH)
+        yield removed
+    finally:
+        with contextlib.suppress(OSError):
+            fcntl.flock(fh, fcntl.LOCK_UN)
+        fh.close()
+
+
+def clean_stale_temporaries(out_dir: str | Path, *, before: float) -> list[Path]:
+    """Remove our temporary files (``.<name>.<random>.tmp``, run markers) older than ``before`` (epoch s).
+
+    Call it only while no other run writes into ``out_dir`` (see :func:`folder_lock`).
+    """
+    removed = []
+    for p in Path(out_dir).iterdir():
+        name = p.name
+        ours = (_TMP_PATTERN.match(name) or name.endswith(".running")) and name.startswith(".")
+        try:
+            if ours and p.is_file() and p.stat().st_mtime < before:
+                p.unlink()
+                removed.append(p)
+        except OSError:
+            continue
+    return removed
+
+
+def _file_tasks(path: Path, name: str, load_kwargs: dict) -> list[Task]:
+    """The tasks of one input file: one, or one per curve of a force map (unreadable -> one failing task)."""
     from .loading import load_curve
 
-    tasks, used = [], set()
+    try:
+        digest = _hash_file(path)
+        loaded = load_curve(path, **load_kwargs)
+    except Exception as exc:  # any reading failure is this file's failure, recorded, never the batch's
+        return [Task(name, str(path), None, "unreadable", error=_describe(exc))]
+    if isinstance(loaded, list):
+        return [Task(map_name(name, k), str(path), k, f"{digest}:{k}") for k in range(len(loaded))]
+    index = _map_index(loaded, load_kwargs)
+    if index is not None:
+        return [Task(map_name(name, index), str(path), None, f"{digest}:{index}")]
+    return [Task(name, str(path), None, digest)]
 
-    def unique(name):
-        base, k = name, 1
-        while name in used:
-            k += 1
-            name = f"{base}_{k}"
-        used.add(name)
-        return name
 
+def _map_index(curve: ForceCurve, load_kwargs: dict) -> int | None:
+    """The force-map index of a single curve read with ``index=k`` (None for a single-curve file)."""
+    m = re.search(r"#(\d+)$", curve.source or "")
+    if m:
+        return int(m.group(1))
+    return None
+
+
+def _describe(exc: BaseException) -> str:
+    """An error's message for a manifest row or the terminal (the type only when it is not ours)."""
+    from .errors import BayesVesError
+
+    if isinstance(exc, BayesVesError | ValueError):
+        return str(exc)
+    return f"{type(exc).__name__}: {exc}"
+
+
+def _tasks(items, load_kwargs) -> list[Task]:
+    items = list(items)
+    paths = [Path(i) for i in items if not isinstance(i, ForceCurve)]
+    names = result_names(paths)
+    tasks, seen = [], set()
     for item in items:
         if isinstance(item, ForceCurve):
-            stem = Path(item.source).stem if item.source else "curve"
-            tasks.append(Task(unique(stem), item.source or "<memory>", None, _hash_curve(item), item))
+            digest = _hash_curve(item)
+            stem = _safe(Path(item.source).stem) if item.source else "curve"
+            tasks.append(Task(stem, item.source or "<memory>", None, digest, item))
             continue
-        path = Path(item)
-        try:
-            digest = _hash_file(path)
-            loaded = load_curve(path, **load_kwargs)
-        except (OSError, ValueError) as exc:
-            tasks.append(Task(unique(path.stem), str(path), None, f"unreadable:{exc}"))
-            continue
-        if isinstance(loaded, list):
-            for k in range(len(loaded)):
-                tasks.append(Task(unique(f"{path.stem}_{k:03d}"), str(path), k, f"{digest}:{k}"))
-        else:
-            tasks.append(Task(unique(path.stem), str(path), None, digest))
-    return tasks
+        key = Path(item).resolve()
+        if key in seen:
+            continue                  # the same file given twice: fitted once
+        seen.add(key)
+        tasks.extend(_file_tasks(Path(item), names[key], load_kwargs))
+    counts: dict[str, int] = {}
+    for t in tasks:
+        counts[t.name] = counts.get(t.name, 0) + 1
+    # in-memory curves of one name: told apart by their content, so the name does not depend on the order
+    return [Task(f"{t.name}__{t.input_hash[:8]}", t.input, t.index, t.input_hash, t.curve) if counts[t.name] > 1
+            else t for t in tasks]
+
+
+def _input_id(task: Task) -> str:
+    """What identifies a task's input across runs: its resolved path (and map index), or a curve's content."""
+    if task.curve is not None:
+        return f"curve:{task.input_hash}"
+    base = str(Path(task.input).resolve())
+    m = re.search(r":(\d+)$", task.input_hash)
+    return f"{base}#{int(m.group(1))}" if m else base
 
 
 def _run_task(task: Task, out_dir: str, fit_kwargs: dict, load_kwargs: dict, config_hash: str,
@@ -121,9 +348,14 @@ def _run_task(task: Task, out_dir: str, fit_kwargs: dict, load_kwargs: dict, con
     t0 = time.perf_counter()
     row = {"name": task.name, "input": task.input, "index": "" if task.index is None else task.index,
            "input_hash": task.input_hash, "config_hash": config_hash, "status": "failed", "error": ""}
+    marker = Path(out_dir) / _MARKER.format(task.name)
     try:
-        if task.input_hash.startswith("unreadable:"):
-            raise ValueError(task.input_hash[len("unreadable:"):])
+        marker.touch()
+    except OSError:
+        pass
+    try:
+        if task.error:
+            raise ValueError(task.error)
         curve = task.curve
         if curve is None:
             curve = load_curve(task.input, **load_kwargs)
@@ -135,22 +367,33 @@ def _run_task(task: Task, out_dir: str, fit_kwargs: dict, load_kwargs: dict, con
             result = fit(curve, seed=seed, **fit_kwargs)
         result.datatree.attrs["batch_input_hash"] = task.input_hash
         result.datatree.attrs["batch_config_hash"] = config_hash
+        result.datatree.attrs["input_hash"] = task.input_hash
+        result.datatree.attrs["input_path"] = _input_id(task)
         out = Path(out_dir) / f"{task.name}.nc"
-        result.to_netcdf(out)
-        s, d = result.summary, result.diagnostics
-        row.update({
-            "status": "done", "output": str(out), "converged": d["converged"], "n_steps": d["n_steps"],
-            "r_hat_max": float(s["r_hat"].max()), "ess_bulk_min": float(s["ess_bulk"].min()),
-            "T0_mean": s.loc["T0", "mean"], "T0_sd": s.loc["T0", "sd"], "K_A_mean": s.loc["K_A", "mean"],
-            "K_A_sd": s.loc["K_A", "sd"], "error": "; ".join(result.warnings),
-        })
+        try:
+            result.to_netcdf(out)
+        except OSError as exc:
+            raise OutputError(f"writing {out} failed: {exc.strerror or exc} (no partial file is left); "
+                              "free space or choose another --out") from None
+        row.update(_result_numbers(result))
+        row.update({"status": "done", "output": str(out), "error": "; ".join(result.warnings)})
         if curve.position is not None:
             row["position_x"], row["position_y"] = curve.position
     except Exception as exc:  # a failing curve must not stop the batch
-        row["error"] = f"{type(exc).__name__}: {exc}"
+        row["error"] = _describe(exc)
         row["traceback"] = traceback.format_exc(limit=3)
+    finally:
+        with contextlib.suppress(OSError):
+            marker.unlink()
     row["seconds"] = round(time.perf_counter() - t0, 3)
     return row
+
+
+def _result_numbers(result) -> dict:
+    s, d = result.summary, result.diagnostics
+    return {"converged": d["converged"], "n_steps": d["n_steps"], "r_hat_max": float(s["r_hat"].max()),
+            "ess_bulk_min": float(s["ess_bulk"].min()), "T0_mean": s.loc["T0", "mean"], "T0_sd": s.loc["T0", "sd"],
+            "K_A_mean": s.loc["K_A", "mean"], "K_A_sd": s.loc["K_A", "sd"]}
 
 
 def read_manifest(path: str | Path) -> list[dict]:
@@ -172,20 +415,112 @@ def _write_manifest(path: Path, rows: list[dict]) -> None:
     atomic_write(path, lambda tmp: Path(tmp).write_text(text))
 
 
+def _merge_manifest(path: Path, rows: list[dict]) -> None:
+    """Merge ``rows`` into the manifest on disk (same name: replaced; others kept), under the folder's lock."""
+    import fcntl
+
+    with _flock(path.with_name(".manifest.lock"), fcntl.LOCK_EX):
+        merged = {r["name"]: r for r in read_manifest(path)}
+        for r in rows:
+            merged[r["name"]] = r
+        _write_manifest(path, list(merged.values()))
+
+
 def _up_to_date(task: Task, out_dir: Path, config_hash: str) -> bool:
     out = out_dir / f"{task.name}.nc"
-    if not out.exists() or task.input_hash.startswith("unreadable:"):
+    if not out.exists() or task.error:
         return False
-    try:
-        # h5netcdf directly: xarray caches open files by name and could hand back a stale
-        # handle of a file that has since been replaced
-        import h5netcdf
-
-        with h5netcdf.File(out, "r") as fh:
-            attrs = {k: fh.attrs[k] for k in ("batch_input_hash", "batch_config_hash") if k in fh.attrs}
-    except Exception:  # a damaged result is refitted
-        return False
+    attrs = stored_input(out)
     return attrs.get("batch_input_hash") == task.input_hash and attrs.get("batch_config_hash") == config_hash
+
+
+def _up_to_date_row(task: Task, out_dir: Path, previous: dict | None) -> dict:
+    """The manifest row of a curve skipped as up to date, with its numbers (from the result if need be)."""
+    out = out_dir / f"{task.name}.nc"
+    row = dict(previous or {"name": task.name, "input": task.input, "output": str(out),
+                            "index": "" if task.index is None else task.index, "input_hash": task.input_hash})
+    row["status"] = "done (up to date)"
+    if str(row.get("T0_mean", "")).strip() in ("", "nan"):
+        try:
+            from .results import load_result
+
+            row.update(_result_numbers(load_result(out)))
+        except Exception as exc:  # unreadable result: say so in the row, do not fail the batch
+            row["error"] = f"could not read the numbers from {out}: {_describe(exc)}"
+    return row
+
+
+def _progress_bar(total: int, enabled: bool | None):
+    if enabled is None:
+        enabled = sys.stderr.isatty()
+    if not enabled or total == 0:
+        return None
+    try:
+        from tqdm.auto import tqdm
+    except ImportError:
+        print("note: no progress bar: tqdm is not installed (pip install tqdm)", file=sys.stderr)
+        return None
+    return tqdm(total=total, desc="fits", unit="curve")
+
+
+def _claim_names(tasks: list[Task], out_dir: Path) -> tuple[list[Task], list[str]]:
+    """Rename tasks whose ``<name>.nc`` holds a fit of another input; returns (tasks, notes)."""
+    out, notes, taken = [], [], {t.name for t in tasks}
+    for t in tasks:
+        parents = () if t.curve is not None else tuple(_safe(x) for x in Path(t.input).resolve().parts[1:-1])
+        name, _ = free_name(out_dir, t.name, _input_id(t), parents)
+        if name != t.name:
+            if name in taken:
+                name = f"{t.name}__{hashlib.sha256(_input_id(t).encode()).hexdigest()[:8]}"
+            notes.append(f"{out_dir / (t.name + '.nc')} holds the fit of another input: {t.input} is written "
+                         f"as {name}.nc")
+            taken.add(name)
+            t = Task(name, t.input, t.index, t.input_hash, t.curve, t.error)
+        out.append(t)
+    return out, notes
+
+
+def _run_pool(todo: list[Task], submit_args: tuple, executor, jobs, on_row, out_dir: Path) -> None:
+    """Run ``todo``; with our own process pool, a dead worker's queued curves are retried in a new pool."""
+    own = executor is None
+    attempts: dict[str, int] = {}
+    pending = list(todo)
+    while pending:
+        pool = cf.ProcessPoolExecutor(max_workers=jobs or os.cpu_count() or 1) if own else executor
+        broken: list[Task] = []
+        try:
+            futures = {pool.submit(_run_task, t, *submit_args): t for t in pending}
+            for fut in cf.as_completed(futures):
+                t = futures[fut]
+                try:
+                    row = fut.result()
+                except BrokenProcessPool:
+                    broken.append(t)
+                    continue
+                except Exception as exc:  # the worker itself died (e.g. killed): record and go on
+                    row = {"name": t.name, "input": t.input, "status": "failed",
+                           "error": f"worker failed: {_describe(exc)}"}
+                on_row(t, row)
+        finally:
+            if own:
+                pool.shutdown(wait=True, cancel_futures=True)
+        pending = []
+        if not broken:
+            break
+        running = [t for t in broken if (out_dir / _MARKER.format(t.name)).exists()] or broken
+        for t in running:
+            attempts[t.name] = attempts.get(t.name, 0) + 1
+            with contextlib.suppress(OSError):
+                (out_dir / _MARKER.format(t.name)).unlink()
+        for t in broken:
+            if attempts.get(t.name, 0) >= 2:
+                on_row(t, {"name": t.name, "input": t.input, "index": "" if t.index is None else t.index,
+                           "input_hash": t.input_hash, "status": "failed",
+                           "error": "the worker process fitting this curve died twice (killed, or out of "
+                                    "memory?); try it alone, with --points to bin it"})
+            else:
+                pending.append(t)
+        print(f"note: a worker process died; retrying {len(pending)} curve(s) in a new pool", file=sys.stderr)
 
 
 def fit_many(curves_or_paths, *, out_dir, executor: cf.Executor | None = None, jobs: int | None = None,
@@ -196,9 +531,9 @@ def fit_many(curves_or_paths, *, out_dir, executor: cf.Executor | None = None, j
     Parameters
     ----------
     curves_or_paths : iterable of ForceCurve or path
-        Files may be force maps: every curve in them is fitted.
+        Files may be force maps: every curve in them is fitted.  A file given twice is fitted once.
     out_dir : str or Path
-        Folder for ``<name>.nc`` and ``manifest.csv``.
+        Folder for ``<name>.nc`` and ``manifest.csv``; checked to be writable before any fit.
     executor : concurrent.futures.Executor, optional
         Where to run the fits (e.g. a Dask client's ``get_executor()``);
         default: a ``ProcessPoolExecutor`` with ``jobs`` workers.
@@ -209,7 +544,7 @@ def fit_many(curves_or_paths, *, out_dir, executor: cf.Executor | None = None, j
     seed : int
         Base seed; each curve's seed also depends on its content.
     progress : bool, optional
-        Progress bar (tqdm); default: when stderr is a terminal.
+        Progress bar (tqdm; none, with a note, if it is not installed); default: when stderr is a terminal.
     load_kwargs : dict, optional
         Passed to :func:`bayes_ves.load_curve` (spring_constant, settings, ...).
     **fit_kwargs
@@ -218,64 +553,59 @@ def fit_many(curves_or_paths, *, out_dir, executor: cf.Executor | None = None, j
     Returns
     -------
     list of dict
-        The manifest rows, in input order.
+        This run's manifest rows, in input order (``manifest.csv`` also keeps earlier runs' other rows).
+
+    Raises
+    ------
+    OutputError
+        ``out_dir`` cannot be created or written.
+    BadValueError
+        ``jobs`` < 1, ``seed`` among the fit keywords, or no curves.
     """
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    load_kwargs = dict(load_kwargs or {})
+    if jobs is not None and (not isinstance(jobs, int | np.integer) or jobs < 1):
+        raise BadValueError(f"jobs={jobs!r} (CLI --jobs) must be a whole number >= 1 (processes to fit on)")
     if "seed" in fit_kwargs:
-        raise ValueError("pass the base seed as fit_many(seed=...); each curve's seed derives from it")
+        raise BadValueError("pass the base seed as fit_many(seed=...); each curve's seed derives from it")
+    out_dir = check_output_folder(out_dir)
+    load_kwargs = dict(load_kwargs or {})
     config = _config_hash(fit_kwargs, load_kwargs)
-    tasks = _tasks(list(curves_or_paths), load_kwargs)
-    if not tasks:
-        raise ValueError("fit_many got no curves")
-    previous = {r["name"]: r for r in read_manifest(out_dir / "manifest.csv")}
-    rows: dict[str, dict] = {}
-    todo = []
-    for t in tasks:
-        if resume and _up_to_date(t, out_dir, config):
-            fallback = {"name": t.name, "input": t.input, "output": str(out_dir / f"{t.name}.nc")}
-            row = dict(previous.get(t.name, fallback))
-            row["status"] = "done (up to date)"
+    with folder_lock(out_dir) as removed:
+        if removed:
+            print(f"note: removed {len(removed)} temporary file(s) left by an interrupted run in {out_dir}",
+                  file=sys.stderr)
+        tasks = _tasks(curves_or_paths, load_kwargs)
+        if not tasks:
+            raise BadValueError("fit_many got no curves")
+        tasks, notes = _claim_names(tasks, out_dir)
+        for n in notes:
+            print(f"note: {n}", file=sys.stderr)
+        manifest = out_dir / "manifest.csv"
+        previous = {r["name"]: r for r in read_manifest(manifest)}
+        rows: dict[str, dict] = {}
+        todo = []
+        for t in tasks:
+            if resume and _up_to_date(t, out_dir, config):
+                rows[t.name] = _up_to_date_row(t, out_dir, previous.get(t.name))
+            else:
+                todo.append(t)
+        _merge_manifest(manifest, list(rows.values()))
+        bar = _progress_bar(len(todo), progress)
+
+        def on_row(t, row):
             rows[t.name] = row
-        else:
-            todo.append(t)
-    manifest = out_dir / "manifest.csv"
-
-    def flush():
-        _write_manifest(manifest, [rows[t.name] for t in tasks if t.name in rows])
-
-    flush()
-    if progress is None:
-        progress = sys.stderr.isatty()
-    bar = None
-    if progress and todo:
-        from tqdm.auto import tqdm
-
-        bar = tqdm(total=len(todo), desc="fits", unit="curve")
-    own = executor is None
-    if own and todo:
-        executor = cf.ProcessPoolExecutor(max_workers=jobs or os.cpu_count() or 1)
-    try:
-        futures = {executor.submit(_run_task, t, str(out_dir), fit_kwargs, load_kwargs, config, seed): t
-                   for t in todo}
-        for fut in cf.as_completed(futures):
-            t = futures[fut]
-            try:
-                row = fut.result()
-            except Exception as exc:  # the worker itself died (e.g. killed): record and go on
-                row = {"name": t.name, "input": t.input, "status": "failed", "error": f"worker failed: {exc}"}
-            rows[t.name] = row
-            flush()
+            _merge_manifest(manifest, [row])
             if bar is not None:
                 bar.update(1)
                 bar.set_postfix(last=f"{t.name}: {row['status']}")
-    finally:
-        if bar is not None:
-            bar.close()
-        if own and todo:
-            executor.shutdown(wait=True)
-    return [rows[t.name] for t in tasks]
+
+        try:
+            if todo:
+                _run_pool(todo, (str(out_dir), fit_kwargs, load_kwargs, config, seed), executor, jobs, on_row,
+                          out_dir)
+        finally:
+            if bar is not None:
+                bar.close()
+    return [rows[t.name] for t in tasks if t.name in rows]
 
 
 def summary_table(rows: list[dict]) -> str:
