@@ -361,6 +361,11 @@ def _run_task(task: Task, out_dir: str, fit_kwargs: dict, load_kwargs: dict, con
             curve = load_curve(task.input, **load_kwargs)
             if isinstance(curve, list):
                 curve = curve[task.index]
+        radius = fit_kwargs.get("radius", "from curve")
+        if isinstance(radius, str) and radius == "from curve" and curve.radius is None:
+            raise BadValueError(f"{curve.source or task.name} holds no vesicle radius: give the measured radius "
+                                "(CLI --radius 11.4um; fit_many(radius=11.4e-6)), or --radius unknown "
+                                "(radius=None) to sample it")
         seed = (int(task.input_hash[:12], 16) ^ base_seed) % (2**31 - 1)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
@@ -415,15 +420,21 @@ def _write_manifest(path: Path, rows: list[dict]) -> None:
     atomic_write(path, lambda tmp: Path(tmp).write_text(text))
 
 
-def _merge_manifest(path: Path, rows: list[dict]) -> None:
-    """Merge ``rows`` into the manifest on disk (same name: replaced; others kept), under the folder's lock."""
+def _merge_manifest(path: Path, rows: list[dict], order: list[str]) -> None:
+    """Merge ``rows`` into the manifest on disk under the folder's lock.
+
+    Rows of the same name are replaced, all others kept; this run's curves (``order``)
+    come first, in input order, then the other rows as they were.
+    """
     import fcntl
 
     with _flock(path.with_name(".manifest.lock"), fcntl.LOCK_EX):
         merged = {r["name"]: r for r in read_manifest(path)}
         for r in rows:
             merged[r["name"]] = r
-        _write_manifest(path, list(merged.values()))
+        first = [merged[n] for n in order if n in merged]
+        rest = [r for n, r in merged.items() if n not in set(order)]
+        _write_manifest(path, first + rest)
 
 
 def _up_to_date(task: Task, out_dir: Path, config_hash: str) -> bool:
@@ -588,12 +599,13 @@ def fit_many(curves_or_paths, *, out_dir, executor: cf.Executor | None = None, j
                 rows[t.name] = _up_to_date_row(t, out_dir, previous.get(t.name))
             else:
                 todo.append(t)
-        _merge_manifest(manifest, list(rows.values()))
+        order = [t.name for t in tasks]
+        _merge_manifest(manifest, list(rows.values()), order)
         bar = _progress_bar(len(todo), progress)
 
         def on_row(t, row):
             rows[t.name] = row
-            _merge_manifest(manifest, [row])
+            _merge_manifest(manifest, [row], order)
             if bar is not None:
                 bar.update(1)
                 bar.set_postfix(last=f"{t.name}: {row['status']}")

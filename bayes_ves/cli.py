@@ -7,6 +7,12 @@ Sub-commands: ``fit`` (one or more curves, text/CSV or instrument files),
 synthetic curve), ``demo`` (fit the bundled example and write a report).  Quantities accept
 units: ``--radius 11.4um``, ``--noise 20pN``, ``--T0 0.76mN/m``; plain numbers
 are SI.  Every command says which values it used.
+
+Exit status: 0 success; 1 a curve could not be read or fitted (the others
+were); 2 bad arguments or input, or an output folder that cannot be written
+(nothing was fitted); 130 interrupted.  Errors are one line, ``error: ...``;
+an unexpected failure says ``internal error`` (set ``BAYES_VES_DEBUG=1`` for
+the traceback).
 """
 
 from __future__ import annotations
@@ -17,6 +23,8 @@ import warnings
 from pathlib import Path
 
 from ._version import __version__
+from .data import MAX_POINTS, MIN_POINTS
+from .errors import BadValueError, BayesVesError
 
 __all__ = ["build_parser", "main"]
 
@@ -39,13 +47,61 @@ def _typed(kind):
 _length, _force, _tension = _typed("length"), _typed("force"), _typed("tension")
 
 
+def _positive(parse, what: str, example: str):
+    """An argparse type: ``parse``'d value that must be > 0 (and finite)."""
+
+    def check(text):
+        value = parse(text)
+        if not (value > 0 and value < float("inf")):
+            raise argparse.ArgumentTypeError(f"{text!r}: expected {what} > 0, e.g. {example}")
+        return value
+
+    check.__name__ = getattr(parse, "__name__", "value")
+    return check
+
+
+def _number(text):
+    try:
+        return float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+
+
+def _whole(minimum: int, why: str, example: int):
+    """An argparse type: a whole number >= ``minimum``; ``why`` says what the number is."""
+
+    def parse(text):
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not a whole number; expected {why}, e.g. "
+                                             f"{example}") from None
+        if value < minimum:
+            raise argparse.ArgumentTypeError(f"{value} is too small: expected {why} >= {minimum}, e.g. {example}")
+        return value
+
+    parse.__name__ = "integer"
+    return parse
+
+
+def _half_angle(text):
+    value = _number(text)
+    if not 0 < value < 90:
+        raise argparse.ArgumentTypeError(f"{text!r}: a cone half-angle is in degrees, between 0 and 90 (e.g. 18)")
+    return value
+
+
+#: Smallest --max-steps: the convergence check needs a few hundred steps to say anything.
+MIN_STEPS = 100
+
+
 _FROM_FILE = type("FromFile", (), {"__repr__": lambda self: "<from the file>"})()
 
 
 def _radius(text):
     if text.strip().lower() in ("unknown", "none", "unmeasured"):
         return None
-    return _length(text)
+    return _positive(_length, "a radius", "11.4um")(text)
 
 
 def _add_model_options(p: argparse.ArgumentParser) -> None:
@@ -53,11 +109,13 @@ def _add_model_options(p: argparse.ArgumentParser) -> None:
     g.add_argument("--radius", type=_radius, default=_FROM_FILE,
                    help="vesicle radius, e.g. 11.4um; 'unknown' samples it (log-uniform 2-50 µm); "
                         "default: from the file's metadata")
-    g.add_argument("--radius-sd", type=_length, default=None, help="uncertainty of the radius, e.g. 0.5um")
-    g.add_argument("--half-angle", type=float, default=None, help="cone half-angle in degrees (default 18)")
-    g.add_argument("--half-angle-sd", type=float, default=None,
+    g.add_argument("--radius-sd", type=_positive(_length, "an uncertainty", "0.5um"), default=None,
+                   help="uncertainty of the radius, e.g. 0.5um (needs a measured --radius)")
+    g.add_argument("--half-angle", type=_half_angle, default=None, help="cone half-angle in degrees (default 18)")
+    g.add_argument("--half-angle-sd", type=_positive(_number, "an uncertainty in degrees", "3"), default=None,
                    help="uncertainty of the half-angle [deg]: sample it (prior truncated to 10-40°)")
-    g.add_argument("--sphere", type=_length, default=None, help="spherical probe of this radius instead of a cone")
+    g.add_argument("--sphere", type=_positive(_length, "a probe radius", "2.5um"), default=None,
+                   help="spherical probe of this radius instead of a cone")
     g.add_argument("--plate", action="store_true", help="flat plate (parallel-plate compression)")
 
 
@@ -66,14 +124,18 @@ def _add_data_options(p: argparse.ArgumentParser) -> None:
     g.add_argument("--depth-unit", default=None, help="unit of the depth column if the header has none (um, nm, m)")
     g.add_argument("--force-unit", default=None, help="unit of the force column if the header has none (nN, pN, N)")
     g = p.add_argument_group("instrument files (via afmformats)")
-    g.add_argument("--spring-constant", type=float, default=None,
+    g.add_argument("--spring-constant", type=_positive(_number, "a spring constant in N/m", "0.03"), default=None,
                    help="cantilever spring constant [N/m], overriding or supplying the file's")
-    g.add_argument("--sensitivity", type=_length, default=None,
+    g.add_argument("--sensitivity", type=_positive(_length, "a sensitivity per volt", "60nm"), default=None,
                    help="deflection sensitivity per volt, e.g. 60nm (i.e. 60 nm/V), overriding the file's")
     g.add_argument("--segment", choices=("approach", "retract"), default="approach", help="segment to use")
-    g.add_argument("--index", type=int, default=None, help="only this curve of a force map")
-    g.add_argument("--max-force", type=_force, default=None, help="crop at this force, e.g. 20nN")
-    g.add_argument("--points", type=int, default=None, help="bin down to about this many points")
+    g.add_argument("--index", type=_whole(0, "a curve index of the force map, counting from 0", 0), default=None,
+                   help="only this curve of a force map (0, 1, ...)")
+    g.add_argument("--max-force", type=_positive(_force, "a force", "20nN"), default=None,
+                   help="crop at this force, e.g. 20nN (text/CSV and instrument files)")
+    g.add_argument("--points", type=_whole(MIN_POINTS, "a number of points", 2000), default=None,
+                   help=f"bin down to about this many points (text/CSV files longer than {MAX_POINTS} points "
+                        "are binned to that many unless this is given)")
     g.add_argument("--no-tip-correction", action="store_true", help="do not subtract the deflection force/k")
 
 
@@ -83,7 +145,8 @@ def _load_kwargs(path: Path, args) -> dict:
     from .preprocess import Preprocessing
 
     if is_text_file(path):
-        return {k: v for k, v in (("depth_unit", args.depth_unit), ("force_unit", args.force_unit)) if v}
+        return {k: v for k, v in (("depth_unit", args.depth_unit), ("force_unit", args.force_unit),
+                                  ("max_force", args.max_force), ("n_points", args.points)) if v is not None}
     settings = Preprocessing(tip_correction=not args.no_tip_correction, max_force=args.max_force,
                              n_points=args.points)
     return {"spring_constant": args.spring_constant, "sensitivity": args.sensitivity, "segment": args.segment,
@@ -120,13 +183,14 @@ def build_parser() -> argparse.ArgumentParser:
                    help="force model: the tension-based membrane model, or conical Hertz/Sneddon for comparison")
     g.add_argument("--no-baseline", action="store_true", help="do not fit a baseline offset")
     g.add_argument("--seed", type=int, default=None, help="random seed (recorded; default: random)")
-    g.add_argument("--walkers", type=int, default=32, help="emcee walkers (default 32)")
-    g.add_argument("--max-steps", type=int, default=None,
-                   help="step cap (default 20000; 60000 for Gaussian-process noise)")
+    g.add_argument("--walkers", type=_whole(4, "a number of walkers (at least twice the fitted parameters)", 32),
+                   default=32, help="emcee walkers (default 32)")
+    g.add_argument("--max-steps", type=_whole(MIN_STEPS, "a step cap", 20000), default=None,
+                   help=f"step cap (default 20000; 60000 for Gaussian-process noise; at least {MIN_STEPS})")
     g.add_argument("--progress", action="store_true", help="show a progress bar")
     f.add_argument("--out", type=Path, default=Path("bayes-ves-out"), help="output folder")
     f.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
-    f.add_argument("--jobs", type=int, default=None,
+    f.add_argument("--jobs", type=_whole(1, "a number of processes", 2), default=None,
                    help="fit in parallel on this many processes (batch mode: resumable, with manifest.csv)")
     f.add_argument("--no-resume", action="store_true", help="batch mode: refit curves that are up to date")
     f.set_defaults(func=_cmd_fit)
@@ -136,9 +200,11 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("out", type=Path, help="CSV file to write")
     s.add_argument("--T0", type=_tension, required=True, help="pre-stress, e.g. 0.76mN/m")
     s.add_argument("--K-A", dest="K_A", type=_tension, required=True, help="area compressibility modulus, e.g. 0.026")
-    s.add_argument("--radius", type=_length, required=True, help="vesicle radius, e.g. 11.4um")
-    s.add_argument("--radius-sd", type=_length, default=None, help="recorded radius uncertainty")
-    s.add_argument("--half-angle", type=float, default=18.0, help="cone half-angle [deg] (default 18)")
+    s.add_argument("--radius", type=_positive(_length, "a radius", "11.4um"), required=True,
+                   help="vesicle radius, e.g. 11.4um")
+    s.add_argument("--radius-sd", type=_positive(_length, "an uncertainty", "0.5um"), default=None,
+                   help="recorded radius uncertainty")
+    s.add_argument("--half-angle", type=_half_angle, default=18.0, help="cone half-angle [deg] (default 18)")
     s.add_argument("--noise", type=_force, default=20e-12, help="noise sd (default 20pN)")
     s.add_argument("--ar1", type=float, default=0.0, help="lag-one correlation of the noise (default 0)")
     s.add_argument("--waves", type=_force, default=0.0,
@@ -147,7 +213,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--ripple", type=_force, default=0.0, help="amplitude of a sinusoidal ripple (default 0)")
     s.add_argument("--ripple-period", type=_length, default=2e-6, help="its period (default 2um)")
     s.add_argument("--contact-offset", type=_length, default=0.0, help="true contact on the depth axis (default 0)")
-    s.add_argument("--points", type=int, default=2000, help="number of points (default 2000)")
+    s.add_argument("--points", type=_whole(MIN_POINTS, "a number of points", 2000), default=2000,
+                   help="number of points (default 2000)")
     s.add_argument("--max-depth", type=_length, default=6e-6, help="end of the depth axis (default 6um)")
     s.add_argument("--pre-contact", type=_length, default=0.5e-6, help="baseline before contact (default 0.5um)")
     s.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
@@ -226,27 +293,69 @@ def _write_report(result, out: Path, stem: str, plots: bool) -> list[Path]:
     return written
 
 
-def _fit_one(curve, args, indenter, out: Path, stem: str) -> int:
+def _progress_ok(wanted: bool) -> bool:
+    """A progress bar needs tqdm: without it, run without a bar and say so."""
+    if not wanted:
+        return False
+    try:
+        import tqdm  # noqa: F401
+    except ImportError:
+        print("note: no progress bar: tqdm is not installed (pip install tqdm)", file=sys.stderr)
+        return False
+    return True
+
+
+def _check_radius(curve, radius) -> None:
+    """Refuse, in CLI words, a curve whose file holds no radius when --radius was not given."""
+    from .sampling import FROM_CURVE
+
+    if radius is FROM_CURVE and curve.radius is None:
+        raise BadValueError(f"{curve.source or 'the curve'} holds no vesicle radius: give the measured radius, "
+                            "e.g. --radius 11.4um, or --radius unknown to sample it (log-uniform 2-50 µm)")
+
+
+def _walkers_advice(exc: ValueError, walkers: int) -> ValueError:
+    """fit's message about too few walkers, in CLI words."""
+    import re
+
+    m = re.search(r"at least 2 x (\d+) parameters", str(exc))
+    if not m:
+        return exc
+    need = 2 * int(m.group(1))
+    return BadValueError(f"--walkers {walkers} is too few: this model samples {m.group(1)} parameters and needs at "
+                         f"least {need} walkers; use e.g. --walkers {max(need, 32)}")
+
+
+def _fit_one(curve, args, indenter, out: Path, stem: str, input_id: str | None = None) -> int:
     from .sampling import FROM_CURVE, fit
 
     radius = FROM_CURVE if args.radius is _FROM_FILE else args.radius
+    _check_radius(curve, radius)
     if radius is None:
         rtxt = "not measured: sampled under a log-uniform 2-50 µm prior"
     elif radius is FROM_CURVE:
-        rtxt = f"{curve.radius * 1e6:.4g} µm (from the file's metadata)" if curve.radius else "missing"
+        rtxt = f"{curve.radius * 1e6:.4g} µm (from the file's metadata)"
     else:
         rtxt = f"{radius * 1e6:.4g} µm (--radius)"
     sd = args.radius_sd if args.radius_sd is not None else (curve.radius_sd if radius is FROM_CURVE else None)
     print(f"{curve.source}: {curve.n_points} points; radius {rtxt}" + (f" ± {sd * 1e6:.3g} µm" if sd else ""))
+    for step in curve.steps:
+        if "binned" in step or "duplicat" in step or "repeat" in step:
+            print(f"  note: {step}")
     ind = indenter or curve.indenter
     print(f"  indenter: {ind!r}" if ind else "  indenter: Cone(half_angle_deg=18.0) (default: none given)")
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")       # the warnings are printed with the summary
-        result = fit(curve, radius=radius, radius_sd=args.radius_sd, indenter=indenter,
-                     half_angle_sd_deg=args.half_angle_sd, noise=args.noise, baseline=not args.no_baseline,
-                     seed=args.seed, nwalkers=args.walkers, max_steps=args.max_steps, progress=args.progress,
-                     model=getattr(args, "model", "tension"))
+        try:
+            result = fit(curve, radius=radius, radius_sd=args.radius_sd, indenter=indenter,
+                         half_angle_sd_deg=args.half_angle_sd, noise=args.noise, baseline=not args.no_baseline,
+                         seed=args.seed, nwalkers=args.walkers, max_steps=args.max_steps,
+                         progress=_progress_ok(args.progress), model=getattr(args, "model", "tension"))
+        except ValueError as exc:
+            raise _walkers_advice(exc, args.walkers) from None
     print(result.format_summary())
+    if input_id is not None:
+        result.datatree.attrs["input_path"] = input_id
     for path in _write_report(result, out, stem, not args.no_plots):
         print(f"  wrote {path}")
     return 0
@@ -257,6 +366,8 @@ def _cmd_batch(args, indenter) -> int:
     from .sampling import FROM_CURVE
 
     radius = FROM_CURVE if args.radius is _FROM_FILE else args.radius
+    if args.progress:
+        args.progress = _progress_ok(True)
     kinds = {repr(_load_kwargs(p, args)) for p in args.files}
     if len(kinds) > 1:
         raise ValueError("batch mode reads every file with the same options: give text/CSV files and "
@@ -268,7 +379,7 @@ def _cmd_batch(args, indenter) -> int:
                     seed=args.seed or 0, load_kwargs=load_kwargs, radius=radius, radius_sd=args.radius_sd,
                     indenter=indenter, half_angle_sd_deg=args.half_angle_sd, noise=args.noise,
                     baseline=not args.no_baseline, nwalkers=args.walkers, max_steps=args.max_steps,
-                    model=args.model)
+                    model=args.model, progress=True if args.progress else None)
     print(summary_table(rows))
     print(f"  wrote {args.out / 'manifest.csv'}")
     if not args.no_plots and sum(r.get("position_x") not in ("", None) for r in rows) >= 2:
@@ -288,29 +399,78 @@ def _cmd_batch(args, indenter) -> int:
     return 0 if all(str(r["status"]).startswith("done") for r in rows) else 1
 
 
+def _check_fit_args(args) -> None:
+    """Refuse contradictory options before any work."""
+    if args.radius is None and args.radius_sd is not None:
+        raise BadValueError(f"--radius-sd {args.radius_sd * 1e6:.3g}um needs a measured radius: with --radius "
+                            "unknown the radius is sampled (log-uniform 2-50 µm) and has no sd; give --radius "
+                            "11.4um --radius-sd 0.5um, or drop --radius-sd")
+
+
 def _cmd_fit(args) -> int:
+    from .batch import check_output_folder
+
+    _check_fit_args(args)
     indenter, label = _indenter(args)
     if label:
         print(f"indenter: {label}")
+    check_output_folder(args.out)              # before any fit: an unwritable folder loses no work
     if args.jobs is not None:
         return _cmd_batch(args, indenter)
-    status = 0
-    for path in args.files:
-        try:
-            curves = _load(path, args)
-        except ValueError as exc:
-            print(f"error: {exc}", file=sys.stderr)
-            status = 1
-            continue
-        curves = curves if isinstance(curves, list) else [curves]
-        for k, curve in enumerate(curves):
-            stem = path.stem if len(curves) == 1 else f"{path.stem}_{k:03d}"
+    return _fit_files(args, indenter)
+
+
+def _fit_files(args, indenter) -> int:
+    """Single mode: fit each file's curves in turn; a failing curve is reported and the others go on."""
+    from .batch import folder_lock, map_name, result_names
+
+    names = result_names(args.files)
+    status, seen = 0, set()
+    with folder_lock(args.out) as removed:
+        if removed:
+            print(f"note: removed {len(removed)} temporary file(s) left by an interrupted run in {args.out}")
+        for path in args.files:
+            key = path.resolve()
+            if key in seen:
+                print(f"note: {path} is given twice; fitted once")
+                continue
+            seen.add(key)
             try:
-                _fit_one(curve, args, indenter, args.out, stem)
-            except ValueError as exc:
-                print(f"error: {path}: {exc}", file=sys.stderr)
+                curves = _load(path, args)
+            except (BayesVesError, ValueError, OSError) as exc:
+                print(f"error: {exc}", file=sys.stderr)
                 status = 1
+                continue
+            for curve in curves if isinstance(curves, list) else [curves]:
+                index = _map_index(curve)
+                stem = names[key] if index is None else map_name(names[key], index)
+                input_id = str(key) if index is None else f"{key}#{index}"
+                try:
+                    stem = _claim(args.out, stem, input_id, key)
+                    _fit_one(curve, args, indenter, args.out, stem, input_id)
+                except (BayesVesError, ValueError, OSError) as exc:
+                    print(f"error: {path}: {exc}", file=sys.stderr)
+                    status = 1
     return status
+
+
+def _map_index(curve) -> int | None:
+    import re
+
+    m = re.search(r"#(\d+)$", curve.source or "")
+    return int(m.group(1)) if m else None
+
+
+def _claim(out: Path, stem: str, input_id: str, key: Path) -> str:
+    """The result name for this input: never another input's file; say when a result is replaced."""
+    from .batch import _safe, free_name
+
+    name, replaces = free_name(out, stem, input_id, tuple(_safe(x) for x in key.parts[1:-1]))
+    if name != stem:
+        print(f"  note: {out / (stem + '.nc')} holds the fit of another input; writing this one as {name}.nc")
+    elif replaces:
+        print(f"  note: replacing {out / (name + '.nc')} (an earlier fit of the same input)")
+    return name
 
 
 def _cmd_inspect(args) -> int:
@@ -365,16 +525,47 @@ def _cmd_inspect(args) -> int:
 
 
 def _read_groups(path: Path) -> dict[str, str]:
+    """file name -> group from a groups CSV (columns file,group); a file in two groups is refused."""
     import csv
 
     try:
         with open(path, newline="", encoding="utf-8-sig") as fh:
             rows = list(csv.DictReader(fh))
-    except OSError as exc:
-        raise ValueError(f"cannot read {path}: {exc}") from None
-    if not rows or not {"file", "group"} <= set(rows[0]):
-        raise ValueError(f"{path} must be a CSV with columns 'file' and 'group'")
-    return {Path(r["file"].strip()).name: r["group"].strip() for r in rows}
+    except (OSError, UnicodeDecodeError) as exc:
+        raise BadValueError(f"cannot read --groups {path}: {exc}") from None
+    if not rows or not {"file", "group"} <= {(k or "").strip() for k in rows[0]}:
+        raise BadValueError(f"--groups {path} must be a CSV with columns 'file' and 'group' (one row per result "
+                            "file), e.g. 'file,group' then 'v0.nc,bare'")
+    mapping: dict[str, str] = {}
+    for k, r in enumerate(rows, start=2):
+        r = {(key or "").strip(): (val or "").strip() for key, val in r.items()}
+        name, group = Path(r["file"]).name, r["group"]
+        if not name or not group:
+            raise BadValueError(f"--groups {path}, line {k}: empty file or group ({r['file']!r}, {group!r})")
+        if name in mapping and mapping[name] != group:
+            raise BadValueError(f"--groups {path}: {name} is listed in two groups, {mapping[name]!r} and "
+                                f"{group!r}: keep one row per file")
+        mapping[name] = group
+    return mapping
+
+
+def _match_groups(results: list[Path], mapping: dict[str, str], groups: Path) -> list[str]:
+    """The group of each result file; every file needs a row and every row a file."""
+    names = [p.name for p in results]
+    twice = sorted({n for n in names if names.count(n) > 1})
+    if twice:
+        raise BadValueError(f"{', '.join(twice)} given more than once: each vesicle may be pooled only once "
+                            "(result files of one name in different folders cannot be told apart in --groups; "
+                            "rename them)")
+    missing = [n for n in names if n not in mapping]
+    if missing:
+        raise BadValueError(f"{', '.join(missing)} {'has' if len(missing) == 1 else 'each has'} no row in {groups} "
+                            "(columns file,group): add a row per result file")
+    absent = sorted(set(mapping) - set(names))
+    if absent:
+        raise BadValueError(f"{groups} lists {', '.join(absent)}, not given on the command line: give "
+                            f"{'it' if len(absent) == 1 else 'them'} too, or delete the row(s)")
+    return [mapping[n] for n in names]
 
 
 def _cmd_pool(args) -> int:
@@ -384,17 +575,20 @@ def _cmd_pool(args) -> int:
     import matplotlib.pyplot as plt
 
     from . import plots as pl
+    from .batch import check_output_folder
     from .fileio import atomic_write
-    from .results import load_result
     from .pooling import VesiclePosterior, pool
+    from .results import load_result
 
     mapping = _read_groups(args.groups)
-    results, labels = [], []
-    for path in args.results:
-        if path.name not in mapping:
-            raise ValueError(f"{path.name} has no row in {args.groups} (columns file,group)")
-        results.append(VesiclePosterior.from_result(load_result(path), name=path.name))
-        labels.append(mapping[path.name])
+    unique = list(dict.fromkeys(p.resolve() for p in args.results))
+    if len(unique) < len(args.results):
+        raise BadValueError("the same result file is given twice: " + ", ".join(
+            sorted({str(p) for p in args.results if args.results.count(p) > 1 or
+                    sum(q.resolve() == p.resolve() for q in args.results) > 1})) + "; give each once")
+    labels = _match_groups(args.results, mapping, args.groups)
+    check_output_folder(args.out)
+    results = [VesiclePosterior.from_result(load_result(path), name=path.name) for path in args.results]
     print(f"pooling {len(results)} vesicles: " + ", ".join(f"{g} {labels.count(g)}" for g in dict.fromkeys(labels))
           + f" ({args.method}{', correlated' if args.correlated else ''})")
     with warnings.catch_warnings():
@@ -492,17 +686,41 @@ def _cmd_demo(args) -> int:
     return 0
 
 
+def _show_warning(message, category, filename, lineno, file=None, line=None):
+    print(f"warning: {message}", file=sys.stderr if file is None else file)
+
+
 def main(argv: list[str] | None = None) -> int:
+    """Run the command line; returns the exit status (see the module docstring)."""
     parser = build_parser()
     args = parser.parse_args(argv)
     if args.command is None:
         parser.print_help()
         return 0
+    import os
+
+    old = warnings.showwarning
+    warnings.showwarning = _show_warning
     try:
         return args.func(args)
-    except ValueError as exc:
+    except KeyboardInterrupt:
+        print("error: interrupted (results written so far are complete; rerun to resume a batch)", file=sys.stderr)
+        return 130
+    except (BayesVesError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    except Exception as exc:
+        msg = " ".join(str(exc).split())
+        print(f"error: internal error ({type(exc).__name__}: {msg[:300]}); please report it"
+              + ("" if os.environ.get("BAYES_VES_DEBUG") == "1" else " (BAYES_VES_DEBUG=1 shows the traceback)"),
+              file=sys.stderr)
+        if os.environ.get("BAYES_VES_DEBUG") == "1":
+            import traceback
+
+            traceback.print_exc()
+        return 1
+    finally:
+        warnings.showwarning = old
 
 
 if __name__ == "__main__":
