@@ -144,9 +144,22 @@ def _load_kwargs(path: Path, args) -> dict:
     from .loading import is_text_file
     from .preprocess import Preprocessing
 
+    instrument_only = [flag for flag, given in (("--spring-constant", args.spring_constant is not None),
+                                                ("--sensitivity", args.sensitivity is not None),
+                                                ("--segment", args.segment != "approach"),
+                                                ("--index", args.index is not None),
+                                                ("--no-tip-correction", args.no_tip_correction)) if given]
+    text_only = [flag for flag, given in (("--depth-unit", args.depth_unit is not None),
+                                          ("--force-unit", args.force_unit is not None)) if given]
     if is_text_file(path):
+        if instrument_only:
+            raise BadValueError(f"{', '.join(instrument_only)} apply to instrument files (afmformats), not to the "
+                                f"text/CSV file {path}: drop them (a text file already holds depth and force)")
         return {k: v for k, v in (("depth_unit", args.depth_unit), ("force_unit", args.force_unit),
                                   ("max_force", args.max_force), ("n_points", args.points)) if v is not None}
+    if text_only:
+        raise BadValueError(f"{', '.join(text_only)} apply to text/CSV files, not to the instrument file {path} "
+                            "(it carries its own units): drop them")
     settings = Preprocessing(tip_correction=not args.no_tip_correction, max_force=args.max_force,
                              n_points=args.points)
     return {"spring_constant": args.spring_constant, "sensitivity": args.sensitivity, "segment": args.segment,
@@ -340,7 +353,7 @@ def _fit_one(curve, args, indenter, out: Path, stem: str, input_id: str | None =
     sd = args.radius_sd if args.radius_sd is not None else (curve.radius_sd if radius is FROM_CURVE else None)
     print(f"{curve.source}: {curve.n_points} points; radius {rtxt}" + (f" ± {sd * 1e6:.3g} µm" if sd else ""))
     for step in curve.steps:
-        if "binned" in step or "duplicat" in step or "repeat" in step:
+        if "binned" in step and "(--points)" in step:
             print(f"  note: {step}")
     ind = indenter or curve.indenter
     print(f"  indenter: {ind!r}" if ind else "  indenter: Cone(half_angle_deg=18.0) (default: none given)")
@@ -449,7 +462,8 @@ def _fit_files(args, indenter) -> int:
                     stem = _claim(args.out, stem, input_id, key)
                     _fit_one(curve, args, indenter, args.out, stem, input_id)
                 except (BayesVesError, ValueError, OSError) as exc:
-                    print(f"error: {path}: {exc}", file=sys.stderr)
+                    where = "" if str(path) in str(exc) or path.name in str(exc) else f"{path}: "
+                    print(f"error: {where}{exc}", file=sys.stderr)
                     status = 1
     return status
 

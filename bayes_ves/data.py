@@ -478,14 +478,19 @@ def _finish(curve: ForceCurve, *, max_force, max_depth, n_points) -> ForceCurve:
     from .errors import BadValueError
 
     if max_force is not None or max_depth is not None:
-        cropped = curve.crop(max_force=max_force, max_depth=max_depth)
-        if cropped.n_points < MIN_POINTS or np.count_nonzero(cropped.depth > 0) < 5:
+        keep = np.ones(curve.n_points, dtype=bool)
+        if max_force is not None:
+            keep &= curve.force <= max_force
+        if max_depth is not None:
+            keep &= curve.depth <= max_depth
+        stop = curve.n_points if keep.all() else int(np.argmin(keep))
+        if stop < MIN_POINTS or np.count_nonzero(curve.depth[:stop] > 0) < 5:
             what = (f"max_force={max_force:.4g} N (CLI --max-force)" if max_force is not None
                     else f"max_depth={max_depth:.4g} m")
-            raise BadValueError(f"{what} keeps only {cropped.n_points} of {curve.n_points} points of "
-                                f"{curve.source} (force there starts at {curve.force[0]:.3g} N, peaks at "
-                                f"{curve.force.max():.3g} N): raise it")
-        curve = cropped
+            raise BadValueError(f"{what} keeps only {stop} of {curve.n_points} points of {curve.source} "
+                                f"(at least {MIN_POINTS}, 5 of them past the contact, are needed; its force "
+                                f"peaks at {curve.force.max():.3g} N): raise it")
+        curve = curve.crop(max_force=max_force, max_depth=max_depth)
     if n_points is None and curve.n_points > MAX_POINTS:
         _warn(f"{curve.source}: {curve.n_points} points binned to {MAX_POINTS} (the default cap "
               "bayes_ves.data.MAX_POINTS, to keep the fit's memory bounded); choose with --points N")
