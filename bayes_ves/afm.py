@@ -150,6 +150,12 @@ def read_raw(path: str | Path, *, spring_constant: float | None = None,
         raise DataFormatError(f"{path.name} could not be read ({type(exc).__name__}: {exc})") from None
     except (KeyboardInterrupt, SystemExit, DataFormatError):
         raise
+    except NotImplementedError as exc:               # afmformats cannot override this format's calibration
+        given = [f for f, v in (("--spring-constant", spring_constant), ("--sensitivity", sensitivity))
+                 if v is not None]
+        raise BadValueError(f"{path.name}: afmformats cannot replace the calibration of this format ({exc}); "
+                            f"drop {' / '.join(given) or 'the override'} (the file's own calibration is used)") \
+            from None
     except BaseException as exc:                     # zip, h5py, parsing errors of corrupt files
         raise DataFormatError(f"{path.name} could not be read: it looks corrupt "
                          f"({type(exc).__name__}: {exc})") from None

@@ -20,7 +20,8 @@ acquisition order.  The steps, each optional and each written into the curve's
 5. depth = tip position at the contact estimate - tip position (positive
    into the vesicle);
 6. crop to a maximum force or depth;
-7. downsample by binning to a target number of points; the baseline noise
+7. downsample by binning to a target number of points (by default, curves longer
+   than ``bayes_ves.data.MAX_POINTS`` are binned to that many, with a warning); the baseline noise
    before and after binning is recorded, and the fit estimates the noise of
    the binned data itself (binning does not fake precision).
 """
@@ -31,7 +32,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .data import ForceCurve
+from .data import MAX_POINTS, ForceCurve, bin_points
 
 __all__ = ["Preprocessing", "bin_curve", "preprocess", "robust_noise"]
 
@@ -210,6 +211,15 @@ def preprocess(height, force, *, spring_constant: float | None, settings: Prepro
                        **metadata)
     if s.max_force is not None or s.max_depth is not None:
         curve = curve.crop(max_force=s.max_force, max_depth=s.max_depth)
+    if s.n_points is None and curve.n_points > MAX_POINTS:
+        import warnings
+
+        from .errors import BayesVesWarning
+
+        warnings.warn(f"{source or 'the curve'}: {curve.n_points} points binned to {MAX_POINTS} (the default cap "
+                      "bayes_ves.data.MAX_POINTS, to keep the fit's memory bounded); choose with --points N "
+                      "(Preprocessing(n_points=N))", BayesVesWarning, stacklevel=2)
+        curve = bin_points(curve, MAX_POINTS, why=" (default cap MAX_POINTS; --points N to choose)")
     if s.n_points is not None and curve.n_points > s.n_points:
         noise_before = robust_noise(curve.force[curve.depth < 0])
         d, fb, k = bin_curve(curve.depth, curve.force, s.n_points)
