@@ -363,9 +363,8 @@ def _run_task(task: Task, out_dir: str, fit_kwargs: dict, load_kwargs: dict, con
                 curve = curve[task.index]
         radius = fit_kwargs.get("radius", "from curve")
         if isinstance(radius, str) and radius == "from curve" and curve.radius is None:
-            raise BadValueError(f"{curve.source or task.name} holds no vesicle radius: give the measured radius "
-                                "(CLI --radius 11.4um; fit_many(radius=11.4e-6)), or --radius unknown "
-                                "(radius=None) to sample it")
+            raise BadValueError(f"{curve.source or task.name} holds no vesicle radius: give the measured radius, "
+                                "e.g. --radius 11.4um, or --radius unknown to sample it (log-uniform 2-50 µm)")
         seed = (int(task.input_hash[:12], 16) ^ base_seed) % (2**31 - 1)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")

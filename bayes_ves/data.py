@@ -605,8 +605,11 @@ def load_text(path: str | Path, *, depth_unit: str | None = None, force_unit: st
         raise DataFormatError(f"{path}: data rows have {len(rows[0])} cells but the header names {len(header)} "
                               "columns: decimal commas in a comma-separated file? Export with decimal points")
     if rows and len(rows[0]) < width:
-        raise DataFormatError(f"{path}: line {sample[1 if header else 0][0]} has {len(rows[0])} column(s); "
-                              "expected two, depth and force")
+        no, line = sample[1 if header else 0]
+        hint = (": decimal commas in a comma-separated file? Export with decimal points, or ';' between the "
+                "columns" if re.search(r"\d,\d", line) else "")
+        raise DataFormatError(f"{path}: line {no} has {len(rows[0])} column(s); expected two, depth and "
+                              f"force{hint}")
     notes = []
     scales = []
     for label, flag, pos in (("depth", depth_unit, columns[0]), ("force", force_unit, columns[1])):

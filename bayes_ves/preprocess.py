@@ -103,6 +103,11 @@ def bin_curve(depth: np.ndarray, force: np.ndarray, n_points: int) -> tuple[np.n
     return (depth[:m].reshape(-1, k).mean(axis=1), force[:m].reshape(-1, k).mean(axis=1), k)
 
 
+def _points_for(curve: ForceCurve, past: int) -> int:
+    """Fewest bins that keep ``past`` points beyond the contact."""
+    return int(np.ceil(past * curve.n_points / max(1, np.count_nonzero(curve.depth > 0))))
+
+
 def preprocess(height, force, *, spring_constant: float | None, settings: Preprocessing | None = None,
                source: str = "", steps: tuple[str, ...] = (), **metadata) -> ForceCurve:
     """Turn an approach segment (piezo height, force) into a ForceCurve.
@@ -223,6 +228,13 @@ def preprocess(height, force, *, spring_constant: float | None, settings: Prepro
     if s.n_points is not None and curve.n_points > s.n_points:
         noise_before = robust_noise(curve.force[curve.depth < 0])
         d, fb, k = bin_curve(curve.depth, curve.force, s.n_points)
+        if np.count_nonzero(d > 0) < 5:
+            from .errors import BadValueError
+
+            raise BadValueError(f"n_points={s.n_points} (CLI --points) bins {k} points together and leaves "
+                                f"{np.count_nonzero(d > 0)} past the contact{where} (of "
+                                f"{np.count_nonzero(curve.depth > 0)} before binning); at least 5 are needed: "
+                                f"raise --points to at least {_points_for(curve, 5)}")
         noise_after = robust_noise(fb[d < 0])
         curve = curve.with_step(f"binned {k} points per bin ({curve.n_points} -> {d.size} points); "
                                 f"baseline noise {noise_before:.3g} N -> {noise_after:.3g} N "

@@ -1,0 +1,419 @@
+"""Issue 14, bad input: each catalogue row gets the right behaviour or a clear error in CLI words.
+
+Every case asserts the exit status and the message (what was wrong, the value, the fix);
+none may show a traceback.  Curves are tiny and fits short, so the file runs in well
+under a minute.
+"""
+
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from bayes_ves import simulate_curve
+from bayes_ves.cli import main
+from bayes_ves.data import MAX_POINTS, load_text, save_text
+from bayes_ves.errors import BadValueError, DataFormatError, OutputError
+
+DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "afm"
+FAST = ["--max-steps", "300", "--no-plots"]
+
+
+def _curve(rng=0, **kw):
+    return simulate_curve(T0=5e-4, K_A=0.1, radius=10e-6, n_points=150, max_depth_m=2e-6, rng=rng, **kw)
+
+
+def _cli(capsys, *args):
+    """(exit status, stdout, stderr) of the CLI, with argparse's exits turned into a status."""
+    try:
+        code = main([str(a) for a in args])
+    except SystemExit as exc:
+        code = exc.code
+    out, err = capsys.readouterr()
+    assert "Traceback" not in out + err
+    return code, out, err
+
+
+def _table(path, header, rows, sep=",", encoding="utf-8"):
+    lines = ([header] if header else []) + [f"{a:.8g}{sep}{b:.8g}" for a, b in rows]
+    path.write_text("\n".join(lines) + "\n", encoding=encoding)
+    return path
+
+
+@pytest.fixture(scope="module")
+def um_nn():
+    """The tiny curve as (depth µm, force nN) rows."""
+    c = _curve()
+    return np.column_stack([c.depth * 1e6, c.force * 1e9])
+
+
+@pytest.fixture
+def sim(tmp_path):
+    return save_text(_curve(), tmp_path / "sim.csv")
+
+
+# -- 2. command-line arguments: refused by argparse (exit 2) before any work, naming flag and fix ---------------
+
+ARG_CASES = [
+    (["--points", "0"], "--points", ">= 20"),
+    (["--points", "-5"], "--points", ">= 20"),
+    (["--points", "many"], "--points", "not a whole number"),
+    (["--spring-constant", "0"], "--spring-constant", "> 0"),
+    (["--spring-constant", "-0.1"], "--spring-constant", "> 0"),
+    (["--sensitivity", "0"], "--sensitivity", "> 0"),
+    (["--jobs", "-1"], "--jobs", ">= 1"),
+    (["--jobs", "0"], "--jobs", ">= 1"),
+    (["--max-steps", "0"], "--max-steps", ">= 100"),
+    (["--max-steps", "1"], "--max-steps", ">= 100"),
+    (["--walkers", "2"], "--walkers", ">= 4"),
+    (["--radius", "0um"], "--radius", "> 0"),
+    (["--radius-sd", "0"], "--radius-sd", "> 0"),
+    (["--half-angle", "95"], "--half-angle", "between 0 and 90"),
+    (["--max-force", "0"], "--max-force", "> 0"),
+    (["--index", "-1"], "--index", ">= 0"),
+]
+
+
+@pytest.mark.parametrize(("extra", "flag", "expected"), ARG_CASES, ids=[" ".join(c[0]) for c in ARG_CASES])
+def test_bad_arguments(capsys, tmp_path, sim, extra, flag, expected):
+    code, _, err = _cli(capsys, "fit", sim, "--out", tmp_path / "o", *extra)
+    assert code == 2
+    assert f"argument {flag}" in err and expected in err and extra[1] in err
+    assert not (tmp_path / "o").exists()             # refused before any work
+
+
+def test_walkers_too_few_for_the_model(capsys, tmp_path, sim):
+    code, _, err = _cli(capsys, "fit", sim, "--walkers", "6", "--out", tmp_path / "o", *FAST)
+    assert code == 1
+    assert "--walkers 6 is too few" in err and "at least 10 walkers" in err
+
+
+def test_radius_sd_without_a_measured_radius(capsys, tmp_path, sim):
+    code, _, err = _cli(capsys, "fit", sim, "--radius", "unknown", "--radius-sd", "1um", "--out", tmp_path / "o")
+    assert code == 2
+    assert "--radius-sd 1um needs a measured radius" in err and "--radius 11.4um --radius-sd" in err
+
+
+def test_missing_radius_in_cli_words(capsys, tmp_path, um_nn):
+    f = _table(tmp_path / "norad.csv", "depth [um],force [nN]", um_nn)
+    code, _, err = _cli(capsys, "fit", f, "--out", tmp_path / "o", *FAST)
+    assert code == 1
+    assert "--radius 11.4um" in err and "--radius unknown" in err and "radius=None" not in err
+
+
+def test_missing_radius_in_batch_mode(capsys, tmp_path, um_nn):
+    f = _table(tmp_path / "norad.csv", "depth [um],force [nN]", um_nn)
+    code, out, _ = _cli(capsys, "fit", f, "--jobs", "1", "--out", tmp_path / "o", *FAST)
+    assert code == 1
+    assert "--radius 11.4um" in out and "--radius unknown" in out and "radius=None" not in out
+
+
+@pytest.mark.parametrize(("extra", "expected"), [
+    (["--depth-unit", "nm"], "--depth-unit apply to text/CSV files"),
+    (["--spring-constant", "0.03"], "--spring-constant apply to instrument files"),
+])
+def test_options_for_the_other_kind_of_file_are_refused(capsys, tmp_path, sim, extra, expected):
+    target = sim if "--spring-constant" in extra else DATA / "fmt-jpk-fd_spot3-0192.jpk-force"
+    if not Path(target).exists():
+        pytest.skip(f"real AFM files not found at {DATA}")
+    code, _, err = _cli(capsys, "fit", target, "--radius", "10um", "--out", tmp_path / "o", *extra, *FAST)
+    assert code == 1 and expected in err
+
+
+# -- 3. text/CSV input -------------------------------------------------------------------------------------------
+
+REFUSED = [
+    ("time [s],force [nN]", "column 1 'time [s]' is a time", "depth (a length, in m, mm, um"),
+    ("t [s],force [nN]", "column 1 't [s]' is a time", "depth first, then force"),
+    ("time,force", "column 1 'time' is a time", "depth first, then force"),
+    ("depth [ms],force [nN]", "is a time", "a length"),
+    ("depth [inch],force [nN]", "unknown unit 'inch'", "known units: lengths m, mm, um"),
+    ("depth [um],force [lbf]", "unknown unit 'lbf'", "forces N, mN, uN"),
+    ("depth [V],force [nN]", "unknown unit 'V'", "known units"),
+    ("force [nN],depth [um]", "has the force unit 'nN'", "are the columns swapped"),
+]
+
+
+@pytest.mark.parametrize(("header", "what", "expected"), REFUSED, ids=[r[0] for r in REFUSED])
+def test_header_units_refused(capsys, tmp_path, um_nn, header, what, expected):
+    f = _table(tmp_path / "c.csv", header, um_nn)
+    with pytest.raises(DataFormatError, match=r"column|unit") as exc:
+        load_text(f)
+    assert what in str(exc.value) and expected in str(exc.value)
+    code, _, err = _cli(capsys, "fit", f, "--radius", "10um", "--out", tmp_path / "o", *FAST)
+    assert code == 1 and what in err
+
+
+def test_unit_flag_against_the_header(tmp_path, um_nn):
+    f = _table(tmp_path / "c.csv", "depth [um],force [nN]", um_nn)
+    with pytest.raises(DataFormatError) as exc:
+        load_text(f, depth_unit="nm")
+    msg = str(exc.value)
+    assert "depth_unit='nm' (CLI --depth-unit nm) contradicts the unit 'um'" in msg and "drop --depth-unit" in msg
+    with pytest.raises(DataFormatError, match=r"force_unit='pN'.*'nN'"):
+        load_text(f, force_unit="pN")
+    same = load_text(f, depth_unit="um", force_unit="nN")           # agreeing flags are fine
+    np.testing.assert_allclose(same.depth, um_nn[:, 0] * 1e-6)
+    assert "as given by --depth-unit" in same.steps[0]
+
+
+@pytest.mark.parametrize(("header", "flags", "expected"), [
+    ("depth [m],force [nN]", {}, "the header's unit ('depth [m]') looks wrong"),
+    ("depth [um],force [N]", {}, "the header's unit ('force [N]') looks wrong"),
+    ("depth,force", {}, "micrometres passed as metres; the header gives no unit"),
+    (None, {"depth_unit": "m", "force_unit": "nN"}, "--depth-unit m looks wrong"),
+    ("depth [nm],force [nN]", {}, "too small for a vesicle indentation"),
+])
+def test_unit_mismatch_advice_fits_the_file(tmp_path, um_nn, header, flags, expected):
+    f = _table(tmp_path / "c.csv", header, um_nn * [1, 1] if "nm" not in (header or "") else um_nn * [1e-6, 1])
+    with pytest.raises(DataFormatError) as exc:
+        load_text(f, **flags)
+    assert expected in str(exc.value)
+
+
+def test_decimal_commas(tmp_path, um_nn):
+    lines = ["depth [um];force [nN]"] + [f"{a:.8f};{b:.8f}".replace(".", ",") for a, b in um_nn]
+    (tmp_path / "semi.csv").write_text("\n".join(lines) + "\n")
+    c = load_text(tmp_path / "semi.csv")
+    np.testing.assert_allclose(c.depth, um_nn[:, 0] * 1e-6, atol=1e-14)
+    assert "decimal commas read as decimal points" in c.steps[0]
+    quoted = ["depth [um],force [nN]"] + [f'"{a:.8f}","{b:.8f}"'.replace(".", ",") for a, b in um_nn]
+    (tmp_path / "quoted.csv").write_text("\n".join(quoted) + "\n")
+    with pytest.raises(DataFormatError, match="decimal commas"):
+        load_text(tmp_path / "quoted.csv")
+    bare = ["depth [um],force [nN]"] + [f"{a:.8f},{b:.8f}".replace(".", ",") for a, b in um_nn]
+    (tmp_path / "bare.csv").write_text("\n".join(bare) + "\n")
+    with pytest.raises(DataFormatError, match="decimal commas"):
+        load_text(tmp_path / "bare.csv")
+
+
+@pytest.mark.parametrize("encoding", ["utf-16", "utf-8-sig", "utf-16-le"])
+def test_encodings_are_read(tmp_path, um_nn, encoding):
+    f = _table(tmp_path / "c.csv", "depth [µm],force [nN]", um_nn, encoding=encoding)
+    c = load_text(f)
+    np.testing.assert_allclose(c.force, um_nn[:, 1] * 1e-9, rtol=1e-7)
+
+
+@pytest.mark.parametrize(("kind", "expected"), [("twice", "the rows repeat 2 times"),
+                                                ("doubled", "rows identical to the row before")])
+def test_duplicated_rows_are_removed_with_a_warning(tmp_path, um_nn, kind, expected):
+    rows = np.vstack([um_nn, um_nn]) if kind == "twice" else np.repeat(um_nn, 2, axis=0)
+    f = _table(tmp_path / "c.csv", "depth [um],force [nN]", rows)
+    with pytest.warns(UserWarning, match=expected):
+        c = load_text(f)
+    assert c.n_points == len(um_nn) and any(expected in s for s in c.steps)
+
+
+def test_points_and_max_force_apply_to_text_files(capsys, tmp_path, sim):
+    c = load_text(sim, n_points=50, max_force=0.5e-9)
+    assert c.n_points == 50 and c.force.max() < 0.5e-9
+    assert any("crop to force <= 5e-10 N" in s for s in c.steps) and any("binned" in s for s in c.steps)
+    code, out, _ = _cli(capsys, "fit", sim, "--points", "60", "--max-force", "0.6nN", "--out", tmp_path / "o", *FAST)
+    assert code == 0 and "sim.csv: 60 points" in out
+    code, _, err = _cli(capsys, "fit", sim, "--max-force", "1pN", "--out", tmp_path / "o", *FAST)
+    assert code == 1 and "--max-force" in err and "raise it" in err
+
+
+def test_long_text_curves_are_binned_to_the_cap(tmp_path):
+    n = MAX_POINTS + 5000
+    d = np.linspace(-0.5e-6, 2e-6, n)
+    f = np.clip(d, 0, None) * 1e-3 + np.random.default_rng(0).normal(0, 2e-11, n)
+    p = tmp_path / "long.csv"
+    with open(p, "w") as fh:
+        fh.write("depth [m],force [N]\n")
+        np.savetxt(fh, np.column_stack([d, f]), delimiter=",", fmt="%.10g")
+    with pytest.warns(UserWarning, match=f"binned to {MAX_POINTS}"):
+        c = load_text(p)
+    assert c.n_points == MAX_POINTS and "default cap" in c.steps[-1]
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert load_text(p, n_points=MAX_POINTS + 1000).n_points == MAX_POINTS + 1000   # chosen: no warning
+
+
+HOSTILE = [
+    ("empty", lambda p: p.write_text(""), "is empty (0 bytes)"),
+    ("comments only", lambda p: p.write_text("# nothing\n\n"), "holds no data lines"),
+    ("binary", lambda p: p.write_bytes(bytes(range(256)) * 8), "is a binary file, not text"),
+    ("one column", lambda p: p.write_text("\n".join(str(v) for v in range(40))), "expected two, depth and force"),
+    ("three points", lambda p: p.write_text("depth [um],force [nN]\n-1,0\n1,1\n2,2\n"), "at least 20 points, got 3"),
+    ("NaN", lambda p: p.write_text("depth [um],force [nN]\n" + "\n".join(
+        f"{d},{'nan' if k == 7 else d}" for k, d in enumerate(np.linspace(-1, 2, 40)))), "on line 9"),
+    ("inf", lambda p: p.write_text("depth [um],force [nN]\n" + "\n".join(
+        f"{d},{'inf' if k == 3 else d}" for k, d in enumerate(np.linspace(-1, 2, 40)))), "NaN or infinite"),
+    ("text cell", lambda p: p.write_text("depth [um],force [nN]\n1,2\nthree,4\n"), "line 3 is not two numbers"),
+    ("header only", lambda p: p.write_text("depth [um],force [nN]\n"), "holds a header but no data"),
+]
+
+
+@pytest.mark.parametrize(("what", "make", "expected"), HOSTILE, ids=[h[0] for h in HOSTILE])
+def test_hostile_text_files(capsys, tmp_path, what, make, expected):
+    p = tmp_path / "c.csv"
+    make(p)
+    with pytest.raises(DataFormatError) as exc:
+        load_text(p)
+    assert expected in str(exc.value)
+    code, _, err = _cli(capsys, "fit", p, "--radius", "10um", "--out", tmp_path / "o", *FAST)
+    assert code == 1 and expected in err
+
+
+def test_a_folder_instead_of_a_file(capsys, tmp_path):
+    (tmp_path / "dir.csv").mkdir()
+    code, _, err = _cli(capsys, "fit", tmp_path / "dir.csv", "--radius", "10um", "--out", tmp_path / "o")
+    assert code == 1 and "is a folder, not a file" in err
+
+
+def test_library_bad_values():
+    with pytest.raises(BadValueError, match="n_points=5"):
+        from bayes_ves.data import bin_points
+
+        bin_points(_curve(), 5)
+
+
+# -- 1. no traceback reaches a CLI user -----------------------------------------------------------------------
+
+def test_internal_errors_are_one_line(monkeypatch, capsys, tmp_path, sim):
+    import bayes_ves.cli as cli
+
+    def boom(args):
+        raise RuntimeError("something\nbroke")
+
+    monkeypatch.setattr(cli, "_cmd_fit", boom)
+    monkeypatch.delenv("BAYES_VES_DEBUG", raising=False)
+    code, _, err = _cli(capsys, "fit", sim)
+    assert code == 1
+    assert err.strip().splitlines() == [err.strip()]          # one line
+    assert "error: internal error (RuntimeError: something broke); please report it" in err
+    assert "BAYES_VES_DEBUG=1" in err
+    monkeypatch.setenv("BAYES_VES_DEBUG", "1")
+    assert main(["fit", str(sim)]) == 1
+    assert "Traceback" in capsys.readouterr().err
+
+
+def test_interrupt_exits_130(monkeypatch, capsys, sim):
+    import bayes_ves.cli as cli
+
+    def stop(args):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(cli, "_cmd_fit", stop)
+    code, _, err = _cli(capsys, "fit", sim)
+    assert code == 130 and "error: interrupted" in err
+
+
+def test_unwritable_output_folder_is_refused_before_any_fit(capsys, tmp_path, sim):
+    blocker = tmp_path / "file.txt"
+    blocker.write_text("x")
+    code, out, err = _cli(capsys, "fit", sim, "--out", blocker / "sub", *FAST)
+    assert code == 2
+    assert f"cannot create the output folder {blocker / 'sub'}" in err and "--out" in err
+    assert "points; radius" not in out                          # nothing was fitted
+    code, _, err = _cli(capsys, "fit", sim, "--jobs", "1", "--out", blocker / "sub", *FAST)
+    assert code == 2 and "cannot create the output folder" in err
+    with pytest.raises(OutputError, match="exists as a file"):
+        from bayes_ves.batch import check_output_folder
+
+        check_output_folder(blocker)
+
+
+@pytest.mark.skipif(hasattr(__import__("os"), "geteuid") and __import__("os").geteuid() == 0,
+                    reason="running as root: chmod does not stop root from writing")
+def test_read_only_output_folder(capsys, tmp_path, sim):
+    ro = tmp_path / "ro"
+    ro.mkdir()
+    ro.chmod(0o555)
+    try:
+        code, _, err = _cli(capsys, "fit", sim, "--out", ro, *FAST)
+    finally:
+        ro.chmod(0o755)
+    assert code == 2 and f"cannot write into the output folder {ro}" in err
+
+
+# -- 4. result names: unique, order independent, never another input's file ----------------------------------
+
+@pytest.fixture
+def same_stem(tmp_path):
+    paths = []
+    for k, folder in enumerate(("a", "b")):
+        (tmp_path / folder).mkdir()
+        paths.append(save_text(_curve(rng=k), tmp_path / folder / "c.csv"))
+    return paths
+
+
+@pytest.mark.parametrize("order", [0, 1])
+@pytest.mark.parametrize("mode", [[], ["--jobs", "1"]], ids=["single", "batch"])
+def test_same_stem_in_two_folders(capsys, tmp_path, same_stem, order, mode):
+    files = same_stem if order == 0 else same_stem[::-1]
+    out = tmp_path / "o"
+    code, _, _ = _cli(capsys, "fit", *files, "--out", out, *mode, *FAST)
+    assert code == 0
+    from bayes_ves.batch import stored_input
+
+    for name, src in (("a__c", same_stem[0]), ("b__c", same_stem[1])):
+        assert stored_input(out / f"{name}.nc")["input_path"] == str(src.resolve())
+    assert not (out / "c.nc").exists()
+
+
+def test_single_mode_never_overwrites_another_inputs_result(capsys, tmp_path, same_stem):
+    out = tmp_path / "o"
+    assert _cli(capsys, "fit", same_stem[0], "--out", out, *FAST)[0] == 0
+    before = (out / "c.nc").stat().st_mtime_ns
+    code, out_text, _ = _cli(capsys, "fit", same_stem[1], "--out", out, *FAST)
+    assert code == 0 and "holds the fit of another input; writing this one as b__c.nc" in out_text
+    assert (out / "c.nc").stat().st_mtime_ns == before and (out / "b__c.nc").exists()
+    code, out_text, _ = _cli(capsys, "fit", same_stem[0], "--out", out, *FAST)
+    assert code == 0 and "replacing" in out_text and "an earlier fit of the same input" in out_text
+
+
+def test_file_given_twice_is_fitted_once(capsys, tmp_path, sim):
+    code, out, _ = _cli(capsys, "fit", sim, sim, "--out", tmp_path / "o", *FAST)
+    assert code == 0 and "given twice; fitted once" in out and out.count("sim.csv: 150 points") == 1
+
+
+@pytest.mark.skipif(not DATA.is_dir(), reason=f"real AFM files not found at {DATA}")
+def test_force_map_index_in_the_name(capsys, tmp_path):
+    pytest.importorskip("afmformats")
+    f = DATA / "fmt-jpk-fd_map2x2_extracted.jpk-force-map"
+    out = tmp_path / "o"
+    for k in (0, 1):
+        code, _, err = _cli(capsys, "fit", f, "--index", k, "--radius", "10um", "--points", "1000", "--out", out,
+                            *FAST)
+        assert code == 0, err
+    assert (out / f"{f.stem}_idx000.nc").exists() and (out / f"{f.stem}_idx001.nc").exists()
+    assert not (out / f"{f.stem}.nc").exists()
+
+
+# -- 5. groups.csv for bayes-ves pool ---------------------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def results(tmp_path_factory):
+    from bayes_ves import fit
+
+    d = tmp_path_factory.mktemp("nc")
+    paths = []
+    for k in range(3):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            paths.append(fit(_curve(rng=k), seed=k, max_steps=300).to_netcdf(d / f"v{k}.nc"))
+    return paths
+
+
+GROUPS = [
+    ("a file in two groups", "v0.nc,bare\nv1.nc,bare\nv2.nc,actin\nv0.nc,actin\n", None,
+     "v0.nc is listed in two groups, 'bare' and 'actin'"),
+    ("a file given twice", "v0.nc,bare\nv1.nc,bare\nv2.nc,actin\n", [0, 1, 2, 0], "given twice"),
+    ("groups name a file not given", "v0.nc,bare\nv1.nc,bare\nv2.nc,actin\nv9.nc,actin\n", None,
+     "lists v9.nc, not given on the command line"),
+    ("a file without a group", "v0.nc,bare\nv1.nc,bare\n", None, "v2.nc has no row in"),
+    ("no file,group columns", "name,kind\nv0.nc,bare\n", None, "must be a CSV with columns 'file' and 'group'"),
+]
+
+
+@pytest.mark.parametrize(("what", "rows", "pick", "expected"), GROUPS, ids=[g[0] for g in GROUPS])
+def test_groups_file(capsys, tmp_path, results, what, rows, pick, expected):
+    g = tmp_path / "groups.csv"
+    g.write_text(rows if rows.startswith("name") else "file,group\n" + rows)
+    files = [results[k] for k in (pick or range(3))]
+    code, _, err = _cli(capsys, "pool", *files, "--groups", g, "--out", tmp_path / "p")
+    assert code == 2 and expected in err
+    assert not (tmp_path / "p").exists()
