@@ -157,8 +157,9 @@ def read_raw(path: str | Path, *, spring_constant: float | None = None,
                             f"drop {' / '.join(given) or 'the override'} (the file's own calibration is used)") \
             from None
     except BaseException as exc:                     # zip, h5py, parsing errors of corrupt files
-        raise DataFormatError(f"{path.name} could not be read: it looks corrupt "
-                         f"({type(exc).__name__}: {exc})") from None
+        kind = type(exc).__name__ if type(exc).__name__ != "error" else f"{type(exc).__module__}.error"
+        raise DataFormatError(f"{path.name} could not be read: it looks corrupt ({kind}: {exc}); check the file "
+                              "(e.g. copy it again from the instrument)") from None
     if not out:
         raise DataFormatError(f"{path.name} holds no force-distance curves")
     return out

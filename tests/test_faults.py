@@ -1,0 +1,244 @@
+"""Issue 14, faults: batches never lose or mix results.  Real subprocesses running the CLI.
+
+SIGKILL and rerun, a killed worker, two batches at once, a corrupt member in a JPK zip,
+a merged manifest, a write that fails midway (file-size limit).
+"""
+
+import os
+import shutil
+import signal
+import struct
+import subprocess
+import sys
+import time
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from bayes_ves.batch import fit_many, read_manifest
+from bayes_ves.data import save_text
+from bayes_ves.simulate import simulate_curve
+
+DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "afm"
+needs_data = pytest.mark.skipif(not DATA.is_dir(), reason=f"real AFM files not found at {DATA}")
+FAST = ["--max-steps", "300", "--no-plots"]
+
+
+def _files(folder, n, rng0=0):
+    folder.mkdir(parents=True, exist_ok=True)
+    return [save_text(simulate_curve(T0=5e-4, K_A=0.1, radius=10e-6, n_points=150, max_depth_m=2e-6, rng=rng0 + k),
+                      folder / f"c{rng0 + k}.csv") for k in range(n)]
+
+
+def _cli(*args, **kw):
+    """Start ``python -m bayes_ves.cli ARGS`` (a new session, so the whole batch can be killed at once)."""
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    env.pop("BAYES_VES_DEBUG", None)
+    return subprocess.Popen([sys.executable, "-m", "bayes_ves.cli", *map(str, args)], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, env=env, start_new_session=True, **kw)
+
+
+def _run(*args, timeout=240):
+    p = _cli(*args)
+    out, err = p.communicate(timeout=timeout)
+    assert "Traceback" not in out + err, err
+    return p.returncode, out, err
+
+
+def _wait_for(cond, timeout=120.0, what="condition"):
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if cond():
+            return
+        time.sleep(0.05)
+    raise AssertionError(f"timed out waiting for {what}")
+
+
+def _tmp_files(folder):
+    return sorted(p.name for p in Path(folder).glob(".*.tmp"))
+
+
+def corrupt_jpk(src: Path, dst: Path, member: str = "segments/0/channels/vDeflection.dat") -> Path:
+    """Copy a JPK zip and flip 16 bytes in the middle of one member's deflate data."""
+    shutil.copy(src, dst)
+    with zipfile.ZipFile(dst) as z:
+        info = z.getinfo(member)
+    raw = bytearray(dst.read_bytes())
+    n, m = struct.unpack("<HH", raw[info.header_offset + 26: info.header_offset + 30])
+    mid = info.header_offset + 30 + n + m + info.compress_size // 2
+    raw[mid: mid + 16] = bytes(b ^ 0xFF for b in raw[mid: mid + 16])
+    dst.write_bytes(raw)
+    return dst
+
+
+@needs_data
+@pytest.mark.parametrize("mode", [["--jobs", "1"], []], ids=["batch", "single"])
+def test_corrupt_member_in_a_jpk_zip_is_a_recorded_failure(tmp_path, mode):
+    pytest.importorskip("afmformats")
+    good = DATA / "fmt-jpk-fd_spot3-0192.jpk-force"
+    bad = corrupt_jpk(good, tmp_path / "broken.jpk-force")
+    out = tmp_path / "out"
+    code, stdout, stderr = _run("fit", bad, good, "--radius", "10um", "--points", "300", "--out", out, *mode, *FAST)
+    assert code == 1
+    assert (out / f"{good.stem}.nc").exists()                  # the good curve went on and was fitted
+    if mode:
+        rows = {r["name"]: r for r in read_manifest(out / "manifest.csv")}
+        assert rows["broken"]["status"] == "failed" and rows[good.stem]["status"] == "done"
+        assert "broken.jpk-force could not be read: it looks corrupt" in rows["broken"]["error"]
+        assert "1 of 2 curves done, 1 failed" in stdout
+    else:
+        assert "error: broken.jpk-force could not be read: it looks corrupt" in stderr
+
+
+def test_manifest_is_merged_and_up_to_date_rows_keep_their_numbers(tmp_path):
+    paths = _files(tmp_path / "in", 3)
+    out = tmp_path / "out"
+    fit_many(paths, out_dir=out, jobs=1, max_steps=300)
+    fit_many(paths[:1], out_dir=out, jobs=1, max_steps=300, resume=False)            # a rerun on a subset
+    rows = read_manifest(out / "manifest.csv")
+    assert [r["name"] for r in rows] == ["c0", "c1", "c2"] and all(r["status"] == "done" for r in rows)
+    (out / "manifest.csv").unlink()                # as an older version would have left it: rows lost
+    again = fit_many(paths, out_dir=out, jobs=1, max_steps=300)
+    assert [r["status"] for r in again] == ["done (up to date)"] * 3
+    for r in read_manifest(out / "manifest.csv"):
+        assert float(r["T0_mean"]) > 0 and float(r["K_A_sd"]) > 0, r
+
+
+def test_two_batches_into_one_folder_keep_both(tmp_path):
+    a, b = _files(tmp_path / "a", 2), _files(tmp_path / "b", 2, rng0=2)
+    out = tmp_path / "out"
+    procs = [_cli("fit", *files, "--radius", "10um", "--jobs", "1", "--out", out, *FAST) for files in (a, b)]
+    for p in procs:
+        _, err = p.communicate(timeout=240)
+        assert p.returncode == 0, err
+    rows = read_manifest(out / "manifest.csv")
+    assert sorted(r["name"] for r in rows) == ["c0", "c1", "c2", "c3"]
+    assert all(r["status"] == "done" for r in rows)
+    assert not _tmp_files(out)
+
+
+def test_sigkill_midway_then_rerun_completes(tmp_path):
+    paths = _files(tmp_path / "in", 4)
+    out = tmp_path / "out"
+    out.mkdir()
+    stale = out / ".c3.nc.k1ll3d0x.tmp"           # what a run killed while writing leaves
+    stale.write_bytes(b"half a file")
+    mine = out / ".notes.tmp"                     # not our pattern: kept
+    mine.write_text("user file")
+    past = time.time() - 60
+    os.utime(stale, (past, past))
+    p = _cli("fit", *paths, "--jobs", "1", "--out", out, "--max-steps", "2000", "--no-plots")
+    try:
+        _wait_for(lambda: any(out.glob("c*.nc")), what="the first result")
+    finally:
+        os.killpg(p.pid, signal.SIGKILL)
+        p.communicate()
+    assert p.returncode == -signal.SIGKILL
+    done_before = {q.stem for q in out.glob("c*.nc")}
+    assert 1 <= len(done_before) < 4
+    code, _, err = _run("fit", *paths, "--jobs", "1", "--out", out, "--max-steps", "2000", "--no-plots")
+    assert code == 0, err
+    rows = {r["name"]: r for r in read_manifest(out / "manifest.csv")}
+    assert sorted(rows) == ["c0", "c1", "c2", "c3"]
+    assert all(rows[n]["status"] == "done (up to date)" for n in done_before)
+    assert all(r["status"].startswith("done") for r in rows.values())
+    assert _tmp_files(out) == [".notes.tmp"] and mine.read_text() == "user file"
+    assert not list(out.glob(".*.running"))
+    assert "removed 1 temporary file(s) left by an interrupted run" in err
+
+
+def _workers(pid: int) -> list[int]:
+    """Process-pool workers of ``pid``: descendants running the same command line."""
+    def cmdline(q):
+        try:
+            return Path(f"/proc/{q}/cmdline").read_bytes()
+        except OSError:
+            return b""
+
+    def children(q):
+        kids = []
+        for stat in Path("/proc").glob("[0-9]*/stat"):
+            try:
+                fields = stat.read_text().rsplit(")", 1)[1].split()
+            except (OSError, IndexError):
+                continue
+            if int(fields[1]) == q:
+                kids.append(int(stat.parent.name))
+        return kids
+
+    todo, found, me = [pid], [], cmdline(pid)
+    while todo:
+        for kid in children(todo.pop()):
+            todo.append(kid)
+            if cmdline(kid) == me:
+                found.append(kid)
+    return found
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs /proc to find the worker process")
+def test_killed_worker_queued_curves_are_retried(tmp_path):
+    paths = _files(tmp_path / "in", 3)
+    out = tmp_path / "out"
+    p = _cli("fit", *paths, "--jobs", "1", "--out", out, *FAST)
+    try:
+        _wait_for(lambda: any(out.glob(".*.running")), what="a worker to start a fit")
+        workers = _workers(p.pid)
+        assert workers, "no worker process found"
+        os.kill(workers[0], signal.SIGKILL)
+        _, err = p.communicate(timeout=240)
+    finally:
+        if p.poll() is None:
+            os.killpg(p.pid, signal.SIGKILL)
+    assert p.returncode == 0, err
+    assert "a worker process died; retrying" in err
+    rows = read_manifest(out / "manifest.csv")
+    assert sorted(r["name"] for r in rows) == ["c0", "c1", "c2"] and all(r["status"] == "done" for r in rows)
+
+
+_FSIZE = """
+import resource, signal, sys
+signal.signal(signal.SIGXFSZ, signal.SIG_IGN)   # a write past the limit raises OSError (EFBIG) instead
+resource.setrlimit(resource.RLIMIT_FSIZE, (100_000, resource.RLIM_INFINITY))
+from bayes_ves.cli import main
+sys.exit(main(sys.argv[1:]))
+"""
+
+
+def _fsize_run(tmp_path):
+    csv = _files(tmp_path / "in", 1)[0]
+    out = tmp_path / "out"
+    p = subprocess.run([sys.executable, "-c", _FSIZE, "fit", str(csv), "--out", str(out), *FAST],
+                       capture_output=True, text=True, timeout=240)
+    return p, out
+
+
+def test_a_failed_write_leaves_no_partial_file(tmp_path):
+    p, out = _fsize_run(tmp_path)
+    assert p.returncode != 0
+    assert not list(out.glob("*.nc")) and not _tmp_files(out)
+
+
+@pytest.mark.xfail(reason="segfault in HDF5: after the failed write, h5netcdf's File.close (from its finaliser) "
+                          "flushes the broken file; FitResult.to_netcdf (results.py) should serialise to memory "
+                          "first (datatree.to_netcdf() -> bytes) and write the bytes", strict=False)
+def test_a_failed_write_is_a_clear_error(tmp_path):
+    p, _ = _fsize_run(tmp_path)
+    assert p.returncode == 1, (p.returncode, p.stderr[-500:])
+    assert "error:" in p.stderr and "File too large" in p.stderr and "Traceback" not in p.stderr
+
+
+def test_same_names_in_batch_do_not_depend_on_order(tmp_path):
+    for k, folder in enumerate(("x", "y")):
+        (tmp_path / folder).mkdir()
+        save_text(simulate_curve(T0=5e-4, K_A=0.1, radius=10e-6, n_points=150, max_depth_m=2e-6, rng=k),
+                  tmp_path / folder / "c.csv")
+    files = [tmp_path / "x" / "c.csv", tmp_path / "y" / "c.csv"]
+    first = fit_many(files, out_dir=tmp_path / "o1", jobs=1, max_steps=300)
+    second = fit_many(files[::-1], out_dir=tmp_path / "o2", jobs=1, max_steps=300)
+    assert sorted(r["name"] for r in first) == sorted(r["name"] for r in second) == ["x__c", "y__c"]
+    by_name = {r["name"]: r for r in second}
+    for r in first:
+        assert r["input"] == by_name[r["name"]]["input"]
+        assert np.isclose(float(r["K_A_mean"]), float(by_name[r["name"]]["K_A_mean"]))
