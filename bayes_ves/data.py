@@ -289,7 +289,14 @@ def _scan(path: Path, encoding: str, want: int = 6) -> tuple[dict, list[tuple[in
 
 
 def _sniff(lines: list[str]) -> str | None:
-    """The column delimiter: ';', tab or ',' if every sample line has it equally often; else whitespace."""
+    """The column delimiter: ';', tab or ',' if every sample line has it equally often; else whitespace.
+
+    Lines of whitespace-separated numbers with decimal commas (``1,5 2,3``) are whitespace-separated.
+    """
+    body = lines[1:] or lines
+    if all(len(ln.split()) >= 2 and all(_DECIMAL_COMMA.match(c) or _NUMBER.match(c) for c in ln.split())
+           for ln in body) and any("," in ln for ln in body):
+        return None
     for d in (";", "\t", ","):
         counts = {_split_csv(ln, d, count_only=True) for ln in lines}
         if len(counts) == 1 and counts.pop() >= 1:
@@ -301,7 +308,9 @@ def _split_csv(line: str, delim: str | None, count_only: bool = False):
     if delim is None:
         cells = line.split()
     else:
-        cells = next(csv.reader([line], delimiter=delim, skipinitialspace=True))
+        cells = next(csv.reader([line], delimiter=delim, skipinitialspace=True), [])
+        if len(cells) > 1 and not cells[-1].strip():
+            cells = cells[:-1]              # a delimiter at the end of the line
     return len(cells) - 1 if count_only else [c.strip() for c in cells]
 
 
@@ -368,19 +377,22 @@ def _column_scale(path: Path, label: str, position: int, cell: str | None, flag:
 
 
 def _bad_line(path: Path, encoding: str, delim: str | None, columns, decimal_comma: bool,
-              start: int) -> tuple[int, str]:
-    """The first data line at or after line ``start`` that is not numbers in the wanted columns."""
+              start: int, width: int) -> tuple[int, str, str]:
+    """The first data line from line ``start`` on that does not hold ``width`` cells, numbers in ``columns``.
+
+    Returns (line number, line, what is wrong); (-1, "", "") if there is none.
+    """
     with open(path, encoding=encoding) as fh:
         for no, ln in enumerate(fh, start=1):
             if no < start or not ln.strip() or ln.lstrip().startswith("#"):
                 continue
-            cells = _split_csv(ln.rstrip("\r\n"), delim)
-            try:
-                if not all(_is_number(cells[c], decimal_comma) for c in columns):
-                    return no, ln.rstrip("\r\n")
-            except IndexError:
-                return no, ln.rstrip("\r\n")
-    return -1, ""
+            line = ln.rstrip("\r\n")
+            cells = _split_csv(line, delim)
+            if len(cells) != width:
+                return no, line, f"has {len(cells)} column(s), the lines before {width}"
+            if not all(_is_number(cells[c], decimal_comma) for c in columns):
+                return no, line, "is not two numbers (depth, force)"
+    return -1, "", ""
 
 
 def _data_line(path: Path, encoding: str, start: int, row: int) -> int:
@@ -396,25 +408,32 @@ def _data_line(path: Path, encoding: str, start: int, row: int) -> int:
 
 
 def _read_numbers(path: Path, encoding: str, delim: str | None, columns, decimal_comma: bool,
-                  start: int) -> np.ndarray:
-    """The two wanted columns of every data line from line ``start`` on, as an (N, 2) float array."""
+                  start: int, width: int, trailing: bool) -> np.ndarray:
+    """The two wanted columns of every data line from line ``start`` on, as an (N, 2) float array.
+
+    Every line must hold ``width`` cells (``trailing``: plus an empty one after a final delimiter):
+    a line with more or fewer is refused, never read in part.
+    """
     from .errors import DataFormatError
 
-    kw = {"delimiter": delim, "comments": "#", "usecols": columns, "ndmin": 2, "encoding": encoding,
-          "skiprows": start - 1, "dtype": float}
+    kw = {"delimiter": delim, "comments": "#", "usecols": tuple(range(width)) if trailing else None, "ndmin": 2,
+          "encoding": encoding, "skiprows": start - 1, "dtype": float}
     if delim is not None:
         kw["quotechar"] = '"'
     if decimal_comma:
         kw["converters"] = lambda s: float(s.replace(",", "."))
     try:
-        return np.loadtxt(path, **kw)
-    except (ValueError, IndexError):
-        no, ln = _bad_line(path, encoding, delim, columns, decimal_comma, start)
-        hint = ("; it has decimal commas: use decimal points, or ';' between the columns"
-                if re.search(r"\d,\d", ln) and not decimal_comma else "")
-        raise DataFormatError(f"{path}: line {no} is not two numbers (depth, force): {ln[:80]!r}{hint}") from None
+        data = np.loadtxt(path, **kw)
     except UnicodeDecodeError as exc:
         raise DataFormatError(f"{path} is not {encoding} text ({exc.reason}): save it as UTF-8") from None
+    except (ValueError, IndexError):
+        no, ln, what = _bad_line(path, encoding, delim, columns, decimal_comma, start, width)
+        if no < 0:
+            raise
+        hint = ("; it has decimal commas: use decimal points, or ';' between the columns"
+                if re.search(r"\d,\d", ln) and not decimal_comma and "numbers" in what else "")
+        raise DataFormatError(f"{path}: line {no} {what}: {ln[:80]!r}{hint}") from None
+    return data[:, list(columns)]
 
 
 def _check_scale(path: Path, data: np.ndarray, notes: list[str], flags: tuple) -> None:
@@ -584,6 +603,8 @@ def load_text(path: str | Path, *, depth_unit: str | None = None, force_unit: st
     header = None
     if not all(_is_number(c, True) for c in rows[0]):
         header, rows, start = rows[0], rows[1:], sample[0][0] + 1
+        if delim is None:                    # 'depth [um] force [nN]': a unit belongs to its name
+            header = re.findall(r"[^\s\[(]+(?:\s*[\[(][^\])]*[\])])?|[\[(][^\])]*[\])]", sample[0][1])
         if not rows:
             raise DataFormatError(f"{path} holds a header but no data")
     else:
@@ -591,7 +612,7 @@ def load_text(path: str | Path, *, depth_unit: str | None = None, force_unit: st
     comma_cells = [c for r in rows for c in r if _DECIMAL_COMMA.match(c)]
     decimal_comma = False
     if comma_cells:
-        if delim in (";", "\t"):
+        if delim in (";", "\t", None):            # unambiguous: the comma is not the delimiter
             decimal_comma = True
         else:
             raise DataFormatError(f"{path}: cells like {comma_cells[0]!r} use decimal commas inside "
@@ -616,7 +637,8 @@ def load_text(path: str | Path, *, depth_unit: str | None = None, force_unit: st
         s, note = _column_scale(path, label, pos, header[pos] if header else None, flag)
         scales.append(s)
         notes.append(note)
-    data = _read_numbers(path, encoding, delim, tuple(columns), decimal_comma, start)
+    trailing = delim is not None and all(ln.rstrip().endswith(delim) for _, ln in sample[1 if header else 0:])
+    data = _read_numbers(path, encoding, delim, tuple(columns), decimal_comma, start, len(rows[0]), trailing)
     if data.shape[0] == 0:
         raise DataFormatError(f"{path} holds a header but no data")
     bad = ~np.isfinite(data)

@@ -417,3 +417,40 @@ def test_groups_file(capsys, tmp_path, results, what, rows, pick, expected):
     code, _, err = _cli(capsys, "pool", *files, "--groups", g, "--out", tmp_path / "p")
     assert code == 2 and expected in err
     assert not (tmp_path / "p").exists()
+
+
+# -- 6. own hostile inputs: read right, or refused with the line ------------------------------------------------
+
+def _rows_text(rows, fmt="{a},{b}", comma=False):
+    lines = [fmt.format(a=f"{a:.8f}", b=f"{b:.8f}") for a, b in rows]
+    return "\n".join(ln.replace(".", ",") for ln in lines) if comma else "\n".join(lines)
+
+
+READ_RIGHT = [
+    ("CRLF line ends", lambda r: ("depth [um],force [nN]\n" + _rows_text(r) + "\n").replace("\n", "\r\n"), "utf-8"),
+    ("Latin-1 µ in the header", lambda r: "depth [µm],force [nN]\n" + _rows_text(r) + "\n", "latin-1"),
+    ("whitespace and decimal commas", lambda r: "depth [um] force [nN]\n" + _rows_text(r, "{a} {b}", True), "utf-8"),
+    ("tab and decimal commas", lambda r: "depth [um]\tforce [nN]\n" + _rows_text(r, "{a}\t{b}", True), "utf-8"),
+    ("a delimiter at each line end", lambda r: "depth [um],force [nN],\n" + _rows_text(r, "{a},{b},"), "utf-8"),
+    ("a third column", lambda r: "depth [um],force [nN],note\n" + _rows_text(r, "{a},{b},7"), "utf-8"),
+]
+
+
+@pytest.mark.parametrize(("what", "make", "encoding"), READ_RIGHT, ids=[c[0] for c in READ_RIGHT])
+def test_read_right(tmp_path, um_nn, what, make, encoding):
+    p = tmp_path / "c.csv"
+    p.write_bytes(make(um_nn).encode(encoding))
+    c = load_text(p)
+    np.testing.assert_allclose(c.depth, um_nn[:, 0] * 1e-6, atol=1e-13)
+    np.testing.assert_allclose(c.force, um_nn[:, 1] * 1e-9, atol=1e-16)
+
+
+@pytest.mark.parametrize(("stray", "expected"), [("1,2,3", "line 62 has 3 column(s), the lines before 2"),
+                                                 ("1", "line 62 has 1 column(s), the lines before 2")])
+def test_a_stray_row_is_refused_not_read_in_part(tmp_path, um_nn, stray, expected):
+    lines = _rows_text(um_nn).splitlines()
+    p = tmp_path / "c.csv"
+    p.write_text("depth [um],force [nN]\n" + "\n".join([*lines[:60], stray, *lines[60:]]) + "\n")
+    with pytest.raises(DataFormatError) as exc:
+        load_text(p)
+    assert expected in str(exc.value)
