@@ -141,6 +141,7 @@ def _add_data_options(p: argparse.ArgumentParser) -> None:
 
 def _load_kwargs(path: Path, args) -> dict:
     """load_curve keywords from the command line's data options, for this kind of file."""
+    from .data import TEXT_SUFFIXES
     from .loading import is_text_file
     from .preprocess import Preprocessing
 
@@ -157,13 +158,14 @@ def _load_kwargs(path: Path, args) -> dict:
                                 f"text/CSV file {path}: drop them (a text file already holds depth and force)")
         return {k: v for k, v in (("depth_unit", args.depth_unit), ("force_unit", args.force_unit),
                                   ("max_force", args.max_force), ("n_points", args.points)) if v is not None}
-    if text_only:
+    if text_only and path.suffix.lower() not in TEXT_SUFFIXES:
         raise BadValueError(f"{', '.join(text_only)} apply to text/CSV files, not to the instrument file {path} "
                             "(it carries its own units): drop them")
     settings = Preprocessing(tip_correction=not args.no_tip_correction, max_force=args.max_force,
                              n_points=args.points)
+    units = {k: v for k, v in (("depth_unit", args.depth_unit), ("force_unit", args.force_unit)) if v is not None}
     return {"spring_constant": args.spring_constant, "sensitivity": args.sensitivity, "segment": args.segment,
-            "index": args.index, "settings": settings}
+            "index": args.index, "settings": settings, **units}
 
 
 def _load(path: Path, args):

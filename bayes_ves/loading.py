@@ -10,6 +10,7 @@ from pathlib import Path
 
 from . import afm
 from .data import TEXT_SUFFIXES, load_text
+from .errors import BadValueError, DataFormatError
 
 __all__ = ["is_text_file", "load_curve"]
 
@@ -35,11 +36,45 @@ def load_curve(path: str | Path, **kwargs):
     """
     path = Path(path)
     if not path.exists():
-        raise ValueError(f"{path} does not exist")
+        raise DataFormatError(f"{path} does not exist")
+    if path.is_dir():
+        raise DataFormatError(f"{path} is a folder, not a file: give the curve files in it (e.g. {path}/*.csv)")
     suffix = path.suffix.lower()
     if suffix in TEXT_SUFFIXES and not afm.is_afm_text(path):
         return load_text(path, **kwargs)
     if suffix not in afm.AFM_SUFFIXES and suffix not in TEXT_SUFFIXES:
-        raise ValueError(f"{path}: unsupported file type {suffix!r}; expected text/CSV or one of "
-                         f"{sorted(afm.AFM_SUFFIXES)}")
-    return afm.load_afm(path, **kwargs)
+        raise DataFormatError(f"{path}: unsupported file type {suffix!r}; expected text/CSV or one of "
+                              f"{sorted(afm.AFM_SUFFIXES)}")
+    units = {k: kwargs.pop(k) for k in ("depth_unit", "force_unit") if kwargs.get(k) is not None}
+    try:
+        curves = afm.load_afm(path, **kwargs)
+    except DataFormatError as exc:
+        table = _as_table(path, kwargs) if suffix in TEXT_SUFFIXES else None
+        if table is None:
+            raise
+        try:
+            return load_text(path, **table, **units)
+        except ValueError:
+            raise exc from None
+    if units:
+        raise BadValueError(f"{path} is an instrument export (read by afmformats), which carries its own units: "
+                            f"drop {', '.join('--' + k.replace('_', '-') for k in units)}")
+    return curves
+
+
+def _as_table(path: Path, kwargs: dict) -> dict | None:
+    """load_text keywords for a text file that looked like an AFM export but no afmformats reader took.
+
+    Only when no instrument-only option was given (a tab-separated two-column table with
+    decimal commas looks like an NT-MDT export); None otherwise.
+    """
+    settings = kwargs.get("settings")
+    instrument = any(kwargs.get(k) is not None for k in ("spring_constant", "sensitivity", "index"))
+    if instrument or kwargs.get("segment", "approach") != "approach" or (settings and not settings.tip_correction):
+        return None
+    table = {k: v for k, v in kwargs.items() if k not in ("spring_constant", "sensitivity", "index", "segment",
+                                                          "settings")}
+    if settings is not None:
+        table.update({k: v for k, v in (("max_force", settings.max_force), ("max_depth", settings.max_depth),
+                                        ("n_points", settings.n_points)) if v is not None})
+    return table

@@ -454,3 +454,17 @@ def test_a_stray_row_is_refused_not_read_in_part(tmp_path, um_nn, stray, expecte
     with pytest.raises(DataFormatError) as exc:
         load_text(p)
     assert expected in str(exc.value)
+
+
+def test_a_table_that_looks_like_an_instrument_export_is_read_as_a_table(capsys, tmp_path, um_nn):
+    pytest.importorskip("afmformats")
+    p = tmp_path / "excel.txt"              # tab-separated decimal commas, no header: looks like NT-MDT text
+    p.write_text(_rows_text(um_nn, "{a}\t{b}", True) + "\n")
+    from bayes_ves.loading import load_curve
+
+    c = load_curve(p, depth_unit="um", force_unit="nN")
+    np.testing.assert_allclose(c.depth, um_nn[:, 0] * 1e-6, atol=1e-13)
+    code, out, err = _cli(capsys, "fit", p, "--radius", "10um", "--depth-unit", "um", "--force-unit", "nN",
+                          "--out", tmp_path / "o", *FAST)
+    assert code == 0, err
+    assert "excel.txt: 150 points" in out
