@@ -58,12 +58,20 @@ from .data import ForceCurve
 from .errors import BadValueError, OutputError
 from .fileio import atomic_write
 
-__all__ = ["MANIFEST_COLUMNS", "Task", "check_output_folder", "clean_stale_temporaries", "fit_many",
-           "folder_lock", "plot_map", "read_manifest", "result_names", "stored_input", "summary_table"]
+__all__ = ["FAILED_WRITES", "MANIFEST_COLUMNS", "Task", "check_output_folder", "clean_stale_temporaries", "fit_many",
+           "folder_lock", "plot_map", "read_manifest", "result_names", "stored_input", "summary_table",
+           "write_result"]
 
 MANIFEST_COLUMNS = ["name", "input", "index", "status", "seconds", "output", "converged", "n_steps", "r_hat_max",
                     "ess_bulk_min", "T0_mean", "T0_sd", "K_A_mean", "K_A_sd", "position_x", "position_y",
                     "input_hash", "config_hash", "error"]
+
+#: Exceptions of result writes that failed midway.  They are kept alive on purpose: after a failed
+#: write, h5netcdf's File object is left open on a broken HDF5 file, and its finaliser (close ->
+#: flush) crashes the process with a segmentation fault in HDF5.  Holding the exception keeps that
+#: object from being finalised; the CLI then ends with os._exit (a pool worker always does).
+#: The real fix belongs in FitResult.to_netcdf: serialise to memory, then write the bytes.
+FAILED_WRITES: list[BaseException] = []
 
 _TMP_PATTERN = re.compile(r"^\..+\.[A-Za-z0-9_]{8}\.tmp$")      # atomic_write: mkstemp(prefix=".<name>.", ".tmp")
 _MARKER = ".{}.running"
@@ -373,12 +381,7 @@ def _run_task(task: Task, out_dir: str, fit_kwargs: dict, load_kwargs: dict, con
         result.datatree.attrs["batch_config_hash"] = config_hash
         result.datatree.attrs["input_hash"] = task.input_hash
         result.datatree.attrs["input_path"] = _input_id(task)
-        out = Path(out_dir) / f"{task.name}.nc"
-        try:
-            result.to_netcdf(out)
-        except OSError as exc:
-            raise OutputError(f"writing {out} failed: {exc.strerror or exc} (no partial file is left); "
-                              "free space or choose another --out") from None
+        out = write_result(result, Path(out_dir) / f"{task.name}.nc")
         row.update(_result_numbers(result))
         row.update({"status": "done", "output": str(out), "error": "; ".join(result.warnings)})
         if curve.position is not None:
@@ -391,6 +394,29 @@ def _run_task(task: Task, out_dir: str, fit_kwargs: dict, load_kwargs: dict, con
             marker.unlink()
     row["seconds"] = round(time.perf_counter() - t0, 3)
     return row
+
+
+def write_result(result, path: Path) -> Path:
+    """``result.to_netcdf(path)``; a write that fails midway raises OutputError (no partial file is left).
+
+    Raises
+    ------
+    OutputError
+        Naming the file, the reason (e.g. no space left, file too large) and the fix.
+    """
+    try:
+        return result.to_netcdf(path)
+    except OutputError:
+        raise
+    except (OSError, RuntimeError) as exc:   # h5py raises RuntimeError for some failed HDF5 writes
+        FAILED_WRITES.append(exc)
+        reason = getattr(exc, "strerror", None) or " ".join(str(exc).split())[:160]
+        if "errno = 27" in str(exc) or getattr(exc, "errno", None) == 27:
+            reason = "file too large (a file-size limit)"
+        elif "errno = 28" in str(exc) or getattr(exc, "errno", None) == 28:
+            reason = "no space left on the device"
+        raise OutputError(f"writing {path} failed: {reason}; no partial file is left: free space, or choose another "
+                          "--out") from None
 
 
 def _result_numbers(result) -> dict:

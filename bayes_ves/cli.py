@@ -285,7 +285,9 @@ def _indenter(args):
 
 
 def _write_report(result, out: Path, stem: str, plots: bool) -> list[Path]:
-    written = [result.to_netcdf(out / f"{stem}.nc")]
+    from .batch import write_result
+
+    written = [write_result(result, out / f"{stem}.nc")]
     summary = out / f"{stem}_summary.txt"
     from .fileio import atomic_write
 
@@ -702,6 +704,21 @@ def _cmd_demo(args) -> int:
     return 0
 
 
+def _exit_if_a_write_failed(status: int, argv) -> None:
+    """End the command-line process now if a result write failed midway (see batch.FAILED_WRITES).
+
+    Only for the real command line (``argv`` None): the broken HDF5 file object would crash the
+    interpreter when finalised at exit.
+    """
+    batch = sys.modules.get("bayes_ves.batch")
+    if argv is None and batch is not None and batch.FAILED_WRITES:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        import os
+
+        os._exit(status)
+
+
 def _show_warning(message, category, filename, lineno, file=None, line=None):
     print(f"warning: {message}", file=sys.stderr if file is None else file)
 
@@ -718,7 +735,9 @@ def main(argv: list[str] | None = None) -> int:
     old = warnings.showwarning
     warnings.showwarning = _show_warning
     try:
-        return args.func(args)
+        status = args.func(args)
+        _exit_if_a_write_failed(status, argv)
+        return status
     except KeyboardInterrupt:
         print("error: interrupted (results written so far are complete; rerun to resume a batch)", file=sys.stderr)
         return 130

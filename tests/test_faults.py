@@ -200,9 +200,11 @@ def test_killed_worker_queued_curves_are_retried(tmp_path):
 _FSIZE = """
 import resource, signal, sys
 signal.signal(signal.SIGXFSZ, signal.SIG_IGN)   # a write past the limit raises OSError (EFBIG) instead
-resource.setrlimit(resource.RLIMIT_FSIZE, (100_000, resource.RLIM_INFINITY))
+# 400 kB: the result (~800 kB) fails midway.  (Under ~50 kB HDF5 itself crashes inside the write,
+# before Python sees an error; only a temporary file is left, which the next run removes.)
+resource.setrlimit(resource.RLIMIT_FSIZE, (400_000, resource.RLIM_INFINITY))
 from bayes_ves.cli import main
-sys.exit(main(sys.argv[1:]))
+sys.exit(main())                                  # the real command line: argv from sys.argv
 """
 
 
@@ -220,13 +222,13 @@ def test_a_failed_write_leaves_no_partial_file(tmp_path):
     assert not list(out.glob("*.nc")) and not _tmp_files(out)
 
 
-@pytest.mark.xfail(reason="segfault in HDF5: after the failed write, h5netcdf's File.close (from its finaliser) "
-                          "flushes the broken file; FitResult.to_netcdf (results.py) should serialise to memory "
-                          "first (datatree.to_netcdf() -> bytes) and write the bytes", strict=False)
 def test_a_failed_write_is_a_clear_error(tmp_path):
-    p, _ = _fsize_run(tmp_path)
+    # without the workaround in batch.write_result this ends in a segmentation fault in HDF5: the
+    # broken h5netcdf File object is finalised (close -> flush) after the failed write
+    p, out = _fsize_run(tmp_path)
     assert p.returncode == 1, (p.returncode, p.stderr[-500:])
-    assert "error:" in p.stderr and "File too large" in p.stderr and "Traceback" not in p.stderr
+    assert f"writing {out / 'c0.nc'} failed: file too large (a file-size limit)" in p.stderr
+    assert "no partial file is left" in p.stderr and "Traceback" not in p.stderr
 
 
 def test_same_names_in_batch_do_not_depend_on_order(tmp_path):
