@@ -517,46 +517,73 @@ def _claim_names(tasks: list[Task], out_dir: Path) -> tuple[list[Task], list[str
 
 
 def _run_pool(todo: list[Task], submit_args: tuple, executor, jobs, on_row, out_dir: Path) -> None:
-    """Run ``todo``; with our own process pool, a dead worker's queued curves are retried in a new pool."""
+    """Run ``todo``; with our own process pool, a dead worker's curves are retried in a new pool.
+
+    The curve that was running in the dead worker (its ``.<name>.running`` marker is left) is
+    retried once, then recorded as failed; the curves still queued are retried without counting.
+    If no curve was marked as running (the worker died before starting one), the curves are
+    retried one at a time, so that the one that kills its worker is found.
+    """
     own = executor is None
     attempts: dict[str, int] = {}
-    pending = list(todo)
+    pending, isolate = list(todo), False
     while pending:
-        pool = cf.ProcessPoolExecutor(max_workers=jobs or os.cpu_count() or 1) if own else executor
-        broken: list[Task] = []
-        try:
-            futures = {pool.submit(_run_task, t, *submit_args): t for t in pending}
-            for fut in cf.as_completed(futures):
-                t = futures[fut]
-                try:
-                    row = fut.result()
-                except BrokenProcessPool:
-                    broken.append(t)
-                    continue
-                except Exception as exc:  # the worker itself died (e.g. killed): record and go on
-                    row = {"name": t.name, "input": t.input, "status": "failed",
-                           "error": f"worker failed: {_describe(exc)}"}
-                on_row(t, row)
-        finally:
-            if own:
-                pool.shutdown(wait=True, cancel_futures=True)
-        pending = []
+        now, later = (pending[:1], pending[1:]) if isolate else (pending, [])
+        broken = _run_round(now, submit_args, executor if not own else None, jobs, on_row)
         if not broken:
-            break
-        running = [t for t in broken if (out_dir / _MARKER.format(t.name)).exists()] or broken
-        for t in running:
+            pending = later
+            continue
+        if not own:                 # someone else's executor: it cannot be renewed here
+            for t in broken:
+                on_row(t, _failed_row(t, "the executor's worker died (BrokenProcessPool)"))
+            pending = later
+            continue
+        markers = [t for t in broken if (out_dir / _MARKER.format(t.name)).exists()]
+        if not markers and not isolate:
+            isolate = True          # cannot tell which curve killed the worker: one at a time
+            pending = broken + later
+            print(f"note: a worker process died; retrying {len(pending)} curve(s) one at a time", file=sys.stderr)
+            continue
+        for t in markers or broken:
             attempts[t.name] = attempts.get(t.name, 0) + 1
             with contextlib.suppress(OSError):
                 (out_dir / _MARKER.format(t.name)).unlink()
+        retry = []
         for t in broken:
             if attempts.get(t.name, 0) >= 2:
-                on_row(t, {"name": t.name, "input": t.input, "index": "" if t.index is None else t.index,
-                           "input_hash": t.input_hash, "status": "failed",
-                           "error": "the worker process fitting this curve died twice (killed, or out of "
-                                    "memory?); try it alone, with --points to bin it"})
+                on_row(t, _failed_row(t, "the worker process fitting this curve died twice (killed, or out of "
+                                         "memory?); try it alone, with --points to bin it"))
             else:
-                pending.append(t)
-        print(f"note: a worker process died; retrying {len(pending)} curve(s) in a new pool", file=sys.stderr)
+                retry.append(t)
+        pending = retry + later
+        print(f"note: a worker process died; retrying {len(retry)} curve(s) in a new pool", file=sys.stderr)
+
+
+def _failed_row(t: Task, error: str) -> dict:
+    return {"name": t.name, "input": t.input, "index": "" if t.index is None else t.index,
+            "input_hash": t.input_hash, "status": "failed", "error": error}
+
+
+def _run_round(tasks: list[Task], submit_args: tuple, executor, jobs, on_row) -> list[Task]:
+    """Submit ``tasks`` to ``executor`` (None: a new process pool); report rows; return those of a broken pool."""
+    pool = executor or cf.ProcessPoolExecutor(max_workers=jobs or os.cpu_count() or 1)
+    broken: list[Task] = []
+    try:
+        futures = {pool.submit(_run_task, t, *submit_args): t for t in tasks}
+        for fut in cf.as_completed(futures):
+            t = futures[fut]
+            try:
+                row = fut.result()
+            except BrokenProcessPool:
+                broken.append(t)
+                continue
+            except Exception as exc:  # the worker itself failed: record and go on
+                row = _failed_row(t, f"worker failed: {_describe(exc)}")
+            on_row(t, row)
+    finally:
+        if executor is None:
+            pool.shutdown(wait=True, cancel_futures=True)
+    return broken
 
 
 def fit_many(curves_or_paths, *, out_dir, executor: cf.Executor | None = None, jobs: int | None = None,

@@ -4,6 +4,7 @@ SIGKILL and rerun, a killed worker, two batches at once, a corrupt member in a J
 a merged manifest, a write that fails midway (file-size limit).
 """
 
+import dataclasses
 import os
 import shutil
 import signal
@@ -18,7 +19,7 @@ import numpy as np
 import pytest
 
 from bayes_ves.batch import fit_many, read_manifest
-from bayes_ves.data import save_text
+from bayes_ves.data import ForceCurve, save_text
 from bayes_ves.simulate import simulate_curve
 
 DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "afm"
@@ -244,3 +245,30 @@ def test_same_names_in_batch_do_not_depend_on_order(tmp_path):
     for r in first:
         assert r["input"] == by_name[r["name"]]["input"]
         assert np.isclose(float(r["K_A_mean"]), float(by_name[r["name"]]["K_A_mean"]))
+
+
+def _die_in_a_worker(parent: int, state: dict):
+    """Unpickling target of _KillerCurve: SIGKILLs any process but the one that pickled it."""
+    if os.getpid() != parent:
+        os.kill(os.getpid(), signal.SIGKILL)
+    return _KillerCurve(**state)
+
+
+class _KillerCurve(ForceCurve):
+    """A curve whose worker process dies as it receives it (as one killed by the OOM killer would)."""
+
+    def __reduce__(self):
+        return _die_in_a_worker, (os.getpid(), {f.name: getattr(self, f.name) for f in dataclasses.fields(self)})
+
+
+def test_a_curve_that_kills_its_worker_fails_after_one_retry_and_the_others_finish(tmp_path, capfd):
+    curves = [simulate_curve(T0=5e-4, K_A=0.1, radius=10e-6, n_points=150, max_depth_m=2e-6, rng=k) for k in range(3)]
+    curves = [dataclasses.replace(c, source=f"good{k}") for k, c in enumerate(curves)]
+    killer = _KillerCurve(**{f.name: getattr(curves[1], f.name) for f in dataclasses.fields(curves[1])})
+    killer = dataclasses.replace(killer, source="killer")
+    rows = fit_many([curves[0], killer, curves[2]], out_dir=tmp_path / "o", jobs=1, max_steps=300)
+    status = {r["name"]: r["status"] for r in rows}
+    assert status == {"good0": "done", "killer": "failed", "good2": "done"}
+    assert "died twice" in next(r["error"] for r in rows if r["name"] == "killer")
+    assert "retrying" in capfd.readouterr().err
+    assert sorted(r["name"] for r in read_manifest(tmp_path / "o" / "manifest.csv")) == ["good0", "good2", "killer"]
