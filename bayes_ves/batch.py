@@ -325,7 +325,8 @@ def _tasks(items, load_kwargs) -> list[Task]:
             continue
         key = Path(item).resolve()
         if key in seen:
-            continue                  # the same file given twice: fitted once
+            print(f"note: {item} is given twice; fitted once", file=sys.stderr)
+            continue
         seen.add(key)
         tasks.extend(_file_tasks(Path(item), names[key], load_kwargs))
     counts: dict[str, int] = {}

@@ -744,6 +744,12 @@ def main(argv: list[str] | None = None) -> int:
     except (BayesVesError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    except OSError as exc:                 # a file or folder named on the command line
+        where = f": {exc.filename}" if exc.filename else ""
+        fix = ("a file of that name is in the way of a folder" if isinstance(exc, FileExistsError | NotADirectoryError)
+               else "check the path and its permissions")
+        print(f"error: {exc.strerror or exc}{where} ({fix})", file=sys.stderr)
+        return 2
     except Exception as exc:
         msg = " ".join(str(exc).split())
         print(f"error: internal error ({type(exc).__name__}: {msg[:300]}); please report it"

@@ -468,3 +468,15 @@ def test_a_table_that_looks_like_an_instrument_export_is_read_as_a_table(capsys,
                           "--out", tmp_path / "o", *FAST)
     assert code == 0, err
     assert "excel.txt: 150 points" in out
+
+
+def test_other_commands_writing_under_a_file(capsys, tmp_path, sim):
+    code, _, err = _cli(capsys, "simulate", sim / "x.csv", "--T0", "0.5mN/m", "--K-A", "0.1", "--radius", "10um")
+    assert code == 2 and f"error: File exists: {sim}" in err and "in the way of a folder" in err
+    code, _, err = _cli(capsys, "inspect", sim, "--out", sim / "x.png")
+    assert code == 2 and "in the way of a folder" in err
+
+
+def test_batch_file_given_twice_is_fitted_once(capsys, tmp_path, sim):
+    code, out, err = _cli(capsys, "fit", sim, sim, "--jobs", "1", "--out", tmp_path / "o", *FAST)
+    assert code == 0 and "is given twice; fitted once" in err and "1 of 1 curves done" in out
