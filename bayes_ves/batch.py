@@ -471,8 +471,11 @@ def _up_to_date(task: Task, out_dir: Path, config_hash: str) -> bool:
     return attrs.get("batch_input_hash") == task.input_hash and attrs.get("batch_config_hash") == config_hash
 
 
-def _up_to_date_row(task: Task, out_dir: Path, previous: dict | None) -> dict:
-    """The manifest row of a curve skipped as up to date, with its numbers (from the result if need be)."""
+def _up_to_date_row(task: Task, out_dir: Path, previous: dict | None) -> dict | None:
+    """The manifest row of a curve skipped as up to date, with its numbers (from the result if need be).
+
+    None if the numbers are needed and the result cannot be read (damaged): it is refitted.
+    """
     out = out_dir / f"{task.name}.nc"
     row = dict(previous or {"name": task.name, "input": task.input, "output": str(out),
                             "index": "" if task.index is None else task.index, "input_hash": task.input_hash})
@@ -482,8 +485,9 @@ def _up_to_date_row(task: Task, out_dir: Path, previous: dict | None) -> dict:
             from .results import load_result
 
             row.update(_result_numbers(load_result(out)))
-        except Exception as exc:  # unreadable result: say so in the row, do not fail the batch
-            row["error"] = f"could not read the numbers from {out}: {_describe(exc)}"
+        except Exception as exc:  # a damaged result: refit it
+            print(f"note: {out} cannot be read ({_describe(exc)}); refitting it", file=sys.stderr)
+            return None
     return row
 
 
@@ -648,10 +652,12 @@ def fit_many(curves_or_paths, *, out_dir, executor: cf.Executor | None = None, j
         rows: dict[str, dict] = {}
         todo = []
         for t in tasks:
-            if resume and _up_to_date(t, out_dir, config):
-                rows[t.name] = _up_to_date_row(t, out_dir, previous.get(t.name))
-            else:
+            row = _up_to_date_row(t, out_dir, previous.get(t.name)) if resume and _up_to_date(t, out_dir, config) \
+                else None
+            if row is None:
                 todo.append(t)
+            else:
+                rows[t.name] = row
         order = [t.name for t in tasks]
         _merge_manifest(manifest, list(rows.values()), order)
         bar = _progress_bar(len(todo), progress)
