@@ -58,9 +58,25 @@ from .data import ForceCurve
 from .errors import BadValueError, OutputError
 from .fileio import atomic_write
 
-__all__ = ["FAILED_WRITES", "MANIFEST_COLUMNS", "Task", "check_output_folder", "clean_stale_temporaries", "fit_many",
-           "folder_lock", "plot_map", "read_manifest", "result_names", "stored_input", "summary_table",
-           "write_result"]
+__all__ = [
+    "FAILED_WRITES",
+    "MANIFEST_COLUMNS",
+    "Task",
+    "check_output_folder",
+    "clean_stale_temporaries",
+    "curve_index",
+    "fit_many",
+    "folder_lock",
+    "free_name",
+    "input_parents",
+    "map_name",
+    "plot_map",
+    "read_manifest",
+    "result_names",
+    "stored_input",
+    "summary_table",
+    "write_result",
+]
 
 MANIFEST_COLUMNS = ["name", "input", "index", "status", "seconds", "output", "converged", "n_steps", "r_hat_max",
                     "ess_bulk_min", "T0_mean", "T0_sd", "K_A_mean", "K_A_sd", "position_x", "position_y",
@@ -289,18 +305,21 @@ def _file_tasks(path: Path, name: str, load_kwargs: dict) -> list[Task]:
         return [Task(name, str(path), None, "unreadable", error=_describe(exc))]
     if isinstance(loaded, list):
         return [Task(map_name(name, k), str(path), k, f"{digest}:{k}") for k in range(len(loaded))]
-    index = _map_index(loaded, load_kwargs)
+    index = curve_index(loaded)
     if index is not None:
         return [Task(map_name(name, index), str(path), None, f"{digest}:{index}")]
     return [Task(name, str(path), None, digest)]
 
 
-def _map_index(curve: ForceCurve, load_kwargs: dict) -> int | None:
-    """The force-map index of a single curve read with ``index=k`` (None for a single-curve file)."""
+def curve_index(curve: ForceCurve) -> int | None:
+    """The force-map index of a curve (its source ends in ``#k``), None for a single-curve file."""
     m = re.search(r"#(\d+)$", curve.source or "")
-    if m:
-        return int(m.group(1))
-    return None
+    return int(m.group(1)) if m else None
+
+
+def input_parents(path: str | Path) -> tuple[str, ...]:
+    """The parent folders of a file, outermost first, as used in result names (see :func:`free_name`)."""
+    return tuple(_safe(x) for x in Path(path).resolve().parts[1:-1])
 
 
 def _describe(exc: BaseException) -> str:
@@ -508,7 +527,7 @@ def _claim_names(tasks: list[Task], out_dir: Path) -> tuple[list[Task], list[str
     """Rename tasks whose ``<name>.nc`` holds a fit of another input; returns (tasks, notes)."""
     out, notes, taken = [], [], {t.name for t in tasks}
     for t in tasks:
-        parents = () if t.curve is not None else tuple(_safe(x) for x in Path(t.input).resolve().parts[1:-1])
+        parents = () if t.curve is not None else input_parents(t.input)
         name, _ = free_name(out_dir, t.name, _input_id(t), parents)
         if name != t.name:
             if name in taken:

@@ -439,7 +439,7 @@ def _cmd_fit(args) -> int:
 
 def _fit_files(args, indenter) -> int:
     """Single mode: fit each file's curves in turn; a failing curve is reported and the others go on."""
-    from .batch import folder_lock, map_name, result_names
+    from .batch import curve_index, folder_lock, map_name, result_names
 
     names = result_names(args.files)
     status, seen = 0, set()
@@ -459,7 +459,7 @@ def _fit_files(args, indenter) -> int:
                 status = 1
                 continue
             for curve in curves if isinstance(curves, list) else [curves]:
-                index = _map_index(curve)
+                index = curve_index(curve)
                 stem = names[key] if index is None else map_name(names[key], index)
                 input_id = str(key) if index is None else f"{key}#{index}"
                 try:
@@ -472,18 +472,11 @@ def _fit_files(args, indenter) -> int:
     return status
 
 
-def _map_index(curve) -> int | None:
-    import re
-
-    m = re.search(r"#(\d+)$", curve.source or "")
-    return int(m.group(1)) if m else None
-
-
 def _claim(out: Path, stem: str, input_id: str, key: Path) -> str:
     """The result name for this input: never another input's file; say when a result is replaced."""
-    from .batch import _safe, free_name
+    from .batch import free_name, input_parents
 
-    name, replaces = free_name(out, stem, input_id, tuple(_safe(x) for x in key.parts[1:-1]))
+    name, replaces = free_name(out, stem, input_id, input_parents(key))
     if name != stem:
         print(f"  note: {out / (stem + '.nc')} holds the fit of another input; writing this one as {name}.nc")
     elif replaces:
