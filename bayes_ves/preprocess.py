@@ -161,7 +161,7 @@ def preprocess(height, force, *, spring_constant: float | None, settings: Prepro
         if spring_constant is None:
             raise ValueError(
                 f"the spring constant is unknown{where}: pass spring_constant=<N/m> to load_curve "
-                "(CLI: --spring-constant) or turn off the tip correction")
+                "(CLI: --spring-constant 0.03) or turn off the tip correction (CLI: --no-tip-correction)")
         tip = h - f / spring_constant
         log.append(f"tip position = height - force/k, k = {spring_constant:.5g} N/m "
                    f"(largest deflection {np.max(np.abs(f)) / spring_constant * 1e6:.3g} µm)")
