@@ -179,8 +179,8 @@ class SamplerSettings:
     check_every : int
         Smallest spacing of convergence checks [steps].
     tau_factor, tau_rtol, max_rhat, min_ess : float
-        Converged when N >= tau_factor x tau for every parameter, tau changed by less
-        than tau_rtol since the last check, R-hat <= max_rhat and bulk ESS >= min_ess.
+        Converged when N >= tau_factor x tau for every parameter, the largest tau grew
+        by less than tau_rtol since the last check, R-hat <= max_rhat and bulk ESS >= min_ess.
     max_draws : int
         Posterior draws stored in the result (all walkers together).
     n_predictive : int
@@ -191,7 +191,7 @@ class SamplerSettings:
     max_steps: int | None = None
     check_every: int = 100
     tau_factor: float = 50.0
-    tau_rtol: float = 0.01
+    tau_rtol: float = 0.05
     max_rhat: float = 1.01
     min_ess: float = 400.0
     max_draws: int = 1000

@@ -14,8 +14,11 @@ The rule, written once (:class:`Rule`):
 * **checks**: after ``min_steps`` and then at least every ``check_every`` steps,
   spaced geometrically (>= 5 % of the chain) and not before 90 % of
   ``tau_factor`` x tau, so long runs spend O(log N) checks;
-* **converged** when, for every watched parameter, N >= ``tau_factor`` x tau,
-  tau changed by less than ``tau_rtol`` since the previous check, and on the
+* **converged** when, for every watched parameter, N >= ``tau_factor`` x tau;
+  the largest tau grew by less than ``tau_rtol`` (5 %) since the previous check
+  (a tau still growing means the chain has not yet explored the posterior; a
+  tau that falls or wobbles by a few % is estimator noise, and asking it to be
+  stable to 1 % made runs last 200-400 tau instead of 50); and on the
   post-burn-in chain thinned by tau_min / 2, the rank-normalized split R-hat
   <= ``max_rhat`` and bulk ESS >= ``min_ess`` (walkers as chains);
   or stop at ``max_steps``;
@@ -64,7 +67,7 @@ class Rule:
     min_steps: int = 0
     check_every: int = 100
     tau_factor: float = 50.0
-    tau_rtol: float = 0.01
+    tau_rtol: float = 0.05
     max_rhat: float = 1.01
     min_ess: float = 400.0
     burn_factor: float = 2.0
@@ -233,7 +236,7 @@ def run(log_prob: Callable, p0: np.ndarray, *, seed: int, rule: Rule, watch: sli
             if bar is not None and finite:
                 bar.set_postfix(tau=f"{tmax:.1f}", need=int(rule.tau_factor * tmax))
             if finite and tau_prev is not None:
-                stable = bool(np.all(np.abs(tau[watch] - tau_prev[watch]) / tau[watch] < rule.tau_rtol))
+                stable = tmax < (1.0 + rule.tau_rtol) * float(np.max(tau_prev[watch]))
                 long_enough = sampler.iteration - last_repair >= rule.tau_factor * tmax
                 if stable and long_enough:
                     burn, thin = _burn_thin(tau[watch], sampler.iteration, last_repair, rule)
@@ -282,8 +285,8 @@ def _failed(tau, n_eff, rule, history, rhat, ess, repaired=False) -> str:
         since = " since the last stuck-walker repair" if repaired else ""
         out.append(f"N = {n_eff} steps{since} < {rule.tau_factor:.0f} x tau = {rule.tau_factor * tmax:.0f}")
     taus = [h[1] for h in history[-2:] if h[1] is not None]
-    if len(taus) == 2 and abs(taus[1] - taus[0]) / taus[1] >= rule.tau_rtol:
-        out.append(f"tau not stable to {rule.tau_rtol:.0%} ({taus[0]:.1f} -> {taus[1]:.1f} steps)")
+    if len(taus) == 2 and taus[1] >= (1.0 + rule.tau_rtol) * taus[0]:
+        out.append(f"tau still growing by more than {rule.tau_rtol:.0%} ({taus[0]:.1f} -> {taus[1]:.1f} steps)")
     if not math.isnan(rhat) and rhat > rule.max_rhat:
         out.append(f"R-hat {rhat:.3f} > {rule.max_rhat}")
     if not math.isnan(ess) and ess < rule.min_ess:

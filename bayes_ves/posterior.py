@@ -159,7 +159,7 @@ def _warnings(summary: pd.DataFrame, diag: dict, lpost: LogPosterior, map_v: dic
         need = f"{diag['tau_factor']:.0f} x tau = {diag['tau_factor'] * max(taus):.0f}" if taus else \
             f"{diag['tau_factor']:.0f} x tau"
         out.append(f"not converged within max_steps={diag['max_steps']}: N = {diag['n_steps']} steps; "
-                   f"failed: {diag.get('failed') or 'see diagnostics'} (the rule: N >= {need}, tau stable to "
+                   f"failed: {diag.get('failed') or 'see diagnostics'} (the rule: N >= {need}, tau growing by < "
                    f"{diag['tau_rtol']:.0%}, R-hat <= {diag['max_rhat']}, ESS >= {diag['min_ess']:.0f}); "
                    "raise max_steps")
         sampled = {p.name for p in lpost.params}

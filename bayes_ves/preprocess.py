@@ -20,7 +20,8 @@ acquisition order.  The steps, each optional and each written into the curve's
 5. depth = tip position at the contact estimate - tip position (positive
    into the vesicle);
 6. crop to a maximum force or depth;
-7. downsample by binning to a target number of points; the baseline noise
+7. downsample by binning to a target number of points (by default, curves longer
+   than ``bayes_ves.data.MAX_POINTS`` are binned to that many, with a warning); the baseline noise
    before and after binning is recorded, and the fit estimates the noise of
    the binned data itself (binning does not fake precision).
 """
@@ -31,7 +32,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .data import ForceCurve
+from .data import MAX_POINTS, ForceCurve, bin_points
 
 __all__ = ["Preprocessing", "bin_curve", "preprocess", "robust_noise"]
 
@@ -102,6 +103,11 @@ def bin_curve(depth: np.ndarray, force: np.ndarray, n_points: int) -> tuple[np.n
     return (depth[:m].reshape(-1, k).mean(axis=1), force[:m].reshape(-1, k).mean(axis=1), k)
 
 
+def _points_for(curve: ForceCurve, past: int) -> int:
+    """Fewest bins that keep ``past`` points beyond the contact."""
+    return int(np.ceil(past * curve.n_points / max(1, np.count_nonzero(curve.depth > 0))))
+
+
 def preprocess(height, force, *, spring_constant: float | None, settings: Preprocessing | None = None,
                source: str = "", steps: tuple[str, ...] = (), **metadata) -> ForceCurve:
     """Turn an approach segment (piezo height, force) into a ForceCurve.
@@ -155,7 +161,7 @@ def preprocess(height, force, *, spring_constant: float | None, settings: Prepro
         if spring_constant is None:
             raise ValueError(
                 f"the spring constant is unknown{where}: pass spring_constant=<N/m> to load_curve "
-                "(CLI: --spring-constant) or turn off the tip correction")
+                "(CLI: --spring-constant 0.03) or turn off the tip correction (CLI: --no-tip-correction)")
         tip = h - f / spring_constant
         log.append(f"tip position = height - force/k, k = {spring_constant:.5g} N/m "
                    f"(largest deflection {np.max(np.abs(f)) / spring_constant * 1e6:.3g} µm)")
@@ -210,9 +216,25 @@ def preprocess(height, force, *, spring_constant: float | None, settings: Prepro
                        **metadata)
     if s.max_force is not None or s.max_depth is not None:
         curve = curve.crop(max_force=s.max_force, max_depth=s.max_depth)
+    if s.n_points is None and curve.n_points > MAX_POINTS:
+        import warnings
+
+        from .errors import BayesVesWarning
+
+        warnings.warn(f"{source or 'the curve'}: {curve.n_points} points binned to {MAX_POINTS} (the default cap "
+                      "bayes_ves.data.MAX_POINTS, to keep the fit's memory bounded); choose with --points N "
+                      "(Preprocessing(n_points=N))", BayesVesWarning, stacklevel=2)
+        curve = bin_points(curve, MAX_POINTS, why=" (default cap MAX_POINTS; --points N to choose)")
     if s.n_points is not None and curve.n_points > s.n_points:
         noise_before = robust_noise(curve.force[curve.depth < 0])
         d, fb, k = bin_curve(curve.depth, curve.force, s.n_points)
+        if np.count_nonzero(d > 0) < 5:
+            from .errors import BadValueError
+
+            raise BadValueError(f"n_points={s.n_points} (CLI --points) bins {k} points together and leaves "
+                                f"{np.count_nonzero(d > 0)} past the contact{where} (of "
+                                f"{np.count_nonzero(curve.depth > 0)} before binning); at least 5 are needed: "
+                                f"raise --points to at least {_points_for(curve, 5)}")
         noise_after = robust_noise(fb[d < 0])
         curve = curve.with_step(f"binned {k} points per bin ({curve.n_points} -> {d.size} points); "
                                 f"baseline noise {noise_before:.3g} N -> {noise_after:.3g} N "

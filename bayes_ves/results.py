@@ -177,8 +177,10 @@ class FitResult:
 
     def to_netcdf(self, path: str | Path) -> Path:
         """Write the result to ``path`` (netCDF via h5netcdf), atomically, with a checksum."""
-        core = self.stored_tree()
-        return atomic_write(path, lambda tmp: core.to_netcdf(tmp, engine="h5netcdf"))
+        # serialised in memory first: HDF5 never holds the target file, so a write that fails midway
+        # (disk full, a file-size limit) is a plain OSError from Python and leaves no partial file
+        data = bytes(self.stored_tree().to_netcdf(engine="h5netcdf"))
+        return atomic_write(path, lambda tmp: Path(tmp).write_bytes(data))
 
 
 def load_result(path: str | Path) -> FitResult:

@@ -186,7 +186,7 @@ def fit(curve: ForceCurve, *, radius=FROM_CURVE, radius_sd: float | None = None,
         indenter: Indenter | None = None, half_angle_sd_deg: float | None = None,
         priors: Priors | None = None, noise: str = "gaussian", baseline: bool = True, model: str = "tension",
         seed: int | None = None, nwalkers: int = 32, max_steps: int | None = None, check_every: int = 100,
-        tau_factor: float = 50.0, tau_rtol: float = 0.01, max_rhat: float = 1.01, min_ess: float = 400.0,
+        tau_factor: float = 50.0, tau_rtol: float = 0.05, max_rhat: float = 1.01, min_ess: float = 400.0,
         max_draws: int = 1000, n_predictive: int = 200, progress: bool = False) -> FitResult:
     """Posterior of T0 and K_A (with contact offset and noise) for one force curve.
 
@@ -227,8 +227,8 @@ def fit(curve: ForceCurve, *, radius=FROM_CURVE, radius_sd: float | None = None,
     max_steps : int, optional
         Cap on steps (default 20000; 60000 for GP noise).
     check_every, tau_factor, tau_rtol, max_rhat, min_ess
-        The convergence rule (:mod:`bayes_ves.engine`): N >= tau_factor x tau, tau
-        stable to tau_rtol, R-hat <= max_rhat, bulk ESS >= min_ess.
+        The convergence rule (:mod:`bayes_ves.engine`): N >= tau_factor x tau, the
+        largest tau no longer growing by tau_rtol, R-hat <= max_rhat, bulk ESS >= min_ess.
     max_draws : int
         Posterior draws stored (all walkers together).
     n_predictive : int

@@ -5,7 +5,7 @@ Also the correlated-noise models: the cost of one likelihood evaluation (32 walk
 converged AR(1) fit's wall time (goal <= 3x white), and a converged GP fit's (no goal).
 ``python benchmarks/bench_fit.py noise`` runs only the noise-model part.
 "Converged" as the issue states it: N >= 50 tau and ESS >= 1000 for T0 and K_A (goal <= 3 s).
-The default ``fit`` asks more - tau stable to 1 %, R-hat <= 1.01 and bulk ESS >= 400 for
+The default ``fit`` asks more - the largest tau no longer growing (by 5 %), R-hat <= 1.01 and bulk ESS >= 400 for
 every parameter - and its time is printed too.  Imports, numba compilation and the
 forward model's table are warmed up first: they are paid once per process.
 
@@ -31,7 +31,7 @@ def main() -> None:
     fit(curve, seed=0, max_steps=300)               # warm-up: imports, JIT, tables
     for label, kw in (("N >= 50 tau, ESS >= 1000 (the benchmark's criterion)",
                        {"tau_rtol": 10.0, "max_rhat": 10.0, "min_ess": 1000.0}),
-                      ("default fit (tau stable to 1 %, R-hat <= 1.01, ESS >= 400)", {})):
+                      ("default fit (tau no longer growing, R-hat <= 1.01, ESS >= 400)", {})):
         times = []
         for seed in (1, 2, 3):
             t0 = time.perf_counter()
