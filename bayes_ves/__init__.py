@@ -20,6 +20,17 @@ from .compare import compare
 from .config import ModelSpec, SamplerSettings
 from .data import ForceCurve
 from .distributions import Fixed, LogUniform, Normal, Prior, Uniform
+from .errors import (
+    BadValueError,
+    BayesVesError,
+    BayesVesWarning,
+    ConvergenceWarning,
+    DataFormatError,
+    IdentifiabilityWarning,
+    NoSignalError,
+    OutputError,
+    ResultFileError,
+)
 from .forward import ForwardModel
 from .indenters import Cone, FlatPlate, Indenter, Sphere
 from .loading import load_curve
@@ -27,9 +38,10 @@ from .models import FORCE_MODELS
 from .noise import NOISE_MODELS
 from .parameters import PARAMETERS
 from .pooling import pool
+from .preprocess import Preprocessing
 from .priors import Priors, default_priors
 from .results import FitResult, load_result
-from .sampling import fit
+from .sampling import fit, fit_spec
 from .simulate import simulate_curve
 from .solver import (
     MAX_AREA_STRAIN,
@@ -47,18 +59,28 @@ __all__ = [
     "MAX_AREA_STRAIN",
     "NOISE_MODELS",
     "PARAMETERS",
+    "BadValueError",
+    "BayesVesError",
+    "BayesVesWarning",
     "Cone",
+    "ConvergenceWarning",
+    "DataFormatError",
     "FitResult",
     "Fixed",
     "FlatPlate",
     "ForceCurve",
     "ForwardModel",
+    "IdentifiabilityWarning",
     "Indenter",
     "LogUniform",
     "ModelSpec",
+    "NoSignalError",
     "Normal",
+    "OutputError",
+    "Preprocessing",
     "Prior",
     "Priors",
+    "ResultFileError",
     "SamplerSettings",
     "Shape",
     "Sphere",
@@ -70,6 +92,7 @@ __all__ = [
     "domain",
     "fit",
     "fit_many",
+    "fit_spec",
     "force_curve",
     "load_curve",
     "load_result",

@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 
-__all__ = ["as_finite_array", "check_depths", "check_nonneg_scalar", "check_radius"]
+__all__ = ["as_finite_array", "check_depths", "check_nonneg_scalar", "check_radius", "robust_noise"]
 
 
 def as_finite_array(name: str, value, *, unit: str = "") -> np.ndarray:
@@ -59,3 +59,11 @@ def check_nonneg_scalar(name: str, value, unit: str, typical: str) -> float:
     if not math.isfinite(v) or v < 0.0:
         raise ValueError(f"{name}={value!r} must be finite and >= 0 {unit} (typical: {typical})")
     return v
+
+
+def robust_noise(y: np.ndarray) -> float:
+    """Noise sd from the median absolute deviation of first differences (robust to trends)."""
+    d = np.diff(np.asarray(y, dtype=float))
+    if d.size == 0:
+        return 0.0
+    return float(1.4826 * np.median(np.abs(d - np.median(d))) / np.sqrt(2.0))

@@ -38,6 +38,7 @@ from __future__ import annotations
 import concurrent.futures as cf
 import contextlib
 import csv
+import dataclasses
 import hashlib
 import io
 import json
@@ -54,11 +55,12 @@ from pathlib import Path
 import numpy as np
 
 from ._version import __version__
-from .config import canonical_hash
+from .config import ModelSpec, SamplerSettings, canonical_hash
 from .data import ForceCurve
 from .errors import BadValueError, OutputError
 from .fileio import atomic_write
 from .models import FORCE_MODELS
+from .parameters import RADIUS_PRIOR_TEXT, display
 
 __all__ = [
     "FAILED_WRITES",
@@ -126,8 +128,19 @@ def _hash_file(path: Path) -> str:
 
 
 def _config_hash(fit_kwargs: dict, load_kwargs: dict) -> str:
-    """Hash of the settings, from their canonical data (dataclasses field by field, not their repr)."""
-    return canonical_hash({"fit": fit_kwargs, "load": load_kwargs, "version": __version__})
+    """Hash of the settings: the fit's :class:`~bayes_ves.config.ModelSpec` and
+    :class:`~bayes_ves.config.SamplerSettings` built from the keywords (so equal settings hash
+    equally however they were spelled, e.g. radius "11.4um" and 11.4e-6, or a default given
+    explicitly), and the loading options, through their canonical data."""
+    spec_keys = {f.name for f in dataclasses.fields(ModelSpec)}
+    run_keys = {f.name for f in dataclasses.fields(SamplerSettings)}
+    unknown = sorted(set(fit_kwargs) - spec_keys - run_keys - {"progress"})
+    if unknown:
+        raise BadValueError(f"fit_many: unknown fit keyword(s) {unknown}; the keywords of bayes_ves.fit are "
+                            f"{sorted(spec_keys | run_keys)}")
+    spec = ModelSpec(**{k: v for k, v in fit_kwargs.items() if k in spec_keys})
+    settings = SamplerSettings(**{k: v for k, v in fit_kwargs.items() if k in run_keys})
+    return canonical_hash({"model": spec, "sampler": settings, "load": load_kwargs, "version": __version__})
 
 
 def _safe(text: str) -> str:
@@ -396,7 +409,7 @@ def _run_task(task: Task, out_dir: str, fit_kwargs: dict, load_kwargs: dict, con
         radius = fit_kwargs.get("radius", "from curve")
         if isinstance(radius, str) and radius == "from curve" and curve.radius is None:
             raise BadValueError(f"{curve.source or task.name} holds no vesicle radius: give the measured radius, "
-                                "e.g. --radius 11.4um, or --radius unknown to sample it (log-uniform 2-50 µm)")
+                                f"e.g. --radius 11.4um, or --radius unknown to sample it ({RADIUS_PRIOR_TEXT})")
         seed = (int(task.input_hash[:12], 16) ^ base_seed) % (2**31 - 1)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
@@ -708,9 +721,18 @@ def fit_many(curves_or_paths, *, out_dir, executor: cf.Executor | None = None, j
     return [rows[t.name] for t in tasks if t.name in rows]
 
 
+def _present(rows: list[dict]) -> list[str]:
+    """The force-model amplitudes (T0, K_A; or E) the rows carry numbers for."""
+    return [a for a in AMPLITUDES if any(str(r.get(f"{a}_mean", "")).strip() not in ("", "nan") for r in rows)] \
+        or ["T0", "K_A"]
+
+
 def summary_table(rows: list[dict]) -> str:
-    """A printable table of a batch's manifest rows."""
-    head = f"{'curve':28s} {'status':18s} {'T0 [mN/m]':>16s} {'K_A [N/m]':>18s} {'r_hat':>6s} {'s':>6s}"
+    """A printable table of a batch's manifest rows (the amplitudes in display units)."""
+    amps = _present(rows)
+    cols = {a: f"{a} [{display(a)[0]}]" for a in amps}
+    head = f"{'curve':28s} {'status':18s} " + " ".join(f"{c:>18s}" for c in cols.values()) + \
+        f" {'r_hat':>6s} {'s':>6s}  flags"
     lines = [head, "-" * len(head)]
 
     def num(r, key, scale=1.0, fmt=".3g"):
@@ -721,10 +743,13 @@ def summary_table(rows: list[dict]) -> str:
             return "-"
 
     for r in rows:
-        t0 = f"{num(r, 'T0_mean', 1e3)} ± {num(r, 'T0_sd', 1e3, '.2g')}"
-        ka = f"{num(r, 'K_A_mean')} ± {num(r, 'K_A_sd', 1.0, '.2g')}"
-        lines.append(f"{str(r['name'])[:28]:28s} {str(r['status'])[:18]:18s} {t0:>16s} {ka:>18s} "
-                     f"{num(r, 'r_hat_max', 1.0, '.3f'):>6s} {num(r, 'seconds', 1.0, '.1f'):>6s}")
+        vals = []
+        for a in amps:
+            scale = display(a)[1]
+            vals.append(f"{num(r, f'{a}_mean', scale)} ± {num(r, f'{a}_sd', scale, '.2g')}")
+        lines.append(f"{str(r['name'])[:28]:28s} {str(r['status'])[:18]:18s} " + " ".join(f"{v:>18s}" for v in vals)
+                     + f" {num(r, 'r_hat_max', 1.0, '.3f'):>6s} {num(r, 'seconds', 1.0, '.1f'):>6s}"
+                     + (f"  {r['flags']}" if r.get("flags") else ""))
         if str(r.get("status", "")).startswith("failed"):
             lines.append(f"    error: {r.get('error', '')}")
     done = sum(str(r.get("status", "")).startswith("done") for r in rows)
@@ -732,9 +757,8 @@ def summary_table(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
-
 def plot_map(rows: list[dict], *, parameter: str = "K_A", ax=None):
-    """A force map's fitted parameter at each curve's position (squares), in µm.
+    """A force map's fitted parameter (an amplitude: T0, K_A or E) at each curve's position (squares), in µm.
 
     Returns
     -------
@@ -745,12 +769,14 @@ def plot_map(rows: list[dict], *, parameter: str = "K_A", ax=None):
 
         _, ax = plt.subplots(figsize=(5, 4.2))
     pts = [(float(r["position_x"]), float(r["position_y"]), float(r[f"{parameter}_mean"])) for r in rows
-           if str(r.get("status", "")).startswith("done") and r.get("position_x") not in ("", None)]
+           if str(r.get("status", "")).startswith("done") and r.get("position_x") not in ("", None)
+           and str(r.get(f"{parameter}_mean", "")).strip() not in ("", "nan")]
     if not pts:
-        raise ValueError("no fitted curves with positions: not a force map")
+        raise ValueError(f"no fitted curves with positions and a value of {parameter}: not a force map, or "
+                         f"{parameter} is not a parameter of these fits")
     x, y, v = (np.array(c) for c in zip(*pts, strict=True))
-    scale, unit = (1e3, "mN/m") if parameter == "T0" else (1.0, "N/m")
+    _, scale, label = display(parameter)
     sc = ax.scatter(x * 1e6, y * 1e6, c=v * scale, marker="s", s=400, cmap="viridis")
-    ax.figure.colorbar(sc, ax=ax, label=f"{'$T_0$' if parameter == 'T0' else '$K_A$'} [{unit}]")
+    ax.figure.colorbar(sc, ax=ax, label=label)
     ax.set(xlabel="x [µm]", ylabel="y [µm]", aspect="equal")
     return ax

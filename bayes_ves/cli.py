@@ -25,6 +25,9 @@ from pathlib import Path
 from ._version import __version__
 from .data import MAX_POINTS, MIN_POINTS
 from .errors import BadValueError, BayesVesError
+from .models import DEFAULT_MODEL, FORCE_MODELS
+from .noise import NOISE_MODELS
+from .parameters import HALF_ANGLE_RANGE_TEXT, RADIUS_PRIOR_TEXT
 
 __all__ = ["build_parser", "main"]
 
@@ -107,13 +110,13 @@ def _radius(text):
 def _add_model_options(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("vesicle and tip")
     g.add_argument("--radius", type=_radius, default=_FROM_FILE,
-                   help="vesicle radius, e.g. 11.4um; 'unknown' samples it (log-uniform 2-50 µm); "
+                   help=f"vesicle radius, e.g. 11.4um; 'unknown' samples it ({RADIUS_PRIOR_TEXT}); "
                         "default: from the file's metadata")
     g.add_argument("--radius-sd", type=_positive(_length, "an uncertainty", "0.5um"), default=None,
                    help="uncertainty of the radius, e.g. 0.5um (needs a measured --radius)")
     g.add_argument("--half-angle", type=_half_angle, default=None, help="cone half-angle in degrees (default 18)")
     g.add_argument("--half-angle-sd", type=_positive(_number, "an uncertainty in degrees", "3"), default=None,
-                   help="uncertainty of the half-angle [deg]: sample it (prior truncated to 10-40°)")
+                   help=f"uncertainty of the half-angle [deg]: sample it (prior truncated to {HALF_ANGLE_RANGE_TEXT})")
     g.add_argument("--sphere", type=_positive(_length, "a probe radius", "2.5um"), default=None,
                    help="spherical probe of this radius instead of a cone")
     g.add_argument("--plate", action="store_true", help="flat plate (parallel-plate compression)")
@@ -190,12 +193,12 @@ def build_parser() -> argparse.ArgumentParser:
     _add_model_options(f)
     _add_data_options(f)
     g = f.add_argument_group("inference")
-    g.add_argument("--noise", choices=("gaussian", "student", "ar1", "gp", "gp_ripple"), default="gaussian",
-                   help="noise model: white Gaussian, Student-t (outliers), AR(1) along the curve (slow waves), "
-                        "Gaussian process along the depth: Matern-3/2 (gp), plus an interference ripple "
-                        "(gp_ripple; both need celerite2: pip install 'bayes_ves[gp]')")
-    g.add_argument("--model", choices=("tension", "hertz"), default="tension",
-                   help="force model: the tension-based membrane model, or conical Hertz/Sneddon for comparison")
+    g.add_argument("--noise", choices=tuple(NOISE_MODELS), default="gaussian",
+                   help="noise model: " + "; ".join(f"{k}: {m.description}" + (
+                       f" (needs pip install 'bayes_ves[{m.extra}]')" if m.extra else "")
+                       for k, m in NOISE_MODELS.items()))
+    g.add_argument("--model", choices=tuple(FORCE_MODELS), default=DEFAULT_MODEL,
+                   help="force model: " + "; ".join(f"{k}: {m.description}" for k, m in FORCE_MODELS.items()))
     g.add_argument("--no-baseline", action="store_true", help="do not fit a baseline offset")
     g.add_argument("--seed", type=int, default=None, help="random seed (recorded; default: random)")
     g.add_argument("--walkers", type=_whole(4, "a number of walkers (at least twice the fitted parameters)", 32),
@@ -251,6 +254,9 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("--correlated", action="store_true", help="sample a T0-K_A correlation per group")
     q.add_argument("--reference", default=None, help="group the others are compared with")
     q.add_argument("--seed", type=int, default=0)
+    q.add_argument("--exclude-unreliable", action="store_true",
+                   help="leave out vesicles whose fit did not converge or whose T0/K_A is not identified or on a "
+                        "prior bound (default: pool them with a warning naming them)")
     q.add_argument("--out", type=Path, default=Path("bayes-ves-pool"), help="output folder")
     q.set_defaults(func=_cmd_pool)
 
@@ -329,7 +335,7 @@ def _check_radius(curve, radius) -> None:
 
     if radius is FROM_CURVE and curve.radius is None:
         raise BadValueError(f"{curve.source or 'the curve'} holds no vesicle radius: give the measured radius, "
-                            "e.g. --radius 11.4um, or --radius unknown to sample it (log-uniform 2-50 µm)")
+                            f"e.g. --radius 11.4um, or --radius unknown to sample it ({RADIUS_PRIOR_TEXT})")
 
 
 def _walkers_advice(exc: ValueError, walkers: int) -> ValueError:
@@ -350,7 +356,7 @@ def _fit_one(curve, args, indenter, out: Path, stem: str, input_id: str | None =
     radius = FROM_CURVE if args.radius is _FROM_FILE else args.radius
     _check_radius(curve, radius)
     if radius is None:
-        rtxt = "not measured: sampled under a log-uniform 2-50 µm prior"
+        rtxt = f"not measured: sampled under a {RADIUS_PRIOR_TEXT} prior"
     elif radius is FROM_CURVE:
         rtxt = f"{curve.radius * 1e6:.4g} µm (from the file's metadata)"
     else:
@@ -368,7 +374,7 @@ def _fit_one(curve, args, indenter, out: Path, stem: str, input_id: str | None =
             result = fit(curve, radius=radius, radius_sd=args.radius_sd, indenter=indenter,
                          half_angle_sd_deg=args.half_angle_sd, noise=args.noise, baseline=not args.no_baseline,
                          seed=args.seed, nwalkers=args.walkers, max_steps=args.max_steps,
-                         progress=_progress_ok(args.progress), model=getattr(args, "model", "tension"))
+                         progress=_progress_ok(args.progress), model=getattr(args, "model", DEFAULT_MODEL))
         except ValueError as exc:
             raise _walkers_advice(exc, args.walkers) from None
     print(result.format_summary())
@@ -406,9 +412,11 @@ def _cmd_batch(args, indenter) -> int:
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
 
+        from .batch import AMPLITUDES
         from .fileio import atomic_write
 
-        for par in ("T0", "K_A"):
+        present = [a for a in AMPLITUDES if any(str(r.get(f"{a}_mean", "")).strip() not in ("", "nan") for r in rows)]
+        for par in present:
             ax = plot_map(rows, parameter=par)
             path = args.out / f"map_{par}.png"
             atomic_write(path, lambda tmp, fig=ax.figure: fig.savefig(tmp, dpi=110, format="png"))
@@ -421,7 +429,7 @@ def _check_fit_args(args) -> None:
     """Refuse contradictory options before any work."""
     if args.radius is None and args.radius_sd is not None:
         raise BadValueError(f"--radius-sd {args.radius_sd * 1e6:.3g}um needs a measured radius: with --radius "
-                            "unknown the radius is sampled (log-uniform 2-50 µm) and has no sd; give --radius "
+                            f"unknown the radius is sampled ({RADIUS_PRIOR_TEXT}) and has no sd; give --radius "
                             "11.4um --radius-sd 0.5um, or drop --radius-sd")
 
 
@@ -606,7 +614,7 @@ def _cmd_pool(args) -> int:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         pooled = pool(results, labels, method=args.method, correlated=args.correlated, seed=args.seed,
-                      reference=args.reference)
+                      reference=args.reference, exclude_unreliable=args.exclude_unreliable)
     print(pooled.format())
     out = args.out
     written = [pooled.to_netcdf(out / "pooled.nc")]
@@ -648,10 +656,11 @@ def _cmd_compare(args) -> int:
         print(table[cols].to_string(float_format=lambda v: f"{v:.4g}"))
     best = table.index[0]
     print(f"preferred: {best}")
-    if any(r.settings["noise"] == "ar1" for r in results):
-        print("note: AR(1) fits enter with conditional pointwise terms log p(r_i | r_i-1)")
-    if any(r.settings["noise"] in ("gp", "gp_ripple") for r in results):
-        print("note: Gaussian-process fits enter with conditional pointwise terms log p(r_i | r at smaller depths)")
+    from .noise import noise_model
+
+    for note in dict.fromkeys(noise_model(r.settings["noise"]).compare_note for r in results):
+        if note:
+            print(f"note: {note}")
     return 0
 
 

@@ -16,6 +16,7 @@ import warnings
 import numpy as np
 import pandas as pd
 
+from .models import DEFAULT_MODEL
 from .noise import noise_model
 
 __all__ = ["compare"]
@@ -23,7 +24,7 @@ __all__ = ["compare"]
 
 def _label(result) -> str:
     s = result.settings
-    return f"{s.get('model', 'tension')}/{s['noise']}"
+    return f"{s.get('model', DEFAULT_MODEL)}/{s['noise']}"
 
 
 def compare(results, names: list[str] | None = None) -> pd.DataFrame:

@@ -22,10 +22,10 @@ import numpy as np
 from .data import ForceCurve, parse_length
 from .errors import BadValueError
 from .indenters import Cone, Indenter, indenter_to_dict
-from .models import FORCE_MODELS, ForceModel, force_model, is_sharp_cone
+from .models import DEFAULT_MODEL, FORCE_MODELS, ForceModel, force_model, is_sharp_cone
 from .noise import NoiseModel, noise_model
-from .parameters import PARAMETERS, PriorContext
-from .priors import Priors
+from .parameters import HALF_ANGLE_RANGE_DEG, HALF_ANGLE_RANGE_TEXT, PARAMETERS, RADIUS_PRIOR_TEXT, PriorContext
+from .priors import Priors, prior_names
 
 __all__ = ["FROM_CURVE", "ModelSpec", "SamplerSettings", "canonical", "canonical_hash"]
 
@@ -80,11 +80,13 @@ class ModelSpec:
         Noise model, a key of :data:`bayes_ves.noise.NOISE_MODELS`.
     radius : float, None or FROM_CURVE
         Vesicle radius [m] (strings with units such as "11.4um" are parsed); None:
-        not measured (log-uniform 2-50 µm prior); FROM_CURVE: the curve's metadata.
+        not measured (log-uniform prior, :data:`bayes_ves.parameters.RADIUS_RANGE_M`); FROM_CURVE:
+        the curve's metadata.
     radius_sd : float, optional
         Uncertainty of a measured radius [m] (normal prior); default: the curve's.
     half_angle_sd_deg : float, optional
-        Uncertainty of a cone's half-angle [deg] (normal prior within 10-40°).
+        Uncertainty of a cone's half-angle [deg] (normal prior within
+        :data:`bayes_ves.parameters.HALF_ANGLE_RANGE_DEG`).
     baseline : bool
         Fit a baseline force offset.
     priors : Priors, optional
@@ -92,7 +94,7 @@ class ModelSpec:
     """
 
     indenter: Indenter | None = None
-    model: str = "tension"
+    model: str = DEFAULT_MODEL
     noise: str = "gaussian"
     radius: float | str | None = FROM_CURVE
     radius_sd: float | None = None
@@ -112,7 +114,7 @@ class ModelSpec:
         object.__setattr__(self, "half_angle_sd_deg", _positive("half_angle_sd_deg", self.half_angle_sd_deg, "deg"))
         if self.radius is None and self.radius_sd is not None:
             raise BadValueError(f"radius_sd={self.radius_sd!r} needs a measured radius; with radius=None (not "
-                                "measured) the radius has a log-uniform 2-50 µm prior: drop radius_sd, or give "
+                                f"measured) the radius has a {RADIUS_PRIOR_TEXT} prior: drop radius_sd, or give "
                                 "the radius")
         if self.priors is not None and not isinstance(self.priors, Priors):
             raise BadValueError("priors must be a bayes_ves.priors.Priors (see default_priors)")
@@ -130,26 +132,31 @@ class ModelSpec:
         if self.radius == FROM_CURVE:
             if curve.radius is None:
                 raise BadValueError("the curve has no vesicle radius: pass radius=<metres> (measured) or "
-                                    "radius=None (not measured: log-uniform 2-50 µm prior)")
+                                    f"radius=None (not measured: {RADIUS_PRIOR_TEXT} prior)")
             return curve.radius, self.radius_sd if self.radius_sd is not None else curve.radius_sd
         return self.radius, self.radius_sd
 
     def priors_for(self, curve: ForceCurve) -> Priors:
         """The priors of a fit of ``curve``: ``priors`` if given, else the documented defaults
         (:mod:`bayes_ves.parameters`) of the force and noise models' parameters."""
-        radius, radius_sd = self.radius_for(curve)
         if self.priors is not None:
             return self.priors
         indenter = self.indenter_for(curve)
-        if self.half_angle_sd_deg is not None and not is_sharp_cone(indenter):
-            raise BadValueError(f"half_angle_sd_deg needs a cone indenter, not {indenter!r}")
         fm_cls = FORCE_MODELS[self.model]
         if not fm_cls.applies_to(indenter):
             raise BadValueError(f"model={self.model!r} does not apply to {indenter!r}: it describes "
                                 f"{fm_cls.describes()}")
-        names = [*fm_cls.parameters_for(indenter), *self.noise_class().parameters]
-        if self.baseline:
-            names.append("baseline")
+        names = prior_names(self.model, indenter, self.noise, baseline=self.baseline)
+        if self.half_angle_sd_deg is not None:
+            if "half_angle_deg" not in names:
+                raise BadValueError(f"half_angle_sd_deg: the {self.model} model on {indenter!r} has no half-angle "
+                                    "parameter (a sampled angle needs a cone and the tension model)")
+            lo, hi = HALF_ANGLE_RANGE_DEG
+            if not lo <= indenter.half_angle_deg <= hi:
+                raise BadValueError(f"half_angle_sd_deg: a sampled half-angle must lie in {HALF_ANGLE_RANGE_TEXT}; "
+                                    f"the cone's is {indenter.half_angle_deg:g}°: fix the angle (drop "
+                                    "half_angle_sd_deg, CLI --half-angle-sd)")
+        radius, radius_sd = self.radius_for(curve) if "radius" in names else (None, None)
         step = None
         depth = np.sort(curve.depth)
         if any(n in names for n in ("gp_length", "ripple_period")):

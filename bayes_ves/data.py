@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ._validation import robust_noise
 from .fileio import atomic_write
 from .indenters import Indenter, indenter_from_dict, indenter_to_dict
 
@@ -531,7 +532,6 @@ def bin_points(curve: ForceCurve, n_points: int, *, why: str = "") -> ForceCurve
         Appended to the step's note.
     """
     from .errors import BadValueError
-    from .preprocess import robust_noise
 
     if not isinstance(n_points, int | np.integer) or n_points < MIN_POINTS:
         raise BadValueError(f"n_points={n_points!r} (CLI --points) must be an integer >= {MIN_POINTS}")

@@ -23,12 +23,14 @@ The rule, written once (:class:`Rule`):
   <= ``max_rhat`` and bulk ESS >= ``min_ess`` (walkers as chains);
   or stop at ``max_steps``;
 * **stuck walkers**: a walker that has not moved during a whole check interval
-  while the others have is moved onto the current position of a randomly chosen
-  moving walker (a repair of the burn-in phase: everything before the last repair
-  is discarded as burn-in).  An autocorrelation time that cannot be estimated
+  while the others have - an interval so long that, at the others' acceptance
+  rate a, a healthy walker would stay put with probability (1 - a)^n < 1e-6 - is
+  moved onto the current position of a randomly chosen moving walker (a repair of
+  the burn-in phase: everything before the last repair is discarded as burn-in,
+  and tau is estimated after it).  An autocorrelation time that cannot be estimated
   (a parameter that never moved: NaN) means "not converged", never a crash;
-* **burn-in** ``burn_factor`` x max tau (at least the last repair; at most half
-  the chain); **thinning** tau_min / 2.
+* **burn-in** ``burn_factor`` x max tau, and at least the last repair (half the
+  chain when that would leave fewer than 10 steps); **thinning** tau_min / 2.
 
 Every number that decided the run is returned in :class:`Chain` and its
 :meth:`Chain.diagnostics`.
@@ -73,8 +75,14 @@ class Rule:
     burn_factor: float = 2.0
 
     def __post_init__(self):
-        if not (isinstance(self.max_steps, int | np.integer) and self.max_steps > 0):
-            raise ValueError(f"max_steps={self.max_steps!r} must be a positive integer")
+        for name in ("max_steps", "check_every"):
+            v = getattr(self, name)
+            if not (isinstance(v, int | np.integer) and v > 0):
+                raise ValueError(f"{name}={v!r} must be a positive integer")
+        for name in ("tau_factor", "tau_rtol", "max_rhat", "min_ess", "burn_factor"):
+            v = getattr(self, name)
+            if not (isinstance(v, int | float) and v > 0):
+                raise ValueError(f"{name}={v!r} must be a positive number")
 
 
 def chain_diagnostics(chain: np.ndarray) -> tuple[float, float]:
@@ -170,9 +178,12 @@ class Chain:
         }
 
 
-def _tau(sampler) -> np.ndarray:
+def _tau(sampler, discard: int = 0) -> np.ndarray:
+    """Autocorrelation times after ``discard`` steps; NaN when fewer than 2 steps remain."""
+    if sampler.iteration - discard < 2:
+        return np.full(sampler.ndim, np.nan)
     with np.errstate(divide="ignore", invalid="ignore"):
-        return np.asarray(sampler.get_autocorr_time(tol=0), dtype=float)
+        return np.asarray(sampler.get_autocorr_time(discard=discard, tol=0), dtype=float)
 
 
 def run(log_prob: Callable, p0: np.ndarray, *, seed: int, rule: Rule, watch: slice = slice(None),
@@ -215,9 +226,16 @@ def run(log_prob: Callable, p0: np.ndarray, *, seed: int, rule: Rule, watch: sli
             state = sampler.run_mcmc(state, n, progress=False, skip_initial_state_check=bool(repairs))
             if bar is not None:
                 bar.update(n)
-            # stuck walkers: not moved at all over this interval while others did
-            stuck = np.all(sampler.get_chain()[start:] == before[None], axis=(0, 2)) if n >= 50 else \
-                np.zeros(nwalkers, bool)
+            # stuck walkers: not moved at all over this interval while others did, over an interval a
+            # healthy walker would not sit out (probability (1 - a)^n < 1e-6 at the others' acceptance a)
+            moved = np.any(sampler.get_chain()[start:] != before[None], axis=(0, 2))
+            stuck = ~moved
+            if stuck.any() and not stuck.all():
+                steps_moved = np.count_nonzero(np.any(np.diff(sampler.get_chain()[start:][:, moved], axis=0) != 0,
+                                                      axis=2))
+                a = steps_moved / max(1, (n - 1) * int(moved.sum()))
+                if not (a > 0 and n * -math.log1p(-min(a, 0.999999)) > 14.0):
+                    stuck[:] = False
             if stuck.any() and not stuck.all():
                 good = np.flatnonzero(~stuck)
                 pick = repair_rng.choice(good, size=int(stuck.sum()))
@@ -229,7 +247,7 @@ def run(log_prob: Callable, p0: np.ndarray, *, seed: int, rule: Rule, watch: sli
                 repairs.append((int(sampler.iteration), int(stuck.sum())))
                 last_repair = sampler.iteration
                 tau_prev = None
-            tau = _tau(sampler)
+            tau = _tau(sampler, last_repair)
             finite = bool(np.all(np.isfinite(tau[watch])) and np.all(tau[watch] > 0))
             tmax = float(np.max(tau[watch])) if finite else math.inf
             history.append((int(sampler.iteration), tmax if finite else None))
@@ -252,7 +270,7 @@ def run(log_prob: Callable, p0: np.ndarray, *, seed: int, rule: Rule, watch: sli
     finally:
         if bar is not None:
             bar.close()
-    tau = _tau(sampler)
+    tau = _tau(sampler, last_repair)
     finite = np.all(np.isfinite(tau[watch])) and np.all(tau[watch] > 0)
     n_steps = sampler.iteration
     if finite:
@@ -278,6 +296,8 @@ def _burn_thin(tau: np.ndarray, n_steps: int, last_repair: int, rule: Rule) -> t
 def _failed(tau, n_eff, rule, history, rhat, ess, repaired=False) -> str:
     """Which criteria of the rule the last state fails, in words."""
     if not (np.all(np.isfinite(tau)) and np.all(tau > 0)):
+        if n_eff < 100:
+            return f"the chain is too short ({n_eff} steps) to estimate the autocorrelation time"
         return "the autocorrelation time could not be estimated (a parameter did not move)"
     out = []
     tmax = float(np.max(tau))

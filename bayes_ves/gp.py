@@ -41,10 +41,8 @@ import math
 
 import numpy as np
 
-__all__ = ["GP_NOISE", "MATERN_EPS_REL", "GPNoise", "require_celerite2"]
+__all__ = ["MATERN_EPS_REL", "GPNoise", "require_celerite2"]
 
-#: The Gaussian-process noise models and whether each has the ripple term.
-GP_NOISE = {"gp": False, "gp_ripple": True}
 #: celerite2's Matérn-3/2 approximation parameter relative to the term's rate √3/ℓ.
 MATERN_EPS_REL = 3e-4
 _LOG2PI = math.log(2.0 * math.pi)

@@ -57,7 +57,9 @@ def identifiability(draws: dict[str, np.ndarray], params) -> dict[str, dict]:
     -------
     dict
         name -> {"status": "ok" | "on_bound" | "not_identified", "bound": "lower"/"upper"/None,
-        "edge_mass", "interval_fraction", "message"} for every parameter with a bounded prior.
+        "edge_mass", "interval_fraction", "warn", "message"} for every parameter with a bounded prior;
+        ``warn`` is False for noise-shape parameters (``Parameter.warn_undetermined``), where a
+        posterior on a bound says only that a simpler noise model suffices.
     """
     out = {}
     for p in params:
@@ -87,5 +89,6 @@ def identifiability(draws: dict[str, np.ndarray], params) -> dict[str, dict]:
             msg = (f"{p.name} is not identified: its 90 % interval spans {frac:.0%} of the prior range "
                    f"[{p.prior.lo:.3g}, {p.prior.hi:.3g}] {spec.unit}. {spec.advice}")
         out[p.name] = {"status": status, "bound": bound, "edge_mass": max(low_mass, high_mass),
-                       "interval_fraction": frac, "message": msg}
+                       "interval_fraction": frac, "warn": bool(spec.warn_undetermined and status != "ok"),
+                       "message": msg}
     return out

@@ -41,7 +41,9 @@ from .distributions import Fixed, LogUniform, Normal, Prior, Uniform
 
 __all__ = [
     "HALF_ANGLE_RANGE_DEG",
+    "HALF_ANGLE_RANGE_TEXT",
     "PARAMETERS",
+    "RADIUS_PRIOR_TEXT",
     "RADIUS_RANGE_M",
     "Parameter",
     "PriorContext",
@@ -53,6 +55,10 @@ __all__ = [
 HALF_ANGLE_RANGE_DEG = (10.0, 40.0)
 #: Range of the default prior of an unmeasured vesicle radius [m].
 RADIUS_RANGE_M = (2e-6, 50e-6)
+#: The unmeasured radius's prior in words (messages and help texts).
+RADIUS_PRIOR_TEXT = f"log-uniform {RADIUS_RANGE_M[0] * 1e6:g}-{RADIUS_RANGE_M[1] * 1e6:g} µm"
+#: The sampled half-angle's range in words.
+HALF_ANGLE_RANGE_TEXT = f"{HALF_ANGLE_RANGE_DEG[0]:g}-{HALF_ANGLE_RANGE_DEG[1]:g}°"
 
 
 @dataclass(frozen=True)
@@ -136,6 +142,10 @@ class Parameter:
     description : str
     advice : str
         What would help when the data do not determine it (see :mod:`bayes_ves.identify`).
+    warn_undetermined : bool
+        Warn when the data do not determine it (physics and the noise sd); False for noise-shape
+        parameters, where a posterior on a bound only says a simpler noise model suffices
+        (recorded, not warned).
     """
 
     name: str
@@ -149,6 +159,7 @@ class Parameter:
     fd_scale: str = "absolute"
     description: str = ""
     advice: str = "The data do not determine it: fix it, or narrow its prior from other measurements."
+    warn_undetermined: bool = True
 
     def step(self, x: float, sigma: float) -> float:
         """Finite-difference step at sampling value ``x`` (noise sd ``sigma`` [N])."""
@@ -193,22 +204,23 @@ PARAMETERS: dict[str, Parameter] = {p.name: p for p in (
     Parameter("half_angle_deg", "deg", "deg", 1.0, r"$\theta$", False, _half_angle, fd_scale="value_or_1",
               description="cone half-angle"),
     Parameter("nu", "1", "", 1.0, r"$\nu$", True, _const(LogUniform(1.0, 100.0)),
-              description="Student-t degrees of freedom"),
+              description="Student-t degrees of freedom", warn_undetermined=False),
     Parameter("rho", "1", "", 1.0, r"$\rho$", False, _const(Uniform(-0.5, 0.995)),
               fd_scale="value_or_1", description="AR(1) lag-one correlation along the curve",
               advice="The noise is more correlated than AR(1) describes: refit with noise='gp' (CLI --noise gp)."),
     Parameter("gp_sigma", "N", "pN", 1e12, r"$\sigma_{GP}$", True, _const(_AMPLITUDE),
-              description="Matérn-3/2 amplitude"),
+              description="Matérn-3/2 amplitude", warn_undetermined=False),
     Parameter("gp_length", "m", "µm", 1e6, r"$\ell_{GP}$", True,
               lambda ctx: LogUniform(2 * _step(ctx), ctx.depth_span), description="Matérn-3/2 length",
               advice=("Waves as long as the curve cannot be told from the force: a longer baseline helps, or narrow "
-                      "the gp_length prior (priors=).")),
+                      "the gp_length prior (priors=)."), warn_undetermined=False),
     Parameter("ripple_sigma", "N", "pN", 1e12, r"$\sigma_{rip}$", True, _const(_AMPLITUDE),
-              description="SHO ripple amplitude"),
+              description="SHO ripple amplitude", warn_undetermined=False),
     Parameter("ripple_period", "m", "µm", 1e6, r"$P_{rip}$", True,
-              lambda ctx: LogUniform(4 * _step(ctx), ctx.depth_span), description="SHO ripple undamped period"),
+              lambda ctx: LogUniform(4 * _step(ctx), ctx.depth_span), description="SHO ripple undamped period",
+              warn_undetermined=False),
     Parameter("ripple_q", "1", "", 1.0, r"$Q_{rip}$", True, _const(LogUniform(1.0, 100.0)),
-              description="SHO ripple quality factor"),
+              description="SHO ripple quality factor", warn_undetermined=False),
 )}
 
 

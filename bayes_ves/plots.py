@@ -99,8 +99,8 @@ def plot_fit(result, *, fig=None, band: float = 0.9, n_draws: int = 300, inset: 
     -------
     fig : matplotlib Figure
     """
-    from .noise import noise_model
-    from .results import force_model_of, posterior_median, predict
+    from .replay import force_model_of, posterior_of
+    from .results import posterior_median, predict
 
     fig = _figure(fig, figsize=(7.5, 6.0))
     gs = fig.add_gridspec(2, 1, height_ratios=(3, 1), hspace=0.05)
@@ -128,7 +128,7 @@ def plot_fit(result, *, fig=None, band: float = 0.9, n_draws: int = 300, inset: 
     axr.plot(d_um, resid * 1e12, ".", ms=2, color="0.55")
     axr.fill_between(d_um, (plo - med) * 1e12, (phi - med) * 1e12, color="C0", alpha=0.18, lw=0)
     axr.axhline(0, color="C0", lw=1)
-    noise = noise_model(result.settings.get("noise", "gaussian"))(curve.depth)
+    noise = posterior_of(result).noise_model
     if hasattr(noise, "conditional_mean"):
         v = {k: np.array([x]) for k, x in posterior_median(result).items()}
         waves = noise.conditional_mean(resid, v)

@@ -41,6 +41,7 @@ import pandas as pd
 from scipy.special import logsumexp
 
 from . import engine
+from .models import DEFAULT_MODEL
 from .population import TAU_SCALE_DEX, Layout, hyper_log_prior, log_normal2
 from .priors import Prior
 
@@ -64,11 +65,15 @@ class VesiclePosterior:
         Draws of log10 T0 and log10 K_A (T0, K_A in N/m).
     interim : tuple of Prior
         The priors of T0 and K_A (physical variables) the draws were made under.
+    issues : tuple of str
+        Why its fit may be unreliable: not converged, T0 or K_A on a prior bound or not
+        identified (:mod:`bayes_ves.identify`); empty when none.
     """
 
     name: str
     samples: np.ndarray
     interim: tuple
+    issues: tuple = ()
 
     def __post_init__(self):
         self.samples = np.asarray(self.samples, dtype=float)
@@ -88,11 +93,16 @@ class VesiclePosterior:
     def from_result(cls, result, name: str | None = None) -> VesiclePosterior:
         """From a :class:`~bayes_ves.results.FitResult` (its recorded priors are the interim prior)."""
         pri = result.priors
+        model = result.settings.get("model", DEFAULT_MODEL)
+        draws = result.draws()
         for par in _PARS:
-            if par not in result.datatree["posterior"].data_vars:
-                raise ValueError(f"{name or result!r}: {par} was not sampled, so it has no interim prior")
+            if par not in draws:
+                raise ValueError(f"{name or result!r}: pooling compares T0 and K_A of tension-model fits; this fit "
+                                 f"(model={model!r}) has no posterior of {par} (it was not sampled)")
         samples = np.column_stack([np.log10(result.samples(p)) for p in _PARS])
-        return cls(name or result.settings.get("source", "vesicle"), samples, (pri.T0, pri.K_A))
+        issues = [] if result.diagnostics.get("converged", True) else ["fit not converged"]
+        issues += [f"{k} {v.replace('_', ' ')}" for k, v in result.flags.items() if k in _PARS]
+        return cls(name or result.settings.get("source", "vesicle"), samples, (pri.T0, pri.K_A), tuple(issues))
 
     def support(self) -> np.ndarray:
         """Interim support in log10, shape (2, 2): rows T0, K_A; columns lo, hi."""
@@ -259,7 +269,7 @@ def _quant(x, q=(0.05, 0.5, 0.95)):
 
 def pool(results, groups, *, method: str = "two-stage", correlated: bool = False, seed: int | None = 0,
          nwalkers: int | None = None, steps: int = 2000, min_ess: float = 50.0, progress: bool = False,
-         reference: str | None = None) -> PoolResult:
+         reference: str | None = None, exclude_unreliable: bool = False) -> PoolResult:
     """Pool vesicles into groups and compare the groups.
 
     Parameters
@@ -279,6 +289,10 @@ def pool(results, groups, *, method: str = "two-stage", correlated: bool = False
     progress : bool
     reference : str, optional
         Group the others are compared with (default: the first in order of appearance).
+    exclude_unreliable : bool
+        Leave out vesicles whose fit did not converge or whose T0 or K_A is not identified
+        or sits on a prior bound (``VesiclePosterior.issues``).  Default: pool them, with a
+        warning naming them.
 
     Returns
     -------
@@ -289,6 +303,10 @@ def pool(results, groups, *, method: str = "two-stage", correlated: bool = False
     if not results:
         raise ValueError("pool needs at least two vesicles per group")
     members, labels = _members_from(results, groups)
+    if exclude_unreliable and method == "joint":
+        keep = [not m.issues for m in members]
+        results = [r for r, k in zip(results, keep, strict=True) if k]
+    members, labels, notes = _screen(members, labels, exclude_unreliable)
     order = list(dict.fromkeys(labels))
     if reference is not None:
         if reference not in order:
@@ -313,7 +331,31 @@ def pool(results, groups, *, method: str = "two-stage", correlated: bool = False
         log_prob = _two_stage_log_prob(layout, members, gidx, bounds)
         chain_alpha, diag = _run(layout, log_prob, members, gidx, bounds, seed, nwalkers, steps, progress)
         extra = {}
-    return _summarise(layout, members, labels, gidx, chain_alpha, diag, method, min_ess, extra)
+    out = _summarise(layout, members, labels, gidx, chain_alpha, diag, method, min_ess, extra)
+    for w in notes:
+        warnings.warn(w, PoolingWarning, stacklevel=2)
+    out.warnings[:0] = notes
+    return out
+
+
+def _screen(members, labels, exclude: bool):
+    """Name the vesicles with unreliable fits; leave them out if ``exclude``."""
+    bad = [(m, g) for m, g in zip(members, labels, strict=True) if m.issues]
+    if not bad:
+        return members, labels, []
+    listing = "; ".join(f"{m.name} ({', '.join(m.issues)})" for m, _ in bad)
+    if not exclude:
+        return members, labels, [f"{len(bad)} of {len(members)} vesicles have unreliable fits and are pooled anyway: "
+                                 f"{listing}; refit them, or leave them out with exclude_unreliable=True "
+                                 "(CLI --exclude-unreliable)"]
+    kept = [(m, g) for m, g in zip(members, labels, strict=True) if not m.issues]
+    counts = {g: sum(1 for _, h in kept if h == g) for g in dict.fromkeys(labels)}
+    short = [g for g, c in counts.items() if c < 2]
+    if short:
+        raise ValueError(f"leaving out the unreliable fits ({listing}) leaves group(s) {short} with fewer than 2 "
+                         "vesicles: refit them (longer runs, a measured radius) or pool without "
+                         "exclude_unreliable")
+    return [m for m, _ in kept], [g for _, g in kept], [f"left out {len(bad)} vesicles with unreliable fits: {listing}"]
 
 
 def _start(layout, members, gidx, bounds):

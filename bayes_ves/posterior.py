@@ -111,7 +111,7 @@ def build_result(curve, lpost: LogPosterior, spec: ModelSpec, settings: SamplerS
     med = {k: np.array([np.median(a)]) for k, a in v.items()}
     diag["checks"] = model_checks(curve.force, mean, yrep, lpost.noise_model, med)
     diag["identifiability"] = identifiability(posterior, lpost.params)
-    flagged = [f["message"] for f in diag["identifiability"].values() if f["status"] != "ok"]
+    flagged = [f["message"] for f in diag["identifiability"].values() if f["warn"]]
     warns = _warnings(summary, diag, lpost, map_v) + diag["checks"].pop("warnings")
     for w in warns:
         warnings.warn(w, ConvergenceWarning, stacklevel=4)

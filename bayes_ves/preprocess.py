@@ -32,6 +32,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ._validation import robust_noise
 from .data import MAX_POINTS, ForceCurve, bin_points
 
 __all__ = ["Preprocessing", "bin_curve", "preprocess", "robust_noise"]
@@ -67,14 +68,6 @@ class Preprocessing:
     max_force: float | None = None
     max_depth: float | None = None
     n_points: int | None = None
-
-
-def robust_noise(y: np.ndarray) -> float:
-    """Noise sd from the median absolute deviation of first differences (robust to trends)."""
-    d = np.diff(np.asarray(y, dtype=float))
-    if d.size == 0:
-        return 0.0
-    return float(1.4826 * np.median(np.abs(d - np.median(d))) / np.sqrt(2.0))
 
 
 def _line_fit(x, y, n_iter=5):

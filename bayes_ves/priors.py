@@ -25,6 +25,7 @@ __all__ = [
     "Uniform",
     "default_priors",
     "prior_from_dict",
+    "prior_names",
 ]
 
 #: Default prior of the vesicle radius when it was not measured [m].
@@ -99,14 +100,33 @@ class Priors(Mapping):
         return cls({k: (None if v is None else prior_from_dict(v)) for k, v in d.items()})
 
 
+def prior_names(model: str = "tension", indenter=None, noise: str = "gaussian", *, baseline: bool = True) -> list[str]:
+    """The parameters of a fit, in the table's order: the force model's for ``indenter``
+    (default ``Cone(18)``), the noise model's, and the baseline."""
+    from .indenters import Cone
+    from .models import FORCE_MODELS
+    from .noise import noise_model
+
+    if model not in FORCE_MODELS:
+        raise ValueError(f"model={model!r}: expected one of {sorted(FORCE_MODELS)}")
+    indenter = Cone(18.0) if indenter is None else indenter
+    names = {*FORCE_MODELS[model].parameters_for(indenter), *noise_model(noise).parameters}
+    if baseline:
+        names.add("baseline")
+    return [n for n in PARAMETERS if n in names]
+
+
 def default_priors(depth_span: float, *, radius: float | None, radius_sd: float | None = None,
                    half_angle_deg: float = 18.0, half_angle_sd_deg: float | None = None,
                    baseline: bool = True, student_t: bool = False, ar1: bool = False,
-                   hertz: bool = False, gp: str | None = None, depth_step: float | None = None) -> Priors:
-    """The documented default priors (:mod:`bayes_ves.parameters`) for a cone fit.
+                   hertz: bool = False, gp: str | None = None, depth_step: float | None = None,
+                   indenter=None, noise: str | None = None, model: str | None = None) -> Priors:
+    """The documented default priors (:mod:`bayes_ves.parameters`) of a fit.
 
-    :meth:`bayes_ves.config.ModelSpec.priors` assembles them for any force and noise
-    model; this is the same table read with keyword switches.
+    The parameters are those of the force model for the indenter and of the noise model
+    (:func:`prior_names`); :meth:`bayes_ves.config.ModelSpec.priors_for` does the same for a
+    curve.  ``student_t``, ``ar1``, ``gp`` and ``hertz`` are the keyword switches of earlier
+    versions for ``noise`` and ``model``.
 
     Parameters
     ----------
@@ -117,28 +137,33 @@ def default_priors(depth_span: float, *, radius: float | None, radius_sd: float 
     radius_sd : float, optional
         Uncertainty of the measured radius [m].
     half_angle_deg, half_angle_sd_deg : float
-        Cone half-angle and its uncertainty [deg].
-    baseline, student_t, ar1 : bool
-        Include a baseline offset; Student-t noise with free nu; AR(1) noise with
-        free lag-one correlation rho.
+        Cone half-angle and its uncertainty [deg] (default: the indenter's angle).
+    baseline : bool
+        Include a baseline offset.
+    student_t, ar1 : bool
+        Student-t noise (free nu); AR(1) noise (free rho).
     hertz : bool
         The Hertz/Sneddon comparison model: Young's modulus E instead of T0 and K_A.
     gp : {None, "gp", "gp_ripple"}
-        Gaussian-process noise: a Matérn-3/2 term (gp_sigma, gp_length), and with
-        "gp_ripple" an SHO term (ripple_sigma, ripple_period, ripple_q).
+        Gaussian-process noise.
     depth_step : float, optional
-        Median spacing of the sorted depths [m]; needed with ``gp``.
+        Median spacing of the sorted depths [m]; needed with Gaussian-process noise.
+    indenter : Indenter, optional
+        Default ``Cone(half_angle_deg)``.
+    noise, model : str, optional
+        A key of :data:`bayes_ves.noise.NOISE_MODELS` / :data:`bayes_ves.models.FORCE_MODELS`.
     """
+    from .indenters import Cone
+
     if not (math.isfinite(depth_span) and depth_span > 0):
         raise ValueError(f"depth_span={depth_span!r} must be a positive length in metres")
     if gp not in (None, "gp", "gp_ripple"):
         raise ValueError(f"gp={gp!r}: expected None, 'gp' or 'gp_ripple'")
-    names = ["E"] if hertz else ["T0", "K_A"]
-    names += ["d0", "sigma", "radius", "half_angle_deg"] + (["baseline"] if baseline else [])
-    names += (["nu"] if student_t else []) + (["rho"] if ar1 else [])
-    if gp is not None:
-        names += ["gp_sigma", "gp_length"] + (["ripple_sigma", "ripple_period", "ripple_q"] if gp == "gp_ripple"
-                                              else [])
+    noise = noise or gp or ("student" if student_t else "ar1" if ar1 else "gaussian")
+    model = model or ("hertz" if hertz else "tension")
+    indenter = Cone(half_angle_deg) if indenter is None else indenter
+    names = prior_names(model, indenter, noise, baseline=baseline)
+    angle = getattr(indenter, "half_angle_deg", half_angle_deg)
     ctx = PriorContext(depth_span=depth_span, depth_step=depth_step, radius=radius, radius_sd=radius_sd,
-                       half_angle_deg=half_angle_deg, half_angle_sd_deg=half_angle_sd_deg)
+                       half_angle_deg=angle, half_angle_sd_deg=half_angle_sd_deg)
     return Priors({n: PARAMETERS[n].default(ctx) for n in names})

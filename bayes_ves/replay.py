@@ -14,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 
 from .likelihood import LogPosterior
-from .models import ForceModel, force_model, force_model_from_dict
+from .models import DEFAULT_MODEL, ForceModel, force_model, force_model_from_dict
 
 __all__ = ["PREDICTIVE_SEED_STREAM", "force_model_of", "log_likelihood", "posterior_of", "posterior_predictive",
            "predictive_arrays", "predictive_draw_index"]
@@ -29,7 +29,8 @@ def force_model_of(result) -> ForceModel:
     if "force_model" in s:
         return force_model_from_dict(s["force_model"])
     # results written before the force-model record
-    return force_model(s.get("model", "tension"), result.indenter, angle_free="half_angle_deg" in s.get("sampled", []))
+    return force_model(s.get("model", DEFAULT_MODEL), result.indenter,
+                       angle_free="half_angle_deg" in s.get("sampled", []))
 
 
 def posterior_of(result) -> LogPosterior:

@@ -153,9 +153,10 @@ class FitResult:
     @property
     def flags(self) -> dict[str, str]:
         """Parameters the data do not determine: name -> "on_bound" or "not_identified"
-        (:mod:`bayes_ves.identify`); empty when every parameter is determined."""
+        (:mod:`bayes_ves.identify`; noise-shape parameters only in ``diagnostics["identifiability"]``);
+        empty when every parameter is determined."""
         ident = self.diagnostics.get("identifiability", {})
-        return {k: v["status"] for k, v in ident.items() if v["status"] != "ok"}
+        return {k: v["status"] for k, v in ident.items() if v.get("warn", v["status"] != "ok")}
 
     def __repr__(self) -> str:
         return f"FitResult(parameters={self.parameters}, source={self.settings.get('source', '')!r})"
@@ -179,8 +180,25 @@ class FitResult:
         """Write the result to ``path`` (netCDF via h5netcdf), atomically, with a checksum."""
         # serialised in memory first: HDF5 never holds the target file, so a write that fails midway
         # (disk full, a file-size limit) is a plain OSError from Python and leaves no partial file
-        data = bytes(self.stored_tree().to_netcdf(engine="h5netcdf"))
+        data = _netcdf_bytes(self.stored_tree())
         return atomic_write(path, lambda tmp: Path(tmp).write_bytes(data))
+
+
+def _netcdf_bytes(tree) -> bytes:
+    """A DataTree as netCDF (h5netcdf) bytes, written in memory.
+
+    Inside a Dask distributed worker xarray would take a cluster-wide lock named after the
+    in-memory buffer (which the scheduler cannot know); the write is local, so dask's
+    synchronous scheduler is asked for during it.
+    """
+    import sys
+
+    if "distributed" in sys.modules:
+        import dask
+
+        with dask.config.set(scheduler="synchronous"):
+            return bytes(tree.to_netcdf(engine="h5netcdf"))
+    return bytes(tree.to_netcdf(engine="h5netcdf"))
 
 
 def load_result(path: str | Path) -> FitResult:

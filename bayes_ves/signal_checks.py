@@ -21,9 +21,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from .errors import NoSignalError
+from ._validation import robust_noise
+from .errors import BadValueError, NoSignalError
 from .linear import d0_grid, nnls2
-from .preprocess import robust_noise
 
 __all__ = ["MAX_FORCE_N", "MIN_DELTA_CHI2", "MIN_FORCE_N", "check_signal"]
 
@@ -39,12 +39,14 @@ def _best_sse(lpost, force: np.ndarray, depth: np.ndarray) -> float:
     fm, pri = lpost.force_model, lpost.priors
     geo = {name: pri[name].median() for name in fm.geometry()}
     d0s = d0_grid(pri.d0)
-    d0s = d0s[np.max(depth) - d0s <= fm.max_depth(geo)]
+    dmax = fm.max_depth(geo)
+    d0s = d0s[np.max(depth) - d0s <= dmax]
     if d0s.size == 0:
-        return np.inf
+        raise BadValueError(f"the curve's depths ({np.max(depth):.4g} m) exceed the model's domain ({dmax:.4g} m) "
+                            "for every contact offset in the prior; crop the curve")
     basis = fm.basis(depth, geo, d0s)
     G, H = (basis[0], basis[1]) if len(basis) == 2 else (basis[0], np.zeros_like(basis[0]))
-    return float(np.min(nnls2(G, H, force, True)[2]))
+    return float(np.min(nnls2(G, H, force, pri.baseline is not None)[2]))
 
 
 def check_signal(lpost, *, min_delta_chi2: float = MIN_DELTA_CHI2) -> dict:
@@ -71,14 +73,17 @@ def check_signal(lpost, *, min_delta_chi2: float = MIN_DELTA_CHI2) -> dict:
                             "read as N (units off by 1e9 or 1e3)? Check the force unit (CLI: --force-unit)")
     sd = robust_noise(y[order])
     sd = sd if sd > 0 else span * 1e-6
-    sse0 = float(np.sum((y - y.mean()) ** 2))
+    sse0 = float(np.sum((y - (y.mean() if lpost.priors.baseline is not None else 0.0)) ** 2))
     sse1 = _best_sse(lpost, y, d)
     delta = (sse0 - sse1) / sd**2
     out = {"force_range": span, "noise_sd": sd, "delta_chi2": delta}
     if delta >= min_delta_chi2:
         return out
     flipped = (sse0 - _best_sse(lpost, -y, d)) / sd**2
-    reversed_ = (sse0 - _best_sse(lpost, y, -d)) / sd**2
+    try:
+        reversed_ = (sse0 - _best_sse(lpost, y, -d)) / sd**2
+    except BadValueError:            # the reversed axis reaches beyond the domain: not the explanation
+        reversed_ = -np.inf
     if max(flipped, reversed_) >= min_delta_chi2 and reversed_ >= flipped:
         raise NoSignalError(f"{where}: the force rises towards negative depths (a model with contact fits only "
                             f"with the depth axis reversed: chi-square better by {reversed_:.0f}): the depth axis "

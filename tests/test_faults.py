@@ -201,9 +201,9 @@ def test_killed_worker_queued_curves_are_retried(tmp_path):
 _FSIZE = """
 import resource, signal, sys
 signal.signal(signal.SIGXFSZ, signal.SIG_IGN)   # a write past the limit raises OSError (EFBIG) instead
-# 400 kB: the result (~800 kB) fails midway.  (Under ~50 kB HDF5 itself crashes inside the write,
-# before Python sees an error; only a temporary file is left, which the next run removes.)
-resource.setrlimit(resource.RLIMIT_FSIZE, (400_000, resource.RLIM_INFINITY))
+# 30 kB: the result (~75 kB) fails midway.  Results are serialised in memory first, so HDF5 never
+# writes the file itself: the failure is a plain OSError from Python's write.
+resource.setrlimit(resource.RLIMIT_FSIZE, (30_000, resource.RLIM_INFINITY))
 from bayes_ves.cli import main
 sys.exit(main())                                  # the real command line: argv from sys.argv
 """
@@ -224,8 +224,8 @@ def test_a_failed_write_leaves_no_partial_file(tmp_path):
 
 
 def test_a_failed_write_is_a_clear_error(tmp_path):
-    # without the workaround in batch.write_result this ends in a segmentation fault in HDF5: the
-    # broken h5netcdf File object is finalised (close -> flush) after the failed write
+    # when HDF5 wrote the file itself this ended in a segmentation fault (its File object finalised
+    # after the failed write); the result is now serialised in memory and written by Python
     p, out = _fsize_run(tmp_path)
     assert p.returncode == 1, (p.returncode, p.stderr[-500:])
     assert f"writing {out / 'c0.nc'} failed: file too large (a file-size limit)" in p.stderr

@@ -66,3 +66,41 @@ def test_unmeasured_radius_on_a_shallow_curve_is_flagged(curve):
     assert any(issubclass(w.category, IdentifiabilityWarning) for w in caught)
     assert any(word in r.format_summary() for word in ("ON PRIOR BOUND", "NOT IDENTIFIED"))
     assert not any(issubclass(w.category, ConvergenceWarning) and "identif" in str(w.message) for w in caught)
+
+
+def _members(rng, issues_of=()):
+    from bayes_ves.pooling import VesiclePosterior
+
+    out = []
+    for k in range(6):
+        mu = np.array([-3.3, -1.0 if k < 3 else -0.5]) + rng.normal(0, 0.05, 2)
+        draws = mu + 0.05 * rng.standard_normal((400, 2))
+        out.append(VesiclePosterior(f"v{k}", draws, (LogUniform(1e-6, 0.1), LogUniform(1e-3, 10.0)),
+                                    issues=("fit not converged",) if k in issues_of else ()))
+    return out
+
+
+def test_pool_names_unreliable_vesicles_and_can_leave_them_out():
+    from bayes_ves.pooling import PoolingWarning
+
+    rng = np.random.default_rng(0)
+    members = _members(rng, issues_of=(1,))
+    groups = ["bare"] * 3 + ["actin"] * 3
+    with pytest.warns(PoolingWarning, match=r"1 of 6 vesicles have unreliable fits and are pooled anyway: v1"):
+        kept = bv.pool(members, groups, seed=0, steps=500)
+    assert kept.table.loc["bare", "n_vesicles"] == 3
+    with pytest.warns(PoolingWarning, match=r"left out 1 vesicles with unreliable fits: v1 \(fit not converged\)"):
+        left = bv.pool(members, groups, seed=0, steps=500, exclude_unreliable=True)
+    assert left.table.loc["bare", "n_vesicles"] == 2 and "v1" not in left.vesicles.index
+    with pytest.raises(ValueError, match="fewer than 2"):
+        bv.pool(_members(rng, issues_of=(0, 1)), groups, seed=0, exclude_unreliable=True)
+
+
+def test_from_result_records_why_a_fit_is_unreliable(curve):
+    from bayes_ves.pooling import VesiclePosterior
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        r = bv.fit(curve, seed=1, max_steps=200)
+    v = VesiclePosterior.from_result(r, name="short")
+    assert "fit not converged" in v.issues

@@ -19,20 +19,25 @@ from .base import ForceModel, is_sharp_cone
 from .hertz import HertzModel
 from .tension import TensionModel
 
-__all__ = ["FORCE_MODELS", "ForceModel", "HertzModel", "TensionModel", "force_model", "force_model_from_dict",
-           "is_sharp_cone"]
+__all__ = ["DEFAULT_MODEL", "FORCE_MODELS", "ForceModel", "HertzModel", "TensionModel", "force_model",
+           "force_model_from_dict", "is_sharp_cone"]
 
 #: Every force model, by name.
 FORCE_MODELS: dict[str, type[ForceModel]] = {m.name: m for m in (TensionModel, HertzModel)}
+#: The model fitted unless another is asked for (and of results recorded before the model was).
+DEFAULT_MODEL = TensionModel.name
 
 
-def force_model(name: str, indenter: Indenter, *, angle_free: bool = False) -> ForceModel:
-    """The force model ``name`` for ``indenter`` (ValueError naming the choices otherwise)."""
+def force_model(name: str, indenter: Indenter, *, angle_free: bool = False, **options) -> ForceModel:
+    """The force model ``name`` for ``indenter`` (ValueError naming the choices otherwise);
+    ``options`` go to the model (e.g. ``poisson=`` for Hertz)."""
     if name not in FORCE_MODELS:
         raise ValueError(f"model={name!r}: expected one of {sorted(FORCE_MODELS)}")
-    return FORCE_MODELS[name](indenter, angle_free=angle_free)
+    return FORCE_MODELS[name](indenter, angle_free=angle_free, **options)
 
 
 def force_model_from_dict(d: dict) -> ForceModel:
     """Inverse of :meth:`ForceModel.to_dict`."""
-    return force_model(d["name"], indenter_from_dict(d["indenter"]), angle_free=bool(d.get("angle_free", False)))
+    extra = {"poisson": d["poisson"]} if "poisson" in d else {}
+    return force_model(d["name"], indenter_from_dict(d["indenter"]), angle_free=bool(d.get("angle_free", False)),
+                       **extra)

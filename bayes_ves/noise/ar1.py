@@ -26,6 +26,7 @@ class AR1Noise(NoiseModel):
     parameters = ("sigma", "rho")
     description = "AR(1) noise along the curve (slow waves)"
     pointwise_note = "conditional terms log p(r_i | r_i-1)"
+    compare_note = "AR(1) fits enter with conditional pointwise terms log p(r_i | r_i-1)"
     better = "noise='gp' (or 'gp_ripple' for a periodic ripple)"
     whitens = True
 

@@ -50,6 +50,8 @@ class NoiseModel:
     description: ClassVar[str] = ""
     #: What compare() says of the pointwise terms ("" when they are independent).
     pointwise_note: ClassVar[str] = ""
+    #: The sentence the compare command prints about such fits ("" when nothing needs saying).
+    compare_note: ClassVar[str] = ""
     #: The model the checks recommend when whitened residuals are still structured (None: the richest).
     better: ClassVar[str | None] = None
     #: The whitened residuals are innovations (one-step-ahead), not plain residuals.

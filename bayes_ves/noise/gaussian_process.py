@@ -28,6 +28,7 @@ class GPNoiseModel(NoiseModel):
     parameters = ("sigma", "gp_sigma", "gp_length")
     description = "white + Matérn-3/2 Gaussian process along the depth (slow waves)"
     pointwise_note = "conditional terms log p(r_i | r at smaller depths)"
+    compare_note = "Gaussian-process fits enter with conditional pointwise terms log p(r_i | r at smaller depths)"
     better = "noise='gp_ripple'"
     whitens = True
     one_step_coverage = True
