@@ -140,6 +140,7 @@ def sample_joint(results, layout, gidx, bounds, *, seed=0, nwalkers=None, steps=
     names = list(layout.names) + [f"vesicle_{k}" for k in range(ndim - nh)]
     diag = run.diagnostics(names)
     diag["tau"] = {n: diag["tau"][n] for n in layout.names}
-    diag.update({"tau_max_all": float(np.nanmax(run.tau)), "n_walkers": nwalkers, "ndim": ndim,
+    finite = run.tau[np.isfinite(run.tau)]
+    diag.update({"tau_max_all": float(finite.max()) if finite.size else None, "n_walkers": nwalkers, "ndim": ndim,
                  "centred": centred})
     return chain, {"joint_ndim": ndim, "centred": centred}, diag
