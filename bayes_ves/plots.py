@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .parameters import PARAMETERS, display
+
 __all__ = ["plot_corner", "plot_fit", "plot_outline", "plot_trace"]
 
 
@@ -153,18 +155,16 @@ def plot_fit(result, *, fig=None, band: float = 0.9, n_draws: int = 300, inset: 
 
 
 def _display(name):
-    from .parameters import display
-
     _, scale, label = display(name)
     return label, scale
 
 
 def _title(summary) -> str:
     """Mean ± sd of the force model's amplitudes in display units."""
-    from .parameters import PARAMETERS
+    from .models import FORCE_MODELS
 
     parts = []
-    for name in ("T0", "K_A", "E"):
+    for name in dict.fromkeys(a for m in FORCE_MODELS.values() for a in m.amplitudes):
         if name in summary.index:
             p = PARAMETERS[name]
             r = summary.loc[name]
@@ -243,7 +243,7 @@ def plot_forest(pooled, *, parameter: str = "K_A", ax=None):
         raise ValueError(f"parameter={parameter!r}: expected 'K_A' or 'T0'")
     ax = _axes(ax)
     v = pooled.vesicles
-    scale, unit = (1.0, "N/m") if parameter == "K_A" else (1e3, "mN/m")
+    unit, scale, _ = display(parameter)
     y = 0
     ticks, labels = [], []
     for gi, g in enumerate(pooled.groups):
@@ -274,8 +274,7 @@ def plot_forest(pooled, *, parameter: str = "K_A", ax=None):
     ax.xaxis.set_minor_formatter(NullFormatter())     # crowded minor labels on a narrow log range
     ax.set_yticks(ticks, labels, fontsize=7)
     ax.invert_yaxis()
-    name = "$K_A$" if parameter == "K_A" else "$T_0$"
-    ax.set_xlabel(f"{name} [{unit}]  (open: own fit, filled: shrunken; bars: 90 %)")
+    ax.set_xlabel(f"{PARAMETERS[parameter].label} [{unit}]  (open: own fit, filled: shrunken; bars: 90 %)")
     return ax
 
 
@@ -299,8 +298,7 @@ def plot_group_difference(pooled, *, parameter: str = "K_A", ax=None):
         lo, hi = np.quantile(d, [0.05, 0.95])
         ax.axvspan(lo, hi, color=f"C{k + 1}", alpha=0.08)
     ax.axvline(0, color="0.3", lw=1)
-    name = "$K_A$" if parameter == "K_A" else "$T_0$"
-    ax.set_xlabel(f"difference of group means of log10 {name} [dex] (shaded: 90 %)")
+    ax.set_xlabel(f"difference of group means of log10 {PARAMETERS[parameter].label} [dex] (shaded: 90 %)")
     ax.set_ylabel("posterior density")
     ax.legend(fontsize=8)
     return ax
