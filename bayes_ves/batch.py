@@ -66,6 +66,7 @@ __all__ = [
     "FAILED_WRITES",
     "MANIFEST_COLUMNS",
     "Task",
+    "amplitudes_present",
     "check_output_folder",
     "clean_stale_temporaries",
     "curve_index",
@@ -721,15 +722,14 @@ def fit_many(curves_or_paths, *, out_dir, executor: cf.Executor | None = None, j
     return [rows[t.name] for t in tasks if t.name in rows]
 
 
-def _present(rows: list[dict]) -> list[str]:
-    """The force-model amplitudes (T0, K_A; or E) the rows carry numbers for."""
-    return [a for a in AMPLITUDES if any(str(r.get(f"{a}_mean", "")).strip() not in ("", "nan") for r in rows)] \
-        or ["T0", "K_A"]
+def amplitudes_present(rows: list[dict]) -> list[str]:
+    """The force-model amplitudes (T0, K_A; or E) the manifest rows carry numbers for."""
+    return [a for a in AMPLITUDES if any(str(r.get(f"{a}_mean", "")).strip() not in ("", "nan") for r in rows)]
 
 
 def summary_table(rows: list[dict]) -> str:
     """A printable table of a batch's manifest rows (the amplitudes in display units)."""
-    amps = _present(rows)
+    amps = amplitudes_present(rows) or ["T0", "K_A"]      # no fit done yet: the tension model's
     cols = {a: f"{a} [{display(a)[0]}]" for a in amps}
     head = f"{'curve':28s} {'status':18s} " + " ".join(f"{c:>18s}" for c in cols.values()) + \
         f" {'r_hat':>6s} {'s':>6s}  flags"

@@ -22,10 +22,10 @@ import numpy as np
 from .data import ForceCurve, parse_length
 from .errors import BadValueError
 from .indenters import Cone, Indenter, indenter_to_dict
-from .models import DEFAULT_MODEL, FORCE_MODELS, ForceModel, force_model, is_sharp_cone
+from .models import DEFAULT_MODEL, FORCE_MODELS, ForceModel, force_model
 from .noise import NoiseModel, noise_model
-from .parameters import HALF_ANGLE_RANGE_DEG, HALF_ANGLE_RANGE_TEXT, PARAMETERS, RADIUS_PRIOR_TEXT, PriorContext
-from .priors import Priors, prior_names
+from .parameters import HALF_ANGLE_RANGE_DEG, HALF_ANGLE_RANGE_TEXT, RADIUS_PRIOR_TEXT
+from .priors import Priors, default_priors, prior_names
 
 __all__ = ["FROM_CURVE", "ModelSpec", "SamplerSettings", "canonical", "canonical_hash"]
 
@@ -161,11 +161,9 @@ class ModelSpec:
         depth = np.sort(curve.depth)
         if any(n in names for n in ("gp_length", "ripple_period")):
             step = float(np.median(np.diff(depth)))
-        ctx = PriorContext(depth_span=float(depth[-1] - depth[0]), depth_step=step, radius=radius,
-                           radius_sd=radius_sd,
-                           half_angle_deg=indenter.half_angle_deg if is_sharp_cone(indenter) else None,
-                           half_angle_sd_deg=self.half_angle_sd_deg)
-        return Priors({n: PARAMETERS[n].default(ctx) for n in names})
+        return default_priors(float(depth[-1] - depth[0]), radius=radius, radius_sd=radius_sd,
+                              half_angle_sd_deg=self.half_angle_sd_deg, baseline=self.baseline, depth_step=step,
+                              indenter=indenter, noise=self.noise, model=self.model)
 
     def force_model_for(self, curve: ForceCurve, priors: Priors) -> ForceModel:
         """The force model, its half-angle sampled when its prior is not fixed."""

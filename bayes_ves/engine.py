@@ -228,11 +228,11 @@ def run(log_prob: Callable, p0: np.ndarray, *, seed: int, rule: Rule, watch: sli
                 bar.update(n)
             # stuck walkers: not moved at all over this interval while others did, over an interval a
             # healthy walker would not sit out (probability (1 - a)^n < 1e-6 at the others' acceptance a)
-            moved = np.any(sampler.get_chain()[start:] != before[None], axis=(0, 2))
+            block = sampler.get_chain()[start:]
+            moved = np.any(block != before[None], axis=(0, 2))
             stuck = ~moved
             if stuck.any() and not stuck.all():
-                steps_moved = np.count_nonzero(np.any(np.diff(sampler.get_chain()[start:][:, moved], axis=0) != 0,
-                                                      axis=2))
+                steps_moved = np.count_nonzero(np.any(np.diff(block[:, moved], axis=0) != 0, axis=2))
                 a = steps_moved / max(1, (n - 1) * int(moved.sum()))
                 if not (a > 0 and n * -math.log1p(-min(a, 0.999999)) > 14.0):
                     stuck[:] = False

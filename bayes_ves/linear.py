@@ -8,11 +8,14 @@ profiled out) row by row for many contact offsets at once, and
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from .distributions import Normal, Uniform
+from .errors import BadValueError
 
-__all__ = ["d0_grid", "nnls2"]
+__all__ = ["ContactScan", "d0_grid", "nnls2", "scan_contact"]
 
 
 def nnls2(G, H, y, baseline: bool):
@@ -48,3 +51,42 @@ def d0_grid(prior, n: int = 241) -> np.ndarray:
         lo, hi = max(prior.lo, prior.mu - 4 * prior.sd), min(prior.hi, prior.mu + 4 * prior.sd)
         return np.linspace(lo, hi, n)
     return np.array([prior.median()])
+
+
+@dataclass
+class ContactScan:
+    """The best linear fit over contact offsets: the offsets scanned (K,), the geometry used,
+    the two amplitude columns (K, N) (the second zero for one-amplitude models), and per offset
+    the non-negative amplitudes and residual sum of squares (K,)."""
+
+    d0: np.ndarray
+    geometry: dict
+    G: np.ndarray
+    H: np.ndarray
+    a: np.ndarray
+    c: np.ndarray
+    sse: np.ndarray
+    n_amplitudes: int
+
+    @property
+    def best(self) -> int:
+        return int(np.argmin(self.sse))
+
+
+def scan_contact(force_model, priors, depth: np.ndarray, force: np.ndarray) -> ContactScan:
+    """Scan the contact offset over its prior range at the geometry's prior medians and fit the
+    amplitudes by :func:`nnls2` (baseline profiled out when the priors have one).
+
+    Raises BadValueError when every offset puts the curve beyond the model's domain.
+    """
+    geo = {name: priors[name].median() for name in force_model.geometry()}
+    d0s = d0_grid(priors.d0)
+    dmax = force_model.max_depth(geo)
+    d0s = d0s[np.max(depth) - d0s <= dmax]
+    if d0s.size == 0:
+        raise BadValueError(f"the curve's depths ({np.max(depth):.4g} m) exceed the model's domain "
+                            f"({dmax:.4g} m) for every contact offset in the prior; crop the curve")
+    basis = force_model.basis(depth, geo, d0s)
+    G, H = (basis[0], basis[1]) if len(basis) == 2 else (basis[0], np.zeros_like(basis[0]))
+    a, c, sse = nnls2(G, H, force, priors.baseline is not None)
+    return ContactScan(d0=d0s, geometry=geo, G=G, H=H, a=a, c=c, sse=sse, n_amplitudes=len(basis))

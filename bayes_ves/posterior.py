@@ -26,7 +26,7 @@ from .identify import identifiability
 from .indenters import indenter_to_dict
 from .likelihood import LogPosterior
 from .parameters import PARAMETERS, unit
-from .replay import predictive_arrays, predictive_draw_index
+from .replay import force_group, predictive_arrays, predictive_draw_index
 from .results import FitResult, summary_json
 
 __all__ = ["LYSIS_STRAIN", "build_result"]
@@ -120,21 +120,12 @@ def build_result(curve, lpost: LogPosterior, spec: ModelSpec, settings: SamplerS
     warns += flagged
     result = FitResult(datatree=dt, summary=summary, diagnostics=diag, warnings=warns)
     # the derived groups, as bayes_ves.replay recomputes them for a loaded file
-    dt["log_likelihood"] = _group(lpost.pointwise(flat).reshape(nwalk, per_chain, -1).astype(np.float32))
-    dt["posterior_predictive"] = _group(yrep.astype(np.float32), draw=pick)
+    dt["log_likelihood"] = force_group(lpost.pointwise(flat).reshape(nwalk, per_chain, -1).astype(np.float32))
+    dt["posterior_predictive"] = force_group(yrep.astype(np.float32), draw=pick)
     result.datatree.attrs["summary"] = summary_json(summary)
     result.datatree.attrs["diagnostics"] = json.dumps(diag)
     result.datatree.attrs["warnings"] = json.dumps(warns)
     return result
-
-
-def _group(a: np.ndarray, draw: np.ndarray | None = None):
-    """A (chain, draw, obs) group of one variable ``force``."""
-    import xarray as xr
-
-    draw = np.arange(a.shape[1]) if draw is None else draw
-    return xr.DataTree(xr.Dataset({"force": (("chain", "draw", "obs"), a)},
-                                  coords={"chain": np.arange(a.shape[0]), "draw": draw, "obs": np.arange(a.shape[2])}))
 
 
 def _datatree(azb, posterior, lp, curve):

@@ -16,8 +16,16 @@ import numpy as np
 from .likelihood import LogPosterior
 from .models import DEFAULT_MODEL, ForceModel, force_model, force_model_from_dict
 
-__all__ = ["PREDICTIVE_SEED_STREAM", "force_model_of", "log_likelihood", "posterior_of", "posterior_predictive",
-           "predictive_arrays", "predictive_draw_index"]
+__all__ = [
+    "PREDICTIVE_SEED_STREAM",
+    "force_group",
+    "force_model_of",
+    "log_likelihood",
+    "posterior_of",
+    "posterior_predictive",
+    "predictive_arrays",
+    "predictive_draw_index",
+]
 
 #: Second word of the seed sequence of the predictive's noise draws: default_rng([seed, this]).
 PREDICTIVE_SEED_STREAM = 1
@@ -45,15 +53,19 @@ def _theta(lpost: LogPosterior, draws: dict) -> np.ndarray:
 
 def log_likelihood(result):
     """The ``log_likelihood`` group: pointwise terms (chain, draw, obs), float32."""
-    import xarray as xr
-
     lpost = posterior_of(result)
     draws = result.draws()
     shape = next(iter(draws.values())).shape
-    ll = lpost.pointwise(_theta(lpost, draws)).reshape(*shape, -1).astype(np.float32)
-    return xr.DataTree(xr.Dataset({"force": (("chain", "draw", "obs"), ll)},
-                                  coords={"chain": np.arange(shape[0]), "draw": np.arange(shape[1]),
-                                          "obs": np.arange(ll.shape[-1])}))
+    return force_group(lpost.pointwise(_theta(lpost, draws)).reshape(*shape, -1).astype(np.float32))
+
+
+def force_group(a: np.ndarray, draw: np.ndarray | None = None):
+    """A (chain, draw, obs) group holding one variable ``force`` (draw coordinates default 0..)."""
+    import xarray as xr
+
+    draw = np.arange(a.shape[1]) if draw is None else draw
+    return xr.DataTree(xr.Dataset({"force": (("chain", "draw", "obs"), a)},
+                                  coords={"chain": np.arange(a.shape[0]), "draw": draw, "obs": np.arange(a.shape[2])}))
 
 
 def predictive_draw_index(n_stored: int, n_chains: int, n_predictive: int) -> np.ndarray:
@@ -81,14 +93,10 @@ def predictive_arrays(lpost: LogPosterior, draws: dict, pick: np.ndarray, seed: 
 
 def posterior_predictive(result):
     """The ``posterior_predictive`` group (chain, draw, obs), float32, as at fit time."""
-    import xarray as xr
-
     s = result.settings
     draws = result.draws()
     n_chains, n_stored = next(iter(draws.values())).shape
     rec = s.get("predictive", {"seed": s.get("seed", 0), "n_predictive": 200})
     pick = predictive_draw_index(n_stored, n_chains, int(rec["n_predictive"]))
     _, yrep, _ = predictive_arrays(posterior_of(result), draws, pick, int(rec["seed"]))
-    return xr.DataTree(xr.Dataset({"force": (("chain", "draw", "obs"), yrep.astype(np.float32))},
-                                  coords={"chain": np.arange(n_chains), "draw": pick,
-                                          "obs": np.arange(yrep.shape[-1])}))
+    return force_group(yrep.astype(np.float32), draw=pick)

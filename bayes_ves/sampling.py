@@ -32,7 +32,7 @@ from .data import ForceCurve
 from .errors import BadValueError, ConvergenceWarning
 from .indenters import Indenter
 from .likelihood import LogPosterior
-from .linear import d0_grid, nnls2
+from .linear import scan_contact
 from .parameters import PARAMETERS
 from .posterior import LYSIS_STRAIN, build_result
 from .priors import Priors
@@ -52,22 +52,12 @@ def initial_estimate(lpost: LogPosterior) -> dict[str, float]:
     from scipy.optimize import minimize
 
     pri, curve, fm = lpost.priors, lpost.curve, lpost.force_model
-    geo = {name: pri[name].median() for name in fm.geometry()}
-    d0s = d0_grid(pri.d0)
-    dmax = fm.max_depth(geo)
-    d0s = d0s[np.max(curve.depth) - d0s <= dmax]
-    if d0s.size == 0:
-        raise BadValueError(f"the curve's depths ({np.max(curve.depth):.4g} m) exceed the model's domain "
-                            f"({dmax:.4g} m) for every contact offset in the prior; crop the curve")
-    basis = fm.basis(curve.depth, geo, d0s)
-    G, H = (basis[0], basis[1]) if len(basis) == 2 else (basis[0], np.zeros_like(basis[0]))
-    baseline = pri.baseline is not None
-    a, c, sse = nnls2(G, H, curve.force, baseline)
-    k = int(np.argmin(sse))
-    amps = (a[k], c[k])[:len(basis)]
-    start = {"d0": d0s[k], **geo, **dict(zip(fm.amplitudes, amps, strict=True))}
-    resid = curve.force - a[k] * G[k] - c[k] * H[k]
-    if baseline:
+    scan = scan_contact(fm, pri, curve.depth, curve.force)
+    k = scan.best
+    amps = (scan.a[k], scan.c[k])[:scan.n_amplitudes]
+    start = {"d0": scan.d0[k], **scan.geometry, **dict(zip(fm.amplitudes, amps, strict=True))}
+    resid = curve.force - scan.a[k] * scan.G[k] - scan.c[k] * scan.H[k]
+    if pri.baseline is not None:
         start["baseline"] = float(np.mean(resid))
         resid = resid - start["baseline"]
     start.update(lpost.noise_model.start(resid, pri))

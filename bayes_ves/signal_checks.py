@@ -23,7 +23,7 @@ import numpy as np
 
 from ._validation import robust_noise
 from .errors import BadValueError, NoSignalError
-from .linear import d0_grid, nnls2
+from .linear import scan_contact
 
 __all__ = ["MAX_FORCE_N", "MIN_DELTA_CHI2", "MIN_FORCE_N", "check_signal"]
 
@@ -34,19 +34,9 @@ MIN_DELTA_CHI2 = 30.0
 
 
 def _best_sse(lpost, force: np.ndarray, depth: np.ndarray) -> float:
-    """Smallest residual sum of squares of the force model (non-negative amplitudes, baseline free),
-    scanning the contact offset over its prior range at the geometry's prior medians."""
-    fm, pri = lpost.force_model, lpost.priors
-    geo = {name: pri[name].median() for name in fm.geometry()}
-    d0s = d0_grid(pri.d0)
-    dmax = fm.max_depth(geo)
-    d0s = d0s[np.max(depth) - d0s <= dmax]
-    if d0s.size == 0:
-        raise BadValueError(f"the curve's depths ({np.max(depth):.4g} m) exceed the model's domain ({dmax:.4g} m) "
-                            "for every contact offset in the prior; crop the curve")
-    basis = fm.basis(depth, geo, d0s)
-    G, H = (basis[0], basis[1]) if len(basis) == 2 else (basis[0], np.zeros_like(basis[0]))
-    return float(np.min(nnls2(G, H, force, pri.baseline is not None)[2]))
+    """Smallest residual sum of squares of the force model (non-negative amplitudes), scanning the
+    contact offset over its prior range at the geometry's prior medians."""
+    return float(np.min(scan_contact(lpost.force_model, lpost.priors, depth, force).sse))
 
 
 def check_signal(lpost, *, min_delta_chi2: float = MIN_DELTA_CHI2) -> dict:
