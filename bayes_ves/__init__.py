@@ -42,7 +42,7 @@ from .preprocess import Preprocessing
 from .priors import Priors, default_priors
 from .results import FitResult, load_result
 from .sampling import fit, fit_spec
-from .simulate import simulate_curve
+from .simulate import simulate_curve, simulate_real_like
 from .solver import (
     MAX_AREA_STRAIN,
     Shape,
@@ -99,6 +99,7 @@ __all__ = [
     "max_depth",
     "pool",
     "simulate_curve",
+    "simulate_real_like",
     "solve_shape",
     "universal_curves",
 ]

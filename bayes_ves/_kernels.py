@@ -20,12 +20,13 @@ import os
 
 import numpy as np
 
-__all__ = ["HAVE_NUMBA", "force_angle_rows", "force_rows", "residual_sums"]
+__all__ = ["HAVE_NUMBA", "basis_moments", "force_angle_rows", "force_rows", "residual_sums"]
 
 HAVE_NUMBA = False
 force_rows = None
 force_angle_rows = None
 residual_sums = None
+basis_moments = None
 
 if os.environ.get("BAYES_VES_NO_NUMBA", "") in ("", "0"):
     try:
@@ -116,6 +117,65 @@ if os.environ.get("BAYES_VES_NO_NUMBA", "") in ("", "0"):
                             acc += e * e
                     prev = r
                 out[w] = acc
+
+        @numba.njit(cache=True)
+        def basis_moments(depth, y, shift, invr, rad, c, mode, coef, e_min, e_max, kk, off,
+                          out):  # pragma: no cover - compiled
+            """Per row w, the 4 x 4 moments of the columns X_j = (y_j, G_j, H_j, 1), G = R x g(x),
+            H = R x³ h(x) at x = (depth_j - shift[w]) invr[w], R = rad[w]: sum_j X_j X_jᵀ (mode 0)
+            or the AR(1) form (1 - c²) X_0 X_0ᵀ + sum_j e_j e_jᵀ, e_j = X_j - c X_{j-1} (mode 2).
+
+            The basis is never stored: one pass over the data per row, scalar accumulators.
+            """
+            W = out.shape[0]
+            N = y.shape[0]
+            n_b = coef.shape[1]
+            buf = np.empty(1)
+            bi = buf.view(np.int64)
+            for w in range(W):
+                sw, rw, Rw = shift[w], invr[w], rad[w]
+                cw = c[w] if mode == 2 else 0.0
+                s00 = s01 = s02 = s03 = s11 = s12 = s13 = s22 = s23 = s33 = 0.0
+                p0 = p1 = p2 = 0.0
+                p3 = 0.0
+                for j in range(N):
+                    x = (depth[0, j] - sw) * rw
+                    x0 = y[j]
+                    x1 = 0.0
+                    x2 = 0.0
+                    if x > 0.0:
+                        buf[0] = x
+                        i, t = _locate(bi[0], e_min, e_max, kk, off, n_b)
+                        g = ((coef[3, i] * t + coef[2, i]) * t + coef[1, i]) * t + coef[0, i]
+                        h = ((coef[7, i] * t + coef[6, i]) * t + coef[5, i]) * t + coef[4, i]
+                        x1 = Rw * x * g
+                        x2 = Rw * x * x * x * h
+                    if j == 0 and mode == 2:
+                        q = math.sqrt(1.0 - cw * cw)
+                        e0, e1, e2, e3 = q * x0, q * x1, q * x2, q
+                    else:
+                        e0, e1, e2, e3 = x0 - cw * p0, x1 - cw * p1, x2 - cw * p2, 1.0 - cw * p3
+                    p0, p1, p2, p3 = x0, x1, x2, 1.0
+                    s00 += e0 * e0
+                    s01 += e0 * e1
+                    s02 += e0 * e2
+                    s03 += e0 * e3
+                    s11 += e1 * e1
+                    s12 += e1 * e2
+                    s13 += e1 * e3
+                    s22 += e2 * e2
+                    s23 += e2 * e3
+                    s33 += e3 * e3
+                out[w, 0, 0] = s00
+                out[w, 0, 1] = out[w, 1, 0] = s01
+                out[w, 0, 2] = out[w, 2, 0] = s02
+                out[w, 0, 3] = out[w, 3, 0] = s03
+                out[w, 1, 1] = s11
+                out[w, 1, 2] = out[w, 2, 1] = s12
+                out[w, 1, 3] = out[w, 3, 1] = s13
+                out[w, 2, 2] = s22
+                out[w, 2, 3] = out[w, 3, 2] = s23
+                out[w, 3, 3] = s33
 
         @numba.njit(cache=True)
         def force_angle_rows(depth, shift, invr, a, b, nodes, k, wts, e_min, e_max, kk, off,

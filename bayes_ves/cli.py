@@ -202,7 +202,8 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--no-baseline", action="store_true", help="do not fit a baseline offset")
     g.add_argument("--seed", type=int, default=None, help="random seed (recorded; default: random)")
     g.add_argument("--walkers", type=_whole(4, "a number of walkers (at least twice the fitted parameters)", 32),
-                   default=32, help="emcee walkers (default 32)")
+                   default=None, help="emcee walkers (default 32; 16 or 4 x the sampled parameters when the "
+                   "amplitudes are integrated out, as for Gaussian noise models)")
     g.add_argument("--max-steps", type=_whole(MIN_STEPS, "a step cap", 20000), default=None,
                    help=f"step cap (default 20000; 60000 for Gaussian-process noise; at least {MIN_STEPS})")
     g.add_argument("--progress", action="store_true", help="show a progress bar")
@@ -692,7 +693,7 @@ def _cmd_demo(args) -> int:
     curve = demo_curve()
     print(demo_text())
     ns = argparse.Namespace(radius=_FROM_FILE, radius_sd=None, half_angle_sd=None, noise="gaussian",
-                            no_baseline=False, seed=args.seed, walkers=32, max_steps=20000,
+                            no_baseline=False, seed=args.seed, walkers=None, max_steps=20000,
                             progress=args.progress, no_plots=False)
     _fit_one(curve, ns, None, args.out, "demo")
     truth = curve.truth

@@ -177,8 +177,10 @@ class SamplerSettings:
 
     Attributes
     ----------
-    nwalkers : int
-        emcee walkers (at least twice the number of sampled parameters).
+    nwalkers : int or None
+        emcee walkers (at least twice the number of sampled parameters); None: 32 when the
+        amplitudes are sampled, max(12, 2 x sampled parameters + 4) when they are integrated out
+        (the rule's N >= 50 tau fixes the steps, so fewer walkers cost proportionally less).
     max_steps : int or None
         Cap on steps; None: the noise model's default (20000; 60000 for GP noise).
     check_every : int
@@ -190,9 +192,14 @@ class SamplerSettings:
         Posterior draws stored in the result (all walkers together).
     n_predictive : int
         Posterior-predictive replicates stored.
+    linear : {"integrate", "sample"}
+        "integrate" (default): for Gaussian noise models, integrate the amplitudes and the
+        baseline out exactly and draw them afterwards (:mod:`bayes_ves.marginal`; falls back
+        to "sample" when the importance weights are unreliable); "sample": sample them with
+        the other parameters.
     """
 
-    nwalkers: int = 32
+    nwalkers: int | None = None
     max_steps: int | None = None
     check_every: int = 100
     tau_factor: float = 50.0
@@ -201,10 +208,21 @@ class SamplerSettings:
     min_ess: float = 400.0
     max_draws: int = 1000
     n_predictive: int = 200
+    linear: str = "integrate"
+
+    def walkers_for(self, ndim: int, integrated: bool) -> int:
+        """The number of walkers for ``ndim`` sampled parameters (see ``nwalkers``)."""
+        if self.nwalkers is not None:
+            return int(self.nwalkers)
+        return max(12, 2 * ndim + 4) if integrated else max(32, 2 * ndim + 2)
 
     def __post_init__(self):
+        if self.linear not in ("integrate", "sample"):
+            raise BadValueError(f"linear={self.linear!r}: expected 'integrate' or 'sample'")
         for name in ("nwalkers", "check_every", "max_draws", "n_predictive"):
             v = getattr(self, name)
+            if name == "nwalkers" and v is None:
+                continue
             if not (isinstance(v, int | np.integer) and v > 0):
                 raise BadValueError(f"{name}={v!r} must be a positive integer")
         if self.max_steps is not None and not (isinstance(self.max_steps, int | np.integer) and self.max_steps > 0):

@@ -454,6 +454,28 @@ class ForwardModel:
         out[~inside] = np.inf
         return out, inside
 
+    def basis_moments(self, depth: np.ndarray, y: np.ndarray, radius: np.ndarray, shift: np.ndarray, *,
+                      ar1: np.ndarray | None = None):
+        """Fast path for the integrated-out amplitudes: per parameter set, the moments (W, 4, 4) of the
+        columns (y, G, H, 1) - ``sum_j X_j X_jᵀ``, or with ``ar1=rho`` the AR(1) form
+        ``(1 - rho²) X_0 X_0ᵀ + sum (X_j - rho X_{j-1})(...)ᵀ`` - and the in-domain flag, or None
+        without numba (callers then build the columns).  Not for a sampled angle.
+
+        Unchecked, as :meth:`residual_sums`.
+        """
+        if not _kernels.HAVE_NUMBA:
+            return None
+        d2 = depth.reshape(1, -1)
+        radius = np.ascontiguousarray(radius, dtype=float)
+        shift = np.ascontiguousarray(shift, dtype=float)
+        inside = self._inside(d2, shift, radius, None)
+        c = np.zeros(radius.shape) if ar1 is None else np.ascontiguousarray(ar1, dtype=float)
+        tab = self._table_for(radius)
+        out = np.empty((radius.size, 4, 4))
+        _kernels.basis_moments(d2, y, shift, 1.0 / radius, radius, c, 0 if ar1 is None else 2, tab.coef,
+                               *tab.grid.kernel_args(), out)
+        return out, inside
+
     def force(self, depth, T0, K_A, radius, *, shift=None, half_angle_deg=None, out_of_domain: str = "raise"):
         """Force [N] at indentation depth(s) for one or many parameter sets.
 

@@ -194,6 +194,43 @@ class GPNoise:
             raise ValueError(f"backend={backend!r}: expected 'numba' or 'celerite2'")
         return self.pointwise(resid, v).sum(axis=1)
 
+    def gram(self, X: np.ndarray, v: dict, *, backend: str | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Per row w, ``X[w]ᵀ C_w⁻¹ X[w]`` (W, M, M) and ``log|C_w|`` (W,) for columns X (W, N, M) in
+        the curve's order, C_w the white-plus-process covariance of row w (no offset term).
+
+        ``log|C|`` is ``-inf`` where the factorization fails.  ``backend`` as in :meth:`loglike`.
+        """
+        from . import _gp_kernel
+
+        X = np.asarray(X, dtype=float)
+        nw, _, M = X.shape
+        sig = np.asarray(v["sigma"], dtype=float)
+        Y = np.ascontiguousarray(X[:, self.order, :] / sig[:, None, None])
+        coef = self._coefficients(v, offset=False)
+        gram = np.empty((nw, M, M))
+        logdet = np.empty(nw)
+        backend = backend or ("numba" if _gp_kernel.HAVE_NUMBA else "celerite2")
+        if backend == "numba":
+            if not _gp_kernel.HAVE_NUMBA:
+                raise ValueError("backend='numba' needs numba (pip install 'bayes_ves[fast]')")
+            _gp_kernel.celerite_gram(self.t, Y, *coef, gram, logdet)
+        elif backend == "celerite2":
+            from celerite2 import driver
+
+            for k in range(nw):
+                fac = self._factor(coef, k)
+                if fac is None:
+                    gram[k], logdet[k] = 0.0, -np.inf
+                    continue
+                c, U, W, d = fac
+                Z = driver.solve_lower(self.t, c, U, W, Y[k], np.empty_like(Y[k]))
+                gram[k] = (Z / d[:, None]).T @ Z
+                logdet[k] = float(np.sum(np.log(d)))
+        else:
+            raise ValueError(f"backend={backend!r}: expected 'numba' or 'celerite2'")
+        self.n_failed += int(np.sum(np.isneginf(logdet)))
+        return gram, logdet + 2.0 * self.n * np.log(sig)
+
     def _rows(self, resid: np.ndarray, v: dict, *, offset: bool = True):
         """Per row k: (k, z, d, sigma_k) with z = L⁻¹ r / sigma_k in depth order and d the factor's
         diagonal, or (k, None, None, sigma_k) where the factorization fails."""

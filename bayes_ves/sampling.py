@@ -10,23 +10,31 @@ it builds a :class:`~bayes_ves.config.ModelSpec` and
 1. Start: scan the contact offset d0 over its prior range; for each d0 the
    force is linear in its amplitudes (T0, K_A; or E), so a non-negative least
    squares (closed form; baseline profiled out) gives the best amplitudes.  The
-   noise model estimates its parameters from those residuals.  A Nelder-Mead
-   polish of the full log-posterior follows, then a finite-difference Hessian
-   there (steps from :data:`bayes_ves.parameters.PARAMETERS`) gives a Laplace
-   covariance to draw the walkers from.
-2. :func:`bayes_ves.engine.run` (emcee, DE moves) until the convergence rule of
-   :mod:`bayes_ves.engine` holds or ``max_steps``.
+   noise model estimates its parameters from those residuals.
+2. For Gaussian noise models (white, AR(1), the Gaussian processes) the amplitudes
+   and the baseline are integrated out exactly (:mod:`bayes_ves.marginal`): a
+   Nelder-Mead polish of the marginal posterior, a finite-difference Hessian there
+   (steps from :data:`bayes_ves.parameters.PARAMETERS`) for the walkers, then
+   :func:`bayes_ves.engine.run` (emcee, DE moves) on the contact offset, geometry
+   and noise only, until the convergence rule of :mod:`bayes_ves.engine` holds or
+   ``max_steps``.  The amplitudes are then drawn exactly from their conditional
+   posterior with an importance correction for their priors (Pareto-k checked) and
+   resampled.  An amplitude within a few sd of zero stays sampled; when the weights
+   are unreliable everything is sampled directly, with a warning.  Other noise models
+   (Student-t) and ``SamplerSettings(linear="sample")`` sample every parameter.
 3. :func:`bayes_ves.posterior.build_result`: summary, stored draws, predictive,
    checks, warnings.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import time
+import warnings
 
 import numpy as np
 
-from . import engine
+from . import engine, marginal
 from .config import FROM_CURVE, ModelSpec, SamplerSettings
 from .data import ForceCurve
 from .errors import BadValueError, ConvergenceWarning
@@ -44,13 +52,11 @@ __all__ = ["FROM_CURVE", "LYSIS_STRAIN", "ConvergenceWarning", "fit", "fit_spec"
 
 
 # -- deterministic start -----------------------------------------------------------
-def initial_estimate(lpost: LogPosterior) -> dict[str, float]:
-    """Deterministic point estimate: d0 scan with linear least squares, then Nelder-Mead.
+def initial_estimate(lpost: LogPosterior, *, polish: bool = True) -> dict[str, float]:
+    """Deterministic point estimate: d0 scan with linear least squares, then (``polish``) Nelder-Mead.
 
     Returns physical values of every parameter (the approximate MAP).
     """
-    from scipy.optimize import minimize
-
     pri, curve, fm = lpost.priors, lpost.curve, lpost.force_model
     scan = scan_contact(fm, pri, curve.depth, curve.force)
     k = scan.best
@@ -67,17 +73,46 @@ def initial_estimate(lpost: LogPosterior) -> dict[str, float]:
         if p is not None and PARAMETERS[name].log10 and not p.fixed:
             start[name] = float(np.clip(start[name], p.lo * 1.001, p.hi * 0.999))
     x0 = lpost.pack(start)
-
-    def nlp(x):
-        v = lpost(x[None, :])[0]
-        return -v if np.isfinite(v) else 1e300
-
     if not np.isfinite(lpost(x0[None, :])[0]):
         raise BadValueError(f"the initial estimate {start} has zero posterior density; check priors and units")
+    return _polish(lpost, start) if polish else {**start, **lpost.fixed}
+
+
+def _nelder_mead(post, x0: np.ndarray) -> np.ndarray:
+    """Nelder-Mead from x0 on the log-posterior callable ``post``; the better of the two."""
+    from scipy.optimize import minimize
+
+    def nlp(x):
+        v = post(x[None, :])[0]
+        return -v if np.isfinite(v) else 1e300
+
     res = minimize(nlp, x0, method="Nelder-Mead",
                    options={"maxiter": 4000, "maxfev": 8000, "xatol": 1e-10, "fatol": 1e-9, "adaptive": True})
-    best = res.x if res.fun <= nlp(x0) else x0
+    return res.x if res.fun <= nlp(x0) else x0
+
+
+def _polish(lpost: LogPosterior, start: dict) -> dict[str, float]:
+    """Nelder-Mead on the full log-posterior from ``start``."""
+    best = _nelder_mead(lpost, lpost.pack(start))
     return {name: float(v[0]) for name, v in lpost.unpack(best[None, :]).items()}
+
+
+def _polish_marginal(mpost, start: dict) -> dict[str, float]:
+    """Nelder-Mead on the marginal posterior (the non-linear parameters), the amplitudes and baseline
+    then at their conditional mean (amplitudes kept inside their priors)."""
+    x = _nelder_mead(mpost, mpost.pack(start))
+    v = mpost.unpack(x[None, :])
+    mean, _, _ = mpost.conditional(v)
+    out = {name: float(a[0]) for name, a in v.items()}
+    for k, name in enumerate(mpost.linear):
+        val = float(mean[0, k])
+        p = mpost.priors[name]
+        if name != "baseline":
+            val = float(np.clip(val, p.lo * 1.001 if p.lo > 0 else p.lo, p.hi * 0.999))
+        out[name] = val
+    if "baseline" in start and "baseline" not in out:
+        out["baseline"] = start["baseline"]
+    return out
 
 
 def _steps(lpost: LogPosterior, x: np.ndarray) -> np.ndarray:
@@ -122,6 +157,33 @@ def _initial_walkers(lpost, x, nwalkers, rng):
     return engine.place_walkers(lpost, x, chol, nwalkers, rng)
 
 
+def _draw_linear(mpost, chain: engine.Chain, rng: np.random.Generator, min_ess: float):
+    """Exact draws of the integrated-out amplitudes for the post-burn-in chain, importance-weighted by
+    their priors and resampled within each walker: a Chain in the full posterior's variables (or None
+    when the weights are unreliable) and the record of the step."""
+    post = chain.posterior()                                     # (D, W, P)
+    D, W, P = post.shape
+    cap = max(1, -(-max(4000, int(8 * min_ess)) // W))          # enough for the importance ESS
+    if D > cap:
+        post = post[np.linspace(0, D - 1, cap).round().astype(int)]
+        D = cap
+    v, logw = mpost.draw(post.transpose(1, 0, 2).reshape(-1, P), rng)
+    logw = logw.reshape(W, D)
+    k = marginal.pareto_k(logw)
+    ess = marginal.importance_ess(logw)
+    info = {"method": "integrated", "integrated_out": list(mpost.linear),
+            "kept_sampled": list(mpost.sampled_amplitudes), "pareto_k": k, "importance_ess": ess, "n_draws": int(D * W),
+            "zero_weight_fraction": float(np.mean(~np.isfinite(logw)))}
+    if not (k <= marginal.PARETO_K_MAX and np.all(np.any(np.isfinite(logw), axis=1))):
+        return None, info
+    idx = marginal.resample(logw, rng)                           # (W, D)
+    rows = mpost.full_rows(v).reshape(W, D, -1)
+    rows = np.take_along_axis(rows, idx[:, :, None], axis=1)     # resampled, in order
+    samples = np.ascontiguousarray(rows.transpose(1, 0, 2))      # (D, W, P_full)
+    lp = mpost.full(samples.reshape(D * W, -1)).reshape(D, W)
+    return dataclasses.replace(chain, samples=samples, log_prob=lp, burn=0, thin=1), info
+
+
 # -- the fit ---------------------------------------------------------------------------
 def posterior_for(curve: ForceCurve, spec: ModelSpec) -> LogPosterior:
     """The log-posterior of ``curve`` under the model ``spec``."""
@@ -151,7 +213,7 @@ def fit_spec(curve: ForceCurve, spec: ModelSpec, settings: SamplerSettings | Non
     """
     settings = settings or SamplerSettings()
     lpost = posterior_for(curve, spec)
-    if settings.nwalkers < 2 * lpost.ndim:
+    if settings.nwalkers is not None and settings.nwalkers < 2 * lpost.ndim:
         raise BadValueError(f"nwalkers={settings.nwalkers} must be at least 2 x {lpost.ndim} parameters "
                             f"({lpost.names})")
     if seed is None:
@@ -162,12 +224,47 @@ def fit_spec(curve: ForceCurve, spec: ModelSpec, settings: SamplerSettings | Non
                        tau_rtol=settings.tau_rtol, max_rhat=settings.max_rhat, min_ess=settings.min_ess)
     t_start = time.perf_counter()
     signal = check_signal(lpost)
-    start = initial_estimate(lpost)
-    p0 = _initial_walkers(lpost, lpost.pack(start), settings.nwalkers, rng)
-    chain = engine.run(lpost, p0, seed=seed, rule=rule, progress=progress)
-    diag = chain.diagnostics(lpost.names)
+    start = initial_estimate(lpost, polish=False)
+    linear = {"method": "sampled"}
+    mpost = None
+    if settings.linear == "integrate" and marginal.integrable(lpost):
+        mpost = marginal.MarginalPosterior(lpost)
+        start = _polish_marginal(mpost, start)
+        near_zero = marginal.to_sample(mpost, start)
+        if near_zero and len(near_zero) < len(mpost.amplitudes):
+            mpost = marginal.MarginalPosterior(lpost, sample=near_zero)
+            start = _polish_marginal(mpost, start)
+        elif near_zero:
+            mpost = None
+    if mpost is not None:
+        nwalkers = settings.walkers_for(mpost.ndim, True)
+        p0 = _initial_walkers(mpost, mpost.pack(start), nwalkers, rng)
+        chain = engine.run(mpost, p0, seed=seed, rule=rule, progress=progress)
+        diag = chain.diagnostics(mpost.names)
+        full, linear = _draw_linear(mpost, chain, rng, settings.min_ess)
+        if full is None:
+            warnings.warn(f"the importance weights of the integrated-out {', '.join(mpost.linear)} are unreliable "
+                          f"(Pareto k = {linear['pareto_k']:.2f} > {marginal.PARETO_K_MAX}): their posterior "
+                          "presses on a prior bound; sampling them directly instead", ConvergenceWarning,
+                          stacklevel=2)
+            linear["method"] = "sampled (integration fell back)"
+        else:
+            chain = full
+            if diag["converged"] and linear["importance_ess"] < settings.min_ess:
+                diag["converged"] = False
+                diag["failed"] = (f"the importance ESS of the integrated-out amplitudes is "
+                                  f"{linear['importance_ess']:.0f} < {settings.min_ess:.0f}")
+    if linear["method"] != "integrated":
+        if linear["method"] == "sampled":
+            start = _polish(lpost, start)
+        nwalkers = settings.walkers_for(lpost.ndim, False)
+        p0 = _initial_walkers(lpost, lpost.pack(start), nwalkers, rng)
+        chain = engine.run(lpost, p0, seed=seed, rule=rule, progress=progress)
+        diag = chain.diagnostics(lpost.names)
+    diag["linear"] = linear
+    diag["sampled"] = mpost.names if linear["method"] == "integrated" else lpost.names
     diag["wall_time_s"] = time.perf_counter() - t_start
-    diag["n_walkers"] = settings.nwalkers
+    diag["n_walkers"] = nwalkers
     diag["signal"] = signal
     return build_result(curve, lpost, spec, settings, chain, diag, start, seed, rng)
 
@@ -175,9 +272,10 @@ def fit_spec(curve: ForceCurve, spec: ModelSpec, settings: SamplerSettings | Non
 def fit(curve: ForceCurve, *, radius=FROM_CURVE, radius_sd: float | None = None,
         indenter: Indenter | None = None, half_angle_sd_deg: float | None = None,
         priors: Priors | None = None, noise: str = "gaussian", baseline: bool = True, model: str = "tension",
-        seed: int | None = None, nwalkers: int = 32, max_steps: int | None = None, check_every: int = 100,
+        seed: int | None = None, nwalkers: int | None = None, max_steps: int | None = None, check_every: int = 100,
         tau_factor: float = 50.0, tau_rtol: float = 0.05, max_rhat: float = 1.01, min_ess: float = 400.0,
-        max_draws: int = 1000, n_predictive: int = 200, progress: bool = False) -> FitResult:
+        max_draws: int = 1000, n_predictive: int = 200, linear: str = "integrate",
+        progress: bool = False) -> FitResult:
     """Posterior of T0 and K_A (with contact offset and noise) for one force curve.
 
     Parameters
@@ -212,8 +310,9 @@ def fit(curve: ForceCurve, *, radius=FROM_CURVE, radius_sd: float | None = None,
         for comparison with :func:`bayes_ves.compare.compare`).
     seed : int, optional
         Makes the run reproducible; drawn at random (and recorded) if omitted.
-    nwalkers : int
-        emcee walkers (>= 2 x the number of sampled parameters).
+    nwalkers : int, optional
+        emcee walkers (>= 2 x the number of sampled parameters); default 32, or
+        max(12, 2 x sampled parameters + 4) when the amplitudes are integrated out.
     max_steps : int, optional
         Cap on steps (default 20000; 60000 for GP noise).
     check_every, tau_factor, tau_rtol, max_rhat, min_ess
@@ -223,6 +322,10 @@ def fit(curve: ForceCurve, *, radius=FROM_CURVE, radius_sd: float | None = None,
         Posterior draws stored (all walkers together).
     n_predictive : int
         Posterior-predictive replicates stored (for plots and checks).
+    linear : {"integrate", "sample"}
+        "integrate": for Gaussian noise models, integrate T0, K_A (or E) and the
+        baseline out exactly and draw them afterwards (:mod:`bayes_ves.marginal`);
+        "sample": sample them with the other parameters.
     progress : bool
         Show a progress bar (tqdm).
 
@@ -234,5 +337,5 @@ def fit(curve: ForceCurve, *, radius=FROM_CURVE, radius_sd: float | None = None,
                      half_angle_sd_deg=half_angle_sd_deg, baseline=baseline, priors=priors)
     settings = SamplerSettings(nwalkers=nwalkers, max_steps=max_steps, check_every=check_every,
                                tau_factor=tau_factor, tau_rtol=tau_rtol, max_rhat=max_rhat, min_ess=min_ess,
-                               max_draws=max_draws, n_predictive=n_predictive)
+                               max_draws=max_draws, n_predictive=n_predictive, linear=linear)
     return fit_spec(curve, spec, settings, seed=seed, progress=progress)

@@ -18,7 +18,7 @@ from .data import ForceCurve
 from .indenters import Cone, Indenter
 from .solver import force_curve, max_depth
 
-__all__ = ["simulate_curve"]
+__all__ = ["simulate_curve", "simulate_real_like"]
 
 _N_FEATURES = 400
 
@@ -113,3 +113,49 @@ def simulate_curve(*, T0: float, K_A: float, radius: float, indenter: Indenter |
         truth |= {"ripple_amplitude": ripple_amplitude, "ripple_period": ripple_period}
     return ForceCurve(depth=depth, force=clean + e, radius=radius, radius_sd=radius_sd, indenter=indenter,
                       source="simulated", steps=("simulated with bayes_ves.simulate_curve",), truth=truth)
+
+
+def simulate_real_like(rng: np.random.Generator | int | None = None, *, n_points: int = 5000,
+                       wave_fraction: float = 0.005, wave_length_range_m: tuple[float, float] = (1e-6, 3e-6),
+                       drift_fraction: float = 0.003, noise_sd: float = 4e-12, radius_error: float = 0.10,
+                       indenter: Indenter | None = None) -> ForceCurve:
+    """A curve with the pathologies of real GUV curves (for benchmarks and tests).
+
+    Dense sampling (``n_points``), a few smooth waves of ``wave_fraction`` of the peak force
+    (rms) with wavelengths in ``wave_length_range_m`` (sums of sinusoids, not a Gaussian
+    process), a linear drift of the force of ``drift_fraction`` of the peak over the curve,
+    white noise of ``noise_sd`` [N], and a radius "measured" with a relative error of
+    ``radius_error`` (recorded as ``radius_sd``).  The vesicle is drawn at random: T0
+    log-uniform in [5e-5, 5e-4] N/m, K_A log-uniform in [0.03, 0.3] N/m, radius uniform in
+    [6, 15] µm, indentation up to 30-45 % of the radius, contact offset within ±0.2 µm.
+
+    Returns
+    -------
+    ForceCurve
+        ``truth`` holds the true parameters (``radius`` the true radius; the curve's
+        ``radius`` is the measured one).
+    """
+    rng = np.random.default_rng(rng)
+    indenter = Cone(18.0) if indenter is None else indenter
+    T0 = float(10 ** rng.uniform(np.log10(5e-5), np.log10(5e-4)))
+    K_A = float(10 ** rng.uniform(np.log10(0.03), np.log10(0.3)))
+    radius = float(rng.uniform(6e-6, 15e-6))
+    depth_max = float(rng.uniform(0.30, 0.45)) * radius
+    d0 = float(rng.uniform(-0.2e-6, 0.2e-6))
+    curve = simulate_curve(T0=T0, K_A=K_A, radius=radius, indenter=indenter, n_points=n_points,
+                           max_depth_m=depth_max, pre_contact_m=1e-6, noise_sd=noise_sd, d0=d0, rng=rng)
+    depth = curve.depth
+    clean = force_curve(np.clip(depth - d0, 0.0, None), T0=T0, K_A=K_A, radius=radius, indenter=indenter)
+    peak = float(np.max(clean))
+    waves = np.zeros_like(depth)
+    for _ in range(3):
+        lam = rng.uniform(*wave_length_range_m)
+        waves += np.sin(2 * np.pi * depth / lam + rng.uniform(0, 2 * np.pi))
+    waves *= wave_fraction * peak / np.std(waves)
+    span = depth[-1] - depth[0]
+    drift = drift_fraction * peak * (depth - depth[0]) / span * rng.choice([-1.0, 1.0])
+    measured = radius * (1.0 + radius_error * rng.standard_normal())
+    truth = {**curve.truth, "waves_rms": wave_fraction * peak, "drift": drift_fraction * peak, "peak_force": peak}
+    return ForceCurve(depth=depth, force=curve.force + waves + drift, radius=measured,
+                      radius_sd=radius_error * measured, indenter=indenter, source="simulated (real-like)",
+                      steps=("simulated with bayes_ves.simulate.simulate_real_like",), truth=truth)

@@ -245,8 +245,10 @@ def test_gp_fit_pipeline_and_cli(tmp_path, capsys):
                  str(out), "--no-plots"]) == 0
     r = load_result(out / "wavy.nc")
     assert r.settings["noise"] == "gp_ripple"
-    # the baseline was integrated out of the likelihood and drawn afterwards: still in the results
-    assert r.settings["integrated_out"] == ["baseline"] and "baseline" not in r.settings["sampled"]
+    # T0, K_A and the baseline were integrated out of the likelihood and drawn afterwards: still in
+    # the results (an amplitude near zero may stay sampled)
+    assert "baseline" in r.settings["integrated_out"] and "baseline" not in r.settings["sampled"]
+    assert "K_A" in r.settings["integrated_out"] or "log10_K_A" in r.settings["sampled"]
     assert "baseline" in r.summary.index and r.draws()["baseline"].size == r.draws()["T0"].size
     for name, unit in (("gp_sigma", "N"), ("gp_length", "m"), ("ripple_sigma", "N"), ("ripple_period", "m"),
                        ("ripple_q", "1")):

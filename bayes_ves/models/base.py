@@ -102,6 +102,13 @@ class ForceModel:
         r = y - baseline - f, and the in-domain flag (sum ``inf`` outside)."""
         raise NotImplementedError
 
+    def moments(self, depth: np.ndarray, y: np.ndarray, v: dict, *, ar1: np.ndarray | None = None):
+        """Optional fast path: per row, the moments (W, 4, 4) of the columns (y, basis_1, basis_2, 1)
+        (white, or the AR(1) form with ``ar1=rho``; see
+        :meth:`bayes_ves.forward.ForwardModel.basis_moments`) and the in-domain flag; None when the
+        model has none (the columns are then built from :meth:`force`)."""
+        return None
+
     def max_depth(self, v: dict) -> float:
         """Largest indentation [m] inside the domain for the geometry in ``v`` (floats)."""
         return float("inf")

@@ -66,6 +66,11 @@ class TensionModel(ForceModel):
         return self.forward.residual_sums(depth, y, v["T0"], v["K_A"], v["radius"], v["d0"], baseline,
                                           scale=scale, ar1=ar1, **self._angle(v))
 
+    def moments(self, depth, y, v, *, ar1=None):
+        if self.angle_free:
+            return None
+        return self.forward.basis_moments(depth, y, v["radius"], v["d0"], ar1=ar1)
+
     def max_depth(self, v):
         return self.forward.max_depth(float(v["radius"]),
                                       float(v["half_angle_deg"]) if self.angle_free else None)

@@ -29,6 +29,8 @@ class AR1Noise(NoiseModel):
     compare_note = "AR(1) fits enter with conditional pointwise terms log p(r_i | r_i-1)"
     better = "noise='gp' (or 'gp_ripple' for a periodic ripple)"
     whitens = True
+    gaussian = True
+    moments_form = "ar1"
 
     def loglike(self, model, y, v):
         sigma, rho = v["sigma"], v["rho"]
@@ -47,6 +49,19 @@ class AR1Noise(NoiseModel):
         e = resid[:, 1:] - rho * resid[:, :-1]
         out[:, 1:] = -0.5 * e**2 / s2 - 0.5 * np.log(s2) - LOG_SQRT_2PI
         return out
+
+    def gram(self, X, v):
+        sigma, rho = np.asarray(v["sigma"], dtype=float), np.asarray(v["rho"], dtype=float)
+        one = 1.0 - rho**2
+        E = X[:, 1:, :] - rho[:, None, None] * X[:, :-1, :]          # innovations of each column
+        g = (np.einsum("wa,wb->wab", X[:, 0, :], X[:, 0, :]) + np.einsum("wna,wnb->wab", E, E) / one[:, None, None]) \
+            / sigma[:, None, None] ** 2
+        return g, 2.0 * self.n * np.log(sigma) + (self.n - 1) * np.log(one)
+
+    def gram_from_moments(self, M, v):
+        sigma, rho = np.asarray(v["sigma"], dtype=float), np.asarray(v["rho"], dtype=float)
+        one = 1.0 - rho**2
+        return M / (sigma**2 * one)[:, None, None], 2.0 * self.n * np.log(sigma) + (self.n - 1) * np.log(one)
 
     def whiten(self, resid, v):
         rho = float(np.median(v["rho"]))

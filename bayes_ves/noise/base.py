@@ -11,6 +11,8 @@ A noise model, bound to one curve's depth axis, gives
   conditional rather than independent;
 * :meth:`NoiseModel.whiten`: the residuals the model says are white (innovations);
 * :meth:`NoiseModel.draw`: predictive noise draws;
+* :meth:`NoiseModel.gram` (Gaussian models, ``gaussian = True``): the quadratic forms the
+  exact integration over the amplitudes needs (:mod:`bayes_ves.marginal`);
 * :meth:`NoiseModel.start`: moment estimates of its parameters from least-squares residuals;
 * ``better``: the richer model the checks recommend when the whitened residuals
   are still structured.
@@ -64,6 +66,9 @@ class NoiseModel:
     default_max_steps: ClassVar[int] = 20000
     #: Optional dependency the model needs, as a pip extra (None: none).
     extra: ClassVar[str | None] = None
+    #: The likelihood is Gaussian in the force (:meth:`gram` exists): the amplitudes and the
+    #: baseline can be integrated out exactly (:mod:`bayes_ves.marginal`).
+    gaussian: ClassVar[bool] = False
 
     def __init__(self, depth: np.ndarray, *, offset: tuple[float, float] | None = None) -> None:
         if offset is not None and not self.integrates_baseline:
@@ -91,6 +96,18 @@ class NoiseModel:
 
     def draw(self, v: dict, n_rows: int, rng: np.random.Generator) -> np.ndarray:
         """Predictive noise draws (W, N) [N], one row per parameter row."""
+        raise NotImplementedError
+
+    def gram(self, X: np.ndarray, v: dict) -> tuple[np.ndarray, np.ndarray]:
+        """For Gaussian models: ``X[w]ᵀ C_w⁻¹ X[w]`` (W, M, M) and ``log|C_w|`` (W,) for columns
+        X (W, N, M) [N] in stored order, C_w the noise covariance of row w of ``v``."""
+        raise NotImplementedError(f"noise={self.name!r} is not Gaussian in the force")
+
+    #: The form of the moments :meth:`gram_from_moments` takes ("white", "ar1"; None: no fast path).
+    moments_form: ClassVar[str | None] = None
+
+    def gram_from_moments(self, M: np.ndarray, v: dict) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`gram` from the force model's moments (W, M, M) of the columns in ``moments_form``."""
         raise NotImplementedError
 
     def start(self, resid: np.ndarray, priors) -> dict[str, float]:

@@ -16,6 +16,8 @@ class GaussianNoise(NoiseModel):
     parameters = ("sigma",)
     description = "white Gaussian noise"
     better = "noise='ar1' or noise='gp'"
+    gaussian = True
+    moments_form = "white"
 
     def loglike(self, model, y, v):
         sigma = v["sigma"]
@@ -30,3 +32,12 @@ class GaussianNoise(NoiseModel):
 
     def draw(self, v, n_rows, rng):
         return v["sigma"][:, None] * rng.standard_normal((n_rows, self.n))
+
+    def gram(self, X, v):
+        sigma = np.asarray(v["sigma"], dtype=float)
+        g = np.einsum("wna,wnb->wab", X, X) / sigma[:, None, None] ** 2
+        return g, 2.0 * self.n * np.log(sigma)
+
+    def gram_from_moments(self, M, v):
+        sigma = np.asarray(v["sigma"], dtype=float)
+        return M / sigma[:, None, None] ** 2, 2.0 * self.n * np.log(sigma)

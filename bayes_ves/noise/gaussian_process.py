@@ -33,6 +33,7 @@ class GPNoiseModel(NoiseModel):
     whitens = True
     one_step_coverage = True
     integrates_baseline = True
+    gaussian = True
     default_max_steps = 60000
     extra = "gp"
     ripple = False
@@ -61,6 +62,11 @@ class GPNoiseModel(NoiseModel):
 
     def pointwise(self, resid, v):
         return self.gp.pointwise(resid, v)
+
+    def gram(self, X, v):
+        if self.offset is not None:
+            raise ValueError("gram() is for a GP noise model without an integrated-out offset")
+        return self.gp.gram(X, v)
 
     def whiten(self, resid, v):
         med = {k: np.array([np.median(a)]) for k, a in v.items()}

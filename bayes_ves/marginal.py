@@ -1,0 +1,349 @@
+"""The amplitudes integrated out exactly: a small, well-conditioned problem for the sampler.
+
+The force is linear in its amplitudes and the baseline,
+``F = b + sum_k a_k B_k(depth; d0, radius, angle)`` (T0 and K_A for the tension
+model, E for Hertz), and for every Gaussian noise model (white, AR(1), the
+Gaussian processes; ``NoiseModel.gaussian``) the likelihood is Gaussian in
+``beta = (a, b)`` given the other parameters ``phi`` (contact offset, geometry,
+noise).  With ``X = [B, 1]`` and the noise covariance ``C(phi)``,
+
+    A = Xᵀ C⁻¹ X + P,        beta_hat = A⁻¹ (Xᵀ C⁻¹ y + P m),
+    log p(y | phi) = -1/2 (yᵀC⁻¹y + mᵀPm - beta_hatᵀ A beta_hat) - 1/2 log|C| - N/2 log 2π
+                     - 1/2 log|A| + M/2 log 2π  [+ 1/2 log|P| - M_P/2 log 2π],
+
+exactly, under a flat prior on the amplitudes and the baseline's normal prior
+(precision ``P``, mean ``m``; the default baseline prior is normal and enters
+exactly).  The sampler (:mod:`bayes_ves.engine`) then explores ``phi`` only, and
+``beta | phi, y`` is normal ``N(beta_hat, A⁻¹)``: drawn exactly afterwards.
+
+The amplitudes' own priors (log-uniform, positive) are not flat.  The sampler's
+target is tilted by ``h(phi) = prod_k pi_k(t_k)``, the prior density at the
+conditional mean ``t_k = beta_hat_k`` (kept at least one conditional sd above
+zero for positive priors, and inside the prior range), and the draws carry the
+importance weight ``w = prod_k pi_k(a_k) / h(phi)`` (zero outside the prior
+support): the exact ratio of the target to what was sampled, for any positive
+``h``; the tilt only makes the weights nearly equal.  The
+Pareto-k of the log-weights (Vehtari et al. 2015, PSIS) says whether the weights
+are usable (k <= 0.7); the draws are then resampled to equal weights within each
+walker.  When they are not (a posterior against the positivity bound, an
+amplitude the data hardly constrain), :func:`bayes_ves.sampling.fit_spec` samples
+the amplitudes directly instead, and says so.
+
+Integrating the amplitudes out also removes the ridge between the radius and
+K_A (and T0) from what the sampler sees: the conditional mean of K_A follows the
+radius exactly.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .distributions import Normal
+from .likelihood import LogPosterior, Param
+from .noise import noise_model
+
+__all__ = ["PARETO_K_MAX", "Z_MIN", "MarginalPosterior", "importance_ess", "integrable", "pareto_k", "resample",
+           "to_sample"]
+
+_LOG2PI = math.log(2.0 * math.pi)
+#: Smallest conditional mean / sd of a positive amplitude that is integrated out; below it the
+#: amplitude is sampled (its prior's 1/a weight would vary too much across the conditional).
+Z_MIN = 4.0
+#: Largest Pareto-k of the importance weights accepted (Vehtari et al.: above 0.7 unreliable).
+PARETO_K_MAX = 0.7
+
+
+def integrable(lpost: LogPosterior) -> bool:
+    """Whether the amplitudes of ``lpost`` can be integrated out (Gaussian noise, a free amplitude)."""
+    noise_cls = noise_model(lpost.noise)
+    free = [a for a in lpost.force_model.amplitudes if a not in lpost.fixed]
+    return bool(noise_cls.gaussian and free)
+
+
+class MarginalPosterior:
+    """log p(phi | y): the posterior of ``lpost`` with its amplitudes (and baseline) integrated out.
+
+    Parameters
+    ----------
+    lpost : LogPosterior
+        The full posterior (its priors, force and noise models); the noise model must
+        be Gaussian (:func:`integrable`).
+    sample : tuple of str
+        Amplitudes to keep sampled rather than integrated out (one whose posterior reaches
+        towards zero, where the importance weights of an exact draw would be uneven).
+
+    Notes
+    -----
+    Same calling convention as :class:`~bayes_ves.likelihood.LogPosterior`: rows of
+    ``theta`` (W, P), columns :attr:`names` (the non-linear parameters of ``lpost``).
+    """
+
+    def __init__(self, lpost: LogPosterior, *, sample: tuple[str, ...] = ()) -> None:
+        if not integrable(lpost):
+            raise ValueError(f"noise={lpost.noise!r} with {lpost.force_model!r}: the amplitudes cannot be "
+                             "integrated out (a Gaussian noise model and a free amplitude are needed)")
+        self.full = lpost
+        self.force_model = lpost.force_model
+        self.priors, self.curve, self.noise = lpost.priors, lpost.curve, lpost.noise
+        self.depth, self.force = lpost.depth, lpost.force
+        fm = lpost.force_model
+        unknown = [a for a in sample if a not in fm.amplitudes or a in lpost.fixed]
+        if unknown:
+            raise ValueError(f"sample={unknown}: not free amplitudes of {fm!r}")
+        self.amplitudes = [a for a in fm.amplitudes if a not in lpost.fixed and a not in sample]
+        if not self.amplitudes:
+            raise ValueError("nothing left to integrate out: every amplitude is fixed or sampled")
+        b = lpost.priors.baseline
+        self.baseline_free = b is not None and not b.fixed
+        #: (mean, precision) of a normal baseline prior entering exactly; None: flat, weighted
+        self.baseline_normal = None
+        if self.baseline_free and isinstance(b, Normal) and math.isinf(b.lo) and math.isinf(b.hi):
+            self.baseline_normal = (float(b.mu), 1.0 / float(b.sd) ** 2)
+        #: the integrated-out variables, in column order
+        self.linear = [*self.amplitudes, *(["baseline"] if self.baseline_free else [])]
+        self.noise_model = noise_model(lpost.noise)(self.depth)
+        self.params: list[Param] = [p for p in lpost.params if p.name not in self.linear]
+        self.sampled_amplitudes = tuple(sample)
+        self.fixed = {k: v for k, v in lpost.fixed.items()}
+        self._weighted = [(k, lpost.priors[n]) for k, n in enumerate(self.linear)
+                          if not (n == "baseline" and self.baseline_normal is not None)]
+        self.marginal_baseline = None
+        # columns of the moments: y, every amplitude's basis, 1
+        self._all = list(fm.amplitudes)
+
+    # -- parameters (the LogPosterior convention) ----------------------------------------
+    @property
+    def names(self) -> list[str]:
+        return [p.sample_name for p in self.params]
+
+    @property
+    def ndim(self) -> int:
+        return len(self.params)
+
+    def unpack(self, theta: np.ndarray) -> dict[str, np.ndarray]:
+        """Physical values (W,) of the sampled and fixed parameters (not the integrated-out ones)."""
+        theta = np.atleast_2d(theta)
+        out = {p.name: p.physical(theta[:, k]) for k, p in enumerate(self.params)}
+        for name, v in self.fixed.items():
+            out[name] = np.full(theta.shape[0], v)
+        return out
+
+    def pack(self, values: dict[str, float]) -> np.ndarray:
+        return np.array([float(p.sampling(np.float64(values[p.name]))) for p in self.params])
+
+    def log_prior(self, theta: np.ndarray) -> np.ndarray:
+        theta = np.atleast_2d(theta)
+        lp = np.zeros(theta.shape[0])
+        for k, p in enumerate(self.params):
+            lp += p.log_prior(theta[:, k])
+        return lp
+
+    # -- the Gaussian block ----------------------------------------------------------------
+    def _columns(self, v: dict) -> tuple[np.ndarray, np.ndarray]:
+        """Columns [y, every amplitude's basis..., 1] (W, N, 2 + K) and the in-domain flag (W,)."""
+        fm, n = self.force_model, self.depth.size
+        w = v["d0"].shape[0]
+        zero, one = np.zeros(w), np.ones(w)
+        cols = np.empty((w, n, 2 + len(self._all)))
+        inside = np.ones(w, dtype=bool)
+        base = {**v, **{a: zero for a in self._all}}
+        cols[:, :, 0] = self.force
+        for k, a in enumerate(self._all):
+            f, ok = fm.force(self.depth, {**base, a: one}, v["d0"])
+            cols[:, :, 1 + k] = f
+            inside &= ok
+        cols[:, :, -1] = 1.0
+        return cols, inside
+
+    def _projection(self, v: dict) -> np.ndarray:
+        """T (W, 1 + M, 2 + K): [y - known part, integrated columns] = T [y, bases, 1]."""
+        w = v["d0"].shape[0]
+        K = len(self._all)
+        T = np.zeros((w, 1 + len(self.linear), 2 + K))
+        T[:, 0, 0] = 1.0
+        for k, a in enumerate(self._all):
+            if a not in self.amplitudes:                     # fixed or sampled: a known part of the force
+                T[:, 0, 1 + k] = -v[a]
+        if "baseline" in self.fixed or ("baseline" in v and not self.baseline_free):
+            T[:, 0, -1] = -v["baseline"]
+        for m, name in enumerate(self.linear):
+            T[:, 1 + m, 1 + K if name == "baseline" else 1 + self._all.index(name)] = 1.0
+        return T
+
+    def _gram(self, v: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Xᵀ C⁻¹ X (W, 1 + M, 1 + M) of [y - known part, integrated columns], log|C| (W,), in-domain (W,)."""
+        nm = self.noise_model
+        got = None
+        if nm.moments_form is not None and len(self._all) == 2:
+            got = self.force_model.moments(self.depth, self.force, v,
+                                           ar1=v["rho"] if nm.moments_form == "ar1" else None)
+        if got is not None:
+            M, inside = got
+            gram, logdet = nm.gram_from_moments(M, v)
+        else:
+            X, inside = self._columns(v)
+            gram, logdet = nm.gram(X, v)
+        T = self._projection(v)
+        return T @ gram @ np.swapaxes(T, 1, 2), logdet, inside
+
+    def conditional(self, v: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The normal conditional of the integrated-out variables given rows ``v``.
+
+        Returns
+        -------
+        mean : ndarray, shape (W, M)
+            ``beta_hat`` in physical units (columns :attr:`linear`).
+        root : ndarray, shape (W, M, M)
+            ``R`` with ``R Rᵀ = A⁻¹`` (the conditional covariance); draws are ``mean + R z``.
+        log_marginal : ndarray, shape (W,)
+            ``log p(y | phi)`` (-inf outside the domain or where the block is singular).
+        """
+        gram, logdet_c, inside = self._gram(v)
+        n, m = self.depth.size, len(self.linear)
+        s = gram[:, 0, 0].copy()
+        bvec = gram[:, 1:, 0].copy()
+        A = gram[:, 1:, 1:].copy()
+        const = -0.5 * n * _LOG2PI + 0.5 * m * _LOG2PI
+        if self.baseline_normal is not None:
+            mu, prec = self.baseline_normal
+            A[:, -1, -1] += prec
+            bvec[:, -1] += prec * mu
+            s += prec * mu * mu
+            const += 0.5 * math.log(prec) - 0.5 * _LOG2PI
+        # Jacobi scaling: amplitudes [N/m] and the baseline [N] differ by ten orders of magnitude
+        dg = np.sqrt(np.abs(np.einsum("wii->wi", A)))
+        good = inside & np.isfinite(logdet_c) & np.all(dg > 0, axis=1) & np.all(np.isfinite(A), axis=(1, 2))
+        dg = np.where(good[:, None], dg, 1.0)
+        As = A / (dg[:, :, None] * dg[:, None, :])
+        As[~good] = np.eye(m)
+        try:
+            L = np.linalg.cholesky(As)
+        except np.linalg.LinAlgError:
+            L = np.empty_like(As)
+            for k in range(As.shape[0]):
+                try:
+                    L[k] = np.linalg.cholesky(As[k])
+                except np.linalg.LinAlgError:
+                    L[k], good[k] = np.eye(m), False
+        bs = bvec / dg
+        u = np.linalg.solve(L, bs[:, :, None])[:, :, 0]              # L⁻¹ b_s
+        xs = np.linalg.solve(np.swapaxes(L, 1, 2), u[:, :, None])[:, :, 0]
+        mean = xs / dg
+        quad = s - np.sum(u * u, axis=1)
+        logdet_a = 2.0 * np.sum(np.log(np.einsum("wii->wi", L)), axis=1) + 2.0 * np.sum(np.log(dg), axis=1)
+        logml = -0.5 * quad - 0.5 * logdet_c - 0.5 * logdet_a + const
+        good &= np.isfinite(logml)
+        logml[~good] = -np.inf
+        # root: A⁻¹ = D⁻¹ L⁻ᵀ L⁻¹ D⁻¹  ->  R = D⁻¹ L⁻ᵀ
+        linv_t = np.swapaxes(np.linalg.inv(L), 1, 2)
+        root = linv_t / dg[:, :, None]
+        return mean, root, logml
+
+    def __call__(self, theta: np.ndarray) -> np.ndarray:
+        """Log-posterior of each row of ``theta`` (W, P) -> (W,), the amplitudes integrated out."""
+        theta = np.atleast_2d(np.asarray(theta, dtype=float))
+        if theta.shape[1] != self.ndim:
+            raise ValueError(f"theta has {theta.shape[1]} columns; this posterior has {self.ndim}: {self.names}")
+        if np.isnan(theta).any():
+            raise FloatingPointError(f"NaN in the parameters passed to the log-posterior: {theta}")
+        lp = self.log_prior(theta)
+        ok = np.isfinite(lp)
+        if np.any(ok):
+            mean, root, logml = self.conditional(self.unpack(theta[ok]))
+            lp[ok] += logml + self._tilt(mean, root)
+        if np.isnan(lp).any():
+            bad = theta[np.isnan(lp)][0]
+            raise FloatingPointError(f"log-posterior is NaN at {dict(zip(self.names, bad, strict=True))}; "
+                                     "this is a bug, please report it")
+        return lp
+
+    def _tilt(self, mean: np.ndarray, root: np.ndarray) -> np.ndarray:
+        """log h(phi) (W,): the weighted priors at the conditional means (see the module docstring)."""
+        out = np.zeros(mean.shape[0])
+        if not self._weighted:
+            return out
+        sd = np.sqrt(np.sum(root * root, axis=2))
+        for k, prior in self._weighted:
+            t = mean[:, k]
+            if prior.lo >= 0:
+                t = np.maximum(t, sd[:, k])
+            t = np.clip(t, prior.lo, prior.hi)
+            with np.errstate(divide="ignore"):
+                out += prior.logpdf(t)
+        return np.where(np.isfinite(out), out, -np.inf)
+
+    # -- exact draws -----------------------------------------------------------------------
+    def draw(self, theta: np.ndarray, rng: np.random.Generator) -> tuple[dict[str, np.ndarray], np.ndarray]:
+        """One draw of the integrated-out variables per row of ``theta`` from their conditional
+        posterior under the flat prior, and its log importance weight (W,) (``-inf`` outside the
+        amplitudes' prior support).  Returns (physical values of every parameter, log-weights)."""
+        theta = np.atleast_2d(theta)
+        v = self.unpack(theta)
+        mean, root, logml = self.conditional(v)
+        if not np.all(np.isfinite(logml)):
+            raise FloatingPointError("a stored draw lies outside the support of the marginal posterior")
+        z = rng.standard_normal(mean.shape)
+        beta = mean + np.einsum("wij,wj->wi", root, z)
+        for k, name in enumerate(self.linear):
+            v[name] = beta[:, k]
+        logw = -self._tilt(mean, root)
+        for k, prior in self._weighted:
+            logw += prior.logpdf(beta[:, k])
+        return v, logw
+
+    def full_rows(self, v: dict[str, np.ndarray]) -> np.ndarray:
+        """Sampling vectors (W, P_full) of the full posterior :attr:`full` at physical values ``v``."""
+        with np.errstate(invalid="ignore", divide="ignore"):     # zero-weight rows may be negative
+            return np.column_stack([p.sampling(v[p.name]) for p in self.full.params])
+
+
+def to_sample(mpost: MarginalPosterior, start: dict) -> tuple[str, ...]:
+    """Amplitudes with a positive prior whose conditional mean at ``start`` lies within ``Z_MIN``
+    conditional sds of zero: better sampled than integrated out."""
+    v = mpost.unpack(mpost.pack(start)[None, :])
+    mean, root, logml = mpost.conditional(v)
+    if not np.isfinite(logml[0]):
+        return ()
+    sd = np.sqrt(np.sum(root[0] ** 2, axis=1))
+    return tuple(name for k, name in enumerate(mpost.linear)
+                 if name != "baseline" and mpost.priors[name].lo >= 0 and mean[0, k] < Z_MIN * sd[k])
+
+
+def pareto_k(logw: np.ndarray) -> float:
+    """Pareto-k of log importance weights (walkers, draws): the PSIS reliability diagnostic."""
+    from arviz_stats.base import array_stats
+
+    finite = np.isfinite(logw)
+    if finite.sum() < 10:
+        return math.inf
+    lw = np.where(finite, logw, np.min(logw[finite]) - 50.0)
+    with np.errstate(all="ignore"):
+        k = float(array_stats.pareto_khat(lw, chain_axis=0, draw_axis=1, tail="right", log_weights=True))
+    return k if math.isfinite(k) else math.inf
+
+
+def resample(logw: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """Systematic resampling within each walker: indices (walkers, draws) into the draw axis,
+    in order, with each walker's draws' weights normalized over that walker."""
+    nw, nd = logw.shape
+    out = np.empty((nw, nd), dtype=int)
+    for j in range(nw):
+        lw = logw[j]
+        if not np.any(np.isfinite(lw)):
+            raise FloatingPointError("every importance weight of a walker is zero")
+        w = np.exp(lw - np.max(lw))
+        c = np.cumsum(w / w.sum())
+        c[-1] = 1.0
+        out[j] = np.searchsorted(c, (rng.uniform() + np.arange(nd)) / nd)
+    return out
+
+
+def importance_ess(logw: np.ndarray) -> float:
+    """Kish effective sample size of importance weights (any shape)."""
+    lw = logw[np.isfinite(logw)]
+    if lw.size == 0:
+        return 0.0
+    w = np.exp(lw - lw.max())
+    return float(w.sum() ** 2 / np.sum(w * w))

@@ -1,0 +1,167 @@
+"""The amplitudes integrated out exactly (bayes_ves.marginal): identities and agreement with brute force.
+
+* The marginal likelihood is the Gaussian integral of the full likelihood: at the conditional
+  mean, ``log p(y|phi) = log p(y|phi, beta_hat) + log p(b_hat) + M/2 log 2pi - 1/2 log|A|``, and
+  the full log-likelihood falls off as ``-1/2 dᵀ A d`` around it (its Hessian is A) - checked
+  against the full likelihood's own code path (fused kernels, celerite) for white, AR(1) and GP
+  noise, for the fast moment kernel and the column path, and for a partial integration.
+* Sampling the reduced problem and drawing the amplitudes exactly (with the importance
+  correction) gives the posterior that sampling everything gives.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from bayes_ves import fit, simulate_curve
+from bayes_ves.config import ModelSpec, SamplerSettings
+from bayes_ves.marginal import MarginalPosterior, importance_ess, pareto_k, resample
+from bayes_ves.sampling import fit_spec, initial_estimate, posterior_for
+
+NOISES = ["gaussian", "ar1", "gp"]
+
+
+def _curve(noise, n=400, rng=3):
+    return simulate_curve(T0=2e-4, K_A=0.08, radius=10e-6, n_points=n, rng=rng, noise_sd=20e-12,
+                          ar1_rho=0.6 if noise == "ar1" else 0.0, waves_sd=30e-12 if noise == "gp" else 0.0,
+                          waves_length=1e-6)
+
+
+def _setup(noise, sample=(), radius=10e-6):
+    if noise == "gp":
+        pytest.importorskip("celerite2")
+    c = _curve(noise)
+    lp = posterior_for(c, ModelSpec(noise=noise, radius=radius))
+    mp = MarginalPosterior(lp, sample=sample)
+    start = initial_estimate(lp, polish=False)
+    v = mp.unpack(mp.pack(start)[None, :])
+    return c, lp, mp, v
+
+
+def _full_loglike(mp, v, beta):
+    """log p(y | phi, beta) from the noise model's own likelihood (not the Gram algebra)."""
+    w = {k: np.atleast_1d(a).astype(float) for k, a in v.items()}
+    for k, name in enumerate(mp.linear):
+        w[name] = np.array([beta[k]])
+    w.setdefault("baseline", np.zeros(1))
+    return float(mp.noise_model.loglike(mp.force_model, mp.force, w)[0])
+
+
+@pytest.mark.parametrize("noise", NOISES)
+@pytest.mark.parametrize("sample", [(), ("T0",)])
+def test_marginal_is_the_gaussian_integral(noise, sample):
+    _, _, mp, v = _setup(noise, sample)
+    mean, root, logml = mp.conditional(v)
+    beta = mean[0]
+    cov = root[0] @ root[0].T
+    A = np.linalg.inv(cov)
+    ll = _full_loglike(mp, v, beta)
+    mu, prec = mp.baseline_normal
+    lp_b = 0.5 * math.log(prec / (2 * math.pi)) - 0.5 * prec * (beta[-1] - mu) ** 2
+    m = len(mp.linear)
+    expect = ll + lp_b + 0.5 * m * math.log(2 * math.pi) - 0.5 * np.linalg.slogdet(A)[1]
+    assert logml[0] == pytest.approx(expect, abs=1e-6 * abs(expect) + 1e-6)
+    # the full log-likelihood (+ baseline prior) is quadratic with Hessian A around beta_hat
+    rng = np.random.default_rng(0)
+    for _ in range(3):
+        d = root[0] @ rng.standard_normal(m)              # one conditional sd away
+        lpd = _full_loglike(mp, v, beta + d) + 0.5 * math.log(prec / (2 * math.pi)) \
+            - 0.5 * prec * (beta[-1] + d[-1] - mu) ** 2
+        assert lpd - (ll + lp_b) == pytest.approx(-0.5 * d @ A @ d, abs=1e-6 * (1 + abs(lpd)))
+
+
+@pytest.mark.parametrize("noise", ["gaussian", "ar1"])
+def test_moment_kernel_matches_the_columns(noise, monkeypatch):
+    """The fused moment kernel and the column path give the same Gram matrices."""
+    _, _, mp, v = _setup(noise)
+    fast = mp._gram(v)
+    monkeypatch.setattr(type(mp.force_model), "moments", lambda self, *a, **k: None)
+    slow = mp._gram(v)
+    np.testing.assert_allclose(fast[0], slow[0], rtol=1e-9, atol=0)
+    np.testing.assert_allclose(fast[1], slow[1], rtol=1e-12)
+
+
+def test_gp_gram_backends_agree():
+    pytest.importorskip("celerite2")
+    from bayes_ves import _gp_kernel
+    if not _gp_kernel.HAVE_NUMBA:
+        pytest.skip("numba not installed: one backend only")
+    _, _, mp, v = _setup("gp")
+    X, _ = mp._columns(v)
+    a = mp.noise_model.gp.gram(X, v, backend="numba")
+    b = mp.noise_model.gp.gram(X, v, backend="celerite2")
+    np.testing.assert_allclose(a[0], b[0], rtol=1e-8)
+    np.testing.assert_allclose(a[1], b[1], rtol=1e-10)
+
+
+def test_gp_gram_equals_dense_algebra():
+    """Xᵀ C⁻¹ X and log|C| against the dense covariance (O(N³), small N)."""
+    pytest.importorskip("celerite2")
+    _, _, mp, v = _setup("gp")
+    X, _ = mp._columns(v)
+    gram, logdet = mp.noise_model.gram(X, v)
+    C = mp.noise_model.gp.dense_covariance(v, 0, offset=False)
+    np.testing.assert_allclose(gram[0], X[0].T @ np.linalg.solve(C, X[0]), rtol=1e-6)
+    assert logdet[0] == pytest.approx(np.linalg.slogdet(C)[1], rel=1e-9)
+
+
+def test_importance_tools():
+    rng = np.random.default_rng(1)
+    assert pareto_k(0.2 * rng.standard_normal((8, 400))) < 0.5
+    assert pareto_k(rng.standard_cauchy((8, 400)) * 3) > 0.7
+    # systematic resampling reproduces a weighted mean
+    x = rng.standard_normal((4, 2000))
+    logw = -0.5 * (x - 1.0) ** 2 + 0.5 * x**2                # N(0,1) draws reweighted to N(1,1)
+    idx = resample(logw, rng)
+    xs = np.take_along_axis(x, idx, axis=1)
+    assert abs(xs.mean() - 1.0) < 0.08
+    assert 0 < importance_ess(logw) < x.size
+
+
+def _quantiles(res, names):
+    post = res.datatree["posterior"]
+    return {n: np.quantile(np.asarray(post[n]).ravel(), [0.05, 0.5, 0.95]) for n in names}
+
+
+@pytest.mark.parametrize("noise", ["gaussian", "ar1"])
+def test_integrated_matches_brute_force(noise):
+    """Same posterior from the integrated sampler and from sampling every parameter: medians and 90 %
+    bounds of T0, K_A, d0 agree within a fifth of a posterior sd (Monte Carlo error ~ sd/20)."""
+    c = _curve(noise, n=600, rng=11)
+    spec = ModelSpec(noise=noise, radius=10e-6)
+    import warnings
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        a = fit_spec(c, spec, SamplerSettings(linear="integrate", max_draws=4000), seed=1)
+        b = fit(c, radius=10e-6, noise=noise, linear="sample", max_draws=4000, seed=2)
+    assert a.diagnostics["linear"]["method"] == "integrated"
+    assert b.diagnostics["linear"]["method"] == "sampled"
+    assert a.diagnostics["converged"] and b.diagnostics["converged"]
+    names = ["T0", "K_A", "d0", "sigma"]
+    qa, qb = _quantiles(a, names), _quantiles(b, names)
+    for n in names:
+        sd = float(b.summary.loc[n, "sd"])
+        assert np.all(np.abs(qa[n] - qb[n]) < 0.2 * sd), (n, qa[n], qb[n], sd)
+    # fewer steps: the reduced problem mixes faster
+    assert a.diagnostics["n_steps"] < b.diagnostics["n_steps"]
+
+
+def test_near_zero_amplitude_is_sampled_and_agrees():
+    """T0 within a few sd of zero is kept sampled (partial integration); the posterior still matches."""
+    c = simulate_curve(T0=2e-5, K_A=0.08, radius=10e-6, n_points=500, rng=5, noise_sd=200e-12)
+    spec = ModelSpec(noise="gaussian", radius=10e-6)
+    import warnings
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        a = fit_spec(c, spec, SamplerSettings(linear="integrate", max_draws=4000), seed=3)
+        b = fit_spec(c, spec, SamplerSettings(linear="sample", max_draws=4000), seed=4)
+    assert a.diagnostics["linear"]["kept_sampled"] == ["T0"]
+    for n in ("K_A", "d0"):
+        sd = float(b.summary.loc[n, "sd"])
+        qa, qb = _quantiles(a, [n])[n], _quantiles(b, [n])[n]
+        assert np.all(np.abs(qa - qb) < 0.2 * sd), (n, qa, qb)
+    qa, qb = _quantiles(a, ["T0"])["T0"], _quantiles(b, ["T0"])["T0"]
+    assert np.all(np.abs(np.log10(qa) - np.log10(qb)) < 0.15), (qa, qb)
