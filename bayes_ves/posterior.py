@@ -100,8 +100,8 @@ def build_result(curve, lpost: LogPosterior, spec: ModelSpec, settings: SamplerS
         "seed": int(seed), "bayes_ves_version": __version__, "source": curve.source,
         "steps": list(curve.steps), "truth": curve.truth, "curve_radius": curve.radius,
         "curve_radius_sd": curve.radius_sd, "sampled": diag.get("sampled", lpost.names), "fixed": lpost.fixed,
-        "integrated_out": diag.get("linear", {}).get("integrated_out")
-        or ([] if lpost.marginal_baseline is None else ["baseline"]),
+        "integrated_out": diag["linear"]["integrated_out"] if diag.get("linear", {}).get("method") == "integrated"
+        else ([] if lpost.marginal_baseline is None else ["baseline"]),
         "model": fm.name, "force_model": fm.to_dict(), "model_spec": canonical(spec),
         "sampler_settings": canonical(settings), "initial_estimate": start,
         "predictive": {"seed": int(seed), "n_predictive": int(settings.n_predictive)},

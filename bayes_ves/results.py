@@ -147,6 +147,10 @@ class FitResult:
                     f"max autocorrelation time {max(d['tau'].values()):.1f} steps "
                     f"(N/tau = {d['n_steps'] / max(d['tau'].values()):.0f}); "
                     f"acceptance {d['acceptance']:.2f}; {d['wall_time_s']:.1f} s")
+        lin = d.get("linear", {})
+        if lin.get("method") == "integrated":
+            rows.append(f"{', '.join(lin['integrated_out'])} integrated out exactly and drawn afterwards "
+                        f"(importance Pareto k {lin['pareto_k']:.2f}, ESS {lin['importance_ess']:.0f})")
         rows.extend(f"warning: {w}" for w in self.warnings)
         return "\n".join(rows)
 

@@ -165,3 +165,18 @@ def test_near_zero_amplitude_is_sampled_and_agrees():
         assert np.all(np.abs(qa - qb) < 0.2 * sd), (n, qa, qb)
     qa, qb = _quantiles(a, ["T0"])["T0"], _quantiles(b, ["T0"])["T0"]
     assert np.all(np.abs(np.log10(qa) - np.log10(qb)) < 0.15), (qa, qb)
+
+
+def test_unreliable_weights_fall_back_to_sampling(monkeypatch):
+    """Weights whose Pareto-k exceeds the limit are not used: the fit samples every parameter and says so."""
+    import bayes_ves.marginal as marginal
+    from bayes_ves.errors import ConvergenceWarning
+
+    monkeypatch.setattr(marginal, "PARETO_K_MAX", -10.0)       # no weights pass
+    c = _curve("gaussian", n=300, rng=2)
+    with pytest.warns(ConvergenceWarning, match="importance weights .* are unreliable"):
+        r = fit(c, radius=10e-6, seed=1)
+    lin = r.diagnostics["linear"]
+    assert lin["method"] == "sampled (integration fell back)" and lin["pareto_k"] > -10
+    assert "log10_T0" in r.settings["sampled"] and r.settings["integrated_out"] == []
+    assert r.diagnostics["converged"]

@@ -21,7 +21,7 @@ def test_generator_has_the_pathologies():
                         indenter=c.indenter)
     resid = c.force - clean
     assert t["waves_rms"] == pytest.approx(0.005 * t["peak_force"])
-    # smooth: neighbouring residuals nearly equal (lag-1 autocorrelation > 0.9; 0.97-1 on real curves with larger forces)
+    # smooth: lag-1 autocorrelation > 0.9 (0.97-1 on real curves with larger forces)
     r = resid - np.polyfit(c.depth, resid, 1) @ np.vstack([c.depth, np.ones_like(c.depth)])
     assert np.corrcoef(r[1:], r[:-1])[0, 1] > 0.9
     assert np.std(r) == pytest.approx(t["waves_rms"], rel=0.2)
