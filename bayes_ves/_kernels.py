@@ -20,13 +20,14 @@ import os
 
 import numpy as np
 
-__all__ = ["HAVE_NUMBA", "basis_moments", "force_angle_rows", "force_rows", "residual_sums"]
+__all__ = ["HAVE_NUMBA", "basis_moments", "force_angle_rows", "force_rows", "residual_sums", "small_cholesky"]
 
 HAVE_NUMBA = False
 force_rows = None
 force_angle_rows = None
 residual_sums = None
 basis_moments = None
+small_cholesky = None
 
 if os.environ.get("BAYES_VES_NO_NUMBA", "") in ("", "0"):
     try:
@@ -176,6 +177,55 @@ if os.environ.get("BAYES_VES_NO_NUMBA", "") in ("", "0"):
                 out[w, 2, 2] = s22
                 out[w, 2, 3] = out[w, 3, 2] = s23
                 out[w, 3, 3] = s33
+
+        @numba.njit(cache=True)
+        def small_cholesky(A, b, ok, Linv, u, x, logdiag):  # pragma: no cover - compiled
+            """Per row of small SPD matrices A (W, m, m): L = chol(A), Linv = L⁻¹, u = L⁻¹ b,
+            x = A⁻¹ b, logdiag = sum log L_ii; ok[w] set False where A is not positive definite."""
+            W, m = b.shape
+            L = np.empty((m, m))
+            for w in range(W):
+                if not ok[w]:
+                    continue
+                L[:, :] = 0.0
+                good = True
+                for i in range(m):
+                    for j in range(i + 1):
+                        acc = A[w, i, j]
+                        for k in range(j):
+                            acc -= L[i, k] * L[j, k]
+                        if i == j:
+                            if not acc > 0.0:
+                                good = False
+                                break
+                            L[i, i] = math.sqrt(acc)
+                        else:
+                            L[i, j] = acc / L[j, j]
+                    if not good:
+                        break
+                if not good:
+                    ok[w] = False
+                    continue
+                ld = 0.0
+                for i in range(m):
+                    ld += math.log(L[i, i])
+                logdiag[w] = ld
+                for i in range(m):                      # u = L⁻¹ b
+                    acc = b[w, i]
+                    for k in range(i):
+                        acc -= L[i, k] * u[w, k]
+                    u[w, i] = acc / L[i, i]
+                for i in range(m - 1, -1, -1):          # x = L⁻ᵀ u
+                    acc = u[w, i]
+                    for k in range(i + 1, m):
+                        acc -= L[k, i] * x[w, k]
+                    x[w, i] = acc / L[i, i]
+                for c in range(m):                      # Linv = L⁻¹ (lower)
+                    for i in range(m):
+                        acc = 1.0 if i == c else 0.0
+                        for k in range(i):
+                            acc -= L[i, k] * Linv[w, k, c]
+                        Linv[w, i, c] = acc / L[i, i] if i >= c else 0.0
 
         @numba.njit(cache=True)
         def force_angle_rows(depth, shift, invr, a, b, nodes, k, wts, e_min, e_max, kk, off,

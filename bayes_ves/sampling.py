@@ -157,13 +157,12 @@ def _initial_walkers(lpost, x, nwalkers, rng):
     return engine.place_walkers(lpost, x, chol, nwalkers, rng)
 
 
-def _draw_linear(mpost, chain: engine.Chain, rng: np.random.Generator, min_ess: float):
-    """Exact draws of the integrated-out amplitudes for the post-burn-in chain, importance-weighted by
-    their priors and resampled within each walker: a Chain in the full posterior's variables (or None
-    when the weights are unreliable) and the record of the step."""
-    post = chain.posterior()                                     # (D, W, P)
+def _draw_linear(mpost, post: np.ndarray, rng: np.random.Generator):
+    """Exact draws of the integrated-out amplitudes for a post-burn-in chain (D, W, P), importance-weighted
+    by their priors and resampled within each walker: the draws in the full posterior's variables
+    (D', W, P_full) (None when the weights are unreliable) and the record of the step."""
     D, W, P = post.shape
-    cap = max(1, -(-max(4000, int(8 * min_ess)) // W))          # enough for the importance ESS
+    cap = max(1, -(-4000 // W))                                  # enough for the importance ESS
     if D > cap:
         post = post[np.linspace(0, D - 1, cap).round().astype(int)]
         D = cap
@@ -179,9 +178,31 @@ def _draw_linear(mpost, chain: engine.Chain, rng: np.random.Generator, min_ess: 
     idx = marginal.resample(logw, rng)                           # (W, D)
     rows = mpost.full_rows(v).reshape(W, D, -1)
     rows = np.take_along_axis(rows, idx[:, :, None], axis=1)     # resampled, in order
-    samples = np.ascontiguousarray(rows.transpose(1, 0, 2))      # (D, W, P_full)
-    lp = mpost.full(samples.reshape(D * W, -1)).reshape(D, W)
-    return dataclasses.replace(chain, samples=samples, log_prob=lp, burn=0, thin=1), info
+    return np.ascontiguousarray(rows.transpose(1, 0, 2)), info   # (D, W, P_full)
+
+
+class _AmplitudeCheck:
+    """The engine's further criterion for an integrated-out run: the drawn amplitudes' importance
+    weights are reliable and, with the resampled draws, R-hat and ESS of every parameter pass the rule
+    (the same draws then make the result)."""
+
+    def __init__(self, mpost, rng: np.random.Generator, settings: SamplerSettings) -> None:
+        self.mpost, self.rng, self.settings = mpost, rng, settings
+        self.draws = self.info = None
+
+    def __call__(self, post: np.ndarray) -> str:
+        self.draws, self.info = _draw_linear(self.mpost, post, self.rng)
+        if self.draws is None:
+            return ""                       # unreliable weights: fit_spec falls back to sampling everything
+        st = self.settings
+        if self.info["importance_ess"] < st.min_ess:
+            return f"the importance ESS of the integrated-out amplitudes is {self.info['importance_ess']:.0f} " \
+                   f"< {st.min_ess:.0f}"
+        rhat, ess = engine.chain_diagnostics(self.draws)
+        if rhat > st.max_rhat or ess < st.min_ess:
+            return f"with the amplitudes drawn: R-hat {rhat:.3f}, ESS {ess:.0f} (need <= {st.max_rhat}, >= " \
+                   f"{st.min_ess:.0f})"
+        return ""
 
 
 # -- the fit ---------------------------------------------------------------------------
@@ -239,21 +260,22 @@ def fit_spec(curve: ForceCurve, spec: ModelSpec, settings: SamplerSettings | Non
     if mpost is not None:
         nwalkers = settings.walkers_for(mpost.ndim, True)
         p0 = _initial_walkers(mpost, mpost.pack(start), nwalkers, rng)
-        chain = engine.run(mpost, p0, seed=seed, rule=rule, progress=progress)
+        check = _AmplitudeCheck(mpost, rng, settings)
+        chain = engine.run(mpost, p0, seed=seed, rule=rule, progress=progress, accept=check)
         diag = chain.diagnostics(mpost.names)
-        full, linear = _draw_linear(mpost, chain, rng, settings.min_ess)
-        if full is None:
+        if not chain.converged:             # judged at max_steps: draw for what there is
+            check(chain.posterior())
+        draws, linear = check.draws, check.info
+        if draws is None:
             warnings.warn(f"the importance weights of the integrated-out {', '.join(mpost.linear)} are unreliable "
                           f"(Pareto k = {linear['pareto_k']:.2f} > {marginal.PARETO_K_MAX}): their posterior "
                           "presses on a prior bound; sampling them directly instead", ConvergenceWarning,
                           stacklevel=2)
             linear["method"] = "sampled (integration fell back)"
         else:
-            chain = full
-            if diag["converged"] and linear["importance_ess"] < settings.min_ess:
-                diag["converged"] = False
-                diag["failed"] = (f"the importance ESS of the integrated-out amplitudes is "
-                                  f"{linear['importance_ess']:.0f} < {settings.min_ess:.0f}")
+            D, W, _ = draws.shape
+            lp = lpost(draws.reshape(D * W, -1)).reshape(D, W)
+            chain = dataclasses.replace(chain, samples=draws, log_prob=lp, burn=0, thin=1)
     if linear["method"] != "integrated":
         if linear["method"] == "sampled":
             start = _polish(lpost, start)
