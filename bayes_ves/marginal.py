@@ -40,6 +40,7 @@ import math
 
 import numpy as np
 
+from . import _kernels
 from .distributions import Normal
 from .likelihood import LogPosterior, Param
 from .noise import noise_model
@@ -218,27 +219,33 @@ class MarginalPosterior:
         dg = np.where(good[:, None], dg, 1.0)
         As = A / (dg[:, :, None] * dg[:, None, :])
         As[~good] = np.eye(m)
-        try:
-            L = np.linalg.cholesky(As)
-        except np.linalg.LinAlgError:
-            L = np.empty_like(As)
-            for k in range(As.shape[0]):
-                try:
-                    L[k] = np.linalg.cholesky(As[k])
-                except np.linalg.LinAlgError:
-                    L[k], good[k] = np.eye(m), False
         bs = bvec / dg
-        u = np.linalg.solve(L, bs[:, :, None])[:, :, 0]              # L⁻¹ b_s
-        xs = np.linalg.solve(np.swapaxes(L, 1, 2), u[:, :, None])[:, :, 0]
+        if _kernels.HAVE_NUMBA:
+            w = As.shape[0]
+            linv, u, xs, logdiag = np.zeros((w, m, m)), np.zeros((w, m)), np.zeros((w, m)), np.zeros(w)
+            _kernels.small_cholesky(np.ascontiguousarray(As), np.ascontiguousarray(bs), good, linv, u, xs, logdiag)
+        else:
+            try:
+                L = np.linalg.cholesky(As)
+            except np.linalg.LinAlgError:
+                L = np.empty_like(As)
+                for k in range(As.shape[0]):
+                    try:
+                        L[k] = np.linalg.cholesky(As[k])
+                    except np.linalg.LinAlgError:
+                        L[k], good[k] = np.eye(m), False
+            u = np.linalg.solve(L, bs[:, :, None])[:, :, 0]              # L⁻¹ b_s
+            xs = np.linalg.solve(np.swapaxes(L, 1, 2), u[:, :, None])[:, :, 0]
+            logdiag = np.sum(np.log(np.einsum("wii->wi", L)), axis=1)
+            linv = np.linalg.inv(L)
         mean = xs / dg
         quad = s - np.sum(u * u, axis=1)
-        logdet_a = 2.0 * np.sum(np.log(np.einsum("wii->wi", L)), axis=1) + 2.0 * np.sum(np.log(dg), axis=1)
+        logdet_a = 2.0 * logdiag + 2.0 * np.sum(np.log(dg), axis=1)
         logml = -0.5 * quad - 0.5 * logdet_c - 0.5 * logdet_a + const
         good &= np.isfinite(logml)
         logml[~good] = -np.inf
         # root: A⁻¹ = D⁻¹ L⁻ᵀ L⁻¹ D⁻¹  ->  R = D⁻¹ L⁻ᵀ
-        linv_t = np.swapaxes(np.linalg.inv(L), 1, 2)
-        root = linv_t / dg[:, :, None]
+        root = np.swapaxes(linv, 1, 2) / dg[:, :, None]
         return mean, root, logml
 
     def __call__(self, theta: np.ndarray) -> np.ndarray:
