@@ -29,6 +29,12 @@ walker.  When they are not (a posterior against the positivity bound, an
 amplitude the data hardly constrain), :func:`bayes_ves.sampling.fit_spec` samples
 the amplitudes directly instead, and says so.
 
+An amplitude whose conditional mean lies within ``Z_MIN`` conditional sds of zero (T0 of a
+curve whose waves or noise hide the pre-stress) would make those weights uneven: its prior
+enters exactly instead, by quadrature - ``E[pi(a)]`` under its conditional normal on a grid
+in log(a) joins the sampler's target, and the amplitude is drawn from its exact conditional
+``pi(a) N(a; m, s)`` by inverse CDF, the other amplitudes normal given it.
+
 Integrating the amplitudes out also removes the ridge between the radius and
 K_A (and T0) from what the sampler sees: the conditional mean of K_A follows the
 radius exactly.
@@ -72,8 +78,12 @@ class MarginalPosterior:
         The full posterior (its priors, force and noise models); the noise model must
         be Gaussian (:func:`integrable`).
     sample : tuple of str
-        Amplitudes to keep sampled rather than integrated out (one whose posterior reaches
-        towards zero, where the importance weights of an exact draw would be uneven).
+        Amplitudes to keep sampled rather than integrated out.
+    exact : str, optional
+        One integrated-out amplitude whose prior enters by quadrature instead of an importance
+        weight (one whose posterior reaches towards zero, where the weights would be uneven):
+        its marginal ``E[pi(a)]`` under the conditional normal is computed on a grid in log(a)
+        and it is drawn from its exact conditional by inverse CDF.
 
     Notes
     -----
@@ -81,7 +91,7 @@ class MarginalPosterior:
     ``theta`` (W, P), columns :attr:`names` (the non-linear parameters of ``lpost``).
     """
 
-    def __init__(self, lpost: LogPosterior, *, sample: tuple[str, ...] = ()) -> None:
+    def __init__(self, lpost: LogPosterior, *, sample: tuple[str, ...] = (), exact: str | None = None) -> None:
         if not integrable(lpost):
             raise ValueError(f"noise={lpost.noise!r} with {lpost.force_model!r}: the amplitudes cannot be "
                              "integrated out (a Gaussian noise model and a free amplitude are needed)")
@@ -108,8 +118,12 @@ class MarginalPosterior:
         self.params: list[Param] = [p for p in lpost.params if p.name not in self.linear]
         self.sampled_amplitudes = tuple(sample)
         self.fixed = {k: v for k, v in lpost.fixed.items()}
+        if exact is not None and (exact not in self.amplitudes or not lpost.priors[exact].lo > 0):
+            raise ValueError(f"exact={exact!r}: expected an integrated-out amplitude with a positive prior")
+        self.exact = exact
+        self._exact_k = None if exact is None else self.linear.index(exact)
         self._weighted = [(k, lpost.priors[n]) for k, n in enumerate(self.linear)
-                          if not (n == "baseline" and self.baseline_normal is not None)]
+                          if not (n == "baseline" and self.baseline_normal is not None) and n != exact]
         self.marginal_baseline = None
         # columns of the moments: y, every amplitude's basis, 1
         self._all = list(fm.amplitudes)
@@ -266,12 +280,13 @@ class MarginalPosterior:
                                      "this is a bug, please report it")
         return lp
 
-    def _tilt(self, mean: np.ndarray, root: np.ndarray) -> np.ndarray:
-        """log h(phi) (W,): the weighted priors at the conditional means (see the module docstring)."""
+    def _tilt(self, mean: np.ndarray, root: np.ndarray, *, exact: bool = True) -> np.ndarray:
+        """log h(phi) (W,): the weighted priors at the conditional means (see the module docstring), and
+        (``exact``) log E[pi(a)] of the amplitude entering by quadrature."""
         out = np.zeros(mean.shape[0])
-        if not self._weighted:
-            return out
         sd = np.sqrt(np.sum(root * root, axis=2))
+        if self.exact is not None and exact:
+            out += self._exact_grid(mean[:, self._exact_k], sd[:, self._exact_k])[2]
         for k, prior in self._weighted:
             t = mean[:, k]
             if prior.lo >= 0:
@@ -280,6 +295,46 @@ class MarginalPosterior:
             with np.errstate(divide="ignore"):
                 out += prior.logpdf(t)
         return np.where(np.isfinite(out), out, -np.inf)
+
+    _N_GRID = 257
+
+    def _exact_grid(self, m: np.ndarray, s: np.ndarray):
+        """The exact amplitude's conditional under its prior on a grid: nodes a (W, G) in log spacing
+        over the prior range where N(a; m, s) is not negligible, the log density log pi(a) N(a; m, s)
+        in log(a) (W, G), and log E[pi(a)] (W,) by the trapezoid rule in log(a)."""
+        prior = self.priors[self.exact]
+        lo = np.maximum(prior.lo, m - 9.0 * s)
+        hi = np.minimum(prior.hi, m + 9.0 * s)
+        bad = ~(hi > lo)
+        lo, hi = np.where(bad, prior.lo, lo), np.where(bad, prior.lo * 1.0001, hi)
+        u = np.linspace(0.0, 1.0, self._N_GRID)[None, :]
+        logs = np.log(lo)[:, None] + u * (np.log(hi) - np.log(lo))[:, None]
+        a = np.exp(logs)
+        with np.errstate(divide="ignore"):
+            ld = prior.logpdf(a) + np.log(a) - 0.5 * ((a - m[:, None]) / s[:, None]) ** 2 \
+                - np.log(s)[:, None] - 0.5 * _LOG2PI                       # density in log(a)
+        top = np.max(ld, axis=1, keepdims=True)
+        top = np.where(np.isfinite(top), top, 0.0)
+        f = np.exp(ld - top)
+        du = (logs[:, 1] - logs[:, 0])[:, None]
+        cells = 0.5 * (f[:, 1:] + f[:, :-1]) * du
+        with np.errstate(divide="ignore"):
+            logE = np.log(np.sum(cells, axis=1)) + top[:, 0]
+        logE[bad] = -np.inf
+        return logs, cells, logE
+
+    def _draw_exact(self, m, s, rng):
+        """Draws of the exact amplitude from pi(a) N(a; m, s) (W,), by inverse CDF on the grid (linear
+        within a cell in log(a))."""
+        logs, cells, _ = self._exact_grid(m, s)
+        c = np.cumsum(cells, axis=1)
+        c /= c[:, -1:]
+        q = rng.uniform(size=m.shape)
+        j = np.array([np.searchsorted(c[w], q[w]) for w in range(m.size)])
+        j = np.minimum(j, cells.shape[1] - 1)
+        prev = np.where(j > 0, c[np.arange(m.size), j - 1], 0.0)
+        frac = (q - prev) / np.maximum(c[np.arange(m.size), j] - prev, 1e-300)
+        return np.exp(logs[np.arange(m.size), j] + frac * (logs[:, 1] - logs[:, 0]))
 
     # -- exact draws -----------------------------------------------------------------------
     def draw(self, theta: np.ndarray, rng: np.random.Generator) -> tuple[dict[str, np.ndarray], np.ndarray]:
@@ -291,11 +346,27 @@ class MarginalPosterior:
         mean, root, logml = self.conditional(v)
         if not np.all(np.isfinite(logml)):
             raise FloatingPointError("a stored draw lies outside the support of the marginal posterior")
-        z = rng.standard_normal(mean.shape)
-        beta = mean + np.einsum("wij,wj->wi", root, z)
+        if self.exact is None:
+            beta = mean + np.einsum("wij,wj->wi", root, rng.standard_normal(mean.shape))
+        else:
+            # the exact amplitude from its conditional under its prior, the rest normal given it
+            q = self._exact_k
+            cov = np.einsum("wik,wjk->wij", root, root)
+            sq = np.sqrt(cov[:, q, q])
+            aq = self._draw_exact(mean[:, q], sq, rng)
+            gain = cov[:, :, q] / cov[:, q, q][:, None]                      # (W, M)
+            cmean = mean + gain * (aq - mean[:, q])[:, None]
+            ccov = cov - gain[:, :, None] * cov[:, q, :][:, None, :]
+            rest = [k for k in range(mean.shape[1]) if k != q]
+            beta = cmean.copy()
+            if rest:
+                sub = ccov[:, rest][:, :, rest]
+                L = np.linalg.cholesky(sub + 1e-300 * np.eye(len(rest)))
+                beta[:, rest] += np.einsum("wij,wj->wi", L, rng.standard_normal((mean.shape[0], len(rest))))
+            beta[:, q] = aq
         for k, name in enumerate(self.linear):
             v[name] = beta[:, k]
-        logw = -self._tilt(mean, root)
+        logw = -self._tilt(mean, root, exact=False)
         for k, prior in self._weighted:
             logw += prior.logpdf(beta[:, k])
         return v, logw

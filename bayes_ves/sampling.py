@@ -171,7 +171,8 @@ def _draw_linear(mpost, post: np.ndarray, rng: np.random.Generator):
     k = marginal.pareto_k(logw)
     ess = marginal.importance_ess(logw)
     info = {"method": "integrated", "integrated_out": list(mpost.linear),
-            "kept_sampled": list(mpost.sampled_amplitudes), "pareto_k": k, "importance_ess": ess, "n_draws": int(D * W),
+            "kept_sampled": list(mpost.sampled_amplitudes), "by_quadrature": mpost.exact, "pareto_k": k,
+            "importance_ess": ess, "n_draws": int(D * W),
             "zero_weight_fraction": float(np.mean(~np.isfinite(logw)))}
     if not (k <= marginal.PARETO_K_MAX and np.all(np.any(np.isfinite(logw), axis=1))):
         return None, info
@@ -252,11 +253,10 @@ def fit_spec(curve: ForceCurve, spec: ModelSpec, settings: SamplerSettings | Non
         mpost = marginal.MarginalPosterior(lpost)
         start = _polish_marginal(mpost, start)
         near_zero = marginal.to_sample(mpost, start)
-        if near_zero and len(near_zero) < len(mpost.amplitudes):
-            mpost = marginal.MarginalPosterior(lpost, sample=near_zero)
+        if near_zero:
+            # the first enters by quadrature (exact), any other stays sampled
+            mpost = marginal.MarginalPosterior(lpost, exact=near_zero[0], sample=near_zero[1:])
             start = _polish_marginal(mpost, start)
-        elif near_zero:
-            mpost = None
     if mpost is not None:
         nwalkers = settings.walkers_for(mpost.ndim, True)
         p0 = _initial_walkers(mpost, mpost.pack(start), nwalkers, rng)

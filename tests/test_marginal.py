@@ -11,6 +11,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
@@ -149,8 +150,40 @@ def test_integrated_matches_brute_force(noise):
     assert a.diagnostics["n_steps"] < b.diagnostics["n_steps"]
 
 
-def test_near_zero_amplitude_is_sampled_and_agrees():
-    """T0 within a few sd of zero is kept sampled (partial integration); the posterior still matches."""
+def _exact_reference(prior, m, s):
+    """log E[pi(a)] for a ~ N(m, s) and the conditional CDF of a, by scipy's adaptive quadrature."""
+    from scipy import integrate, stats
+
+    def f(a):
+        return np.exp(prior.logpdf(np.array([a]))[0]) * stats.norm.pdf(a, m, s)
+
+    pts = np.geomspace(max(prior.lo, m - 12 * s), min(prior.hi, m + 12 * s), 30)
+    pairs = list(itertools.pairwise(pts))
+    ref = sum(integrate.quad(f, a, b, limit=200)[0] for a, b in pairs)
+
+    def cdf(x):
+        return sum(integrate.quad(f, a, min(b, x), limit=200)[0] for a, b in pairs if a < x) / ref
+
+    return math.log(ref), cdf
+
+
+def test_exact_amplitude_quadrature():
+    """The quadrature amplitude: log E[pi(a)] under its conditional normal against scipy's quad, and its
+    draws against the exact conditional's quantiles."""
+    _, lp, _, _ = _setup("gaussian")
+    mp = MarginalPosterior(lp, exact="T0")
+    prior = mp.priors["T0"]
+    for m, s in ((3e-5, 1e-5), (2e-4, 4e-6), (-1e-5, 1e-5), (2e-6, 1e-5)):
+        _, _, logE = mp._exact_grid(np.array([m]), np.array([s]))
+        ref, cdf = _exact_reference(prior, m, s)
+        assert logE[0] == pytest.approx(ref, abs=2e-4), (m, s)
+        draws = mp._draw_exact(np.full(20000, m), np.full(20000, s), np.random.default_rng(0))
+        for q in (0.1, 0.5, 0.9):
+            assert cdf(np.quantile(draws, q)) == pytest.approx(q, abs=0.015), (m, s, q)
+
+
+def test_near_zero_amplitude_is_exact_and_agrees():
+    """T0 within a few sd of zero enters by quadrature; the posterior matches sampling everything."""
     c = simulate_curve(T0=2e-5, K_A=0.08, radius=10e-6, n_points=500, rng=5, noise_sd=200e-12)
     spec = ModelSpec(noise="gaussian", radius=10e-6)
     import warnings
@@ -158,7 +191,7 @@ def test_near_zero_amplitude_is_sampled_and_agrees():
         warnings.simplefilter("ignore")
         a = fit_spec(c, spec, SamplerSettings(linear="integrate", max_draws=4000), seed=3)
         b = fit_spec(c, spec, SamplerSettings(linear="sample", max_draws=4000), seed=4)
-    assert a.diagnostics["linear"]["kept_sampled"] == ["T0"]
+    assert a.diagnostics["linear"]["by_quadrature"] == "T0" and a.diagnostics["linear"]["kept_sampled"] == []
     for n in ("K_A", "d0"):
         sd = float(b.summary.loc[n, "sd"])
         qa, qb = _quantiles(a, [n])[n], _quantiles(b, [n])[n]
