@@ -1,10 +1,11 @@
-# Quick start:  make demo   |   make test
-# Both find a Python >= 3.12 (override with PYTHON=...), make .venv and install.
+# Quick start:  make demo   |   make test   |   make docs
+# They find a Python >= 3.12 (override with PYTHON=...), make .venv and install.
 VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
+DOCS_STAMP := $(VENV)/.installed-docs
 
-.PHONY: demo test test-slow bench lint clean
+.PHONY: demo test test-slow bench lint docs clean
 
 $(STAMP): pyproject.toml
 	@py="$$(tools/find-python)" || exit 1; \
@@ -15,6 +16,11 @@ $(STAMP): pyproject.toml
 	@$(PY) -c 'import arviz, sys; v = tuple(int(p) for p in arviz.__version__.split(".")[:2]); \
 	  sys.exit(0 if v >= (1, 3) else f"arviz {arviz.__version__} installed; bayes_ves needs arviz >= 1.3")'
 	@touch $(STAMP)
+
+# the documentation's tools (extra "docs"), on top of the project and its extras
+$(DOCS_STAMP): $(STAMP) pyproject.toml
+	$(PY) -m pip install --quiet -e ".[docs]"
+	@touch $(DOCS_STAMP)
 
 demo: $(STAMP)
 	$(VENV)/bin/bayes-ves demo --out demo-output
@@ -29,7 +35,11 @@ bench: $(STAMP)
 	for b in benchmarks/bench_*.py; do $(PY) $$b || exit 1; done
 
 lint: $(STAMP)
-	$(PY) -m pip install --quiet ruff && $(PY) -m ruff check bayes_ves tests examples benchmarks
+	$(PY) -m pip install --quiet ruff && $(PY) -m ruff check bayes_ves tests examples benchmarks docs
+
+# HTML documentation in docs/_build/html (warnings are errors; the gallery's examples are run)
+docs: $(DOCS_STAMP)
+	$(PY) -m sphinx -W --keep-going -b html docs docs/_build/html
 
 clean:
-	rm -rf $(VENV) demo-output build *.egg-info
+	rm -rf $(VENV) demo-output build *.egg-info docs/_build docs/auto_examples docs/gen docs/sg_execution_times.rst
