@@ -6,8 +6,8 @@ labelled by ``lam = a R_i`` (and, for an indenter with a length scale, by
 
     r sin(psi) = r**2 - lam**2,     ds/dpsi = r**2 / (r**2 + lam**2),
 
-(DESIGN.md §2).  Every quantity is computed as a *deviation from the unit
-sphere* (the ``lam -> 0`` limit) with integrands that contain no differences
+(docs/theory.rst, "The free contour and its first integral").  Every quantity is
+computed as a *deviation from the unit sphere* (the ``lam -> 0`` limit) with integrands that contain no differences
 of nearly equal numbers, so that area strains of 1e-20 keep their digits.
 
 Quadrature: near ``psi = 0`` and ``psi = pi`` the integrands vary on a scale

@@ -104,6 +104,21 @@ def _raw_curves(path: Path, data) -> list[RawCurve]:
     return out
 
 
+def _close_archives() -> None:
+    """Close the zip archives afmformats' JPK reader keeps open: a file object shared with forked
+    batch workers corrupts their reads (BadZipFile: overlapped entries)."""
+    try:
+        from afmformats.formats.fmt_jpk.jpk_reader import ArchiveCache
+    except ImportError:                    # another afmformats layout: nothing cached that we know of
+        return
+    while ArchiveCache.open_archives:
+        _, arc = ArchiveCache.open_archives.popitem()
+        try:
+            arc.close()
+        except OSError:                    # closing is best effort
+            pass
+
+
 def read_raw(path: str | Path, *, spring_constant: float | None = None,
              sensitivity: float | None = None) -> list[RawCurve]:
     """Read every force-distance curve of an instrument file (no preprocessing)."""
@@ -125,10 +140,13 @@ def read_raw(path: str | Path, *, spring_constant: float | None = None,
         override["sensitivity"] = float(sensitivity)
     try:
         with _quiet():
-            data = af.load_data(path, meta_override=override, modality="force-distance")
-            # inside the try: the channels are read lazily, and a corrupt zip member
-            # (zipfile.BadZipFile, zlib.error) surfaces only here
-            out = _raw_curves(path, data)
+            try:
+                data = af.load_data(path, meta_override=override, modality="force-distance")
+                # inside the try: the channels are read lazily, and a corrupt zip member
+                # (zipfile.BadZipFile, zlib.error) surfaces only here
+                out = _raw_curves(path, data)
+            finally:
+                _close_archives()
     except af.errors.MissingMetaDataError as exc:
         keys = exc.meta_keys if isinstance(exc.meta_keys, (list, tuple)) else ["spring constant", "sensitivity"]
         keys = [k for k in keys if not (k == "spring constant" and spring_constant is not None)

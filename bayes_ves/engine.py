@@ -187,8 +187,7 @@ def _tau(sampler, discard: int = 0) -> np.ndarray:
 
 
 def run(log_prob: Callable, p0: np.ndarray, *, seed: int, rule: Rule, watch: slice = slice(None),
-        progress: bool = False, desc: str = "emcee",
-        accept: Callable[[np.ndarray], str] | None = None) -> Chain:
+        progress: bool = False, desc: str = "emcee") -> Chain:
     """Run emcee from walkers ``p0`` (W, P) until ``rule`` says converged or ``max_steps``.
 
     Parameters
@@ -203,10 +202,6 @@ def run(log_prob: Callable, p0: np.ndarray, *, seed: int, rule: Rule, watch: sli
         The parameters the convergence rule judges (default all).
     progress : bool
         A tqdm progress bar (if tqdm is installed).
-    accept : callable, optional
-        A further criterion, called with the post-burn-in, thinned chain (draws, W, P) when the
-        rule holds: "" to accept, else the reason it failed (sampling then goes on).  The fits
-        use it to judge the amplitudes drawn after integrating them out.
     """
     import emcee
 
@@ -266,12 +261,8 @@ def run(log_prob: Callable, p0: np.ndarray, *, seed: int, rule: Rule, watch: sli
                     rhat, ess = chain_diagnostics(sampler.get_chain(discard=burn, thin=thin)[:, :, watch])
                     history[-1] += (rhat, ess)
                     if rhat <= rule.max_rhat and ess >= rule.min_ess:
-                        extra = "" if accept is None else accept(sampler.get_chain(discard=burn, thin=thin))
-                        if not extra:
-                            converged = True
-                            break
-                        history[-1] += (extra,)
-                        failed = extra
+                        converged = True
+                        break
             tau_prev = tau if finite else None
             it = sampler.iteration
             need = int(0.9 * rule.tau_factor * tmax) - (it - last_repair) if finite else 0
@@ -287,9 +278,7 @@ def run(log_prob: Callable, p0: np.ndarray, *, seed: int, rule: Rule, watch: sli
     else:
         burn, thin = max(n_steps // 2, last_repair), 1
     if not converged:
-        judged = len(history[-1]) > 4 if history else False
-        failed = failed if judged else _failed(tau[watch], n_steps - last_repair, rule, history, rhat, ess,
-                                               bool(repairs))
+        failed = _failed(tau[watch], n_steps - last_repair, rule, history, rhat, ess, bool(repairs))
     return Chain(samples=sampler.get_chain(), log_prob=sampler.get_log_prob(), tau=tau, converged=converged,
                  burn=int(min(burn, max(n_steps - 1, 0))), thin=int(thin), rule=rule, rhat=rhat, ess=ess,
                  history=history, acceptance=np.asarray(sampler.acceptance_fraction, dtype=float),

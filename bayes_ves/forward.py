@@ -1,6 +1,6 @@
 """Fast forward model: universal tables of the exact solver, interpolated.
 
-For a cone the force is (DESIGN.md §2)
+For a cone the force is (:ref:`theory-scale-invariance`)
 
     f(delta) = R_v [T0 G(x) + K_A H(x)],   x = delta / R_v,
     G = g(x),  H = g(x) eps(x),

@@ -5,7 +5,7 @@ The force is linear in its amplitudes and the baseline,
 model, E for Hertz), and for every Gaussian noise model (white, AR(1), the
 Gaussian processes; ``NoiseModel.gaussian``) the likelihood is Gaussian in
 ``beta = (a, b)`` given the other parameters ``phi`` (contact offset, geometry,
-noise).  With ``X = [B, 1]`` and the noise covariance ``C(phi)``,
+noise).  With ``X = [B, 1]`` and the noise covariance ``C(phi)``::
 
     A = Xᵀ C⁻¹ X + P,        beta_hat = A⁻¹ (Xᵀ C⁻¹ y + P m),
     log p(y | phi) = -1/2 (yᵀC⁻¹y + mᵀPm - beta_hatᵀ A beta_hat) - 1/2 log|C| - N/2 log 2π
@@ -397,8 +397,11 @@ def pareto_k(logw: np.ndarray) -> float:
     if finite.sum() < 10:
         return math.inf
     lw = np.where(finite, logw, np.min(logw[finite]) - 50.0)
-    with np.errstate(all="ignore"):
-        k = float(array_stats.pareto_khat(lw, chain_axis=0, draw_axis=1, tail="right", log_weights=True))
+    try:
+        with np.errstate(all="ignore"):
+            k = float(array_stats.pareto_khat(lw, chain_axis=0, draw_axis=1, tail="right", log_weights=True))
+    except ValueError:                     # too few draws for the tail fit: not judged reliable
+        return math.inf
     return k if math.isfinite(k) else math.inf
 
 

@@ -10,25 +10,25 @@ other module spells a parameter's unit or bounds.
 Force models (:mod:`bayes_ves.models`) and noise models (:mod:`bayes_ves.noise`)
 name the parameters they use; a new model adds its parameters here.
 
-========== ============================== =========================================
-parameter  default prior                  why
-========== ============================== =========================================
-T0         LogUniform(1e-6, 1e-1) N/m     pre-stress of bilayers, 1 µN/m .. 0.1 N/m
-K_A        LogUniform(1e-3, 10) N/m       fluid bilayers ~0.1, actin shells ~0.5
-E          LogUniform(1, 1e7) Pa          Young's modulus of the Hertz comparison model
-d0         Uniform(-U, U) m               U = max(0.5 µm, 10 % of the depth span)
-sigma      LogUniform(1e-14, 1e-7) N      noise from 0.01 pN to 100 nN
-baseline   Normal(0, 1e-9) N              residual offset after baseline subtraction
-radius     Fixed / Normal / LogUniform    measured, measured with sd, or 2-50 µm
-half_angle Fixed(theta)                   or Normal(theta, sd) within [10°, 40°]
-nu         LogUniform(1, 100)             Student-t degrees of freedom (noise="student")
-rho        Uniform(-0.5, 0.995)           AR(1) lag-one correlation (noise="ar1")
-gp_sigma   LogUniform(1e-14, 1e-7) N      Matérn-3/2 amplitude (noise="gp", "gp_ripple")
-gp_length  LogUniform(2 h, S) m           its length: from 2 point spacings h to the span S
-ripple_sigma  LogUniform(1e-14, 1e-7) N   SHO ripple amplitude (noise="gp_ripple")
-ripple_period LogUniform(4 h, S) m        its undamped period: 4 h to S
-ripple_q   LogUniform(1, 100)             its quality factor: damped .. nearly periodic
-========== ============================== =========================================
+============= ============================== =========================================
+parameter     default prior                  why
+============= ============================== =========================================
+T0            LogUniform(1e-6, 1e-1) N/m     pre-stress of bilayers, 1 µN/m .. 0.1 N/m
+K_A           LogUniform(1e-3, 10) N/m       fluid bilayers ~0.1, actin shells ~0.5
+E             LogUniform(1, 1e7) Pa          Young's modulus of the Hertz comparison model
+d0            Uniform(-U, U) m               U = max(0.5 µm, 10 % of the depth span)
+sigma         LogUniform(1e-14, 1e-7) N      noise from 0.01 pN to 100 nN
+baseline      Normal(0, 1e-9) N              residual offset after baseline subtraction
+radius        Fixed / Normal / LogUniform    measured, measured with sd, or 2-50 µm
+half_angle    Fixed(theta)                   or Normal(theta, sd) within [10°, 40°]
+nu            LogUniform(1, 100)             Student-t degrees of freedom (noise="student")
+rho           Uniform(-0.5, 0.995)           AR(1) lag-one correlation (noise="ar1")
+gp_sigma      LogUniform(1e-14, 1e-7) N      Matérn-3/2 amplitude (noise="gp", "gp_ripple")
+gp_length     LogUniform(2 h, S) m           its length: from 2 point spacings h to the span S
+ripple_sigma  LogUniform(1e-14, 1e-7) N      SHO ripple amplitude (noise="gp_ripple")
+ripple_period LogUniform(4 h, S) m           its undamped period: 4 h to S
+ripple_q      LogUniform(1, 100)             its quality factor: damped .. nearly periodic
+============= ============================== =========================================
 """
 
 from __future__ import annotations
@@ -137,7 +137,7 @@ class Parameter:
     fd_step : float
         Finite-difference step in the sampling variable, times ``fd_scale``.
     fd_scale : {"absolute", "value", "value_or_1", "sigma"}
-        The step is absolute; relative to the value; relative to max(|value|, 1);
+        The step is absolute; relative to the value; relative to ``max(|value|, 1)``;
         relative to the noise sd.
     description : str
     advice : str

@@ -145,7 +145,7 @@ def _datatree(azb, posterior, lp, curve):
 
 def _warnings(summary: pd.DataFrame, diag: dict, lpost: LogPosterior, map_v: dict) -> list[str]:
     """Convergence warnings consistent with the engine's rule, and the physics of the deepest point."""
-    out = []
+    out = [diag["linear"]["warning"]] if diag.get("linear", {}).get("warning") else []
     if not diag["converged"]:
         taus = [t for t in diag["tau"].values() if t is not None]
         need = f"{diag['tau_factor']:.0f} x tau = {diag['tau_factor'] * max(taus):.0f}" if taus else \

@@ -143,10 +143,11 @@ class FitResult:
                         + f" {r['ess_bulk']:9.0f} {r['ess_tail']:9.0f} {r['r_hat']:6.3f}"
                         + (f"  {_FLAG_WORDS[flags[name]]}" if name in flags else ""))
         d = self.diagnostics
+        taus = [t for t in d["tau"].values() if t is not None]
+        tau_text = (f"max autocorrelation time {max(taus):.1f} steps (N/tau = {d['n_steps'] / max(taus):.0f})"
+                    if taus else "autocorrelation time not estimated (chain too short)")
         rows.append(f"steps {d['n_steps']} x {d['n_walkers']} walkers, burn-in {d['burn']}, thin {d['thin']}; "
-                    f"max autocorrelation time {max(d['tau'].values()):.1f} steps "
-                    f"(N/tau = {d['n_steps'] / max(d['tau'].values()):.0f}); "
-                    f"acceptance {d['acceptance']:.2f}; {d['wall_time_s']:.1f} s")
+                    f"{tau_text}; acceptance {d['acceptance']:.2f}; {d['wall_time_s']:.1f} s")
         lin = d.get("linear", {})
         if lin.get("method") == "integrated":
             rows.append(f"{', '.join(lin['integrated_out'])} integrated out exactly and drawn afterwards "

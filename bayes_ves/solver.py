@@ -1,7 +1,7 @@
 """Exact shape and force of a vesicle indented between a flat substrate and a tip.
 
 The tension-based membrane model of Schäfer et al. (Soft Matter 2015, 11,
-4487), with the typos of the printed equations corrected (DESIGN.md §2).  At
+4487), with the typos of the printed equations corrected (:ref:`theory-paper`).  At
 a given depth the vesicle shape is the member of a one-parameter family
 (``lam = a R_i``) whose volume equals the undeformed sphere's; this module
 finds it by Newton iteration on the exact quadrature of the family

@@ -495,9 +495,9 @@ _generate()
 # =====================================================================================
 # Docstring repairs
 # =====================================================================================
-# Three kinds of reST slips in bayes_ves docstrings would fail the -W build.  They are
-# repaired here, conservatively (only where docutils would otherwise report an error), and
-# each repair is logged; the docstrings themselves should be fixed (see docs/development.rst).
+# Three kinds of reST slips in bayes_ves docstrings.  They are recognised here (only where docutils
+# would otherwise report an error) and reported as a warning that names the docstring, which with -W
+# fails the build: the docstring itself must be fixed (see docs/development.rst).
 #
 # 1. an indented formula block with deeper continuation lines ("Unexpected indentation"):
 #    rendered as a literal block;
@@ -599,7 +599,8 @@ def _repair_docstring(app, what, name, obj, options, lines) -> None:
                              (_repair_substitutions, "|name| escaped (not a substitution)")):
         fixed = repair(lines)
         if fixed is not None:
-            _log.info(f"docstring of {name}: {what_for} (fix the docstring)")
+            # a warning: with -W the build fails until the docstring itself is fixed
+            _log.warning(f"docstring of {name}: {what_for} (fix the docstring)")
             lines[:] = fixed
 
 

@@ -29,7 +29,6 @@ the script says so and stops::
 # ``distributed.Client(...).get_executor()``).
 import argparse
 import csv
-import multiprocessing
 import os
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
@@ -54,19 +53,15 @@ if not MAP.exists():
     raise SystemExit(0)
 
 #
-# Here the pool's workers are started fresh ("spawn") rather than forked: afmformats
-# keeps JPK archives open between reads, and workers forked after the map was read
-# share that open file and can corrupt each other's reads of the same map (with
-# ``jobs=2`` three of the four curves failed to read). A fresh process opens the file
-# itself. The work runs under ``if __name__ == "__main__":``, as in every script that
-# starts worker processes: fresh workers import the script again.
+# The work runs under ``if __name__ == "__main__":``, as in every script that starts
+# worker processes.
 #
 # These are curves of a cell, which the tension model of a vesicle does not
 # describe: their chains do not converge, so the step cap is lowered from the
 # default 20000 to keep the example short. The manifest records each failure.
 settings = {"load_kwargs": {"settings": Preprocessing(n_points=args.points)}, "radius": 10e-6, "max_steps": 5000}
 if __name__ == "__main__":
-    with ProcessPoolExecutor(args.jobs, mp_context=multiprocessing.get_context("spawn")) as pool:
+    with ProcessPoolExecutor(args.jobs) as pool:
         rows = bv.fit_many([MAP], out_dir=args.out, executor=pool, seed=1, progress=False, **settings)
     print(summary_table(rows))
 

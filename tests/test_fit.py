@@ -11,7 +11,7 @@ from bayes_ves.results import load_result
 from bayes_ves.sampling import ConvergenceWarning
 from bayes_ves.simulate import simulate_curve
 
-# DESIGN.md / issue 4: the paper's Fig. 4 (bare GUV) and Fig. 5 (actin shell) parameters,
+# docs/theory.rst / issue 4: the paper's Fig. 4 (bare GUV) and Fig. 5 (actin shell) parameters,
 # theta = 18°, 2000 points to about 6 µm, 20 pN noise, contact offset unknown within ±200 nm.
 # A 90 % interval misses the truth one time in ten per parameter: these seeds are fixed,
 # and how often the intervals cover is measured by tests/test_calibration.py.

@@ -12,7 +12,7 @@ from bayes_ves.solver import domain, max_depth, universal_curves
 
 UM = 1e-6
 
-# DESIGN.md §2: independent ODE shooting at rtol 1e-12 (theta = 18°, R_v = 11.4 µm,
+# docs/theory.rst (reference values): independent ODE shooting at rtol 1e-12 (theta = 18°, R_v = 11.4 µm,
 # T0 = 0.76 mN/m, K_A = 0.026 N/m)
 REFERENCE = [  # depth [µm], force [N], area strain
     (0.05, 1.41504477e-11, 2.7232e-07),
@@ -35,7 +35,7 @@ def test_reference_table():
 
 
 def test_sphere_reference():
-    # DESIGN.md §2: R_v = 10 µm, R_p = 2.5 µm, delta = 2 µm
+    # docs/theory.rst (reference values): R_v = 10 µm, R_p = 2.5 µm, delta = 2 µm
     shape = solve_shape(2 * UM, radius=10 * UM, indenter=Sphere(2.5 * UM))
     assert float(shape.area_strain) == pytest.approx(1.6933229e-3, rel=3e-8)
     assert float(shape.force_factor) == pytest.approx(0.23698752, rel=2e-8)
@@ -45,7 +45,7 @@ def test_sphere_reference():
 
 
 def test_paper_fig2e_at_100nN():
-    # DESIGN.md §2: theta = 18°, R_v = 10 µm, T0 = 0.1 mN/m, K_A = 0.1 N/m, 100 nN
+    # docs/theory.rst (reference values): theta = 18°, R_v = 10 µm, T0 = 0.1 mN/m, K_A = 0.1 N/m, 100 nN
     d = depth_at_force(100e-9, T0=1e-4, K_A=0.1, radius=10 * UM, indenter=Cone(18))
     shape = solve_shape(d, radius=10 * UM, indenter=Cone(18))
     assert float(d) / (10 * UM) == pytest.approx(1.331, abs=5e-4)

@@ -1,7 +1,7 @@
 """AR(1) noise along the curve (stored, i.e. acquisition, order).
 
 Lag-one correlation ``rho`` and marginal sd ``sigma`` [N]; the exact O(N)
-likelihood is
+likelihood is::
 
     log L = -r_0²/(2 s²) - sum_{i>0} (r_i - rho r_{i-1})² / (2 s² (1 - rho²))
             - N log s - (N - 1)/2 log(1 - rho²) - N/2 log(2 pi),
