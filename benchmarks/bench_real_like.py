@@ -14,7 +14,7 @@ intervals of T0 and K_A cover the truth (binomial 95 % band for n curves).  Then
 a clean 2000-point curve, with the amplitudes integrated out (the default) and sampled (as
 before), and their ratio - measured in this run.
 
-    python benchmarks/bench_real_like.py            # 40 curves per configuration (about 1.5 h)
+    python benchmarks/bench_real_like.py            # 40 curves per configuration (hours on one core)
     python benchmarks/bench_real_like.py --n 8      # a quick look
     python benchmarks/bench_real_like.py --only gp-known
 """
@@ -64,9 +64,12 @@ def run_config(name: str, n: int, first_seed: int = 1000) -> dict:
             q05, q95 = r.summary.loc[p, "q05"], r.summary.loc[p, "q95"]
             cover[p].append(bool(q05 <= curve.truth[p] <= q95))
         kept = ",".join(d["linear"].get("kept_sampled") or [])
+        exact = d["linear"].get("by_quadrature")
         print(f"  {name} {i + 1:2d}/{n}: {times[-1]:6.1f} s, converged {conv[-1]}, {d['n_steps']} steps, "
               f"tau max {max(t for t in d['tau'].values() if t):.0f}, method {d['linear']['method']}"
-              f"{f' ({kept} sampled)' if kept else ''}{'' if conv[-1] else ' - ' + d['failed'][:60]}", flush=True)
+              f"{f' ({kept} sampled)' if kept else ''}{f' ({exact} by quadrature)' if exact else ''}"
+              f", T0 covered {cover['T0'][-1]}, K_A covered {cover['K_A'][-1]}"
+              f"{'' if conv[-1] else ' - ' + d['failed'][:60]}", flush=True)
     return {"times": np.array(times), "converged": np.array(conv), "cover": {k: np.array(v) for k, v in cover.items()}}
 
 
