@@ -187,7 +187,8 @@ def _tau(sampler, discard: int = 0) -> np.ndarray:
 
 
 def run(log_prob: Callable, p0: np.ndarray, *, seed: int, rule: Rule, watch: slice = slice(None),
-        progress: bool = False, desc: str = "emcee") -> Chain:
+        progress: bool = False, desc: str = "emcee",
+        accept: Callable[[np.ndarray, int], str] | None = None) -> Chain:
     """Run emcee from walkers ``p0`` (W, P) until ``rule`` says converged or ``max_steps``.
 
     Parameters
@@ -202,6 +203,10 @@ def run(log_prob: Callable, p0: np.ndarray, *, seed: int, rule: Rule, watch: sli
         The parameters the convergence rule judges (default all).
     progress : bool
         A tqdm progress bar (if tqdm is installed).
+    accept : callable, optional
+        A further criterion, called as ``accept(chain, n_steps)`` with the post-burn-in, thinned
+        chain (draws, W, P) when the rule holds: "" to accept, else the reason it failed (sampling
+        then goes on).  The fits use it to judge the amplitudes drawn after integrating them out.
     """
     import emcee
 
@@ -261,8 +266,12 @@ def run(log_prob: Callable, p0: np.ndarray, *, seed: int, rule: Rule, watch: sli
                     rhat, ess = chain_diagnostics(sampler.get_chain(discard=burn, thin=thin)[:, :, watch])
                     history[-1] += (rhat, ess)
                     if rhat <= rule.max_rhat and ess >= rule.min_ess:
-                        converged = True
-                        break
+                        extra = "" if accept is None else accept(sampler.get_chain(discard=burn, thin=thin),
+                                                                 int(sampler.iteration))
+                        if not extra:
+                            converged = True
+                            break
+                        history[-1] += (extra,)
             tau_prev = tau if finite else None
             it = sampler.iteration
             need = int(0.9 * rule.tau_factor * tmax) - (it - last_repair) if finite else 0

@@ -181,6 +181,30 @@ def _draw_linear(mpost, post: np.ndarray, rng: np.random.Generator):
     return np.ascontiguousarray(rows.transpose(1, 0, 2)), info   # (D, W, P_full)
 
 
+class _AmplitudeRhat:
+    """The engine's further criterion for an integrated-out run: with the amplitudes drawn and
+    resampled, R-hat of every parameter within the rule (so the summary, computed on the same draws,
+    agrees with it).  Sampling goes on while it fails, up to three times the steps at which the rest
+    of the rule first held; then the run is accepted and the R-hat recorded
+    (``diagnostics["linear"]["rhat_drawn"]``).  Unreliable weights are left to the fallback."""
+
+    def __init__(self, mpost, rng: np.random.Generator, max_rhat: float) -> None:
+        self.mpost, self.rng, self.max_rhat = mpost, rng, max_rhat
+        self.draws = self.info = None
+        self.first = None
+
+    def __call__(self, post: np.ndarray, n_steps: int) -> str:
+        self.draws, self.info = _draw_linear(self.mpost, post, self.rng)
+        if self.draws is None:
+            return ""
+        rhat, _ = engine.chain_diagnostics(self.draws)
+        self.info["rhat_drawn"] = rhat
+        self.first = self.first or n_steps
+        if rhat <= self.max_rhat or n_steps >= 3 * self.first:
+            return ""
+        return f"with the amplitudes drawn, R-hat {rhat:.3f} > {self.max_rhat}"
+
+
 # -- the fit ---------------------------------------------------------------------------
 def posterior_for(curve: ForceCurve, spec: ModelSpec) -> LogPosterior:
     """The log-posterior of ``curve`` under the model ``spec``."""
@@ -235,9 +259,13 @@ def fit_spec(curve: ForceCurve, spec: ModelSpec, settings: SamplerSettings | Non
     if mpost is not None:
         nwalkers = settings.walkers_for(mpost.ndim, True)
         p0 = _initial_walkers(mpost, mpost.pack(start), nwalkers, rng)
-        chain = engine.run(mpost, p0, seed=seed, rule=rule, progress=progress)
+        check = _AmplitudeRhat(mpost, rng, settings.max_rhat)
+        chain = engine.run(mpost, p0, seed=seed, rule=rule, progress=progress, accept=check)
         diag = chain.diagnostics(mpost.names)
-        draws, linear = _draw_linear(mpost, chain.posterior(), rng)
+        if chain.converged and check.draws is not None:
+            draws, linear = check.draws, check.info          # the draws the check judged
+        else:
+            draws, linear = _draw_linear(mpost, chain.posterior(), rng)
         if draws is None or linear["importance_ess"] < settings.min_ess:
             linear["warning"] = (
                 f"the importance weights of the integrated-out {', '.join(mpost.linear)} are unreliable "
