@@ -305,7 +305,15 @@ class MarginalPosterior:
         prior = self.priors[self.exact]
         lo = np.maximum(prior.lo, m - 9.0 * s)
         hi = np.minimum(prior.hi, m + 9.0 * s)
-        bad = ~(hi > lo)
+        # the normal's bulk outside the prior range: integrate its tail at the nearer end, over 40
+        # e-folds of the tail (width s²/distance per e-fold)
+        below, above = m + 9.0 * s <= prior.lo, m - 9.0 * s >= prior.hi
+        with np.errstate(divide="ignore", invalid="ignore"):
+            lo = np.where(below, prior.lo, np.where(above, np.maximum(prior.lo, prior.hi - 40 * s * s /
+                                                                        (m - prior.hi)), lo))
+            hi = np.where(above, prior.hi, np.where(below, np.minimum(prior.hi, prior.lo + 40 * s * s /
+                                                                         (prior.lo - m)), hi))
+        bad = ~(hi > lo) | ~np.isfinite(m) | ~(s > 0)
         lo, hi = np.where(bad, prior.lo, lo), np.where(bad, prior.lo * 1.0001, hi)
         u = np.linspace(0.0, 1.0, self._N_GRID)[None, :]
         logs = np.log(lo)[:, None] + u * (np.log(hi) - np.log(lo))[:, None]

@@ -157,12 +157,12 @@ def _exact_reference(prior, m, s):
     def f(a):
         return np.exp(prior.logpdf(np.array([a]))[0]) * stats.norm.pdf(a, m, s)
 
-    pts = np.geomspace(max(prior.lo, m - 12 * s), min(prior.hi, m + 12 * s), 30)
+    pts = np.geomspace(max(prior.lo, m - 12 * s), min(prior.hi, max(m + 12 * s, prior.lo + 60 * s)), 30)
     pairs = list(itertools.pairwise(pts))
-    ref = sum(integrate.quad(f, a, b, limit=200)[0] for a, b in pairs)
+    ref = sum(integrate.quad(f, a, b, limit=200, epsabs=0)[0] for a, b in pairs)
 
     def cdf(x):
-        return sum(integrate.quad(f, a, min(b, x), limit=200)[0] for a, b in pairs if a < x) / ref
+        return sum(integrate.quad(f, a, min(b, x), limit=200, epsabs=0)[0] for a, b in pairs if a < x) / ref
 
     return math.log(ref), cdf
 
@@ -173,7 +173,8 @@ def test_exact_amplitude_quadrature():
     _, lp, _, _ = _setup("gaussian")
     mp = MarginalPosterior(lp, exact="T0")
     prior = mp.priors["T0"]
-    for m, s in ((3e-5, 1e-5), (2e-4, 4e-6), (-1e-5, 1e-5), (2e-6, 1e-5)):
+    # the last: the normal's bulk entirely below the prior range (a flat-plate fit of a cone curve)
+    for m, s in ((3e-5, 1e-5), (2e-4, 4e-6), (-1e-5, 1e-5), (2e-6, 1e-5), (-1.2e-4, 1e-5)):
         _, _, logE = mp._exact_grid(np.array([m]), np.array([s]))
         ref, cdf = _exact_reference(prior, m, s)
         assert logE[0] == pytest.approx(ref, abs=2e-4), (m, s)
@@ -213,3 +214,16 @@ def test_unreliable_weights_fall_back_to_sampling(monkeypatch):
     assert lin["method"] == "sampled (integration fell back)" and lin["pareto_k"] > -10
     assert "log10_T0" in r.settings["sampled"] and r.settings["integrated_out"] == []
     assert r.diagnostics["converged"]
+
+
+def test_amplitude_far_below_its_prior_range_is_flagged_not_fatal():
+    """A cone curve fitted as a flat plate: K_A's conditional mean lies 8 sd below zero.  The fit runs
+    (K_A's prior tail by quadrature) and flags K_A on its bound instead of failing to place walkers."""
+    from bayes_ves import FlatPlate
+
+    c = simulate_curve(T0=0.76e-3, K_A=0.026, radius=11.4e-6, n_points=300, rng=1, noise_sd=20e-12)
+    import warnings
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        r = fit(c, radius=11.4e-6, indenter=FlatPlate(), seed=1, max_steps=3000)
+    assert r.flags.get("K_A") == "on_bound"
