@@ -56,6 +56,21 @@ class Param:
         return self.prior.logpdf_log10(z) if self.log10 else self.prior.logpdf(z)
 
 
+def physical_values(params: list[Param], fixed: dict[str, float], theta: np.ndarray) -> dict[str, np.ndarray]:
+    """Physical values (W,) of the sampled ``params`` (columns of ``theta`` (W, P)) and of the
+    ``fixed`` ones, broadcast."""
+    theta = np.atleast_2d(theta)
+    out = {p.name: p.physical(theta[:, k]) for k, p in enumerate(params)}
+    for name, v in fixed.items():
+        out[name] = np.full(theta.shape[0], v)
+    return out
+
+
+def sampling_vector(params: list[Param], values: dict[str, float]) -> np.ndarray:
+    """The sampling vector of ``params`` from physical values (a missing name raises KeyError)."""
+    return np.array([float(p.sampling(np.float64(values[p.name]))) for p in params])
+
+
 def _uniform_box(p: Param) -> tuple[float, float] | None:
     """Bounds if the prior is uniform in the sampling variable (LogUniform sampled in log10)."""
     if p.log10 and isinstance(p.prior, LogUniform):
@@ -169,15 +184,13 @@ class LogPosterior:
     def unpack(self, theta: np.ndarray) -> dict[str, np.ndarray]:
         """Physical values of every parameter, shape (W,) (fixed ones broadcast)."""
         theta = np.atleast_2d(theta)
-        out = {p.name: p.physical(theta[:, k]) for k, p in enumerate(self.params)}
-        for name, v in self.fixed.items():
-            out[name] = np.full(theta.shape[0], v)
+        out = physical_values(self.params, self.fixed, theta)
         out.setdefault("baseline", np.zeros(theta.shape[0]))
         return out
 
     def pack(self, values: dict[str, float]) -> np.ndarray:
         """Sampling vector from physical values (missing sampled names raise KeyError)."""
-        return np.array([float(p.sampling(np.float64(values[p.name]))) for p in self.params])
+        return sampling_vector(self.params, values)
 
     def log_prior(self, theta: np.ndarray) -> np.ndarray:
         theta = np.atleast_2d(theta)

@@ -48,7 +48,7 @@ import numpy as np
 
 from . import _kernels
 from .distributions import Normal
-from .likelihood import LogPosterior, Param
+from .likelihood import LogPosterior, Param, physical_values, sampling_vector
 from .noise import noise_model
 
 __all__ = ["PARETO_K_MAX", "Z_MIN", "MarginalPosterior", "importance_ess", "integrable", "pareto_k", "resample",
@@ -139,14 +139,10 @@ class MarginalPosterior:
 
     def unpack(self, theta: np.ndarray) -> dict[str, np.ndarray]:
         """Physical values (W,) of the sampled and fixed parameters (not the integrated-out ones)."""
-        theta = np.atleast_2d(theta)
-        out = {p.name: p.physical(theta[:, k]) for k, p in enumerate(self.params)}
-        for name, v in self.fixed.items():
-            out[name] = np.full(theta.shape[0], v)
-        return out
+        return physical_values(self.params, self.fixed, theta)
 
     def pack(self, values: dict[str, float]) -> np.ndarray:
-        return np.array([float(p.sampling(np.float64(values[p.name]))) for p in self.params])
+        return sampling_vector(self.params, values)
 
     def log_prior(self, theta: np.ndarray) -> np.ndarray:
         theta = np.atleast_2d(theta)
