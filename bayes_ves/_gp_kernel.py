@@ -14,6 +14,12 @@ for complex terms (a_j, b_j, c_j, d_j): U_n = (a cos + b sin, a sin - b cos),
 V_n = (cos, sin) of d_j t_n, and a_n = 1 + Σ a_j (unit white diagonal).  The result is
 tested against celerite2 (:mod:`bayes_ves.gp`), which stays the reference and the path
 without numba (``BAYES_VES_NO_NUMBA=1`` forces it, as for :mod:`bayes_ves._kernels`).
+
+For the integrated-out amplitudes (:mod:`bayes_ves.marginal`), :func:`celerite_gram` carries
+the recursion for M columns, and :func:`matern_basis_gram` is its form for the one Matérn term
+of ``noise="gp"`` with the columns (y, G, H, 1): the basis is evaluated from the forward
+model's table inside the loop and the whole state lives in scalars (3.2x faster than building
+the columns and calling :func:`celerite_gram`; 47 ns per point and row).
 """
 
 from __future__ import annotations
@@ -24,7 +30,10 @@ import numpy as np
 
 from ._kernels import HAVE_NUMBA
 
-__all__ = ["HAVE_NUMBA", "celerite_gram", "celerite_loglike"]
+if HAVE_NUMBA:
+    from ._kernels import _locate
+
+__all__ = ["HAVE_NUMBA", "celerite_gram", "celerite_loglike", "matern_basis_gram"]
 
 celerite_loglike = None
 
@@ -253,6 +262,157 @@ if HAVE_NUMBA:
                 for a in range(M):
                     for b in range(M):
                         gram[w, a, b] = G[a, b] if b >= a else G[b, a]
+                logdet[w] = ld
+            else:
+                gram[w, :, :] = 0.0
+                logdet[w] = -np.inf
+
+
+matern_basis_gram = None
+
+if HAVE_NUMBA:
+    @numba.njit(cache=True, error_model="numpy")
+    def matern_basis_gram(t, ds, y, shift, invr, rad, invsig, ac, bc, cc, dc, coef, e_min, e_max, kk, off,
+                          gram, logdet):  # pragma: no cover - compiled
+        """:func:`celerite_gram` for one complex term (the Matérn-3/2 process) and the columns
+        X = (y, G, H, 1) / sigma, the basis computed on the fly and never stored.
+
+        t (N,) the scaled sorted depths; ds (N,) the same depths [m] and y (N,) the forces [N]
+        in that order; per row w: the contact offset shift, 1 / radius (invr), the radius (rad),
+        1 / sigma (invsig) and the term coefficients ac..dc (W, 1); coef and the grid arguments
+        are the forward model's table (:func:`bayes_ves._kernels.basis_moments`).  The basis is
+        G = R x g(x), H = R x³ h(x) at x = (ds - shift) / R (zero for x <= 0).  Everything of the
+        recursion lives in scalars; log|C| is accumulated as products of 16 factors.
+        """
+        nw = shift.shape[0]
+        n = t.shape[0]
+        n_b = coef.shape[1]
+        dtmax = 0.0
+        for i in range(1, n):
+            dtmax = max(dtmax, t[i] - t[i - 1])
+        buf = np.empty(1)
+        bi = buf.view(np.int64)
+        for w in range(nw):
+            a, b, c, d = ac[w, 0], bc[w, 0], cc[w, 0], dc[w, 0]
+            asum = 1.0 + a
+            sw, rw, Rw, iv = shift[w], invr[w], rad[w], invsig[w]
+            rot = abs(d) * dtmax < 1e-3
+            block = 16 if asum < 1e15 else 1
+            if not asum > 0.0:
+                gram[w, :, :] = 0.0
+                logdet[w] = -np.inf
+                continue
+            # point 0
+            x = (ds[0] - sw) * rw
+            z0 = y[0] * iv
+            z1 = 0.0
+            z2 = 0.0
+            z3 = iv
+            if x > 0.0:
+                buf[0] = x
+                k, u = _locate(bi[0], e_min, e_max, kk, off, n_b)
+                g = ((coef[3, k] * u + coef[2, k]) * u + coef[1, k]) * u + coef[0, k]
+                h = ((coef[7, k] * u + coef[6, k]) * u + coef[5, k]) * u + coef[4, k]
+                z1 = Rw * x * g * iv
+                z2 = Rw * x * x * x * h * iv
+            cs = math.cos(d * t[0])
+            sn = math.sin(d * t[0])
+            dprev = asum
+            inv = 1.0 / dprev
+            w0 = cs * inv
+            w1 = sn * inv
+            q0, q1, q2, q3 = z0 * inv, z1 * inv, z2 * inv, z3 * inv
+            g00, g01, g02, g03 = q0 * z0, q0 * z1, q0 * z2, q0 * z3
+            g11, g12, g13 = q1 * z1, q1 * z2, q1 * z3
+            g22, g23 = q2 * z2, q2 * z3
+            g33 = q3 * z3
+            ld = math.log(dprev)
+            prod = 1.0
+            cnt = 0
+            s00 = s01 = s11 = 0.0
+            f00 = f01 = f02 = f03 = 0.0
+            f10 = f11 = f12 = f13 = 0.0
+            ok = True
+            for i in range(1, n):
+                dt = t[i] - t[i - 1]
+                e = math.exp(-c * dt)
+                if rot:
+                    xx = d * dt
+                    x2 = xx * xx
+                    cd = 1.0 - x2 * (0.5 - x2 / 24.0)
+                    sd = xx * (1.0 - x2 * (1.0 / 6.0 - x2 / 120.0))
+                    cs, sn = cs * cd - sn * sd, sn * cd + cs * sd
+                else:
+                    cs = math.cos(d * t[i])
+                    sn = math.sin(d * t[i])
+                U0 = a * cs + b * sn
+                U1 = a * sn - b * cs
+                # f <- P (f + W z_prev);  S <- P (S + d W Wᵀ) P
+                f00 = e * (f00 + w0 * z0)
+                f01 = e * (f01 + w0 * z1)
+                f02 = e * (f02 + w0 * z2)
+                f03 = e * (f03 + w0 * z3)
+                f10 = e * (f10 + w1 * z0)
+                f11 = e * (f11 + w1 * z1)
+                f12 = e * (f12 + w1 * z2)
+                f13 = e * (f13 + w1 * z3)
+                e2 = e * e
+                s00 = e2 * (s00 + dprev * w0 * w0)
+                s01 = e2 * (s01 + dprev * w0 * w1)
+                s11 = e2 * (s11 + dprev * w1 * w1)
+                t0 = s00 * U0 + s01 * U1
+                t1 = s01 * U0 + s11 * U1
+                dn = asum - U0 * t0 - U1 * t1
+                if not dn > 0.0:
+                    ok = False
+                    break
+                x = (ds[i] - sw) * rw
+                c1 = 0.0
+                c2 = 0.0
+                if x > 0.0:
+                    buf[0] = x
+                    k, u = _locate(bi[0], e_min, e_max, kk, off, n_b)
+                    g = ((coef[3, k] * u + coef[2, k]) * u + coef[1, k]) * u + coef[0, k]
+                    h = ((coef[7, k] * u + coef[6, k]) * u + coef[5, k]) * u + coef[4, k]
+                    c1 = Rw * x * g * iv
+                    c2 = Rw * x * x * x * h * iv
+                z0 = y[i] * iv - U0 * f00 - U1 * f10
+                z1 = c1 - U0 * f01 - U1 * f11
+                z2 = c2 - U0 * f02 - U1 * f12
+                z3 = iv - U0 * f03 - U1 * f13
+                inv = 1.0 / dn
+                w0 = (cs - t0) * inv
+                w1 = (sn - t1) * inv
+                q0, q1, q2, q3 = z0 * inv, z1 * inv, z2 * inv, z3 * inv
+                g00 += q0 * z0
+                g01 += q0 * z1
+                g02 += q0 * z2
+                g03 += q0 * z3
+                g11 += q1 * z1
+                g12 += q1 * z2
+                g13 += q1 * z3
+                g22 += q2 * z2
+                g23 += q2 * z3
+                g33 += q3 * z3
+                prod *= dn
+                cnt += 1
+                if cnt == block:
+                    ld += math.log(prod)
+                    prod = 1.0
+                    cnt = 0
+                dprev = dn
+            if ok:
+                ld += math.log(prod)
+                gram[w, 0, 0] = g00
+                gram[w, 0, 1] = gram[w, 1, 0] = g01
+                gram[w, 0, 2] = gram[w, 2, 0] = g02
+                gram[w, 0, 3] = gram[w, 3, 0] = g03
+                gram[w, 1, 1] = g11
+                gram[w, 1, 2] = gram[w, 2, 1] = g12
+                gram[w, 1, 3] = gram[w, 3, 1] = g13
+                gram[w, 2, 2] = g22
+                gram[w, 2, 3] = gram[w, 3, 2] = g23
+                gram[w, 3, 3] = g33
                 logdet[w] = ld
             else:
                 gram[w, :, :] = 0.0

@@ -476,6 +476,21 @@ class ForwardModel:
                                *tab.grid.kernel_args(), out)
         return out, inside
 
+    def basis_table(self, depth: np.ndarray, radius: np.ndarray, shift: np.ndarray):
+        """For fused kernels that compute the basis themselves (:mod:`bayes_ves._gp_kernel`): the
+        table arguments ``(coef, e_min, e_max, kk, off)`` of the one radius in ``radius`` (W,) and
+        the in-domain flag (W,) of each row at contact offsets ``shift`` (W,), or None without
+        numba.  The basis is ``G = R x g(x)``, ``H = R x³ h(x)`` at ``x = (depth - shift) / R``
+        with ``g, h`` the cubic pieces of ``coef``.  Not for a sampled angle.
+        """
+        if not _kernels.HAVE_NUMBA:
+            return None
+        radius = np.ascontiguousarray(radius, dtype=float)
+        shift = np.ascontiguousarray(shift, dtype=float)
+        inside = self._inside(np.asarray(depth, dtype=float).reshape(1, -1), shift, radius, None)
+        tab = self._table_for(radius)
+        return (tab.coef, *tab.grid.kernel_args()), inside
+
     def force(self, depth, T0, K_A, radius, *, shift=None, half_angle_deg=None, out_of_domain: str = "raise"):
         """Force [N] at indentation depth(s) for one or many parameter sets.
 

@@ -100,6 +100,7 @@ class GPNoise:
         if not self.span > 0:
             raise ValueError("a Gaussian process along the depth needs at least two distinct depths")
         self.t = np.ascontiguousarray((d - d[0]) / self.span)
+        self.depth_sorted = np.ascontiguousarray(d)
         self.n = depth.size
         self._ones = np.ones(self.n)
         self.n_failed = 0
@@ -228,6 +229,29 @@ class GPNoise:
                 logdet[k] = float(np.sum(np.log(d)))
         else:
             raise ValueError(f"backend={backend!r}: expected 'numba' or 'celerite2'")
+        self.n_failed += int(np.sum(np.isneginf(logdet)))
+        return gram, logdet + 2.0 * self.n * np.log(sig)
+
+    def basis_gram(self, y: np.ndarray, v: dict, table: tuple):
+        """:meth:`gram` of the columns X = (y, G, H, 1) (y (N,) [N] in the curve's order; G, H the
+        forward model's basis at each row's ``radius`` and contact offset ``d0``), the basis computed
+        inside the fused kernel :func:`bayes_ves._gp_kernel.matern_basis_gram` from ``table``
+        (:meth:`bayes_ves.forward.ForwardModel.basis_table`).  Returns (gram (W, 4, 4), log|C| (W,)),
+        or None where that kernel does not apply (no numba, the ripple term, an offset term).
+        """
+        from . import _gp_kernel
+
+        if not _gp_kernel.HAVE_NUMBA or self.ripple or self.offset_sd is not None:
+            return None
+        sig = np.asarray(v["sigma"], dtype=float)
+        radius = np.ascontiguousarray(v["radius"], dtype=float)
+        coef = self._coefficients(v, offset=False)
+        nw = sig.size
+        gram = np.empty((nw, 4, 4))
+        logdet = np.empty(nw)
+        ys = np.ascontiguousarray(np.asarray(y, dtype=float)[self.order])
+        _gp_kernel.matern_basis_gram(self.t, self.depth_sorted, ys, np.ascontiguousarray(v["d0"], dtype=float),
+                                     1.0 / radius, radius, 1.0 / sig, *coef, *table, gram, logdet)
         self.n_failed += int(np.sum(np.isneginf(logdet)))
         return gram, logdet + 2.0 * self.n * np.log(sig)
 

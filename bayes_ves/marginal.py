@@ -193,6 +193,9 @@ class MarginalPosterior:
         if got is not None:
             M, inside = got
             gram, logdet = nm.gram_from_moments(M, v)
+        elif len(self._all) == 2 and (table := self.force_model.basis_table(self.depth, v)) is not None \
+                and (fused := nm.gram_from_table(self.force, v, table[0])) is not None:
+            (gram, logdet), inside = fused, table[1]
         else:
             X, inside = self._columns(v)
             gram, logdet = nm.gram(X, v)

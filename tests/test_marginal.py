@@ -85,6 +85,29 @@ def test_moment_kernel_matches_the_columns(noise, monkeypatch):
     np.testing.assert_allclose(fast[1], slow[1], rtol=1e-12)
 
 
+@pytest.mark.parametrize("radius", [10e-6, None])
+def test_fused_matern_gram_matches_the_columns(radius, monkeypatch):
+    """The fused Matérn kernel (basis computed inside the celerite recursion) and the column path
+    give the same Gram matrices and log-determinants, over rows of different contact offsets, radii
+    and GP parameters."""
+    pytest.importorskip("celerite2")
+    from bayes_ves import _gp_kernel
+    if not _gp_kernel.HAVE_NUMBA:
+        pytest.skip("numba not installed: the column path only")
+    _, _, mp, v = _setup("gp", radius=radius)
+    x = mp.pack({k: float(a[0]) for k, a in v.items()})
+    rows = x * (1.0 + 0.02 * np.random.default_rng(5).standard_normal((6, x.size)))
+    v = mp.unpack(rows)
+    fast = mp._gram(v)
+    monkeypatch.setattr(type(mp.noise_model), "gram_from_table", lambda self, *a, **k: None)
+    slow = mp._gram(v)
+    assert np.array_equal(fast[2], slow[2])
+    scale = np.sqrt(np.einsum("wii->wi", slow[0]))
+    np.testing.assert_allclose(fast[0] / (scale[:, :, None] * scale[:, None, :]),
+                               slow[0] / (scale[:, :, None] * scale[:, None, :]), rtol=0, atol=1e-10)
+    np.testing.assert_allclose(fast[1], slow[1], rtol=1e-12)
+
+
 def test_gp_gram_backends_agree():
     pytest.importorskip("celerite2")
     from bayes_ves import _gp_kernel

@@ -109,6 +109,12 @@ class ForceModel:
         model has none (the columns are then built from :meth:`force`)."""
         return None
 
+    def basis_table(self, depth: np.ndarray, v: dict):
+        """Optional fast path for fused kernels: the forward model's table arguments and the
+        in-domain flag (:meth:`bayes_ves.forward.ForwardModel.basis_table`) for the rows ``v``, or
+        None when the model has none."""
+        return None
+
     def max_depth(self, v: dict) -> float:
         """Largest indentation [m] inside the domain for the geometry in ``v`` (floats)."""
         return float("inf")

@@ -71,6 +71,11 @@ class TensionModel(ForceModel):
             return None
         return self.forward.basis_moments(depth, y, v["radius"], v["d0"], ar1=ar1)
 
+    def basis_table(self, depth, v):
+        if self.angle_free:
+            return None
+        return self.forward.basis_table(depth, v["radius"], v["d0"])
+
     def max_depth(self, v):
         return self.forward.max_depth(float(v["radius"]),
                                       float(v["half_angle_deg"]) if self.angle_free else None)

@@ -110,6 +110,12 @@ class NoiseModel:
         """:meth:`gram` from the force model's moments (W, M, M) of the columns in ``moments_form``."""
         raise NotImplementedError
 
+    def gram_from_table(self, y: np.ndarray, v: dict, table: tuple):
+        """Optional fast path: :meth:`gram` of the columns (y, G, H, 1) with the basis computed
+        inside a fused kernel from the forward model's ``table``
+        (:meth:`bayes_ves.forward.ForwardModel.basis_table`); None when this model has none."""
+        return None
+
     def start(self, resid: np.ndarray, priors) -> dict[str, float]:
         """Start values of the parameters from least-squares residuals (N,) [N] in stored order,
         inside ``priors`` (:class:`bayes_ves.priors.Priors`)."""

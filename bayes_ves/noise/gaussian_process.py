@@ -68,6 +68,11 @@ class GPNoiseModel(NoiseModel):
             raise ValueError("gram() is for a GP noise model without an integrated-out offset")
         return self.gp.gram(X, v)
 
+    def gram_from_table(self, y, v, table):
+        if self.offset is not None or self.ripple:
+            return None
+        return self.gp.basis_gram(y, v, table)
+
     def whiten(self, resid, v):
         med = {k: np.array([np.median(a)]) for k, a in v.items()}
         return self.gp.innovations(np.asarray(resid)[None, :], med)[0]
