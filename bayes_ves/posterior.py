@@ -143,6 +143,24 @@ def _datatree(azb, posterior, lp, curve):
     )
 
 
+def _mode_warnings(summary: pd.DataFrame, scan: dict | None) -> list[str]:
+    """A second basin of the start scan (:func:`bayes_ves.sampling._scan_marginal`) that the posterior's
+    90 % intervals leave out: the walkers explored one mode of a posterior that may have two."""
+    out = []
+    for m in (scan or {}).get("other_modes", []):
+        outside = [name for name in ("d0", "radius") if name in summary.index
+                   and not summary.loc[name, "q05"] <= m[name] <= summary.loc[name, "q95"]]
+        if outside:
+            gap = scan["best"]["log_post"] - m["log_post"]
+            out.append(f"the posterior may have a second mode at d0 = {m['d0']:.3g} m, radius = {m['radius']:.3g} m "
+                       f"(log posterior {gap:.1f} below the best in the start scan, outside the 90 % interval of "
+                       f"{' and '.join(outside)}): the walkers explored one mode; the data do not pin the contact "
+                       "and the radius down - measure the radius (CLI --radius), record a longer baseline, or "
+                       "narrow the d0 prior")
+            break
+    return out
+
+
 def _warnings(summary: pd.DataFrame, diag: dict, lpost: LogPosterior, map_v: dict) -> list[str]:
     """Convergence warnings consistent with the engine's rule, and the physics of the deepest point."""
     out = [diag["linear"]["warning"]] if diag.get("linear", {}).get("warning") else []
@@ -163,6 +181,7 @@ def _warnings(summary: pd.DataFrame, diag: dict, lpost: LogPosterior, map_v: dic
             if r["ess_bulk"] < diag["min_ess"] or r["ess_tail"] < diag["min_ess"]:
                 out.append(f"effective sample size of {name} is low (bulk {r['ess_bulk']:.0f}, "
                            f"tail {r['ess_tail']:.0f} < {diag['min_ess']:.0f})")
+    out += _mode_warnings(summary, diag.get("start_scan"))
     if not 0.15 <= diag["acceptance"] <= 0.7:
         out.append(f"mean acceptance fraction {diag['acceptance']:.2f} is outside [0.15, 0.7]")
     # physics: the strain at the deepest point for the MAP parameters

@@ -29,6 +29,7 @@ it builds a :class:`~bayes_ves.config.ModelSpec` and
 from __future__ import annotations
 
 import dataclasses
+import math
 import time
 
 import numpy as np
@@ -112,6 +113,76 @@ def _polish_marginal(mpost, start: dict) -> dict[str, float]:
     if "baseline" in start and "baseline" not in out:
         out["baseline"] = start["baseline"]
     return out
+
+
+#: A second basin of the start scan within this many nats of the best is reported (a possible mode).
+SECOND_MODE_NATS = 5.0
+
+
+def _scan_marginal(mpost, start: dict) -> tuple[dict, dict]:
+    """A global look before the local polish: the marginal posterior on a grid of contact offsets
+    (the d0 prior range, 61 nodes) x vesicle radii (25 nodes in log spacing over a sampled radius's
+    prior range, else the start's radius), the other parameters at ``start``.
+
+    Returns the best node as a start (when it beats ``start``) and a record: the nodes, the best
+    value, and any other local maximum of the grid within :data:`SECOND_MODE_NATS` of the best and
+    separated from it (a posterior with two basins: the walkers start in the better one, and the
+    fit warns).  Cost: ~1500 marginal evaluations (0.4 s for a 5000-point GP curve).
+    """
+    from .linear import d0_grid
+
+    pri = mpost.priors
+    sampled = set(mpost.names)
+    if "d0" not in sampled:
+        return start, None
+    d0s = d0_grid(pri.d0, 61)
+    rp = pri.get("radius")
+    radii = (np.geomspace(rp.lo, rp.hi, 25) if "radius" in sampled and math.isfinite(rp.lo) and rp.lo > 0
+             and math.isfinite(rp.hi) else np.array([start.get("radius", math.nan)]))
+    rows = []
+    for d in d0s:
+        for r in radii:
+            node = {**start, "d0": float(d)}
+            if "radius" in start:
+                node["radius"] = float(r)
+            rows.append(mpost.pack(node))
+    lp = mpost(np.array(rows)).reshape(d0s.size, radii.size)
+    x0 = mpost.pack(start)
+    lp0 = float(mpost(x0[None, :])[0])
+    rec = {"nodes": [int(d0s.size), int(radii.size)], "start_log_post": lp0}
+    if not np.any(np.isfinite(lp)):
+        return start, rec
+    i, j = np.unravel_index(int(np.nanargmax(np.where(np.isfinite(lp), lp, -np.inf))), lp.shape)
+    best = float(lp[i, j])
+    rec["best"] = {"d0": float(d0s[i]), "radius": float(radii[j]), "log_post": best}
+    rec["other_modes"] = _other_maxima(lp, (i, j), d0s, radii, best - SECOND_MODE_NATS)
+    if best > lp0:
+        start = {**start, "d0": float(d0s[i])}
+        if "radius" in sampled:
+            start["radius"] = float(radii[j])
+    return start, rec
+
+
+def _other_maxima(lp, best, d0s, radii, floor) -> list[dict]:
+    """Local maxima of a grid (8 neighbours) above ``floor`` whose path to the best node dips below
+    ``floor`` (separate basins, not bumps on one ridge), by a flood fill of the region above it."""
+    ok = np.isfinite(lp) & (lp >= floor)
+    region = np.zeros_like(ok)
+    stack = [best]
+    while stack:
+        a, b = stack.pop()
+        if not (0 <= a < lp.shape[0] and 0 <= b < lp.shape[1]) or region[a, b] or not ok[a, b]:
+            continue
+        region[a, b] = True
+        stack.extend((a + da, b + db) for da in (-1, 0, 1) for db in (-1, 0, 1) if da or db)
+    out = []
+    pad = np.pad(np.where(np.isfinite(lp), lp, -np.inf), 1, constant_values=-np.inf)
+    for a, b in zip(*np.nonzero(ok & ~region), strict=True):
+        window = pad[a:a + 3, b:b + 3]
+        if lp[a, b] >= np.max(window):
+            out.append({"d0": float(d0s[a]), "radius": float(radii[b]), "log_post": float(lp[a, b])})
+    out.sort(key=lambda m: -m["log_post"])
+    return out[:3]
 
 
 def _steps(lpost: LogPosterior, x: np.ndarray) -> np.ndarray:
@@ -248,8 +319,10 @@ def fit_spec(curve: ForceCurve, spec: ModelSpec, settings: SamplerSettings | Non
     start = initial_estimate(lpost, polish=False)
     linear = {"method": "sampled"}
     mpost = None
+    scan = None
     if settings.linear == "integrate" and marginal.integrable(lpost):
         mpost = marginal.MarginalPosterior(lpost)
+        start, scan = _scan_marginal(mpost, start)
         start = _polish_marginal(mpost, start)
         near_zero = marginal.to_sample(mpost, start)
         if near_zero:
@@ -285,6 +358,7 @@ def fit_spec(curve: ForceCurve, spec: ModelSpec, settings: SamplerSettings | Non
         chain = engine.run(lpost, p0, seed=seed, rule=rule, progress=progress)
         diag = chain.diagnostics(lpost.names)
     diag["linear"] = linear
+    diag["start_scan"] = scan
     diag["sampled"] = mpost.names if linear["method"] == "integrated" else lpost.names
     diag["wall_time_s"] = time.perf_counter() - t_start
     diag["n_walkers"] = nwalkers
