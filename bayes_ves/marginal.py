@@ -30,10 +30,12 @@ amplitude the data hardly constrain), :func:`bayes_ves.sampling.fit_spec` sample
 the amplitudes directly instead, and says so.
 
 An amplitude whose conditional mean lies within ``Z_MIN`` conditional sds of zero (T0 of a
-curve whose waves or noise hide the pre-stress) would make those weights uneven: its prior
-enters exactly instead, by quadrature - ``E[pi(a)]`` under its conditional normal on a grid
-in log(a) joins the sampler's target, and the amplitude is drawn from its exact conditional
-``pi(a) N(a; m, s)`` by inverse CDF, the other amplitudes normal given it.
+curve whose waves or noise hide the pre-stress), of a bound of its prior, or beyond one (K_A
+asked below the prior's floor by a curve whose radius is not measured) would make those weights
+uneven or all zero: its prior enters exactly instead, by quadrature - ``E[pi(a)]`` under its
+conditional normal on a grid in log(a) joins the sampler's target, and the amplitude is drawn
+from its exact conditional ``pi(a) N(a; m, s)`` by inverse CDF, the other amplitudes normal
+given it.
 
 Integrating the amplitudes out also removes the ridge between the radius and
 K_A (and T0) from what the sampler sees: the conditional mean of K_A follows the
@@ -385,15 +387,24 @@ class MarginalPosterior:
 
 
 def to_sample(mpost: MarginalPosterior, start: dict) -> tuple[str, ...]:
-    """Amplitudes with a positive prior whose conditional mean at ``start`` lies within ``Z_MIN``
-    conditional sds of zero: better sampled than integrated out."""
+    """Amplitudes whose conditional normal at ``start`` reaches a bound of their prior: a conditional
+    mean within ``Z_MIN`` conditional sds of zero (positive priors), of the prior's lower bound, of its
+    upper bound, or beyond one (the data ask for a K_A below the prior's floor).  Their prior must
+    enter exactly (the first by quadrature, any other sampled): the importance weights of a truncated
+    normal would be uneven or all zero."""
     v = mpost.unpack(mpost.pack(start)[None, :])
     mean, root, logml = mpost.conditional(v)
     if not np.isfinite(logml[0]):
         return ()
     sd = np.sqrt(np.sum(root[0] ** 2, axis=1))
-    return tuple(name for k, name in enumerate(mpost.linear)
-                 if name != "baseline" and mpost.priors[name].lo >= 0 and mean[0, k] < Z_MIN * sd[k])
+    out = []
+    for k, name in enumerate(mpost.linear):
+        if name == "baseline":
+            continue
+        p, m, z = mpost.priors[name], float(mean[0, k]), Z_MIN * float(sd[k])
+        if (p.lo >= 0 and m < z) or m < p.lo + z or m > p.hi - z:
+            out.append(name)
+    return tuple(out)
 
 
 def pareto_k(logw: np.ndarray) -> float:

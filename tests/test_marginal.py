@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import itertools
 import math
+import warnings
 
 import numpy as np
 import pytest
@@ -250,3 +251,20 @@ def test_amplitude_far_below_its_prior_range_is_flagged_not_fatal():
         warnings.simplefilter("ignore")
         r = fit(c, radius=11.4e-6, indenter=FlatPlate(), seed=1, max_steps=3000)
     assert r.flags.get("K_A") == "on_bound"
+
+
+def test_amplitude_asked_below_its_prior_floor_enters_by_quadrature():
+    """A curve whose K_A (5e-4 N/m, 77 conditional sd above zero) lies below the default prior's floor
+    (1e-3 N/m): the conditional normal of K_A lies wholly outside the prior range, so integrating it
+    out with importance weights would give all-zero weights (the fit used to fall back to sampling
+    everything, and not converge).  Its prior enters by quadrature instead: the fit converges, the
+    draws stay inside the prior, and K_A is flagged on its bound."""
+    c = simulate_curve(T0=3e-4, K_A=5e-4, radius=10e-6, n_points=800, rng=4, noise_sd=1e-12)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        r = fit(c, radius=10e-6, seed=2)
+    lin = r.diagnostics["linear"]
+    assert lin["method"] == "integrated" and lin["by_quadrature"] == "K_A", lin
+    assert r.diagnostics["converged"]
+    assert r.summary.loc["K_A", "q05"] >= 1e-3
+    assert r.flags.get("K_A") == "on_bound", r.flags
