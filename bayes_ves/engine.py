@@ -138,6 +138,9 @@ class Chain:
         Stuck-walker repairs.
     failed : str
         Which criterion failed ("" when converged).
+    blobs : ndarray, shape (steps, walkers, K), optional
+        What ``log_prob`` returned beside the log-probability at each stored position
+        (``run(..., blobs=K)``), else None.
     """
 
     samples: np.ndarray
@@ -153,6 +156,7 @@ class Chain:
     acceptance: np.ndarray = field(default_factory=lambda: np.zeros(0))
     repairs: list = field(default_factory=list)
     failed: str = ""
+    blobs: np.ndarray | None = None
 
     @property
     def n_steps(self) -> int:
@@ -161,6 +165,10 @@ class Chain:
     def posterior(self, *, thin: bool = True) -> np.ndarray:
         """Post-burn-in chain (draws, walkers, ndim), thinned by ``thin`` unless ``thin=False``."""
         return self.samples[self.burn::self.thin if thin else 1]
+
+    def posterior_blobs(self, *, thin: bool = True) -> np.ndarray | None:
+        """The blobs (draws, walkers, K) at the positions of :meth:`posterior`, or None."""
+        return None if self.blobs is None else self.blobs[self.burn::self.thin if thin else 1]
 
     def diagnostics(self, names: list[str]) -> dict:
         """Plain-dict record of the run (JSON-able)."""
@@ -188,7 +196,7 @@ def _tau(sampler, discard: int = 0) -> np.ndarray:
 
 def run(log_prob: Callable, p0: np.ndarray, *, seed: int, rule: Rule, watch: slice = slice(None),
         progress: bool = False, desc: str = "emcee",
-        accept: Callable[[np.ndarray, int], str] | None = None) -> Chain:
+        accept: Callable[[np.ndarray, int, np.ndarray | None], str] | None = None, blobs: int = 0) -> Chain:
     """Run emcee from walkers ``p0`` (W, P) until ``rule`` says converged or ``max_steps``.
 
     Parameters
@@ -204,14 +212,25 @@ def run(log_prob: Callable, p0: np.ndarray, *, seed: int, rule: Rule, watch: sli
     progress : bool
         A tqdm progress bar (if tqdm is installed).
     accept : callable, optional
-        A further criterion, called as ``accept(chain, n_steps)`` with the post-burn-in, thinned
-        chain (draws, W, P) when the rule holds: "" to accept, else the reason it failed (sampling
-        then goes on).  The fits use it to judge the amplitudes drawn after integrating them out.
+        A further criterion, called as ``accept(chain, n_steps, blobs)`` with the post-burn-in,
+        thinned chain (draws, W, P) and its blobs (draws, W, K; None without) when the rule holds:
+        "" to accept, else the reason it failed (sampling then goes on).  The fits use it to judge
+        the amplitudes drawn after integrating them out.
+    blobs : int
+        With K > 0, ``log_prob`` returns ``(log_prob (W,), blob (W, K))``: K numbers per position
+        that the chain keeps (:attr:`Chain.blobs`; emcee's blobs) - the fits keep the amplitudes'
+        conditional moments, so that drawing them needs no second evaluation.
     """
     import emcee
 
     nwalkers, ndim = p0.shape
-    sampler = emcee.EnsembleSampler(nwalkers, ndim, log_prob, vectorize=True, moves=moves())
+    fn = log_prob
+    if blobs:
+        def fn(x):
+            lp, blob = log_prob(x)
+            return list(zip(lp, blob, strict=True))    # emcee's form: (log_prob, blob) per walker
+    sampler = emcee.EnsembleSampler(nwalkers, ndim, fn, vectorize=True, moves=moves(),
+                                    blobs_dtype=np.float64 if blobs else None)
     state = emcee.State(p0, random_state=np.random.RandomState(int(seed) % 2**32).get_state())
     repair_rng = np.random.default_rng([int(seed) % 2**32, 7])
     bar = _progress_bar(rule.max_steps, desc) if progress else None
@@ -248,7 +267,11 @@ def run(log_prob: Callable, p0: np.ndarray, *, seed: int, rule: Rule, watch: sli
                 coords[stuck] = coords[pick]
                 lp = np.array(state.log_prob, copy=True)
                 lp[stuck] = lp[pick]
-                state = emcee.State(coords, log_prob=lp, random_state=state.random_state)
+                kept = None
+                if state.blobs is not None:
+                    kept = np.array(state.blobs, copy=True)
+                    kept[stuck] = kept[pick]
+                state = emcee.State(coords, log_prob=lp, blobs=kept, random_state=state.random_state)
                 repairs.append((int(sampler.iteration), int(stuck.sum())))
                 last_repair = sampler.iteration
                 tau_prev = None
@@ -266,8 +289,9 @@ def run(log_prob: Callable, p0: np.ndarray, *, seed: int, rule: Rule, watch: sli
                     rhat, ess = chain_diagnostics(sampler.get_chain(discard=burn, thin=thin)[:, :, watch])
                     history[-1] += (rhat, ess)
                     if rhat <= rule.max_rhat and ess >= rule.min_ess:
-                        extra = "" if accept is None else accept(sampler.get_chain(discard=burn, thin=thin),
-                                                                 int(sampler.iteration))
+                        extra = "" if accept is None else accept(
+                            sampler.get_chain(discard=burn, thin=thin), int(sampler.iteration),
+                            sampler.get_blobs(discard=burn, thin=thin) if blobs else None)
                         if not extra:
                             converged = True
                             break
@@ -291,7 +315,7 @@ def run(log_prob: Callable, p0: np.ndarray, *, seed: int, rule: Rule, watch: sli
     return Chain(samples=sampler.get_chain(), log_prob=sampler.get_log_prob(), tau=tau, converged=converged,
                  burn=int(min(burn, max(n_steps - 1, 0))), thin=int(thin), rule=rule, rhat=rhat, ess=ess,
                  history=history, acceptance=np.asarray(sampler.acceptance_fraction, dtype=float),
-                 repairs=repairs, failed=failed)
+                 repairs=repairs, failed=failed, blobs=sampler.get_blobs() if blobs else None)
 
 
 def _burn_thin(tau: np.ndarray, n_steps: int, last_repair: int, rule: Rule) -> tuple[int, int]:

@@ -265,21 +265,38 @@ class MarginalPosterior:
 
     def __call__(self, theta: np.ndarray) -> np.ndarray:
         """Log-posterior of each row of ``theta`` (W, P) -> (W,), the amplitudes integrated out."""
+        return self.with_conditional(theta)[0]
+
+    @property
+    def blob_size(self) -> int:
+        """Numbers per row that :meth:`with_conditional` returns beside the log-posterior."""
+        m = len(self.linear)
+        return m + m * m
+
+    def with_conditional(self, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The log-posterior (W,) and, per row, the conditional moments of the integrated-out
+        variables packed as (W, :attr:`blob_size`): the mean, then the root ``R`` (``R Rᵀ = A⁻¹``)
+        row by row - what :meth:`draw` needs (``cond=``), kept by the sampler as emcee blobs.
+        Rows outside the prior support get zeros."""
         theta = np.atleast_2d(np.asarray(theta, dtype=float))
         if theta.shape[1] != self.ndim:
             raise ValueError(f"theta has {theta.shape[1]} columns; this posterior has {self.ndim}: {self.names}")
         if np.isnan(theta).any():
             raise FloatingPointError(f"NaN in the parameters passed to the log-posterior: {theta}")
+        m = len(self.linear)
         lp = self.log_prior(theta)
+        blob = np.zeros((theta.shape[0], self.blob_size))
         ok = np.isfinite(lp)
         if np.any(ok):
             mean, root, logml = self.conditional(self.unpack(theta[ok]))
             lp[ok] += logml + self._tilt(mean, root)
+            blob[ok, :m] = mean
+            blob[ok, m:] = root.reshape(-1, m * m)
         if np.isnan(lp).any():
             bad = theta[np.isnan(lp)][0]
             raise FloatingPointError(f"log-posterior is NaN at {dict(zip(self.names, bad, strict=True))}; "
                                      "this is a bug, please report it")
-        return lp
+        return lp, blob
 
     def _tilt(self, mean: np.ndarray, root: np.ndarray, *, exact: bool = True) -> np.ndarray:
         """log h(phi) (W,): the weighted priors at the conditional means (see the module docstring), and
@@ -346,15 +363,26 @@ class MarginalPosterior:
         return np.exp(logs[np.arange(m.size), j] + frac * (logs[:, 1] - logs[:, 0]))
 
     # -- exact draws -----------------------------------------------------------------------
-    def draw(self, theta: np.ndarray, rng: np.random.Generator) -> tuple[dict[str, np.ndarray], np.ndarray]:
+    def draw(self, theta: np.ndarray, rng: np.random.Generator,
+             cond: np.ndarray | None = None) -> tuple[dict[str, np.ndarray], np.ndarray]:
         """One draw of the integrated-out variables per row of ``theta`` from their conditional
         posterior under the flat prior, and its log importance weight (W,) (``-inf`` outside the
-        amplitudes' prior support).  Returns (physical values of every parameter, log-weights)."""
+        amplitudes' prior support).  Returns (physical values of every parameter, log-weights).
+
+        ``cond`` (W, :attr:`blob_size`): the rows' conditional moments as :meth:`with_conditional`
+        packed them (the sampler's blobs), instead of computing them again."""
         theta = np.atleast_2d(theta)
         v = self.unpack(theta)
-        mean, root, logml = self.conditional(v)
-        if not np.all(np.isfinite(logml)):
-            raise FloatingPointError("a stored draw lies outside the support of the marginal posterior")
+        m = len(self.linear)
+        if cond is not None:
+            cond = np.asarray(cond, dtype=float).reshape(theta.shape[0], self.blob_size)
+            mean, root = cond[:, :m].copy(), cond[:, m:].reshape(-1, m, m)
+            if not (np.all(np.isfinite(cond)) and np.all(np.abs(np.einsum("wii->wi", root)) > 0)):
+                raise FloatingPointError("a stored draw lies outside the support of the marginal posterior")
+        else:
+            mean, root, logml = self.conditional(v)
+            if not np.all(np.isfinite(logml)):
+                raise FloatingPointError("a stored draw lies outside the support of the marginal posterior")
         if self.exact is None:
             beta = mean + np.einsum("wij,wj->wi", root, rng.standard_normal(mean.shape))
         else:

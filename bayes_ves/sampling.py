@@ -227,16 +227,20 @@ def _initial_walkers(lpost, x, nwalkers, rng):
     return engine.place_walkers(lpost, x, chol, nwalkers, rng)
 
 
-def _draw_linear(mpost, post: np.ndarray, rng: np.random.Generator):
+def _draw_linear(mpost, post: np.ndarray, rng: np.random.Generator, blobs: np.ndarray | None = None):
     """Exact draws of the integrated-out amplitudes for a post-burn-in chain (D, W, P), importance-weighted
     by their priors and resampled within each walker: the draws in the full posterior's variables
-    (D', W, P_full) (None when the weights are unreliable) and the record of the step."""
+    (D', W, P_full) (None when the weights are unreliable) and the record of the step.  ``blobs``
+    (D, W, K): the chain's stored conditional moments (:meth:`MarginalPosterior.with_conditional`)."""
     D, W, P = post.shape
     cap = max(1, -(-6000 // W))                                  # enough for the importance ESS
     if D > cap:
-        post = post[np.linspace(0, D - 1, cap).round().astype(int)]
+        pick = np.linspace(0, D - 1, cap).round().astype(int)
+        post = post[pick]
+        blobs = None if blobs is None else blobs[pick]
         D = cap
-    v, logw = mpost.draw(post.transpose(1, 0, 2).reshape(-1, P), rng)
+    cond = None if blobs is None else blobs.transpose(1, 0, 2).reshape(W * D, -1)
+    v, logw = mpost.draw(post.transpose(1, 0, 2).reshape(-1, P), rng, cond=cond)
     logw = logw.reshape(W, D)
     k = marginal.pareto_k(logw)
     ess = marginal.importance_ess(logw)
@@ -264,8 +268,8 @@ class _AmplitudeRhat:
         self.draws = self.info = None
         self.first = None
 
-    def __call__(self, post: np.ndarray, n_steps: int) -> str:
-        self.draws, self.info = _draw_linear(self.mpost, post, self.rng)
+    def __call__(self, post: np.ndarray, n_steps: int, blobs: np.ndarray | None = None) -> str:
+        self.draws, self.info = _draw_linear(self.mpost, post, self.rng, blobs)
         if self.draws is None:
             return ""
         rhat, _ = engine.chain_diagnostics(self.draws)
@@ -333,12 +337,13 @@ def fit_spec(curve: ForceCurve, spec: ModelSpec, settings: SamplerSettings | Non
         nwalkers = settings.walkers_for(mpost.ndim, True)
         p0 = _initial_walkers(mpost, mpost.pack(start), nwalkers, rng)
         check = _AmplitudeRhat(mpost, rng, settings.max_rhat)
-        chain = engine.run(mpost, p0, seed=seed, rule=rule, progress=progress, accept=check)
+        chain = engine.run(mpost.with_conditional, p0, seed=seed, rule=rule, progress=progress, accept=check,
+                           blobs=mpost.blob_size)
         diag = chain.diagnostics(mpost.names)
         if chain.converged and check.draws is not None:
             draws, linear = check.draws, check.info          # the draws the check judged
         else:
-            draws, linear = _draw_linear(mpost, chain.posterior(), rng)
+            draws, linear = _draw_linear(mpost, chain.posterior(), rng, chain.posterior_blobs())
         if draws is None or linear["importance_ess"] < settings.min_ess:
             linear["warning"] = (
                 f"the importance weights of the integrated-out {', '.join(mpost.linear)} are unreliable "
@@ -349,7 +354,7 @@ def fit_spec(curve: ForceCurve, spec: ModelSpec, settings: SamplerSettings | Non
         else:
             D, W, _ = draws.shape
             lp = lpost(draws.reshape(D * W, -1)).reshape(D, W)
-            chain = dataclasses.replace(chain, samples=draws, log_prob=lp, burn=0, thin=1)
+            chain = dataclasses.replace(chain, samples=draws, log_prob=lp, burn=0, thin=1, blobs=None)
     if linear["method"] != "integrated":
         if linear["method"] == "sampled":
             start = _polish(lpost, start)

@@ -69,3 +69,35 @@ def test_place_walkers_shrinks_into_the_support():
     with pytest.raises(RuntimeError, match="could not place"):
         engine.place_walkers(lambda X: np.full(len(np.atleast_2d(X)), -np.inf), np.zeros(2), np.ones(2), 4,
                              np.random.default_rng(0), tries=3)
+
+
+def test_blobs_follow_the_walkers_through_moves_and_repairs():
+    """With ``blobs=K`` the chain keeps what the log-probability returned beside it, at every stored
+    position - also after a stuck-walker repair copies a walker - and ``accept`` receives the blobs of
+    the chain it judges."""
+    def sticky(X):
+        X = np.atleast_2d(X)
+        lp = -0.5 * np.sum(X**2, axis=1)
+        lp = np.where(np.all(np.abs(X - 8.0) < 1e-9, axis=1), lp + 1e6, lp)
+        return lp, np.column_stack([X[:, 0] + 2 * X[:, 1], X[:, 0] * X[:, 1], lp])
+
+    seen = []
+
+    def accept(post, n, blobs):
+        seen.append((post.shape, None if blobs is None else blobs.shape))
+        np.testing.assert_allclose(blobs[..., 0], post[..., 0] + 2 * post[..., 1])
+        return ""
+
+    rng = np.random.default_rng(2)
+    p0 = rng.normal(0, 0.5, (12, 2))
+    p0[3] = 8.0
+    run = engine.run(sticky, p0, seed=3, rule=engine.Rule(max_steps=3000, check_every=100), blobs=3,
+                     accept=accept)
+    assert run.repairs
+    s, b = run.samples, run.blobs
+    assert b.shape == (*s.shape[:2], 3)
+    np.testing.assert_allclose(b[..., 0], s[..., 0] + 2 * s[..., 1])
+    np.testing.assert_allclose(b[..., 1], s[..., 0] * s[..., 1])
+    np.testing.assert_allclose(b[..., 2], run.log_prob)
+    np.testing.assert_array_equal(run.posterior_blobs(), b[run.burn::run.thin])
+    assert seen and seen[-1][1] == (*seen[-1][0][:2], 3)

@@ -268,3 +268,22 @@ def test_amplitude_asked_below_its_prior_floor_enters_by_quadrature():
     assert r.diagnostics["converged"]
     assert r.summary.loc["K_A", "q05"] >= 1e-3
     assert r.flags.get("K_A") == "on_bound", r.flags
+
+
+@pytest.mark.parametrize("exact", [None, "T0"])
+def test_draws_from_stored_moments_equal_recomputed(exact):
+    """The conditional moments the sampler keeps (with_conditional's blobs) give the same draws and
+    weights as computing them again, for the normal draw and the quadrature amplitude."""
+    _, lp, _, v = _setup("gaussian")
+    mp = MarginalPosterior(lp, exact=exact)
+    x = mp.pack({k: float(a[0]) for k, a in v.items()})
+    rows = x * (1.0 + 0.01 * np.random.default_rng(1).standard_normal((9, x.size)))
+    lp_rows, blob = mp.with_conditional(rows)
+    np.testing.assert_array_equal(lp_rows, mp(rows))
+    a, wa = mp.draw(rows, np.random.default_rng(4))
+    b, wb = mp.draw(rows, np.random.default_rng(4), cond=blob)
+    np.testing.assert_allclose(wa, wb, rtol=1e-12)
+    for name in mp.linear:
+        np.testing.assert_allclose(a[name], b[name], rtol=1e-12)
+    with pytest.raises(FloatingPointError, match="outside the support"):
+        mp.draw(rows[:1], np.random.default_rng(4), cond=np.zeros((1, mp.blob_size)))
