@@ -57,9 +57,13 @@ __all__ = ["PARETO_K_MAX", "Z_MIN", "MarginalPosterior", "importance_ess", "inte
            "to_sample"]
 
 _LOG2PI = math.log(2.0 * math.pi)
-#: Smallest conditional mean / sd of a positive amplitude that is integrated out; below it the
-#: amplitude is sampled (its prior's 1/a weight would vary too much across the conditional).
-Z_MIN = 4.0
+#: Smallest distance, in conditional sds at the start, of an amplitude's conditional mean from zero
+#: (positive priors) and from its prior's bounds for it to be integrated out with importance
+#: weights; nearer, its prior enters by quadrature.  6, not 4: on real-like GP curves T0 at z = 4.8
+#: and 5.4 at the start still reached z ~ 1 across the posterior of the contact offset, the weights
+#: became uneven (importance ESS 1533 of 6006) and the drawn amplitudes' R-hat held the fit at
+#: 29119 steps (152 s); by quadrature 6544 steps (52 s), the same intervals.
+Z_MIN = 6.0
 #: Largest Pareto-k of the importance weights accepted (Vehtari et al.: above 0.7 unreliable).
 PARETO_K_MAX = 0.7
 

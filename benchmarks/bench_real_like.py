@@ -65,8 +65,9 @@ def run_config(name: str, n: int, first_seed: int = 1000) -> dict:
             cover[p].append(bool(q05 <= curve.truth[p] <= q95))
         kept = ",".join(d["linear"].get("kept_sampled") or [])
         exact = d["linear"].get("by_quadrature")
+        tmax = max((t for t in d["tau"].values() if t), default=math.nan)
         print(f"  {name} {i + 1:2d}/{n}: {times[-1]:6.1f} s, converged {conv[-1]}, {d['n_steps']} steps, "
-              f"tau max {max(t for t in d['tau'].values() if t):.0f}, method {d['linear']['method']}"
+              f"tau max {tmax:.0f}, method {d['linear']['method']}"
               f"{f' ({kept} sampled)' if kept else ''}{f' ({exact} by quadrature)' if exact else ''}"
               f", T0 covered {cover['T0'][-1]}, K_A covered {cover['K_A'][-1]}"
               f"{'' if conv[-1] else ' - ' + d['failed'][:60]}", flush=True)
