@@ -440,12 +440,15 @@ def to_sample(mpost: MarginalPosterior, start: dict) -> tuple[str, ...]:
 
 
 def pareto_k(logw: np.ndarray) -> float:
-    """Pareto-k of log importance weights (walkers, draws): the PSIS reliability diagnostic."""
+    """Pareto-k of log importance weights (walkers, draws): the PSIS reliability diagnostic; 0 for
+    equal weights (the amplitudes' priors all entered exactly: by quadrature, sampled, or normal)."""
     from arviz_stats.base import array_stats
 
     finite = np.isfinite(logw)
     if finite.sum() < 10:
         return math.inf
+    if np.all(finite) and np.ptp(logw) <= 1e-12 * max(1.0, float(np.max(np.abs(logw)))):
+        return 0.0          # equal weights (every prior entered exactly): nothing to correct, no tail
     lw = np.where(finite, logw, np.min(logw[finite]) - 50.0)
     try:
         with np.errstate(all="ignore"):

@@ -287,3 +287,17 @@ def test_draws_from_stored_moments_equal_recomputed(exact):
         np.testing.assert_allclose(a[name], b[name], rtol=1e-12)
     with pytest.raises(FloatingPointError, match="outside the support"):
         mp.draw(rows[:1], np.random.default_rng(4), cond=np.zeros((1, mp.blob_size)))
+
+
+def test_equal_weights_are_reliable():
+    """Every prior entered exactly (one amplitude by quadrature, the other sampled, the baseline
+    normal): the importance weights are all equal - Pareto k 0, not 'unreliable' (that fell back to
+    sampling everything: 171 s instead of 15 s for the noise-models example's GP fit)."""
+    assert pareto_k(np.full((4, 50), -3.2)) == 0.0
+    c = simulate_curve(T0=1e-5, K_A=0.005, radius=10e-6, n_points=300, rng=6, noise_sd=60e-12)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        r = fit(c, radius=10e-6, seed=1)
+    lin = r.diagnostics["linear"]
+    assert lin["by_quadrature"] and lin["kept_sampled"], lin
+    assert lin["method"] == "integrated" and lin["pareto_k"] == 0.0, lin
