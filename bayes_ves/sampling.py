@@ -326,8 +326,10 @@ def fit_spec(curve: ForceCurve, spec: ModelSpec, settings: SamplerSettings | Non
     scan = None
     if settings.linear == "integrate" and marginal.integrable(lpost):
         mpost = marginal.MarginalPosterior(lpost)
-        start, scan = _scan_marginal(mpost, start)
-        start = _polish_marginal(mpost, start)
+        scanned, scan = _scan_marginal(mpost, start)
+        # polish from the least-squares start and from the scan's best node; keep the better
+        cands = [_polish_marginal(mpost, start)] + ([_polish_marginal(mpost, scanned)] if scanned is not start else [])
+        start = max(cands, key=lambda c: float(mpost(mpost.pack(c)[None, :])[0]))
         near_zero = marginal.to_sample(mpost, start)
         if near_zero:
             # the first enters by quadrature (exact), any other stays sampled
