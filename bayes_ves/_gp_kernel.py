@@ -302,39 +302,22 @@ if HAVE_NUMBA:
                 gram[w, :, :] = 0.0
                 logdet[w] = -np.inf
                 continue
-            # point 0
-            x = (ds[0] - sw) * rw
-            z0 = y[0] * iv
-            z1 = 0.0
-            z2 = 0.0
-            z3 = iv
-            if x > 0.0:
-                buf[0] = x
-                k, u = _locate(bi[0], e_min, e_max, kk, off, n_b)
-                g = ((coef[3, k] * u + coef[2, k]) * u + coef[1, k]) * u + coef[0, k]
-                h = ((coef[7, k] * u + coef[6, k]) * u + coef[5, k]) * u + coef[4, k]
-                z1 = Rw * x * g * iv
-                z2 = Rw * x * x * x * h * iv
+            # the state before point 0: zero (point 0 is then the loop's first step, with dt = 0)
             cs = math.cos(d * t[0])
             sn = math.sin(d * t[0])
-            dprev = asum
-            inv = 1.0 / dprev
-            w0 = cs * inv
-            w1 = sn * inv
-            q0, q1, q2, q3 = z0 * inv, z1 * inv, z2 * inv, z3 * inv
-            g00, g01, g02, g03 = q0 * z0, q0 * z1, q0 * z2, q0 * z3
-            g11, g12, g13 = q1 * z1, q1 * z2, q1 * z3
-            g22, g23 = q2 * z2, q2 * z3
-            g33 = q3 * z3
-            ld = math.log(dprev)
+            dprev = 0.0
+            w0 = w1 = 0.0
+            z0 = z1 = z2 = z3 = 0.0
+            g00 = g01 = g02 = g03 = g11 = g12 = g13 = g22 = g23 = g33 = 0.0
+            ld = 0.0
             prod = 1.0
             cnt = 0
             s00 = s01 = s11 = 0.0
             f00 = f01 = f02 = f03 = 0.0
             f10 = f11 = f12 = f13 = 0.0
             ok = True
-            for i in range(1, n):
-                dt = t[i] - t[i - 1]
+            for i in range(n):
+                dt = t[i] - t[i - 1] if i else 0.0
                 e = math.exp(-c * dt)
                 if rot:
                     xx = d * dt
