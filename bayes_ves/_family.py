@@ -24,6 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .errors import BadValueError, ComputationError
 from .indenters import Indenter
 
 __all__ = ["S_SPLIT", "Family", "evaluate"]
@@ -192,7 +193,7 @@ def evaluate(lam: np.ndarray, indenter: Indenter, size_ratio: float | None = Non
     """
     lam = np.atleast_1d(np.asarray(lam, dtype=float))
     if lam.size == 0:
-        raise ValueError("evaluate needs at least one lam")
+        raise BadValueError("evaluate needs at least one lam")
     with np.errstate(divide="ignore"):
         need = np.maximum(1, np.ceil(np.arcsinh(S_SPLIT / (2.0 * lam)) / _PANEL_W)).astype(int)
     counts = np.unique(need)
@@ -229,7 +230,7 @@ def _evaluate_group(lam: np.ndarray, indenter: Indenter, size_ratio: float | Non
     if indenter.length_scale is None:
         return _assemble(lam, None, indenter, half, n_panels)
     if size_ratio is None:
-        raise ValueError(f"{indenter!r} has a length scale: pass size_ratio = length / R_v")
+        raise BadValueError(f"{indenter!r} has a length scale: pass size_ratio = length / R_v")
     # rho = size_ratio * Rv(rho).  A few fixed-point steps land close (Rv depends
     # weakly on rho); then a bracketed Illinois iteration, robust at the kink
     # where the membrane reaches the probe's equator.
@@ -267,7 +268,7 @@ def _evaluate_group(lam: np.ndarray, indenter: Indenter, size_ratio: float | Non
         lo, f_lo = np.where(up, rho, lo), np.where(up, res, f_lo)
         hi, f_hi = np.where(up, hi, rho), np.where(up, f_hi, res)
         side = np.where(up, 1, -1)
-    raise RuntimeError(f"volume fixed point for {indenter!r} did not converge")
+    raise ComputationError(f"volume fixed point for {indenter!r} did not converge")
 
 
 def free_contour(lam: float, phi_c: float, n: int = 400) -> tuple[np.ndarray, np.ndarray]:
@@ -281,7 +282,7 @@ def free_contour(lam: float, phi_c: float, n: int = 400) -> tuple[np.ndarray, np
     """
     lam = float(lam)
     if not lam > 0.0:
-        raise ValueError(f"free_contour needs lam > 0, got {lam!r}")
+        raise BadValueError(f"free_contour needs lam > 0, got {lam!r}")
     n = max(int(n), 16)
     n_end = max(n // 8, 4)
 

@@ -18,6 +18,7 @@ import math
 import numpy as np
 
 from . import engine
+from .errors import BadValueError, NumericalError
 from .population import hyper_log_prior
 from .replay import posterior_of
 
@@ -40,15 +41,15 @@ def sample_joint(results, layout, gidx, bounds, *, seed=0, nwalkers=None, steps=
     """emcee over (hyperparameters, per-vesicle parameters); returns the hyperparameter chain."""
 
     if len(results) > 8:
-        raise ValueError(f"the joint mode is for small studies (<= 8 vesicles); got {len(results)}: "
-                         "use method='two-stage'")
+        raise BadValueError(f"the joint mode is for small studies (<= 8 vesicles); got {len(results)}: "
+                            "use method='two-stage'")
     posts = [posterior_of(r) for r in results]
     nh = len(layout.names)
     blocks, start = [], nh
     for lp in posts:
         names = lp.names
         if names[:2] != ["log10_T0", "log10_K_A"]:
-            raise ValueError("joint pooling needs T0 and K_A sampled in every fit")
+            raise BadValueError("joint pooling needs T0 and K_A sampled in every fit")
         blocks.append((start, start + len(names)))
         start += len(names)
     ndim = start
@@ -92,7 +93,7 @@ def sample_joint(results, layout, gidx, bounds, *, seed=0, nwalkers=None, steps=
             sub += add
             lp[ok] = sub
         if np.isnan(lp).any():
-            raise FloatingPointError("joint log-probability is NaN; this is a bug")
+            raise NumericalError("joint log-probability is NaN; this is a bug")
         return lp
 
     rng = np.random.default_rng(seed)

@@ -6,6 +6,8 @@ import math
 
 import numpy as np
 
+from .errors import BadValueError
+
 __all__ = ["as_finite_array", "check_depths", "check_nonneg_scalar", "check_radius", "robust_noise"]
 
 
@@ -14,11 +16,11 @@ def as_finite_array(name: str, value, *, unit: str = "") -> np.ndarray:
     try:
         arr = np.asarray(value, dtype=float)
     except (TypeError, ValueError):
-        raise ValueError(f"{name}={value!r} is not numeric; expected numbers{unit and ' in ' + unit}") from None
+        raise BadValueError(f"{name}={value!r} is not numeric; expected numbers{unit and ' in ' + unit}") from None
     if not np.all(np.isfinite(arr)):
         bad = arr[~np.isfinite(arr)].ravel()[0]
         idx = np.argwhere(~np.isfinite(arr))[0]
-        raise ValueError(
+        raise BadValueError(
             f"{name} contains a non-finite value ({bad!r} at index {tuple(int(i) for i in idx)}); "
             f"expected finite numbers{unit and ' in ' + unit}"
         )
@@ -30,7 +32,7 @@ def check_depths(depth, *, name: str = "depth") -> np.ndarray:
     arr = as_finite_array(name, depth, unit="m")
     if np.any(arr < 0):
         bad = float(arr[arr < 0].ravel()[0])
-        raise ValueError(f"{name} contains {bad!r} m; indentation depths must be >= 0 m")
+        raise BadValueError(f"{name} contains {bad!r} m; indentation depths must be >= 0 m")
     return arr
 
 
@@ -39,11 +41,11 @@ def check_radius(radius, *, name: str = "radius") -> float:
     try:
         value = float(radius)
     except (TypeError, ValueError):
-        raise ValueError(f"{name}={radius!r} is not a scalar number; expected a radius in metres") from None
+        raise BadValueError(f"{name}={radius!r} is not a scalar number; expected a radius in metres") from None
     if not math.isfinite(value) or value <= 0.0:
-        raise ValueError(f"{name}={radius!r} must be a finite radius > 0 in metres (e.g. 11.4e-6)")
+        raise BadValueError(f"{name}={radius!r} must be a finite radius > 0 in metres (e.g. 11.4e-6)")
     if value > 1e-3:
-        raise ValueError(
+        raise BadValueError(
             f"{name}={radius!r} m is larger than 1 mm: giant vesicles are 1-100 µm; "
             f"did you pass micrometres? {radius!r} µm is {value * 1e-6!r} m"
         )
@@ -55,9 +57,9 @@ def check_nonneg_scalar(name: str, value, unit: str, typical: str) -> float:
     try:
         v = float(value)
     except (TypeError, ValueError):
-        raise ValueError(f"{name}={value!r} is not a scalar number; expected {unit}") from None
+        raise BadValueError(f"{name}={value!r} is not a scalar number; expected {unit}") from None
     if not math.isfinite(v) or v < 0.0:
-        raise ValueError(f"{name}={value!r} must be finite and >= 0 {unit} (typical: {typical})")
+        raise BadValueError(f"{name}={value!r} must be finite and >= 0 {unit} (typical: {typical})")
     return v
 
 

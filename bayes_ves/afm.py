@@ -31,7 +31,7 @@ def _afmformats():
     try:
         import afmformats
     except ImportError:
-        raise ValueError("reading instrument files needs afmformats: pip install 'bayes_ves[afm]'") from None
+        raise BadValueError("reading instrument files needs afmformats: pip install 'bayes_ves[afm]'") from None
     return afmformats
 
 
@@ -74,11 +74,11 @@ class RawCurve:
     def select(self, which: str) -> tuple[np.ndarray, np.ndarray]:
         code = {"approach": 0, "retract": 1}.get(which)
         if code is None:
-            raise ValueError(f"segment={which!r}: expected 'approach' or 'retract'")
+            raise BadValueError(f"segment={which!r}: expected 'approach' or 'retract'")
         sel = self.segment == code
         if not np.any(sel):
             have = sorted({"approach" if s == 0 else "retract" for s in np.unique(self.segment)})
-            raise ValueError(f"{self.source} has no {which} segment (it has: {', '.join(have) or 'none'})")
+            raise BadValueError(f"{self.source} has no {which} segment (it has: {', '.join(have) or 'none'})")
         return self.height[sel], self.force[sel]
 
     @property

@@ -401,7 +401,7 @@ def _run_task(task: Task, out_dir: str, fit_kwargs: dict, load_kwargs: dict, con
         pass
     try:
         if task.error:
-            raise ValueError(task.error)
+            raise BadValueError(task.error)
         curve = task.curve
         if curve is None:
             curve = load_curve(task.input, **load_kwargs)
@@ -772,8 +772,8 @@ def plot_map(rows: list[dict], *, parameter: str = "K_A", ax=None):
            if str(r.get("status", "")).startswith("done") and r.get("position_x") not in ("", None)
            and str(r.get(f"{parameter}_mean", "")).strip() not in ("", "nan")]
     if not pts:
-        raise ValueError(f"no fitted curves with positions and a value of {parameter}: not a force map, or "
-                         f"{parameter} is not a parameter of these fits")
+        raise BadValueError(f"no fitted curves with positions and a value of {parameter}: not a force map, or "
+                            f"{parameter} is not a parameter of these fits")
     x, y, v = (np.array(c) for c in zip(*pts, strict=True))
     _, scale, label = display(parameter)
     sc = ax.scatter(x * 1e6, y * 1e6, c=v * scale, marker="s", s=400, cmap="viridis")

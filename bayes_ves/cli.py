@@ -282,7 +282,7 @@ def _indenter(args):
 
     chosen = [args.sphere is not None, args.plate, args.half_angle is not None]
     if sum(chosen) > 1:
-        raise ValueError("choose one of --half-angle, --sphere and --plate")
+        raise BadValueError("choose one of --half-angle, --sphere and --plate")
     if args.sphere is not None:
         return Sphere(args.sphere), f"sphere of radius {args.sphere * 1e6:.4g} µm"
     if args.plate:
@@ -395,8 +395,8 @@ def _cmd_batch(args, indenter) -> int:
         args.progress = _progress_ok(True)
     kinds = {repr(_load_kwargs(p, args)) for p in args.files}
     if len(kinds) > 1:
-        raise ValueError("batch mode reads every file with the same options: give text/CSV files and "
-                         "instrument files in separate runs")
+        raise BadValueError("batch mode reads every file with the same options: give text/CSV files and "
+                            "instrument files in separate runs")
     load_kwargs = _load_kwargs(args.files[0], args)
     print(f"batch: {len(args.files)} file(s) on {args.jobs} process(es) -> {args.out} "
           f"(resume: {not args.no_resume})")

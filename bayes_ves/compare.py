@@ -16,6 +16,7 @@ import warnings
 import numpy as np
 import pandas as pd
 
+from .errors import BadValueError
 from .models import DEFAULT_MODEL
 from .noise import noise_model
 
@@ -48,7 +49,7 @@ def compare(results, names: list[str] | None = None) -> pd.DataFrame:
     if isinstance(results, dict):
         names, results = list(results), list(results.values())
     if len(results) < 2:
-        raise ValueError("compare needs at least two fits")
+        raise BadValueError("compare needs at least two fits")
     names = names or [_label(r) for r in results]
     if len(set(names)) != len(names):
         names = [f"{n}#{k}" for k, n in enumerate(names)]
@@ -56,7 +57,7 @@ def compare(results, names: list[str] | None = None) -> pd.DataFrame:
     for r in results[1:]:
         y = np.asarray(r.datatree["observed_data"]["force"].values)
         if y.shape != y0.shape or not np.array_equal(y, y0):
-            raise ValueError("compare weighs fits of the same curve: these results hold different data")
+            raise BadValueError("compare weighs fits of the same curve: these results hold different data")
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         table = azs.compare(dict(zip(names, (r.datatree for r in results), strict=True)), round_to="none")

@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from ._validation import robust_noise
+from .errors import BadValueError
 from .fileio import atomic_write
 from .indenters import Indenter, indenter_from_dict, indenter_to_dict
 
@@ -102,36 +103,36 @@ class ForceCurve:
         force = np.array(self.force, dtype=float)
         where = f" ({self.source})" if self.source else ""
         if depth.ndim != 1 or force.ndim != 1 or depth.shape != force.shape:
-            raise ValueError(f"depth and force must be 1-d arrays of equal length, got shapes "
-                             f"{depth.shape} and {force.shape}{where}")
+            raise BadValueError(f"depth and force must be 1-d arrays of equal length, got shapes "
+                                f"{depth.shape} and {force.shape}{where}")
         for name, arr in (("depth", depth), ("force", force)):
             bad = ~np.isfinite(arr)
             if np.any(bad):
-                raise ValueError(f"{name} has {int(bad.sum())} non-finite values (first at index "
-                                 f"{int(np.argmax(bad))}){where}; remove or repair them")
+                raise BadValueError(f"{name} has {int(bad.sum())} non-finite values (first at index "
+                                    f"{int(np.argmax(bad))}){where}; remove or repair them")
         if depth.size < MIN_POINTS:
-            raise ValueError(f"a force curve needs at least {MIN_POINTS} points, got {depth.size}{where}")
+            raise BadValueError(f"a force curve needs at least {MIN_POINTS} points, got {depth.size}{where}")
         span = float(np.max(np.abs(depth)))
         if span > 1e-3:
             guess = "micrometres" if span < 1e3 else "nanometres"
-            raise ValueError(
+            raise BadValueError(
                 f"depths reach {span:.4g} m{where}: indentations of giant vesicles are micrometres; "
                 f"these look like {guess} passed as metres (pass depth in m, e.g. 6e-6 for 6 µm)")
         fmax = float(np.max(np.abs(force)))
         if fmax > 1e-3:
             guess = "nanonewtons" if fmax < 1e6 else "piconewtons"
-            raise ValueError(
+            raise BadValueError(
                 f"forces reach {fmax:.4g} N{where}: vesicle indentation forces are nN; these look like "
                 f"{guess} passed as newtons (pass force in N, e.g. 2e-8 for 20 nN)")
         if np.count_nonzero(depth > 0) < 5:
-            raise ValueError(f"fewer than 5 points lie past the contact estimate (depth > 0){where}: "
-                             "is the sign of the depth axis right (positive into the vesicle)?")
+            raise BadValueError(f"fewer than 5 points lie past the contact estimate (depth > 0){where}: "
+                                "is the sign of the depth axis right (positive into the vesicle)?")
         for name in ("radius", "radius_sd", "spring_constant"):
             v = getattr(self, name)
             if v is not None and (not math.isfinite(float(v)) or float(v) <= 0):
-                raise ValueError(f"{name}={v!r} must be a finite number > 0 (SI units)")
+                raise BadValueError(f"{name}={v!r} must be a finite number > 0 (SI units)")
         if self.radius is not None and float(self.radius) > 1e-3:
-            raise ValueError(f"radius={self.radius!r} m is larger than 1 mm: did you pass micrometres?")
+            raise BadValueError(f"radius={self.radius!r} m is larger than 1 mm: did you pass micrometres?")
         depth.setflags(write=False)
         force.setflags(write=False)
         object.__setattr__(self, "depth", depth)
@@ -186,12 +187,12 @@ def parse_quantity(text: str | float, kind: str, *, name: str | None = None) -> 
         return float(text)
     m = re.fullmatch(r"\s*([-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)\s*([a-zA-Zµμ/]*)\s*", str(text))
     if not m:
-        raise ValueError(f"{name}={text!r} is not a {kind}; write e.g. {example}")
+        raise BadValueError(f"{name}={text!r} is not a {kind}; write e.g. {example}")
     value, unit = float(m.group(1)), m.group(2).lower()
     if unit in ("", si.lower()):
         return value
     if unit not in units:
-        raise ValueError(f"{name}={text!r}: unknown {kind} unit {m.group(2)!r}; use one of {sorted(units)}")
+        raise BadValueError(f"{name}={text!r}: unknown {kind} unit {m.group(2)!r}; use one of {sorted(units)}")
     return value * units[unit]
 
 

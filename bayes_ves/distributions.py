@@ -15,6 +15,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy import special
 
+from .errors import BadValueError
+
 __all__ = ["Fixed", "LogUniform", "Normal", "Prior", "Uniform", "prior_from_dict"]
 
 LN10 = math.log(10.0)
@@ -51,7 +53,7 @@ class Prior:
 def _finite(name, v):
     v = float(v)
     if not math.isfinite(v):
-        raise ValueError(f"{name}={v!r} must be finite")
+        raise BadValueError(f"{name}={v!r} must be finite")
     return v
 
 
@@ -65,7 +67,7 @@ class Uniform(Prior):
     def __post_init__(self):
         lo, hi = _finite("lo", self.lo), _finite("hi", self.hi)
         if not lo < hi:
-            raise ValueError(f"Uniform needs lo < hi, got lo={lo!r}, hi={hi!r}")
+            raise BadValueError(f"Uniform needs lo < hi, got lo={lo!r}, hi={hi!r}")
 
     def logpdf(self, v):
         v = np.asarray(v, dtype=float)
@@ -92,7 +94,7 @@ class LogUniform(Prior):
     def __post_init__(self):
         lo, hi = _finite("lo", self.lo), _finite("hi", self.hi)
         if not 0 < lo < hi:
-            raise ValueError(f"LogUniform needs 0 < lo < hi, got lo={lo!r}, hi={hi!r}")
+            raise BadValueError(f"LogUniform needs 0 < lo < hi, got lo={lo!r}, hi={hi!r}")
 
     def logpdf(self, v):
         v = np.asarray(v, dtype=float)
@@ -129,12 +131,12 @@ class Normal(Prior):
     def __post_init__(self):
         mu, sd = _finite("mu", self.mu), _finite("sd", self.sd)
         if sd <= 0:
-            raise ValueError(f"Normal needs sd > 0, got sd={sd!r}")
+            raise BadValueError(f"Normal needs sd > 0, got sd={sd!r}")
         if not self.lo < self.hi:
-            raise ValueError(f"Normal needs lo < hi, got lo={self.lo!r}, hi={self.hi!r}")
+            raise BadValueError(f"Normal needs lo < hi, got lo={self.lo!r}, hi={self.hi!r}")
         mass = special.ndtr((self.hi - mu) / sd) - special.ndtr((self.lo - mu) / sd)
         if not mass > 0:
-            raise ValueError(f"Normal({mu}, {sd}) has no mass in [{self.lo}, {self.hi}]")
+            raise BadValueError(f"Normal({mu}, {sd}) has no mass in [{self.lo}, {self.hi}]")
         object.__setattr__(self, "_lognorm", -math.log(sd) - 0.5 * math.log(2 * math.pi) - math.log(mass))
 
     def logpdf(self, v):
@@ -189,5 +191,5 @@ def prior_from_dict(d: dict) -> Prior:
     d = dict(d)
     kind = d.pop("kind", None)
     if kind not in kinds:
-        raise ValueError(f"unknown prior kind {kind!r}; expected one of {sorted(kinds)}")
+        raise BadValueError(f"unknown prior kind {kind!r}; expected one of {sorted(kinds)}")
     return kinds[kind](**d)

@@ -44,6 +44,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .errors import BadValueError, ComputationError
+
 __all__ = ["Chain", "Rule", "chain_diagnostics", "moves", "place_walkers", "run"]
 
 
@@ -78,11 +80,11 @@ class Rule:
         for name in ("max_steps", "check_every"):
             v = getattr(self, name)
             if not (isinstance(v, int | np.integer) and v > 0):
-                raise ValueError(f"{name}={v!r} must be a positive integer")
+                raise BadValueError(f"{name}={v!r} must be a positive integer")
         for name in ("tau_factor", "tau_rtol", "max_rhat", "min_ess", "burn_factor"):
             v = getattr(self, name)
             if not (isinstance(v, int | float) and v > 0):
-                raise ValueError(f"{name}={v!r} must be a positive number")
+                raise BadValueError(f"{name}={v!r} must be a positive number")
 
 
 def chain_diagnostics(chain: np.ndarray) -> tuple[float, float]:
@@ -113,7 +115,7 @@ def place_walkers(log_prob: Callable, centre: np.ndarray, chol: np.ndarray, nwal
             return p0
         L *= shrink
         p0[bad] = centre + rng.standard_normal((int(bad.sum()), centre.size)) @ L.T
-    raise RuntimeError(f"could not place {nwalkers} walkers inside the posterior's support around {centre}")
+    raise ComputationError(f"could not place {nwalkers} walkers inside the posterior's support around {centre}")
 
 
 @dataclass

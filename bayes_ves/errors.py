@@ -2,7 +2,8 @@
 
 Every exception bayes_ves raises on purpose derives from :class:`BayesVesError`;
 those about a bad value are also :class:`ValueError` (and so caught by code that
-expects one), those about files and folders also :class:`OSError`.  The message
+expects one), those about files and folders also :class:`OSError`, a non-finite number where none may be also
+:class:`FloatingPointError`, a procedure that did not succeed also :class:`RuntimeError`.  The message
 names the value, what was expected and the fix.  Warnings derive from
 :class:`BayesVesWarning`.
 """
@@ -10,13 +11,16 @@ names the value, what was expected and the fix.  Warnings derive from
 from __future__ import annotations
 
 __all__ = [
+    "BadNameError",
     "BadValueError",
     "BayesVesError",
     "BayesVesWarning",
+    "ComputationError",
     "ConvergenceWarning",
     "DataFormatError",
     "IdentifiabilityWarning",
     "NoSignalError",
+    "NumericalError",
     "OutputError",
     "ResultFileError",
 ]
@@ -28,6 +32,11 @@ class BayesVesError(Exception):
 
 class BadValueError(BayesVesError, ValueError):
     """An argument or option has a value outside what it accepts."""
+
+
+class BadNameError(BayesVesError, AttributeError):
+    """A name that is not one of the package's (a parameter, an attribute), or an attempt to change an
+    immutable object."""
 
 
 class DataFormatError(BayesVesError, ValueError):
@@ -44,6 +53,15 @@ class ResultFileError(BayesVesError, ValueError):
 
 class OutputError(BayesVesError, OSError):
     """An output folder or file cannot be written."""
+
+
+class NumericalError(BayesVesError, FloatingPointError):
+    """A NaN or another non-finite number where none may be (raised, never swallowed): a bug to report,
+    or draws outside the support they were stored for."""
+
+
+class ComputationError(BayesVesError, RuntimeError):
+    """A numerical procedure did not succeed: a solver did not converge, walkers could not be placed."""
 
 
 class BayesVesWarning(UserWarning):

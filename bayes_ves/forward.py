@@ -44,6 +44,7 @@ from scipy.interpolate import CubicSpline
 
 from . import _kernels, solver
 from ._validation import as_finite_array, check_radius
+from .errors import BadValueError, ComputationError
 from .indenters import Cone, Indenter
 
 __all__ = ["X_MIN", "ForwardModel"]
@@ -165,7 +166,7 @@ def _exact_splines(indenter: Indenter, size_ratio: float | None, strain_limit: f
         vw = _virtual_work_strain(u, gx)
         k = int(np.nonzero(small)[0][-1]) + 1          # first node with eps >= switch
         if k < x.size and abs(vw[k] / eps[k] - 1.0) > 1e-7:
-            raise RuntimeError(f"virtual-work strain disagrees with the exact one ({vw[k]!r} vs {eps[k]!r})")
+            raise ComputationError(f"virtual-work strain disagrees with the exact one ({vw[k]!r} vs {eps[k]!r})")
         eps[small] = vw[small]
     return gx, CubicSpline(u, fam.g * eps / x**3)
 
@@ -272,20 +273,20 @@ class ForwardModel:
 
     def __init__(self, indenter: Indenter, *, half_angle_range_deg: tuple[float, float] | None = None) -> None:
         if not isinstance(indenter, Indenter):
-            raise ValueError(f"indenter={indenter!r} is not an Indenter; use Cone(...), Sphere(...) or FlatPlate()")
+            raise BadValueError(f"indenter={indenter!r} is not an Indenter; use Cone(...), Sphere(...) or FlatPlate()")
         self.indenter = indenter
         self.half_angle_range_deg = None
         self._angles = None
         if half_angle_range_deg is not None:
             if not isinstance(indenter, Cone) or indenter.half_angle_deg == 90.0:
-                raise ValueError("half_angle_range_deg needs a Cone indenter")
+                raise BadValueError("half_angle_range_deg needs a Cone indenter")
             lo, hi = (float(v) for v in half_angle_range_deg)
             if not (2.0 <= lo < hi <= 43.0):
-                raise ValueError(
+                raise BadValueError(
                     f"half_angle_range_deg={half_angle_range_deg!r}: expected 2 <= low < high <= 43 degrees")
             if not lo <= indenter.half_angle_deg <= hi:
-                raise ValueError(f"the indenter's half-angle {indenter.half_angle_deg} is outside "
-                                 f"half_angle_range_deg={half_angle_range_deg!r}")
+                raise BadValueError(f"the indenter's half-angle {indenter.half_angle_deg} is outside "
+                                    f"half_angle_range_deg={half_angle_range_deg!r}")
             self.half_angle_range_deg = (lo, hi)
             self._angles = _angle_table(lo, hi)
         self._fixed = _table(indenter, None) if indenter.length_scale is None else None
@@ -300,7 +301,7 @@ class ForwardModel:
             return self._fixed
         r = np.unique(radius)
         if r.size != 1:
-            raise ValueError(
+            raise BadValueError(
                 f"{self.indenter!r}: the table depends on probe radius / vesicle radius, so one call "
                 f"takes one vesicle radius; got {r.size} different values")
         return _table(self.indenter, self.indenter.length_scale / check_radius(float(r[0])))
@@ -315,30 +316,31 @@ class ForwardModel:
 
     def _check_angles(self, theta: np.ndarray) -> None:
         if self._angles is None:
-            raise ValueError("half_angle_deg per parameter set needs ForwardModel(..., half_angle_range_deg=(lo, hi))")
+            raise BadValueError("half_angle_deg per parameter set needs "
+                                "ForwardModel(..., half_angle_range_deg=(lo, hi))")
         lo, hi = self.half_angle_range_deg
         bad = ~((theta >= lo) & (theta <= hi))
         if np.any(bad):
-            raise ValueError(f"half_angle_deg contains {theta[bad].ravel()[0]!r}; "
-                             f"this model's range is [{lo}, {hi}] degrees")
+            raise BadValueError(f"half_angle_deg contains {theta[bad].ravel()[0]!r}; "
+                                f"this model's range is [{lo}, {hi}] degrees")
 
     # -- evaluation ------------------------------------------------------------
     def _prepare(self, depth, radius, shift, half_angle_deg, T0=0.0, K_A=0.0):
         """Depths as (D, N) rows and one value per row of every parameter."""
         depth = as_finite_array("depth", depth, unit="m")
         if depth.ndim not in (1, 2):
-            raise ValueError(f"depth must have shape (N,) or (W, N), got {depth.shape}")
+            raise BadValueError(f"depth must have shape (N,) or (W, N), got {depth.shape}")
         radius = as_finite_array("radius", radius, unit="m")
         if np.any(radius <= 0):
-            raise ValueError(f"radius must be > 0 m, got {float(radius[radius <= 0].ravel()[0])!r}")
+            raise BadValueError(f"radius must be > 0 m, got {float(radius[radius <= 0].ravel()[0])!r}")
         if np.any(radius > 1e-3):
-            raise ValueError(f"radius {float(np.max(radius))!r} m is more than 1 mm: did you pass micrometres?")
+            raise BadValueError(f"radius {float(np.max(radius))!r} m is more than 1 mm: did you pass micrometres?")
         shift = as_finite_array("shift", 0.0 if shift is None else shift, unit="m")
         T0 = as_finite_array("T0", T0, unit="N/m")
         K_A = as_finite_array("K_A", K_A, unit="N/m")
         for name, v in (("T0", T0), ("K_A", K_A)):
             if np.any(v < 0):
-                raise ValueError(f"{name} contains {float(v[v < 0].ravel()[0])!r}; expected values >= 0 N/m")
+                raise BadValueError(f"{name} contains {float(v[v < 0].ravel()[0])!r}; expected values >= 0 N/m")
         theta = None
         if half_angle_deg is not None:
             theta = as_finite_array("half_angle_deg", half_angle_deg)
@@ -346,11 +348,11 @@ class ForwardModel:
         params = [radius, shift, T0, K_A] + ([] if theta is None else [theta])
         pshape = np.broadcast_shapes(*(a.shape for a in params))
         if len(pshape) > 1:
-            raise ValueError(f"parameters must be scalars or 1-d arrays (one per parameter set), got shape {pshape}")
+            raise BadValueError(f"parameters must be scalars or 1-d arrays (one per parameter set), got shape {pshape}")
         d2 = np.atleast_2d(depth)
         rows = max(d2.shape[0], pshape[0] if pshape else 1)
         if d2.shape[0] not in (1, rows):
-            raise ValueError(f"depth has {d2.shape[0]} rows but the parameters have {rows} values")
+            raise BadValueError(f"depth has {d2.shape[0]} rows but the parameters have {rows} values")
         out_shape = depth.shape if (depth.ndim == 1 and not pshape) else (rows, d2.shape[1])
         per_row = [np.ascontiguousarray(np.broadcast_to(a, pshape).reshape(-1) * np.ones(rows)) for a in params]
         radius_r, shift_r, T0_r, KA_r = per_row[:4]
@@ -420,7 +422,7 @@ class ForwardModel:
         th = None if theta_r is None else float(theta_r[w])
         dmax = self.max_depth(float(radius_r[w]), th)
         deepest = float(np.max(d2[w if d2.shape[0] > 1 else 0]) - shift_r[w])
-        raise ValueError(
+        raise BadValueError(
             f"depth {deepest:.6g} m is beyond the model's domain: the largest allowed depth is {dmax:.6g} m "
             f"for radius {radius_r[w]:.6g} m{'' if th is None else f' and half-angle {th:g}°'}")
 
@@ -517,7 +519,7 @@ class ForwardModel:
         force : ndarray, shape (W, N), or (N,) when depth is (N,) and all parameters are scalars
         """
         if out_of_domain not in ("raise", "mask"):
-            raise ValueError(f"out_of_domain={out_of_domain!r}: expected 'raise' or 'mask'")
+            raise BadValueError(f"out_of_domain={out_of_domain!r}: expected 'raise' or 'mask'")
         d2, shape, radius_r, shift_r, T0_r, KA_r, theta_r = self._prepare(depth, radius, shift, half_angle_deg,
                                                                            T0, K_A)
         inside = self._inside(d2, shift_r, radius_r, theta_r)

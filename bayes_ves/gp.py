@@ -41,6 +41,8 @@ import math
 
 import numpy as np
 
+from .errors import BadValueError
+
 __all__ = ["MATERN_EPS_REL", "GPNoise", "require_celerite2"]
 
 #: celerite2's Matérn-3/2 approximation parameter relative to the term's rate √3/ℓ.
@@ -56,8 +58,8 @@ def require_celerite2():
         import celerite2.driver
         import celerite2.terms
     except ImportError as e:
-        raise ValueError("Gaussian-process noise (noise='gp' or 'gp_ripple') needs celerite2: "
-                         "pip install 'bayes_ves[gp]' (or pip install celerite2)") from e
+        raise BadValueError("Gaussian-process noise (noise='gp' or 'gp_ripple') needs celerite2: "
+                            "pip install 'bayes_ves[gp]' (or pip install celerite2)") from e
     return celerite2
 
 
@@ -84,13 +86,13 @@ class GPNoise:
     def __init__(self, depth: np.ndarray, *, ripple: bool, offset_sd: float | None = None) -> None:
         require_celerite2()
         if offset_sd is not None and not (math.isfinite(offset_sd) and offset_sd > 0):
-            raise ValueError(f"offset_sd={offset_sd!r} must be a positive force in newtons")
+            raise BadValueError(f"offset_sd={offset_sd!r} must be a positive force in newtons")
         self.offset_sd = offset_sd
         depth = np.asarray(depth, dtype=float)
         if depth.ndim != 1 or depth.size < 2:
-            raise ValueError(f"depth must be a 1-d array of >= 2 points, got shape {depth.shape}")
+            raise BadValueError(f"depth must be a 1-d array of >= 2 points, got shape {depth.shape}")
         if not np.all(np.isfinite(depth)):
-            raise ValueError("depth contains NaN or inf")
+            raise BadValueError("depth contains NaN or inf")
         self.ripple = bool(ripple)
         self.order = np.argsort(depth, kind="stable")
         self.inverse = np.empty_like(self.order)
@@ -98,7 +100,7 @@ class GPNoise:
         d = depth[self.order]
         self.span = float(d[-1] - d[0])
         if not self.span > 0:
-            raise ValueError("a Gaussian process along the depth needs at least two distinct depths")
+            raise BadValueError("a Gaussian process along the depth needs at least two distinct depths")
         self.t = np.ascontiguousarray((d - d[0]) / self.span)
         self.depth_sorted = np.ascontiguousarray(d)
         self.n = depth.size
@@ -133,7 +135,7 @@ class GPNoise:
         if self.ripple:
             q = np.asarray(v["ripple_q"], dtype=float)
             if np.any(q <= 0.5):
-                raise ValueError(f"ripple_q must be > 1/2 (an underdamped ripple), got {q[q <= 0.5][0]!r}")
+                raise BadValueError(f"ripple_q must be > 1/2 (an underdamped ripple), got {q[q <= 0.5][0]!r}")
             rvar = (np.asarray(v["ripple_sigma"], dtype=float) / s) ** 2
             w1 = 2.0 * math.pi * self.span / np.asarray(v["ripple_period"], dtype=float)
             f = np.sqrt(4.0 * q**2 - 1.0)
@@ -185,14 +187,14 @@ class GPNoise:
         backend = backend or ("numba" if _gp_kernel.HAVE_NUMBA else "celerite2")
         if backend == "numba":
             if not _gp_kernel.HAVE_NUMBA:
-                raise ValueError("backend='numba' needs numba (pip install 'bayes_ves[fast]')")
+                raise BadValueError("backend='numba' needs numba (pip install 'bayes_ves[fast]')")
             y = np.ascontiguousarray(resid[:, self.order] / sig[:, None])
             out = np.empty(resid.shape[0])
             _gp_kernel.celerite_loglike(self.t, y, *coef, out)
             self.n_failed += int(np.sum(np.isneginf(out)))
             return out - self.n * np.log(sig)
         if backend != "celerite2":
-            raise ValueError(f"backend={backend!r}: expected 'numba' or 'celerite2'")
+            raise BadValueError(f"backend={backend!r}: expected 'numba' or 'celerite2'")
         return self.pointwise(resid, v).sum(axis=1)
 
     def gram(self, X: np.ndarray, v: dict, *, backend: str | None = None) -> tuple[np.ndarray, np.ndarray]:
@@ -213,7 +215,7 @@ class GPNoise:
         backend = backend or ("numba" if _gp_kernel.HAVE_NUMBA else "celerite2")
         if backend == "numba":
             if not _gp_kernel.HAVE_NUMBA:
-                raise ValueError("backend='numba' needs numba (pip install 'bayes_ves[fast]')")
+                raise BadValueError("backend='numba' needs numba (pip install 'bayes_ves[fast]')")
             _gp_kernel.celerite_gram(self.t, Y, *coef, gram, logdet)
         elif backend == "celerite2":
             from celerite2 import driver
@@ -228,7 +230,7 @@ class GPNoise:
                 gram[k] = (Z / d[:, None]).T @ Z
                 logdet[k] = float(np.sum(np.log(d)))
         else:
-            raise ValueError(f"backend={backend!r}: expected 'numba' or 'celerite2'")
+            raise BadValueError(f"backend={backend!r}: expected 'numba' or 'celerite2'")
         self.n_failed += int(np.sum(np.isneginf(logdet)))
         return gram, logdet + 2.0 * self.n * np.log(sig)
 
@@ -289,7 +291,7 @@ class GPNoise:
         out = np.full(resid.shape, np.nan)
         for k, z, d, _ in self._rows(resid, v, offset=False):
             if z is None:
-                raise ValueError(f"the GP covariance of row {k} is numerically not positive definite")
+                raise BadValueError(f"the GP covariance of row {k} is numerically not positive definite")
             out[k] = z / np.sqrt(d)
         return out
 
@@ -303,7 +305,7 @@ class GPNoise:
         for k in range(sig.size):
             fac = self._factor(coef, k)
             if fac is None:
-                raise ValueError(f"the GP covariance of row {k} is numerically not positive definite")
+                raise BadValueError(f"the GP covariance of row {k} is numerically not positive definite")
             c, U, W, d = fac
             z = np.ascontiguousarray((rng.standard_normal(self.n) * np.sqrt(d))[:, None])
             # matmul_lower adds the strictly lower part to its output: start from z for L z
@@ -321,7 +323,7 @@ class GPNoise:
         from celerite2 import driver
 
         if self.offset_sd is None:
-            raise ValueError("offset_draws needs GPNoise(..., offset_sd=...)")
+            raise BadValueError("offset_draws needs GPNoise(..., offset_sd=...)")
         resid = np.atleast_2d(resid)
         sig = np.asarray(v["sigma"], dtype=float)
         coef = self._coefficients(v)
@@ -329,7 +331,7 @@ class GPNoise:
         for k in range(resid.shape[0]):
             fac = self._factor(coef, k)
             if fac is None:
-                raise ValueError(f"the GP covariance of row {k} is numerically not positive definite")
+                raise BadValueError(f"the GP covariance of row {k} is numerically not positive definite")
             c, U, W, d = fac
             Y = np.ascontiguousarray(np.column_stack([resid[k, self.order] / sig[k], np.ones(self.n)]))
             Z = driver.solve_lower(self.t, c, U, W, Y, np.empty_like(Y)) / d[:, None]
@@ -351,7 +353,7 @@ class GPNoise:
 
         resid = np.asarray(resid, dtype=float)
         if resid.shape != (self.n,):
-            raise ValueError(f"resid has shape {resid.shape}; expected ({self.n},)")
+            raise BadValueError(f"resid has shape {resid.shape}; expected ({self.n},)")
         s = float(v["sigma"][k])
         gp = celerite2.GaussianProcess(self.kernel(v, k, offset=False), t=self.t, diag=self._ones)
         return gp.predict(resid[self.order] / s)[self.inverse] * s

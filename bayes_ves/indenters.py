@@ -19,6 +19,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .errors import BadValueError
+
 __all__ = ["Cone", "Contact", "FlatPlate", "Indenter", "Sphere", "indenter_from_dict", "indenter_to_dict"]
 
 
@@ -80,12 +82,12 @@ def _check_angle(half_angle_deg: float) -> float:
     try:
         value = float(half_angle_deg)
     except (TypeError, ValueError):
-        raise ValueError(
+        raise BadValueError(
             f"half_angle_deg={half_angle_deg!r} is not a number; expected a "
             "half-opening angle in degrees in (0, 90]"
         ) from None
     if not math.isfinite(value) or not 0.0 < value <= 90.0:
-        raise ValueError(
+        raise BadValueError(
             f"half_angle_deg={half_angle_deg!r} is outside (0, 90]; expected the "
             "cone's half-opening angle in degrees (MLCT pyramids: about 18)"
         )
@@ -168,14 +170,14 @@ class Sphere(Indenter):
         try:
             value = float(radius)
         except (TypeError, ValueError):
-            raise ValueError(f"Sphere radius={radius!r} is not a number; expected metres > 0") from None
+            raise BadValueError(f"Sphere radius={radius!r} is not a number; expected metres > 0") from None
         if not math.isfinite(value) or value <= 0.0:
-            raise ValueError(
+            raise BadValueError(
                 f"Sphere radius={radius!r} must be a finite length > 0 in metres "
                 "(e.g. 2.5e-6 for a 2.5 µm colloidal probe)"
             )
         if value > 1e-2:
-            raise ValueError(
+            raise BadValueError(
                 f"Sphere radius={radius!r} m is larger than 1 cm; pass metres "
                 "(2.5 µm is 2.5e-6)"
             )
@@ -193,7 +195,7 @@ class Sphere(Indenter):
 
     def contact(self, lam: np.ndarray, rho: np.ndarray | None = None) -> Contact:
         if rho is None:
-            raise ValueError("Sphere.contact needs rho = a * R_p")
+            raise BadValueError("Sphere.contact needs rho = a * R_p")
         lam = np.asarray(lam, dtype=float)
         rho = np.asarray(rho, dtype=float)
         # -R1²/ρ = R1² - λ²  =>  R1 = λ / sqrt(1 + 1/ρ)
@@ -227,7 +229,7 @@ def indenter_to_dict(ind: Indenter) -> dict:
         return {"kind": "Cone", "half_angle_deg": ind.half_angle_deg}
     if isinstance(ind, Sphere):
         return {"kind": "Sphere", "radius": ind.radius}
-    raise ValueError(f"cannot record indenter {ind!r}")
+    raise BadValueError(f"cannot record indenter {ind!r}")
 
 
 def indenter_from_dict(d: dict) -> Indenter:
@@ -239,4 +241,4 @@ def indenter_from_dict(d: dict) -> Indenter:
         return Cone(d["half_angle_deg"])
     if kind == "Sphere":
         return Sphere(d["radius"])
-    raise ValueError(f"unknown indenter record {d!r}")
+    raise BadValueError(f"unknown indenter record {d!r}")

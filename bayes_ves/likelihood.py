@@ -25,6 +25,7 @@ import numpy as np
 
 from .data import ForceCurve
 from .distributions import LogUniform, Normal, Prior, Uniform
+from .errors import BadValueError, NumericalError
 from .forward import ForwardModel
 from .models import ForceModel, TensionModel, is_sharp_cone
 from .noise import NOISE_MODELS, NoiseModel, noise_model
@@ -87,9 +88,9 @@ def _as_force_model(model, priors: Priors) -> ForceModel:
     if isinstance(model, ForwardModel):
         free = priors.half_angle_deg is not None and not priors.half_angle_deg.fixed
         if free and model.half_angle_range_deg is None:
-            raise ValueError("a sampled half-angle needs ForwardModel(..., half_angle_range_deg=...)")
+            raise BadValueError("a sampled half-angle needs ForwardModel(..., half_angle_range_deg=...)")
         return TensionModel(model.indenter, angle_free=free and is_sharp_cone(model.indenter), forward=model)
-    raise ValueError(f"model={model!r}: expected a bayes_ves.models.ForceModel (or a ForwardModel)")
+    raise BadValueError(f"model={model!r}: expected a bayes_ves.models.ForceModel (or a ForwardModel)")
 
 
 class LogPosterior:
@@ -110,9 +111,9 @@ class LogPosterior:
 
     def __init__(self, curve: ForceCurve, model, priors: Priors, *, noise: str = "gaussian") -> None:
         if not isinstance(curve, ForceCurve):
-            raise ValueError(f"curve must be a ForceCurve, got {type(curve).__name__}")
+            raise BadValueError(f"curve must be a ForceCurve, got {type(curve).__name__}")
         if not isinstance(priors, Priors):
-            raise ValueError("priors must be a bayes_ves.priors.Priors (see default_priors)")
+            raise BadValueError("priors must be a bayes_ves.priors.Priors (see default_priors)")
         noise_cls = noise_model(noise)
         noise_cls.check_available()
         self.force_model = _as_force_model(model, priors)
@@ -137,8 +138,8 @@ class LogPosterior:
             else:
                 self.params.append(Param(name, prior, PARAMETERS[name].log10))
         if getattr(self.force_model, "needs_fixed_radius", False) and "radius" not in self.fixed:
-            raise ValueError(f"{self.force_model.indenter!r}: a spherical probe needs a fixed (measured) "
-                             "vesicle radius")
+            raise BadValueError(f"{self.force_model.indenter!r}: a spherical probe needs a fixed (measured) "
+                                "vesicle radius")
         self._box_lo = np.full(self.ndim, -np.inf)
         self._box_hi = np.full(self.ndim, np.inf)
         self._box_logc = 0.0
@@ -158,13 +159,13 @@ class LogPosterior:
         extra = [n for n in priors if n not in need and n != "baseline"]
         if missing or extra:
             what = f"the {fm.name} model on {fm.indenter!r} with noise={noise_cls.name!r}"
-            raise ValueError(f"{what} needs priors for {list(need)} (and optionally baseline); "
-                             + (f"missing {missing}" if missing else "") + ("; " if missing and extra else "")
-                             + (f"not parameters of this model: {extra}" if extra else ""))
+            raise BadValueError(f"{what} needs priors for {list(need)} (and optionally baseline); "
+                                + (f"missing {missing}" if missing else "") + ("; " if missing and extra else "")
+                                + (f"not parameters of this model: {extra}" if extra else ""))
         free_angle = "half_angle_deg" in priors and not priors["half_angle_deg"].fixed
         if free_angle != fm.angle_free:
-            raise ValueError("a sampled half-angle needs the force model built with angle_free=True "
-                             "(ForwardModel(..., half_angle_range_deg=...)), and a fixed one angle_free=False")
+            raise BadValueError("a sampled half-angle needs the force model built with angle_free=True "
+                                "(ForwardModel(..., half_angle_range_deg=...)), and a fixed one angle_free=False")
 
     # -- parameters ------------------------------------------------------------------
     @property
@@ -220,7 +221,7 @@ class LogPosterior:
         """Draws of the integrated-out baseline given each row of ``theta`` (its conditional
         posterior; ``rng=None``: conditional means), shape (W,) [N]."""
         if self.marginal_baseline is None:
-            raise ValueError("the baseline is sampled (or absent) in this posterior, not integrated out")
+            raise BadValueError("the baseline is sampled (or absent) in this posterior, not integrated out")
         v = self.unpack(np.atleast_2d(theta))
         r, _ = self.residuals(v)
         return self.marginal_baseline[0] + self.noise_model.offset_draws(r, v, rng)
@@ -246,15 +247,15 @@ class LogPosterior:
         """Log-posterior of each row of ``theta`` (W, P) -> (W,)."""
         theta = np.atleast_2d(np.asarray(theta, dtype=float))
         if theta.shape[1] != self.ndim:
-            raise ValueError(f"theta has {theta.shape[1]} columns; this posterior has {self.ndim}: {self.names}")
+            raise BadValueError(f"theta has {theta.shape[1]} columns; this posterior has {self.ndim}: {self.names}")
         if np.isnan(theta).any():
-            raise FloatingPointError(f"NaN in the parameters passed to the log-posterior: {theta}")
+            raise NumericalError(f"NaN in the parameters passed to the log-posterior: {theta}")
         lp = self.log_prior(theta)
         ok = np.isfinite(lp)
         if np.any(ok):
             lp[ok] += self.loglike(self.unpack(theta[ok]))
         if np.isnan(lp).any():
             bad = theta[np.isnan(lp)][0]
-            raise FloatingPointError(f"log-posterior is NaN at {dict(zip(self.names, bad, strict=True))}; "
-                                     "this is a bug, please report it")
+            raise NumericalError(f"log-posterior is NaN at {dict(zip(self.names, bad, strict=True))}; "
+                                 "this is a bug, please report it")
         return lp

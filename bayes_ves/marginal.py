@@ -50,6 +50,7 @@ import numpy as np
 
 from . import _kernels
 from .distributions import Normal
+from .errors import BadValueError, NumericalError
 from .likelihood import LogPosterior, Param, physical_values, sampling_vector
 from .noise import noise_model
 
@@ -99,8 +100,8 @@ class MarginalPosterior:
 
     def __init__(self, lpost: LogPosterior, *, sample: tuple[str, ...] = (), exact: str | None = None) -> None:
         if not integrable(lpost):
-            raise ValueError(f"noise={lpost.noise!r} with {lpost.force_model!r}: the amplitudes cannot be "
-                             "integrated out (a Gaussian noise model and a free amplitude are needed)")
+            raise BadValueError(f"noise={lpost.noise!r} with {lpost.force_model!r}: the amplitudes cannot be "
+                                "integrated out (a Gaussian noise model and a free amplitude are needed)")
         self.full = lpost
         self.force_model = lpost.force_model
         self.priors, self.curve, self.noise = lpost.priors, lpost.curve, lpost.noise
@@ -108,10 +109,10 @@ class MarginalPosterior:
         fm = lpost.force_model
         unknown = [a for a in sample if a not in fm.amplitudes or a in lpost.fixed]
         if unknown:
-            raise ValueError(f"sample={unknown}: not free amplitudes of {fm!r}")
+            raise BadValueError(f"sample={unknown}: not free amplitudes of {fm!r}")
         self.amplitudes = [a for a in fm.amplitudes if a not in lpost.fixed and a not in sample]
         if not self.amplitudes:
-            raise ValueError("nothing left to integrate out: every amplitude is fixed or sampled")
+            raise BadValueError("nothing left to integrate out: every amplitude is fixed or sampled")
         b = lpost.priors.baseline
         self.baseline_free = b is not None and not b.fixed
         #: (mean, precision) of a normal baseline prior entering exactly; None: flat, weighted
@@ -125,7 +126,7 @@ class MarginalPosterior:
         self.sampled_amplitudes = tuple(sample)
         self.fixed = {k: v for k, v in lpost.fixed.items()}
         if exact is not None and (exact not in self.amplitudes or not lpost.priors[exact].lo > 0):
-            raise ValueError(f"exact={exact!r}: expected an integrated-out amplitude with a positive prior")
+            raise BadValueError(f"exact={exact!r}: expected an integrated-out amplitude with a positive prior")
         self.exact = exact
         self._exact_k = None if exact is None else self.linear.index(exact)
         self._weighted = [(k, lpost.priors[n]) for k, n in enumerate(self.linear)
@@ -284,9 +285,9 @@ class MarginalPosterior:
         Rows outside the prior support get zeros."""
         theta = np.atleast_2d(np.asarray(theta, dtype=float))
         if theta.shape[1] != self.ndim:
-            raise ValueError(f"theta has {theta.shape[1]} columns; this posterior has {self.ndim}: {self.names}")
+            raise BadValueError(f"theta has {theta.shape[1]} columns; this posterior has {self.ndim}: {self.names}")
         if np.isnan(theta).any():
-            raise FloatingPointError(f"NaN in the parameters passed to the log-posterior: {theta}")
+            raise NumericalError(f"NaN in the parameters passed to the log-posterior: {theta}")
         m = len(self.linear)
         lp = self.log_prior(theta)
         blob = np.zeros((theta.shape[0], self.blob_size))
@@ -298,8 +299,8 @@ class MarginalPosterior:
             blob[ok, m:] = root.reshape(-1, m * m)
         if np.isnan(lp).any():
             bad = theta[np.isnan(lp)][0]
-            raise FloatingPointError(f"log-posterior is NaN at {dict(zip(self.names, bad, strict=True))}; "
-                                     "this is a bug, please report it")
+            raise NumericalError(f"log-posterior is NaN at {dict(zip(self.names, bad, strict=True))}; "
+                                 "this is a bug, please report it")
         return lp, blob
 
     def _tilt(self, mean: np.ndarray, root: np.ndarray, *, exact: bool = True) -> np.ndarray:
@@ -382,11 +383,11 @@ class MarginalPosterior:
             cond = np.asarray(cond, dtype=float).reshape(theta.shape[0], self.blob_size)
             mean, root = cond[:, :m].copy(), cond[:, m:].reshape(-1, m, m)
             if not (np.all(np.isfinite(cond)) and np.all(np.abs(np.einsum("wii->wi", root)) > 0)):
-                raise FloatingPointError("a stored draw lies outside the support of the marginal posterior")
+                raise NumericalError("a stored draw lies outside the support of the marginal posterior")
         else:
             mean, root, logml = self.conditional(v)
             if not np.all(np.isfinite(logml)):
-                raise FloatingPointError("a stored draw lies outside the support of the marginal posterior")
+                raise NumericalError("a stored draw lies outside the support of the marginal posterior")
         if self.exact is None:
             beta = mean + np.einsum("wij,wj->wi", root, rng.standard_normal(mean.shape))
         else:
@@ -466,7 +467,7 @@ def resample(logw: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     for j in range(nw):
         lw = logw[j]
         if not np.any(np.isfinite(lw)):
-            raise FloatingPointError("every importance weight of a walker is zero")
+            raise NumericalError("every importance weight of a walker is zero")
         w = np.exp(lw - np.max(lw))
         c = np.cumsum(w / w.sum())
         c[-1] = 1.0

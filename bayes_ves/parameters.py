@@ -38,6 +38,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 from .distributions import Fixed, LogUniform, Normal, Prior, Uniform
+from .errors import BadValueError
 
 __all__ = [
     "HALF_ANGLE_RANGE_DEG",
@@ -107,8 +108,8 @@ def _half_angle(ctx: PriorContext) -> Prior:
 def _step(ctx: PriorContext) -> float:
     h, span = ctx.depth_step, ctx.depth_span
     if h is None or not (math.isfinite(h) and 0 < h < span / 8):
-        raise ValueError(f"depth_step={h!r} must be a point spacing in metres, "
-                         f"0 < depth_step < depth_span / 8 = {span / 8:.3g}")
+        raise BadValueError(f"depth_step={h!r} must be a point spacing in metres, "
+                            f"0 < depth_step < depth_span / 8 = {span / 8:.3g}")
     return h
 
 

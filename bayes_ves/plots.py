@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .errors import BadValueError
 from .parameters import PARAMETERS, display
 
 __all__ = ["plot_corner", "plot_fit", "plot_outline", "plot_trace"]
@@ -240,7 +241,7 @@ def plot_forest(pooled, *, parameter: str = "K_A", ax=None):
     ax : matplotlib Axes
     """
     if parameter not in ("K_A", "T0"):
-        raise ValueError(f"parameter={parameter!r}: expected 'K_A' or 'T0'")
+        raise BadValueError(f"parameter={parameter!r}: expected 'K_A' or 'T0'")
     ax = _axes(ax)
     v = pooled.vesicles
     unit, scale, _ = display(parameter)
@@ -289,7 +290,7 @@ def plot_group_difference(pooled, *, parameter: str = "K_A", ax=None):
     post = pooled.datatree["posterior"]
     names = [n for n in post.data_vars if n.startswith(f"diff_log10_{parameter}__")]
     if not names:
-        raise ValueError("the pooled result has a single group: there is no difference to plot")
+        raise BadValueError("the pooled result has a single group: there is no difference to plot")
     for k, n in enumerate(names):
         d = np.asarray(post[n].values).reshape(-1)
         label = n.split("__", 1)[1].replace("_minus_", " - ")

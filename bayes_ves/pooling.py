@@ -41,6 +41,7 @@ import pandas as pd
 from scipy.special import logsumexp
 
 from . import engine
+from .errors import BadValueError, NumericalError
 from .models import DEFAULT_MODEL
 from .population import TAU_SCALE_DEX, Layout, hyper_log_prior, log_normal2
 from .priors import Prior
@@ -78,16 +79,16 @@ class VesiclePosterior:
     def __post_init__(self):
         self.samples = np.asarray(self.samples, dtype=float)
         if self.samples.ndim != 2 or self.samples.shape[1] != 2 or self.samples.shape[0] < 50:
-            raise ValueError(f"{self.name}: samples must have shape (K >= 50, 2), got {self.samples.shape}")
+            raise BadValueError(f"{self.name}: samples must have shape (K >= 50, 2), got {self.samples.shape}")
         if not np.all(np.isfinite(self.samples)):
-            raise ValueError(f"{self.name}: non-finite posterior draws")
+            raise BadValueError(f"{self.name}: non-finite posterior draws")
         for p, par in zip(self.interim, _PARS, strict=True):
             if not isinstance(p, Prior) or p.fixed:
-                raise ValueError(f"{self.name}: {par} has no interim prior (it was held fixed): pooling needs "
-                                 "the prior each vesicle's draws were made under")
+                raise BadValueError(f"{self.name}: {par} has no interim prior (it was held fixed): pooling needs "
+                                    "the prior each vesicle's draws were made under")
         self.log_p0 = sum(p.logpdf_log10(self.samples[:, i]) for i, p in enumerate(self.interim))
         if not np.all(np.isfinite(self.log_p0)):
-            raise ValueError(f"{self.name}: some draws lie outside their interim prior")
+            raise BadValueError(f"{self.name}: some draws lie outside their interim prior")
 
     @classmethod
     def from_result(cls, result, name: str | None = None) -> VesiclePosterior:
@@ -97,8 +98,8 @@ class VesiclePosterior:
         draws = result.draws()
         for par in _PARS:
             if par not in draws:
-                raise ValueError(f"{name or result!r}: pooling compares T0 and K_A of tension-model fits; this fit "
-                                 f"(model={model!r}) has no posterior of {par} (it was not sampled)")
+                raise BadValueError(f"{name or result!r}: pooling compares T0 and K_A of tension-model fits; this fit "
+                                    f"(model={model!r}) has no posterior of {par} (it was not sampled)")
         samples = np.column_stack([np.log10(result.samples(p)) for p in _PARS])
         issues = [] if result.diagnostics.get("converged", True) else ["fit not converged"]
         issues += [f"{k} {v.replace('_', ' ')}" for k, v in result.flags.items() if k in _PARS]
@@ -170,7 +171,7 @@ def _two_stage_log_prob(layout, members, member_group, bounds):
             total += gd.log_terms(*layout.split(a, gi)).sum(axis=1)
         lp[ok] += total
         if np.isnan(lp).any():
-            raise FloatingPointError("pooled log-probability is NaN; this is a bug")
+            raise NumericalError("pooled log-probability is NaN; this is a bug")
         return lp
 
     return log_prob
@@ -248,12 +249,12 @@ def _members_from(results, groups):
         for r in results:
             key = r if isinstance(r, str) else getattr(r, "name", None)
             if key not in groups:
-                raise ValueError(f"no group given for {key!r}")
+                raise BadValueError(f"no group given for {key!r}")
             labels.append(groups[key])
     else:
         labels = list(groups)
     if len(labels) != len(results):
-        raise ValueError(f"{len(results)} results but {len(labels)} group labels")
+        raise BadValueError(f"{len(results)} results but {len(labels)} group labels")
     members = []
     for k, r in enumerate(results):
         if isinstance(r, VesiclePosterior):
@@ -299,9 +300,9 @@ def pool(results, groups, *, method: str = "two-stage", correlated: bool = False
     PoolResult
     """
     if method not in ("two-stage", "joint"):
-        raise ValueError(f"method={method!r}: expected 'two-stage' or 'joint'")
+        raise BadValueError(f"method={method!r}: expected 'two-stage' or 'joint'")
     if not results:
-        raise ValueError("pool needs at least two vesicles per group")
+        raise BadValueError("pool needs at least two vesicles per group")
     members, labels = _members_from(results, groups)
     if exclude_unreliable and method == "joint":
         keep = [not m.issues for m in members]
@@ -310,14 +311,14 @@ def pool(results, groups, *, method: str = "two-stage", correlated: bool = False
     order = list(dict.fromkeys(labels))
     if reference is not None:
         if reference not in order:
-            raise ValueError(f"reference group {reference!r} is not among the groups {order}")
+            raise BadValueError(f"reference group {reference!r} is not among the groups {order}")
         order.remove(reference)
         order.insert(0, reference)
     counts = {g: labels.count(g) for g in order}
     small = [g for g, c in counts.items() if c < 2]
     if small:
-        raise ValueError(f"group(s) {small} have a single vesicle: a population spread needs at least 2 "
-                         "(better 5 or more) vesicles per group")
+        raise BadValueError(f"group(s) {small} have a single vesicle: a population spread needs at least 2 "
+                            "(better 5 or more) vesicles per group")
     gidx = [order.index(g) for g in labels]
     supports = np.array([m.support() for m in members])
     bounds = np.column_stack([supports[:, :, 0].max(axis=0), supports[:, :, 1].min(axis=0)])
@@ -352,9 +353,9 @@ def _screen(members, labels, exclude: bool):
     counts = {g: sum(1 for _, h in kept if h == g) for g in dict.fromkeys(labels)}
     short = [g for g, c in counts.items() if c < 2]
     if short:
-        raise ValueError(f"leaving out the unreliable fits ({listing}) leaves group(s) {short} with fewer than 2 "
-                         "vesicles: refit them (longer runs, a measured radius) or pool without "
-                         "exclude_unreliable")
+        raise BadValueError(f"leaving out the unreliable fits ({listing}) leaves group(s) {short} with fewer than 2 "
+                            "vesicles: refit them (longer runs, a measured radius) or pool without "
+                            "exclude_unreliable")
     return [m for m, _ in kept], [g for _, g in kept], [f"left out {len(bad)} vesicles with unreliable fits: {listing}"]
 
 

@@ -34,6 +34,7 @@ import numpy as np
 
 from ._validation import robust_noise
 from .data import MAX_POINTS, ForceCurve, bin_points
+from .errors import BadValueError, BayesVesWarning
 
 __all__ = ["Preprocessing", "bin_curve", "preprocess", "robust_noise"]
 
@@ -131,12 +132,12 @@ def preprocess(height, force, *, spring_constant: float | None, settings: Prepro
     f = np.asarray(force, dtype=float)
     where = f" ({source})" if source else ""
     if h.shape != f.shape or h.ndim != 1:
-        raise ValueError(f"height and force must be 1-d arrays of equal length{where}")
+        raise BadValueError(f"height and force must be 1-d arrays of equal length{where}")
     if h.size < 20:
-        raise ValueError(f"the approach segment has {h.size} points{where}; at least 20 are needed")
+        raise BadValueError(f"the approach segment has {h.size} points{where}; at least 20 are needed")
     for name, a in (("height", h), ("force", f)):
         if not np.all(np.isfinite(a)):
-            raise ValueError(f"the {name} channel has non-finite values{where}")
+            raise BadValueError(f"the {name} channel has non-finite values{where}")
     log = list(steps)
     # make the approach run towards the sample (height decreasing), and end it at the
     # deepest point: some files label approach and retract as one segment
@@ -149,10 +150,10 @@ def preprocess(height, force, *, spring_constant: float | None, settings: Prepro
                    "kept the approach before it")
         h, f = h[: i_min + 1], f[: i_min + 1]
         if h.size < 20:
-            raise ValueError(f"the approach before the turnaround has {h.size} points{where}")
+            raise BadValueError(f"the approach before the turnaround has {h.size} points{where}")
     if s.tip_correction:
         if spring_constant is None:
-            raise ValueError(
+            raise BadValueError(
                 f"the spring constant is unknown{where}: pass spring_constant=<N/m> to load_curve "
                 "(CLI: --spring-constant 0.03) or turn off the tip correction (CLI: --no-tip-correction)")
         tip = h - f / spring_constant
@@ -185,14 +186,14 @@ def preprocess(height, force, *, spring_constant: float | None, settings: Prepro
         noise = robust_noise(fc[base])
         above = fc > s.contact_sigma * max(noise, 1e-300)
         if not above[-1]:
-            raise ValueError(f"no contact found{where}: the force at the deepest point is within "
-                             f"{s.contact_sigma:g} sd of the baseline noise ({noise:.3g} N)")
+            raise BadValueError(f"no contact found{where}: the force at the deepest point is within "
+                                f"{s.contact_sigma:g} sd of the baseline noise ({noise:.3g} N)")
         below = np.nonzero(~above)[0]
         i_c = int(below[-1]) + 1 if below.size else 0
         new_base = np.arange(max(10, int(0.9 * i_c)))
         if i_c < 20:
-            raise ValueError(f"no baseline before contact{where}: contact is found at point {i_c} "
-                             "of the approach; the curve must start off the vesicle")
+            raise BadValueError(f"no baseline before contact{where}: contact is found at point {i_c} "
+                                "of the approach; the curve must start off the vesicle")
         if np.array_equal(new_base, base):
             break
         base = new_base
@@ -212,8 +213,6 @@ def preprocess(height, force, *, spring_constant: float | None, settings: Prepro
     if s.n_points is None and curve.n_points > MAX_POINTS:
         import warnings
 
-        from .errors import BayesVesWarning
-
         warnings.warn(f"{source or 'the curve'}: {curve.n_points} points binned to {MAX_POINTS} (the default cap "
                       "bayes_ves.data.MAX_POINTS, to keep the fit's memory bounded); choose with --points N "
                       "(Preprocessing(n_points=N))", BayesVesWarning, stacklevel=2)
@@ -222,8 +221,6 @@ def preprocess(height, force, *, spring_constant: float | None, settings: Prepro
         noise_before = robust_noise(curve.force[curve.depth < 0])
         d, fb, k = bin_curve(curve.depth, curve.force, s.n_points)
         if np.count_nonzero(d > 0) < 5:
-            from .errors import BadValueError
-
             raise BadValueError(f"n_points={s.n_points} (CLI --points) bins {k} points together and leaves "
                                 f"{np.count_nonzero(d > 0)} past the contact{where} (of "
                                 f"{np.count_nonzero(curve.depth > 0)} before binning); at least 5 are needed: "

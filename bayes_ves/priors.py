@@ -13,6 +13,7 @@ import math
 from collections.abc import Iterator, Mapping
 
 from .distributions import Fixed, LogUniform, Normal, Prior, Uniform, prior_from_dict
+from .errors import BadNameError, BadValueError
 from .parameters import PARAMETERS, RADIUS_RANGE_M, PriorContext
 
 __all__ = [
@@ -47,20 +48,20 @@ class Priors(Mapping):
         items = {**dict(mapping or {}), **priors}
         unknown = sorted(set(items) - set(PARAMETERS))
         if unknown:
-            raise ValueError(f"unknown parameter(s) {unknown} in Priors; the parameters are {sorted(PARAMETERS)}")
+            raise BadValueError(f"unknown parameter(s) {unknown} in Priors; the parameters are {sorted(PARAMETERS)}")
         out = {}
         for name in PARAMETERS:                     # the table's order
             p = items.get(name)
             if p is None:
                 continue
             if not isinstance(p, Prior):
-                raise ValueError(f"the prior of {name} must be a bayes_ves.priors.Prior (Uniform, LogUniform, "
-                                 f"Normal, Fixed), got {p!r}")
+                raise BadValueError(f"the prior of {name} must be a bayes_ves.priors.Prior (Uniform, LogUniform, "
+                                    f"Normal, Fixed), got {p!r}")
             out[name] = p
         object.__setattr__(self, "_priors", out)
 
     def __setattr__(self, name, value):
-        raise AttributeError("Priors is immutable: use priors.replace(name=prior)")
+        raise BadNameError("Priors is immutable: use priors.replace(name=prior)")
 
     def __getitem__(self, name: str) -> Prior:
         return self._priors[name]
@@ -73,10 +74,10 @@ class Priors(Mapping):
 
     def __getattr__(self, name: str) -> Prior | None:
         if name.startswith("_"):
-            raise AttributeError(name)
+            raise BadNameError(name)
         if name in PARAMETERS:
             return self._priors.get(name)
-        raise AttributeError(f"no parameter {name!r}; the parameters are {sorted(PARAMETERS)}")
+        raise BadNameError(f"no parameter {name!r}; the parameters are {sorted(PARAMETERS)}")
 
     def __eq__(self, other: object) -> bool:
         return isinstance(other, Priors) and self._priors == other._priors
@@ -108,7 +109,7 @@ def prior_names(model: str = "tension", indenter=None, noise: str = "gaussian", 
     from .noise import noise_model
 
     if model not in FORCE_MODELS:
-        raise ValueError(f"model={model!r}: expected one of {sorted(FORCE_MODELS)}")
+        raise BadValueError(f"model={model!r}: expected one of {sorted(FORCE_MODELS)}")
     indenter = Cone(18.0) if indenter is None else indenter
     names = {*FORCE_MODELS[model].parameters_for(indenter), *noise_model(noise).parameters}
     if baseline:
@@ -156,9 +157,9 @@ def default_priors(depth_span: float, *, radius: float | None, radius_sd: float 
     from .indenters import Cone
 
     if not (math.isfinite(depth_span) and depth_span > 0):
-        raise ValueError(f"depth_span={depth_span!r} must be a positive length in metres")
+        raise BadValueError(f"depth_span={depth_span!r} must be a positive length in metres")
     if gp not in (None, "gp", "gp_ripple"):
-        raise ValueError(f"gp={gp!r}: expected None, 'gp' or 'gp_ripple'")
+        raise BadValueError(f"gp={gp!r}: expected None, 'gp' or 'gp_ripple'")
     noise = noise or gp or ("student" if student_t else "ar1" if ar1 else "gaussian")
     model = model or ("hertz" if hertz else "tension")
     indenter = Cone(half_angle_deg) if indenter is None else indenter

@@ -27,7 +27,7 @@ import numpy as np
 import pandas as pd
 
 from .data import ForceCurve
-from .errors import ResultFileError
+from .errors import BadValueError, ResultFileError
 from .fileio import atomic_write
 from .indenters import Indenter, indenter_from_dict
 from .integrity import CHECKSUM_ATTR, datatree_checksum, verify
@@ -110,7 +110,7 @@ class FitResult:
         """All stored posterior draws of ``name`` (physical units), flattened (chain, draw)."""
         post = self._tree["posterior"]
         if name not in post.data_vars:
-            raise ValueError(f"no parameter {name!r} in this result; it has {list(post.data_vars)}")
+            raise BadValueError(f"no parameter {name!r} in this result; it has {list(post.data_vars)}")
         return np.asarray(post[name].values, dtype=float).reshape(-1)
 
     def draws(self) -> dict[str, np.ndarray]:
@@ -249,8 +249,8 @@ def predict(result: FitResult, depth: np.ndarray | None = None, *, n_draws: int 
     depth = result.curve.depth if depth is None else np.asarray(depth, dtype=float)
     f, inside = force_model_of(result).force(depth, v, v["d0"])
     if not np.all(inside):
-        raise ValueError(f"{int(np.sum(~inside))} of {inside.size} posterior draws put depth {np.max(depth):.4g} m "
-                         "beyond the model's domain; predict at smaller depths")
+        raise BadValueError(f"{int(np.sum(~inside))} of {inside.size} posterior draws put depth {np.max(depth):.4g} m "
+                            "beyond the model's domain; predict at smaller depths")
     return f + v["baseline"][:, None]
 
 

@@ -15,6 +15,7 @@ from __future__ import annotations
 import numpy as np
 
 from .data import ForceCurve
+from .errors import BadValueError
 from .indenters import Cone, Indenter
 from .solver import force_curve, max_depth
 
@@ -74,21 +75,21 @@ def simulate_curve(*, T0: float, K_A: float, radius: float, indenter: Indenter |
     indenter = Cone(18.0) if indenter is None else indenter
     rng = np.random.default_rng(rng)
     if n_points < 20:
-        raise ValueError(f"n_points={n_points} is too few; a curve needs at least 20 points")
+        raise BadValueError(f"n_points={n_points} is too few; a curve needs at least 20 points")
     if not 0.0 <= ar1_rho < 1.0:
-        raise ValueError(f"ar1_rho={ar1_rho!r} must lie in [0, 1)")
+        raise BadValueError(f"ar1_rho={ar1_rho!r} must lie in [0, 1)")
     for name, val in (("noise_sd", noise_sd), ("waves_sd", waves_sd), ("ripple_amplitude", ripple_amplitude)):
         if not (np.isfinite(val) and val >= 0):
-            raise ValueError(f"{name}={val!r} must be >= 0 N")
+            raise BadValueError(f"{name}={val!r} must be >= 0 N")
     for name, val in (("waves_length", waves_length), ("ripple_period", ripple_period)):
         if not (np.isfinite(val) and val > 0):
-            raise ValueError(f"{name}={val!r} must be > 0 m")
+            raise BadValueError(f"{name}={val!r} must be > 0 m")
     depth = np.linspace(-pre_contact_m, max_depth_m, n_points)
     indent = np.clip(depth - d0, 0.0, None)
     dmax = max_depth(radius=radius, indenter=indenter)
     if indent.max() > dmax:
-        raise ValueError(f"max_depth_m - d0 = {indent.max():.4g} m is beyond the model's "
-                         f"domain for this vesicle ({dmax:.4g} m)")
+        raise BadValueError(f"max_depth_m - d0 = {indent.max():.4g} m is beyond the model's "
+                            f"domain for this vesicle ({dmax:.4g} m)")
     clean = force_curve(indent, T0=T0, K_A=K_A, radius=radius, indenter=indenter) + baseline
     e = rng.normal(0.0, noise_sd, n_points)
     if ar1_rho > 0:

@@ -26,6 +26,7 @@ from scipy.optimize import brentq
 
 from . import _family
 from ._validation import as_finite_array, check_depths, check_nonneg_scalar, check_radius
+from .errors import BadValueError, ComputationError
 from .indenters import Indenter
 
 __all__ = [
@@ -143,7 +144,7 @@ def shape_table(indenter: Indenter, size_ratio: float | None, strain_limit: floa
     m = _margin(fam, indenter, strain_limit)
     out = np.nonzero(m <= 0.0)[0]
     if out.size == 0 or out[0] == 0:
-        raise RuntimeError(f"could not bracket the domain of {indenter!r} (size ratio {size_ratio})")
+        raise ComputationError(f"could not bracket the domain of {indenter!r} (size ratio {size_ratio})")
     k = out[0]
 
     def margin(lam: float) -> float:
@@ -160,7 +161,7 @@ def shape_table(indenter: Indenter, size_ratio: float | None, strain_limit: floa
     fam = _family.evaluate(lam, indenter, size_ratio)
     v = np.log(fam.x)
     if not np.all(np.diff(v) > 0):
-        raise RuntimeError(f"depth is not monotonic in the shape parameter for {indenter!r}")
+        raise ComputationError(f"depth is not monotonic in the shape parameter for {indenter!r}")
     u = np.log(lam)
     spline = CubicSpline(v, u)
     return _Table(domain=dom, u=u, v=v, eps=fam.eps, g=fam.g, u_of_v=spline,
@@ -195,7 +196,7 @@ def _newton(tab: _Table, indenter: Indenter, size_ratio: float | None, target: n
         fam = _family.evaluate(np.exp(u), indenter, size_ratio)
         r = quantity(fam) / target - 1.0
         if not np.all(np.isfinite(r)):
-            raise RuntimeError("non-finite residual in the shape solver; this is a bug")
+            raise ComputationError("non-finite residual in the shape solver; this is a bug")
         if np.max(np.abs(r)) <= _NEWTON_TOL:
             return fam
         lo = np.where(r < 0.0, u, lo)
@@ -206,7 +207,7 @@ def _newton(tab: _Table, indenter: Indenter, size_ratio: float | None, target: n
         mid = np.where(np.isfinite(lo), 0.5 * (lo + hi), hi - 1.0)
         done = np.abs(r) <= _NEWTON_TOL
         u = np.where(done, u, np.where(inside, step, mid))
-    raise RuntimeError(f"shape solver did not converge (worst residual {np.max(np.abs(r)):.3g})")
+    raise ComputationError(f"shape solver did not converge (worst residual {np.max(np.abs(r)):.3g})")
 
 
 def family_at(x: np.ndarray, indenter: Indenter, size_ratio: float | None = None,
@@ -219,7 +220,7 @@ def family_at(x: np.ndarray, indenter: Indenter, size_ratio: float | None = None
     x = np.atleast_1d(np.asarray(x, dtype=float))
     tab = shape_table(indenter, size_ratio, strain_limit)
     if np.any(x <= 0) or np.any(x > tab.domain.x_max * (1.0 + 1e-12)):
-        raise ValueError(f"family_at needs 0 < x <= {tab.domain.x_max!r}")
+        raise BadValueError(f"family_at needs 0 < x <= {tab.domain.x_max!r}")
     return _newton(tab, indenter, size_ratio, x, lambda f: f.x)
 
 
@@ -235,7 +236,7 @@ def domain(indenter: Indenter, *, radius: float | None = None) -> Domain:
     ratio = None
     if indenter.length_scale is not None:
         if radius is None:
-            raise ValueError(f"domain of {indenter!r} depends on the vesicle radius: pass radius=")
+            raise BadValueError(f"domain of {indenter!r} depends on the vesicle radius: pass radius=")
         ratio = _ratio(indenter, check_radius(radius))
     return shape_table(indenter, ratio).domain
 
@@ -321,7 +322,7 @@ class Shape:
             Which depth, when the shape holds several.
         """
         if self.depth.ndim and index is None:
-            raise ValueError(f"this shape holds {self.depth.size} depths: pass index=")
+            raise BadValueError(f"this shape holds {self.depth.size} depths: pass index=")
         sel = () if index is None else index
         lam = float(self.lam[sel])
         Rv = self.radius
@@ -368,7 +369,7 @@ def _shape_from(depth: np.ndarray, radius: float, indenter: Indenter,
 
 def _check_indenter(indenter) -> Indenter:
     if not isinstance(indenter, Indenter):
-        raise ValueError(f"indenter={indenter!r} is not an Indenter; use Cone(...), Sphere(...) or FlatPlate()")
+        raise BadValueError(f"indenter={indenter!r} is not an Indenter; use Cone(...), Sphere(...) or FlatPlate()")
     return indenter
 
 
@@ -410,7 +411,7 @@ def solve_shape(depth, *, radius: float, indenter: Indenter) -> Shape:
         if worst > 1e-3:
             hint = (f"; {worst:.4g} m is more than a millimetre: depths must be in metres "
                     f"({worst:.4g} µm is {worst * 1e-6:.4g} m)")
-        raise ValueError(
+        raise BadValueError(
             f"depth {worst:.10g} m is beyond the model's domain for {indenter!r} and radius "
             f"{radius:.6g} m: the largest allowed depth is {dmax:.10g} m "
             f"({dmax * 1e6:.10g} µm), where {tab.domain.reason}{hint}"
@@ -473,15 +474,15 @@ def depth_at_force(force, *, T0: float, K_A: float, radius: float, indenter: Ind
     T0 = check_nonneg_scalar("T0", T0, "N/m", "1e-4 to 1e-3")
     K_A = check_nonneg_scalar("K_A", K_A, "N/m", "0.02 to 0.5")
     if T0 == 0.0 and K_A == 0.0:
-        raise ValueError("T0 and K_A are both 0: the membrane carries no force")
+        raise BadValueError("T0 and K_A are both 0: the membrane carries no force")
     force = as_finite_array("force", force, unit="N")
     if np.any(force < 0):
-        raise ValueError(f"force contains {float(force[force < 0].ravel()[0])!r} N; expected forces >= 0 N")
+        raise BadValueError(f"force contains {float(force[force < 0].ravel()[0])!r} N; expected forces >= 0 N")
     ratio = _ratio(indenter, radius)
     tab = shape_table(indenter, ratio)
     y_nodes = radius * (T0 + K_A * tab.eps) * tab.g
     if np.any(force > y_nodes[-1]):
-        raise ValueError(
+        raise BadValueError(
             f"force {float(np.max(force)):.6g} N is beyond the model's domain: the largest force "
             f"is {y_nodes[-1]:.6g} N at depth {tab.domain.x_max * radius:.6g} m, where {tab.domain.reason}"
         )
@@ -490,7 +491,7 @@ def depth_at_force(force, *, T0: float, K_A: float, radius: float, indenter: Ind
     if np.any(pos):
         v_nodes = np.log(y_nodes)
         if not np.all(np.diff(v_nodes) > 0):
-            raise RuntimeError("force is not monotonic in depth; this is a bug")
+            raise ComputationError("force is not monotonic in depth; this is a bug")
         fam = _newton(tab, indenter, ratio, force[pos] / radius,
                       lambda f: (T0 + K_A * f.eps) * f.g, v_nodes=v_nodes - math.log(radius))
         depth[pos] = fam.x * radius
@@ -514,12 +515,12 @@ def universal_curves(lam, *, indenter: Indenter, size_ratio: float | None = None
     indenter = _check_indenter(indenter)
     lam = as_finite_array("lam", lam)
     if np.any(lam <= 0):
-        raise ValueError("lam must be > 0")
+        raise BadValueError("lam must be > 0")
     if indenter.length_scale is not None and size_ratio is None:
-        raise ValueError(f"{indenter!r} needs size_ratio = probe radius / vesicle radius")
+        raise BadValueError(f"{indenter!r} needs size_ratio = probe radius / vesicle radius")
     dom = shape_table(indenter, size_ratio).domain
     if np.any(lam > dom.lam_max):
-        raise ValueError(f"lam {float(np.max(lam))!r} is beyond the domain: lam <= {dom.lam_max:.6g} ({dom.reason})")
+        raise BadValueError(f"lam {float(np.max(lam))!r} is beyond the domain: lam <= {dom.lam_max:.6g} ({dom.reason})")
     fam = _family.evaluate(np.ravel(lam), indenter, size_ratio)
     return UniversalCurves(lam=fam.lam, x=fam.x, area_strain=fam.eps, g=fam.g,
                            R_i=fam.lam / fam.Rv, R_0=fam.R_0 / fam.Rv, R_1=fam.R_1 / fam.Rv)

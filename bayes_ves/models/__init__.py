@@ -14,6 +14,7 @@ line in :data:`FORCE_MODELS`; the contract tests pick it up from there.
 
 from __future__ import annotations
 
+from ..errors import BadValueError
 from ..indenters import Indenter, indenter_from_dict
 from .base import ForceModel, is_sharp_cone
 from .hertz import HertzModel
@@ -32,7 +33,7 @@ def force_model(name: str, indenter: Indenter, *, angle_free: bool = False, **op
     """The force model ``name`` for ``indenter`` (ValueError naming the choices otherwise);
     ``options`` go to the model (e.g. ``poisson=`` for Hertz)."""
     if name not in FORCE_MODELS:
-        raise ValueError(f"model={name!r}: expected one of {sorted(FORCE_MODELS)}")
+        raise BadValueError(f"model={name!r}: expected one of {sorted(FORCE_MODELS)}")
     return FORCE_MODELS[name](indenter, angle_free=angle_free, **options)
 
 

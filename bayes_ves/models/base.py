@@ -20,6 +20,7 @@ from typing import ClassVar
 
 import numpy as np
 
+from ..errors import BadValueError
 from ..indenters import Cone, Indenter, indenter_to_dict
 
 __all__ = ["ForceModel", "is_sharp_cone"]
@@ -49,8 +50,8 @@ class ForceModel:
 
     def __init__(self, indenter: Indenter, *, angle_free: bool = False) -> None:
         if not self.applies_to(indenter):
-            raise ValueError(f"the {self.name!r} force model does not apply to {indenter!r}: "
-                             f"it describes {self.describes()}")
+            raise BadValueError(f"the {self.name!r} force model does not apply to {indenter!r}: "
+                                f"it describes {self.describes()}")
         self.indenter = indenter
         self.angle_free = bool(angle_free)
 

@@ -17,6 +17,7 @@ import math
 
 import numpy as np
 
+from ..errors import BadValueError
 from ..forward import residual_sums_numpy
 from ..indenters import Indenter, Sphere
 from .base import ForceModel, is_sharp_cone
@@ -41,9 +42,9 @@ class HertzModel(ForceModel):
     def __init__(self, indenter: Indenter, *, angle_free: bool = False, poisson: float = 0.5) -> None:
         super().__init__(indenter, angle_free=False)
         if angle_free:
-            raise ValueError("the Hertz comparison model takes a fixed half-angle")
+            raise BadValueError("the Hertz comparison model takes a fixed half-angle")
         if not 0.0 <= poisson < 0.5 + 1e-12:
-            raise ValueError(f"poisson={poisson!r} must lie in [0, 0.5]")
+            raise BadValueError(f"poisson={poisson!r} must lie in [0, 0.5]")
         self.poisson = poisson
         if isinstance(indenter, Sphere):
             self.exponent = 1.5

@@ -11,6 +11,7 @@ needs a fixed (measured) vesicle radius.
 
 from __future__ import annotations
 
+from ..errors import BadValueError
 from ..forward import ForwardModel
 from ..indenters import Cone, Indenter
 from ..parameters import HALF_ANGLE_RANGE_DEG
@@ -30,7 +31,7 @@ class TensionModel(ForceModel):
                  forward: ForwardModel | None = None) -> None:
         super().__init__(indenter, angle_free=angle_free)
         if angle_free and not is_sharp_cone(indenter):
-            raise ValueError(f"a sampled half-angle needs a cone indenter, not {indenter!r}")
+            raise BadValueError(f"a sampled half-angle needs a cone indenter, not {indenter!r}")
         if forward is None:
             forward = ForwardModel(indenter, half_angle_range_deg=HALF_ANGLE_RANGE_DEG if angle_free else None)
         self.forward = forward

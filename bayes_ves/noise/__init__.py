@@ -17,6 +17,7 @@ line in :data:`NOISE_MODELS`; the contract tests pick it up from there.
 
 from __future__ import annotations
 
+from ..errors import BadValueError
 from .ar1 import AR1Noise
 from .base import NoiseModel
 from .gaussian import GaussianNoise
@@ -36,5 +37,5 @@ def noise_model(name: str) -> type[NoiseModel]:
     if isinstance(name, type) and issubclass(name, NoiseModel):
         return name
     if name not in NOISE_MODELS:
-        raise ValueError(f"noise={name!r}: expected one of {list(NOISE_MODELS)}")
+        raise BadValueError(f"noise={name!r}: expected one of {list(NOISE_MODELS)}")
     return NOISE_MODELS[name]

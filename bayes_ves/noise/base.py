@@ -27,6 +27,8 @@ from typing import ClassVar
 
 import numpy as np
 
+from ..errors import BadValueError
+
 __all__ = ["LOG_SQRT_2PI", "NoiseModel"]
 
 LOG_SQRT_2PI = 0.5 * math.log(2.0 * math.pi)
@@ -72,7 +74,7 @@ class NoiseModel:
 
     def __init__(self, depth: np.ndarray, *, offset: tuple[float, float] | None = None) -> None:
         if offset is not None and not self.integrates_baseline:
-            raise ValueError(f"noise={self.name!r} does not integrate a baseline out")
+            raise BadValueError(f"noise={self.name!r} does not integrate a baseline out")
         self.depth = np.ascontiguousarray(depth, dtype=float)
         self.n = self.depth.size
         self.offset = offset

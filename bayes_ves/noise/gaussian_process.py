@@ -15,6 +15,7 @@ import math
 
 import numpy as np
 
+from ..errors import BadValueError
 from ..gp import GPNoise, require_celerite2
 from .base import NoiseModel
 
@@ -65,7 +66,7 @@ class GPNoiseModel(NoiseModel):
 
     def gram(self, X, v):
         if self.offset is not None:
-            raise ValueError("gram() is for a GP noise model without an integrated-out offset")
+            raise BadValueError("gram() is for a GP noise model without an integrated-out offset")
         return self.gp.gram(X, v)
 
     def gram_from_table(self, y, v, table):
