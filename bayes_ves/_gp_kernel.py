@@ -31,7 +31,7 @@ import numpy as np
 from ._kernels import HAVE_NUMBA
 
 if HAVE_NUMBA:
-    from ._kernels import _locate
+    from ._kernels import _locate, _store5
 
 __all__ = ["HAVE_NUMBA", "celerite_gram", "celerite_loglike", "matern_basis_gram"]
 
@@ -272,14 +272,15 @@ matern_basis_gram = None
 
 if HAVE_NUMBA:
     @numba.njit(cache=True, error_model="numpy")
-    def matern_basis_gram(t, ds, y, shift, invr, rad, invsig, ac, bc, cc, dc, coef, e_min, e_max, kk, off,
+    def matern_basis_gram(t, ds, y, tc, shift, invr, rad, invsig, ac, bc, cc, dc, coef, e_min, e_max, kk, off,
                           gram, logdet):  # pragma: no cover - compiled
         """:func:`celerite_gram` for one complex term (the Matérn-3/2 process) and the columns
-        X = (y, G, H, 1) / sigma, the basis computed on the fly and never stored.
+        X = (y, G, H, 1, tc) / sigma, the basis computed on the fly and never stored.
 
-        t (N,) the scaled sorted depths; ds (N,) the same depths [m] and y (N,) the forces [N]
-        in that order; per row w: the contact offset shift, 1 / radius (invr), the radius (rad),
-        1 / sigma (invsig) and the term coefficients ac..dc (W, 1); coef and the grid arguments
+        t (N,) the scaled sorted depths; ds (N,) the same depths [m], y (N,) the forces [N] and
+        tc (N,) the baseline tilt's column (the depth axis [m]) in that order; per row w: the contact
+        offset shift, 1 / radius (invr), the radius (rad), 1 / sigma (invsig) and the term
+        coefficients ac..dc (W, 1); coef and the grid arguments
         are the forward model's table (:func:`bayes_ves._kernels.basis_moments`).  The basis is
         G = R x g(x), H = R x³ h(x) at x = (ds - shift) / R (zero for x <= 0).  Everything of the
         recursion lives in scalars; log|C| is accumulated as products of 16 factors.
@@ -307,14 +308,14 @@ if HAVE_NUMBA:
             sn = math.sin(d * t[0])
             dprev = 0.0
             w0 = w1 = 0.0
-            z0 = z1 = z2 = z3 = 0.0
-            g00 = g01 = g02 = g03 = g11 = g12 = g13 = g22 = g23 = g33 = 0.0
+            z0 = z1 = z2 = z3 = z4 = 0.0
+            g00 = g01 = g02 = g03 = g04 = g11 = g12 = g13 = g14 = g22 = g23 = g24 = g33 = g34 = g44 = 0.0
             ld = 0.0
             prod = 1.0
             cnt = 0
             s00 = s01 = s11 = 0.0
-            f00 = f01 = f02 = f03 = 0.0
-            f10 = f11 = f12 = f13 = 0.0
+            f00 = f01 = f02 = f03 = f04 = 0.0
+            f10 = f11 = f12 = f13 = f14 = 0.0
             ok = True
             for i in range(n):
                 dt = t[i] - t[i - 1] if i else 0.0
@@ -335,10 +336,12 @@ if HAVE_NUMBA:
                 f01 = e * (f01 + w0 * z1)
                 f02 = e * (f02 + w0 * z2)
                 f03 = e * (f03 + w0 * z3)
+                f04 = e * (f04 + w0 * z4)
                 f10 = e * (f10 + w1 * z0)
                 f11 = e * (f11 + w1 * z1)
                 f12 = e * (f12 + w1 * z2)
                 f13 = e * (f13 + w1 * z3)
+                f14 = e * (f14 + w1 * z4)
                 e2 = e * e
                 s00 = e2 * (s00 + dprev * w0 * w0)
                 s01 = e2 * (s01 + dprev * w0 * w1)
@@ -363,6 +366,7 @@ if HAVE_NUMBA:
                 z1 = c1 - U0 * f01 - U1 * f11
                 z2 = c2 - U0 * f02 - U1 * f12
                 z3 = iv - U0 * f03 - U1 * f13
+                z4 = tc[i] * iv - U0 * f04 - U1 * f14
                 inv = 1.0 / dn
                 w0 = (cs - t0) * inv
                 w1 = (sn - t1) * inv
@@ -371,12 +375,17 @@ if HAVE_NUMBA:
                 g01 += q0 * z1
                 g02 += q0 * z2
                 g03 += q0 * z3
+                g04 += q0 * z4
                 g11 += q1 * z1
                 g12 += q1 * z2
                 g13 += q1 * z3
+                g14 += q1 * z4
                 g22 += q2 * z2
                 g23 += q2 * z3
+                g24 += q2 * z4
                 g33 += q3 * z3
+                g34 += q3 * z4
+                g44 += z4 * z4 * inv
                 prod *= dn
                 cnt += 1
                 if cnt == block:
@@ -386,16 +395,7 @@ if HAVE_NUMBA:
                 dprev = dn
             if ok:
                 ld += math.log(prod)
-                gram[w, 0, 0] = g00
-                gram[w, 0, 1] = gram[w, 1, 0] = g01
-                gram[w, 0, 2] = gram[w, 2, 0] = g02
-                gram[w, 0, 3] = gram[w, 3, 0] = g03
-                gram[w, 1, 1] = g11
-                gram[w, 1, 2] = gram[w, 2, 1] = g12
-                gram[w, 1, 3] = gram[w, 3, 1] = g13
-                gram[w, 2, 2] = g22
-                gram[w, 2, 3] = gram[w, 3, 2] = g23
-                gram[w, 3, 3] = g33
+                _store5(gram, w, g00, g01, g02, g03, g04, g11, g12, g13, g14, g22, g23, g24, g33, g34, g44)
                 logdet[w] = ld
             else:
                 gram[w, :, :] = 0.0

@@ -20,7 +20,8 @@ import os
 
 import numpy as np
 
-__all__ = ["HAVE_NUMBA", "basis_moments", "force_angle_rows", "force_rows", "residual_sums", "small_cholesky"]
+__all__ = ["HAVE_NUMBA", "basis_moments", "force_angle_rows", "force_rows", "residual_sums", "small_cholesky",
+           "store5"]
 
 HAVE_NUMBA = False
 force_rows = None
@@ -28,6 +29,7 @@ force_angle_rows = None
 residual_sums = None
 basis_moments = None
 small_cholesky = None
+store5 = None
 
 if os.environ.get("BAYES_VES_NO_NUMBA", "") in ("", "0"):
     try:
@@ -78,10 +80,11 @@ if os.environ.get("BAYES_VES_NO_NUMBA", "") in ("", "0"):
                     out[w, j] = x * (aw * g + bw * x * x * h)
 
         @numba.njit(cache=True)
-        def residual_sums(depth, y, shift, invr, a, b, base, c, mode, coef, e_min, e_max, kk, off,
+        def residual_sums(depth, y, shift, invr, a, b, base, slope, tc, c, mode, coef, e_min, e_max, kk, off,
                           out):  # pragma: no cover - compiled
             """Per row w: sum_j r² (mode 0), sum_j log1p(c[w] r²) (mode 1), or the AR(1) form
-            (1 - c²) r_0² + sum_j (r_j - c r_{j-1})² (mode 2); r = y_j - base[w] - f(x_wj).
+            (1 - c²) r_0² + sum_j (r_j - c r_{j-1})² (mode 2); r = y_j - base[w] - slope[w] tc_j
+            - f(x_wj) (the baseline's offset and tilt; ``tc`` the tilt column, the depth axis [m]).
 
             The force is never stored: one pass over the data per row.
             """
@@ -94,6 +97,7 @@ if os.environ.get("BAYES_VES_NO_NUMBA", "") in ("", "0"):
             for w in range(W):
                 dw = 0 if one else w
                 sw, rw, aw, bw, bb, cw = shift[w], invr[w], a[w], b[w], base[w], c[w]
+                sl = slope[w]
                 acc = 0.0
                 prev = 0.0
                 for j in range(N):
@@ -105,7 +109,7 @@ if os.environ.get("BAYES_VES_NO_NUMBA", "") in ("", "0"):
                         g = ((coef[3, i] * t + coef[2, i]) * t + coef[1, i]) * t + coef[0, i]
                         h = ((coef[7, i] * t + coef[6, i]) * t + coef[5, i]) * t + coef[4, i]
                         f = x * (aw * g + bw * x * x * h)
-                    r = y[j] - bb - f
+                    r = y[j] - bb - sl * tc[j] - f
                     if mode == 0:
                         acc += r * r
                     elif mode == 1:
@@ -119,12 +123,33 @@ if os.environ.get("BAYES_VES_NO_NUMBA", "") in ("", "0"):
                     prev = r
                 out[w] = acc
 
+        @numba.njit(cache=True, inline="always")
+        def _store5(out, w, s00, s01, s02, s03, s04, s11, s12, s13, s14, s22, s23, s24, s33, s34,
+                    s44):  # pragma: no cover - compiled
+            """Write the 15 sums of a symmetric 5 x 5 matrix into out[w] (outside the per-point loop)."""
+            out[w, 0, 0] = s00
+            out[w, 0, 1] = out[w, 1, 0] = s01
+            out[w, 0, 2] = out[w, 2, 0] = s02
+            out[w, 0, 3] = out[w, 3, 0] = s03
+            out[w, 0, 4] = out[w, 4, 0] = s04
+            out[w, 1, 1] = s11
+            out[w, 1, 2] = out[w, 2, 1] = s12
+            out[w, 1, 3] = out[w, 3, 1] = s13
+            out[w, 1, 4] = out[w, 4, 1] = s14
+            out[w, 2, 2] = s22
+            out[w, 2, 3] = out[w, 3, 2] = s23
+            out[w, 2, 4] = out[w, 4, 2] = s24
+            out[w, 3, 3] = s33
+            out[w, 3, 4] = out[w, 4, 3] = s34
+            out[w, 4, 4] = s44
+
         @numba.njit(cache=True)
-        def basis_moments(depth, y, shift, invr, rad, c, mode, coef, e_min, e_max, kk, off,
+        def basis_moments(depth, y, tc, shift, invr, rad, c, mode, coef, e_min, e_max, kk, off,
                           out):  # pragma: no cover - compiled
-            """Per row w, the 4 x 4 moments of the columns X_j = (y_j, G_j, H_j, 1), G = R x g(x),
-            H = R x³ h(x) at x = (depth_j - shift[w]) invr[w], R = rad[w]: sum_j X_j X_jᵀ (mode 0)
-            or the AR(1) form (1 - c²) X_0 X_0ᵀ + sum_j e_j e_jᵀ, e_j = X_j - c X_{j-1} (mode 2).
+            """Per row w, the 5 x 5 moments of the columns X_j = (y_j, G_j, H_j, 1, tc_j), G = R x g(x),
+            H = R x³ h(x) at x = (depth_j - shift[w]) invr[w], R = rad[w], tc the baseline tilt's column
+            (the depth axis [m]): sum_j X_j X_jᵀ (mode 0) or the AR(1) form
+            (1 - c²) X_0 X_0ᵀ + sum_j e_j e_jᵀ, e_j = X_j - c X_{j-1} (mode 2).
 
             The basis is never stored: one pass over the data per row, scalar accumulators.
             """
@@ -136,14 +161,14 @@ if os.environ.get("BAYES_VES_NO_NUMBA", "") in ("", "0"):
             for w in range(W):
                 sw, rw, Rw = shift[w], invr[w], rad[w]
                 cw = c[w] if mode == 2 else 0.0
-                s00 = s01 = s02 = s03 = s11 = s12 = s13 = s22 = s23 = s33 = 0.0
-                p0 = p1 = p2 = 0.0
-                p3 = 0.0
+                s00 = s01 = s02 = s03 = s04 = s11 = s12 = s13 = s14 = s22 = s23 = s24 = s33 = s34 = s44 = 0.0
+                p0 = p1 = p2 = p3 = p4 = 0.0
                 for j in range(N):
                     x = (depth[0, j] - sw) * rw
                     x0 = y[j]
                     x1 = 0.0
                     x2 = 0.0
+                    x4 = tc[j]
                     if x > 0.0:
                         buf[0] = x
                         i, t = _locate(bi[0], e_min, e_max, kk, off, n_b)
@@ -153,30 +178,29 @@ if os.environ.get("BAYES_VES_NO_NUMBA", "") in ("", "0"):
                         x2 = Rw * x * x * x * h
                     if j == 0 and mode == 2:
                         q = math.sqrt(1.0 - cw * cw)
-                        e0, e1, e2, e3 = q * x0, q * x1, q * x2, q
+                        e0, e1, e2, e3, e4 = q * x0, q * x1, q * x2, q, q * x4
                     else:
-                        e0, e1, e2, e3 = x0 - cw * p0, x1 - cw * p1, x2 - cw * p2, 1.0 - cw * p3
-                    p0, p1, p2, p3 = x0, x1, x2, 1.0
+                        e0, e1, e2 = x0 - cw * p0, x1 - cw * p1, x2 - cw * p2
+                        e3, e4 = 1.0 - cw * p3, x4 - cw * p4
+                    p0, p1, p2, p3, p4 = x0, x1, x2, 1.0, x4
                     s00 += e0 * e0
                     s01 += e0 * e1
                     s02 += e0 * e2
                     s03 += e0 * e3
+                    s04 += e0 * e4
                     s11 += e1 * e1
                     s12 += e1 * e2
                     s13 += e1 * e3
+                    s14 += e1 * e4
                     s22 += e2 * e2
                     s23 += e2 * e3
+                    s24 += e2 * e4
                     s33 += e3 * e3
-                out[w, 0, 0] = s00
-                out[w, 0, 1] = out[w, 1, 0] = s01
-                out[w, 0, 2] = out[w, 2, 0] = s02
-                out[w, 0, 3] = out[w, 3, 0] = s03
-                out[w, 1, 1] = s11
-                out[w, 1, 2] = out[w, 2, 1] = s12
-                out[w, 1, 3] = out[w, 3, 1] = s13
-                out[w, 2, 2] = s22
-                out[w, 2, 3] = out[w, 3, 2] = s23
-                out[w, 3, 3] = s33
+                    s34 += e3 * e4
+                    s44 += e4 * e4
+                _store5(out, w, s00, s01, s02, s03, s04, s11, s12, s13, s14, s22, s23, s24, s33, s34, s44)
+
+        store5 = _store5
 
         @numba.njit(cache=True)
         def small_cholesky(A, b, ok, Linv, u, x, logdiag):  # pragma: no cover - compiled

@@ -8,9 +8,15 @@
 * lag-one autocorrelation of the residuals from the posterior-median model
   (for AR(1) fits: of the innovations r_i - rho r_{i-1}; for Gaussian-process fits:
   of the standardized innovations (L D^1/2)^-1 r in depth order);
-* a Wald-Wolfowitz runs test on the residual signs (too few runs: structure).
+* a Wald-Wolfowitz runs test on the residual signs (too few runs: structure);
+* the baseline before contact (:func:`baseline_checks`), which is what tells a drift and an
+  adhesion dip from the indentation: a linear trend of the pre-contact residuals (a drift the
+  fit did not absorb, with ``tilt=False``), and a dip of the force just before the contact
+  (adhesion, jump-to-contact) deeper than three times the baseline's own scatter, each judged
+  against the pre-contact noise with its autocorrelation time (slow waves count as neither).
 
-A warning names the better noise model when the residuals are structured.
+A warning names the better noise model when the residuals are structured, and names a drift or
+an adhesion dip with what to do.
 """
 
 from __future__ import annotations
@@ -20,7 +26,15 @@ import math
 import numpy as np
 from scipy import special
 
-__all__ = ["lag1", "model_checks", "runs_test"]
+from ._validation import robust_noise
+
+__all__ = ["ADHESION_Z", "DRIFT_T", "baseline_checks", "lag1", "model_checks", "runs_test"]
+
+#: |t| of the pre-contact residuals' linear trend above which a drift is reported.
+DRIFT_T = 5.0
+#: z of the dip of the pre-contact residuals next to the contact below which (negated) an adhesion dip
+#: is reported (many window widths are tried: a strict threshold).
+ADHESION_Z = 6.0
 
 
 def lag1(r: np.ndarray) -> float:
@@ -97,3 +111,95 @@ def model_checks(y: np.ndarray, mean: np.ndarray, yrep: np.ndarray, noise, v: di
                      f"(expected about {band:.0%})")
     return {"coverage": coverage, "coverage_kind": kind, "lag1": a1, "runs_z": z, "runs_p": p,
             "structured": bool(structured), "warnings": warns}
+
+
+def _inflation(r: np.ndarray) -> float:
+    """sqrt(tau) of r, tau its integrated autocorrelation time (Sokal's window: the smallest M with
+    M >= 5 tau(M), at most n/4): how much correlated noise - slow waves included, which a lag-one
+    correlation understates when white noise sits on top - inflates the error of a mean or a slope."""
+    r = np.asarray(r, dtype=float) - np.mean(r)
+    n = r.size
+    if n < 8 or not np.any(r):
+        return 1.0
+    f = np.fft.rfft(r, 2 * n)
+    acf = np.fft.irfft(f * np.conj(f))[:n]
+    acf = acf / acf[0]
+    taus = 2.0 * np.cumsum(acf) - 1.0
+    m = np.arange(n)
+    ok = np.flatnonzero(m >= 5.0 * taus)
+    tau = float(taus[ok[0]]) if ok.size and ok[0] <= n // 4 else float(np.max(taus[:n // 4 + 1]))
+    return math.sqrt(max(tau, 1.0))
+
+
+def baseline_checks(depth: np.ndarray, y: np.ndarray, mean: np.ndarray, d0: float, *,
+                    tilt_fitted: bool) -> dict:
+    """The baseline before contact: a drift or an adhesion dip the fit leaves in the residuals.
+
+    Parameters
+    ----------
+    depth, y : ndarray, shape (N,)
+        The curve's depth axis [m] and force [N].
+    mean : ndarray, shape (N,)
+        The posterior-median model force, baseline included [N].
+    d0 : float
+        The posterior-median contact offset [m]: points at smaller depth are before contact.
+    tilt_fitted : bool
+        The fit had a baseline tilt: a trend left before contact is then waves or a curved
+        baseline, recorded but not warned about (the noise model's to take up).
+
+    Returns
+    -------
+    dict
+        ``n_pre`` (points before contact), ``drift`` {slope [N/m], t}, ``adhesion`` {dip [N] (the
+        window's mean below the rest of the baseline), width [m], z}, ``warnings`` (list of str).
+        Empty checks (None) with fewer than 20 pre-contact points.
+    """
+    depth, y, mean = (np.asarray(a, dtype=float) for a in (depth, y, mean))
+    pre = np.flatnonzero(depth < d0)
+    out = {"n_pre": int(pre.size), "drift": None, "adhesion": None, "warnings": []}
+    if pre.size < 20:
+        return out
+    pre = pre[np.argsort(depth[pre], kind="stable")]
+    d, r = depth[pre], (y - mean)[pre]
+    # drift: the linear trend of the pre-contact residuals, its error inflated by their correlation
+    dc = d - d.mean()
+    sxx = float(dc @ dc)
+    slope = float(dc @ (r - r.mean()) / sxx) if sxx > 0 else 0.0
+    line = r - r.mean() - slope * dc
+    se = math.sqrt(max(float(line @ line) / max(r.size - 2, 1), 1e-300) / sxx) * _inflation(line) if sxx > 0 \
+        else math.inf
+    t = slope / se if se > 0 else 0.0
+    out["drift"] = {"slope": slope, "t": float(t)}
+    span = float(d[-1] - d[0])
+    shift = abs(slope) * span
+    sd_w = robust_noise(r)
+    # with the tilt fitted a trend left before contact is waves or a curved baseline, which the noise
+    # model (not a warning) must take up: recorded only
+    if not tilt_fitted and abs(t) > DRIFT_T and shift > sd_w:
+        out["warnings"].append(
+            f"the baseline before contact drifts: {slope * 1e6:.3g} pN/µm ({shift * 1e12:.3g} pN over the "
+            f"{span * 1e6:.2g} µm before contact; t = {t:.1f}): a drift biases T0 and K_A - refit with the "
+            "baseline tilt (tilt=True, the default: drop --no-tilt)")
+    # adhesion: the residuals just before contact against the rest of the baseline
+    n = r.size
+    best = None
+    for j in sorted({int(x) for x in np.geomspace(3, max(3, n // 3), 12)}):
+        win, rest = r[n - j:], r[:n - j]
+        if rest.size < 10:
+            continue
+        s_rest = float(np.std(rest)) * _inflation(rest)
+        s_rest = max(s_rest, sd_w, 1e-300)
+        z = (float(win.mean()) - float(rest.mean())) / (s_rest * math.sqrt(1.0 / j + 1.0 / rest.size))
+        if best is None or z < best["z"]:
+            best = {"dip": float(rest.mean() - win.mean()), "width": float(d[-1] - d[n - j]), "z": float(z),
+                    "from": float(d[n - j]), "to": float(d[-1]), "scatter": max(float(np.std(rest)), sd_w)}
+    if best is not None:
+        out["adhesion"] = {k: best[k] for k in ("dip", "width", "z")}
+        # significant, and deeper than the baseline's own scatter (waves included) three times over
+        if best["z"] < -ADHESION_Z and best["dip"] > 3.0 * best["scatter"]:
+            out["warnings"].append(
+                f"an adhesion dip before contact: the force falls {best['dip'] * 1e12:.3g} pN below the baseline "
+                f"over the last {best['width'] * 1e9:.0f} nm before the contact (z = {best['z']:.1f}); the model has "
+                f"no adhesion term and the dip biases the contact, K_A and the noise - remove those points (depths "
+                f"{best['from'] * 1e6:.3g} to {best['to'] * 1e6:.3g} µm) before fitting")
+    return out

@@ -89,8 +89,13 @@ class ModelSpec:
         :data:`bayes_ves.parameters.HALF_ANGLE_RANGE_DEG`).
     baseline : bool
         Fit a baseline force offset.
+    tilt : bool
+        Fit a baseline tilt (a slope along the depth axis [N/m]: drift, virtual deflection) with the
+        offset; on by default, integrated out exactly like the offset.
     priors : Priors, optional
-        Replace the default priors entirely.
+        Replace the default priors entirely.  The keywords that set priors (``radius``, ``radius_sd``,
+        ``half_angle_sd_deg``, ``baseline=False``, ``tilt=False``) may come with it only where they
+        agree with it; a disagreement is refused (:meth:`priors_for`), never silently resolved.
     """
 
     indenter: Indenter | None = None
@@ -100,6 +105,7 @@ class ModelSpec:
     radius_sd: float | None = None
     half_angle_sd_deg: float | None = None
     baseline: bool = True
+    tilt: bool = True
     priors: Priors | None = None
 
     def __post_init__(self):
@@ -138,15 +144,46 @@ class ModelSpec:
 
     def priors_for(self, curve: ForceCurve) -> Priors:
         """The priors of a fit of ``curve``: ``priors`` if given, else the documented defaults
-        (:mod:`bayes_ves.parameters`) of the force and noise models' parameters."""
+        (:mod:`bayes_ves.parameters`) of the force and noise models' parameters.
+
+        With ``priors`` given, a prior-setting keyword left at its default is ignored; one given
+        explicitly must agree with ``priors`` (``radius=20e-6`` with a radius prior of 11.4 µm is
+        refused with a message naming both)."""
         if self.priors is not None:
+            self._check_keywords_agree(curve)
             return self.priors
+        return self._default_priors(curve)
+
+    def _check_keywords_agree(self, curve: ForceCurve) -> None:
+        """Refuse prior-setting keywords given together with ``priors`` that disagree with it."""
+        pri = self.priors
+        asked = {"radius": self.radius != FROM_CURVE or self.radius_sd is not None,
+                 "half_angle_deg": self.half_angle_sd_deg is not None}
+        for name, given in asked.items():
+            if not given:
+                continue
+            keywords = (f"radius={self.radius!r}" + (f", radius_sd={self.radius_sd!r}" if self.radius_sd else "")
+                        if name == "radius" else f"half_angle_sd_deg={self.half_angle_sd_deg!r}")
+            implied = dataclasses.replace(self, priors=None)._default_priors(curve).get(name)
+            mine = pri.get(name)
+            if implied is None or mine is None or implied.to_dict() != mine.to_dict():
+                raise BadValueError(
+                    f"{keywords} and priors= disagree: the keyword implies the {name} prior {implied!r}, priors= "
+                    f"holds {mine!r}.  Give one of them: drop the keyword, or set the prior in priors= "
+                    f"(priors.replace({name}=...)); neither is silently preferred")
+        for name, on in (("baseline", self.baseline), ("tilt", self.tilt)):
+            if not on and pri.get(name) is not None:
+                raise BadValueError(f"{name}=False and priors= with a {name} prior ({pri[name]!r}) disagree: drop "
+                                    f"{name}=False, or leave the {name} out of priors= "
+                                    f"(priors.replace({name}=None))")
+
+    def _default_priors(self, curve: ForceCurve) -> Priors:
         indenter = self.indenter_for(curve)
         fm_cls = FORCE_MODELS[self.model]
         if not fm_cls.applies_to(indenter):
             raise BadValueError(f"model={self.model!r} does not apply to {indenter!r}: it describes "
                                 f"{fm_cls.describes()}")
-        names = prior_names(self.model, indenter, self.noise, baseline=self.baseline)
+        names = prior_names(self.model, indenter, self.noise, baseline=self.baseline, tilt=self.tilt)
         if self.half_angle_sd_deg is not None:
             if "half_angle_deg" not in names:
                 raise BadValueError(f"half_angle_sd_deg: the {self.model} model on {indenter!r} has no half-angle "
@@ -162,7 +199,8 @@ class ModelSpec:
         if any(n in names for n in ("gp_length", "ripple_period")):
             step = float(np.median(np.diff(depth)))
         return default_priors(float(depth[-1] - depth[0]), radius=radius, radius_sd=radius_sd,
-                              half_angle_sd_deg=self.half_angle_sd_deg, baseline=self.baseline, depth_step=step,
+                              half_angle_sd_deg=self.half_angle_sd_deg, baseline=self.baseline, tilt=self.tilt,
+                              depth_step=step,
                               indenter=indenter, noise=self.noise, model=self.model)
 
     def force_model_for(self, curve: ForceCurve, priors: Priors) -> ForceModel:

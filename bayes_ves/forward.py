@@ -428,11 +428,12 @@ class ForwardModel:
 
     def residual_sums(self, depth: np.ndarray, y: np.ndarray, T0: np.ndarray, K_A: np.ndarray,
                       radius: np.ndarray, shift: np.ndarray, baseline: np.ndarray, *,
-                      half_angle_deg: np.ndarray | None = None, scale: np.ndarray | None = None,
-                      ar1: np.ndarray | None = None):
+                      tilt: np.ndarray | None = None, half_angle_deg: np.ndarray | None = None,
+                      scale: np.ndarray | None = None, ar1: np.ndarray | None = None):
         """Fast path for likelihoods: per parameter set, the sum over points of r² (or of
         ``log1p(scale r²)``, or with ``ar1=rho`` the AR(1) form ``(1 - rho²) r_0² +
-        sum (r_j - rho r_{j-1})²``), r = y - baseline - f(depth - shift), and the in-domain flag.
+        sum (r_j - rho r_{j-1})²``), r = y - baseline - tilt depth - f(depth - shift), and the
+        in-domain flag (``tilt`` [N/m] (W,): the baseline's slope along the depth axis; None: 0).
 
         Unchecked: ``depth`` and ``y`` (N,) and the parameters (W,) must be finite
         float arrays (the likelihood validates them once).  Rows outside the
@@ -444,22 +445,26 @@ class ForwardModel:
         mode = 0 if scale is None and ar1 is None else (1 if ar1 is None else 2)
         c = np.zeros(radius.shape) if mode == 0 else np.ascontiguousarray(scale if mode == 1 else ar1, dtype=float)
         a, b = radius * T0, radius * K_A
+        slope = np.zeros(radius.shape) if tilt is None else np.ascontiguousarray(tilt, dtype=float)
         if _kernels.HAVE_NUMBA and half_angle_deg is None:
             tab = self._table_for(radius)
             out = np.empty(radius.shape)
             _kernels.residual_sums(d2, y, np.ascontiguousarray(shift, dtype=float), 1.0 / radius, a, b,
-                                   np.ascontiguousarray(baseline, dtype=float), c, mode, tab.coef,
+                                   np.ascontiguousarray(baseline, dtype=float), slope,
+                                   np.ascontiguousarray(depth, dtype=float), c, mode, tab.coef,
                                    *tab.grid.kernel_args(), out)
         else:
-            r = y[None, :] - baseline[:, None] - self._combine(d2, shift, radius, a, b, half_angle_deg)
+            r = y[None, :] - baseline[:, None] - slope[:, None] * d2 - self._combine(d2, shift, radius, a, b,
+                                                                                   half_angle_deg)
             out = residual_sums_numpy(r, c, mode)
         out[~inside] = np.inf
         return out, inside
 
     def basis_moments(self, depth: np.ndarray, y: np.ndarray, radius: np.ndarray, shift: np.ndarray, *,
                       ar1: np.ndarray | None = None):
-        """Fast path for the integrated-out amplitudes: per parameter set, the moments (W, 4, 4) of the
-        columns (y, G, H, 1) - ``sum_j X_j X_jᵀ``, or with ``ar1=rho`` the AR(1) form
+        """Fast path for the integrated-out amplitudes: per parameter set, the moments (W, 5, 5) of the
+        columns (y, G, H, 1, depth) (the last two: the baseline's offset and tilt) - ``sum_j X_j X_jᵀ``,
+        or with ``ar1=rho`` the AR(1) form
         ``(1 - rho²) X_0 X_0ᵀ + sum (X_j - rho X_{j-1})(...)ᵀ`` - and the in-domain flag, or None
         without numba (callers then build the columns).  Not for a sampled angle.
 
@@ -473,8 +478,9 @@ class ForwardModel:
         inside = self._inside(d2, shift, radius, None)
         c = np.zeros(radius.shape) if ar1 is None else np.ascontiguousarray(ar1, dtype=float)
         tab = self._table_for(radius)
-        out = np.empty((radius.size, 4, 4))
-        _kernels.basis_moments(d2, y, shift, 1.0 / radius, radius, c, 0 if ar1 is None else 2, tab.coef,
+        out = np.empty((radius.size, 5, 5))
+        _kernels.basis_moments(d2, y, np.ascontiguousarray(depth, dtype=float), shift, 1.0 / radius, radius, c,
+                               0 if ar1 is None else 2, tab.coef,
                                *tab.grid.kernel_args(), out)
         return out, inside
 

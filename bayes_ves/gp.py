@@ -235,10 +235,11 @@ class GPNoise:
         return gram, logdet + 2.0 * self.n * np.log(sig)
 
     def basis_gram(self, y: np.ndarray, v: dict, table: tuple):
-        """:meth:`gram` of the columns X = (y, G, H, 1) (y (N,) [N] in the curve's order; G, H the
-        forward model's basis at each row's ``radius`` and contact offset ``d0``), the basis computed
-        inside the fused kernel :func:`bayes_ves._gp_kernel.matern_basis_gram` from ``table``
-        (:meth:`bayes_ves.forward.ForwardModel.basis_table`).  Returns (gram (W, 4, 4), log|C| (W,)),
+        """:meth:`gram` of the columns X = (y, G, H, 1, depth) (y (N,) [N] in the curve's order; G, H the
+        forward model's basis at each row's ``radius`` and contact offset ``d0``; the depth [m] the
+        baseline tilt's column), the basis computed inside the fused kernel
+        :func:`bayes_ves._gp_kernel.matern_basis_gram` from ``table``
+        (:meth:`bayes_ves.forward.ForwardModel.basis_table`).  Returns (gram (W, 5, 5), log|C| (W,)),
         or None where that kernel does not apply (no numba, the ripple term, an offset term).
         """
         from . import _gp_kernel
@@ -249,10 +250,11 @@ class GPNoise:
         radius = np.ascontiguousarray(v["radius"], dtype=float)
         coef = self._coefficients(v, offset=False)
         nw = sig.size
-        gram = np.empty((nw, 4, 4))
+        gram = np.empty((nw, 5, 5))
         logdet = np.empty(nw)
         ys = np.ascontiguousarray(np.asarray(y, dtype=float)[self.order])
-        _gp_kernel.matern_basis_gram(self.t, self.depth_sorted, ys, np.ascontiguousarray(v["d0"], dtype=float),
+        _gp_kernel.matern_basis_gram(self.t, self.depth_sorted, ys, self.depth_sorted,
+                                     np.ascontiguousarray(v["d0"], dtype=float),
                                      1.0 / radius, radius, 1.0 / sig, *coef, *table, gram, logdet)
         self.n_failed += int(np.sum(np.isneginf(logdet)))
         return gram, logdet + 2.0 * self.n * np.log(sig)

@@ -12,6 +12,12 @@ For every sampled parameter with a bounded prior, in its sampling variable
 
 Each flag comes with what would help, from the parameter table
 (:data:`bayes_ves.parameters.PARAMETERS`).
+
+Flags follow dependence: T0 and K_A (a force model's amplitudes) are read off the curve given
+the contact offset and the geometry (radius, half-angle).  Where one of those is on a bound or
+not identified, the amplitudes' intervals are conditional on a value the data do not fix: they
+are flagged **conditional** too, naming the parameter (``depends=`` of :func:`identifiability`),
+and carry its reason - never printed as clean measurements.
 """
 
 from __future__ import annotations
@@ -22,7 +28,7 @@ import numpy as np
 
 from .parameters import PARAMETERS
 
-__all__ = ["EDGE_FRACTION", "EDGE_MASS", "SPAN_FRACTION", "identifiability"]
+__all__ = ["EDGE_FRACTION", "EDGE_MASS", "SPAN_FRACTION", "flag_text", "identifiability"]
 
 #: Width of the zone at each end of the prior range, as a fraction of the range.
 EDGE_FRACTION = 0.02
@@ -43,7 +49,16 @@ def _range(prior, log10: bool) -> tuple[float, float] | None:
     return lo, hi
 
 
-def identifiability(draws: dict[str, np.ndarray], params) -> dict[str, dict]:
+def flag_text(name: str, entry: dict) -> str:
+    """The short flag of one :func:`identifiability` entry: ``on_bound``, ``not_identified`` or
+    ``conditional:radius`` (``+``-joined when several); ``ok`` when determined."""
+    if entry["status"] == "conditional":
+        return "conditional:" + "+".join(entry.get("depends_on", ()))
+    return entry["status"]
+
+
+def identifiability(draws: dict[str, np.ndarray], params, *,
+                    depends: dict[str, tuple[str, ...]] | None = None) -> dict[str, dict]:
     """Flags of the sampled parameters.
 
     Parameters
@@ -52,15 +67,44 @@ def identifiability(draws: dict[str, np.ndarray], params) -> dict[str, dict]:
         Posterior draws by parameter name (physical units, any shape).
     params : iterable of bayes_ves.likelihood.Param
         The sampled parameters with their priors.
+    depends : dict, optional
+        name -> the parameters it is conditional on (the force model's amplitudes on the contact
+        offset and the geometry).  A determined parameter one of whose parameters is flagged (and
+        warned about) becomes ``"conditional"``, with ``depends_on`` naming them; a flagged one keeps
+        its own status and gains ``depends_on``.
 
     Returns
     -------
     dict
-        name -> {"status": "ok" | "on_bound" | "not_identified", "bound": "lower"/"upper"/None,
-        "edge_mass", "interval_fraction", "warn", "message"} for every parameter with a bounded prior;
-        ``warn`` is False for noise-shape parameters (``Parameter.warn_undetermined``), where a
-        posterior on a bound says only that a simpler noise model suffices.
+        name -> {"status": "ok" | "on_bound" | "not_identified" | "conditional", "bound":
+        "lower"/"upper"/None, "edge_mass", "interval_fraction", "warn", "message", and with
+        ``depends`` "depends_on" (list)} for every parameter with a bounded prior; ``warn`` is
+        False for noise-shape parameters (``Parameter.warn_undetermined``), where a posterior on a
+        bound says only that a simpler noise model suffices.
     """
+    out = _own_flags(draws, params)
+    for name, parents in (depends or {}).items():
+        if name not in out:
+            continue
+        bad = [p for p in parents if p in out and out[p]["status"] != "ok" and out[p]["warn"]]
+        if not bad:
+            continue
+        entry = out[name]
+        why = "; ".join(f"{p} {out[p]['status'].replace('_', ' ')}" for p in bad)
+        spec = PARAMETERS[name]
+        entry["depends_on"] = bad
+        if entry["status"] == "ok":
+            entry["status"], entry["warn"] = "conditional", True
+            entry["message"] = (f"{name} is conditional on {' and '.join(bad)}, which the data do not determine "
+                                f"({why}): its interval holds only if {' and '.join(bad)} were known - it is not a "
+                                f"measurement of the {spec.description}. {PARAMETERS[bad[0]].advice}")
+        else:
+            entry["message"] += f" It is also conditional on {' and '.join(bad)} ({why})."
+    return out
+
+
+def _own_flags(draws: dict[str, np.ndarray], params) -> dict[str, dict]:
+    """:func:`identifiability` of each parameter on its own."""
     out = {}
     for p in params:
         rng = _range(p.prior, p.log10)

@@ -1,7 +1,7 @@
 """The vectorized log-posterior of one force curve, assembled from declared components.
 
-Model: ``F(d) = b + f(d - d0)`` with ``f`` a force model (:mod:`bayes_ves.models`:
-the tension model, or for comparison Hertz/Sneddon) and the residuals under a
+Model: ``F(d) = b + b' d + f(d - d0)`` (baseline offset b and tilt b') with ``f`` a force model
+(:mod:`bayes_ves.models`: the tension model, or for comparison Hertz/Sneddon) and the residuals under a
 noise model (:mod:`bayes_ves.noise`: white, Student-t, AR(1), Gaussian processes).
 Every parameter is declared in :data:`bayes_ves.parameters.PARAMETERS`, which
 says whether it is sampled in ``log10``; ``theta`` has shape (W, P), one row per
@@ -156,10 +156,10 @@ class LogPosterior:
         fm = self.force_model
         need = (*fm.parameters, *noise_cls.parameters)
         missing = [n for n in need if n not in priors]
-        extra = [n for n in priors if n not in need and n != "baseline"]
+        extra = [n for n in priors if n not in need and n not in ("baseline", "tilt")]
         if missing or extra:
             what = f"the {fm.name} model on {fm.indenter!r} with noise={noise_cls.name!r}"
-            raise BadValueError(f"{what} needs priors for {list(need)} (and optionally baseline); "
+            raise BadValueError(f"{what} needs priors for {list(need)} (and optionally baseline, tilt); "
                                 + (f"missing {missing}" if missing else "") + ("; " if missing and extra else "")
                                 + (f"not parameters of this model: {extra}" if extra else ""))
         free_angle = "half_angle_deg" in priors and not priors["half_angle_deg"].fixed
@@ -208,6 +208,8 @@ class LogPosterior:
         """Model force (W, N) at physical parameters and the in-domain flag (W,)."""
         f, inside = self.force_model.force(self.depth, v, v["d0"])
         f += v["baseline"][:, None]
+        if "tilt" in v:
+            f += v["tilt"][:, None] * self.depth[None, :]
         return f, inside
 
     def residuals(self, v: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:

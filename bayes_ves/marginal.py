@@ -1,19 +1,19 @@
 """The amplitudes integrated out exactly: a small, well-conditioned problem for the sampler.
 
-The force is linear in its amplitudes and the baseline,
-``F = b + sum_k a_k B_k(depth; d0, radius, angle)`` (T0 and K_A for the tension
+The force is linear in its amplitudes and the baseline's offset and tilt,
+``F = b + b' depth + sum_k a_k B_k(depth; d0, radius, angle)`` (T0 and K_A for the tension
 model, E for Hertz), and for every Gaussian noise model (white, AR(1), the
 Gaussian processes; ``NoiseModel.gaussian``) the likelihood is Gaussian in
-``beta = (a, b)`` given the other parameters ``phi`` (contact offset, geometry,
-noise).  With ``X = [B, 1]`` and the noise covariance ``C(phi)``::
+``beta = (a, b, b')`` given the other parameters ``phi`` (contact offset, geometry,
+noise).  With ``X = [B, 1, depth]`` and the noise covariance ``C(phi)``::
 
     A = Xᵀ C⁻¹ X + P,        beta_hat = A⁻¹ (Xᵀ C⁻¹ y + P m),
     log p(y | phi) = -1/2 (yᵀC⁻¹y + mᵀPm - beta_hatᵀ A beta_hat) - 1/2 log|C| - N/2 log 2π
                      - 1/2 log|A| + M/2 log 2π  [+ 1/2 log|P| - M_P/2 log 2π],
 
-exactly, under a flat prior on the amplitudes and the baseline's normal prior
-(precision ``P``, mean ``m``; the default baseline prior is normal and enters
-exactly).  The sampler (:mod:`bayes_ves.engine`) then explores ``phi`` only, and
+exactly, under a flat prior on the amplitudes and the baseline's normal priors
+(precision ``P``, mean ``m``; the default priors of the offset and the tilt are normal and
+enter exactly).  The sampler (:mod:`bayes_ves.engine`) then explores ``phi`` only, and
 ``beta | phi, y`` is normal ``N(beta_hat, A⁻¹)``: drawn exactly afterwards.
 
 The amplitudes' own priors (log-uniform, positive) are not flat.  The sampler's
@@ -54,10 +54,12 @@ from .errors import BadValueError, NumericalError
 from .likelihood import LogPosterior, Param, physical_values, sampling_vector
 from .noise import noise_model
 
-__all__ = ["PARETO_K_MAX", "Z_MIN", "MarginalPosterior", "importance_ess", "integrable", "pareto_k", "resample",
-           "to_sample"]
+__all__ = ["NUISANCE", "PARETO_K_MAX", "Z_MIN", "MarginalPosterior", "importance_ess", "integrable", "pareto_k",
+           "resample", "to_sample"]
 
 _LOG2PI = math.log(2.0 * math.pi)
+#: The baseline's linear terms (offset [N], tilt [N/m]), integrated out with the amplitudes.
+NUISANCE = ("baseline", "tilt")
 #: Smallest distance, in conditional sds at the start, of an amplitude's conditional mean from zero
 #: (positive priors) and from its prior's bounds for it to be integrated out with importance
 #: weights; nearer, its prior enters by quadrature.  6, not 4: on real-like GP curves T0 at z = 4.8
@@ -113,14 +115,19 @@ class MarginalPosterior:
         self.amplitudes = [a for a in fm.amplitudes if a not in lpost.fixed and a not in sample]
         if not self.amplitudes:
             raise BadValueError("nothing left to integrate out: every amplitude is fixed or sampled")
-        b = lpost.priors.baseline
-        self.baseline_free = b is not None and not b.fixed
-        #: (mean, precision) of a normal baseline prior entering exactly; None: flat, weighted
-        self.baseline_normal = None
-        if self.baseline_free and isinstance(b, Normal) and math.isinf(b.lo) and math.isinf(b.hi):
-            self.baseline_normal = (float(b.mu), 1.0 / float(b.sd) ** 2)
+        #: the baseline's free linear terms (offset, tilt), integrated out with the amplitudes
+        self.nuisance = [n for n in NUISANCE if lpost.priors.get(n) is not None and not lpost.priors[n].fixed]
+        self.baseline_free = "baseline" in self.nuisance
+        #: name -> (mean, precision) of a nuisance term's normal prior entering exactly (the others
+        #: enter by importance weights)
+        self.nuisance_normal = {}
+        for n in self.nuisance:
+            b = lpost.priors[n]
+            if isinstance(b, Normal) and math.isinf(b.lo) and math.isinf(b.hi):
+                self.nuisance_normal[n] = (float(b.mu), 1.0 / float(b.sd) ** 2)
+        self.baseline_normal = self.nuisance_normal.get("baseline")
         #: the integrated-out variables, in column order
-        self.linear = [*self.amplitudes, *(["baseline"] if self.baseline_free else [])]
+        self.linear = [*self.amplitudes, *self.nuisance]
         self.noise_model = noise_model(lpost.noise)(self.depth)
         self.params: list[Param] = [p for p in lpost.params if p.name not in self.linear]
         self.sampled_amplitudes = tuple(sample)
@@ -130,9 +137,9 @@ class MarginalPosterior:
         self.exact = exact
         self._exact_k = None if exact is None else self.linear.index(exact)
         self._weighted = [(k, lpost.priors[n]) for k, n in enumerate(self.linear)
-                          if not (n == "baseline" and self.baseline_normal is not None) and n != exact]
+                          if n not in self.nuisance_normal and n != exact]
         self.marginal_baseline = None
-        # columns of the moments: y, every amplitude's basis, 1
+        # columns of the moments: y, every amplitude's basis, 1, depth
         self._all = list(fm.amplitudes)
 
     # -- parameters (the LogPosterior convention) ----------------------------------------
@@ -160,11 +167,11 @@ class MarginalPosterior:
 
     # -- the Gaussian block ----------------------------------------------------------------
     def _columns(self, v: dict) -> tuple[np.ndarray, np.ndarray]:
-        """Columns [y, every amplitude's basis..., 1] (W, N, 2 + K) and the in-domain flag (W,)."""
+        """Columns [y, every amplitude's basis..., 1, depth] (W, N, 3 + K) and the in-domain flag (W,)."""
         fm, n = self.force_model, self.depth.size
         w = v["d0"].shape[0]
         zero, one = np.zeros(w), np.ones(w)
-        cols = np.empty((w, n, 2 + len(self._all)))
+        cols = np.empty((w, n, 3 + len(self._all)))
         inside = np.ones(w, dtype=bool)
         base = {**v, **{a: zero for a in self._all}}
         cols[:, :, 0] = self.force
@@ -172,22 +179,29 @@ class MarginalPosterior:
             f, ok = fm.force(self.depth, {**base, a: one}, v["d0"])
             cols[:, :, 1 + k] = f
             inside &= ok
-        cols[:, :, -1] = 1.0
+        cols[:, :, -2] = 1.0
+        cols[:, :, -1] = self.depth[None, :]
         return cols, inside
 
+    def _column(self, name: str) -> int:
+        """Index of a linear variable's column in [y, bases..., 1, depth]."""
+        K = len(self._all)
+        return {"baseline": 1 + K, "tilt": 2 + K}.get(name) or 1 + self._all.index(name)
+
     def _projection(self, v: dict) -> np.ndarray:
-        """T (W, 1 + M, 2 + K): [y - known part, integrated columns] = T [y, bases, 1]."""
+        """T (W, 1 + M, 3 + K): [y - known part, integrated columns] = T [y, bases, 1, depth]."""
         w = v["d0"].shape[0]
         K = len(self._all)
-        T = np.zeros((w, 1 + len(self.linear), 2 + K))
+        T = np.zeros((w, 1 + len(self.linear), 3 + K))
         T[:, 0, 0] = 1.0
         for k, a in enumerate(self._all):
             if a not in self.amplitudes:                     # fixed or sampled: a known part of the force
                 T[:, 0, 1 + k] = -v[a]
-        if "baseline" in self.fixed or ("baseline" in v and not self.baseline_free):
-            T[:, 0, -1] = -v["baseline"]
+        for name in NUISANCE:                                # a fixed offset or tilt: known too
+            if name not in self.nuisance and name in v:
+                T[:, 0, self._column(name)] = -v[name]
         for m, name in enumerate(self.linear):
-            T[:, 1 + m, 1 + K if name == "baseline" else 1 + self._all.index(name)] = 1.0
+            T[:, 1 + m, self._column(name)] = 1.0
         return T
 
     def _gram(self, v: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -227,10 +241,10 @@ class MarginalPosterior:
         bvec = gram[:, 1:, 0].copy()
         A = gram[:, 1:, 1:].copy()
         const = -0.5 * n * _LOG2PI + 0.5 * m * _LOG2PI
-        if self.baseline_normal is not None:
-            mu, prec = self.baseline_normal
-            A[:, -1, -1] += prec
-            bvec[:, -1] += prec * mu
+        for name, (mu, prec) in self.nuisance_normal.items():
+            j = self.linear.index(name)
+            A[:, j, j] += prec
+            bvec[:, j] += prec * mu
             s += prec * mu * mu
             const += 0.5 * math.log(prec) - 0.5 * _LOG2PI
         # Jacobi scaling: amplitudes [N/m] and the baseline [N] differ by ten orders of magnitude
@@ -432,7 +446,7 @@ def to_sample(mpost: MarginalPosterior, start: dict) -> tuple[str, ...]:
     sd = np.sqrt(np.sum(root[0] ** 2, axis=1))
     out = []
     for k, name in enumerate(mpost.linear):
-        if name == "baseline":
+        if name in NUISANCE:
             continue
         p, m, z = mpost.priors[name], float(mean[0, k]), Z_MIN * float(sd[k])
         if (p.lo >= 0 and m < z) or m < p.lo + z or m > p.hi - z:

@@ -19,6 +19,7 @@ E             LogUniform(1, 1e7) Pa          Young's modulus of the Hertz compar
 d0            Uniform(-U, U) m               U = max(0.5 µm, 10 % of the depth span)
 sigma         LogUniform(1e-14, 1e-7) N      noise from 0.01 pN to 100 nN
 baseline      Normal(0, 1e-9) N              residual offset after baseline subtraction
+tilt          Normal(0, 1e-3) N/m            baseline slope along the depth (drift, virtual deflection)
 radius        Fixed / Normal / LogUniform    measured, measured with sd, or 2-50 µm
 half_angle    Fixed(theta)                   or Normal(theta, sd) within [10°, 40°]
 nu            LogUniform(1, 100)             Student-t degrees of freedom (noise="student")
@@ -46,12 +47,16 @@ __all__ = [
     "PARAMETERS",
     "RADIUS_PRIOR_TEXT",
     "RADIUS_RANGE_M",
+    "TILT_PRIOR_SD",
     "Parameter",
     "PriorContext",
     "display",
     "unit",
 ]
 
+#: Prior sd of the baseline tilt [N/m] (1 nN/µm: drifts and virtual deflections of AFM curves are
+#: 10-1000 pN/µm; the pre-contact baseline, not this prior, determines it).
+TILT_PRIOR_SD = 1e-3
 #: Range of a sampled cone half-angle [deg] (the angle table of the forward model spans it).
 HALF_ANGLE_RANGE_DEG = (10.0, 40.0)
 #: Range of the default prior of an unmeasured vesicle radius [m].
@@ -198,6 +203,8 @@ PARAMETERS: dict[str, Parameter] = {p.name: p for p in (
               advice="The noise model does not describe the residuals: try noise='ar1' or 'gp', or crop the curve."),
     Parameter("baseline", "N", "pN", 1e12, "$b$", False, _const(Normal(0.0, 1e-9)), fd_step=1e-3,
               fd_scale="sigma", description="baseline force offset"),
+    Parameter("tilt", "N/m", "pN/µm", 1e6, "$b'$", False, _const(Normal(0.0, TILT_PRIOR_SD)), fd_step=1e3,
+              fd_scale="sigma", description="baseline tilt: the baseline's slope along the depth axis"),
     Parameter("radius", "m", "µm", 1e6, "$R_v$", False, _radius, fd_step=1e-4, fd_scale="value",
               description="vesicle radius",
               advice=("Measure the vesicle radius (radius=, CLI --radius 11.4um), or give its uncertainty (radius_sd=,"

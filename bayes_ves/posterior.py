@@ -18,7 +18,7 @@ import numpy as np
 import pandas as pd
 
 from ._version import __version__
-from .checks import model_checks
+from .checks import baseline_checks, model_checks
 from .config import ModelSpec, SamplerSettings, canonical
 from .engine import Chain
 from .errors import ConvergenceWarning, IdentifiabilityWarning
@@ -97,6 +97,7 @@ def build_result(curve, lpost: LogPosterior, spec: ModelSpec, settings: SamplerS
     fm = lpost.force_model
     record = {
         "indenter": indenter_to_dict(fm.indenter), "noise": lpost.noise, "baseline": lpost.priors.baseline is not None,
+        "tilt": lpost.priors.get("tilt") is not None,
         "seed": int(seed), "bayes_ves_version": __version__, "source": curve.source,
         "steps": list(curve.steps), "truth": curve.truth, "curve_radius": curve.radius,
         "curve_radius_sd": curve.radius_sd, "sampled": diag.get("sampled", lpost.names), "fixed": lpost.fixed,
@@ -111,7 +112,12 @@ def build_result(curve, lpost: LogPosterior, spec: ModelSpec, settings: SamplerS
     dt.attrs["settings"] = json.dumps(record, default=float)
     med = {k: np.array([np.median(a)]) for k, a in v.items()}
     diag["checks"] = model_checks(curve.force, mean, yrep, lpost.noise_model, med)
-    diag["identifiability"] = identifiability(posterior, lpost.params)
+    base = baseline_checks(curve.depth, curve.force, np.median(np.reshape(mean, (-1, curve.n_points)), axis=0),
+                           float(med["d0"][0]), tilt_fitted="tilt" in lpost.priors and not lpost.priors["tilt"].fixed)
+    diag["checks"]["warnings"] += base.pop("warnings")
+    diag["checks"]["baseline"] = base
+    depends = {a: ("d0", *fm.geometry()) for a in fm.amplitudes}
+    diag["identifiability"] = identifiability(posterior, lpost.params, depends=depends)
     flagged = [f["message"] for f in diag["identifiability"].values() if f["warn"]]
     warns = _warnings(summary, diag, lpost, map_v) + diag["checks"].pop("warnings")
     for w in warns:
@@ -184,6 +190,14 @@ def _warnings(summary: pd.DataFrame, diag: dict, lpost: LogPosterior, map_v: dic
     out += _mode_warnings(summary, diag.get("start_scan"))
     if not 0.15 <= diag["acceptance"] <= 0.7:
         out.append(f"mean acceptance fraction {diag['acceptance']:.2f} is outside [0.15, 0.7]")
+    # geometry: a spherical probe as large as the vesicle is more likely swapped or mistyped radii
+    probe = getattr(lpost.force_model.indenter, "radius", None)
+    ves = lpost.fixed.get("radius")
+    if probe is not None and ves is not None and probe >= ves:
+        out.append(f"the spherical probe (radius {probe * 1e6:.3g} µm) is as large as or larger than the vesicle "
+                   f"(radius {ves * 1e6:.3g} µm): check the two radii and their units (CLI --sphere is the probe's "
+                   "radius, --radius the vesicle's; colloidal probes are usually 1-10 µm); the tension model holds "
+                   "for any size ratio, but such a pairing is usually a mistake")
     # physics: the strain at the deepest point for the MAP parameters
     deepest = float(np.max(lpost.curve.depth) - map_v["d0"])
     if deepest > 0:

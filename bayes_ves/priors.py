@@ -101,9 +101,10 @@ class Priors(Mapping):
         return cls({k: (None if v is None else prior_from_dict(v)) for k, v in d.items()})
 
 
-def prior_names(model: str = "tension", indenter=None, noise: str = "gaussian", *, baseline: bool = True) -> list[str]:
+def prior_names(model: str = "tension", indenter=None, noise: str = "gaussian", *, baseline: bool = True,
+                tilt: bool = True) -> list[str]:
     """The parameters of a fit, in the table's order: the force model's for ``indenter``
-    (default ``Cone(18)``), the noise model's, and the baseline."""
+    (default ``Cone(18)``), the noise model's, and the baseline's offset and (with the offset) tilt."""
     from .indenters import Cone
     from .models import FORCE_MODELS
     from .noise import noise_model
@@ -114,12 +115,14 @@ def prior_names(model: str = "tension", indenter=None, noise: str = "gaussian", 
     names = {*FORCE_MODELS[model].parameters_for(indenter), *noise_model(noise).parameters}
     if baseline:
         names.add("baseline")
+        if tilt:
+            names.add("tilt")
     return [n for n in PARAMETERS if n in names]
 
 
 def default_priors(depth_span: float, *, radius: float | None, radius_sd: float | None = None,
                    half_angle_deg: float = 18.0, half_angle_sd_deg: float | None = None,
-                   baseline: bool = True, student_t: bool = False, ar1: bool = False,
+                   baseline: bool = True, tilt: bool = True, student_t: bool = False, ar1: bool = False,
                    hertz: bool = False, gp: str | None = None, depth_step: float | None = None,
                    indenter=None, noise: str | None = None, model: str | None = None) -> Priors:
     """The documented default priors (:mod:`bayes_ves.parameters`) of a fit.
@@ -141,6 +144,9 @@ def default_priors(depth_span: float, *, radius: float | None, radius_sd: float 
         Cone half-angle and its uncertainty [deg] (default: the indenter's angle).
     baseline : bool
         Include a baseline offset.
+    tilt : bool
+        Include a baseline tilt (a slope along the depth axis [N/m]: drift, virtual deflection), with
+        the offset; on by default.
     student_t, ar1 : bool
         Student-t noise (free nu); AR(1) noise (free rho).
     hertz : bool
@@ -163,7 +169,7 @@ def default_priors(depth_span: float, *, radius: float | None, radius_sd: float 
     noise = noise or gp or ("student" if student_t else "ar1" if ar1 else "gaussian")
     model = model or ("hertz" if hertz else "tension")
     indenter = Cone(half_angle_deg) if indenter is None else indenter
-    names = prior_names(model, indenter, noise, baseline=baseline)
+    names = prior_names(model, indenter, noise, baseline=baseline, tilt=tilt)
     angle = getattr(indenter, "half_angle_deg", half_angle_deg)
     ctx = PriorContext(depth_span=depth_span, depth_step=depth_step, radius=radius, radius_sd=radius_sd,
                        half_angle_deg=angle, half_angle_sd_deg=half_angle_sd_deg)

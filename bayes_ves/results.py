@@ -29,6 +29,7 @@ import pandas as pd
 from .data import ForceCurve
 from .errors import BadValueError, ResultFileError
 from .fileio import atomic_write
+from .identify import flag_text
 from .indenters import Indenter, indenter_from_dict
 from .integrity import CHECKSUM_ATTR, datatree_checksum, verify
 from .parameters import display
@@ -43,7 +44,13 @@ def summary_json(summary: pd.DataFrame) -> str:
     return json.dumps(summary.to_dict(orient="split"))
 
 
-_FLAG_WORDS = {"on_bound": "ON PRIOR BOUND", "not_identified": "NOT IDENTIFIED"}
+_FLAG_WORDS = {"on_bound": "ON PRIOR BOUND", "not_identified": "NOT IDENTIFIED", "conditional": "CONDITIONAL ON"}
+
+
+def _flag_words(flag: str) -> str:
+    """The summary table's words for a flag (``conditional:radius`` -> ``CONDITIONAL ON radius``)."""
+    status, _, on = flag.partition(":")
+    return f"{_FLAG_WORDS[status]} {on.replace('+', ', ')}" if on else _FLAG_WORDS[status]
 
 #: Groups recomputed on demand rather than written to the file.
 DERIVED_GROUPS = ("log_likelihood", "posterior_predictive")
@@ -141,7 +148,7 @@ class FitResult:
             vals = [r["mean"], r["sd"], r["q05"], r["q95"], r["map"]]
             rows.append(f"{name:16s} {unit:5s} " + " ".join(f"{v * scale:10.4g}" for v in vals)
                         + f" {r['ess_bulk']:9.0f} {r['ess_tail']:9.0f} {r['r_hat']:6.3f}"
-                        + (f"  {_FLAG_WORDS[flags[name]]}" if name in flags else ""))
+                        + (f"  {_flag_words(flags[name])}" if name in flags else ""))
         d = self.diagnostics
         taus = [t for t in d["tau"].values() if t is not None]
         tau_text = (f"max autocorrelation time {max(taus):.1f} steps (N/tau = {d['n_steps'] / max(taus):.0f})"
@@ -157,11 +164,12 @@ class FitResult:
 
     @property
     def flags(self) -> dict[str, str]:
-        """Parameters the data do not determine: name -> "on_bound" or "not_identified"
-        (:mod:`bayes_ves.identify`; noise-shape parameters only in ``diagnostics["identifiability"]``);
-        empty when every parameter is determined."""
+        """Parameters the data do not determine: name -> "on_bound", "not_identified" or
+        "conditional:<names>" (T0/K_A conditional on a contact offset or geometry the data do not
+        determine, e.g. "conditional:radius"; :mod:`bayes_ves.identify`; noise-shape parameters only in
+        ``diagnostics["identifiability"]``); empty when every parameter is determined."""
         ident = self.diagnostics.get("identifiability", {})
-        return {k: v["status"] for k, v in ident.items() if v.get("warn", v["status"] != "ok")}
+        return {k: flag_text(k, v) for k, v in ident.items() if v.get("warn", v["status"] != "ok")}
 
     def __repr__(self) -> str:
         return f"FitResult(parameters={self.parameters}, source={self.settings.get('source', '')!r})"
@@ -182,11 +190,62 @@ class FitResult:
         return core
 
     def to_netcdf(self, path: str | Path) -> Path:
-        """Write the result to ``path`` (netCDF via h5netcdf), atomically, with a checksum."""
+        """Write the result to ``path`` (netCDF via h5netcdf), atomically, with a checksum.
+
+        The result is serialised in memory, written to a temporary file beside ``path`` and renamed
+        onto it: a write that fails or is killed midway leaves the previous file (or none) in place,
+        never part of one (a killed run may leave a hidden ``.<name>.*.tmp`` file, which batch runs
+        remove).
+
+        Parameters
+        ----------
+        path : str or Path
+            The file to write, e.g. ``results/curve.nc``; missing folders are created.  An existing
+            folder is refused rather than given a file name bayes_ves would have to guess.
+
+        Returns
+        -------
+        Path
+            ``path``.
+
+        Raises
+        ------
+        OutputError
+            ``path`` is a folder, or the file cannot be written (no permission, a file in the way of
+            a folder, no space left, a file-size limit), naming the file and the fix.
+        """
+        import errno
+
+        from .errors import OutputError
+
+        path = Path(path)
+        if path.is_dir():
+            stem = Path(str(self.settings.get("source") or "result").split("#")[0]).stem or "result"
+            raise OutputError(f"{path} is a folder, not a file: to_netcdf needs the file to write, e.g. "
+                              f"result.to_netcdf('{path / (stem + '.nc')}')")
         # serialised in memory first: HDF5 never holds the target file, so a write that fails midway
         # (disk full, a file-size limit) is a plain OSError from Python and leaves no partial file
         data = _netcdf_bytes(self.stored_tree())
-        return atomic_write(path, lambda tmp: Path(tmp).write_bytes(data))
+        try:
+            return atomic_write(path, lambda tmp: Path(tmp).write_bytes(data))
+        except OutputError:
+            raise
+        except OSError as exc:
+            code = exc.errno
+            if isinstance(exc, FileExistsError | NotADirectoryError):
+                reason = f"a file is in the way of its folder ({exc.filename})"
+                fix = "move that file or choose another path"
+            elif code in (errno.EACCES, errno.EPERM, errno.EROFS):
+                reason, fix = (f"{exc.strerror or 'permission denied'} in {path.parent}",
+                               "choose a folder you can write to")
+            elif code == errno.EFBIG:
+                reason, fix = "file too large (a file-size limit)", "raise the limit or choose another folder"
+            elif code == errno.ENOSPC:
+                reason, fix = "no space left on the device", "free space or choose another folder"
+            else:
+                reason, fix = exc.strerror or " ".join(str(exc).split())[:160], "check the path and choose another"
+            raise OutputError(f"writing {path} failed: {reason}; no partial file is left: {fix} (CLI: another --out)") \
+                from None
 
 
 def _netcdf_bytes(tree) -> bytes:
@@ -251,7 +310,10 @@ def predict(result: FitResult, depth: np.ndarray | None = None, *, n_draws: int 
     if not np.all(inside):
         raise BadValueError(f"{int(np.sum(~inside))} of {inside.size} posterior draws put depth {np.max(depth):.4g} m "
                             "beyond the model's domain; predict at smaller depths")
-    return f + v["baseline"][:, None]
+    f = f + v["baseline"][:, None]
+    if "tilt" in v:
+        f += v["tilt"][:, None] * depth[None, :]
+    return f
 
 
 def posterior_median(result: FitResult) -> dict[str, float]:

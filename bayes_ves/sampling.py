@@ -40,7 +40,7 @@ from .data import ForceCurve
 from .errors import BadValueError, ConvergenceWarning
 from .indenters import Indenter
 from .likelihood import LogPosterior
-from .linear import scan_contact
+from .linear import baseline_fit, scan_contact
 from .parameters import PARAMETERS
 from .posterior import LYSIS_STRAIN, build_result
 from .priors import Priors
@@ -63,9 +63,9 @@ def initial_estimate(lpost: LogPosterior, *, polish: bool = True) -> dict[str, f
     amps = (scan.a[k], scan.c[k])[:scan.n_amplitudes]
     start = {"d0": scan.d0[k], **scan.geometry, **dict(zip(fm.amplitudes, amps, strict=True))}
     resid = curve.force - scan.a[k] * scan.G[k] - scan.c[k] * scan.H[k]
-    if pri.baseline is not None:
-        start["baseline"] = float(np.mean(resid))
-        resid = resid - start["baseline"]
+    base = baseline_fit(resid, pri, curve.depth)
+    start.update(base)
+    resid = resid - base.get("baseline", 0.0) - base.get("tilt", 0.0) * curve.depth
     start.update(lpost.noise_model.start(resid, pri))
     # keep the start strictly inside the prior support of log10 parameters
     for name in list(start):
@@ -107,11 +107,12 @@ def _polish_marginal(mpost, start: dict) -> dict[str, float]:
     for k, name in enumerate(mpost.linear):
         val = float(mean[0, k])
         p = mpost.priors[name]
-        if name != "baseline":
+        if name not in marginal.NUISANCE:
             val = float(np.clip(val, p.lo * 1.001 if p.lo > 0 else p.lo, p.hi * 0.999))
         out[name] = val
-    if "baseline" in start and "baseline" not in out:
-        out["baseline"] = start["baseline"]
+    for name in marginal.NUISANCE:
+        if name in start and name not in out:
+            out[name] = start[name]
     return out
 
 
@@ -289,8 +290,19 @@ def posterior_for(curve: ForceCurve, spec: ModelSpec) -> LogPosterior:
     return LogPosterior(curve, spec.force_model_for(curve, pri), pri, noise=spec.noise)
 
 
+def _seed_value(seed) -> int:
+    """The run's integer seed: ``seed`` itself, one draw from a Generator, or a fresh random one (None)."""
+    if seed is None:
+        return int(np.random.default_rng().integers(2**31 - 1))
+    if isinstance(seed, np.random.Generator):
+        return int(seed.integers(2**31 - 1))
+    if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
+        raise BadValueError(f"seed={seed!r}: expected a non-negative integer, a numpy.random.Generator or None")
+    return int(seed)
+
+
 def fit_spec(curve: ForceCurve, spec: ModelSpec, settings: SamplerSettings | None = None, *,
-             seed: int | None = None, progress: bool = False) -> FitResult:
+             seed: int | np.random.Generator | None = None, progress: bool = False) -> FitResult:
     """Posterior of one curve under the model ``spec``, sampled as ``settings`` say.
 
     Parameters
@@ -298,7 +310,7 @@ def fit_spec(curve: ForceCurve, spec: ModelSpec, settings: SamplerSettings | Non
     curve : ForceCurve
     spec : ModelSpec
     settings : SamplerSettings, optional
-    seed : int, optional
+    seed : int or numpy.random.Generator, optional
         Makes the run reproducible; drawn at random (and recorded) if omitted.
     progress : bool
         Show a progress bar (tqdm).
@@ -308,12 +320,11 @@ def fit_spec(curve: ForceCurve, spec: ModelSpec, settings: SamplerSettings | Non
     FitResult
     """
     settings = settings or SamplerSettings()
+    seed = _seed_value(seed)
     lpost = posterior_for(curve, spec)
     if settings.nwalkers is not None and settings.nwalkers < 2 * lpost.ndim:
         raise BadValueError(f"nwalkers={settings.nwalkers} must be at least 2 x {lpost.ndim} parameters "
                             f"({lpost.names})")
-    if seed is None:
-        seed = int(np.random.default_rng().integers(2**31 - 1))
     rng = np.random.default_rng(seed)
     max_steps = settings.max_steps or spec.noise_class().default_max_steps
     rule = engine.Rule(max_steps=max_steps, check_every=settings.check_every, tau_factor=settings.tau_factor,
@@ -375,8 +386,9 @@ def fit_spec(curve: ForceCurve, spec: ModelSpec, settings: SamplerSettings | Non
 
 def fit(curve: ForceCurve, *, radius=FROM_CURVE, radius_sd: float | None = None,
         indenter: Indenter | None = None, half_angle_sd_deg: float | None = None,
-        priors: Priors | None = None, noise: str = "gaussian", baseline: bool = True, model: str = "tension",
-        seed: int | None = None, nwalkers: int | None = None, max_steps: int | None = None, check_every: int = 100,
+        priors: Priors | None = None, noise: str = "gaussian", baseline: bool = True, tilt: bool = True,
+        model: str = "tension", seed: int | np.random.Generator | None = None, nwalkers: int | None = None,
+        max_steps: int | None = None, check_every: int = 100,
         tau_factor: float = 50.0, tau_rtol: float = 0.05, max_rhat: float = 1.01, min_ess: float = 400.0,
         max_draws: int = 1000, n_predictive: int = 200, linear: str = "integrate",
         progress: bool = False) -> FitResult:
@@ -400,20 +412,27 @@ def fit(curve: ForceCurve, *, radius=FROM_CURVE, radius_sd: float | None = None,
         Uncertainty of the cone's half-angle [deg]: sampled under a normal
         prior truncated to [10°, 40°].
     priors : Priors, optional
-        Replace the defaults (:mod:`bayes_ves.parameters`).
+        Replace the defaults (:mod:`bayes_ves.parameters`).  ``radius``, ``radius_sd``,
+        ``half_angle_sd_deg``, ``baseline=False`` and ``tilt=False`` given with it must agree with it
+        (a disagreement raises BadValueError naming both).
     noise : {"gaussian", "student", "ar1", "gp", "gp_ripple"}
         A noise model of :data:`bayes_ves.noise.NOISE_MODELS`: white Gaussian,
         Student-t (outliers), AR(1) along the curve (slow waves), or white plus a
         Gaussian process along the depth (celerite2, extra ``gp``): Matérn-3/2
         (slow waves), with "gp_ripple" plus an SHO term (interference ripple).
     baseline : bool
-        Sample a constant baseline offset b.
+        Fit a constant baseline offset b [N].
+    tilt : bool
+        Fit a baseline tilt b' [N/m] (the baseline's slope along the depth axis: drift, virtual
+        deflection) with the offset; on by default.  Both are integrated out exactly for Gaussian
+        noise models.  ``tilt=False`` (CLI ``--no-tilt``) for curves whose baseline was levelled.
     model : {"tension", "hertz"}
         A force model of :data:`bayes_ves.models.FORCE_MODELS`: the tension-based
         membrane model, or Hertz/Sneddon (Young's modulus E; a cone or a sphere;
         for comparison with :func:`bayes_ves.compare.compare`).
-    seed : int, optional
-        Makes the run reproducible; drawn at random (and recorded) if omitted.
+    seed : int or numpy.random.Generator, optional
+        Makes the run reproducible; drawn at random (and recorded) if omitted.  A Generator gives
+        the run's integer seed (one draw from it, recorded in the result).
     nwalkers : int, optional
         emcee walkers (>= 2 x the number of sampled parameters); default 32, or
         max(12, 2 x sampled parameters + 4) when the amplitudes are integrated out.
@@ -438,7 +457,7 @@ def fit(curve: ForceCurve, *, radius=FROM_CURVE, radius_sd: float | None = None,
     FitResult
     """
     spec = ModelSpec(indenter=indenter, model=model, noise=noise, radius=radius, radius_sd=radius_sd,
-                     half_angle_sd_deg=half_angle_sd_deg, baseline=baseline, priors=priors)
+                     half_angle_sd_deg=half_angle_sd_deg, baseline=baseline, tilt=tilt, priors=priors)
     settings = SamplerSettings(nwalkers=nwalkers, max_steps=max_steps, check_every=check_every,
                                tau_factor=tau_factor, tau_rtol=tau_rtol, max_rhat=max_rhat, min_ess=min_ess,
                                max_draws=max_draws, n_predictive=n_predictive, linear=linear)

@@ -23,32 +23,38 @@ import numpy as np
 
 from ._validation import robust_noise
 from .errors import BadValueError, NoSignalError
-from .linear import scan_contact
+from .linear import baseline_columns, scan_contact
 
 __all__ = ["MAX_FORCE_N", "MIN_DELTA_CHI2", "MIN_FORCE_N", "check_signal"]
 
 #: Smallest and largest plausible force change along a vesicle indentation curve [N].
 MIN_FORCE_N, MAX_FORCE_N = 1e-12, 1e-5
-#: Required improvement of chi-square (in white-noise variances) of the contact model over a flat baseline.
+#: Required improvement of chi-square (in white-noise variances) of the contact model over the baseline alone.
 MIN_DELTA_CHI2 = 30.0
 
 
-def _best_sse(lpost, force: np.ndarray, depth: np.ndarray) -> float:
+def _best_sse(force_model, priors, force: np.ndarray, depth: np.ndarray) -> float:
     """Smallest residual sum of squares of the force model (non-negative amplitudes), scanning the
     contact offset over its prior range at the geometry's prior medians."""
-    return float(np.min(scan_contact(lpost.force_model, lpost.priors, depth, force).sse))
+    return float(np.min(scan_contact(force_model, priors, depth, force).sse))
 
 
 def check_signal(lpost, *, min_delta_chi2: float = MIN_DELTA_CHI2) -> dict:
     """Raise NoSignalError if the curve of ``lpost`` shows no indentation; else return the numbers.
 
+    The indentation is judged against the baseline-only model of the fit (offset and tilt); the
+    wrong sign and the reversed depth axis are judged without a tilt (a steep tilt could make up
+    for a reversed curve's ramp), as the flipped or reversed curve fitting far better than the
+    curve as given.
+
     Returns
     -------
     dict
         force_range [N], noise_sd [N] (from successive differences), delta_chi2 of the contact
-        model over a flat baseline.
+        model over the baseline-only model.
     """
     curve = lpost.curve
+    fm = lpost.force_model
     y, d = curve.force, curve.depth
     order = np.argsort(d, kind="stable")
     span = float(np.ptp(y))
@@ -63,15 +69,16 @@ def check_signal(lpost, *, min_delta_chi2: float = MIN_DELTA_CHI2) -> dict:
                             "read as N (units off by 1e9 or 1e3)? Check the force unit (CLI: --force-unit)")
     sd = robust_noise(y[order])
     sd = sd if sd > 0 else span * 1e-6
-    sse0 = float(np.sum((y - (y.mean() if lpost.priors.baseline is not None else 0.0)) ** 2))
-    sse1 = _best_sse(lpost, y, d)
+    X = baseline_columns(lpost.priors, d)                 # the baseline-only model: offset (and tilt)
+    sse0 = float(np.sum((y - (0.0 if X is None else X @ np.linalg.lstsq(X, y, rcond=None)[0])) ** 2))
+    sse1 = _best_sse(fm, lpost.priors, y, d)
     delta = (sse0 - sse1) / sd**2
     out = {"force_range": span, "noise_sd": sd, "delta_chi2": delta}
-    if delta >= min_delta_chi2:
-        return out
-    flipped = (sse0 - _best_sse(lpost, -y, d)) / sd**2
+    flat = lpost.priors.replace(tilt=None) if lpost.priors.get("tilt") is not None else lpost.priors
+    as_given = _best_sse(fm, flat, y, d)
+    flipped = (as_given - _best_sse(fm, flat, -y, d)) / sd**2
     try:
-        reversed_ = (sse0 - _best_sse(lpost, y, -d)) / sd**2
+        reversed_ = (as_given - _best_sse(fm, flat, y, -d)) / sd**2
     except BadValueError:            # the reversed axis reaches beyond the domain: not the explanation
         reversed_ = -np.inf
     if max(flipped, reversed_) >= min_delta_chi2 and reversed_ >= flipped:
@@ -83,7 +90,9 @@ def check_signal(lpost, *, min_delta_chi2: float = MIN_DELTA_CHI2) -> dict:
                             f"only with its sign flipped: chi-square better by {flipped:.0f}): the force has the "
                             "wrong sign - flip it (instrument files: Preprocessing(flip_sign=True); text files: "
                             "negate the force column)")
-    raise NoSignalError(f"{where}: no indentation in the data: a model with contact fits no better than a flat "
+    if delta >= min_delta_chi2:
+        return out
+    raise NoSignalError(f"{where}: no indentation in the data: a model with contact fits no better than the "
                         f"baseline (chi-square better by {delta:.1f} < {min_delta_chi2:g} white-noise variances; "
                         f"force range {span:.3g} N, noise {sd:.3g} N); check that the curve contains the contact "
                         "and the approach into the vesicle (crop, segment, contact estimate)")

@@ -52,7 +52,7 @@ def test_result_contents(recovered):
                   "constant_data"):
         assert group in dt.children, group
     post = dt["posterior"]
-    assert set(post.data_vars) == {"T0", "K_A", "d0", "sigma", "baseline"}
+    assert set(post.data_vars) == {"T0", "K_A", "d0", "sigma", "baseline", "tilt"}
     assert post["T0"].dims == ("chain", "draw")
     assert dt["log_likelihood"]["force"].shape[:2] == post["T0"].shape
     np.testing.assert_array_equal(dt["observed_data"]["force"].values, curve.force)

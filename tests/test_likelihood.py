@@ -24,7 +24,7 @@ def _post(curve, **kw):
 
 def _theta(lp, n=6, seed=0):
     rng = np.random.default_rng(seed)
-    base = {"T0": 7.6e-4, "K_A": 0.026, "d0": 5e-8, "sigma": 2e-11, "baseline": 1e-12, "nu": 5.0}
+    base = {"T0": 7.6e-4, "K_A": 0.026, "d0": 5e-8, "sigma": 2e-11, "baseline": 1e-12, "tilt": 3e-5, "nu": 5.0}
     rows = []
     for _ in range(n):
         v = {k: val * (1 + 0.05 * rng.standard_normal()) if k != "d0" else val + 1e-8 * rng.standard_normal()
@@ -36,9 +36,9 @@ def _theta(lp, n=6, seed=0):
 def _model_force(curve, v, exact=False):
     if exact:
         return exact_force(np.clip(curve.depth - v["d0"], 0, None), T0=v["T0"], K_A=v["K_A"], radius=curve.radius,
-                           indenter=Cone(18)) + v["baseline"]
+                           indenter=Cone(18)) + v["baseline"] + v["tilt"] * curve.depth
     fm = ForwardModel(Cone(18))
-    return fm.force(curve.depth - v["d0"], v["T0"], v["K_A"], curve.radius) + v["baseline"]
+    return fm.force(curve.depth - v["d0"], v["T0"], v["K_A"], curve.radius) + v["baseline"] + v["tilt"] * curve.depth
 
 
 def test_gaussian_matches_direct_formula(curve):
@@ -82,7 +82,7 @@ def test_outside_support_and_domain_is_minus_inf(curve):
     # a tiny vesicle makes the deepest point leave the model's domain: -inf, not an error
     small = simulate_curve(T0=7.6e-4, K_A=0.026, radius=3.2e-6, n_points=100, max_depth_m=6.3e-6, rng=1)
     lq = _post(small)
-    t = lq.pack({"T0": 7.6e-4, "K_A": 0.026, "d0": -0.2e-6, "sigma": 2e-11, "baseline": 0.0})
+    t = lq.pack({"T0": 7.6e-4, "K_A": 0.026, "d0": -0.2e-6, "sigma": 2e-11, "baseline": 0.0, "tilt": 0.0})
     assert lq(t[None, :])[0] == -np.inf
 
 

@@ -61,17 +61,24 @@ def test_marginal_is_the_gaussian_integral(noise, sample):
     cov = root[0] @ root[0].T
     A = np.linalg.inv(cov)
     ll = _full_loglike(mp, v, beta)
-    mu, prec = mp.baseline_normal
-    lp_b = 0.5 * math.log(prec / (2 * math.pi)) - 0.5 * prec * (beta[-1] - mu) ** 2
+    assert set(mp.nuisance_normal) == {"baseline", "tilt"}    # both baseline terms, normal priors
+
+    def lp_nuisance(b):
+        """The normal priors of the baseline's offset and tilt at b."""
+        out = 0.0
+        for name, (mu, prec) in mp.nuisance_normal.items():
+            out += 0.5 * math.log(prec / (2 * math.pi)) - 0.5 * prec * (b[mp.linear.index(name)] - mu) ** 2
+        return out
+
+    lp_b = lp_nuisance(beta)
     m = len(mp.linear)
     expect = ll + lp_b + 0.5 * m * math.log(2 * math.pi) - 0.5 * np.linalg.slogdet(A)[1]
     assert logml[0] == pytest.approx(expect, abs=1e-6 * abs(expect) + 1e-6)
-    # the full log-likelihood (+ baseline prior) is quadratic with Hessian A around beta_hat
+    # the full log-likelihood (+ baseline priors) is quadratic with Hessian A around beta_hat
     rng = np.random.default_rng(0)
     for _ in range(3):
         d = root[0] @ rng.standard_normal(m)              # one conditional sd away
-        lpd = _full_loglike(mp, v, beta + d) + 0.5 * math.log(prec / (2 * math.pi)) \
-            - 0.5 * prec * (beta[-1] + d[-1] - mu) ** 2
+        lpd = _full_loglike(mp, v, beta + d) + lp_nuisance(beta + d)
         assert lpd - (ll + lp_b) == pytest.approx(-0.5 * d @ A @ d, abs=1e-6 * (1 + abs(lpd)))
 
 
@@ -161,11 +168,12 @@ def test_integrated_matches_brute_force(noise):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         a = fit_spec(c, spec, SamplerSettings(linear="integrate", max_draws=4000), seed=1)
-        b = fit(c, radius=10e-6, noise=noise, linear="sample", max_draws=4000, seed=2)
+        # sampling everything mixes slowly along the T0 - baseline tilt ridge (tau ~250 steps for AR(1))
+        b = fit(c, radius=10e-6, noise=noise, linear="sample", max_draws=4000, seed=2, max_steps=40000)
     assert a.diagnostics["linear"]["method"] == "integrated"
     assert b.diagnostics["linear"]["method"] == "sampled"
     assert a.diagnostics["converged"] and b.diagnostics["converged"]
-    names = ["T0", "K_A", "d0", "sigma"]
+    names = ["T0", "K_A", "d0", "sigma", "baseline", "tilt"]
     qa, qb = _quantiles(a, names), _quantiles(b, names)
     for n in names:
         sd = float(b.summary.loc[n, "sd"])

@@ -97,14 +97,15 @@ class ForceModel:
         raise NotImplementedError
 
     def residual_sums(self, depth: np.ndarray, y: np.ndarray, v: dict, baseline: np.ndarray, *,
-                      scale: np.ndarray | None = None,
+                      tilt: np.ndarray | None = None, scale: np.ndarray | None = None,
                       ar1: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Per row, the sum over points of r² (``log1p(scale r²)``; AR(1) form with ``ar1=rho``),
-        r = y - baseline - f, and the in-domain flag (sum ``inf`` outside)."""
+        r = y - baseline - tilt depth - f (``tilt`` (W,) [N/m] or None), and the in-domain flag
+        (sum ``inf`` outside)."""
         raise NotImplementedError
 
     def moments(self, depth: np.ndarray, y: np.ndarray, v: dict, *, ar1: np.ndarray | None = None):
-        """Optional fast path: per row, the moments (W, 4, 4) of the columns (y, basis_1, basis_2, 1)
+        """Optional fast path: per row, the moments (W, 5, 5) of the columns (y, basis_1, basis_2, 1, depth)
         (white, or the AR(1) form with ``ar1=rho``; see
         :meth:`bayes_ves.forward.ForwardModel.basis_moments`) and the in-domain flag; None when the
         model has none (the columns are then built from :meth:`force`)."""

@@ -63,9 +63,9 @@ class TensionModel(ForceModel):
     def basis(self, depth, v, d0):
         return self.forward.basis(depth, v["radius"], shift=d0, **self._angle(v))
 
-    def residual_sums(self, depth, y, v, baseline, *, scale=None, ar1=None):
+    def residual_sums(self, depth, y, v, baseline, *, tilt=None, scale=None, ar1=None):
         return self.forward.residual_sums(depth, y, v["T0"], v["K_A"], v["radius"], v["d0"], baseline,
-                                          scale=scale, ar1=ar1, **self._angle(v))
+                                          tilt=tilt, scale=scale, ar1=ar1, **self._angle(v))
 
     def moments(self, depth, y, v, *, ar1=None):
         if self.angle_free:

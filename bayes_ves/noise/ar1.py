@@ -35,7 +35,7 @@ class AR1Noise(NoiseModel):
     def loglike(self, model, y, v):
         sigma, rho = v["sigma"], v["rho"]
         one = 1.0 - rho**2
-        s, inside = model.residual_sums(self.depth, y, v, v["baseline"], ar1=rho)
+        s, inside = model.residual_sums(self.depth, y, v, v["baseline"], tilt=v.get("tilt"), ar1=rho)
         ll = -0.5 * s / (sigma**2 * one) - self.n * np.log(sigma) - 0.5 * (self.n - 1) * np.log(one) \
             - self.n * LOG_SQRT_2PI
         ll[~inside] = -np.inf

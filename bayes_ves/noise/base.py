@@ -85,7 +85,8 @@ class NoiseModel:
 
     def loglike(self, model, y: np.ndarray, v: dict) -> np.ndarray:
         """Summed log-likelihood (W,) of the data ``y`` (N,) under force ``model`` at rows ``v``;
-        ``-inf`` outside the model's domain.  ``v["baseline"]`` is the offset (zeros if absent)."""
+        ``-inf`` outside the model's domain.  ``v["baseline"]`` is the offset (zeros if absent),
+        ``v["tilt"]`` [N/m], when present, the baseline's slope along the depth axis."""
         raise NotImplementedError
 
     def pointwise(self, resid: np.ndarray, v: dict) -> np.ndarray:
@@ -113,7 +114,7 @@ class NoiseModel:
         raise NotImplementedError
 
     def gram_from_table(self, y: np.ndarray, v: dict, table: tuple):
-        """Optional fast path: :meth:`gram` of the columns (y, G, H, 1) with the basis computed
+        """Optional fast path: :meth:`gram` of the columns (y, G, H, 1, depth) with the basis computed
         inside a fused kernel from the forward model's ``table``
         (:meth:`bayes_ves.forward.ForwardModel.basis_table`); None when this model has none."""
         return None

@@ -21,7 +21,7 @@ class GaussianNoise(NoiseModel):
 
     def loglike(self, model, y, v):
         sigma = v["sigma"]
-        sse, inside = model.residual_sums(self.depth, y, v, v["baseline"])
+        sse, inside = model.residual_sums(self.depth, y, v, v["baseline"], tilt=v.get("tilt"))
         ll = -0.5 * sse / sigma**2 - self.n * np.log(sigma) - self.n * LOG_SQRT_2PI
         ll[~inside] = -np.inf
         return ll

@@ -55,6 +55,8 @@ class GPNoiseModel(NoiseModel):
     def loglike(self, model, y, v):
         f, inside = model.force(self.depth, v, v["d0"])
         f += v["baseline"][:, None]
+        if "tilt" in v:
+            f += v["tilt"][:, None] * self.depth[None, :]
         ll = np.full(f.shape[0], -np.inf)
         if np.any(inside):
             sub = {k: a[inside] for k, a in v.items()}

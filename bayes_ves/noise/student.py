@@ -26,7 +26,8 @@ class StudentNoise(NoiseModel):
 
     def loglike(self, model, y, v):
         nu, sigma = v["nu"], v["sigma"]
-        s, inside = model.residual_sums(self.depth, y, v, v["baseline"], scale=1.0 / (nu * sigma**2))
+        s, inside = model.residual_sums(self.depth, y, v, v["baseline"], tilt=v.get("tilt"),
+                                        scale=1.0 / (nu * sigma**2))
         ll = self.n * self._const(nu, sigma) - 0.5 * (nu + 1) * s
         ll[~inside] = -np.inf
         return ll
