@@ -264,6 +264,15 @@ def _detect_encoding(path: Path) -> tuple[str, str | None]:
     return "utf-8", None
 
 
+def _blank(line: str) -> bool:
+    """A line holding no data: empty, whitespace, or only delimiters (a spreadsheet's empty row ``,,``).
+
+    Such lines are skipped wherever they are (typically a trailing blank line, a line of spaces or
+    tabs, or ``;;`` rows at the end of a spreadsheet export): they hold no values to lose.
+    """
+    return not line.strip(" \t\r\n\f\v,;\ufeff")
+
+
 def _scan(path: Path, encoding: str, want: int = 6) -> tuple[dict, list[tuple[int, str]]]:
     """One pass over the file: the metadata line and the first ``want`` data lines (with line numbers)."""
     from .errors import DataFormatError
@@ -277,7 +286,7 @@ def _scan(path: Path, encoding: str, want: int = 6) -> tuple[dict, list[tuple[in
                         meta = json.loads(ln[len(_META_PREFIX):])
                     except json.JSONDecodeError:
                         raise DataFormatError(f"{path}: unreadable metadata line {no}: {ln[:80]!r}") from None
-                elif len(sample) < want and ln.strip() and not ln.lstrip().startswith("#"):
+                elif len(sample) < want and not _blank(ln) and not ln.lstrip().startswith("#"):
                     sample.append((no, ln.rstrip("\r\n")))
                 elif len(sample) >= want and not ln.startswith("#"):
                     break                       # metadata is written at the top
@@ -322,8 +331,9 @@ def _is_number(cell: str, decimal_comma: bool) -> bool:
 
 def _header_parts(cell: str) -> tuple[str, str | None, bool]:
     """(name, unit or None, unit was bracketed) of a column name like 'depth [um]', 'force (nN)', 'depth_nm'."""
-    m = re.search(r"[\[(]\s*([^\])]*?)\s*[\])]", cell)
-    if m:
+    groups = list(re.finditer(r"[\[(]\s*([^\])]*?)\s*[\])]", cell))
+    if groups:      # 'Height (measured) [um]': the last bracket if it is a unit, else the first
+        m = groups[-1] if groups[-1].group(1).lower() in UNITS.keys() | _OTHER_UNITS else groups[0]
         return cell[: m.start()].strip().lower(), m.group(1), True
     m = re.search(r"[_ ]([a-zA-Zµμ]+)\s*$", cell)
     if m and m.group(1).lower() in UNITS.keys() | _OTHER_UNITS:
@@ -331,14 +341,146 @@ def _header_parts(cell: str) -> tuple[str, str | None, bool]:
     return cell.strip().lower(), None, False
 
 
-def _column_scale(path: Path, label: str, position: int, cell: str | None, flag: str | None) -> tuple[float, str]:
-    """SI scale of the depth or force column from its header cell and the unit flag; (scale, note)."""
+#: Column names (normalised: lower case, words split at camelCase, '_', '-', punctuation) that a header
+#: may use, in order of preference within each role.  "depth": positive into the sample, used as is;
+#: "position": the tip position (e.g. JPK's 'Tip-Sample Separation', 'Vertical Tip Position'),
+#: decreasing into the sample, turned into a depth by :func:`bayes_ves.preprocess.preprocess`.
+_ROLE_NAMES = {
+    "depth": ("depth", "indentation", "indentation depth", "indent", "ind"),
+    "position": ("tip sample separation", "separation", "sep", "vertical tip position", "tip position"),
+    "force": ("force", "f", "vertical force"),
+    "deflection": ("vertical deflection", "v deflection", "vdeflection", "deflection", "defl"),
+}
+_HEIGHT_WORDS = {"height", "z", "zsnsr", "piezo", "lvdt"}
+
+
+def _role(cell: str) -> tuple[str | None, int, str | None]:
+    """(role, preference rank, unit) of a header cell; role None for names not known."""
+    raw = cell.strip().lstrip("\ufeff")
+    _, unit, _ = _header_parts(raw)
+    groups = list(re.finditer(r"\s*[\[(]\s*([^\])]*?)\s*[\])]\s*", raw))
+    if groups and unit is not None and groups[-1].group(1) == unit:
+        raw = raw[: groups[-1].start()]
+    elif unit is not None and not groups:
+        raw = re.sub(r"[_ ][a-zA-Zµμ]+\s*$", "", raw)
+    name = re.sub(r"(?<=[a-z])(?=[A-Z])", " ", raw)
+    name = " ".join(re.sub(r"[\W_]+", " ", name.lower()).split())
+    for role, names in _ROLE_NAMES.items():
+        if name in names:
+            return role, names.index(name), unit
+    words = set(name.split())
+    if name in _TIME_NAMES or words & {"time", "timestamp"} or (unit or "").lower() in _TIME_UNITS:
+        return "time", 0, unit
+    if words & _HEIGHT_WORDS or name.replace(" ", "") in {"zsensor", "zsense", "zextension"}:
+        return "height", 0, unit
+    return None, 0, unit
+
+
+def _choose_columns(path: Path, header: list[str] | None, width: int,
+                    columns: tuple[int, int] | None) -> tuple[tuple[int, int], str, str | None, bool]:
+    """Which columns hold the depth (or tip position) and the force.
+
+    Returns ((depth column, force column), kind "depth" or "position", a note saying the choice
+    (None when a two-column file holds them in order), whether the header named them).
+    """
+    from .errors import BadValueError, DataFormatError
+
+    roles = [_role(c) for c in header] if header is not None else None
+    named = (lambda k: f" {header[k]!r}") if header is not None else (lambda k: "")
+    if columns is not None:
+        cols = tuple(columns) if isinstance(columns, tuple | list) else ()
+        if (len(cols) != 2 or not all(isinstance(c, int | np.integer) and 0 <= c < width for c in cols)
+                or cols[0] == cols[1]):
+            raise BadValueError(f"columns={columns!r}: expected two different column indices (depth, force), "
+                                f"counting from 0, below {width} (the columns of {path.name})")
+        cols = (int(cols[0]), int(cols[1]))
+        kind = "position" if roles is not None and roles[cols[0]][0] == "position" else "depth"
+        return cols, kind, (f"depth from column {cols[0] + 1}{named(cols[0])}, force from column {cols[1] + 1}"
+                            f"{named(cols[1])} (given: columns={cols})"), False
+    if header is None:
+        note = None
+        if width > 2:
+            note = (f"no header names the columns: depth and force taken from columns 1 and 2 of {width} (name them "
+                    "in a header line, e.g. 'depth [um],force [nN]', or pass load_text(path, columns=(i, j)))")
+            _warn(f"{path.name}: {note}")
+        return (0, 1), "depth", note, False
+    fix = ("name the columns in the header (e.g. 'depth [um]' and 'force [nN]'), or pass "
+           "load_text(path, columns=(depth index, force index)), counting from 0")
+
+    def pick(label: str, levels: tuple[str, ...]) -> tuple[int | None, list[int]]:
+        cands = sorted((levels.index(r), rank, k) for k, (r, rank, unit) in enumerate(roles) if r in levels
+                       and (r != "deflection" or (unit or "").lower() in _FORCE_UNITS))
+        if not cands:
+            return None, []
+        if len(cands) > 1 and cands[0][:2] == cands[1][:2]:
+            both = " and ".join(f"{k + 1} {header[k]!r}" for _, _, k in cands[:2])
+            raise DataFormatError(f"{path}: columns {both} both name the {label}; bayes_ves will not guess which "
+                                  f"one to use: delete or rename the other column, or pass load_text(path, "
+                                  f"columns=(depth index, force index)), counting from 0")
+        return cands[0][2], [k for _, _, k in cands[1:]]
+
+    i_depth, alt_depth = pick("depth", ("depth", "position"))
+    i_force, alt_force = pick("force", ("force", "deflection"))
+    if i_depth is None or i_force is None:
+        have = i_force if i_depth is None else i_depth
+        resolved = False
+        if width == 2:
+            other = None if have is None else 1 - have
+            want = _LENGTH_UNITS if i_depth is None else _FORCE_UNITS
+            if other is not None and roles[other][0] is None and (roles[other][2] or "").lower() in want:
+                i_depth, i_force = (other, have) if i_depth is None else (have, other)     # named by its unit
+                resolved = True
+            elif not any(r in ("height", "deflection") for r, _, _ in roles):
+                return (0, 1), "depth", None, False       # two columns, in order: checked by _column_scale
+        if not resolved:
+            hints = []
+            for k, (r, _, unit) in enumerate(roles):
+                if r == "height":
+                    hints.append(f"column {k + 1} {header[k]!r} is a height (piezo or sensor), not the depth: "
+                                 "the depth needs the deflection correction and a contact point - export the "
+                                 "indentation or the tip-sample separation, or load the instrument's own file "
+                                 "with bayes_ves.load_curve (CLI: bayes-ves fit FILE)")
+                elif r == "deflection" and i_force is None:
+                    hints.append(f"column {k + 1} {header[k]!r} is the cantilever deflection in "
+                                 f"{unit or 'unknown units'}, not a force: export it in N (calibrated as force), "
+                                 "or multiply by the spring constant and name the column 'force [N]'")
+            missing = " and ".join(x for x, i in (("depth", i_depth), ("force", i_force)) if i is None)
+            raise DataFormatError(
+                f"{path}: no column of the header {header} is named as the {missing}; expected names such as "
+                "'depth', 'indentation' (positive into the sample), 'separation', 'tip position' (the tip "
+                "position) and 'force', 'vertical deflection [N]', each with its unit, e.g. 'depth [um]', "
+                f"'force [nN]'" + "".join(f"; {h}" for h in hints) + f". Fix: {fix}")
+    if width == 2 and (i_depth, i_force) == (0, 1) and roles[0][0] == "depth":
+        return (0, 1), "depth", None, True
+    unused = [f"{header[k]!r}" for k in range(width) if k not in (i_depth, i_force)]
+    note = (f"depth from column {i_depth + 1} {header[i_depth]!r}, force from column {i_force + 1} "
+            f"{header[i_force]!r} (found by the header" + (f"; not used: {', '.join(unused)}" if unused else "") + ")")
+    passed = [(label, alts) for label, alts in (("depth", alt_depth), ("force", alt_force)) if alts]
+    if passed:
+        said = "; ".join(f"{', '.join(f'column {k + 1} {header[k]!r}' for k in alts)} could also be the {label}"
+                         for label, alts in passed)
+        note += (f"; {said}: the first of each in the order {', '.join(_ROLE_NAMES['depth'] + _ROLE_NAMES['position'])}"
+                 f" / {', '.join(_ROLE_NAMES['force'] + _ROLE_NAMES['deflection'])} is used; pass load_text(path, "
+                 "columns=(i, j)) to choose another")
+        _warn(f"{path.name}: {note}")
+    return (i_depth, i_force), roles[i_depth][0] if roles[i_depth][0] == "position" else "depth", note, True
+
+
+def _column_scale(path: Path, label: str, position: int, cell: str | None, flag: str | None,
+                  by_header: bool = False) -> tuple[float, str]:
+    """SI scale of the depth or force column from its header cell and the unit flag; (scale, note).
+
+    ``by_header``: the column was chosen by its name (else by its position: depth first, then force).
+    """
     from .errors import BadValueError, DataFormatError
 
     kind, allowed, names, si = (("length", _LENGTH_UNITS, _LENGTH_NAMES, "m") if label == "depth"
                                 else ("force", _FORCE_UNITS, _FORCE_NAMES, "N"))
-    expect = (f"column {position + 1} must be the {label} (a {kind}, in {names}); the file needs depth first, "
-              "then force")
+    if by_header:
+        expect = f"column {position + 1} was chosen as the {label} by its name, so it must be a {kind} (in {names})"
+    else:
+        expect = (f"column {position + 1} must be the {label} (a {kind}, in {names}); the file needs depth first, "
+                  "then force")
     flag_scale = None
     if flag is not None:
         if flag.lower() not in allowed:
@@ -386,7 +528,7 @@ def _bad_line(path: Path, encoding: str, delim: str | None, columns, decimal_com
     """
     with open(path, encoding=encoding) as fh:
         for no, ln in enumerate(fh, start=1):
-            if no < start or not ln.strip() or ln.lstrip().startswith("#"):
+            if no < start or _blank(ln) or ln.lstrip().startswith("#"):
                 continue
             line = ln.rstrip("\r\n")
             cells = _split_csv(line, delim)
@@ -402,11 +544,18 @@ def _data_line(path: Path, encoding: str, start: int, row: int) -> int:
     k = -1
     with open(path, encoding=encoding) as fh:
         for no, ln in enumerate(fh, start=1):
-            if no >= start and ln.strip() and not ln.lstrip().startswith("#"):
+            if no >= start and not _blank(ln) and not ln.lstrip().startswith("#"):
                 k += 1
                 if k == row:
                     return no
     return -1
+
+
+def _lines(path: Path, encoding: str):
+    """The file's lines, a line without data (:func:`_blank`) given as an empty one (which numpy skips)."""
+    with open(path, encoding=encoding, newline=None) as fh:
+        for ln in fh:
+            yield "\n" if _blank(ln) else ln
 
 
 def _read_numbers(path: Path, encoding: str, delim: str | None, columns, decimal_comma: bool,
@@ -414,28 +563,36 @@ def _read_numbers(path: Path, encoding: str, delim: str | None, columns, decimal
     """The two wanted columns of every data line from line ``start`` on, as an (N, 2) float array.
 
     Every line must hold ``width`` cells (``trailing``: plus an empty one after a final delimiter):
-    a line with more or fewer is refused, never read in part.
+    a line with more or fewer is refused, never read in part.  Lines without data (empty, whitespace,
+    only delimiters) are skipped.  Other columns may hold text (e.g. a segment name): only the wanted
+    columns must be numbers.
     """
     from .errors import DataFormatError
 
     kw = {"delimiter": delim, "comments": "#", "usecols": tuple(range(width)) if trailing else None, "ndmin": 2,
-          "encoding": encoding, "skiprows": start - 1, "dtype": float}
+          "skiprows": start - 1, "dtype": float}
     if delim is not None:
         kw["quotechar"] = '"'
     if decimal_comma:
         kw["converters"] = lambda s: float(s.replace(",", "."))
     try:
-        data = np.loadtxt(path, **kw)
+        try:
+            return np.loadtxt(_lines(path, encoding), **kw)[:, list(columns)]
+        except (ValueError, IndexError) as exc:
+            no, ln, what = _bad_line(path, encoding, delim, columns, decimal_comma, start, width)
+            if no >= 0:
+                hint = ("; it has decimal commas: use decimal points, or ';' between the columns"
+                        if re.search(r"\d,\d", ln) and not decimal_comma and "numbers" in what else "")
+                raise DataFormatError(f"{path}: line {no} {what}: {ln[:80]!r}{hint}") from None
+            # every line has ``width`` cells and numbers where wanted: another column holds text
+            kw["usecols"] = tuple(columns)
+            try:
+                return np.loadtxt(_lines(path, encoding), **kw)
+            except (ValueError, IndexError):
+                raise DataFormatError(f"{path}: cannot read columns {columns[0] + 1} and {columns[1] + 1} as "
+                                      f"numbers ({' '.join(str(exc).split())[:120]})") from None
     except UnicodeDecodeError as exc:
         raise DataFormatError(f"{path} is not {encoding} text ({exc.reason}): save it as UTF-8") from None
-    except (ValueError, IndexError):
-        no, ln, what = _bad_line(path, encoding, delim, columns, decimal_comma, start, width)
-        if no < 0:
-            raise
-        hint = ("; it has decimal commas: use decimal points, or ';' between the columns"
-                if re.search(r"\d,\d", ln) and not decimal_comma and "numbers" in what else "")
-        raise DataFormatError(f"{path}: line {no} {what}: {ln[:80]!r}{hint}") from None
-    return data[:, list(columns)]
 
 
 def _check_scale(path: Path, data: np.ndarray, notes: list[str], flags: tuple) -> None:
@@ -549,32 +706,110 @@ def bin_points(curve: ForceCurve, n_points: int, *, why: str = "") -> ForceCurve
                            "itself)", depth=d, force=f)
 
 
+def _instrument_text(path: Path) -> str | None:
+    """What instrument export a text file is, from its first lines; None for anything else.
+
+    Recognised: JPK text exports (JPK Data Processing's 'Export data to text': ``# TEXT EXPORT``, or
+    '#' header lines ``columns: ... vDeflection ...`` and ``units:``/``fancyNames:``), AFM Workshop CSV
+    ('Force-Distance Curve' first) and afmformats' own .tab ('# afmformats' first).
+    """
+    try:
+        with open(path, "rb") as fh:
+            head = fh.read(32768)
+    except OSError:
+        return None
+    if head.startswith((b"\xff\xfe", b"\xfe\xff")):
+        text = head.decode("utf-16", errors="replace")
+    else:
+        text = head.decode("utf-8", errors="replace").lstrip("\ufeff")
+    lines = text.splitlines()[:300]
+    first = next((ln.strip() for ln in lines if ln.strip()), "")
+    if first.lower().startswith("force-distance curve"):
+        return "an AFM Workshop force-curve export"
+    if first.lower().startswith("# afmformats") or any(ln.startswith("# BEGIN METADATA") for ln in lines[:10]):
+        return "afmformats' own tab-separated export"
+    jpk_columns = any(re.match(r"#\s*columns\s*:.*\bvDeflection\b", ln) for ln in lines)
+    if any(ln.strip().upper() == "# TEXT EXPORT" for ln in lines[:5]) or (
+            jpk_columns and any(re.match(r"#\s*(units|fancyNames)\s*:", ln) for ln in lines)):
+        return "a JPK text export (JPK Data Processing 'Export data to text')"
+    return None
+
+
+def _from_position(path: Path, data: np.ndarray, cell: str, steps: tuple, metadata: dict, *, max_force,
+                   max_depth, n_points) -> ForceCurve:
+    """A curve from a tip-position column (decreasing into the sample) and the force, by the instrument
+    pipeline (:func:`bayes_ves.preprocess.preprocess`) without the deflection correction."""
+    from .errors import DataFormatError
+    from .preprocess import Preprocessing, preprocess
+
+    k = metadata.pop("spring_constant", None)
+    source = metadata.pop("source")
+    first = (steps[0] + f"; {cell!r} is a tip position (it decreases into the sample), not a depth: the depth "
+             "from a first contact estimate and the force baseline follow as for instrument files")
+    # n_points = all points: preprocess does not bin; _finish crops and bins as for any text file
+    settings = Preprocessing(tip_correction=False, n_points=max(data.shape[0], MIN_POINTS))
+    try:
+        curve = preprocess(data[:, 0], data[:, 1], spring_constant=k, settings=settings, source=source,
+                           steps=(first, *steps[1:], *metadata.pop("steps", ())), **metadata)
+    except DataFormatError:
+        raise
+    except ValueError as exc:
+        raise DataFormatError(f"{path}: {exc}") from None
+    return _finish(curve, max_force=max_force, max_depth=max_depth, n_points=n_points)
+
+
 def load_text(path: str | Path, *, depth_unit: str | None = None, force_unit: str | None = None,
-              columns: tuple[int, int] = (0, 1), max_force: float | None = None, max_depth: float | None = None,
+              columns: tuple[int, int] | None = None, max_force: float | None = None, max_depth: float | None = None,
               n_points: int | None = None, **metadata) -> ForceCurve:
-    """Read a two-column text or CSV file of depth and force.
+    """Read a text or CSV table of depth and force.
 
     Convention: delimiter comma, tab, semicolon or whitespace; lines starting
     with ``#`` are comments; an optional header row names the columns with
     their units, e.g. ``depth [um], force [nN]`` or ``depth_m force_N``.
+
+    Columns: with a header, the depth and the force are found by their names
+    wherever they are, among other columns (time, height, ...): the depth as
+    ``depth`` or ``indentation`` (positive into the sample, used as is) or, if
+    there is none, a tip position ``separation`` / ``tip-sample separation`` /
+    ``tip position`` / ``vertical tip position`` (decreasing into the sample;
+    turned into a depth from a first contact estimate, with the force baseline
+    subtracted, by :func:`bayes_ves.preprocess.preprocess` without the
+    deflection correction); the force as ``force`` or, if there is none,
+    ``vertical deflection`` in a force unit.  Names are matched in any case
+    and spelling (``Vertical Deflection``, ``vDeflection``, ``tip_position``).
+    The choice is recorded in ``steps``; when another column could also serve,
+    it is said in a warning too, and two columns of the same name are refused.
+    A height (piezo or sensor) or a deflection in m or V is not a depth or a
+    force and is refused when nothing else is.  A two-column file whose header
+    names neither is read as depth, then force; without a header the first
+    two columns are used (with a warning when there are more).  ``columns``
+    chooses explicitly.
+
     Units come from the header or from ``depth_unit`` / ``force_unit``; a flag
     that contradicts the header is an error; with neither, SI (m, N) is
     assumed and recorded.  Unknown header units, a time column, or a force
     unit on the depth column are refused.  Semicolon- or tab-separated files
     with decimal commas (``1,5;2,3``) are read; UTF-8 (with or without BOM)
-    and UTF-16 files are read.  Exact duplicate rows (a file concatenated
+    and UTF-16 files, Windows line ends, a delimiter at the end of each line
+    and lines without data (blank, whitespace, only delimiters, e.g. at the
+    end of the file) are read.  Exact duplicate rows (a file concatenated
     twice, repeated lines) are removed with a warning and a note in ``steps``.
     The curve is then cropped (``max_force``, ``max_depth``) and binned
     (``n_points``; by default curves longer than :data:`MAX_POINTS` are binned
     to it, with a warning), each step recorded.
+
+    Instrument exports (JPK text exports, AFM Workshop CSV, afmformats' .tab,
+    NT-MDT Nova text of more than two columns) are refused with a pointer to
+    :func:`bayes_ves.loading.load_curve`, which reads them.
 
     Parameters
     ----------
     path : str or Path
     depth_unit, force_unit : str, optional
         e.g. "um", "nm", "m"; "nN", "pN", "N".
-    columns : (int, int)
-        Column indices of depth and force.
+    columns : (int, int), optional
+        Column indices (from 0) of the depth (or tip position) and the force; by default
+        found by the header's names (see above).
     max_force, max_depth : float, optional
         Crop at the first point above this force [N] or depth [m].
     n_points : int, optional
@@ -593,6 +828,13 @@ def load_text(path: str | Path, *, depth_unit: str | None = None, force_unit: st
 
     path = Path(path)
     encoding, enc_note = _detect_encoding(path)
+    instrument = _instrument_text(path)
+    if instrument is not None:
+        raise DataFormatError(f"{path} is {instrument}, not a table of depth and force: load it with "
+                              f"bayes_ves.load_curve(path) (CLI: bayes-ves fit {path.name}), which reads the "
+                              "instrument's channels, selects the approach segment and corrects the deflection "
+                              "(with spring_constant=/sensitivity=, CLI --spring-constant/--sensitivity, if the file "
+                              "lacks them)")
     meta, sample = _scan(path, encoding)
     for key in ("radius", "radius_sd", "truth", "spring_constant"):
         if key in meta and key not in metadata:
@@ -619,7 +861,7 @@ def load_text(path: str | Path, *, depth_unit: str | None = None, force_unit: st
             raise DataFormatError(f"{path}: cells like {comma_cells[0]!r} use decimal commas inside "
                                   f"comma-separated columns, which is ambiguous: export with decimal points, "
                                   "or with ';' between the columns")
-    width = max(columns) + 1
+    width = 2
     if header is not None and len(header) < width:
         raise DataFormatError(f"{path}: the header {header!r} names {len(header)} column(s); expected depth and "
                               "force")
@@ -632,14 +874,29 @@ def load_text(path: str | Path, *, depth_unit: str | None = None, force_unit: st
                 "columns" if re.search(r"\d,\d", line) else "")
         raise DataFormatError(f"{path}: line {no} has {len(rows[0])} column(s); expected two, depth and "
                               f"force{hint}")
+    n_cells = len(rows[0])
+    if header is not None and len(header) != n_cells:
+        if delim is None or len(header) > n_cells:
+            raise DataFormatError(f"{path}: the header line splits into {len(header)} names {header} but the data "
+                                  f"rows hold {n_cells} numbers: separate the header's names by tabs or commas, "
+                                  "like the numbers (or write each name as one word, e.g. depth_um force_nN)")
+        header = header + [""] * (n_cells - len(header))          # names belong to the first columns
+    if header is None and decimal_comma and n_cells > 2 and all("\t" in ln for _, ln in sample):
+        raise DataFormatError(f"{path} looks like an NT-MDT Nova export (tab-separated numbers with decimal commas, "
+                              f"{n_cells} columns, no header): load it with bayes_ves.load_curve(path, "
+                              "spring_constant=..., sensitivity=...) (CLI: bayes-ves fit FILE --spring-constant 0.03 "
+                              "--sensitivity 60nm); if it is a table of depth and force, add a header line naming "
+                              "the columns, e.g. 'depth [um]<TAB>force [nN]'")
+    columns, kind, choice, by_header = _choose_columns(path, header, n_cells, columns)
     notes = []
     scales = []
     for label, flag, pos in (("depth", depth_unit, columns[0]), ("force", force_unit, columns[1])):
-        s, note = _column_scale(path, label, pos, header[pos] if header else None, flag)
+        s, note = _column_scale(path, label, pos, header[pos] if header else None, flag, by_header)
         scales.append(s)
         notes.append(note)
-    trailing = delim is not None and all(ln.rstrip().endswith(delim) for _, ln in sample[1 if header else 0:])
-    data = _read_numbers(path, encoding, delim, tuple(columns), decimal_comma, start, len(rows[0]), trailing)
+    trailing = delim is not None and all(ln.rstrip(" \r\n").endswith(delim)
+                                         for _, ln in sample[1 if header else 0:])
+    data = _read_numbers(path, encoding, delim, tuple(columns), decimal_comma, start, n_cells, trailing)
     if data.shape[0] == 0:
         raise DataFormatError(f"{path} holds a header but no data")
     bad = ~np.isfinite(data)
@@ -653,7 +910,11 @@ def load_text(path: str | Path, *, depth_unit: str | None = None, force_unit: st
     data, dup_note = _deduplicate(path, data)
     extra = [n for n in (enc_note, "decimal commas read as decimal points" if decimal_comma else None) if n]
     metadata.setdefault("source", str(path))
-    steps = (f"read {path.name}: " + "; ".join(notes + extra),) + ((dup_note,) if dup_note else ())
+    steps = (f"read {path.name}: " + "; ".join(([choice] if choice else []) + notes + extra),) + \
+        ((dup_note,) if dup_note else ())
+    if kind == "position":
+        return _from_position(path, data, header[columns[0]], steps, metadata, max_force=max_force,
+                              max_depth=max_depth, n_points=n_points)
     try:
         curve = ForceCurve(depth=data[:, 0], force=data[:, 1], steps=steps + tuple(metadata.pop("steps", ())),
                            **metadata)

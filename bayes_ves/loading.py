@@ -16,7 +16,7 @@ __all__ = ["is_text_file", "load_curve"]
 
 
 def is_text_file(path: str | Path) -> bool:
-    """True for a two-column text/CSV file (not an instrument's text export)."""
+    """True for a text/CSV table of depth and force (not an instrument's text export, e.g. JPK's)."""
     path = Path(path)
     return path.suffix.lower() in TEXT_SUFFIXES and not afm.is_afm_text(path)
 
@@ -24,11 +24,13 @@ def is_text_file(path: str | Path) -> bool:
 def load_curve(path: str | Path, **kwargs):
     """Load force curve(s) from a file.
 
-    Two-column text/CSV (see :func:`load_text`), or any format afmformats reads
-    (JPK ``.jpk-force``/``.jpk-force-map``/``.jpk-qi-data``, Asylum ``.ibw``,
-    NT-MDT text, AFM Workshop CSV, ``.tab``, ``.h5``), preprocessed by
-    :func:`bayes_ves.afm.load_afm` (keywords: spring_constant, sensitivity,
-    segment, index, settings).
+    Text/CSV tables of depth and force (see :func:`load_text`), JPK text exports
+    (``.txt`` from JPK Data Processing's 'Export data to text', read by
+    :func:`bayes_ves.afm.read_jpk_text`), or any format afmformats reads (JPK
+    ``.jpk-force``/``.jpk-force-map``/``.jpk-qi-data``, Asylum ``.ibw``, NT-MDT
+    text, AFM Workshop CSV, ``.tab``, ``.h5``); instrument files are
+    preprocessed by :func:`bayes_ves.afm.load_afm` (keywords: spring_constant,
+    sensitivity, segment, index, settings).
 
     Returns
     -------

@@ -13,6 +13,9 @@ import pytest
 from bayes_ves import Cone, ForceCurve, fit, force_curve, load_curve
 from bayes_ves.afm import is_afm_text, read_raw
 from bayes_ves.cli import main
+from bayes_ves.data import load_text
+from bayes_ves.errors import DataFormatError
+from bayes_ves.loading import is_text_file
 from bayes_ves.preprocess import Preprocessing, preprocess, robust_noise
 from bayes_ves.sampling import ConvergenceWarning
 
@@ -65,6 +68,41 @@ def test_files_without_calibration_say_how_to_pass_it():
         load_curve(DATA / "fmt-ntmdt-txt-fd_2015_01_17_gel4-0,1_mQ_adh_6B_Curve_DFL_Height_51.txt")
     with pytest.raises(ValueError, match=r"spring constant is unknown.*--spring-constant"):
         load_curve(DATA / "fmt-afm-workshop-fd_single_2020-02-14_13.41.25.csv")
+
+
+REFUSED = {  # file -> what the message must say (each also read in test_files_without_calibration_say_how_to_pass_it)
+    "fmt-jpk-fd_single-modified_2023.jpk-force": r"lacks spring constant: pass load_curve\(path, spring_constant=",
+    "fmt-jpk-cl_calibration_force-save-2015.02.04-11.25.21.294.jpk-force": r"--spring-constant.*--sensitivity",
+}
+
+
+@needs_data
+def test_every_real_file_is_read_or_refused_with_its_reason():
+    files = sorted(p.name for p in DATA.iterdir() if not p.name.startswith(("README", "LICENSE")))
+    assert files == sorted(READABLE | REFUSED), "a file in the shared folder that no test reads"
+    for name, match in REFUSED.items():
+        with pytest.raises(DataFormatError, match=match):
+            load_curve(DATA / name)
+
+
+TEXT_EXPORTS = {  # the real text exports: each refused by the table reader, naming its format and load_curve
+    "fmt-afm-workshop-fd_single_2020-02-14_13.41.25.csv": "is an AFM Workshop force-curve export",
+    "fmt-ntmdt-txt-fd_2015_01_17_gel4-0,1_mQ_adh_6B_Curve_DFL_Height_51.txt": "looks like an NT-MDT Nova export",
+    "fmt-tab-fd_version_0.13.3.tab": "is afmformats' own tab-separated export",
+}
+
+
+@needs_data
+@pytest.mark.parametrize("name", sorted(TEXT_EXPORTS))
+def test_real_text_exports_are_refused_by_the_table_reader_with_the_reason(name):
+    # before: "line 2 is not two numbers", "depths reach 8000 m" and numpy's own ValueError (.tab)
+    assert not is_text_file(DATA / name)
+    with pytest.raises(DataFormatError) as exc:
+        load_text(DATA / name)
+    msg = str(exc.value)
+    assert name in msg and TEXT_EXPORTS[name] in msg and "bayes_ves.load_curve(path" in msg and "bayes-ves fit" in msg
+    _, kw = READABLE[name]
+    assert isinstance(load_curve(DATA / name, **kw), ForceCurve)       # the loader that reads it
 
 
 @needs_data

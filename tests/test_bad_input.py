@@ -131,7 +131,6 @@ REFUSED = [
     ("depth [inch],force [nN]", "unknown unit 'inch'", "known units: lengths m, mm, um"),
     ("depth [um],force [lbf]", "unknown unit 'lbf'", "forces N, mN, uN"),
     ("depth [V],force [nN]", "unknown unit 'V'", "known units"),
-    ("force [nN],depth [um]", "has the force unit 'nN'", "are the columns swapped"),
 ]
 
 
@@ -433,6 +432,8 @@ READ_RIGHT = [
     ("tab and decimal commas", lambda r: "depth [um]\tforce [nN]\n" + _rows_text(r, "{a}\t{b}", True), "utf-8"),
     ("a delimiter at each line end", lambda r: "depth [um],force [nN],\n" + _rows_text(r, "{a},{b},"), "utf-8"),
     ("a third column", lambda r: "depth [um],force [nN],note\n" + _rows_text(r, "{a},{b},7"), "utf-8"),
+    # columns are found by their header's names (issue 20): force first is read as force first
+    ("force first, by its header", lambda r: "force [nN],depth [um]\n" + _rows_text(r, "{b},{a}"), "utf-8"),
 ]
 
 

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import bayes_ves as bv
-from bayes_ves.errors import ConvergenceWarning, ResultFileError
+from bayes_ves.errors import ConvergenceWarning, OutputError, ResultFileError
 from bayes_ves.results import load_result
 
 
@@ -72,3 +72,92 @@ def test_a_changed_record_fails_the_checksum(tmp_path):
     with pytest.raises(ResultFileError, match=r"tampered.nc is damaged: its checksum"):
         load_result(tmp_path / "tampered.nc")
     assert load_result(path).summary.equals(r.summary)
+
+
+# -- where a result is written: a folder is refused, failures are OutputError, the old file survives -------------
+
+@pytest.fixture(scope="module")
+def small():
+    return _fit(120, max_steps=200)
+
+
+def test_a_folder_as_the_path_is_refused_with_a_file_name_to_use(small, tmp_path):
+    # before: IsADirectoryError from the final rename, naming neither the folder nor the fix
+    with pytest.raises(OutputError) as exc:
+        small.to_netcdf(tmp_path)
+    msg = str(exc.value)
+    assert f"{tmp_path} is a folder, not a file" in msg and f"{tmp_path / 'simulated.nc'}" in msg
+    assert list(tmp_path.iterdir()) == []                        # nothing written, no temporary left
+
+
+def test_a_file_in_the_way_of_the_folder_is_an_output_error(small, tmp_path):
+    blocker = tmp_path / "results"
+    blocker.write_text("not a folder")
+    with pytest.raises(OutputError, match=r"writing .*results/r\.nc failed: a file is in the way of its folder"):
+        small.to_netcdf(blocker / "r.nc")
+    assert blocker.read_text() == "not a folder"
+
+
+def test_an_unwritable_folder_is_an_output_error(small, tmp_path, monkeypatch):
+    import errno
+    import tempfile
+
+    def refuse(*args, **kwargs):
+        raise PermissionError(errno.EACCES, "Permission denied", str(tmp_path / ".r.nc.x.tmp"))
+
+    monkeypatch.setattr(tempfile, "mkstemp", refuse)          # as for a folder without write permission
+    with pytest.raises(OutputError, match=rf"writing {tmp_path / 'r.nc'} failed: Permission denied in {tmp_path}; "
+                                          "no partial file is left: choose a folder you can write to"):
+        small.to_netcdf(tmp_path / "r.nc")
+
+
+def test_a_write_that_fails_midway_keeps_the_previous_result(small, tmp_path, monkeypatch):
+    import errno
+    from pathlib import Path
+
+    path = small.to_netcdf(tmp_path / "r.nc")
+    before = path.read_bytes()
+
+    def half_then_full(self, data):
+        with open(self, "wb") as fh:
+            fh.write(data[: len(data) // 2])
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(Path, "write_bytes", half_then_full)
+    with pytest.raises(OutputError, match=r"r\.nc failed: no space left on the device; no partial file is left"):
+        small.to_netcdf(path)
+    monkeypatch.undo()
+    assert path.read_bytes() == before and sorted(p.name for p in tmp_path.iterdir()) == ["r.nc"]
+    assert load_result(path).summary.equals(small.summary)
+
+
+_KILL_MIDWAY = """
+import os, signal, sys
+from pathlib import Path
+from bayes_ves.results import load_result
+
+def half_then_killed(self, data):
+    with open(self, "wb") as fh:
+        fh.write(data[: len(data) // 2])
+        fh.flush()
+    os.kill(os.getpid(), signal.SIGKILL)
+
+result = load_result(sys.argv[1])
+Path.write_bytes = half_then_killed
+result.to_netcdf(sys.argv[1])
+"""
+
+
+def test_a_run_killed_while_writing_leaves_the_previous_result_whole(small, tmp_path):
+    import signal
+    import subprocess
+    import sys
+
+    path = small.to_netcdf(tmp_path / "r.nc")
+    before = path.read_bytes()
+    p = subprocess.run([sys.executable, "-c", _KILL_MIDWAY, str(path)], capture_output=True, timeout=120)
+    assert p.returncode == -signal.SIGKILL, p.stderr[-500:]
+    assert path.read_bytes() == before                          # the rename never happened
+    leftovers = [q.name for q in tmp_path.iterdir() if q.name != "r.nc"]
+    assert len(leftovers) == 1 and leftovers[0].startswith(".r.nc.") and leftovers[0].endswith(".tmp")
+    assert load_result(path).summary.equals(small.summary)
