@@ -32,6 +32,7 @@ from .errors import (
     ResultFileError,
 )
 from .forward import ForwardModel
+from .groups import match_groups, read_groups
 from .indenters import Cone, FlatPlate, Indenter, Sphere
 from .loading import load_curve
 from .models import FORCE_MODELS
@@ -96,8 +97,10 @@ __all__ = [
     "force_curve",
     "load_curve",
     "load_result",
+    "match_groups",
     "max_depth",
     "pool",
+    "read_groups",
     "simulate_curve",
     "simulate_real_like",
     "solve_shape",

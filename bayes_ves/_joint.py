@@ -8,7 +8,8 @@ those of well-measured vesicles are centred (sampled directly under the
 population density), which mixes far better when the data dominate.  The other
 parameters of each vesicle (contact offset, noise, baseline, ...) keep the
 priors of its own fit.  As in the two-stage method the population density is
-not renormalised to the interim box.
+not renormalised to the interim box: each vesicle's (log10 T0, log10 K_A) stays inside
+the support of its own interim prior, as in the two-stage method.
 """
 
 from __future__ import annotations
@@ -37,13 +38,37 @@ def _log_normal2_rows(theta, mu, tau, rho):
 
 
 def sample_joint(results, layout, gidx, bounds, *, seed=0, nwalkers=None, steps=4000, progress=False,
-                 max_factor=8):
-    """emcee over (hyperparameters, per-vesicle parameters); returns the hyperparameter chain."""
+                 max_factor=8, supports=None):
+    """emcee over (hyperparameters, per-vesicle parameters); returns the hyperparameter chain.
+
+    Parameters
+    ----------
+    results : list of FitResult
+    layout : bayes_ves.population.Layout
+    gidx : list of int
+        Group index of each result.
+    bounds : ndarray, shape (2, 2)
+        Range of the group means (log10 T0, log10 K_A; columns lo, hi).
+    supports : ndarray, shape (M, 2, 2), optional
+        Each vesicle's interim support in log10 (``VesiclePosterior.support``; may hold
+        infinities); default ``bounds`` for every vesicle.
+    seed, nwalkers, steps, progress, max_factor
+        Sampler settings (the run may be extended to ``max_factor * steps``).
+
+    Returns
+    -------
+    chain : ndarray, shape (draws, walkers, hyperparameters)
+    extra : dict
+    diagnostics : dict
+    """
 
     if len(results) > 8:
         raise BadValueError(f"the joint mode is for small studies (<= 8 vesicles); got {len(results)}: "
                             "use method='two-stage'")
     posts = [posterior_of(r) for r in results]
+    supports = np.broadcast_to(bounds, (len(results), 2, 2)) if supports is None else np.asarray(supports, float)
+    if supports.shape != (len(results), 2, 2):
+        raise BadValueError(f"supports must have shape ({len(results)}, 2, 2), got {supports.shape}")
     nh = len(layout.names)
     blocks, start = [], nh
     for lp in posts:
@@ -58,7 +83,7 @@ def sample_joint(results, layout, gidx, bounds, *, seed=0, nwalkers=None, steps=
         X = np.atleast_2d(X)
         alpha = X[:, :nh]
         lp = hyper_log_prior(layout, alpha, bounds)
-        for (a, b), post, gi, cen in zip(blocks, posts, gidx, centred, strict=True):
+        for (a, b), post, gi, cen, box in zip(blocks, posts, gidx, centred, supports, strict=True):
             ok = np.isfinite(lp)
             if not ok.any():
                 break
@@ -82,7 +107,7 @@ def sample_joint(results, layout, gidx, bounds, *, seed=0, nwalkers=None, steps=
                         theta[:, i] = mu[:, i] + tau[:, i] * z[:, i]
                         add += -0.5 * z[:, i] ** 2
                 add -= math.log(2 * math.pi)
-            inside = np.all((theta[:, :2] >= bounds[:, 0]) & (theta[:, :2] <= bounds[:, 1]), axis=1)
+            inside = np.all((theta[:, :2] >= box[:, 0]) & (theta[:, :2] <= box[:, 1]), axis=1)
             for k in range(2, b - a):
                 add = add + post.params[k].log_prior(theta[:, k])
             add = np.where(inside, add, -np.inf)
@@ -132,6 +157,8 @@ def sample_joint(results, layout, gidx, bounds, *, seed=0, nwalkers=None, steps=
                 scale[a + k] = 2e-9
             elif p.name == "baseline":
                 scale[a + k] = 1e-12
+            elif p.name == "tilt":
+                scale[a + k] = 1e-6                # 1 pN/µm
             elif p.name == "radius":
                 scale[a + k] = 1e-8
     p0 = engine.place_walkers(log_prob, x, scale, nwalkers, rng, shrink=0.5, tries=30)

@@ -9,15 +9,30 @@ units: ``--radius 11.4um``, ``--noise 20pN``, ``--T0 0.76mN/m``; plain numbers
 are SI.  Every command says which values it used.
 
 Exit status: 0 success; 1 a curve could not be read or fitted (the others
-were); 2 bad arguments or input, or an output folder that cannot be written
-(nothing was fitted); 130 interrupted.  Errors are one line, ``error: ...``;
-an unexpected failure says ``internal error`` (set ``BAYES_VES_DEBUG=1`` for
-the traceback).
+were); 2 bad arguments or input (a missing file, no input that could be read),
+or an output folder that cannot be written (nothing was fitted); 130
+interrupted (Ctrl-C, SIGINT), 143 terminated (SIGTERM): every worker process is
+ended, the results written so far are complete and recorded in the manifest,
+and the same command resumes.  Errors are one line, ``error: ...``; an
+unexpected failure says ``internal error`` (set ``BAYES_VES_DEBUG=1`` for the
+traceback).
+
+``fit`` with ``--out`` follows one folder protocol, with or without ``--jobs``
+(see :mod:`bayes_ves.batch`): ``<name>.nc`` per curve and ``manifest.csv``,
+merged over runs; a rerun skips curves whose result is up to date (same input
+content, settings and ``--seed``).  A result's name depends on its input alone:
+a name once recorded in the folder is kept; a new input gets its file's stem
+when no other input (of this run or recorded in the folder) has that stem, else
+the stem with one or two parent folders (``a__c``), else with a short hash of
+its path (``c__1f3a9b2c``).  Each curve's seed derives from ``--seed`` and the
+curve's content, so a curve gets the same numbers alone or in a batch.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
+import signal
 import sys
 import warnings
 from pathlib import Path
@@ -94,6 +109,12 @@ def _half_angle(text):
     return value
 
 
+#: The exit statuses, as the help's epilog says them.
+EXIT_STATUS_TEXT = ("exit status: 0 success; 1 a curve could not be read or fitted (the others were); 2 bad "
+                    "arguments or input (a missing file, no input that could be read) or an output folder that "
+                    "cannot be written (nothing was fitted); 130 interrupted (Ctrl-C), 143 terminated (SIGTERM): "
+                    "results written so far are recorded in manifest.csv and the same command resumes")
+
 #: Smallest --max-steps: the convergence check needs a few hundred steps to say anything.
 MIN_STEPS = 100
 
@@ -105,6 +126,59 @@ def _radius(text):
     if text.strip().lower() in ("unknown", "none", "unmeasured"):
         return None
     return _positive(_length, "a radius", "11.4um")(text)
+
+
+#: The fit command's folder protocol and naming rule, as its help's epilog says them.
+FIT_FOLDER_TEXT = ("results: every fit (one file or many, with or without --jobs) writes <name>.nc per curve and "
+                   "merges a row per curve into --out/manifest.csv (rows of other inputs are kept); a rerun skips "
+                   "curves whose result is up to date (same input content, settings and --seed; --no-resume refits "
+                   "them).  Names depend on the input alone: a name once recorded in the folder is kept; a new "
+                   "input gets its file's stem (curve k of a force map: stem_idx00k) when no other input of the run "
+                   "or recorded in the folder has that stem, else the stem with one or two parent folders "
+                   "(a/c.csv, b/c.csv -> a__c, b__c), else with a short hash of its path (c__1f3a9b2c).  Files of "
+                   "--out that are its own outputs are not taken as inputs.")
+
+
+def _spring_constant(text):
+    """--spring-constant: N/m (plain numbers), mN/m, or the AFM's pN/nm and nN/nm."""
+    import re
+
+    m = re.fullmatch(r"\s*([-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)\s*([pn])N\s*/\s*nm\s*", text, re.IGNORECASE)
+    if m:
+        value = float(m.group(1)) * (1e-3 if m.group(2).lower() == "p" else 1.0)
+    else:
+        try:
+            value = _tension(text)
+        except argparse.ArgumentTypeError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not a spring constant; expected e.g. 30mN/m, 30pN/nm or "
+                                             "0.03 (a plain number is in N/m)") from None
+    if not (value > 0 and value < float("inf")):
+        raise argparse.ArgumentTypeError(f"{text!r}: expected a spring constant > 0, e.g. 30mN/m or 0.03 (N/m)")
+    return value
+
+
+_spring_constant.__name__ = "spring constant"
+
+
+def _sensitivity(text):
+    """--sensitivity: a length per volt, 60nm or 60nm/V (a plain number is in m/V)."""
+    import re
+
+    bare = re.sub(r"\s*/\s*V\s*$", "", text, flags=re.IGNORECASE)
+    try:
+        value = _length(bare)
+    except argparse.ArgumentTypeError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a deflection sensitivity; expected a length per volt, "
+                                         "e.g. 60nm or 60nm/V (a plain number is in m/V)") from None
+    if not (value > 0 and value < float("inf")):
+        raise argparse.ArgumentTypeError(f"{text!r}: expected a sensitivity > 0, e.g. 60nm (60 nm per volt)")
+    if value >= 1e-3 and not re.search(r"[a-zA-Zµμ]", bare):
+        raise argparse.ArgumentTypeError(f"{text!r}: a plain number is in m/V, so this is {value:g} m/V; write the "
+                                         "unit, e.g. 60nm (60 nm per volt)")
+    return value
+
+
+_sensitivity.__name__ = "sensitivity"
 
 
 def _add_model_options(p: argparse.ArgumentParser) -> None:
@@ -127,10 +201,12 @@ def _add_data_options(p: argparse.ArgumentParser) -> None:
     g.add_argument("--depth-unit", default=None, help="unit of the depth column if the header has none (um, nm, m)")
     g.add_argument("--force-unit", default=None, help="unit of the force column if the header has none (nN, pN, N)")
     g = p.add_argument_group("instrument files (via afmformats)")
-    g.add_argument("--spring-constant", type=_positive(_number, "a spring constant in N/m", "0.03"), default=None,
-                   help="cantilever spring constant [N/m], overriding or supplying the file's")
-    g.add_argument("--sensitivity", type=_positive(_length, "a sensitivity per volt", "60nm"), default=None,
-                   help="deflection sensitivity per volt, e.g. 60nm (i.e. 60 nm/V), overriding the file's")
+    g.add_argument("--spring-constant", type=_spring_constant, default=None,
+                   help="cantilever spring constant, e.g. 30mN/m, 30pN/nm or 0.03 (plain numbers: N/m), overriding "
+                        "or supplying the file's")
+    g.add_argument("--sensitivity", type=_sensitivity, default=None,
+                   help="deflection sensitivity, a length per volt: 60nm or 60nm/V (plain numbers: m/V), "
+                        "overriding or supplying the file's")
     g.add_argument("--segment", choices=("approach", "retract"), default="approach", help="segment to use")
     g.add_argument("--index", type=_whole(0, "a curve index of the force map, counting from 0", 0), default=None,
                    help="only this curve of a force map (0, 1, ...)")
@@ -183,12 +259,15 @@ def build_parser() -> argparse.ArgumentParser:
         prog="bayes-ves",
         description="Bayesian inference of membrane pre-stress T0 and area compressibility "
         "modulus K_A from AFM indentation of giant vesicles (tension-based membrane model).",
+        epilog=EXIT_STATUS_TEXT,
     )
     p.add_argument("--version", action="version", version=f"bayes-ves {__version__}")
     sub = p.add_subparsers(dest="command", metavar="COMMAND")
 
     f = sub.add_parser("fit", help="fit force curves (text/CSV or instrument files)",
-                       description="Fit one or more force curves; writes <name>.nc and plots per curve.")
+                       description="Fit one or more force curves; writes <name>.nc (and without --jobs a summary "
+                                   "and plots) per curve, and manifest.csv, into --out.",
+                       epilog=FIT_FOLDER_TEXT)
     f.add_argument("files", nargs="+", type=Path, help="curve files")
     _add_model_options(f)
     _add_data_options(f)
@@ -199,24 +278,33 @@ def build_parser() -> argparse.ArgumentParser:
                        for k, m in NOISE_MODELS.items()))
     g.add_argument("--model", choices=tuple(FORCE_MODELS), default=DEFAULT_MODEL,
                    help="force model: " + "; ".join(f"{k}: {m.description}" for k, m in FORCE_MODELS.items()))
-    g.add_argument("--no-baseline", action="store_true", help="do not fit a baseline offset")
-    g.add_argument("--seed", type=int, default=None, help="random seed (recorded; default: random)")
+    g.add_argument("--no-baseline", action="store_true", help="do not fit a baseline offset (nor its tilt)")
+    g.add_argument("--no-tilt", action="store_true",
+                   help="do not fit a baseline tilt (a slope along the depth: drift, virtual deflection; fitted "
+                        "by default, integrated out exactly) - for curves whose baseline was levelled")
+    g.add_argument("--seed", type=int, default=None,
+                   help="base random seed (default 0); each curve's seed derives from it and the curve's content "
+                        "(recorded in the result), so a curve gets the same numbers alone or in a batch")
     g.add_argument("--walkers", type=_whole(4, "a number of walkers (at least twice the fitted parameters)", 32),
-                   default=None, help="emcee walkers (default 32; 16 or 4 x the sampled parameters when the "
-                   "amplitudes are integrated out, as for Gaussian noise models)")
+                   default=None, help="emcee walkers (default 32; when the amplitudes are integrated out, as for "
+                   "Gaussian noise models, 12 or 2 x the sampled parameters + 4, whichever is larger)")
     g.add_argument("--max-steps", type=_whole(MIN_STEPS, "a step cap", 20000), default=None,
                    help=f"step cap (default 20000; 60000 for Gaussian-process noise; at least {MIN_STEPS})")
     g.add_argument("--progress", action="store_true", help="show a progress bar")
-    f.add_argument("--out", type=Path, default=Path("bayes-ves-out"), help="output folder")
+    f.add_argument("--out", type=Path, default=Path("bayes-ves-out"),
+                   help="output folder (default bayes-ves-out): <name>.nc per curve and manifest.csv")
     f.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     f.add_argument("--jobs", type=_whole(1, "a number of processes", 2), default=None,
-                   help="fit in parallel on this many processes (batch mode: resumable, with manifest.csv)")
-    f.add_argument("--no-resume", action="store_true", help="batch mode: refit curves that are up to date")
+                   help="fit in parallel on this many processes (never more than the curves to fit); without "
+                        "it the curves are fitted in turn, with a summary and plots each")
+    f.add_argument("--no-resume", action="store_true",
+                   help="refit curves whose result in --out is up to date (default: skip them)")
     f.set_defaults(func=_cmd_fit)
 
     s = sub.add_parser("simulate", help="write a synthetic force curve (CSV)",
                        description="Simulate a force curve with the exact solver and Gaussian noise.")
     s.add_argument("out", type=Path, help="CSV file to write")
+    s.add_argument("--force", action="store_true", help="overwrite the file if it exists")
     s.add_argument("--T0", type=_tension, required=True, help="pre-stress, e.g. 0.76mN/m")
     s.add_argument("--K-A", dest="K_A", type=_tension, required=True, help="area compressibility modulus, e.g. 0.026")
     s.add_argument("--radius", type=_positive(_length, "a radius", "11.4um"), required=True,
@@ -244,20 +332,25 @@ def build_parser() -> argparse.ArgumentParser:
                        description="Show what an instrument file holds and what preprocessing makes of it.")
     i.add_argument("file", type=Path)
     _add_data_options(i)
-    i.add_argument("--out", type=Path, default=None, help="PNG to write (default: <file stem>_inspect.png)")
+    i.add_argument("--out", type=Path, default=Path("."),
+                   help="folder for <file stem>_inspect.png (default: the current folder); a name ending in .png "
+                        "is the PNG itself")
     i.set_defaults(func=_cmd_inspect)
 
     q = sub.add_parser("pool", help="pool fitted vesicles into groups and compare the groups",
                        description="Hierarchical pooling of fit results (netCDF) by group.")
     q.add_argument("results", nargs="+", type=Path, help="result files written by 'bayes-ves fit'")
-    q.add_argument("--groups", type=Path, required=True, help="CSV with columns file,group")
+    q.add_argument("--groups", type=Path, required=True,
+                   help="CSV with columns file,group: a row names a result by its file name (ha_001.nc), its stem "
+                        "(ha_001) or its input's name (ha_001.jpk-force)")
     q.add_argument("--method", choices=("two-stage", "joint"), default="two-stage")
     q.add_argument("--correlated", action="store_true", help="sample a T0-K_A correlation per group")
     q.add_argument("--reference", default=None, help="group the others are compared with")
     q.add_argument("--seed", type=int, default=0)
     q.add_argument("--exclude-unreliable", action="store_true",
-                   help="leave out vesicles whose fit did not converge or whose T0/K_A is not identified or on a "
-                        "prior bound (default: pool them with a warning naming them)")
+                   help="leave out vesicles whose fit did not converge or whose T0/K_A is not identified, on a "
+                        "prior bound, or conditional on a radius the data do not determine (default: pool them "
+                        "with a warning naming them)")
     q.add_argument("--out", type=Path, default=Path("bayes-ves-pool"), help="output folder")
     q.set_defaults(func=_cmd_pool)
 
@@ -292,14 +385,15 @@ def _indenter(args):
     return None, None
 
 
-def _write_report(result, out: Path, stem: str, plots: bool) -> list[Path]:
+def _write_report(result, out: Path, stem: str, plots: bool, netcdf: bool = True) -> list[Path]:
     from .batch import write_result
 
-    written = [write_result(result, out / f"{stem}.nc")]
+    written = [write_result(result, out / f"{stem}.nc")] if netcdf else []
     summary = out / f"{stem}_summary.txt"
     from .fileio import atomic_write
 
-    written.append(atomic_write(summary, lambda tmp: Path(tmp).write_text(result.format_summary() + "\n")))
+    text = result.format_summary() + "\n"
+    written.append(atomic_write(summary, lambda tmp: Path(tmp).write_text(text, encoding="utf-8")))
     if plots:
         import matplotlib
 
@@ -374,7 +468,7 @@ def _fit_one(curve, args, indenter, out: Path, stem: str, input_id: str | None =
         try:
             result = fit(curve, radius=radius, radius_sd=args.radius_sd, indenter=indenter,
                          half_angle_sd_deg=args.half_angle_sd, noise=args.noise, baseline=not args.no_baseline,
-                         seed=args.seed, nwalkers=args.walkers, max_steps=args.max_steps,
+                         tilt=not args.no_tilt, seed=args.seed, nwalkers=args.walkers, max_steps=args.max_steps,
                          progress=_progress_ok(args.progress), model=getattr(args, "model", DEFAULT_MODEL))
         except ValueError as exc:
             raise _walkers_advice(exc, args.walkers) from None
@@ -386,26 +480,114 @@ def _fit_one(curve, args, indenter, out: Path, stem: str, input_id: str | None =
     return 0
 
 
-def _cmd_batch(args, indenter) -> int:
-    from .batch import fit_many, plot_map, summary_table
+def _check_fit_args(args) -> None:
+    """Refuse contradictory options and missing files before any work."""
+    if args.radius is None and args.radius_sd is not None:
+        raise BadValueError(f"--radius-sd {args.radius_sd * 1e6:.3g}um needs a measured radius: with --radius "
+                            f"unknown the radius is sampled ({RADIUS_PRIOR_TEXT}) and has no sd; give --radius "
+                            "11.4um --radius-sd 0.5um, or drop --radius-sd")
+    missing = list(dict.fromkeys(str(p) for p in args.files if not p.exists()))
+    if missing:
+        shown = ", ".join(missing[:5]) + (f" and {len(missing) - 5} more" if len(missing) > 5 else "")
+        raise BadValueError(f"{shown}: no such file{'s' if len(missing) > 1 else ''}; check the path (a pattern "
+                            "such as data/*.csv that matched nothing is passed on as it is); nothing was fitted")
+
+
+def _fit_kwargs(args, indenter) -> dict:
+    """bayes_ves.fit keywords from the command line (the seed is fit_many's base seed)."""
     from .sampling import FROM_CURVE
 
-    radius = FROM_CURVE if args.radius is _FROM_FILE else args.radius
-    if args.progress:
-        args.progress = _progress_ok(True)
-    kinds = {repr(_load_kwargs(p, args)) for p in args.files}
-    if len(kinds) > 1:
-        raise BadValueError("batch mode reads every file with the same options: give text/CSV files and "
-                            "instrument files in separate runs")
-    load_kwargs = _load_kwargs(args.files[0], args)
-    print(f"batch: {len(args.files)} file(s) on {args.jobs} process(es) -> {args.out} "
-          f"(resume: {not args.no_resume})")
-    rows = fit_many(args.files, out_dir=args.out, jobs=args.jobs, resume=not args.no_resume,
-                    seed=args.seed or 0, load_kwargs=load_kwargs, radius=radius, radius_sd=args.radius_sd,
-                    indenter=indenter, half_angle_sd_deg=args.half_angle_sd, noise=args.noise,
-                    baseline=not args.no_baseline, nwalkers=args.walkers, max_steps=args.max_steps,
-                    model=args.model, progress=True if args.progress else None)
-    print(summary_table(rows))
+    return {"radius": FROM_CURVE if args.radius is _FROM_FILE else args.radius, "radius_sd": args.radius_sd,
+            "indenter": indenter, "half_angle_sd_deg": args.half_angle_sd, "noise": args.noise,
+            "baseline": not args.no_baseline, "tilt": not args.no_tilt, "nwalkers": args.walkers,
+            "max_steps": args.max_steps, "model": args.model}
+
+
+def _plural(n: int, word: str) -> str:
+    return f"{n} {word}{'' if n == 1 else 'es' if word.endswith('s') else 's'}"
+
+
+class _FitReport:
+    """What ``fit`` prints: the plan, each curve (single mode: the curve, its summary, the files written),
+    and errors in command-line words.  Without --jobs the curves are fitted here, in turn; with --jobs in
+    worker processes, and a table sums them up."""
+
+    def __init__(self, args, indenter):
+        self.args, self.indenter, self.inline = args, indenter, args.jobs is None
+
+    def plan(self, plan: dict) -> None:
+        args = self.args
+        for note in plan["notes"]:
+            print(f"note: {note}", file=sys.stdout if self.inline else sys.stderr)
+        todo, up = len(plan["todo"]), plan["up_to_date"]
+        if self.inline:
+            if todo and up:
+                print(f"fit: {_plural(todo, 'curve')} to fit, {up} up to date (skipped) -> {args.out}")
+            return
+        if not todo:
+            print(f"batch: all {_plural(up, 'curve')} up to date in {args.out}; nothing to fit (--no-resume "
+                  "refits them)")
+            return
+        asked = "" if plan["workers"] == args.jobs else f" (--jobs {args.jobs} asked)"
+        print(f"batch: {_plural(todo, 'curve')} on {_plural(plan['workers'], 'process')}{asked}"
+              + (f", {up} up to date (skipped)" if up else "") + f" -> {args.out}")
+
+    def before(self, task, curve) -> None:
+        args = self.args
+        radius = args.radius
+        if radius is None:
+            rtxt = f"not measured: sampled under a {RADIUS_PRIOR_TEXT} prior"
+        elif radius is _FROM_FILE:
+            rtxt = f"{curve.radius * 1e6:.4g} µm (from the file's metadata)"
+        else:
+            rtxt = f"{radius * 1e6:.4g} µm (--radius)"
+        sd = args.radius_sd if args.radius_sd is not None else (curve.radius_sd if radius is _FROM_FILE else None)
+        print(f"{curve.source}: {curve.n_points} points; radius {rtxt}" + (f" ± {sd * 1e6:.3g} µm" if sd else ""))
+        for step in curve.steps:
+            if "binned" in step and "(--points)" in step:
+                print(f"  note: {step}")
+        ind = self.indenter or curve.indenter
+        print(f"  indenter: {ind!r}" if ind else "  indenter: Cone(half_angle_deg=18.0) (default: none given)")
+
+    def after(self, task, result, path: Path) -> None:
+        print(result.format_summary())
+        for p in [path, *_write_report(result, path.parent, task.name, not self.args.no_plots, netcdf=False)]:
+            print(f"  wrote {p}")
+
+    def row(self, task, row: dict) -> None:
+        if not self.inline:
+            return
+        status = str(row["status"])
+        if status == "done (up to date)":
+            print(f"{task.input}: up to date: {self.args.out / (task.name + '.nc')} is an earlier fit of the same "
+                  "input with the same settings; skipped (--no-resume refits it, replacing the file)")
+        elif status.startswith("failed"):
+            msg = _cli_words(str(row.get("error", "")), self.args)
+            path = Path(task.input)
+            where = "" if str(path) in msg or path.name in msg else f"{path}: "
+            print(f"error: {where}{msg}", file=sys.stderr)
+
+
+def _cmd_fit(args) -> int:
+    from .batch import INLINE, check_output_folder, fit_many, plot_map, summary_table
+
+    _check_fit_args(args)
+    indenter, label = _indenter(args)
+    load = {p.resolve(): _load_kwargs(p, args) for p in args.files}    # options for the other kind: refused now
+    if label:
+        print(f"indenter: {label}")
+    check_output_folder(args.out)              # before any fit: an unwritable folder loses no work
+    report = _FitReport(args, indenter)
+    fit_kwargs = _fit_kwargs(args, indenter)
+    rows = fit_many(args.files, out_dir=args.out, executor=INLINE if report.inline else None, jobs=args.jobs,
+                    resume=not args.no_resume, seed=0 if args.seed is None else args.seed,
+                    load_kwargs=lambda p: load[Path(p).resolve()],
+                    progress=False if report.inline else (True if _progress_ok(args.progress) else None),
+                    before_fit=report.before if report.inline else None,
+                    after_fit=report.after if report.inline else None, on_row=report.row, on_plan=report.plan,
+                    fit_progress=report.inline and _progress_ok(args.progress), **fit_kwargs)
+    if not report.inline or len(rows) > 1:
+        print(summary_table([{**r, "error": _cli_words(str(r.get("error", "")), args)} for r in rows]))
     print(f"  wrote {args.out / 'manifest.csv'}")
     if not args.no_plots and sum(r.get("position_x") not in ("", None) for r in rows) >= 2:
         import matplotlib
@@ -413,85 +595,47 @@ def _cmd_batch(args, indenter) -> int:
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
 
-        from .batch import AMPLITUDES
+        from .batch import amplitudes_present
         from .fileio import atomic_write
 
-        present = [a for a in AMPLITUDES if any(str(r.get(f"{a}_mean", "")).strip() not in ("", "nan") for r in rows)]
-        for par in present:
+        for par in amplitudes_present(rows):
             ax = plot_map(rows, parameter=par)
             path = args.out / f"map_{par}.png"
             atomic_write(path, lambda tmp, fig=ax.figure: fig.savefig(tmp, dpi=110, format="png"))
             plt.close(ax.figure)
             print(f"  wrote {path}")
-    return 0 if all(str(r["status"]).startswith("done") for r in rows) else 1
+    if all(str(r["status"]).startswith("done") for r in rows):
+        return 0
+    return 2 if all(r.get("unreadable") for r in rows) else 1      # 2: no input could be read, nothing fitted
 
 
-def _check_fit_args(args) -> None:
-    """Refuse contradictory options before any work."""
-    if args.radius is None and args.radius_sd is not None:
-        raise BadValueError(f"--radius-sd {args.radius_sd * 1e6:.3g}um needs a measured radius: with --radius "
-                            f"unknown the radius is sampled ({RADIUS_PRIOR_TEXT}) and has no sd; give --radius "
-                            "11.4um --radius-sd 0.5um, or drop --radius-sd")
+def _cli_words(message: str, args=None) -> str:
+    """A library message in command-line words: the options to give, not the keywords of load_curve or fit."""
+    import re
 
-
-def _cmd_fit(args) -> int:
-    from .batch import check_output_folder
-
-    _check_fit_args(args)
-    indenter, label = _indenter(args)
-    if label:
-        print(f"indenter: {label}")
-    check_output_folder(args.out)              # before any fit: an unwritable folder loses no work
-    if args.jobs is not None:
-        return _cmd_batch(args, indenter)
-    return _fit_files(args, indenter)
-
-
-def _fit_files(args, indenter) -> int:
-    """Single mode: fit each file's curves in turn; a failing curve is reported and the others go on."""
-    from .batch import curve_index, folder_lock, map_name, result_names
-
-    names = result_names(args.files)
-    status, seen = 0, set()
-    with folder_lock(args.out) as removed:
-        if removed:
-            print(f"note: removed {len(removed)} temporary file(s) left by an interrupted run in {args.out}")
-        for path in args.files:
-            key = path.resolve()
-            if key in seen:
-                print(f"note: {path} is given twice; fitted once")
-                continue
-            seen.add(key)
-            try:
-                curves = _load(path, args)
-            except (BayesVesError, ValueError, OSError) as exc:
-                print(f"error: {exc}", file=sys.stderr)
-                status = 1
-                continue
-            for curve in curves if isinstance(curves, list) else [curves]:
-                index = curve_index(curve)
-                stem = names[key] if index is None else map_name(names[key], index)
-                input_id = str(key) if index is None else f"{key}#{index}"
-                try:
-                    stem = _claim(args.out, stem, input_id, key)
-                    _fit_one(curve, args, indenter, args.out, stem, input_id)
-                except (BayesVesError, ValueError, OSError) as exc:
-                    where = "" if str(path) in str(exc) or path.name in str(exc) else f"{path}: "
-                    print(f"error: {where}{exc}", file=sys.stderr)
-                    status = 1
-    return status
-
-
-def _claim(out: Path, stem: str, input_id: str, key: Path) -> str:
-    """The result name for this input: never another input's file; say when a result is replaced."""
-    from .batch import free_name, input_parents
-
-    name, replaces = free_name(out, stem, input_id, input_parents(key))
-    if name != stem:
-        print(f"  note: {out / (stem + '.nc')} holds the fit of another input; writing this one as {name}.nc")
-    elif replaces:
-        print(f"  note: replacing {out / (name + '.nc')} (an earlier fit of the same input)")
-    return name
+    spring = "--spring-constant (the cantilever's, e.g. 30mN/m or 0.03 in N/m)"
+    sens = "--sensitivity (the deflection sensitivity, e.g. 60nm for 60 nm/V)"
+    m = re.fullmatch(r"(?s)(.+?) lacks (.+?): pass load_curve\(path, .*\)", message)
+    if m:
+        need = [o for key, o in (("spring constant", spring), ("sensitivity", sens)) if key in m.group(2)]
+        return f"{m.group(1)} lacks {m.group(2)}: give {' and '.join(need) or spring + ' and ' + sens}"
+    m = re.fullmatch(r"(?s)the spring constant is unknown(.*?): pass spring_constant=.*--no-tip-correction\)", message)
+    if m:
+        return (f"the spring constant is unknown{m.group(1)}: give {spring}, or --no-tip-correction to use the "
+                "height without the deflection correction")
+    # other messages with the library's hint "spring_constant=<N/m> (CLI: --spring-constant 0.03)"
+    hinted = re.sub(r"(spring_constant|sensitivity)=<[^>]+>(?: to load_curve)? \(CLI: --[\w-]+ [^)]*\)",
+                    lambda h: spring if h.group(1) == "spring_constant" else sens, message)
+    if hinted != message:
+        hinted = re.sub(r"pass load_curve\(path, (.*)\)", lambda h: "give " + h.group(1).replace("), --", ") and --"),
+                        hinted)
+        return hinted.replace("pass --", "give --")
+    m = re.search(r"at least 2 x (\d+) parameters", message)
+    if m and args is not None and getattr(args, "walkers", None) is not None:
+        need = 2 * int(m.group(1))
+        return (f"--walkers {args.walkers} is too few: this model samples {m.group(1)} parameters and needs at "
+                f"least {need} walkers; use e.g. --walkers {max(need, 32)}")
+    return message
 
 
 def _cmd_inspect(args) -> int:
@@ -538,7 +682,12 @@ def _cmd_inspect(args) -> int:
     if len(curves) > len(show):
         print(f"(plotted the first {len(show)} of {len(curves)} curves)")
     fig.tight_layout()
-    out = args.out or path.with_name(f"{path.stem}_inspect.png")
+    out = args.out
+    if out.suffix.lower() != ".png":                 # a folder (default: the current one), never beside the data
+        from .batch import check_output_folder
+
+        check_output_folder(out)
+        out = out / f"{path.stem}{'' if args.index is None else f'_idx{args.index:03d}'}_inspect.png"
     atomic_write(out, lambda tmp: fig.savefig(tmp, dpi=100, format="png"))
     plt.close(fig)
     print(f"wrote {out}")
@@ -546,47 +695,18 @@ def _cmd_inspect(args) -> int:
 
 
 def _read_groups(path: Path) -> dict[str, str]:
-    """file name -> group from a groups CSV (columns file,group); a file in two groups is refused."""
-    import csv
+    """Name -> group from a groups CSV (:func:`bayes_ves.groups.read_groups`, worded for ``--groups``)."""
+    from .groups import read_groups
 
-    try:
-        with open(path, newline="", encoding="utf-8-sig") as fh:
-            rows = list(csv.DictReader(fh))
-    except (OSError, UnicodeDecodeError) as exc:
-        raise BadValueError(f"cannot read --groups {path}: {exc}") from None
-    if not rows or not {"file", "group"} <= {(k or "").strip() for k in rows[0]}:
-        raise BadValueError(f"--groups {path} must be a CSV with columns 'file' and 'group' (one row per result "
-                            "file), e.g. 'file,group' then 'v0.nc,bare'")
-    mapping: dict[str, str] = {}
-    for k, r in enumerate(rows, start=2):
-        r = {(key or "").strip(): (val or "").strip() for key, val in r.items()}
-        name, group = Path(r["file"]).name, r["group"]
-        if not name or not group:
-            raise BadValueError(f"--groups {path}, line {k}: empty file or group ({r['file']!r}, {group!r})")
-        if name in mapping and mapping[name] != group:
-            raise BadValueError(f"--groups {path}: {name} is listed in two groups, {mapping[name]!r} and "
-                                f"{group!r}: keep one row per file")
-        mapping[name] = group
-    return mapping
+    return read_groups(path, cli=True)
 
 
 def _match_groups(results: list[Path], mapping: dict[str, str], groups: Path) -> list[str]:
-    """The group of each result file; every file needs a row and every row a file."""
-    names = [p.name for p in results]
-    twice = sorted({n for n in names if names.count(n) > 1})
-    if twice:
-        raise BadValueError(f"{', '.join(twice)} given more than once: each vesicle may be pooled only once "
-                            "(result files of one name in different folders cannot be told apart in --groups; "
-                            "rename them)")
-    missing = [n for n in names if n not in mapping]
-    if missing:
-        raise BadValueError(f"{', '.join(missing)} {'has' if len(missing) == 1 else 'each has'} no row in {groups} "
-                            "(columns file,group): add a row per result file")
-    absent = sorted(set(mapping) - set(names))
-    if absent:
-        raise BadValueError(f"{groups} lists {', '.join(absent)}, not given on the command line: give "
-                            f"{'it' if len(absent) == 1 else 'them'} too, or delete the row(s)")
-    return [mapping[n] for n in names]
+    """The group of each result file (:func:`bayes_ves.groups.match_groups`); every file needs a row and every
+    row a file."""
+    from .groups import match_groups
+
+    return match_groups(results, mapping, where=str(groups), cli=True)
 
 
 def _cmd_pool(args) -> int:
@@ -597,16 +717,22 @@ def _cmd_pool(args) -> int:
 
     from . import plots as pl
     from .batch import check_output_folder
+    from .errors import ResultFileError
     from .fileio import atomic_write
+    from .groups import short_list
     from .pooling import VesiclePosterior, pool
     from .results import load_result
 
     mapping = _read_groups(args.groups)
-    unique = list(dict.fromkeys(p.resolve() for p in args.results))
-    if len(unique) < len(args.results):
-        raise BadValueError("the same result file is given twice: " + ", ".join(
-            sorted({str(p) for p in args.results if args.results.count(p) > 1 or
-                    sum(q.resolve() == p.resolve() for q in args.results) > 1})) + "; give each once")
+    resolved = [p.resolve() for p in args.results]
+    twice = [str(p) for p, r in zip(args.results, resolved, strict=True) if resolved.count(r) > 1]
+    if twice:
+        raise BadValueError(f"the same result file is given twice: {short_list(dict.fromkeys(twice))}; give each "
+                            "once")
+    absent = [str(p) for p in args.results if not p.is_file()]
+    if absent:
+        raise ResultFileError(f"{short_list(absent)}: no such result file{'s' if len(absent) > 1 else ''}: check the "
+                              "path(s) (a pattern such as batch/*.nc that matched nothing is passed on as it is)")
     labels = _match_groups(args.results, mapping, args.groups)
     check_output_folder(args.out)
     results = [VesiclePosterior.from_result(load_result(path), name=path.name) for path in args.results]
@@ -667,9 +793,12 @@ def _cmd_compare(args) -> int:
 
 def _cmd_simulate(args) -> int:
     from .data import save_text
+    from .errors import OutputError
     from .indenters import Cone
     from .simulate import simulate_curve
 
+    if args.out.exists() and not args.force:
+        raise OutputError(f"{args.out} exists: give --force to overwrite it, or another file name")
     curve = simulate_curve(T0=args.T0, K_A=args.K_A, radius=args.radius, indenter=Cone(args.half_angle),
                            n_points=args.points, max_depth_m=args.max_depth, pre_contact_m=args.pre_contact,
                            noise_sd=args.noise, d0=args.d0, ar1_rho=args.ar1,
@@ -693,7 +822,7 @@ def _cmd_demo(args) -> int:
     curve = demo_curve()
     print(demo_text())
     ns = argparse.Namespace(radius=_FROM_FILE, radius_sd=None, half_angle_sd=None, noise="gaussian",
-                            no_baseline=False, seed=args.seed, walkers=None, max_steps=20000,
+                            no_baseline=False, no_tilt=False, seed=args.seed, walkers=None, max_steps=20000,
                             progress=args.progress, no_plots=False)
     _fit_one(curve, ns, None, args.out, "demo")
     truth = curve.truth
@@ -723,12 +852,66 @@ def _exit_if_a_write_failed(status: int, argv) -> None:
         os._exit(status)
 
 
+def _safe_streams() -> None:
+    """Where stdout/stderr cannot encode the units' characters (µ, °, ±: an ASCII locale such as LANG=C
+    with UTF-8 mode off), write them escaped (``\\xb5``) instead of failing."""
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            "µ°±".encode(getattr(stream, "encoding", None) or "ascii")
+        except (UnicodeEncodeError, LookupError):
+            with contextlib.suppress(AttributeError, ValueError, OSError):
+                stream.reconfigure(errors="backslashreplace")
+
+
+def _raise_interrupted(signum, frame):
+    """SIGTERM and SIGINT handler: an Interrupted (a KeyboardInterrupt) in the main thread, so that a batch
+    ends its workers and records what finished."""
+    from .batch import Interrupted
+
+    raise Interrupted(signum)
+
+
+def _catch_signals() -> dict:
+    """Turn SIGTERM and SIGINT into :class:`bayes_ves.batch.Interrupted` (main thread only); returns the old
+    handlers."""
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        return {}
+    old = {}
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        with contextlib.suppress(ValueError, OSError):
+            old[sig] = signal.signal(sig, _raise_interrupted)
+    return old
+
+
+def _restore_signals(old: dict) -> None:
+    while old:
+        sig, handler = old.popitem()
+        with contextlib.suppress(ValueError, OSError, TypeError):
+            signal.signal(sig, handler)
+
+
+def _interrupted_text(exc: BaseException) -> str:
+    """The one line for an interrupted command: the signal, what is done and recorded, how to resume."""
+    signum = int(getattr(exc, "signum", signal.SIGINT))
+    name = signal.Signals(signum).name
+    total = getattr(exc, "total", 0)
+    if not total:
+        return f"error: interrupted ({name}; results written so far are complete; rerun to resume a batch)"
+    done = exc.done
+    return (f"error: interrupted ({name}): {done} of {_plural(total, 'curve')} done, recorded in {exc.manifest}; "
+            f"results written so far are complete; rerun the same command to resume"
+            + (" (the curves done are skipped)" if done else ""))
+
+
 def _show_warning(message, category, filename, lineno, file=None, line=None):
     print(f"warning: {message}", file=sys.stderr if file is None else file)
 
 
 def main(argv: list[str] | None = None) -> int:
     """Run the command line; returns the exit status (see the module docstring)."""
+    _safe_streams()
     parser = build_parser()
     args = parser.parse_args(argv)
     if args.command is None:
@@ -738,15 +921,17 @@ def main(argv: list[str] | None = None) -> int:
 
     old = warnings.showwarning
     warnings.showwarning = _show_warning
+    handlers = _catch_signals()
     try:
         status = args.func(args)
         _exit_if_a_write_failed(status, argv)
         return status
-    except KeyboardInterrupt:
-        print("error: interrupted (results written so far are complete; rerun to resume a batch)", file=sys.stderr)
-        return 130
+    except KeyboardInterrupt as exc:
+        _restore_signals(handlers)
+        print(_interrupted_text(exc), file=sys.stderr)
+        return 128 + int(getattr(exc, "signum", signal.SIGINT))
     except (BayesVesError, ValueError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
+        print(f"error: {_cli_words(str(exc), args)}", file=sys.stderr)
         return 2
     except OSError as exc:                 # a file or folder named on the command line
         where = f": {exc.filename}" if exc.filename else ""
@@ -766,6 +951,7 @@ def main(argv: list[str] | None = None) -> int:
         return 1
     finally:
         warnings.showwarning = old
+        _restore_signals(handlers)
 
 
 if __name__ == "__main__":

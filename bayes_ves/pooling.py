@@ -6,8 +6,11 @@ Model: per group g, ``(log10 T0_j, log10 K_A_j) ~ Normal(mu_g, Sigma_g)`` with
 
 Hyperpriors (documented defaults):
 
-* ``mu_g``: uniform over the vesicles' interim prior support in log10 (for the
-  default priors, T0 in [-6, -1], K_A in [-3, 1]);
+* ``mu_g``: uniform over the union of the vesicles' interim prior supports in
+  log10, from the lowest lower bound to the highest upper bound (for the default
+  priors, T0 in [-6, -1], K_A in [-3, 1]); a side no interim prior bounds (a
+  normal prior) is closed at the default prior's bound or 1 dex beyond the
+  outermost draw, whichever is further out;
 * ``tau``: half-normal with scale 1 dex, sampled as log10 tau in [-3, 1];
 * ``rho``: uniform on (-1, 1).
 
@@ -17,7 +20,13 @@ vesicle's posterior draws ``theta_jk`` were made under a known interim prior
 
     L(alpha) = prod_j (1/K) sum_k p(theta_jk | alpha) / p0(theta_jk),
 
-sampled with emcee over the hyperparameters.  The effective number of draws
+sampled with emcee over the hyperparameters.  Each vesicle's term integrates
+over its own interim support only: the population density is not renormalised
+to it, which is right when the data confine the vesicle inside its prior (a
+posterior piled on a prior bound is flagged, see ``exclude_unreliable``).
+Vesicles fitted under different priors (an informative K_A prior for one, the
+defaults for the others) pool: the reweighting divides each one's draws by its
+own prior.  The effective number of draws
 behind each vesicle's term, ``(sum w)^2 / sum w^2`` with
 ``w = p(theta_jk | alpha) / p0``, is reported (at the posterior median
 hyperparameters) and a warning names vesicles below ``min_ess``: their term
@@ -26,33 +35,81 @@ posterior).
 
 Joint method (``method="joint"``, small studies, up to about 6 vesicles): all
 vesicle parameters and the hyperparameters in one emcee run, with T0 and K_A
-non-centred (``log10 T0_j = mu + tau z_j``).
+non-centred (``log10 T0_j = mu + tau z_j``), each vesicle's inside its own
+interim support.
+
+The same fit given twice (under two names: identical draws) is pooled once,
+with a warning naming both; two different fits of the same curve are refused
+(see ``duplicates``).
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import pandas as pd
 from scipy.special import logsumexp
 
 from . import engine
-from .errors import BadValueError, NumericalError
+from .errors import BadValueError, BayesVesError, BayesVesWarning, NumericalError
+from .groups import short_list
 from .models import DEFAULT_MODEL
+from .parameters import PARAMETERS, PriorContext
 from .population import TAU_SCALE_DEX, Layout, hyper_log_prior, log_normal2
 from .priors import Prior
 
-__all__ = ["TAU_SCALE_DEX", "PoolResult", "PoolingWarning", "VesiclePosterior", "pool"]
+__all__ = ["DUPLICATES", "TAU_SCALE_DEX", "PoolResult", "PoolingWarning", "VesiclePosterior", "issue_text",
+           "pool"]
 
 _PARS = ("T0", "K_A")
 
 
-class PoolingWarning(UserWarning):
-    """Few effective draws behind a vesicle's term, or a sampler diagnostic."""
+#: Values of ``duplicates`` in :func:`pool`.
+DUPLICATES = ("keep-one", "refuse", "pool")
+
+
+class PoolingWarning(BayesVesWarning):
+    """Few effective draws behind a vesicle's term, unreliable or duplicated vesicles, or a sampler
+    diagnostic."""
+
+
+def issue_text(parameter: str, flag: str) -> str:
+    """A fit's flag on T0 or K_A (``FitResult.flags``) in words, for the pooling screen.
+
+    Parameters
+    ----------
+    parameter : str
+        "T0" or "K_A".
+    flag : str
+        "on_bound", "not_identified", or "conditional:<names>" (the parameter is determined only
+        given ``<names>``, ``+``-joined, which the data do not determine, e.g. the radius on its
+        prior bound).
+
+    Returns
+    -------
+    str
+        E.g. "K_A not identified", "T0 conditional on radius (not determined)",
+        "K_A conditional on radius and d0 (not determined)".
+    """
+    if flag.startswith("conditional"):
+        names = [n.strip() for n in flag.partition(":")[2].split("+") if n.strip()] or ["another parameter"]
+        others = names[0] if len(names) == 1 else f"{', '.join(names[:-1])} and {names[-1]}"
+        return f"{parameter} conditional on {others} (not determined)"
+    return f"{parameter} {flag.replace('_', ' ')}"
+
+
+def _digest(*arrays) -> str:
+    h = hashlib.sha256()
+    for a in arrays:
+        a = np.ascontiguousarray(a, dtype=float)
+        h.update(str(a.shape).encode())
+        h.update(a.tobytes())
+    return h.hexdigest()
 
 
 @dataclass
@@ -67,14 +124,24 @@ class VesiclePosterior:
     interim : tuple of Prior
         The priors of T0 and K_A (physical variables) the draws were made under.
     issues : tuple of str
-        Why its fit may be unreliable: not converged, T0 or K_A on a prior bound or not
-        identified (:mod:`bayes_ves.identify`); empty when none.
+        Why its fit may be unreliable: not converged, T0 or K_A on a prior bound, not
+        identified, or conditional on a parameter the data do not determine
+        (:mod:`bayes_ves.identify`); empty when none.
+    input_id : str
+        Fingerprint of the fitted curve (its depth and force arrays; "" when unknown): two
+        results of one curve are one vesicle.
+    result : FitResult, optional
+        The fit the draws come from (the joint method needs it).
+    draws_id : str
+        Fingerprint of ``samples`` (set on creation): identical draws are the same fit.
     """
 
     name: str
     samples: np.ndarray
     interim: tuple
     issues: tuple = ()
+    input_id: str = ""
+    result: object = field(default=None, repr=False, compare=False)
 
     def __post_init__(self):
         self.samples = np.asarray(self.samples, dtype=float)
@@ -88,7 +155,12 @@ class VesiclePosterior:
                                     "the prior each vesicle's draws were made under")
         self.log_p0 = sum(p.logpdf_log10(self.samples[:, i]) for i, p in enumerate(self.interim))
         if not np.all(np.isfinite(self.log_p0)):
-            raise BadValueError(f"{self.name}: some draws lie outside their interim prior")
+            bad = [f"{par} prior {p!r}" for i, (p, par) in enumerate(zip(self.interim, _PARS, strict=True))
+                   if not np.all(np.isfinite(p.logpdf_log10(self.samples[:, i])))]
+            raise BadValueError(f"{self.name}: some draws lie outside their interim prior ({', '.join(bad)}): "
+                                "pooling needs the prior each vesicle's draws were made under; give the priors "
+                                "of its fit")
+        self.draws_id = _digest(self.samples)
 
     @classmethod
     def from_result(cls, result, name: str | None = None) -> VesiclePosterior:
@@ -102,12 +174,24 @@ class VesiclePosterior:
                                     f"(model={model!r}) has no posterior of {par} (it was not sampled)")
         samples = np.column_stack([np.log10(result.samples(p)) for p in _PARS])
         issues = [] if result.diagnostics.get("converged", True) else ["fit not converged"]
-        issues += [f"{k} {v.replace('_', ' ')}" for k, v in result.flags.items() if k in _PARS]
-        return cls(name or result.settings.get("source", "vesicle"), samples, (pri.T0, pri.K_A), tuple(issues))
+        issues += [issue_text(k, str(v)) for k, v in result.flags.items() if k in _PARS]
+        try:
+            curve = result.curve
+            input_id = _digest(curve.depth, curve.force)
+        except (BayesVesError, KeyError):       # a stored curve that cannot be rebuilt: no fingerprint
+            input_id = ""
+        return cls(name or result.settings.get("source", "vesicle"), samples, (pri.T0, pri.K_A), tuple(issues),
+                   input_id=input_id, result=result)
 
     def support(self) -> np.ndarray:
-        """Interim support in log10, shape (2, 2): rows T0, K_A; columns lo, hi."""
-        return np.array([[math.log10(p.lo), math.log10(p.hi)] for p in self.interim])
+        """Interim support in log10, shape (2, 2): rows T0, K_A; columns lo, hi (``-inf`` / ``inf`` where
+        the prior leaves a side open, e.g. a normal prior in N/m)."""
+        out = np.empty((2, 2))
+        for i, p in enumerate(self.interim):
+            lo, hi = float(p.lo), float(p.hi)
+            out[i, 0] = math.log10(lo) if lo > 0 else -math.inf
+            out[i, 1] = math.log10(hi) if 0 < hi < math.inf else math.inf
+        return out
 
 
 def _quadratic_coefficients(mu, tau, rho):
@@ -243,18 +327,28 @@ class PoolResult:
         return atomic_write(path, lambda tmp: self.datatree.to_netcdf(tmp, engine="h5netcdf"))
 
 
+def _group_key(r):
+    """The name a dict of groups knows a result by: a string itself, a VesiclePosterior's name, a
+    FitResult's input file name."""
+    if isinstance(r, str | VesiclePosterior):
+        return r if isinstance(r, str) else r.name
+    from .groups import result_names
+
+    return result_names(r).get("input")
+
+
 def _members_from(results, groups):
     if isinstance(groups, dict):
-        labels = []
-        for r in results:
-            key = r if isinstance(r, str) else getattr(r, "name", None)
-            if key not in groups:
-                raise BadValueError(f"no group given for {key!r}")
-            labels.append(groups[key])
+        keys = [_group_key(r) for r in results]
+        missing = [k for k in keys if k not in groups]
+        if missing:
+            raise BadValueError(f"no group given for {short_list(repr(k) for k in missing)} (groups has "
+                                f"{short_list(repr(k) for k in groups)}): give a group per result")
+        labels = [groups[k] for k in keys]
     else:
         labels = list(groups)
     if len(labels) != len(results):
-        raise BadValueError(f"{len(results)} results but {len(labels)} group labels")
+        raise BadValueError(f"{len(results)} results but {len(labels)} group labels: give one group per result")
     members = []
     for k, r in enumerate(results):
         if isinstance(r, VesiclePosterior):
@@ -270,13 +364,17 @@ def _quant(x, q=(0.05, 0.5, 0.95)):
 
 def pool(results, groups, *, method: str = "two-stage", correlated: bool = False, seed: int | None = 0,
          nwalkers: int | None = None, steps: int = 2000, min_ess: float = 50.0, progress: bool = False,
-         reference: str | None = None, exclude_unreliable: bool = False) -> PoolResult:
+         reference: str | None = None, exclude_unreliable: bool = False, duplicates: str = "keep-one") -> PoolResult:
     """Pool vesicles into groups and compare the groups.
 
     Parameters
     ----------
     results : list of FitResult or VesiclePosterior
+        The vesicles' fits; each may have been made under priors of its own (an informative
+        K_A prior for some, the defaults for others): the reweighting divides by each one's.
     groups : list of str (one per result), or dict name -> group
+        A dict is looked up by a VesiclePosterior's name or a FitResult's input file name
+        (for result files and a groups CSV see :func:`bayes_ves.groups.match_groups`).
     method : {"two-stage", "joint"}
     correlated : bool
         Sample a correlation between log10 T0 and log10 K_A per group.
@@ -291,9 +389,15 @@ def pool(results, groups, *, method: str = "two-stage", correlated: bool = False
     reference : str, optional
         Group the others are compared with (default: the first in order of appearance).
     exclude_unreliable : bool
-        Leave out vesicles whose fit did not converge or whose T0 or K_A is not identified
-        or sits on a prior bound (``VesiclePosterior.issues``).  Default: pool them, with a
-        warning naming them.
+        Leave out vesicles whose fit did not converge or whose T0 or K_A is not identified,
+        sits on a prior bound or is conditional on an undetermined parameter
+        (``VesiclePosterior.issues``).  Default: pool them, with a warning naming them.
+    duplicates : {"keep-one", "refuse", "pool"}
+        The same fit given more than once (identical draws, e.g. a result file copied under
+        another name): ``"keep-one"`` pools it once and warns, naming the copies; ``"refuse"``
+        raises; ``"pool"`` pools every copy as a vesicle of its own (counting one vesicle several
+        times: only for tests of the machinery).  Copies in different groups, and different
+        fits of the same curve, are refused unless ``"pool"``.
 
     Returns
     -------
@@ -301,33 +405,43 @@ def pool(results, groups, *, method: str = "two-stage", correlated: bool = False
     """
     if method not in ("two-stage", "joint"):
         raise BadValueError(f"method={method!r}: expected 'two-stage' or 'joint'")
+    if duplicates not in DUPLICATES:
+        raise BadValueError(f"duplicates={duplicates!r}: expected one of {', '.join(map(repr, DUPLICATES))}")
     if not results:
-        raise BadValueError("pool needs at least two vesicles per group")
+        raise BadValueError("pool needs at least two vesicles per group; got no results")
     members, labels = _members_from(results, groups)
-    if exclude_unreliable and method == "joint":
-        keep = [not m.issues for m in members]
-        results = [r for r, k in zip(results, keep, strict=True) if k]
-    members, labels, notes = _screen(members, labels, exclude_unreliable)
+    members, labels, notes = _deduplicate(members, labels, duplicates)
+    members, labels, screened = _screen(members, labels, exclude_unreliable)
+    notes += screened
     order = list(dict.fromkeys(labels))
     if reference is not None:
         if reference not in order:
-            raise BadValueError(f"reference group {reference!r} is not among the groups {order}")
+            raise BadValueError(f"reference group {reference!r} is not among the groups "
+                                f"({short_list(map(repr, order))}): give one of them (CLI --reference)")
         order.remove(reference)
         order.insert(0, reference)
     counts = {g: labels.count(g) for g in order}
     small = [g for g, c in counts.items() if c < 2]
     if small:
-        raise BadValueError(f"group(s) {small} have a single vesicle: a population spread needs at least 2 "
-                            "(better 5 or more) vesicles per group")
+        raise BadValueError(f"group(s) {short_list(map(repr, small))} have a single vesicle: a population spread "
+                            "needs at least 2 (better 5 or more) vesicles per group"
+                            + (f" ({'; '.join(notes)})" if notes else ""))
     gidx = [order.index(g) for g in labels]
-    supports = np.array([m.support() for m in members])
-    bounds = np.column_stack([supports[:, :, 0].max(axis=0), supports[:, :, 1].min(axis=0)])
+    bounds = _mu_bounds(members)
     layout = Layout(order, correlated)
     if method == "joint":
         from ._joint import sample_joint
 
-        chain_alpha, extra, diag = sample_joint(results, layout, gidx, bounds, seed=seed, nwalkers=nwalkers,
-                                                steps=steps, progress=progress)
+        bare = [m.name for m in members if m.result is None]
+        if bare:
+            raise BadValueError(f"method='joint' rebuilds each vesicle's posterior from its fit, but "
+                                f"{short_list(bare)} {'is' if len(bare) == 1 else 'are'} bare draws (a "
+                                "VesiclePosterior made without a FitResult): pass the FitResults "
+                                "(VesiclePosterior.from_result), or use method='two-stage'")
+        supports = np.array([m.support() for m in members])
+        chain_alpha, extra, diag = sample_joint([m.result for m in members], layout, gidx, bounds, seed=seed,
+                                                nwalkers=nwalkers, steps=steps, progress=progress,
+                                                supports=supports)
     else:
         log_prob = _two_stage_log_prob(layout, members, gidx, bounds)
         chain_alpha, diag = _run(layout, log_prob, members, gidx, bounds, seed, nwalkers, steps, progress)
@@ -339,12 +453,51 @@ def pool(results, groups, *, method: str = "two-stage", correlated: bool = False
     return out
 
 
+def _deduplicate(members, labels, mode: str):
+    """Pool each fit once: copies (identical draws) are kept once, or refused; fits of one curve refused."""
+    if mode == "pool":
+        return members, labels, []
+    first: dict[str, int] = {}
+    of_curve: dict[str, int] = {}
+    keep, copies, refits = [], [], []
+    for i, m in enumerate(members):
+        j = first.get(m.draws_id)
+        if j is not None:
+            if labels[i] != labels[j]:
+                raise BadValueError(f"{members[j].name} and {m.name} are the same fit (identical draws) but in "
+                                    f"different groups, {labels[j]!r} and {labels[i]!r}: a vesicle belongs to one "
+                                    "group; delete the copy (CLI: and its row of --groups)")
+            copies.append((i, j))
+            continue
+        first[m.draws_id] = i
+        if m.input_id:
+            if m.input_id in of_curve:
+                refits.append((i, of_curve[m.input_id]))
+            of_curve.setdefault(m.input_id, i)
+        keep.append(i)
+    if refits:
+        pairs = [f"{members[j].name} and {members[i].name}" for i, j in refits]
+        what = f"{pairs[0]} are" if len(pairs) == 1 else f"{short_list(pairs, sep='; ')}: each pair are"
+        raise BadValueError(f"{what} two different fits of the same curve (identical force data): a vesicle may be "
+                            "pooled only once; pool one fit per curve (the one with the model and priors you want)")
+    if not copies:
+        return members, labels, []
+    listing = short_list([f"{members[i].name} (a copy of {members[j].name})" for i, j in copies])
+    if mode == "refuse":
+        raise BadValueError(f"{listing}: the same fit (identical draws) given more than once would be pooled as "
+                            "several vesicles: give each fit once (delete the copies), or pool with "
+                            "duplicates='keep-one'")
+    note = (f"{len(copies)} result(s) are copies of another fit (identical draws) and were pooled once, as the "
+            f"first: {listing}; delete the copies (CLI: and their rows of --groups)")
+    return [members[i] for i in keep], [labels[i] for i in keep], [note]
+
+
 def _screen(members, labels, exclude: bool):
     """Name the vesicles with unreliable fits; leave them out if ``exclude``."""
     bad = [(m, g) for m, g in zip(members, labels, strict=True) if m.issues]
     if not bad:
         return members, labels, []
-    listing = "; ".join(f"{m.name} ({', '.join(m.issues)})" for m, _ in bad)
+    listing = short_list([f"{m.name} ({', '.join(m.issues)})" for m, _ in bad], sep="; ")
     if not exclude:
         return members, labels, [f"{len(bad)} of {len(members)} vesicles have unreliable fits and are pooled anyway: "
                                  f"{listing}; refit them, or leave them out with exclude_unreliable=True "
@@ -353,18 +506,35 @@ def _screen(members, labels, exclude: bool):
     counts = {g: sum(1 for _, h in kept if h == g) for g in dict.fromkeys(labels)}
     short = [g for g, c in counts.items() if c < 2]
     if short:
-        raise BadValueError(f"leaving out the unreliable fits ({listing}) leaves group(s) {short} with fewer than 2 "
-                            "vesicles: refit them (longer runs, a measured radius) or pool without "
-                            "exclude_unreliable")
+        raise BadValueError(f"leaving out the unreliable fits ({listing}) leaves group(s) "
+                            f"{short_list(map(repr, short))} with fewer than 2 vesicles: refit them (longer runs, a "
+                            "measured radius) or pool without exclude_unreliable (CLI --exclude-unreliable)")
     return [m for m, _ in kept], [g for _, g in kept], [f"left out {len(bad)} vesicles with unreliable fits: {listing}"]
 
 
+def _mu_bounds(members) -> np.ndarray:
+    """Range (2, 2) of the group means in log10: rows T0, K_A; from the lowest to the highest bound of the
+    vesicles' interim supports (an open side: the default prior's bound or 1 dex past the outermost draw)."""
+    sup = np.array([m.support() for m in members])                     # (M, 2, 2)
+    lo, hi = sup[:, :, 0].min(axis=0), sup[:, :, 1].max(axis=0)
+    draws_lo = np.min([m.samples.min(axis=0) for m in members], axis=0)
+    draws_hi = np.max([m.samples.max(axis=0) for m in members], axis=0)
+    ctx = PriorContext(depth_span=1e-6)
+    for i, par in enumerate(_PARS):
+        default = PARAMETERS[par].default(ctx)
+        if not math.isfinite(lo[i]):
+            lo[i] = min(math.log10(default.lo), draws_lo[i] - 1.0)
+        if not math.isfinite(hi[i]):
+            hi[i] = max(math.log10(default.hi), draws_hi[i] + 1.0)
+    return np.column_stack([lo, hi])
+
+
 def _start(layout, members, gidx, bounds):
-    """Hyperparameters from the vesicles' posterior medians: the walkers' centre."""
+    """Hyperparameters from the vesicles' posterior medians: the walkers' centre (inside ``bounds``)."""
     x = []
     for gi in range(len(layout.groups)):
         own = np.array([np.median(m.samples, axis=0) for m, g in zip(members, gidx, strict=True) if g == gi])
-        mu = own.mean(axis=0)
+        mu = np.clip(own.mean(axis=0), bounds[:, 0], bounds[:, 1])
         tau = np.clip(own.std(axis=0, ddof=1), 0.05, 2.0)
         x += [*mu, *np.log10(tau)] + ([0.0] if layout.correlated else [])
     return np.array(x)

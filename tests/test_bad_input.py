@@ -86,7 +86,7 @@ def test_bad_arguments(capsys, tmp_path, sim, extra, flag, expected):
 def test_walkers_too_few_for_the_model(capsys, tmp_path, sim):
     code, _, err = _cli(capsys, "fit", sim, "--walkers", "6", "--out", tmp_path / "o", *FAST)
     assert code == 1
-    assert "--walkers 6 is too few" in err and "at least 10 walkers" in err
+    assert "--walkers 6 is too few" in err and "at least 12 walkers" in err
 
 
 def test_radius_sd_without_a_measured_radius(capsys, tmp_path, sim):
@@ -118,7 +118,7 @@ def test_options_for_the_other_kind_of_file_are_refused(capsys, tmp_path, sim, e
     if not Path(target).exists():
         pytest.skip(f"real AFM files not found at {DATA}")
     code, _, err = _cli(capsys, "fit", target, "--radius", "10um", "--out", tmp_path / "o", *extra, *FAST)
-    assert code == 1 and expected in err
+    assert code == 2 and expected in err
 
 
 # -- 3. text/CSV input -------------------------------------------------------------------------------------------
@@ -141,7 +141,7 @@ def test_header_units_refused(capsys, tmp_path, um_nn, header, what, expected):
         load_text(f)
     assert what in str(exc.value) and expected in str(exc.value)
     code, _, err = _cli(capsys, "fit", f, "--radius", "10um", "--out", tmp_path / "o", *FAST)
-    assert code == 1 and what in err
+    assert code == 2 and what in err
 
 
 def test_unit_flag_against_the_header(tmp_path, um_nn):
@@ -211,7 +211,7 @@ def test_points_and_max_force_apply_to_text_files(capsys, tmp_path, sim):
     code, out, _ = _cli(capsys, "fit", sim, "--points", "60", "--max-force", "0.6nN", "--out", tmp_path / "o", *FAST)
     assert code == 0 and "sim.csv: 60 points" in out
     code, _, err = _cli(capsys, "fit", sim, "--max-force", "1pN", "--out", tmp_path / "o", *FAST)
-    assert code == 1 and "--max-force" in err and "raise it" in err
+    assert code == 2 and "--max-force" in err and "raise it" in err
 
 
 def test_long_text_curves_are_binned_to_the_cap(tmp_path):
@@ -253,13 +253,13 @@ def test_hostile_text_files(capsys, tmp_path, what, make, expected):
         load_text(p)
     assert expected in str(exc.value)
     code, _, err = _cli(capsys, "fit", p, "--radius", "10um", "--out", tmp_path / "o", *FAST)
-    assert code == 1 and expected in err
+    assert code == 2 and expected in err
 
 
 def test_a_folder_instead_of_a_file(capsys, tmp_path):
     (tmp_path / "dir.csv").mkdir()
     code, _, err = _cli(capsys, "fit", tmp_path / "dir.csv", "--radius", "10um", "--out", tmp_path / "o")
-    assert code == 1 and "is a folder, not a file" in err
+    assert code == 2 and "is a folder, not a file" in err
 
 
 def test_library_bad_values():

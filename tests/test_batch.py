@@ -42,7 +42,9 @@ def test_dask_local_cluster(tmp_path):
     # the same curves through a process pool give identical results: seeds come from the content
     again = fit_many(paths, out_dir=tmp_path / "pool", jobs=2, **FIT)
     for a, b in zip(rows, again, strict=True):
-        assert np.array_equal(load_result(a["output"]).samples("T0"), load_result(b["output"]).samples("T0"))
+        # not bit for bit: Dask's workers run BLAS on one thread (OMP_NUM_THREADS=1), a pool's on all CPUs
+        np.testing.assert_allclose(load_result(a["output"]).samples("T0"), load_result(b["output"]).samples("T0"),
+                                   rtol=1e-12)
 
 
 class _DiesAfter(cf.ThreadPoolExecutor):
@@ -66,21 +68,21 @@ def test_interrupted_run_resumes_without_refitting(tmp_path):
     ex = _DiesAfter()
     with pytest.raises(KeyboardInterrupt):
         fit_many(paths, out_dir=tmp_path / "a", executor=ex, **FIT)
-    ex.shutdown(wait=True)          # the two tasks that were running finish and write their results
+    ex.shutdown(wait=True)          # the task that was running finishes; the queued one was cancelled
     done = {p.stem for p in (tmp_path / "a").glob("*.nc")}
-    assert len(done) == 2
+    assert len(done) == 1
     mtimes = {n: os.stat(tmp_path / "a" / f"{n}.nc").st_mtime_ns for n in done}
     assert not list((tmp_path / "a").glob(".*.tmp"))
     rows = fit_many(paths, out_dir=tmp_path / "a", jobs=2, **FIT)
     status = {r["name"]: r["status"] for r in rows}
     assert all(status[n] == "done (up to date)" for n in done)
-    assert sum(s == "done" for s in status.values()) == 2
+    assert sum(s == "done" for s in status.values()) == 3
     assert all(os.stat(tmp_path / "a" / f"{n}.nc").st_mtime_ns == mtimes[n] for n in done)
     # identical to an uninterrupted run
     fresh = fit_many(paths, out_dir=tmp_path / "b", jobs=2, **FIT)
-    for r in fresh:
-        assert np.array_equal(load_result(r["output"]).samples("K_A"),
-                              load_result(tmp_path / "a" / f"{r['name']}.nc").samples("K_A"))
+    for r in fresh:                 # a thread of this process and pool workers: equal to rounding
+        np.testing.assert_allclose(load_result(r["output"]).samples("K_A"),
+                                   load_result(tmp_path / "a" / f"{r['name']}.nc").samples("K_A"), rtol=1e-12)
     # changed settings or input are refitted
     rows = fit_many(paths, out_dir=tmp_path / "a", jobs=2, max_steps=1300)
     assert all(r["status"] == "done" for r in rows)

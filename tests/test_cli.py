@@ -1,12 +1,14 @@
 """The bayes-ves command: help, simulate, fit, demo."""
 
+import os
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
 
-from bayes_ves.cli import main
+from bayes_ves.cli import build_parser, main
 from bayes_ves.data import load_text
 from bayes_ves.demo import DEMO_FILE, demo_curve, make_demo_curve
 from bayes_ves.results import load_result
@@ -59,9 +61,12 @@ def test_fit_reports_errors(tmp_path, capsys):
 
 
 def test_bundled_demo_curve_is_reproducible():
+    # the bundled CSV was simulated on another machine: its libm and BLAS round the solver's last bits
+    # differently (here 456 of 2000 forces differ by 2e-14 relative), so not bit for bit; a change of
+    # any parameter or of the noise moves forces by ~20 pN, 1e-3 relative and more
     bundled, fresh = demo_curve(), make_demo_curve()
-    np.testing.assert_array_equal(bundled.depth, fresh.depth)
-    np.testing.assert_array_equal(bundled.force, fresh.force)
+    np.testing.assert_array_equal(bundled.depth, fresh.depth)         # a linspace, exact everywhere
+    np.testing.assert_allclose(bundled.force, fresh.force, rtol=1e-12, atol=0)
     assert bundled.truth == fresh.truth and DEMO_FILE.endswith(".csv")
 
 
@@ -98,3 +103,146 @@ def test_pool_command(tmp_path, capsys):
     (tmp_path / "bad.csv").write_text("file,group\nv0.nc,bare\n")
     assert main(["pool", *files, "--groups", str(tmp_path / "bad.csv"), "--out", str(tmp_path / "p2")]) == 2
     assert "has no row" in capsys.readouterr().err
+
+
+# -- issue 20: small command-line cases ----------------------------------------------------------------------
+
+DATA = Path(os.environ.get("BAYES_VES_AFM_DATA", Path(__file__).resolve().parents[2] / "shared" / "data" / "afm"))
+needs_data = pytest.mark.skipif(not DATA.is_dir(), reason=f"the real AFM files are absent ({DATA}: the shared "
+                                "afmformats test data beside the repository, or BAYES_VES_AFM_DATA)")
+FAST = ["--max-steps", "300", "--no-plots"]
+
+
+def _run(capsys, *args):
+    try:
+        code = main([str(a) for a in args])
+    except SystemExit as exc:
+        code = exc.code
+    out, err = capsys.readouterr()
+    assert "Traceback" not in out + err
+    return code, out, err
+
+
+@pytest.fixture
+def curves(tmp_path):
+    from bayes_ves.data import save_text
+    from bayes_ves.simulate import simulate_curve
+
+    return [save_text(simulate_curve(T0=5e-4, K_A=0.1, radius=10e-6, n_points=150, max_depth_m=2e-6, rng=k),
+                      tmp_path / f"c{k}.csv") for k in range(3)]
+
+
+@pytest.mark.parametrize(("flag", "text", "value"), [
+    ("--spring-constant", "30mN/m", 0.03), ("--spring-constant", "0.03", 0.03), ("--spring-constant", "30pN/nm", 0.03),
+    ("--spring-constant", "0.03N/m", 0.03), ("--sensitivity", "60nm", 60e-9), ("--sensitivity", "60nm/V", 60e-9),
+    ("--sensitivity", "60 nm/V", 60e-9), ("--sensitivity", "6e-8", 60e-9)])
+def test_calibration_options_take_units(flag, text, value):
+    args = build_parser().parse_args(["fit", "x.jpk-force", flag, text])
+    assert getattr(args, flag[2:].replace("-", "_")) == pytest.approx(value, rel=1e-12)
+
+
+@pytest.mark.parametrize(("flag", "text", "expected"), [
+    ("--spring-constant", "30mN", "not a spring constant; expected e.g. 30mN/m, 30pN/nm or 0.03"),
+    ("--spring-constant", "-1", "> 0"),
+    ("--sensitivity", "60", "a plain number is in m/V, so this is 60 m/V; write the unit, e.g. 60nm"),
+    ("--sensitivity", "60pN", "expected a length per volt, e.g. 60nm or 60nm/V")])
+def test_calibration_options_refuse_in_their_words(capsys, flag, text, expected):
+    code, _, err = _run(capsys, "fit", "x.jpk-force", flag, text)
+    assert code == 2 and f"argument {flag}" in err and expected in err
+
+
+@needs_data
+@pytest.mark.parametrize(("name", "flags"), [
+    ("fmt-jpk-cl_calibration_force-save-2015.02.04-11.25.21.294.jpk-force", ("--spring-constant", "--sensitivity")),
+    ("fmt-jpk-fd_single-modified_2023.jpk-force", ("--spring-constant",)),
+    ("fmt-afm-workshop-fd_single_2020-02-14_13.41.25.csv", ("--spring-constant", "--no-tip-correction"))])
+def test_calibration_advice_names_the_options(capsys, tmp_path, name, flags):
+    pytest.importorskip("afmformats")
+    code, _, err = _run(capsys, "inspect", DATA / name, "--out", tmp_path)
+    assert code == 2
+    for flag in flags:
+        assert flag in err
+    assert "load_curve(" not in err and "spring_constant=" not in err and "30mN/m" in err
+
+
+@needs_data
+def test_a_spring_constant_with_units_supplies_the_missing_calibration(capsys, tmp_path):
+    pytest.importorskip("afmformats")
+    f = DATA / "fmt-afm-workshop-fd_single_2020-02-14_13.41.25.csv"          # holds no spring constant
+    code, out, err = _run(capsys, "inspect", f, "--spring-constant", "30pN/nm", "--out", tmp_path)
+    assert code == 0, err
+    assert "k = 0.03 N/m" in out and (tmp_path / f"{f.stem}_inspect.png").exists()
+
+
+def test_jobs_beyond_the_curves_says_what_runs(capsys, tmp_path, curves, monkeypatch):
+    import concurrent.futures as cf
+
+    import bayes_ves.batch as batch
+
+    sizes = []
+
+    class Pool(cf.ProcessPoolExecutor):
+        def __init__(self, max_workers=None, **kw):
+            sizes.append(max_workers)
+            super().__init__(max_workers=max_workers, **kw)
+
+    monkeypatch.setattr(batch.cf, "ProcessPoolExecutor", Pool)
+    code, out, err = _run(capsys, "fit", *curves, "--jobs", "8", "--out", tmp_path / "o", *FAST)
+    assert code == 0, err
+    assert "batch: 3 curves on 3 processes (--jobs 8 asked)" in out and sizes == [3]
+    code, out, _ = _run(capsys, "fit", *curves, "--jobs", "2", "--out", tmp_path / "o", "--no-resume", *FAST)
+    assert "batch: 3 curves on 2 processes ->" in out and "asked" not in out
+    code, out, _ = _run(capsys, "fit", *curves, "--jobs", "2", "--out", tmp_path / "o", *FAST)
+    assert code == 0 and "batch: all 3 curves up to date" in out
+
+
+def test_the_same_seed_gives_the_same_numbers_alone_and_in_a_batch(capsys, tmp_path, curves):
+    assert _run(capsys, "fit", curves[0], "--seed", "5", "--out", tmp_path / "alone", *FAST)[0] == 0
+    assert _run(capsys, "fit", curves[1], curves[0], "--seed", "5", "--jobs", "2", "--out", tmp_path / "batch",
+                *FAST)[0] == 0
+    alone, batch = load_result(tmp_path / "alone" / "c0.nc"), load_result(tmp_path / "batch" / "c0.nc")
+    assert alone.settings["seed"] == batch.settings["seed"]
+    for name in ("T0", "K_A", "d0"):
+        np.testing.assert_allclose(alone.samples(name), batch.samples(name), rtol=1e-12)
+    assert _run(capsys, "fit", curves[0], "--seed", "6", "--out", tmp_path / "alone", *FAST)[0] == 0   # refitted
+    assert not np.allclose(load_result(tmp_path / "alone" / "c0.nc").samples("T0"), alone.samples("T0"))
+
+
+@pytest.mark.parametrize("mode", [[], ["--jobs", "1"]], ids=["single", "batch"])
+def test_exit_status_2_for_unreadable_input(capsys, tmp_path, curves, mode):
+    missing = tmp_path / "missing.csv"
+    code, out, err = _run(capsys, "fit", curves[0], missing, "--out", tmp_path / "o", *mode, *FAST)
+    assert code == 2 and f"{missing}: no such file; check the path" in err
+    assert not (tmp_path / "o").exists()                             # refused before any work
+    corrupt = tmp_path / "corrupt.csv"
+    corrupt.write_bytes(bytes(range(256)) * 8)
+    code, out, err = _run(capsys, "fit", corrupt, "--out", tmp_path / "o", *mode, *FAST)
+    assert code == 2 and "is a binary file, not text" in out + err
+    code, _, _ = _run(capsys, "fit", corrupt, curves[0], "--out", tmp_path / "o", *mode, *FAST)
+    assert code == 1                                                 # one read and fitted, one not
+
+
+def test_the_help_states_the_exit_statuses(capsys):
+    with pytest.raises(SystemExit):
+        main(["--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    for part in ("exit status: 0 success", "1 a curve could not be read or fitted", "2 bad arguments or input",
+                 "130 interrupted", "143 terminated (SIGTERM)"):
+        assert part in text
+
+
+def test_an_ascii_locale_does_not_break_the_output(tmp_path):
+    env = {**os.environ, "LC_ALL": "C", "LANG": "C", "PYTHONUTF8": "0", "PYTHONCOERCECLOCALE": "0"}
+    p = subprocess.run([sys.executable, "-m", "bayes_ves.cli", "simulate", str(tmp_path / "s.csv"), "--T0",
+                        "0.5mN/m", "--K-A", "0.1", "--radius", "10um", "--points", "100"],
+                       capture_output=True, env=env, timeout=120)
+    assert p.returncode == 0, p.stderr
+    assert b"R_v = 10 \\xb5m" in p.stdout and b"codec" not in p.stderr
+
+
+@pytest.mark.skipif(not os.path.isdir("/proc/self"), reason="needs /proc, a folder no one may write, root included")
+def test_an_unwritable_output_folder_even_for_root(capsys, curves):
+    # tests/test_bad_input.py::test_read_only_output_folder is skipped as root (chmod does not stop root);
+    # /proc refuses new files to everyone, so this runs on any Linux machine, as any user
+    code, out, err = _run(capsys, "fit", curves[0], "--out", "/proc", *FAST)
+    assert code == 2 and "cannot write into the output folder /proc" in err and "points; radius" not in out

@@ -79,7 +79,7 @@ def test_contract(ind, noise, model, tmp_path):
     fm, nm = FORCE_MODELS[model], NOISE_MODELS[noise]
     # summary: every parameter the two models declare (radius fixed here), in SI units from the table
     expect = set(fm.parameters_for(INDENTERS[ind])) - {"radius", "half_angle_deg"} | set(nm.parameters)
-    expect |= {"baseline"}
+    expect |= {"baseline", "tilt"}
     assert set(r.summary.index) == expect
     for name, row in r.summary.iterrows():
         assert row["unit"] == PARAMETERS[name].unit
@@ -103,9 +103,9 @@ def test_contract(ind, noise, model, tmp_path):
     table = compare({f"{model}/{noise}": back, "other": other})
     assert set(table.index) == {f"{model}/{noise}", "other"}
     assert table.loc[f"{model}/{noise}", "note"] == nm.pointwise_note
-    # pool: two groups of two (tension only: pooling is over T0 and K_A)
+    # pool: two groups of two (tension only: pooling is over T0 and K_A); the same fit on purpose (duplicates="pool")
     if model == "tension":
-        pooled = pool([r, back, r, back], ["a", "a", "b", "b"], steps=100, seed=0)
+        pooled = pool([r, back, r, back], ["a", "a", "b", "b"], steps=100, seed=0, duplicates="pool")
         assert list(pooled.groups) == ["a", "b"] and len(pooled.comparison) == 2
     # fit_many on a thread (no pickling of the test's state), then the CLI on the same curve
     rows = fit_many([curve], out_dir=tmp_path / "batch", executor=cf.ThreadPoolExecutor(1), progress=False,
@@ -126,14 +126,14 @@ def test_contract(ind, noise, model, tmp_path):
 def test_joint_pooling_rebuilds_every_indenters_posterior(ind):
     """The joint mode rebuilds each vesicle's log-posterior from its result's records."""
     r = _cached_fit(ind, "gaussian", "tension")
-    pooled = pool([r, r, r, r], ["a", "a", "b", "b"], method="joint", steps=100, seed=0)
+    pooled = pool([r, r, r, r], ["a", "a", "b", "b"], method="joint", steps=100, seed=0, duplicates="pool")
     assert len(pooled.comparison) == 2
 
 
 @pytest.mark.parametrize("noise", sorted(NOISE_MODELS))
 def test_joint_pooling_rebuilds_every_noise_models_posterior(noise):
     r = _cached_fit("cone18", noise, "tension")
-    pooled = pool([r, r, r, r], ["a", "a", "b", "b"], method="joint", steps=100, seed=0)
+    pooled = pool([r, r, r, r], ["a", "a", "b", "b"], method="joint", steps=100, seed=0, duplicates="pool")
     assert len(pooled.comparison) == 2
 
 

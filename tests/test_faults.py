@@ -22,7 +22,7 @@ from bayes_ves.batch import fit_many, read_manifest
 from bayes_ves.data import ForceCurve, save_text
 from bayes_ves.simulate import simulate_curve
 
-DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "afm"
+DATA = Path(os.environ.get("BAYES_VES_AFM_DATA", Path(__file__).resolve().parents[2] / "shared" / "data" / "afm"))
 needs_data = pytest.mark.skipif(not DATA.is_dir(), reason=f"real AFM files not found at {DATA}")
 FAST = ["--max-steps", "300", "--no-plots"]
 

@@ -40,11 +40,13 @@ def test_plot_fit(result):
 
 def test_plot_corner_and_trace(result):
     fig = plots.plot_corner(result, truths=result.settings["truth"])
-    assert len(fig.axes) == 25          # 5 x 5 parameters
-    assert "mN/m" in fig.axes[20].get_xlabel()
+    n = len(result.summary.index)        # T0, K_A, d0, sigma, baseline, tilt
+    assert n == 6 and len(fig.axes) == n * n
+    assert "mN/m" in fig.axes[n * (n - 1)].get_xlabel()
+    assert "pN/µm" in fig.axes[n * n - 1].get_xlabel()            # the tilt, in its display unit
     plt.close(fig)
     fig, = [plots.plot_trace(result)]
-    assert len(fig.axes) == 5
+    assert len(fig.axes) == n            # one trace per parameter
     plt.close(fig)
 
 

@@ -69,13 +69,14 @@ def test_gp_calibration_real_like_full():
 
 
 def test_second_basin_is_found_and_reported():
-    """With the radius unknown and AR(1) noise, curve 1010 has two basins in (d0, radius) at opposite
-    prior corners (log posterior 2 nats apart in the start scan): the scan finds both, the walkers start
-    in the better one, and the result says that the posterior may have a second mode."""
+    """With the radius unknown, AR(1) noise and no baseline tilt, curve 1010 (which drifts) has two basins
+    in (d0, radius) at opposite prior corners (log posterior a few nats apart in the start scan): the scan
+    finds both, the walkers start in the better one, and the result says that the posterior may have a
+    second mode.  (With the default tilt the drift is absorbed and the second basin is gone.)"""
     c = bv.simulate_real_like(1010)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        r = bv.fit(c, noise="ar1", radius=None, seed=10)
+        r = bv.fit(c, noise="ar1", radius=None, seed=10, tilt=False)
     scan = r.diagnostics["start_scan"]
     assert scan["nodes"] == [61, 25]
     assert scan["other_modes"], scan
