@@ -30,7 +30,7 @@ from ._validation import robust_noise
 
 __all__ = ["ADHESION_Z", "DRIFT_T", "baseline_checks", "lag1", "model_checks", "runs_test"]
 
-#: |t| of the pre-contact residuals' linear trend above which a drift is reported.
+#: Absolute t-value of the pre-contact residuals' linear trend above which a drift is reported.
 DRIFT_T = 5.0
 #: z of the dip of the pre-contact residuals next to the contact below which (negated) an adhesion dip
 #: is reported (many window widths are tried: a strict threshold).
