@@ -25,8 +25,10 @@ $(DOCS_STAMP): $(STAMP) pyproject.toml
 demo: $(STAMP)
 	$(VENV)/bin/bayes-ves demo --out demo-output
 
+# the suite on two processes (pytest-xdist; a test file stays on one process, so its fixtures are
+# made once); plain `python -m pytest` runs it on one
 test: $(STAMP)
-	$(PY) -m pytest
+	$(PY) -m pytest -n 2 --dist loadfile
 
 test-slow: $(STAMP)
 	$(PY) -m pytest -m slow

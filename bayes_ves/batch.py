@@ -500,6 +500,10 @@ def _own_output(path: Path, out_dir: Path, names: set[str]) -> bool:
 
 def _tasks(items, load_kwargs, out_dir: Path) -> tuple[list[Task], list[str]]:
     """The tasks of the inputs (plain names: see :func:`assign_names`) and notes about skipped inputs."""
+    if isinstance(items, str | Path | ForceCurve):
+        one = "curve" if isinstance(items, ForceCurve) else "path"
+        raise BadValueError(f"fit_many takes a list of curves or paths, got one {type(items).__name__} "
+                            f"({str(items)[:60]!r}): fit_many([{one}], out_dir=...)")
     items = list(items)
     loader = load_kwargs if callable(load_kwargs) else (lambda _path, kw=dict(load_kwargs or {}): kw)
     _, recorded = _records(out_dir)

@@ -28,7 +28,8 @@ from scipy import special
 
 from ._validation import robust_noise
 
-__all__ = ["ADHESION_Z", "DRIFT_T", "baseline_checks", "lag1", "model_checks", "runs_test"]
+__all__ = ["ADHESION_Z", "DRIFT_T", "TILT_GAIN", "baseline_checks", "lag1", "model_checks", "runs_test",
+           "tilt_gain"]
 
 #: Absolute t-value of the pre-contact residuals' linear trend above which a drift is reported.
 DRIFT_T = 5.0
@@ -131,8 +132,36 @@ def _inflation(r: np.ndarray) -> float:
     return math.sqrt(max(tau, 1.0))
 
 
+def tilt_gain(lpost) -> float:
+    """How much a baseline tilt would improve the least-squares fit of ``lpost``'s curve (a fit without
+    one): the drop of chi-square, in white-noise variances (successive differences), of the best
+    contact-offset scan with a tilt over the one without.  An unmodelled drift can hide from the
+    residuals before contact by moving the fitted contact into the indentation; it cannot hide from
+    this."""
+    from .distributions import Normal
+    from .linear import scan_contact
+    from .parameters import TILT_PRIOR_SD
+
+    pri = lpost.priors
+    if pri.get("baseline") is None or pri.get("tilt") is not None:
+        return 0.0
+    d, y = lpost.curve.depth, lpost.curve.force
+    sd = robust_noise(y[np.argsort(d, kind="stable")])
+    if not sd > 0:
+        return 0.0
+    fm = lpost.force_model
+    without = float(np.min(scan_contact(fm, pri, d, y).sse))
+    with_tilt = float(np.min(scan_contact(fm, pri.replace(tilt=Normal(0.0, TILT_PRIOR_SD)), d, y).sse))
+    return max(0.0, (without - with_tilt) / sd**2)
+
+
+#: Chi-square drop (in white-noise variances) a baseline tilt must bring to a fit without one for a drift
+#: to be reported.
+TILT_GAIN = 25.0
+
+
 def baseline_checks(depth: np.ndarray, y: np.ndarray, mean: np.ndarray, d0: float, *,
-                    tilt_fitted: bool) -> dict:
+                    tilt_fitted: bool, tilt_gain: float = 0.0) -> dict:
     """The baseline before contact: a drift or an adhesion dip the fit leaves in the residuals.
 
     Parameters
@@ -146,6 +175,9 @@ def baseline_checks(depth: np.ndarray, y: np.ndarray, mean: np.ndarray, d0: floa
     tilt_fitted : bool
         The fit had a baseline tilt: a trend left before contact is then waves or a curved
         baseline, recorded but not warned about (the noise model's to take up).
+    tilt_gain : float
+        :func:`tilt_gain` of a fit without a tilt: a drift is also reported when a tilt would
+        lower chi-square by more than :data:`TILT_GAIN` white-noise variances.
 
     Returns
     -------
@@ -159,8 +191,13 @@ def baseline_checks(depth: np.ndarray, y: np.ndarray, mean: np.ndarray, d0: floa
     out = {"n_pre": int(pre.size), "drift": None, "adhesion": None, "warnings": []}
     if pre.size < 20:
         return out
+    # the drift is judged before the earlier of the fitted contact and the contact estimate (depth 0):
+    # an unmodelled drift can move the fitted contact into the indentation, where the model bends to it
+    early = np.flatnonzero(depth < min(d0, 0.0))
+    drift_pts = early if early.size >= 20 else pre
     pre = pre[np.argsort(depth[pre], kind="stable")]
-    d, r = depth[pre], (y - mean)[pre]
+    drift_pts = drift_pts[np.argsort(depth[drift_pts], kind="stable")]
+    d, r = depth[drift_pts], (y - mean)[drift_pts]
     # drift: the linear trend of the pre-contact residuals, its error inflated by their correlation
     dc = d - d.mean()
     sxx = float(dc @ dc)
@@ -175,12 +212,15 @@ def baseline_checks(depth: np.ndarray, y: np.ndarray, mean: np.ndarray, d0: floa
     sd_w = robust_noise(r)
     # with the tilt fitted a trend left before contact is waves or a curved baseline, which the noise
     # model (not a warning) must take up: recorded only
-    if not tilt_fitted and abs(t) > DRIFT_T and shift > sd_w:
+    out["drift"]["tilt_gain"] = float(tilt_gain)
+    if not tilt_fitted and ((abs(t) > DRIFT_T and shift > sd_w) or tilt_gain > TILT_GAIN):
         out["warnings"].append(
-            f"the baseline before contact drifts: {slope * 1e6:.3g} pN/µm ({shift * 1e12:.3g} pN over the "
-            f"{span * 1e6:.2g} µm before contact; t = {t:.1f}): a drift biases T0 and K_A - refit with the "
-            "baseline tilt (tilt=True, the default: drop --no-tilt)")
-    # adhesion: the residuals just before contact against the rest of the baseline
+            f"the baseline drifts: {slope * 1e6:.3g} pN/µm in the residuals before contact ({shift * 1e12:.3g} pN "
+            f"over {span * 1e6:.2g} µm; t = {t:.1f}), and a baseline tilt would improve the fit by chi-square "
+            f"{tilt_gain:.0f}: a drift biases T0 and K_A - refit with the baseline tilt (tilt=True, the default: "
+            "drop --no-tilt)")
+    # adhesion: the residuals just before the fitted contact against the rest of the baseline
+    d, r = depth[pre], (y - mean)[pre]
     n = r.size
     best = None
     for j in sorted({int(x) for x in np.geomspace(3, max(3, n // 3), 12)}):

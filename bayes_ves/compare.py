@@ -12,6 +12,7 @@ an exact leave-one-out - say so when you report it.  Gaussian-process fits store
 from __future__ import annotations
 
 import warnings
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -46,8 +47,18 @@ def compare(results, names: list[str] | None = None) -> pd.DataFrame:
     """
     import arviz_stats as azs
 
+    from .results import FitResult, load_result
+
     if isinstance(results, dict):
         names, results = list(results), list(results.values())
+    if isinstance(results, FitResult) or not isinstance(results, list | tuple):
+        raise BadValueError(f"compare takes a list (or dict) of at least two FitResults, got {type(results).__name__}"
+                            ": compare([result_a, result_b])")
+    # result files given by path are loaded (and checked)
+    results = [load_result(r) if isinstance(r, str | Path) else r for r in results]
+    bad = [type(r).__name__ for r in results if not isinstance(r, FitResult)]
+    if bad:
+        raise BadValueError(f"compare takes FitResults or result file paths; got {', '.join(sorted(set(bad)))}")
     if len(results) < 2:
         raise BadValueError("compare needs at least two fits")
     names = names or [_label(r) for r in results]

@@ -122,6 +122,9 @@ class ModelSpec:
             raise BadValueError(f"radius_sd={self.radius_sd!r} needs a measured radius; with radius=None (not "
                                 f"measured) the radius has a {RADIUS_PRIOR_TEXT} prior: drop radius_sd, or give "
                                 "the radius")
+        for name in ("baseline", "tilt"):
+            if not isinstance(getattr(self, name), bool | np.bool_):
+                raise BadValueError(f"{name}={getattr(self, name)!r}: expected True or False")
         if self.priors is not None and not isinstance(self.priors, Priors):
             raise BadValueError("priors must be a bayes_ves.priors.Priors (see default_priors)")
 
@@ -157,20 +160,25 @@ class ModelSpec:
     def _check_keywords_agree(self, curve: ForceCurve) -> None:
         """Refuse prior-setting keywords given together with ``priors`` that disagree with it."""
         pri = self.priors
-        asked = {"radius": self.radius != FROM_CURVE or self.radius_sd is not None,
+        from_curve = self.radius == FROM_CURVE and self.radius_sd is None and curve.radius is not None
+        asked = {"radius": self.radius != FROM_CURVE or self.radius_sd is not None or from_curve,
                  "half_angle_deg": self.half_angle_sd_deg is not None}
         for name, given in asked.items():
-            if not given:
+            if not given or (name == "radius" and "radius" not in pri and from_curve):
                 continue
-            keywords = (f"radius={self.radius!r}" + (f", radius_sd={self.radius_sd!r}" if self.radius_sd else "")
-                        if name == "radius" else f"half_angle_sd_deg={self.half_angle_sd_deg!r}")
+            if name == "radius" and from_curve:
+                keywords = (f"the curve's radius {curve.radius!r} m (its metadata, or load_curve(radius=))"
+                            + (f" with radius_sd {curve.radius_sd!r} m" if curve.radius_sd else ""))
+            else:
+                keywords = (f"radius={self.radius!r}" + (f", radius_sd={self.radius_sd!r}" if self.radius_sd else "")
+                            if name == "radius" else f"half_angle_sd_deg={self.half_angle_sd_deg!r}")
             implied = dataclasses.replace(self, priors=None)._default_priors(curve).get(name)
             mine = pri.get(name)
             if implied is None or mine is None or implied.to_dict() != mine.to_dict():
                 raise BadValueError(
-                    f"{keywords} and priors= disagree: the keyword implies the {name} prior {implied!r}, priors= "
-                    f"holds {mine!r}.  Give one of them: drop the keyword, or set the prior in priors= "
-                    f"(priors.replace({name}=...)); neither is silently preferred")
+                    f"{keywords} and priors= disagree: it implies the {name} prior {implied!r}, priors= "
+                    f"holds {mine!r}.  Give one of them: drop the keyword (or pass the radius you mean, radius=...), "
+                    f"or set the prior in priors= (priors.replace({name}=...)); neither is silently preferred")
         for name, on in (("baseline", self.baseline), ("tilt", self.tilt)):
             if not on and pri.get(name) is not None:
                 raise BadValueError(f"{name}=False and priors= with a {name} prior ({pri[name]!r}) disagree: drop "

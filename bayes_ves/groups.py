@@ -10,7 +10,9 @@ comma-, semicolon- or tab-separated; other columns are ignored) and one row per 
 
 A row names its result by the result file's name (``ha_001.nc``), its stem (``ha_001``) or
 the name of the input file the result was fitted from (``ha_003.jpk-force``: the ``source``
-recorded in the result's settings); a folder part (``data/ha_003.jpk-force``) is ignored.
+recorded in the result's settings).  A row with a folder part (``day2/ha_003.nc``, ``C:\\runs\\ha_003.nc``)
+first names the result at that path (its trailing folders, or the whole path), which tells apart
+results of one name in different folders; failing that, its last part is looked up as a name.
 A name is looked up in that order (file name, then stem, then input name): a name that
 fits more than one result at the first of these that fits any is refused as ambiguous,
 with the candidates.  Every result needs a row and every row a result.
@@ -84,7 +86,7 @@ def read_groups(path: str | Path, *, cli: bool = False) -> dict[str, str]:
     Returns
     -------
     dict
-        The name of each row (folder part removed) -> its group, in the file's order.
+        The name of each row (a folder part kept, written with /) -> its group, in the file's order.
 
     Raises
     ------
@@ -123,7 +125,7 @@ def read_groups(path: str | Path, *, cli: bool = False) -> dict[str, str]:
         numbered = list(enumerate(lines, start=1))
     for (k, _), row in zip(numbered[1:], rows[1:], strict=True):
         cells = [c.strip() for c in row] + [""] * (len(header) - len(row))
-        name, group = _base(cells[i_file]), cells[i_group]
+        name, group = cells[i_file].replace("\\", "/"), cells[i_group]
         if not name or not group:
             raise BadValueError(f"{where}, line {k}: empty file or group ({cells[i_file]!r}, {group!r}): give both, "
                                 f"{example}")
@@ -168,6 +170,7 @@ def result_names(result) -> dict[str, str]:
     if path is not None:
         path = Path(path)
         out["file"], out["stem"] = path.name, path.stem
+        out["path"] = path.resolve().as_posix()
     source = fit.settings.get("source", "") if fit is not None else _stored_source(path)
     if source:
         out["input"] = _base(str(source))
@@ -213,16 +216,25 @@ def match_groups(results: Sequence, mapping: Mapping[str, str], *, where: str = 
     unmatched = []
     for row, group in mapping.items():
         hits = []
-        for kind in ("file", "stem", "input"):
-            hits = [j for j, n in enumerate(names) if n.get(kind) == row]
-            if hits:
-                break
+        if "/" in row:                           # a path: the results at it (its trailing folders or all of it)
+            kind = "path"
+            want = [p for p in row.split("/") if p not in ("", ".")]
+            absolute = Path(row).is_absolute()
+            hits = [j for j, n in enumerate(names) if "path" in n and (
+                n["path"] == Path(row).resolve().as_posix() if absolute else
+                n["path"].split("/")[-len(want):] == want)]
+        if not hits:
+            for kind in ("file", "stem", "input"):
+                hits = [j for j, n in enumerate(names) if n.get(kind) == _base(row)]
+                if hits:
+                    break
         if not hits:
             unmatched.append(row)
         elif len(hits) > 1:
             raise BadValueError(f"{where}: {row!r} is ambiguous: it is the {kind} name of {len(hits)} results "
-                                f"({short_list(labels[j] for j in hits)}): name each result by its file name "
-                                "instead (one row per result)")
+                                f"({short_list(labels[j] for j in hits)}): name each result by its file name, or "
+                                "with its folder where two results share a name (day1/ha_001.nc; one row per "
+                                "result)")
         else:
             groups_of[hits[0]][row] = group
     for j, rows in enumerate(groups_of):

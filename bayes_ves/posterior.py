@@ -18,7 +18,7 @@ import numpy as np
 import pandas as pd
 
 from ._version import __version__
-from .checks import baseline_checks, model_checks
+from .checks import baseline_checks, model_checks, tilt_gain
 from .config import ModelSpec, SamplerSettings, canonical
 from .engine import Chain
 from .errors import ConvergenceWarning, IdentifiabilityWarning
@@ -113,7 +113,8 @@ def build_result(curve, lpost: LogPosterior, spec: ModelSpec, settings: SamplerS
     med = {k: np.array([np.median(a)]) for k, a in v.items()}
     diag["checks"] = model_checks(curve.force, mean, yrep, lpost.noise_model, med)
     base = baseline_checks(curve.depth, curve.force, np.median(np.reshape(mean, (-1, curve.n_points)), axis=0),
-                           float(med["d0"][0]), tilt_fitted="tilt" in lpost.priors and not lpost.priors["tilt"].fixed)
+                           float(med["d0"][0]), tilt_fitted="tilt" in lpost.priors and not lpost.priors["tilt"].fixed,
+                           tilt_gain=tilt_gain(lpost))
     diag["checks"]["warnings"] += base.pop("warnings")
     diag["checks"]["baseline"] = base
     depends = {a: ("d0", *fm.geometry()) for a in fm.amplitudes}

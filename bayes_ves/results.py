@@ -218,6 +218,8 @@ class FitResult:
 
         from .errors import OutputError
 
+        if not isinstance(path, str | Path):
+            raise BadValueError(f"to_netcdf(path={path!r}): expected a file name (str or Path), e.g. 'curve.nc'")
         path = Path(path)
         if path.is_dir():
             stem = Path(str(self.settings.get("source") or "result").split("#")[0]).stem or "result"

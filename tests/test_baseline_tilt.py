@@ -94,15 +94,17 @@ def test_drift_is_absorbed_by_the_default_tilt(drift_pn_per_um):
     assert not [w for w in r.warnings if "drift" in w]
 
 
-def test_drift_without_the_tilt_is_named():
+@pytest.mark.parametrize("drift_pn_per_um", [200.0, -50.0])
+def test_drift_without_the_tilt_is_named(drift_pn_per_um):
     """tilt=False on a drifting curve: the fit is biased (T0 misses), and the baseline check says why
-    and what to do."""
+    and what to do.  A negative drift moves the fitted contact into the indentation, where the residuals
+    before it hardly trend: the chi-square a tilt would gain still tells (the trial's -50 pN/µm case)."""
     c = demo_curve()
-    r = _fit(_with(c, c.force + 200 * PER_UM * (c.depth - c.depth.min())), seed=2, tilt=False)
+    r = _fit(_with(c, c.force + drift_pn_per_um * PER_UM * (c.depth - c.depth.min())), seed=2, tilt=False)
     assert not _covers(r, "T0", c.truth["T0"])
     drift = [w for w in r.warnings if "drifts" in w]
     assert drift and "--no-tilt" in drift[0] and "pN/µm" in drift[0]
-    assert r.diagnostics["checks"]["baseline"]["drift"]["t"] > 5
+    assert r.diagnostics["checks"]["baseline"]["drift"]["tilt_gain"] > 25
 
 
 def test_clean_curve_has_no_baseline_warning():

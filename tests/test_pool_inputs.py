@@ -173,7 +173,8 @@ def _results(sources, folder="res"):
 def test_read_groups_formats(tmp_path):
     g = tmp_path / "g.csv"
     g.write_text("File; Group ;note\ndata\\ha_001.jpk-force;bare;x\n# a comment\n\nha_002;actin;\n", encoding="utf-8")
-    assert read_groups(g) == {"ha_001.jpk-force": "bare", "ha_002": "actin"}
+    # a folder part is kept (written with /): it tells apart results of one name in different folders
+    assert read_groups(g) == {"data/ha_001.jpk-force": "bare", "ha_002": "actin"}
     g.write_text("filename,condition\nha_001.nc,bare\n")
     with pytest.raises(BadValueError, match=r"it has the column.s. 'filename', 'condition': rename them"):
         read_groups(g)
@@ -187,7 +188,9 @@ def test_read_groups_formats(tmp_path):
 
 def test_match_groups_by_file_stem_or_input_name():
     res = _results(["data/ha_001.jpk-force", "data/ha_002.jpk-force", "data/ha_003.jpk-force"])
-    assert result_names(res[0]) == {"file": "ha_001.nc", "stem": "ha_001", "input": "ha_001.jpk-force"}
+    names = result_names(res[0])
+    assert names.pop("path").endswith("/res/ha_001.nc")
+    assert names == {"file": "ha_001.nc", "stem": "ha_001", "input": "ha_001.jpk-force"}
     mapping = {"ha_001.nc": "bare", "ha_002": "bare", "ha_003.jpk-force": "actin"}
     assert match_groups(res, mapping) == ["bare", "bare", "actin"]
     # a file name wins over another result's input name; two rows of one result must agree

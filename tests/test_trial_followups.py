@@ -1,0 +1,78 @@
+"""Issue 20, the second hostile trial's findings: each case that failed or was weak, as a test."""
+
+import dataclasses
+import warnings
+
+import numpy as np
+import pytest
+
+import bayes_ves as bv
+from bayes_ves.demo import demo_curve
+from bayes_ves.errors import BadValueError, BayesVesError
+from bayes_ves.groups import match_groups, read_groups
+from bayes_ves.priors import default_priors
+
+
+def _tiny():
+    return bv.simulate_curve(T0=5e-4, K_A=0.1, radius=10e-6, n_points=150, max_depth_m=2e-6, rng=1)
+
+
+def test_the_curves_own_radius_disagreeing_with_priors_is_refused():
+    """load_curve(..., radius=20e-6) then fit(curve, priors=<radius 11.4 µm>): not silently 11.4 µm."""
+    c20 = dataclasses.replace(demo_curve(), radius=20e-6)
+    pri = default_priors(float(np.ptp(c20.depth)), radius=11.4e-6)
+    with pytest.raises(BadValueError, match=r"the curve's radius 2e-05 m .* and priors= disagree"):
+        bv.fit(c20, priors=pri, max_steps=200)
+    # the radius meant, given explicitly and agreeing with priors=, is accepted
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        r = bv.fit(c20, radius=11.4e-6, priors=pri, max_steps=300, seed=1)
+    assert r.priors.radius.value == pytest.approx(11.4e-6)
+
+
+@pytest.mark.parametrize("kw", [{"tilt": "no"}, {"baseline": "yes"}, {"tilt": 0}])
+def test_switches_must_be_booleans(kw):
+    with pytest.raises(BadValueError, match="expected True or False"):
+        bv.fit(_tiny(), max_steps=200, **kw)
+
+
+def test_user_errors_from_python_are_bayes_ves_errors(tmp_path):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        r = bv.fit(_tiny(), max_steps=300, seed=1)
+    with pytest.raises(BayesVesError, match="at least two"):
+        bv.compare(r)
+    with pytest.raises(BayesVesError, match="at least two"):
+        bv.compare([r])
+    with pytest.raises(BayesVesError, match="FitResults or result file paths"):
+        bv.compare([r, 3])
+    # result files by path are loaded
+    a, b = r.to_netcdf(tmp_path / "a.nc"), r.to_netcdf(tmp_path / "b.nc")
+    assert len(bv.compare([str(a), b])) == 2
+    with pytest.raises(BayesVesError, match="list of curves or paths"):
+        bv.fit_many("g1.csv", out_dir=tmp_path / "fm")
+    with pytest.raises(BayesVesError, match="expected a file name"):
+        r.to_netcdf(5)
+
+
+def test_groups_rows_with_folders_tell_apart_results_of_one_name(tmp_path):
+    """alone/g1.nc and r2/g1.nc: two results of one file name in different folders."""
+    paths = []
+    for folder in ("alone", "r2"):
+        (tmp_path / folder).mkdir()
+        p = tmp_path / folder / "g1.nc"
+        p.write_bytes(b"")                        # the names alone matter here
+        paths.append(p)
+    csv = tmp_path / "groups.csv"
+    csv.write_text("file,group\nalone/g1.nc,A\nr2\\g1.nc,B\n")
+    mapping = read_groups(csv)
+    assert mapping == {"alone/g1.nc": "A", "r2/g1.nc": "B"}
+    assert match_groups(paths, mapping) == ["A", "B"]
+    # absolute paths too
+    assert match_groups(paths, {str(paths[0]): "A", str(paths[1]): "B"}) == ["A", "B"]
+    # the bare name stays ambiguous, and the message says how to tell them apart
+    with pytest.raises(BadValueError, match="with its folder"):
+        match_groups(paths, {"g1.nc": "A"})
+    # a folder part that names no result falls back to the name (a groups file written elsewhere)
+    one = [paths[0]]
+    assert match_groups(one, {"elsewhere/g1.nc": "A"}) == ["A"]
