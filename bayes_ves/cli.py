@@ -445,24 +445,30 @@ def _walkers_advice(exc: ValueError, walkers: int) -> ValueError:
                          f"least {need} walkers; use e.g. --walkers {max(need, 32)}")
 
 
-def _fit_one(curve, args, indenter, out: Path, stem: str, input_id: str | None = None) -> int:
-    from .sampling import FROM_CURVE, fit
-
-    radius = FROM_CURVE if args.radius is _FROM_FILE else args.radius
-    _check_radius(curve, radius)
+def _print_curve(curve, radius, radius_sd, indenter, *, from_file: bool) -> None:
+    """What a fit uses, printed before it: points, the radius and where it came from, binning notes,
+    the indenter.  ``radius`` [m] or None (not measured); ``from_file``: the curve's own radius."""
     if radius is None:
         rtxt = f"not measured: sampled under a {RADIUS_PRIOR_TEXT} prior"
-    elif radius is FROM_CURVE:
+    elif from_file:
         rtxt = f"{curve.radius * 1e6:.4g} µm (from the file's metadata)"
     else:
         rtxt = f"{radius * 1e6:.4g} µm (--radius)"
-    sd = args.radius_sd if args.radius_sd is not None else (curve.radius_sd if radius is FROM_CURVE else None)
+    sd = radius_sd if radius_sd is not None else (curve.radius_sd if from_file else None)
     print(f"{curve.source}: {curve.n_points} points; radius {rtxt}" + (f" ± {sd * 1e6:.3g} µm" if sd else ""))
     for step in curve.steps:
         if "binned" in step and "(--points)" in step:
             print(f"  note: {step}")
     ind = indenter or curve.indenter
     print(f"  indenter: {ind!r}" if ind else "  indenter: Cone(half_angle_deg=18.0) (default: none given)")
+
+
+def _fit_one(curve, args, indenter, out: Path, stem: str, input_id: str | None = None) -> int:
+    from .sampling import FROM_CURVE, fit
+
+    radius = FROM_CURVE if args.radius is _FROM_FILE else args.radius
+    _check_radius(curve, radius)
+    _print_curve(curve, radius, args.radius_sd, indenter, from_file=radius is FROM_CURVE)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")       # the warnings are printed with the summary
         try:
@@ -534,20 +540,7 @@ class _FitReport:
 
     def before(self, task, curve) -> None:
         args = self.args
-        radius = args.radius
-        if radius is None:
-            rtxt = f"not measured: sampled under a {RADIUS_PRIOR_TEXT} prior"
-        elif radius is _FROM_FILE:
-            rtxt = f"{curve.radius * 1e6:.4g} µm (from the file's metadata)"
-        else:
-            rtxt = f"{radius * 1e6:.4g} µm (--radius)"
-        sd = args.radius_sd if args.radius_sd is not None else (curve.radius_sd if radius is _FROM_FILE else None)
-        print(f"{curve.source}: {curve.n_points} points; radius {rtxt}" + (f" ± {sd * 1e6:.3g} µm" if sd else ""))
-        for step in curve.steps:
-            if "binned" in step and "(--points)" in step:
-                print(f"  note: {step}")
-        ind = self.indenter or curve.indenter
-        print(f"  indenter: {ind!r}" if ind else "  indenter: Cone(half_angle_deg=18.0) (default: none given)")
+        _print_curve(curve, args.radius, args.radius_sd, self.indenter, from_file=args.radius is _FROM_FILE)
 
     def after(self, task, result, path: Path) -> None:
         print(result.format_summary())
