@@ -38,6 +38,7 @@ import warnings
 from pathlib import Path
 
 from ._version import __version__
+from .config import METHODS
 from .data import MAX_POINTS, MIN_POINTS
 from .errors import BadValueError, BayesVesError
 from .models import DEFAULT_MODEL, FORCE_MODELS
@@ -290,6 +291,11 @@ def build_parser() -> argparse.ArgumentParser:
                    "Gaussian noise models, 12 or 2 x the sampled parameters + 4, whichever is larger)")
     g.add_argument("--max-steps", type=_whole(MIN_STEPS, "a step cap", 20000), default=None,
                    help=f"step cap (default 20000; 60000 for Gaussian-process noise; at least {MIN_STEPS})")
+    g.add_argument("--method", choices=METHODS, default="auto",
+                   help="how the posterior is explored: auto (default) - the deterministic path (noise scale "
+                        "integrated out, a grid or importance sampling, each with its error estimate) where it "
+                        "applies and its checks pass, emcee otherwise, said in the summary; quadrature - the "
+                        "deterministic path or an error; emcee - always MCMC")
     g.add_argument("--progress", action="store_true", help="show a progress bar")
     f.add_argument("--out", type=Path, default=Path("bayes-ves-out"),
                    help="output folder (default bayes-ves-out): <name>.nc per curve and manifest.csv")
@@ -475,7 +481,8 @@ def _fit_one(curve, args, indenter, out: Path, stem: str, input_id: str | None =
             result = fit(curve, radius=radius, radius_sd=args.radius_sd, indenter=indenter,
                          half_angle_sd_deg=args.half_angle_sd, noise=args.noise, baseline=not args.no_baseline,
                          tilt=not args.no_tilt, seed=args.seed, nwalkers=args.walkers, max_steps=args.max_steps,
-                         progress=_progress_ok(args.progress), model=getattr(args, "model", DEFAULT_MODEL))
+                         progress=_progress_ok(args.progress), model=getattr(args, "model", DEFAULT_MODEL),
+                         method=getattr(args, "method", "auto"))
         except ValueError as exc:
             raise _walkers_advice(exc, args.walkers) from None
     print(result.format_summary())
@@ -506,7 +513,7 @@ def _fit_kwargs(args, indenter) -> dict:
     return {"radius": FROM_CURVE if args.radius is _FROM_FILE else args.radius, "radius_sd": args.radius_sd,
             "indenter": indenter, "half_angle_sd_deg": args.half_angle_sd, "noise": args.noise,
             "baseline": not args.no_baseline, "tilt": not args.no_tilt, "nwalkers": args.walkers,
-            "max_steps": args.max_steps, "model": args.model}
+            "max_steps": args.max_steps, "model": args.model, "method": args.method}
 
 
 def _plural(n: int, word: str) -> str:
@@ -816,7 +823,7 @@ def _cmd_demo(args) -> int:
     print(demo_text())
     ns = argparse.Namespace(radius=_FROM_FILE, radius_sd=None, half_angle_sd=None, noise="gaussian",
                             no_baseline=False, no_tilt=False, seed=args.seed, walkers=None, max_steps=20000,
-                            progress=args.progress, no_plots=False)
+                            progress=args.progress, no_plots=False, method="auto")
     _fit_one(curve, ns, None, args.out, "demo")
     truth = curve.truth
     from .results import load_result

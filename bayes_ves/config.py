@@ -27,7 +27,7 @@ from .noise import NoiseModel, noise_model
 from .parameters import HALF_ANGLE_RANGE_DEG, HALF_ANGLE_RANGE_TEXT, RADIUS_PRIOR_TEXT
 from .priors import Priors, default_priors, prior_names
 
-__all__ = ["FROM_CURVE", "ModelSpec", "SamplerSettings", "canonical", "canonical_hash"]
+__all__ = ["FROM_CURVE", "METHODS", "ModelSpec", "SamplerSettings", "canonical", "canonical_hash"]
 
 #: Sentinel: take the vesicle radius (and its sd) from the curve's metadata.
 FROM_CURVE = "from curve"
@@ -217,6 +217,10 @@ class ModelSpec:
         return force_model(self.model, self.indenter_for(curve), angle_free=angle is not None and not angle.fixed)
 
 
+#: How a posterior is explored (:attr:`SamplerSettings.method`).
+METHODS = ("auto", "quadrature", "emcee")
+
+
 @dataclass(frozen=True, kw_only=True)
 class SamplerSettings:
     """How a posterior is sampled (see :mod:`bayes_ves.engine` for the convergence rule).
@@ -243,6 +247,13 @@ class SamplerSettings:
         baseline out exactly and draw them afterwards (:mod:`bayes_ves.marginal`; falls back
         to "sample" when the importance weights are unreliable); "sample": sample them with
         the other parameters.
+    method : {"auto", "quadrature", "emcee"}
+        How the posterior over the parameters left after the exact integrations is explored.
+        "auto" (default): the deterministic path (:mod:`bayes_ves.quadrature`: the noise scale
+        integrated out analytically, a grid in 1-2 dimensions, Pareto-smoothed importance sampling
+        in more) where it applies and its own diagnostics pass, emcee otherwise - the result and
+        its summary say which ran and why; "quadrature": the deterministic path or an error naming
+        why it does not apply; "emcee": always the MCMC engine.
     """
 
     nwalkers: int | None = None
@@ -255,6 +266,7 @@ class SamplerSettings:
     max_draws: int = 1000
     n_predictive: int = 200
     linear: str = "integrate"
+    method: str = "auto"
 
     def walkers_for(self, ndim: int, integrated: bool) -> int:
         """The number of walkers for ``ndim`` sampled parameters (see ``nwalkers``)."""
@@ -265,6 +277,8 @@ class SamplerSettings:
     def __post_init__(self):
         if self.linear not in ("integrate", "sample"):
             raise BadValueError(f"linear={self.linear!r}: expected 'integrate' or 'sample'")
+        if self.method not in METHODS:
+            raise BadValueError(f"method={self.method!r}: expected one of {', '.join(map(repr, METHODS))}")
         for name in ("nwalkers", "check_every", "max_draws", "n_predictive"):
             v = getattr(self, name)
             if name == "nwalkers" and v is None:

@@ -55,7 +55,7 @@ from .likelihood import LogPosterior, Param, physical_values, sampling_vector
 from .noise import noise_model
 
 __all__ = ["NUISANCE", "PARETO_K_MAX", "Z_MIN", "MarginalPosterior", "importance_ess", "integrable", "pareto_k",
-           "resample", "to_sample"]
+           "resample", "solve_block", "to_sample"]
 
 _LOG2PI = math.log(2.0 * math.pi)
 #: The baseline's linear terms (offset [N], tilt [N/m]), integrated out with the amplitudes.
@@ -247,39 +247,10 @@ class MarginalPosterior:
             bvec[:, j] += prec * mu
             s += prec * mu * mu
             const += 0.5 * math.log(prec) - 0.5 * _LOG2PI
-        # Jacobi scaling: amplitudes [N/m] and the baseline [N] differ by ten orders of magnitude
-        dg = np.sqrt(np.abs(np.einsum("wii->wi", A)))
-        good = inside & np.isfinite(logdet_c) & np.all(dg > 0, axis=1) & np.all(np.isfinite(A), axis=(1, 2))
-        dg = np.where(good[:, None], dg, 1.0)
-        As = A / (dg[:, :, None] * dg[:, None, :])
-        As[~good] = np.eye(m)
-        bs = bvec / dg
-        if _kernels.HAVE_NUMBA:
-            w = As.shape[0]
-            linv, u, xs, logdiag = np.zeros((w, m, m)), np.zeros((w, m)), np.zeros((w, m)), np.zeros(w)
-            _kernels.small_cholesky(np.ascontiguousarray(As), np.ascontiguousarray(bs), good, linv, u, xs, logdiag)
-        else:
-            try:
-                L = np.linalg.cholesky(As)
-            except np.linalg.LinAlgError:
-                L = np.empty_like(As)
-                for k in range(As.shape[0]):
-                    try:
-                        L[k] = np.linalg.cholesky(As[k])
-                    except np.linalg.LinAlgError:
-                        L[k], good[k] = np.eye(m), False
-            u = np.linalg.solve(L, bs[:, :, None])[:, :, 0]              # L⁻¹ b_s
-            xs = np.linalg.solve(np.swapaxes(L, 1, 2), u[:, :, None])[:, :, 0]
-            logdiag = np.sum(np.log(np.einsum("wii->wi", L)), axis=1)
-            linv = np.linalg.inv(L)
-        mean = xs / dg
-        quad = s - np.sum(u * u, axis=1)
-        logdet_a = 2.0 * logdiag + 2.0 * np.sum(np.log(dg), axis=1)
+        mean, root, quad, logdet_a, good = solve_block(A, bvec, s, inside & np.isfinite(logdet_c))
         logml = -0.5 * quad - 0.5 * logdet_c - 0.5 * logdet_a + const
         good &= np.isfinite(logml)
         logml[~good] = -np.inf
-        # root: A⁻¹ = D⁻¹ L⁻ᵀ L⁻¹ D⁻¹  ->  R = D⁻¹ L⁻ᵀ
-        root = np.swapaxes(linv, 1, 2) / dg[:, :, None]
         return mean, root, logml
 
     def __call__(self, theta: np.ndarray) -> np.ndarray:
@@ -432,6 +403,58 @@ class MarginalPosterior:
         with np.errstate(invalid="ignore", divide="ignore"):     # zero-weight rows may be negative
             return np.column_stack([p.sampling(v[p.name]) for p in self.full.params])
 
+
+
+def solve_block(A: np.ndarray, bvec: np.ndarray, s: np.ndarray, good: np.ndarray):
+    """The Gaussian block of every row: ``A`` (W, M, M) the precision of the linear variables,
+    ``bvec`` (W, M) = Xᵀ C⁻¹ y (+ P m), ``s`` (W,) = yᵀ C⁻¹ y (+ mᵀ P m), ``good`` (W,) rows to solve.
+
+    Returns
+    -------
+    mean : ndarray, shape (W, M)
+        ``A⁻¹ b``.
+    root : ndarray, shape (W, M, M)
+        ``R`` with ``R Rᵀ = A⁻¹``.
+    quad : ndarray, shape (W,)
+        ``s - bᵀ A⁻¹ b``: the generalised residual sum at the conditional mean.
+    logdet_a : ndarray, shape (W,)
+        ``log|A|``.
+    good : ndarray of bool, shape (W,)
+        Rows that were solved (``A`` finite and positive definite).
+    """
+    m = A.shape[1]
+    good = np.array(good, dtype=bool)
+    # Jacobi scaling: amplitudes [N/m] and the baseline [N] differ by ten orders of magnitude
+    dg = np.sqrt(np.abs(np.einsum("wii->wi", A)))
+    good &= np.all(dg > 0, axis=1) & np.all(np.isfinite(A), axis=(1, 2))
+    dg = np.where(good[:, None], dg, 1.0)
+    As = A / (dg[:, :, None] * dg[:, None, :])
+    As[~good] = np.eye(m)
+    bs = np.where(good[:, None], bvec / dg, 0.0)
+    if _kernels.HAVE_NUMBA:
+        w = As.shape[0]
+        linv, u, xs, logdiag = np.zeros((w, m, m)), np.zeros((w, m)), np.zeros((w, m)), np.zeros(w)
+        _kernels.small_cholesky(np.ascontiguousarray(As), np.ascontiguousarray(bs), good, linv, u, xs, logdiag)
+    else:
+        try:
+            L = np.linalg.cholesky(As)
+        except np.linalg.LinAlgError:
+            L = np.empty_like(As)
+            for k in range(As.shape[0]):
+                try:
+                    L[k] = np.linalg.cholesky(As[k])
+                except np.linalg.LinAlgError:
+                    L[k], good[k] = np.eye(m), False
+        u = np.linalg.solve(L, bs[:, :, None])[:, :, 0]              # L⁻¹ b_s
+        xs = np.linalg.solve(np.swapaxes(L, 1, 2), u[:, :, None])[:, :, 0]
+        logdiag = np.sum(np.log(np.einsum("wii->wi", L)), axis=1)
+        linv = np.linalg.inv(L)
+    mean = xs / dg
+    quad = s - np.sum(u * u, axis=1)
+    logdet_a = 2.0 * logdiag + 2.0 * np.sum(np.log(dg), axis=1)
+    # A⁻¹ = D⁻¹ L⁻ᵀ L⁻¹ D⁻¹  ->  R = D⁻¹ L⁻ᵀ
+    root = np.swapaxes(linv, 1, 2) / dg[:, :, None]
+    return mean, root, quad, logdet_a, good
 
 def to_sample(mpost: MarginalPosterior, start: dict) -> tuple[str, ...]:
     """Amplitudes whose conditional normal at ``start`` reaches a bound of their prior: a conditional

@@ -222,8 +222,11 @@ def plot_trace(result, *, fig=None):
         ax.plot(a.T * scale, lw=0.4, alpha=0.5)
         ax.set_ylabel(label, fontsize=8)
     d = result.diagnostics
-    axes[-1].set_xlabel(f"stored draw (every {max(1, (d['n_steps'] - d['burn']) // a.shape[1])} steps "
-                        f"after a burn-in of {d['burn']})")
+    if d.get("method", {}).get("method", "emcee") in ("grid", "importance"):
+        axes[-1].set_xlabel("stored draw (independent draws of the deterministic path, in 4 blocks)")
+    else:
+        axes[-1].set_xlabel(f"stored draw (every {max(1, (d['n_steps'] - d['burn']) // a.shape[1])} steps "
+                            f"after a burn-in of {d['burn']})")
     return fig
 
 

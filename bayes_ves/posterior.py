@@ -189,7 +189,7 @@ def _warnings(summary: pd.DataFrame, diag: dict, lpost: LogPosterior, map_v: dic
                 out.append(f"effective sample size of {name} is low (bulk {r['ess_bulk']:.0f}, "
                            f"tail {r['ess_tail']:.0f} < {diag['min_ess']:.0f})")
     out += _mode_warnings(summary, diag.get("start_scan"))
-    if not 0.15 <= diag["acceptance"] <= 0.7:
+    if diag.get("method", {}).get("method", "emcee") == "emcee" and not 0.15 <= diag["acceptance"] <= 0.7:
         out.append(f"mean acceptance fraction {diag['acceptance']:.2f} is outside [0.15, 0.7]")
     # geometry: a spherical probe as large as the vesicle is more likely swapped or mistyped radii
     probe = getattr(lpost.force_model.indenter, "radius", None)

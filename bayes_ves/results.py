@@ -36,8 +36,8 @@ from .parameters import display
 from .priors import Priors
 from .replay import force_model_of, log_likelihood, posterior_predictive
 
-__all__ = ["DERIVED_GROUPS", "FitResult", "force_model_of", "load_result", "posterior_median", "predict",
-           "summary_json"]
+__all__ = ["DERIVED_GROUPS", "FitResult", "force_model_of", "load_result", "method_lines", "posterior_median",
+           "predict", "summary_json"]
 
 def summary_json(summary: pd.DataFrame) -> str:
     """The summary table as JSON with full float precision (pandas' to_json rounds to decimals)."""
@@ -150,13 +150,9 @@ class FitResult:
                         + f" {r['ess_bulk']:9.0f} {r['ess_tail']:9.0f} {r['r_hat']:6.3f}"
                         + (f"  {_flag_words(flags[name])}" if name in flags else ""))
         d = self.diagnostics
-        taus = [t for t in d["tau"].values() if t is not None]
-        tau_text = (f"max autocorrelation time {max(taus):.1f} steps (N/tau = {d['n_steps'] / max(taus):.0f})"
-                    if taus else "autocorrelation time not estimated (chain too short)")
-        rows.append(f"steps {d['n_steps']} x {d['n_walkers']} walkers, burn-in {d['burn']}, thin {d['thin']}; "
-                    f"{tau_text}; acceptance {d['acceptance']:.2f}; {d['wall_time_s']:.1f} s")
+        rows.extend(method_lines(d))
         lin = d.get("linear", {})
-        if lin.get("method") == "integrated":
+        if lin.get("method") == "integrated" and d.get("method", {}).get("method", "emcee") == "emcee":
             rows.append(f"{', '.join(lin['integrated_out'])} integrated out exactly and drawn afterwards "
                         f"(importance Pareto k {lin['pareto_k']:.2f}, ESS {lin['importance_ess']:.0f})")
         rows.extend(f"warning: {w}" for w in self.warnings)
@@ -324,4 +320,28 @@ def posterior_median(result: FitResult) -> dict[str, float]:
     for k, v in result.settings["fixed"].items():
         out.setdefault(k, float(v))
     out.setdefault("baseline", 0.0)
+    return out
+
+
+def method_lines(d: dict) -> list[str]:
+    """The summary's lines on how the posterior was explored: the deterministic path with its error
+    estimate, or the emcee run (and why emcee ran when the deterministic path was asked for)."""
+    m = d.get("method") or {"method": "emcee"}
+    if m["method"] in ("grid", "importance"):
+        where = ", ".join(m.get("parameters", []))
+        if m["method"] == "grid":
+            g = m["grid"][-1]
+            how = (f"deterministic posterior: grid over {where} ({g['cells']} cells of {g['step']:g} sd; halving the "
+                   f"step moved the quantiles by {m['quantile_error_sd']:.3f} sd)")
+        else:
+            how = f"deterministic posterior: importance sampling over {where} ({m['n_proposals']} proposals)"
+        return [f"{how}; {', '.join(m['integrated_out'])} integrated out exactly; Pareto k {m['pareto_k']:.2f}, "
+                f"importance ESS {m['importance_ess']:.0f}; {m['evaluations']} evaluations; {d['wall_time_s']:.2f} s"]
+    taus = [t for t in d["tau"].values() if t is not None]
+    tau_text = (f"max autocorrelation time {max(taus):.1f} steps (N/tau = {d['n_steps'] / max(taus):.0f})"
+                if taus else "autocorrelation time not estimated (chain too short)")
+    out = [f"emcee: steps {d['n_steps']} x {d['n_walkers']} walkers, burn-in {d['burn']}, thin {d['thin']}; "
+           f"{tau_text}; acceptance {d['acceptance']:.2f}; {d['wall_time_s']:.1f} s"]
+    if m.get("fallback"):
+        out.append(f"emcee ran because the deterministic path did not apply: {m['fallback']}")
     return out

@@ -34,10 +34,10 @@ import time
 
 import numpy as np
 
-from . import engine, marginal
+from . import engine, marginal, quadrature
 from .config import FROM_CURVE, ModelSpec, SamplerSettings
 from .data import ForceCurve
-from .errors import BadValueError, ConvergenceWarning
+from .errors import BadValueError, ComputationError, ConvergenceWarning
 from .indenters import Indenter
 from .likelihood import LogPosterior
 from .linear import baseline_fit, scan_contact
@@ -335,9 +335,16 @@ def fit_spec(curve: ForceCurve, spec: ModelSpec, settings: SamplerSettings | Non
     linear = {"method": "sampled"}
     mpost = None
     scan = None
+    path = {"method": "emcee", "requested": settings.method}
     if settings.linear == "integrate" and marginal.integrable(lpost):
         mpost = marginal.MarginalPosterior(lpost)
         scanned, scan = _scan_marginal(mpost, start)
+        if settings.method != "emcee":
+            det = _deterministic(curve, lpost, mpost, spec, settings, start, scanned, scan, seed, rng, t_start,
+                                 signal)
+            if isinstance(det, FitResult):
+                return det
+            path["fallback"] = det
         # polish from the least-squares start and from the scan's best node; keep the better
         cands = [_polish_marginal(mpost, start)] + ([_polish_marginal(mpost, scanned)] if scanned is not start else [])
         start = max(cands, key=lambda c: float(mpost(mpost.pack(c)[None, :])[0]))
@@ -346,6 +353,12 @@ def fit_spec(curve: ForceCurve, spec: ModelSpec, settings: SamplerSettings | Non
             # the first enters by quadrature (exact), any other stays sampled
             mpost = marginal.MarginalPosterior(lpost, exact=near_zero[0], sample=near_zero[1:])
             start = _polish_marginal(mpost, start)
+    elif settings.method != "emcee":
+        path["fallback"] = ("the amplitudes cannot be integrated out (noise={!r}{})".format(
+            lpost.noise, ", linear='sample'" if settings.linear != "integrate" else ""))
+    if settings.method == "quadrature":
+        raise ComputationError(f"method='quadrature' does not apply to this curve: {path['fallback']}; use "
+                               "method='auto' (CLI --method auto) to fall back to emcee, or method='emcee'")
     if mpost is not None:
         nwalkers = settings.walkers_for(mpost.ndim, True)
         p0 = _initial_walkers(mpost, mpost.pack(start), nwalkers, rng)
@@ -376,11 +389,48 @@ def fit_spec(curve: ForceCurve, spec: ModelSpec, settings: SamplerSettings | Non
         chain = engine.run(lpost, p0, seed=seed, rule=rule, progress=progress)
         diag = chain.diagnostics(lpost.names)
     diag["linear"] = linear
+    diag["method"] = path
     diag["start_scan"] = scan
     diag["sampled"] = mpost.names if linear["method"] == "integrated" else lpost.names
     diag["wall_time_s"] = time.perf_counter() - t_start
     diag["n_walkers"] = nwalkers
     diag["signal"] = signal
+    return build_result(curve, lpost, spec, settings, chain, diag, start, seed, rng)
+
+
+
+def _deterministic(curve, lpost, mpost, spec, settings, start, scanned, scan, seed, rng, t_start, signal):
+    """The deterministic path (:mod:`bayes_ves.quadrature`): a FitResult, or the reason (str) it did
+    not apply or its diagnostics failed."""
+    starts = [scanned, start]
+    for m in (scan or {}).get("other_modes", []):
+        node = {**scanned, "d0": m["d0"]}
+        if "radius" in mpost.names:
+            node["radius"] = m["radius"]
+        starts.append(node)
+    out = quadrature.posterior(mpost, starts, rng, n_draws=max(1000, settings.max_draws))
+    if not out.ok:
+        return out.reason
+    rows = mpost.full_rows(out.values)                      # (n, P_full), equal weights
+    n_chains = 4
+    D = rows.shape[0] // n_chains
+    samples = np.ascontiguousarray(rows[:D * n_chains].reshape(n_chains, D, -1).transpose(1, 0, 2))
+    lp = lpost(samples.reshape(D * n_chains, -1)).reshape(D, n_chains)
+    rule = engine.Rule(max_steps=1)
+    chain = engine.Chain(samples=samples, log_prob=lp, tau=np.full(samples.shape[2], np.nan), converged=True,
+                         burn=0, thin=1, rule=rule)
+    rec = out.record
+    diag = {"converged": True, "n_steps": 0, "burn": 0, "thin": 1, "tau": {n: None for n in lpost.names},
+            "tau_history": [], "acceptance": math.nan, "acceptance_per_walker": [], "tau_factor": settings.tau_factor,
+            "tau_rtol": settings.tau_rtol, "max_steps": 0, "max_rhat": settings.max_rhat, "min_ess": settings.min_ess,
+            "rhat_check": None, "ess_check": None, "repairs": [], "failed": "",
+            "method": {"method": rec["path"], "requested": settings.method, **rec},
+            "linear": {"method": "integrated", "integrated_out": [*mpost.linear, mpost.noise_model.scale],
+                       "kept_sampled": [], "by_quadrature": None, "pareto_k": rec["pareto_k"],
+                       "importance_ess": rec["importance_ess"], "n_draws": int(rows.shape[0]),
+                       "zero_weight_fraction": 0.0},
+            "start_scan": scan, "sampled": list(quadrature.ScaleMarginal(mpost).names),
+            "wall_time_s": time.perf_counter() - t_start, "n_walkers": n_chains, "signal": signal}
     return build_result(curve, lpost, spec, settings, chain, diag, start, seed, rng)
 
 
@@ -390,7 +440,7 @@ def fit(curve: ForceCurve, *, radius=FROM_CURVE, radius_sd: float | None = None,
         model: str = "tension", seed: int | np.random.Generator | None = None, nwalkers: int | None = None,
         max_steps: int | None = None, check_every: int = 100,
         tau_factor: float = 50.0, tau_rtol: float = 0.05, max_rhat: float = 1.01, min_ess: float = 400.0,
-        max_draws: int = 1000, n_predictive: int = 200, linear: str = "integrate",
+        max_draws: int = 1000, n_predictive: int = 200, linear: str = "integrate", method: str = "auto",
         progress: bool = False) -> FitResult:
     """Posterior of T0 and K_A (with contact offset and noise) for one force curve.
 
@@ -449,6 +499,13 @@ def fit(curve: ForceCurve, *, radius=FROM_CURVE, radius_sd: float | None = None,
         "integrate": for Gaussian noise models, integrate T0, K_A (or E) and the
         baseline out exactly and draw them afterwards (:mod:`bayes_ves.marginal`);
         "sample": sample them with the other parameters.
+    method : {"auto", "quadrature", "emcee"}
+        "auto" (default): the deterministic path (:mod:`bayes_ves.quadrature`; the noise scale
+        integrated out analytically, then a grid over 1-2 parameters or Pareto-smoothed importance
+        sampling over more, each with its own error estimate) where it applies and its diagnostics
+        pass, else emcee; ``result.diagnostics["method"]`` and the summary say which ran and why.
+        "quadrature": the deterministic path or a ComputationError naming why not; "emcee": the
+        MCMC engine (:mod:`bayes_ves.engine`) always.
     progress : bool
         Show a progress bar (tqdm).
 
@@ -460,5 +517,5 @@ def fit(curve: ForceCurve, *, radius=FROM_CURVE, radius_sd: float | None = None,
                      half_angle_sd_deg=half_angle_sd_deg, baseline=baseline, tilt=tilt, priors=priors)
     settings = SamplerSettings(nwalkers=nwalkers, max_steps=max_steps, check_every=check_every,
                                tau_factor=tau_factor, tau_rtol=tau_rtol, max_rhat=max_rhat, min_ess=min_ess,
-                               max_draws=max_draws, n_predictive=n_predictive, linear=linear)
+                               max_draws=max_draws, n_predictive=n_predictive, linear=linear, method=method)
     return fit_spec(curve, spec, settings, seed=seed, progress=progress)

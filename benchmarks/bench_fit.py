@@ -1,5 +1,12 @@
 """Fit benchmark: wall time for a converged posterior of a 2000-point curve, one core.
 
+``python benchmarks/bench_fit.py paths`` compares the two ways of exploring the posterior in one run
+(issue 21): ``method="auto"`` (the deterministic path of bayes_ves.quadrature where its diagnostics
+pass, emcee otherwise) against ``method="emcee"``, the median over ``--curves`` curves (default 10) of
+each configuration - white 2000 points radius known and unknown, AR(1) 2000 points, GP 5000 points
+(real-like) - printed as times, as ratios to emcee, and as the fraction of curves the deterministic
+path took.
+
 Also the correlated-noise models: the cost of one likelihood evaluation (32 walkers x
 2000 points) of AR(1) and of the Gaussian processes (celerite2) against white noise, a
 converged AR(1) fit's wall time (goal <= 3x white), and a converged GP fit's (no goal).
@@ -91,10 +98,48 @@ def gp() -> None:
               f"{r.summary.loc['K_A', 'sd']:.2g} N/m (truth 0.026)")
 
 
+def paths(n_curves: int = 10) -> None:
+    import numpy as np
+
+    from bayes_ves.simulate import simulate_real_like
+
+    configs = {
+        "white, 2000 points, radius known": ({"noise": "gaussian"}, lambda k: simulate_curve(
+            T0=0.76e-3, K_A=0.026, radius=11.4e-6, n_points=2000, max_depth_m=6e-6, noise_sd=20e-12, d0=120e-9,
+            rng=100 + k)),
+        "white, 2000 points, radius unknown": ({"noise": "gaussian", "radius": None}, lambda k: simulate_curve(
+            T0=0.76e-3, K_A=0.026, radius=11.4e-6, n_points=2000, max_depth_m=6e-6, noise_sd=20e-12, d0=120e-9,
+            rng=200 + k)),
+        "AR(1), 2000 points": ({"noise": "ar1"}, lambda k: simulate_curve(
+            T0=0.76e-3, K_A=0.026, radius=11.4e-6, n_points=2000, max_depth_m=6e-6, noise_sd=20e-12, d0=120e-9,
+            ar1_rho=0.9, rng=300 + k)),
+        "GP, 5000 points (real-like)": ({"noise": "gp"}, lambda k: simulate_real_like(400 + k)),
+    }
+    warnings.simplefilter("ignore")
+    fit(configs["white, 2000 points, radius known"][1](0), seed=0, max_steps=300)      # warm-up
+    for label, (kw, make) in configs.items():
+        t_auto, t_mc, took = [], [], []
+        for k in range(n_curves):
+            c = make(k)
+            t0 = time.perf_counter()
+            r = fit(c, seed=k, method="auto", **kw)
+            t_auto.append(time.perf_counter() - t0)
+            took.append(r.diagnostics["method"]["method"] != "emcee")
+            t0 = time.perf_counter()
+            fit(c, seed=k, method="emcee", **kw)
+            t_mc.append(time.perf_counter() - t0)
+        a, m = float(np.median(t_auto)), float(np.median(t_mc))
+        print(f"{label}: auto {a * 1e3:.0f} ms, emcee {m * 1e3:.0f} ms (median of {n_curves}); auto/emcee "
+              f"{a / m:.2f}; deterministic path taken on {sum(took)}/{n_curves}", flush=True)
+
+
 if __name__ == "__main__":
     import sys
 
-    if sys.argv[1:] != ["noise"]:
-        main()
-    ar1()
-    gp()
+    if sys.argv[1:2] == ["paths"]:
+        paths(int(sys.argv[2]) if len(sys.argv) > 2 else 10)
+    else:
+        if sys.argv[1:] != ["noise"]:
+            main()
+        ar1()
+        gp()

@@ -40,7 +40,10 @@ def test_truth_inside_90_percent_interval(recovered):
                                                             f"[{row['q05']}, {row['q95']}]"
     assert (r.summary["r_hat"] <= 1.01).all()
     assert r.diagnostics["converged"]
-    assert r.diagnostics["n_steps"] >= 50 * max(r.diagnostics["tau"].values())
+    if r.diagnostics["method"]["method"] == "emcee":
+        assert r.diagnostics["n_steps"] >= 50 * max(r.diagnostics["tau"].values())
+    else:       # the deterministic path: its own error estimate within its limit
+        assert r.diagnostics["method"]["quantile_error_sd"] < 0.01
     if name == "fig4":
         assert r.summary.loc["K_A", "sd"] <= 0.1 * 0.026
 
@@ -93,7 +96,7 @@ def test_reproducible_from_seed():
 def test_step_cap_warns():
     curve = simulate_curve(T0=3e-4, K_A=0.05, radius=9e-6, n_points=200, rng=6)
     with pytest.warns(ConvergenceWarning, match="not converged"):
-        r = fit(curve, seed=1, max_steps=200)
+        r = fit(curve, seed=1, max_steps=200, method="emcee")
     assert not r.diagnostics["converged"]
     assert any("not converged" in w for w in r.warnings)
 

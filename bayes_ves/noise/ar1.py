@@ -30,6 +30,7 @@ class AR1Noise(NoiseModel):
     better = "noise='gp' (or 'gp_ripple' for a periodic ripple)"
     whitens = True
     gaussian = True
+    scale = "sigma"
     moments_form = "ar1"
 
     def loglike(self, model, y, v):

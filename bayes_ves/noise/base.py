@@ -106,6 +106,29 @@ class NoiseModel:
         X (W, N, M) [N] in stored order, C_w the noise covariance of row w of ``v``."""
         raise NotImplementedError(f"noise={self.name!r} is not Gaussian in the force")
 
+    #: The parameter that scales the whole noise covariance, ``C = s² C₁`` (None: no such scale).  The
+    #: deterministic path (:mod:`bayes_ves.quadrature`) integrates it out analytically under its
+    #: log-uniform prior and draws it afterwards.
+    scale: ClassVar[str | None] = None
+    #: Amplitudes of further covariance terms, written there as ratios to the scale (their log10 is
+    #: the variable; the joint prior of the scale and each amplitude is kept exactly).
+    ratios: ClassVar[tuple[str, ...]] = ()
+
+    def unit_scale(self, v: dict, ratios: dict[str, np.ndarray]) -> dict:
+        """The rows ``v`` at unit scale: the scale set to 1 and each of :attr:`ratios` to its ratio
+        (W,), so that :meth:`gram` gives ``Xᵀ C₁⁻¹ X`` and ``log|C₁|``; with ``C = s² C₁``,
+        ``Xᵀ C⁻¹ X = Xᵀ C₁⁻¹ X / s²`` and ``log|C| = log|C₁| + 2 N log s``."""
+        if self.scale is None:
+            raise BadValueError(f"noise={self.name!r} has no overall scale to integrate out")
+        n_rows = v["d0"].shape[0]
+        return {**v, self.scale: np.ones(n_rows), **{name: np.asarray(ratios[name], dtype=float)
+                                                     for name in self.ratios}}
+
+    def scaled(self, v: dict, scale: np.ndarray) -> dict:
+        """The physical rows from unit-scale rows ``v`` (ratios in :attr:`ratios`) and the scale (W,)."""
+        scale = np.asarray(scale, dtype=float)
+        return {**v, self.scale: scale, **{name: v[name] * scale for name in self.ratios}}
+
     #: The form of the moments :meth:`gram_from_moments` takes ("white", "ar1"; None: no fast path).
     moments_form: ClassVar[str | None] = None
 

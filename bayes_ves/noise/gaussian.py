@@ -17,6 +17,7 @@ class GaussianNoise(NoiseModel):
     description = "white Gaussian noise"
     better = "noise='ar1' or noise='gp'"
     gaussian = True
+    scale = "sigma"
     moments_form = "white"
 
     def loglike(self, model, y, v):

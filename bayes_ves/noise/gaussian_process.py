@@ -35,6 +35,8 @@ class GPNoiseModel(NoiseModel):
     one_step_coverage = True
     integrates_baseline = True
     gaussian = True
+    scale = "sigma"
+    ratios = ("gp_sigma",)
     default_max_steps = 60000
     extra = "gp"
     ripple = False
@@ -129,4 +131,5 @@ class GPRippleNoiseModel(GPNoiseModel):
     parameters = ("sigma", "gp_sigma", "gp_length", "ripple_sigma", "ripple_period", "ripple_q")
     description = "white + Matérn-3/2 + SHO ripple along the depth (waves and interference)"
     better = None
+    ratios = ("gp_sigma", "ripple_sigma")
     ripple = True

@@ -1,0 +1,142 @@
+"""The deterministic posterior path (bayes_ves.quadrature): the analytic integral over the noise scale,
+the grid's own error estimate, agreement with emcee on the same target, and the auto fallback."""
+
+import math
+import warnings
+
+import numpy as np
+import pytest
+
+from bayes_ves import fit, load_result, marginal, quadrature
+from bayes_ves.config import ModelSpec, SamplerSettings
+from bayes_ves.errors import BadValueError, ComputationError
+from bayes_ves.sampling import initial_estimate, posterior_for
+from bayes_ves.simulate import simulate_curve
+
+
+@pytest.fixture(scope="module")
+def curve():
+    return simulate_curve(T0=0.76e-3, K_A=0.026, radius=11.4e-6, n_points=1500, max_depth_m=6e-6,
+                          noise_sd=20e-12, d0=120e-9, rng=2015)
+
+
+def _posteriors(curve, noise="gaussian"):
+    lpost = posterior_for(curve, ModelSpec(noise=noise))
+    mpost = marginal.MarginalPosterior(lpost)
+    return lpost, mpost, initial_estimate(lpost, polish=False)
+
+
+def test_scale_integral_matches_numerical_integration(curve):
+    """log p(phi | y) with sigma integrated analytically (truncated inverse gamma) differs between two
+    contact offsets by what a brute-force integral over log10 sigma of the sigma-conditional marginal
+    posterior gives (the baseline's and tilt's wide normal priors enter both, exactly or by their
+    density at the conditional mean: negligibly different here)."""
+    _, mpost, start = _posteriors(curve)
+    sm = quadrature.ScaleMarginal(mpost)
+    assert sm.names == ["d0"]
+    d0s = np.array([start["d0"] - 5e-9, start["d0"] + 8e-9])
+    lp_analytic, _ = sm.evaluate(d0s[:, None])
+    grid = np.linspace(math.log10(5e-12), math.log10(8e-11), 4001)
+    brute = []
+    for d0 in d0s:
+        rows = np.column_stack([np.full(grid.size, d0), grid])
+        lp = mpost(rows)
+        top = lp.max()
+        brute.append(top + math.log(np.trapezoid(np.exp(lp - top), grid)))
+    assert np.all(np.isfinite(lp_analytic))
+    assert (lp_analytic[1] - lp_analytic[0]) == pytest.approx(brute[1] - brute[0], abs=2e-3)
+
+
+def test_scale_draws_follow_the_truncated_inverse_gamma(curve):
+    """The drawn noise scale at one contact offset has the moments of s | phi, y computed on a grid."""
+    _, mpost, start = _posteriors(curve)
+    sm = quadrature.ScaleMarginal(mpost)
+    z = np.full((20000, 1), start["d0"])
+    _, aux = sm.evaluate(z[:1])
+    aux = {k: np.repeat(a, 20000, axis=0) for k, a in aux.items()}
+    v, _ = sm.draw(z, aux, np.random.default_rng(3))
+    s = np.geomspace(5e-12, 8e-11, 20001)
+    Q, m = aux["Q"][0], sm.m
+    logp = -(m + 1) * np.log(s) - Q / (2 * s * s)
+    w = np.exp(logp - logp.max())
+    mean = np.trapezoid(w * s, s) / np.trapezoid(w, s)
+    sd = math.sqrt(np.trapezoid(w * (s - mean) ** 2, s) / np.trapezoid(w, s))
+    assert np.mean(v["sigma"]) == pytest.approx(mean, abs=4 * sd / math.sqrt(20000))
+    assert np.std(v["sigma"]) == pytest.approx(sd, rel=0.05)
+
+
+def test_grid_posterior_agrees_with_emcee(curve):
+    """Reduced check (the slow test below runs long chains on more curves): the 5/50/95 % quantiles of
+    every parameter from the grid agree with an emcee run of the same target within 0.3 sd (both carry
+    Monte Carlo error: ~1000 draws each)."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        det = fit(curve, seed=1, method="quadrature")
+        mc = fit(curve, seed=2, method="emcee")
+    assert det.diagnostics["method"]["method"] == "grid"
+    assert det.diagnostics["method"]["quantile_error_sd"] < quadrature.QUANTILE_TOL
+    assert mc.diagnostics["method"]["method"] == "emcee"
+    for name in ("T0", "K_A", "d0", "sigma", "baseline", "tilt"):
+        a, b = det.samples(name).ravel(), mc.samples(name).ravel()
+        sd = np.std(b)
+        qa, qb = np.quantile(a, [0.05, 0.5, 0.95]), np.quantile(b, [0.05, 0.5, 0.95])
+        assert np.all(np.abs(qa - qb) < 0.3 * sd), (name, (qa - qb) / sd)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", [11, 12, 13])
+def test_grid_posterior_agrees_with_long_emcee(seed):
+    """Long emcee runs (N >= 200 tau) of the same target: quantiles within 0.15 sd."""
+    c = simulate_curve(T0=0.5e-3, K_A=0.05, radius=9e-6, n_points=2000, max_depth_m=5e-6, noise_sd=15e-12,
+                       d0=-80e-9, rng=seed)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        det = fit(c, seed=seed, method="quadrature", max_draws=4000)
+        mc = fit(c, seed=seed, method="emcee", tau_factor=200.0, max_draws=4000)
+    for name in ("T0", "K_A", "d0", "sigma"):
+        a, b = det.samples(name).ravel(), mc.samples(name).ravel()
+        sd = np.std(b)
+        qa, qb = np.quantile(a, [0.05, 0.5, 0.95]), np.quantile(b, [0.05, 0.5, 0.95])
+        assert np.all(np.abs(qa - qb) < 0.15 * sd), (name, (qa - qb) / sd)
+
+
+def test_result_says_which_path_ran_and_survives_the_file(curve, tmp_path):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        r = fit(curve, seed=4)                     # the default: auto
+    d = r.diagnostics["method"]
+    assert d["requested"] == "auto" and d["method"] == "grid"
+    assert d["pareto_k"] <= quadrature.MAX_K
+    assert r.samples("T0").size >= 1000
+    text = r.format_summary()
+    assert "deterministic posterior: grid over d0" in text and "halving the step" in text
+    path = r.to_netcdf(tmp_path / "q.nc")
+    back = load_result(path)
+    assert "deterministic posterior" in back.format_summary()
+    assert np.allclose(back.samples("K_A"), r.samples("K_A"), rtol=1e-12)
+
+
+def test_auto_falls_back_to_emcee_and_says_why(curve):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        r = fit(curve, seed=5, noise="student", max_steps=2000)
+    d = r.diagnostics["method"]
+    assert d["method"] == "emcee" and "cannot be integrated out" in d["fallback"]
+    assert "emcee ran because the deterministic path did not apply" in r.format_summary()
+
+
+def test_quadrature_refuses_what_it_cannot_do(curve):
+    with pytest.raises(ComputationError, match="method='quadrature' does not apply"):
+        fit(curve, seed=5, noise="student", method="quadrature")
+
+
+def test_reproducible_from_the_seed(curve):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        a, b = fit(curve, seed=9), fit(curve, seed=9)
+    assert np.allclose(a.samples("T0"), b.samples("T0"), rtol=1e-12)
+
+
+def test_unknown_method_is_refused():
+    with pytest.raises(BadValueError, match="method='mcmc'"):
+        SamplerSettings(method="mcmc")
