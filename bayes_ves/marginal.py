@@ -54,7 +54,7 @@ from .errors import BadValueError, NumericalError
 from .likelihood import LogPosterior, Param, physical_values, sampling_vector
 from .noise import noise_model
 
-__all__ = ["NUISANCE", "PARETO_K_MAX", "Z_MIN", "MarginalPosterior", "importance_ess", "integrable", "pareto_k",
+__all__ = ["NUISANCE", "PARETO_K_MAX", "Z_MIN", "MarginalPosterior", "importance_ess", "integrable", "pareto_k", "psis",
            "resample", "solve_block", "to_sample"]
 
 _LOG2PI = math.log(2.0 * math.pi)
@@ -477,23 +477,46 @@ def to_sample(mpost: MarginalPosterior, start: dict) -> tuple[str, ...]:
     return tuple(out)
 
 
-def pareto_k(logw: np.ndarray) -> float:
-    """Pareto-k of log importance weights (walkers, draws): the PSIS reliability diagnostic; 0 for
-    equal weights (the amplitudes' priors all entered exactly: by quadrature, sampled, or normal)."""
+def psis(logw: np.ndarray) -> tuple[np.ndarray, float]:
+    """Pareto-smoothed importance sampling (Vehtari et al. 2024) of log weights (any shape, flattened):
+    the smoothed, normalised log weights (same shape) and k-hat.
+
+    arviz-stats' ``psislw`` takes the *negative* log weights (its LOO convention: log-likelihoods);
+    ``pareto_khat(..., log_weights=True)`` fits the tail of the log weights themselves, not of the
+    weights (arviz-stats 1.x does not pass the flag on), and reads a Pareto tail of index 0.67 as 0.1:
+    not used here."""
     from arviz_stats.base import array_stats
 
-    finite = np.isfinite(logw)
+    lw = np.asarray(logw, dtype=float)
+    shape = lw.shape
+    lw = lw.ravel()
+    finite = np.isfinite(lw)
     if finite.sum() < 10:
-        return math.inf
-    if np.all(finite) and np.ptp(logw) <= 1e-12 * max(1.0, float(np.max(np.abs(logw)))):
-        return 0.0          # equal weights (every prior entered exactly): nothing to correct, no tail
-    lw = np.where(finite, logw, np.min(logw[finite]) - 50.0)
+        return np.full(shape, -np.inf), math.inf
+    low = np.min(lw[finite]) - 50.0
+    x = np.where(finite, lw, low) - np.max(lw[finite])
+    if np.ptp(x) <= 1e-12 * max(1.0, float(np.max(np.abs(lw[finite])))):
+        out = np.where(finite, -math.log(finite.sum()), -np.inf)
+        return out.reshape(shape), 0.0        # equal weights: nothing to correct, no tail
     try:
         with np.errstate(all="ignore"):
-            k = float(array_stats.pareto_khat(lw, chain_axis=0, draw_axis=1, tail="right", log_weights=True))
-    except ValueError:                     # too few draws for the tail fit: not judged reliable
-        return math.inf
-    return k if math.isfinite(k) else math.inf
+            slw, k = array_stats.psislw(-x)
+    except ValueError:                    # a tail of one repeated value: no tail fit, not judged reliable
+        return np.where(finite, x, -np.inf).reshape(shape), math.inf
+    slw = np.where(finite, np.asarray(slw, dtype=float), -np.inf)
+    if not np.all(slw < np.inf) or np.isnan(slw).any():
+        return np.where(finite, x, -np.inf).reshape(shape), math.inf
+    from scipy.special import logsumexp
+
+    slw = slw - logsumexp(slw)
+    k = float(k)
+    return slw.reshape(shape), (k if math.isfinite(k) else math.inf)
+
+
+def pareto_k(logw: np.ndarray) -> float:
+    """Pareto k-hat of log importance weights (any shape): the PSIS reliability diagnostic; 0 for
+    equal weights (the amplitudes' priors all entered exactly: by quadrature, sampled, or normal)."""
+    return psis(logw)[1]
 
 
 def resample(logw: np.ndarray, rng: np.random.Generator) -> np.ndarray:

@@ -54,7 +54,7 @@ from scipy.special import gammainc, gammaincc, gammaincinv, gammaln, log_ndtr, l
 from .distributions import LogUniform
 from .errors import BadValueError
 from .likelihood import physical_values
-from .marginal import NUISANCE, Z_MIN, MarginalPosterior, solve_block
+from .marginal import NUISANCE, Z_MIN, MarginalPosterior, psis, solve_block
 from .parameters import PARAMETERS
 
 __all__ = ["GRID_MAX_DIM", "MAX_K", "MIN_ESS", "QUANTILE_TOL", "Outcome", "ScaleMarginal", "posterior"]
@@ -70,6 +70,8 @@ QUANTILE_TOL = 0.01
 _QUANTILES = (0.05, 0.5, 0.95)
 _STEPS = (1.0, 0.5, 0.25, 0.125)
 _T_DOF = 4.0
+#: Nodes of the scale's conditional over which an exact amplitude's prior is averaged.
+EXACT_NODES = 8
 #: Parameters sampled linearly elsewhere that this path takes in log10.
 LOGGED = ("radius",)
 
@@ -97,8 +99,8 @@ class ScaleMarginal:
         nm = mpost.noise_model
         if nm.scale is None:
             raise NotApplicable(f"noise={mpost.noise!r} has no overall scale to integrate out")
-        if mpost.exact is not None or mpost.sampled_amplitudes:
-            raise NotApplicable("an amplitude's conditional posterior reaches a bound of its prior "
+        if mpost.sampled_amplitudes:
+            raise NotApplicable("more than one amplitude's conditional posterior reaches a bound of its prior "
                                 f"({', '.join([mpost.exact or '', *mpost.sampled_amplitudes]).strip(', ')})")
         self.mpost, self.nm = mpost, nm
         byname = {p.name: p for p in mpost.params}
@@ -126,6 +128,9 @@ class ScaleMarginal:
             raise NotApplicable(f"{self.n} points for {self.k} linear variables")
         self.linear = list(mpost.linear)
         self.priors = [mpost.priors[name] for name in self.linear]
+        #: the amplitude whose prior enters by quadrature (its conditional reaches towards a bound):
+        #: ``E[pi(a) | s, phi]`` averaged over the scale's conditional at :data:`EXACT_NODES` quantiles
+        self.exact_k = None if mpost.exact is None else self.linear.index(mpost.exact)
         lo = [p.prior.lo for p in self.params] + [math.log10(g0 / self.scale_bounds[1])
                                                    for g0, _ in self.ratio_bounds]
         hi = [p.prior.hi for p in self.params] + [math.log10(g1 / self.scale_bounds[0])
@@ -205,6 +210,8 @@ class ScaleMarginal:
         with np.errstate(divide="ignore", invalid="ignore"):
             logml = -half * np.log(math.pi * quad) - 0.5 * logdet1 - 0.5 * logdet_a + np.log(mass) + self._const
         logh = self._logh(mean, root, np.sqrt(quad / self.m))
+        if self.exact_k is not None:
+            logh = logh + self._log_exact(mean, root, quad, lo, hi)
         val = np.where(good, logml + logh, -np.inf)
         lp[ok] += val
         for key, a in (("mean", mean), ("root", root), ("Q", quad), ("lo", lo), ("hi", hi), ("logh", logh)):
@@ -213,12 +220,36 @@ class ScaleMarginal:
             raise BadValueError(f"the scale-marginal posterior is NaN at {Z[np.isnan(lp)][0]}: a bug, please report it")
         return lp, aux
 
+    def _scale_nodes(self, quad, lo, hi, p):
+        """Scales (W, J) at the probabilities ``p`` (J,) of s | phi, y (the truncated inverse gamma)."""
+        half = 0.5 * self.m
+        c_lo, c_hi = gammainc(half, quad / (2.0 * hi * hi)), gammainc(half, quad / (2.0 * lo * lo))
+        u = gammaincinv(half, c_lo[:, None] + np.asarray(p)[None, :] * (c_hi - c_lo)[:, None])
+        return np.clip(np.sqrt(quad[:, None] / (2.0 * np.maximum(u, 1e-300))), lo[:, None], hi[:, None])
+
+    def _log_exact_at(self, mean, root, s):
+        """log E[pi(a) | s, phi] (W,) of the exact amplitude at scales ``s`` (W,)."""
+        q = self.exact_k
+        sd1 = np.sqrt(np.sum(root[:, q, :] ** 2, axis=1))
+        return self.mpost._exact_grid(mean[:, q], s * sd1)[2]
+
+    def _log_exact(self, mean, root, quad, lo, hi):
+        """log E_s[E[pi(a) | s, phi]] (W,): the exact amplitude's prior averaged over the scale's
+        conditional, at :data:`EXACT_NODES` equal-probability nodes."""
+        p = (np.arange(EXACT_NODES) + 0.5) / EXACT_NODES
+        sj = self._scale_nodes(quad, lo, hi, p)
+        logs = np.stack([self._log_exact_at(mean, root, sj[:, j]) for j in range(EXACT_NODES)], axis=1)
+        with np.errstate(divide="ignore"):
+            return logsumexp(logs, axis=1) - math.log(EXACT_NODES)
+
     def _logh(self, mean, root, s_hat):
         """log h(phi): the linear variables' priors at their conditional means (positive amplitudes at
         least one conditional sd above zero, inside the prior range)."""
         sd = s_hat[:, None] * np.sqrt(np.sum(root * root, axis=2))
         out = np.zeros(mean.shape[0])
         for k, prior in enumerate(self.priors):
+            if k == self.exact_k:
+                continue
             t = mean[:, k]
             if prior.lo >= 0:
                 t = np.maximum(t, sd[:, k])
@@ -255,19 +286,41 @@ class ScaleMarginal:
         u = gammaincinv(half, c_lo + rng.uniform(size=quad.shape) * (c_hi - c_lo))
         s = np.sqrt(quad / (2.0 * np.maximum(u, 1e-300)))
         s = np.clip(s, lo, hi)
-        beta = mean + s[:, None] * np.einsum("wij,wj->wi", aux["root"], rng.standard_normal(mean.shape))
+        root = aux["root"]
+        logw = -aux["logh"].copy()
+        if self.exact_k is None:
+            beta = mean + s[:, None] * np.einsum("wij,wj->wi", root, rng.standard_normal(mean.shape))
+        else:
+            # the exact amplitude from pi(a) N(a; m, s² v) by inverse CDF, the rest normal given it; its
+            # weight E[pi | s] / E_s[E[pi | s]] (the target averaged the prior over the scale)
+            q = self.exact_k
+            cov1 = np.einsum("wik,wjk->wij", root, root)
+            sd1 = np.sqrt(cov1[:, q, q])
+            aq = self.mpost._draw_exact(mean[:, q], s * sd1, rng)
+            logw += self._log_exact_at(mean, root, s)
+            gain = cov1[:, :, q] / cov1[:, q, q][:, None]
+            beta = mean + gain * (aq - mean[:, q])[:, None]
+            rest = [k for k in range(mean.shape[1]) if k != q]
+            if rest:
+                ccov = (cov1 - gain[:, :, None] * cov1[:, q, :][:, None, :])[:, rest][:, :, rest]
+                ccov = 0.5 * (ccov + np.swapaxes(ccov, 1, 2)) + 1e-300 * np.eye(len(rest))
+                L = np.linalg.cholesky(ccov * (s * s)[:, None, None])
+                beta[:, rest] += np.einsum("wij,wj->wi", L, rng.standard_normal((mean.shape[0], len(rest))))
+            beta[:, q] = aq
         v = self.nm.scaled(self.unit_rows(Z), s)
         for k, name in enumerate(self.linear):
             v[name] = beta[:, k]
-        logw = -aux["logh"].copy()
         with np.errstate(divide="ignore", invalid="ignore"):
             for k, prior in enumerate(self.priors):
-                logw += prior.logpdf(beta[:, k])
+                if k != self.exact_k:
+                    logw += prior.logpdf(beta[:, k])
         return v, np.where(np.isfinite(logw), logw, -np.inf)
 
 
 # -- the search for basins ------------------------------------------------------------------
-def _fd_steps(sm: ScaleMarginal, z: np.ndarray) -> np.ndarray:
+def _fd_steps(sm, z: np.ndarray) -> np.ndarray:
+    if isinstance(sm, _Section):
+        return sm.fd_steps(z)
     steps = [1e-4 if sm.logged[k] else PARAMETERS[p.name].step(float(z[k]), 1.0) for k, p in enumerate(sm.params)]
     return np.array(steps + [1e-3] * len(sm.ratio_names))
 
@@ -316,21 +369,23 @@ class _Basin:
 
 def _newton(sm: ScaleMarginal, z0: np.ndarray, max_iter: int = 40) -> tuple[_Basin | None, str, int]:
     """The mode and Laplace covariance of the basin of ``z0``: damped Newton steps on finite-difference
-    derivatives (steps adapted to a quarter of the Laplace sd).  Returns (basin or None, why not, evals)."""
+    derivatives whose steps grow to half a Laplace sd - the curvature averaged over the posterior's width,
+    not the local one: the log density is rough on small scales in the contact offset (each data point
+    the contact passes), and its local curvature can be a hundred times the width's.  Steps stay inside
+    the prior box.  Returns (basin or None, why not, evaluations)."""
     z = np.array(z0, dtype=float)
     h = _fd_steps(sm, z)
     h0 = h.copy()
     evals = 0
     why = "no finite posterior density around the start"
     for _ in range(max_iter):
+        room = np.minimum(z - sm.lo, sm.hi - z) / 1.01
+        h = np.minimum(h, np.where(room > 0, room, h))
         f0, g, H = _derivatives(sm, z, h)
         evals += 1 + 2 * z.size * z.size
         if g is None:
             if not np.isfinite(f0):
                 return None, why, evals
-            at = [sm.names[k] for k in range(z.size) if z[k] - 2 * h[k] < sm.lo[k] or z[k] + 2 * h[k] > sm.hi[k]]
-            if at:
-                return None, f"the posterior's mode lies on a prior bound ({', '.join(at)})", evals
             h = h * 0.25
             if np.all(h < 1e-6 * h0):
                 return None, "the posterior density is not finite around its mode", evals
@@ -341,29 +396,26 @@ def _newton(sm: ScaleMarginal, z0: np.ndarray, max_iter: int = 40) -> tuple[_Bas
             delta = cov @ g
         except np.linalg.LinAlgError:
             cov = None
-            delta = np.sign(g) * 10.0 * h
+            delta = np.sign(g) * 3.0 * h
+            h = 0.5 * h                          # a curvature averaged over less of a skewed posterior
         alphas = np.array([1.0, 0.5, 0.25, 0.1, 0.03, 0.0])
         cand = z[None, :] + alphas[:, None] * delta[None, :]
         lp, _ = sm.evaluate(cand)
         evals += alphas.size
         best = int(np.argmax(np.where(np.isfinite(lp), lp, -np.inf)))
         z = cand[best]
-        if cov is not None:
-            sd = np.sqrt(np.diag(cov))
-            h = np.clip(0.25 * sd, 1e-4 * h0, 1e4 * h0)
-            if np.all(np.abs(alphas[best] * delta) <= 1e-3 * sd) or (alphas[best] == 0.0 and
-                                                                     np.all(np.abs(delta) <= 0.05 * sd)):
-                f0, g, H = _derivatives(sm, z, h)
-                evals += 1 + 2 * z.size * z.size
-                if g is None:
-                    break
-                try:
-                    cov = np.linalg.inv(-H)
-                    np.linalg.cholesky(cov)
-                except np.linalg.LinAlgError:
-                    break
-                return _Basin(z, float(f0), cov), "", evals
         why = "Newton's method found no mode with a negative-definite Hessian"
+        if cov is None:
+            continue
+        sd = np.sqrt(np.diag(cov))
+        h_new = np.clip(0.5 * sd, 1e-4 * h0, 1e6 * h0)
+        settled = np.all(np.abs(h_new - h) <= 0.2 * h)
+        h = h_new
+        if settled and np.all(np.abs(alphas[best] * delta) <= 0.05 * sd):
+            at = [sm.names[k] for k in range(z.size) if z[k] - sd[k] < sm.lo[k] or z[k] + sd[k] > sm.hi[k]]
+            if at:
+                return None, f"the posterior reaches a prior bound within one sd of its mode ({', '.join(at)})", evals
+            return _Basin(z, float(f0), cov), "", evals
     return None, why, evals
 
 
@@ -604,26 +656,34 @@ class Outcome:
     record: dict = field(default_factory=dict)
 
 
-def _psis(logw: np.ndarray) -> tuple[np.ndarray, float, float]:
-    """Pareto-smoothed normalised log-weights, k-hat and the importance ESS."""
-    from arviz_stats.base import array_stats
+def _near_bound(sm: ScaleMarginal, aux: dict, ok: np.ndarray) -> tuple[str | None, float]:
+    """The amplitude whose conditional mean comes nearest (1 % quantile over the rows ``ok``, in
+    conditional sds) to zero or a bound of its prior, and that distance."""
+    if not ok.any() or sm.exact_k is not None:
+        return None, math.inf
+    s_hat = np.sqrt(aux["Q"][ok] / sm.m)
+    sd = s_hat[:, None] * np.sqrt(np.sum(aux["root"][ok] ** 2, axis=2))
+    best, zmin = None, math.inf
+    for k, (name, prior) in enumerate(zip(sm.linear, sm.priors, strict=True)):
+        if name in NUISANCE:
+            continue
+        m = aux["mean"][ok, k]
+        z = np.minimum((m - prior.lo) / sd[:, k], (prior.hi - m) / sd[:, k])
+        if prior.lo >= 0:
+            z = np.minimum(z, m / sd[:, k])
+        q = float(np.quantile(z, 0.01))
+        if q < zmin:
+            best, zmin = name, q
+    return best, zmin
 
-    finite = np.isfinite(logw)
-    if finite.sum() < 20:
-        return logw, math.inf, 0.0
-    lw = np.where(finite, logw, np.min(logw[finite]) - 100.0)
-    if np.ptp(lw) <= 1e-12 * max(1.0, float(np.max(np.abs(lw)))):
-        k = 0.0
-        slw = lw - logsumexp(lw)
-    else:
-        with np.errstate(all="ignore"):
-            slw, k = array_stats.psislw(lw - np.max(lw))
-        slw = np.asarray(slw, dtype=float)
-        slw = slw - logsumexp(slw)
-        k = float(k) if np.isfinite(k) else math.inf
-    slw = np.where(finite, slw, -np.inf)
-    ess = float(1.0 / np.sum(np.exp(2 * slw[finite])))
-    return slw, k, ess
+
+def _psis(logw: np.ndarray) -> tuple[np.ndarray, float, float]:
+    """Pareto-smoothed normalised log-weights, k-hat and the importance ESS of the smoothed weights."""
+    slw, k = psis(logw)
+    fin = np.isfinite(slw)
+    if not fin.any():
+        return slw, math.inf, 0.0
+    return slw, k, float(1.0 / np.sum(np.exp(2 * slw[fin])))
 
 
 def _resample(slw: np.ndarray, n: int, rng: np.random.Generator) -> np.ndarray:
@@ -635,7 +695,8 @@ def _resample(slw: np.ndarray, n: int, rng: np.random.Generator) -> np.ndarray:
 
 
 def posterior(mpost: MarginalPosterior, starts: list[dict], rng: np.random.Generator, *, n_draws: int = 1000,
-              max_k: float = MAX_K, min_ess: float = MIN_ESS, quantile_tol: float = QUANTILE_TOL) -> Outcome:
+              max_k: float = MAX_K, min_ess: float = MIN_ESS, quantile_tol: float = QUANTILE_TOL,
+              _skip: tuple[str, ...] = ()) -> Outcome:
     """The posterior of ``mpost`` by the deterministic path (see the module docstring).
 
     Parameters
@@ -667,35 +728,282 @@ def posterior(mpost: MarginalPosterior, starts: list[dict], rng: np.random.Gener
             zs.append(sm.pack(s))
         except (KeyError, ValueError, ZeroDivisionError):
             continue
-    basins, why, evals = _basins(sm, zs)
+    basins, why, evals = ([], "it found no basin before", 0) if "laplace" in _skip else _basins(sm, zs)
     rec["evaluations"] += evals
-    if not basins:
-        return Outcome(False, why or "no basin found", record=rec)
     basins.sort(key=lambda b: -b.log_post)
-    top = basins[0].log_post
-    basins = [b for b in basins if b.log_post > top - 30.0]
+    if basins:
+        top = basins[0].log_post
+        basins = [b for b in basins if b.log_post > top - 30.0]
+        z_best = basins[0].mode
+    else:
+        lp0, _ = sm.evaluate(np.array(zs))
+        if not np.any(np.isfinite(lp0)):
+            return Outcome(False, why or "no finite posterior density at the starts", record=rec)
+        z_best = zs[int(np.argmax(lp0))]
     rec["basins"] = [{"mode": dict(zip(sm.names, map(float, b.mode), strict=True)), "log_post": b.log_post,
                       "sd": dict(zip(sm.names, map(float, np.sqrt(np.diag(b.cov))), strict=True))} for b in basins]
-    _, aux0 = sm.evaluate(basins[0].mode[None, :])
-    for name, (z0, zlo, zhi) in sm.z_scores(aux0, 0).items():
-        if min(z0, zlo, zhi) < Z_MIN:
-            return Outcome(False, f"the conditional posterior of {name} reaches a bound of its prior (within "
-                                  f"{min(z0, zlo, zhi):.1f} sd < {Z_MIN:g}): its prior must enter exactly", record=rec)
-    if sm.ndim <= GRID_MAX_DIM:
-        out = _by_grid(sm, basins, rng, n_draws, quantile_tol, rec)
+    _, aux0 = sm.evaluate(z_best[None, :])
+    near = [(name, min(zs3)) for name, zs3 in sm.z_scores(aux0, 0).items() if min(zs3) < Z_MIN]
+    if near and sm.exact_k is None:
+        names = [n for n, _ in near]
+        if len(near) > 1 or not mpost.priors[names[0]].lo > 0:
+            return Outcome(False, f"the conditional posteriors of {', '.join(names)} reach bounds of their priors "
+                                  f"(within {min(z for _, z in near):.1f} sd < {Z_MIN:g})", record=rec)
+        # its prior enters exactly (by quadrature); the search for basins again, on that target
+        rec["by_quadrature"] = names[0]
+        out = posterior(MarginalPosterior(mpost.full, exact=names[0]), starts, rng, n_draws=n_draws, max_k=max_k,
+                        min_ess=min_ess, quantile_tol=quantile_tol, _skip=() if basins else ("laplace",))
+        out.record["by_quadrature"] = names[0]
+        return out
+    tried = []
+    if basins:
+        how = _by_grid if sm.ndim <= GRID_MAX_DIM else _by_importance
+        out = _finish(how(sm, basins, rng, n_draws, quantile_tol if how is _by_grid else min_ess, rec), rec, rng,
+                      n_draws, max_k, min_ess)
+        if out.ok:
+            rec.pop("near_bound", None)
+            return out
+        tried.append(f"{rec['path']}: {out.reason}")
     else:
-        out = _by_importance(sm, basins, rng, n_draws, min_ess, rec)
+        tried.append(f"Laplace: {why}")
+    if "d0" in sm.names:
+        out = _finish(_by_profile(sm, z_best, rng, n_draws, min_ess, rec), rec, rng, n_draws, max_k, min_ess)
+        if out.ok:
+            rec["tried"] = tried
+            rec.pop("near_bound", None)
+            return out
+        tried.append(f"{rec['path']}: {out.reason}")
+    rec["tried"] = tried
+    name, z = rec.pop("near_bound", (None, math.inf))
+    if name is not None and z < Z_MIN and mpost.priors[name].lo > 0:
+        # across the draws an amplitude's conditional reaches towards a bound: its prior enters exactly
+        out = posterior(MarginalPosterior(mpost.full, exact=name), starts, rng, n_draws=n_draws, max_k=max_k,
+                        min_ess=min_ess, quantile_tol=quantile_tol, _skip=() if basins else ("laplace",))
+        out.record["by_quadrature"] = name
+        out.record["tried_before"] = tried
+        return out
+    return Outcome(False, "; ".join(tried), record=rec)
+
+
+def _finish(out: Outcome, rec: dict, rng, n_draws, max_k, min_ess) -> Outcome:
+    """Pareto-smoothed weights of a path's weighted draws, their checks, equal-weight resampling."""
     if not out.ok:
         return out
     v, logw = out.values
     slw, k, ess = _psis(logw)
+    more = out.record.pop("_more", None)
+    if more is not None and k <= max_k and 0 < ess < min_ess:
+        # reliable weights, too few of them: draw more from the same proposal (at most 4x)
+        n_more = int(min(4 * logw.size, math.ceil(logw.size * (1.3 * min_ess / ess - 1.0))))
+        v2, logw2 = more(n_more)
+        v = {name: np.concatenate([v[name], v2[name]]) for name in v}
+        logw = np.concatenate([logw, logw2])
+        slw, k, ess = _psis(logw)
     rec.update({"pareto_k": k, "importance_ess": ess, "n_proposals": int(logw.size)})
     if not k <= max_k:
         return Outcome(False, f"the importance weights are unreliable (Pareto k {k:.2f} > {max_k})", record=rec)
-    if rec["path"] == "importance" and ess < min_ess:
+    if rec["path"] != "grid" and ess < min_ess:
         return Outcome(False, f"the importance ESS {ess:.0f} < {min_ess:.0f}", record=rec)
     idx = _resample(slw, n_draws, rng)
     return Outcome(True, values={name: np.asarray(a)[idx] for name, a in v.items()}, record=rec)
+
+
+class _Section:
+    """The scale-marginal posterior with one coordinate held at ``value`` (what :func:`_newton` needs)."""
+
+    def __init__(self, sm: ScaleMarginal, k: int, value: float) -> None:
+        self.sm, self.k, self.value = sm, k, float(value)
+        self.keep = [i for i in range(sm.ndim) if i != k]
+        self.lo, self.hi = sm.lo[self.keep], sm.hi[self.keep]
+        self.names = [sm.names[i] for i in self.keep]
+        self.ndim = len(self.keep)
+
+    def full(self, Z: np.ndarray) -> np.ndarray:
+        Z = np.atleast_2d(Z)
+        out = np.empty((Z.shape[0], self.sm.ndim))
+        out[:, self.keep] = Z
+        out[:, self.k] = self.value
+        return out
+
+    def evaluate(self, Z):
+        return self.sm.evaluate(self.full(Z))
+
+    def fd_steps(self, z):
+        return _fd_steps(self.sm, self.full(z)[0])[self.keep]
+
+
+#: Nodes of the contact offset's profile (coarse over the prior range, then over where it has mass).
+PROFILE_NODES = 241
+
+
+#: Rounds of adaptation of the profile proposal, and proposals per round.
+ADAPT_ROUNDS, ADAPT_DRAWS = 3, 800
+
+
+def _nelder_mead(sec: _Section, x0: np.ndarray, rec: dict) -> np.ndarray:
+    """The best point Nelder-Mead finds from ``x0`` (where Newton's method found no negative-definite
+    Hessian: a ridge the data hardly determine)."""
+    from scipy.optimize import minimize
+
+    def nlp(x):
+        v = sec.evaluate(x[None, :])[0][0]
+        return -v if np.isfinite(v) else 1e300
+
+    res = minimize(nlp, x0, method="Nelder-Mead", options={"maxfev": 400, "xatol": 1e-4, "fatol": 1e-3,
+                                                            "adaptive": True})
+    rec["evaluations"] += int(res.nfev)
+    return res.x if res.fun <= nlp(x0) else x0
+
+
+def _start_covariance(sec: _Section, psi: np.ndarray) -> np.ndarray:
+    """A proposal covariance for the parameters other than d0 at ``psi``: the inverse of the negative
+    finite-difference Hessian with its eigenvalues floored (a direction the data hardly determine - the
+    Gaussian process's length against its amplitude - gets a wide proposal, not a failure)."""
+    cap = np.where(np.isfinite(sec.hi - sec.lo), (sec.hi - sec.lo) / 4.0, 1.0)
+    h = np.minimum(_fd_steps(sec, psi) * 30.0, cap / 10.0)
+    room = np.minimum(psi - sec.lo, sec.hi - psi) / 1.01
+    h = np.minimum(h, np.where(room > 0, room, h))
+    _, _, H = _derivatives(sec, psi, h)
+    if H is None or not np.all(np.isfinite(H)):
+        return np.diag(cap**2 / 4.0)
+    lam, V = np.linalg.eigh(-0.5 * (H + H.T))
+    lam = np.maximum(lam, 1.0 / float(np.max(cap)) ** 2)
+    cov = (V / lam) @ V.T
+    sd = np.sqrt(np.diag(cov))
+    shrink = np.minimum(1.0, cap / sd)
+    return cov * np.outer(shrink, shrink)
+
+
+def _by_profile(sm, z_best, rng, n_draws, min_ess, rec) -> Outcome:
+    """Adaptive importance sampling with a proposal built for a rough contact offset: d0 from a
+    piecewise-constant density on a fine grid - its profile with the other parameters at the best
+    point, then mixed with the weighted draws' histogram - and the others from a multivariate t whose
+    mean follows d0 linearly (mean, slope and covariance refitted to the Pareto-smoothed weighted draws
+    of each round).  The final weights correct everything; their k-hat and ESS judge it."""
+    rec["path"] = "profile-importance"
+    k = sm.names.index("d0")
+    z_best = np.array(z_best, dtype=float)
+    sec = _Section(sm, k, z_best[k])
+    keep = sec.keep
+
+    def profile(d):
+        rows = np.repeat(z_best[None, :], d.size, axis=0)
+        rows[:, k] = d
+        return sm.evaluate(rows)[0]
+
+    lo, hi = float(sm.lo[k]), float(sm.hi[k])
+    d = np.linspace(lo, hi, PROFILE_NODES)
+    lp = profile(d)
+    rec["evaluations"] += d.size
+    if not np.any(np.isfinite(lp)):
+        return Outcome(False, "the contact offset's profile has no finite density", record=rec)
+    top = float(np.max(lp[np.isfinite(lp)]))
+    live = np.flatnonzero(np.isfinite(lp) & (lp > top - 25.0))
+    step = d[1] - d[0]
+    a, b = max(lo, d[live[0]] - 2 * step), min(hi, d[live[-1]] + 2 * step)
+    d = np.linspace(a, b, PROFILE_NODES)
+    lp = profile(d)
+    rec["evaluations"] += d.size
+    edges = np.concatenate([[a], 0.5 * (d[1:] + d[:-1]), [b]])
+    width = np.diff(edges)
+    finite = np.isfinite(lp)
+    t = np.where(finite, 0.8 * (lp - np.max(lp[finite])), -np.inf)
+    prof_mass = np.exp(t) * width
+    prof_mass /= prof_mass.sum()
+    mass = 0.95 * prof_mass + 0.05 * width / width.sum()
+    psi_mean = z_best[keep]
+    if keep:
+        b_sec, _, ev = _newton(sec, psi_mean)
+        rec["evaluations"] += ev
+        psi_mean = b_sec.mode if b_sec is not None else _nelder_mead(sec, psi_mean, rec)
+        z_best[keep] = psi_mean
+    cov = _start_covariance(sec, psi_mean) if keep else np.zeros((0, 0))
+    rec["evaluations"] += 1 + 2 * len(keep) ** 2
+    state = {"mass": mass, "mean": psi_mean, "slope": np.zeros(len(keep)), "d_ref": float(z_best[k]), "cov": cov}
+    scale = 1.3
+
+    def propose(st, n):
+        cell = rng.choice(d.size, size=n, p=st["mass"] / st["mass"].sum())
+        Z = np.repeat(z_best[None, :], n, axis=0)
+        Z[:, k] = edges[cell] + rng.uniform(size=n) * width[cell]
+        if keep:
+            chol = np.linalg.cholesky(st["cov"])
+            centre = st["mean"][None, :] + np.outer(Z[:, k] - st["d_ref"], st["slope"])
+            g = rng.chisquare(_T_DOF, size=n) / _T_DOF
+            Z[:, keep] = centre + scale * (rng.standard_normal((n, len(keep))) @ chol.T) / np.sqrt(g)[:, None]
+        return Z
+
+    def logq(st, Z):
+        cell = np.clip(np.searchsorted(edges, Z[:, k], side="right") - 1, 0, d.size - 1)
+        out = np.log(st["mass"][cell] / st["mass"].sum() / width[cell])
+        if keep:
+            chol = np.linalg.cholesky(st["cov"])
+            centre = st["mean"][None, :] + np.outer(Z[:, k] - st["d_ref"], st["slope"])
+            out = out + _mvt_logpdf(Z[:, keep] - centre + st["mean"], st["mean"], scale * chol, _T_DOF)
+        return out
+
+    # adaptive multiple importance sampling (Cornuet, Marin, Mira & Robert 2012): each round's proposal
+    # refitted to the weighted draws so far, every draw weighted against the mixture of all rounds' proposals
+    states, Zs, lps, auxs, sizes, history = [], [], [], [], [], []
+
+    def mixture_logq(Z):
+        n = float(sum(sizes))
+        return logsumexp(np.stack([math.log(m / n) + logq(st, Z) for st, m in zip(states, sizes, strict=True)]),
+                         axis=0)
+
+    def run_round(st, n):
+        Z = propose(st, n)
+        lpz, aux = sm.evaluate(Z)
+        rec["evaluations"] += n
+        states.append(st)
+        Zs.append(Z)
+        lps.append(lpz)
+        auxs.append(aux)
+        sizes.append(n)
+        Zall, lpall = np.concatenate(Zs), np.concatenate(lps)
+        slw, kk, ess = _psis(lpall - mixture_logq(Zall))
+        history.append({"draws": int(Zall.shape[0]), "pareto_k": kk, "importance_ess": ess})
+        return Zall, slw, ess, aux, lpz
+
+    for r in range(ADAPT_ROUNDS):
+        Zall, slw, ess, aux, lpz = run_round(state, ADAPT_DRAWS)
+        if r == 0:
+            name, z = _near_bound(sm, aux, np.isfinite(lpz))
+            if name is not None and z < Z_MIN:
+                rec["near_bound"] = (name, z)
+                return Outcome(False, f"the conditional posterior of {name} reaches within {z:.1f} sd of a bound of "
+                                      "its prior", record=rec)
+        if not ess >= 30:
+            continue
+        w = np.exp(slw)
+        cell = np.clip(np.searchsorted(edges, Zall[:, k], side="right") - 1, 0, d.size - 1)
+        hist = np.bincount(cell, weights=w, minlength=d.size)
+        state = dict(state, mass=0.45 * prof_mass + 0.5 * hist / hist.sum() + 0.05 * width / width.sum())
+        if keep:
+            dd = Zall[:, k]
+            d_ref = float(w @ dd)
+            var_d = float(w @ (dd - d_ref) ** 2)
+            mean = w @ Zall[:, keep]
+            dpsi = Zall[:, keep] - mean
+            slope = (w @ (dpsi * (dd - d_ref)[:, None])) / var_d if var_d > 0 else np.zeros(len(keep))
+            res = dpsi - np.outer(dd - d_ref, slope)
+            new = np.einsum("n,ni,nj->ij", w, res, res)
+            try:
+                np.linalg.cholesky(new)
+                state = dict(state, mean=mean, slope=slope, d_ref=d_ref, cov=new)
+            except np.linalg.LinAlgError:
+                pass
+    n_final = max(3 * n_draws, int(2.5 * min_ess))
+    for _ in range(4):
+        Zall, slw, ess, _, _ = run_round(state, n_final)
+        if ess >= 1.2 * min_ess:
+            break
+    aux = {key: np.concatenate([a[key] for a in auxs]) for key in auxs[0]}
+    lpall = np.concatenate(lps)
+    rec["near_bound"] = _near_bound(sm, aux, np.isfinite(lpall))
+    v, logw_beta = sm.draw(Zall, aux, rng)
+    rec["profile"] = {"nodes": int(d.size), "range": [float(a), float(b)], "rounds": history}
+    return Outcome(True, values=(v, lpall - mixture_logq(Zall) + logw_beta), record=rec)
 
 
 def _refit(g: _Grid, basins: list[_Basin]) -> list[_Basin]:
@@ -736,7 +1044,7 @@ def _by_grid(sm, basins, rng, n_draws, tol, rec) -> Outcome:
         basins = _refit(g, basins)
     prev = None
     history = []
-    for step in _STEPS:
+    for step in _STEPS[:4 if sm.ndim == 1 else 3]:
         for _ in range(4):
             g = _grid(sm, basins, step, width)
             rec["evaluations"] += int(g.x.shape[0])
@@ -762,7 +1070,7 @@ def _by_grid(sm, basins, rng, n_draws, tol, rec) -> Outcome:
     if g.edge_mass >= 1e-6:
         return Outcome(False, f"the posterior reaches beyond {width:g} sd of its mode (edge mass {g.edge_mass:.1e})",
                        record=rec)
-    Z, v, logw = _grid_draws(sm, g, basins, 4 * n_draws, rng)
+    _, v, logw = _grid_draws(sm, g, basins, 4 * n_draws, rng)
     return Outcome(True, values=(v, logw), record=rec)
 
 
@@ -792,5 +1100,6 @@ def _by_importance(sm, basins, rng, n_draws, min_ess, rec) -> Outcome:
                              for j, b in enumerate(basins)]), axis=0)
     lp, aux = sm.evaluate(Z)
     rec["evaluations"] += n_prop
+    rec["near_bound"] = _near_bound(sm, aux, np.isfinite(lp))
     v, logw_beta = sm.draw(Z, aux, rng)
     return Outcome(True, values=(v, lp - lq + logw_beta), record=rec)
