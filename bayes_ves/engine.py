@@ -46,7 +46,7 @@ import numpy as np
 
 from .errors import BadValueError, ComputationError
 
-__all__ = ["Chain", "Rule", "chain_diagnostics", "moves", "place_walkers", "run"]
+__all__ = ["Chain", "Rule", "chain_diagnostics", "moves", "nested_rhat", "place_walkers", "run"]
 
 
 def moves():
@@ -355,3 +355,42 @@ def _progress_bar(total: int, desc: str):
     except ImportError:                      # progress is a convenience: never a reason to fail
         return None
     return tqdm(total=total, desc=desc, unit="step")
+
+
+def nested_rhat(chain: np.ndarray, n_super: int = 4) -> float:
+    """Worst nested R-hat of a (steps, walkers, ndim) chain, the walkers split into ``n_super``
+    superchains of consecutive walkers (Margossian et al. 2024, Bayesian Analysis, "Nested R-hat:
+    assessing the convergence of Markov chain Monte Carlo when running many short chains").
+
+    ``sqrt(1 + B / W)`` per parameter, with B the variance between the superchains' means and W
+    the mean over superchains of the variance between their walkers' means plus the walkers'
+    mean within-walker variance.  It compares groups of walkers, not single walkers: an
+    ensemble of many short walkers that has converged passes it at a length where the per-walker
+    R-hat (:func:`chain_diagnostics`) still exceeds 1.01 from the walkers' own Monte Carlo noise.
+
+    Parameters
+    ----------
+    chain : ndarray, shape (steps, walkers, ndim)
+        Post-burn-in (thinned) chain; walkers beyond a multiple of ``n_super`` are left out.
+    n_super : int
+        Number of superchains (at least 2).
+
+    Returns
+    -------
+    float
+        The largest nested R-hat over the parameters (inf when it cannot be computed).
+    """
+    chain = np.asarray(chain, dtype=float)
+    steps, walkers, ndim = chain.shape
+    per = walkers // int(n_super)
+    if n_super < 2 or per < 1 or steps < 2:
+        raise BadValueError(f"nested R-hat needs >= 2 superchains of >= 1 walker and >= 2 steps; got "
+                            f"{walkers} walkers, {steps} steps, n_super={n_super}")
+    c = chain[:, :n_super * per].reshape(steps, n_super, per, ndim)
+    walker_mean = c.mean(axis=0)                                        # (K, M, P)
+    between = walker_mean.mean(axis=1).var(axis=0, ddof=1)              # (P,)
+    among = walker_mean.var(axis=1, ddof=1) if per > 1 else np.zeros((n_super, ndim))
+    within = (among + c.var(axis=0, ddof=1).mean(axis=1)).mean(axis=0)  # (P,)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        r = np.sqrt(1.0 + between / within)
+    return float(np.max(r)) if np.all(np.isfinite(r)) else math.inf

@@ -20,7 +20,8 @@ vesicle's posterior draws ``theta_jk`` were made under a known interim prior
 
     L(alpha) = prod_j (1/K) sum_k p(theta_jk | alpha) / p0(theta_jk),
 
-sampled with emcee over the hyperparameters.  Each vesicle's term integrates
+evaluated for many hyperparameter rows at once (a fused numba kernel,
+:mod:`bayes_ves._pool_kernel`, when numba is installed).  Each vesicle's term integrates
 over its own interim support only: the population density is not renormalised
 to it, which is right when the data confine the vesicle inside its prior (a
 posterior piled on a prior bound is flagged, see ``exclude_unreliable``).
@@ -32,6 +33,35 @@ behind each vesicle's term, ``(sum w)^2 / sum w^2`` with
 hyperparameters) and a warning names vesicles below ``min_ess``: their term
 then rests on a few draws (a population much narrower than the vesicle's own
 posterior).
+
+How the two-stage hyperposterior (4 to 10 dimensions: mu and log10 tau per group
+and parameter, rho with ``correlated=True``) is sampled, and which rule judges it
+(``pool(..., sampler="auto")``, the default):
+
+* **importance sampling** (deterministic given the seed): the mode (L-BFGS-B), the
+  Laplace covariance there (central-difference Hessian), and rounds of n/2, n, 2n,
+  4n draws (``importance_draws`` n, 8000 by default) from a multivariate t (3
+  degrees of freedom; each rho as atanh(rho)), the first at the Laplace
+  approximation with its scale x 1.5, each next at the previous round's weighted
+  mean and covariance (scale x 1.2).  The weights are Pareto-smoothed (PSIS,
+  ``arviz_stats``).  **The rule**: the first round whose Pareto k-hat is <= 0.7
+  and whose importance ESS (of the smoothed weights) is >= 1000 is the answer;
+  its draws are resampled to equal weights (systematic resampling), which feed
+  everything reported (means, spreads, differences and P(> 0), shrunken
+  per-vesicle values, effective draws per vesicle, the predictive);
+* **emcee**, when no round passes (or no interior mode with a negative-definite
+  Hessian exists), or with ``sampler="emcee"``: the engine's rule
+  (:mod:`bayes_ves.engine`: N >= 50 tau with tau stable, ensemble ESS >= 400)
+  with a rule for the ensemble in place of the per-walker R-hat: the **nested
+  R-hat** (Margossian et al. 2024) over 4 superchains of walkers <= 1.01, and the
+  per-walker R-hat <= 1.1 only as a screen for a stray walker.  emcee's walkers
+  are not independent chains, and asking each of 32+ short walkers for R-hat
+  <= 1.01 made the run last ~2.5 times the 50 tau the other criteria need.
+
+``PoolResult.diagnostics`` (and ``datatree.attrs["diagnostics"]``) records the
+path ("method": "importance" or "emcee"), "fallback_reason", "pareto_k",
+"importance_ess", "n_draws", the rounds, "sampling_time_s" and "wall_time_s";
+``format()`` prints a line saying which path ran and, for a fallback, why.
 
 Joint method (``method="joint"``, small studies, up to about 6 vesicles): all
 vesicle parameters and the hyperparameters in one emcee run, with T0 and K_A
@@ -48,6 +78,7 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+import time
 import warnings
 from dataclasses import dataclass, field
 
@@ -55,22 +86,47 @@ import numpy as np
 import pandas as pd
 from scipy.special import logsumexp
 
-from . import engine
-from .errors import BadValueError, BayesVesError, BayesVesWarning, NumericalError
+from . import _pool_kernel, engine
+from .errors import BadValueError, BayesVesError, BayesVesWarning, ComputationError, NumericalError
 from .groups import short_list
+from .importance import psis_ess, t_draws, t_logpdf
 from .models import DEFAULT_MODEL
 from .parameters import PARAMETERS, PriorContext
-from .population import TAU_SCALE_DEX, Layout, hyper_log_prior, log_normal2
+from .population import LOG10_TAU_BOUNDS, TAU_SCALE_DEX, Layout, hyper_log_prior, log_normal2
 from .priors import Prior
 
-__all__ = ["DUPLICATES", "TAU_SCALE_DEX", "PoolResult", "PoolingWarning", "VesiclePosterior", "issue_text",
-           "pool"]
+__all__ = ["DUPLICATES", "IMPORTANCE_DRAWS", "MIN_IMPORTANCE_ESS", "PARETO_K_MAX", "SAMPLERS", "TAU_SCALE_DEX",
+           "ImportanceError", "PoolResult", "PoolingWarning", "VesiclePosterior", "issue_text", "pool"]
 
 _PARS = ("T0", "K_A")
 
 
 #: Values of ``duplicates`` in :func:`pool`.
 DUPLICATES = ("keep-one", "refuse", "pool")
+
+#: Samplers of the two-stage hyperposterior (``pool(..., sampler=...)``).
+SAMPLERS = ("auto", "emcee")
+#: Draws of the importance sampler (and equal-weight draws it returns).
+IMPORTANCE_DRAWS = 8000
+#: The importance sampler's answer is used when its Pareto k-hat is at most this ...
+PARETO_K_MAX = 0.7
+#: ... and its importance ESS (of the Pareto-smoothed weights) at least this; else emcee.
+MIN_IMPORTANCE_ESS = 1000.0
+#: The emcee path's ensemble rule: nested R-hat over this many superchains of walkers ...
+N_SUPERCHAINS = 4
+#: ... at most this ...
+NESTED_RHAT_MAX = 1.01
+#: ... and the per-walker R-hat, a screen for a stray walker, at most this.
+WALKER_RHAT_MAX = 1.1
+#: Degrees of freedom of the multivariate-t proposals.
+_T_DF = 3.0
+#: Importance rounds at most (of n/2, n, 2n, 4n draws for ``importance_draws`` n).
+_ROUNDS = 4
+#: Scale factors of the first (Laplace) proposal and of the adapted ones: the hyperposterior of a
+#: small group is wider than its Laplace approximation (its spreads' lower tails are long).
+_INFLATE = (1.5, 1.2)
+#: log10 tau and atanh(rho) limits of the optimizer (inside the hyperprior's support).
+_Z_MAX = 5.0
 
 
 class PoolingWarning(BayesVesWarning):
@@ -222,10 +278,25 @@ class _GroupDraws:
         self.features = np.column_stack([s[:, 0] ** 2, s[:, 1] ** 2, s[:, 0] * s[:, 1], s[:, 0], s[:, 1],
                                          np.ones(s.shape[0])])                     # (sum K, 6)
         self.log_p0 = np.concatenate([m.log_p0 for m in members])
-        self.bounds = np.concatenate([[0], np.cumsum(self.K)])
+        self.bounds = np.concatenate([[0], np.cumsum(self.K)]).astype(np.int64)
+        self.s0, self.s1 = np.ascontiguousarray(s[:, 0]), np.ascontiguousarray(s[:, 1])
 
     def log_terms(self, mu, tau, rho):
-        """log (1/K_j) sum_k N(theta_jk | alpha) / p0(theta_jk) per walker and vesicle: (W, M)."""
+        """log (1/K_j) sum_k N(theta_jk | alpha) / p0(theta_jk) per walker and vesicle: (W, M).
+
+        The fused kernel (:mod:`bayes_ves._pool_kernel`) when numba is installed, else numpy
+        (:meth:`log_terms_numpy`)."""
+        if not _pool_kernel.HAVE_NUMBA:
+            return self.log_terms_numpy(mu, tau, rho)
+        coef = np.ascontiguousarray(_quadratic_coefficients(mu - self.centre, tau, rho))
+        out = np.empty((coef.shape[0], self.K.size))
+        big = coef.shape[0] * self.s0.size >= _pool_kernel.PARALLEL_MIN_WORK
+        (_pool_kernel.log_terms_parallel if big else _pool_kernel.log_terms)(coef, self.s0, self.s1, self.log_p0,
+                                                                              self.bounds, out)
+        return out
+
+    def log_terms_numpy(self, mu, tau, rho):
+        """:meth:`log_terms` in numpy (the reference of the fused kernel)."""
         q = _quadratic_coefficients(mu - self.centre, tau, rho) @ self.features.T - self.log_p0   # (W, sum K)
         if np.all(self.K == self.K[0]):                    # the usual case: one reshape, no loop
             blk = q.reshape(q.shape[0], self.K.size, self.K[0])
@@ -282,6 +353,12 @@ class PoolResult:
     predictive : pandas.DataFrame
         Per group: median and 90 % interval for a new vesicle [N/m].
     warnings : list of str
+    diagnostics : dict
+        How the hyperposterior was sampled (also in ``datatree.attrs["diagnostics"]``, JSON):
+        "method" ("importance" or "emcee"), "fallback_reason" (why importance sampling was not
+        used; None when it was, or when emcee was asked for), "pareto_k", "importance_ess" and
+        "n_draws" of the importance sampler (None when it did not run), "sampling_time_s" and
+        "wall_time_s"; for emcee the engine's numbers (steps, tau, R-hat, nested R-hat, ...).
     """
 
     datatree: object
@@ -291,6 +368,23 @@ class PoolResult:
     vesicles: pd.DataFrame
     predictive: pd.DataFrame
     warnings: list
+    diagnostics: dict = field(default_factory=dict)
+
+    def sampler_text(self) -> str:
+        """One line: which path sampled the hyperposterior, its diagnostics, and why (a fallback)."""
+        d = self.diagnostics
+        t = d.get("wall_time_s")
+        took = f", {t:.1f} s" if t is not None else ""
+        if d.get("method") == "importance":
+            return (f"hyperposterior: importance sampling, Pareto k-hat {d['pareto_k']:.2f} (<= {PARETO_K_MAX}), "
+                    f"ESS {d['importance_ess']:.0f} of {d['n_draws']} draws (>= {MIN_IMPORTANCE_ESS:.0f}){took}")
+        rhat = d.get("nested_rhat")
+        line = (f"hyperposterior: emcee, {d.get('n_steps', 0)} steps x {d.get('n_walkers', '?')} walkers"
+                + (f", nested R-hat {rhat:.3f}" if rhat is not None else "")
+                + ("" if d.get("converged", True) else ", not converged") + took)
+        if d.get("fallback_reason"):
+            line += f"; fell back from {d['fallback_reason']}"
+        return line
 
     def format(self) -> str:
         """Printed summary: group table, comparison, predictive, per-vesicle shrinkage."""
@@ -315,6 +409,8 @@ class PoolResult:
         for name, r in self.vesicles.iterrows():
             out.append(f"  {str(name)[-30:]:30s} {r['group']:10s} {r['K_A_own']:.3g} -> {r['K_A_pooled']:.3g}"
                        f"  ({r['ess']:.0f})")
+        if self.diagnostics:
+            out.append(self.sampler_text())
         out += [f"warning: {w}" for w in self.warnings]
         return "\n".join(out)
 
@@ -364,7 +460,8 @@ def _quant(x, q=(0.05, 0.5, 0.95)):
 
 def pool(results, groups, *, method: str = "two-stage", correlated: bool = False, seed: int | None = 0,
          nwalkers: int | None = None, steps: int = 2000, min_ess: float = 50.0, progress: bool = False,
-         reference: str | None = None, exclude_unreliable: bool = False, duplicates: str = "keep-one") -> PoolResult:
+         reference: str | None = None, exclude_unreliable: bool = False, duplicates: str = "keep-one",
+         sampler: str = "auto", importance_draws: int = IMPORTANCE_DRAWS) -> PoolResult:
     """Pool vesicles into groups and compare the groups.
 
     Parameters
@@ -398,13 +495,25 @@ def pool(results, groups, *, method: str = "two-stage", correlated: bool = False
         raises; ``"pool"`` pools every copy as a vesicle of its own (counting one vesicle several
         times: only for tests of the machinery).  Copies in different groups, and different
         fits of the same curve, are refused unless ``"pool"``.
+    sampler : {"auto", "emcee"}
+        How the two-stage hyperposterior is sampled: ``"auto"`` by importance sampling, falling
+        back to emcee when its Pareto k-hat exceeds 0.7 or its ESS is below 1000 (the reason is
+        recorded and printed); ``"emcee"`` by emcee only (for checks).  The joint method always
+        runs emcee.
+    importance_draws : int
+        Draws n of the importance sampler's standard round (rounds of n/2, n, 2n, 4n at most).
 
     Returns
     -------
     PoolResult
     """
+    t_start = time.perf_counter()
     if method not in ("two-stage", "joint"):
         raise BadValueError(f"method={method!r}: expected 'two-stage' or 'joint'")
+    if sampler not in SAMPLERS:
+        raise BadValueError(f"sampler={sampler!r}: expected one of {', '.join(map(repr, SAMPLERS))}")
+    if not (isinstance(importance_draws, int | np.integer) and importance_draws >= 16):
+        raise BadValueError(f"importance_draws={importance_draws!r}: expected an integer >= 16")
     if duplicates not in DUPLICATES:
         raise BadValueError(f"duplicates={duplicates!r}: expected one of {', '.join(map(repr, DUPLICATES))}")
     if not results:
@@ -442,11 +551,18 @@ def pool(results, groups, *, method: str = "two-stage", correlated: bool = False
         chain_alpha, extra, diag = sample_joint([m.result for m in members], layout, gidx, bounds, seed=seed,
                                                 nwalkers=nwalkers, steps=steps, progress=progress,
                                                 supports=supports)
+        diag["method"] = "emcee"
+        t_sampled = time.perf_counter()
     else:
         log_prob = _two_stage_log_prob(layout, members, gidx, bounds)
-        chain_alpha, diag = _run(layout, log_prob, members, gidx, bounds, seed, nwalkers, steps, progress)
+        chain_alpha, diag = _sample_two_stage(layout, log_prob, members, gidx, bounds, seed, nwalkers, steps,
+                                              progress, sampler, importance_draws)
         extra = {}
+        t_sampled = time.perf_counter()
+    diag["sampling_time_s"] = t_sampled - t_start
     out = _summarise(layout, members, labels, gidx, chain_alpha, diag, method, min_ess, extra)
+    out.diagnostics["wall_time_s"] = time.perf_counter() - t_start
+    out.datatree.attrs["diagnostics"] = json.dumps(out.diagnostics)
     for w in notes:
         warnings.warn(w, PoolingWarning, stacklevel=2)
     out.warnings[:0] = notes
@@ -540,16 +656,276 @@ def _start(layout, members, gidx, bounds):
     return np.array(x)
 
 
+
+
+class ImportanceError(ComputationError):
+    """The importance sampler cannot be set up (no interior mode, a Hessian that is not negative
+    definite): the caller falls back to emcee."""
+
+
+class _Unconstrained:
+    """The two-stage hyperposterior in coordinates u where a multivariate t fits: alpha, with each
+    rho replaced by atanh(rho) (Jacobian 1 - rho^2)."""
+
+    def __init__(self, layout, log_prob, bounds, n_draws_total):
+        self.layout, self.log_prob = layout, log_prob
+        P = len(layout.names)
+        self.rho_cols = ([gi * layout.per_group + 4 for gi in range(len(layout.groups))]
+                         if layout.correlated else [])
+        lo, hi = np.full(P, -_Z_MAX), np.full(P, _Z_MAX)
+        for gi in range(len(layout.groups)):
+            o = gi * layout.per_group
+            lo[o:o + 2], hi[o:o + 2] = bounds[:, 0], bounds[:, 1]
+            lo[o + 2:o + 4], hi[o + 2:o + 4] = LOG10_TAU_BOUNDS
+        self.lo, self.hi = lo, hi
+        # rows per call: keeps the numpy path's (rows x draws) matrices near 32 MB
+        self.chunk = max(8, int(4e6 // max(1, n_draws_total)))
+        self.n_eval = 0
+
+    def to_alpha(self, u):
+        a = np.array(u, dtype=float, copy=True)
+        if self.rho_cols:
+            a[:, self.rho_cols] = np.tanh(a[:, self.rho_cols])
+        return a
+
+    def to_u(self, alpha):
+        u = np.array(alpha, dtype=float, copy=True)
+        if self.rho_cols:
+            u[:, self.rho_cols] = np.arctanh(np.clip(u[:, self.rho_cols], -0.999, 0.999))
+        return u
+
+    def __call__(self, u):
+        u = np.atleast_2d(u)
+        a = self.to_alpha(u)
+        out = np.empty(u.shape[0])
+        for i in range(0, u.shape[0], self.chunk):
+            out[i:i + self.chunk] = self.log_prob(a[i:i + self.chunk])
+        if self.rho_cols:
+            with np.errstate(divide="ignore"):             # |rho| rounded to 1: outside the support
+                out += np.sum(np.log1p(-a[:, self.rho_cols] ** 2), axis=1)
+        self.n_eval += u.shape[0]
+        return out
+
+
+def _mode(f, x0):
+    """Maximum of ``f`` (L-BFGS-B, central-difference gradient in one vectorized call)."""
+    from scipy.optimize import minimize
+
+    P, h = x0.size, 1e-5
+    lo, hi = f.lo + 1e-4, f.hi - 1e-4
+    E = h * np.eye(P)
+
+    def fun(x):
+        v = f(np.vstack([x, x + E, x - E]))
+        if not np.all(np.isfinite(v)):
+            return 1e300, np.zeros(P)
+        return -v[0], -(v[1:P + 1] - v[P + 1:]) / (2 * h)
+
+    res = minimize(fun, np.clip(x0, lo, hi), jac=True, method="L-BFGS-B", bounds=list(zip(lo, hi, strict=True)),
+                   options={"maxiter": 1000})
+    if not np.isfinite(res.fun) or res.fun >= 1e300:
+        raise ImportanceError("the optimizer found no finite hyperposterior density")
+    return res.x, -float(res.fun)
+
+
+def _hessian(f, x, h):
+    """Central-difference Hessian of ``f`` at ``x`` with steps ``h`` (P,), in one vectorized call."""
+    P = x.size
+    pts = [x]
+    for i in range(P):
+        for s in (1, -1):
+            y = x.copy()
+            y[i] += s * h[i]
+            pts.append(y)
+    pairs = [(i, j) for i in range(P) for j in range(i + 1, P)]
+    for i, j in pairs:
+        for si, sj in ((1, 1), (1, -1), (-1, 1), (-1, -1)):
+            y = x.copy()
+            y[i] += si * h[i]
+            y[j] += sj * h[j]
+            pts.append(y)
+    pts = np.array(pts)
+    if np.any(pts < f.lo) or np.any(pts > f.hi):
+        raise ImportanceError("the hyperposterior's mode lies at the edge of its support (a spread at its "
+                              f"lower bound, 10^{LOG10_TAU_BOUNDS[0]:g} dex, or a mean at its range's end)")
+    v = f(pts)
+    if not np.all(np.isfinite(v)):
+        raise ImportanceError("the hyperposterior density is not finite around its mode")
+    H = np.empty((P, P))
+    for i in range(P):
+        H[i, i] = (v[1 + 2 * i] - 2 * v[0] + v[2 + 2 * i]) / h[i] ** 2
+    o = 1 + 2 * P
+    for n, (i, j) in enumerate(pairs):
+        a, b, c, d = v[o + 4 * n:o + 4 * n + 4]
+        H[i, j] = H[j, i] = (a - b - c + d) / (4 * h[i] * h[j])
+    return H
+
+
+def _laplace(f, x):
+    """Covariance -H^-1 at the mode ``x`` (Hessian with steps of 1e-3, then of 0.1 sd)."""
+    h = np.full(x.size, 1e-3)
+    for _ in range(2):
+        H = _hessian(f, x, h)
+        try:
+            np.linalg.cholesky(-H)
+        except np.linalg.LinAlgError:
+            raise ImportanceError("the Hessian at the hyperposterior's mode is not negative definite (a flat "
+                                  "or multimodal hyperposterior)") from None
+        cov = np.linalg.inv(-H)
+        h = np.clip(0.1 * np.sqrt(np.diag(cov)), 1e-5, 0.05)
+    return 0.5 * (cov + cov.T)
+
+
+def _t_draws(rng, mean, chol, n):
+    return t_draws(rng, mean, chol, n, _T_DF)
+
+
+def _t_logpdf(x, mean, chol):
+    return t_logpdf(x, mean, chol, _T_DF)
+
+
+def _psis(logw):
+    """Pareto-smoothed normalized log weights, k-hat and ESS of raw log weights (n,); -inf allowed."""
+    if np.isfinite(logw).sum() < 100:
+        return np.full(logw.shape, -np.inf), math.inf, 0.0
+    return psis_ess(logw)
+
+
+def _moments(x, logw):
+    w = np.exp(logw - logsumexp(logw))
+    m = w @ x
+    d = x - m
+    return m, (d * w[:, None]).T @ d
+
+
+def _importance(layout, log_prob, members, gidx, bounds, seed, n_draws):
+    """The two-stage hyperposterior by importance sampling; returns (chain (n/4, 4, P), diagnostics).
+
+    Mode (L-BFGS-B), Laplace covariance (finite-difference Hessian), then up to ``_ROUNDS`` rounds
+    of n/2, n, 2n, ... draws (n = ``n_draws``) from a multivariate t (``_T_DF`` degrees of freedom):
+    the first at the Laplace approximation (scale x ``_INFLATE[0]``), each next at the previous
+    round's weighted mean and covariance (scale x ``_INFLATE[1]``).  Each round's weights are
+    Pareto-smoothed (PSIS); the first round with k-hat <= PARETO_K_MAX and ESS >= MIN_IMPORTANCE_ESS
+    is returned (else the last), its draws resampled to equal weights (systematic resampling) and
+    shaped like a chain of 4 walkers.  The caller judges k-hat and ESS.
+
+    Parameters
+    ----------
+    layout, log_prob, members, gidx, bounds
+        The two-stage model (:func:`_two_stage_log_prob`) and its hyperparameter ranges.
+    seed : int or None
+    n_draws : int
+
+    Returns
+    -------
+    chain : ndarray, shape (draws / 4, 4, P)
+    diagnostics : dict
+
+    Raises
+    ------
+    ImportanceError
+        When there is no interior mode with a negative-definite Hessian.
+    """
+    rng = np.random.default_rng(None if seed is None else [int(seed) % 2**32, 11])
+    f = _Unconstrained(layout, log_prob, bounds, int(sum(m.samples.shape[0] for m in members)))
+    x0 = f.to_u(_start(layout, members, gidx, bounds)[None, :])[0]
+    mode, lp_mode = _mode(f, x0)
+    cov = _laplace(f, mode)
+    lap = np.linalg.cholesky(cov)
+    # rounds of n/2, n, 2n, 4n draws: the first from a t at the Laplace approximation, each next from a
+    # t at the previous round's weighted moments; the first round whose k-hat and ESS pass is the answer
+    mean, chol, rounds = mode, _INFLATE[0] * lap, []
+    for r in range(_ROUNDS):
+        n = max(8, int(n_draws * 2.0 ** (r - 1)))
+        x = _t_draws(rng, mean, chol, n)
+        lp = f(x)
+        sm, k, ess = _psis(lp - _t_logpdf(x, mean, chol))
+        rounds.append({"n_draws": n, "pareto_k": k, "importance_ess": ess})
+        if k <= PARETO_K_MAX and ess >= MIN_IMPORTANCE_ESS:
+            break
+        if not (k <= 1.0 and ess > 2 * mean.size):
+            continue                            # weights too uneven to adapt to: the same proposal, more draws
+        m1, c1 = _moments(x, sm)
+        try:
+            chol = _INFLATE[1] * np.linalg.cholesky(c1)
+        except np.linalg.LinAlgError:
+            continue
+        mean = m1
+    n_out = 4 * (x.shape[0] // 4)
+    cw = np.cumsum(np.exp(sm))
+    if not cw[-1] > 0:                       # no usable weight (too few draws): uniform; rejected by k-hat
+        cw = np.arange(1.0, cw.size + 1)
+    cw /= cw[-1]
+    idx = np.minimum(np.searchsorted(cw, (rng.uniform() + np.arange(n_out)) / n_out), x.shape[0] - 1)
+    draws = f.to_alpha(x[rng.permutation(idx)])
+    names = list(layout.names)
+    diag = {"method": "importance", "fallback_reason": None, "converged": True, "failed": "", "pareto_k": k,
+            "importance_ess": ess,
+            "n_draws": int(x.shape[0]), "n_equal_weight_draws": int(n_out),
+            "n_outside_support": int(np.sum(~np.isfinite(lp))), "log_prob_evaluations": int(f.n_eval),
+            "proposal": (f"multivariate t (df {_T_DF:g}) at the Laplace approximation (scale x {_INFLATE[0]:g}), "
+                         f"then at the previous round's weighted moments (scale x {_INFLATE[1]:g}); rho as "
+                         "atanh(rho)"),
+            "rounds": rounds,
+            "mode": dict(zip(names, f.to_alpha(mode[None, :])[0].tolist(), strict=True)),
+            "log_prob_mode": lp_mode,
+            "laplace_sd": dict(zip(names, np.sqrt(np.diag(cov)).tolist(), strict=True)),
+            "pareto_k_max": PARETO_K_MAX, "min_importance_ess": MIN_IMPORTANCE_ESS, "n_steps": 0}
+    return draws.reshape(n_out // 4, 4, -1), diag
+
+
+def _sample_two_stage(layout, log_prob, members, gidx, bounds, seed, nwalkers, steps, progress, sampler,
+                      importance_draws):
+    """The two-stage hyperposterior: importance sampling, or emcee when asked or when its diagnostics
+    fail; returns (chain (draws, chains, P), diagnostics with "method" and any "fallback_reason")."""
+    if sampler == "emcee":
+        chain, diag = _run(layout, log_prob, members, gidx, bounds, seed, nwalkers, steps, progress)
+        diag.update(fallback_reason=None, pareto_k=None, importance_ess=None, n_draws=None)
+        return chain, diag
+    attempt = {}
+    try:
+        chain, diag = _importance(layout, log_prob, members, gidx, bounds, seed, importance_draws)
+    except ImportanceError as e:
+        reason = f"importance sampling not set up: {e}"
+    else:
+        k, ess = diag["pareto_k"], diag["importance_ess"]
+        if k <= PARETO_K_MAX and ess >= MIN_IMPORTANCE_ESS:
+            return chain, diag
+        fails = ([f"Pareto k-hat {k:.2f} > {PARETO_K_MAX}"] if not k <= PARETO_K_MAX else []) + (
+            [f"importance ESS {ess:.0f} < {MIN_IMPORTANCE_ESS:.0f}"] if not ess >= MIN_IMPORTANCE_ESS else [])
+        reason = f"importance sampling unreliable ({' and '.join(fails)} after {diag['n_draws']} draws)"
+        attempt = diag
+    chain, diag = _run(layout, log_prob, members, gidx, bounds, seed, nwalkers, steps, progress)
+    diag.update(fallback_reason=reason, pareto_k=attempt.get("pareto_k"),
+                importance_ess=attempt.get("importance_ess"), n_draws=attempt.get("n_draws"),
+                importance_rounds=attempt.get("rounds"))
+    return chain, diag
+
+
 def _run(layout, log_prob, members, gidx, bounds, seed, nwalkers, steps, progress):
     ndim = len(layout.names)
     nwalkers = nwalkers or max(32, 4 * ndim)
     rng = np.random.default_rng(seed)
     centre = _start(layout, members, gidx, bounds)
     p0 = engine.place_walkers(log_prob, centre, np.full(ndim, 0.05), nwalkers, rng, shrink=0.75, tries=30)
-    rule = engine.Rule(max_steps=10 * steps, min_steps=steps, check_every=steps)
-    run = engine.run(log_prob, p0, seed=seed, rule=rule, progress=progress, desc="pool")
+    # the ensemble rule: the engine's tau and ESS criteria, a per-walker R-hat only as a screen for a
+    # stray walker (<= 1.1), and the nested R-hat over 4 superchains of walkers <= 1.01
+    rule = engine.Rule(max_steps=10 * steps, min_steps=steps, check_every=max(100, steps // 4),
+                       max_rhat=WALKER_RHAT_MAX)
+    seen = {}
+
+    def accept(chain, n_steps, blobs):
+        seen["nested_rhat"] = r = engine.nested_rhat(chain, N_SUPERCHAINS)
+        return "" if r <= NESTED_RHAT_MAX else f"nested R-hat {r:.3f} > {NESTED_RHAT_MAX}"
+
+    run = engine.run(log_prob, p0, seed=0 if seed is None else seed, rule=rule, progress=progress, desc="pool",
+                     accept=accept)
     diag = run.diagnostics(list(layout.names))
     diag["n_walkers"] = nwalkers
+    diag["nested_rhat"] = seen.get("nested_rhat")
+    diag["nested_rhat_max"] = NESTED_RHAT_MAX
+    diag["n_superchains"] = N_SUPERCHAINS
+    diag["method"] = "emcee"
     return run.posterior(), diag
 
 
@@ -640,8 +1016,12 @@ def _summarise(layout, members, labels, gidx, chain, diag, method, min_ess, extr
         warnings.simplefilter("ignore")
         dt = azb.from_dict({"posterior": post})
         summ = azs.summary(dt, ci_prob=0.9, ci_kind="eti", round_to="none")
-    d["r_hat_max"] = float(summ["r_hat"].max())
-    d["ess_bulk_min"] = float(summ["ess_bulk"].min())
+    if d.get("method") == "importance":
+        # resampled independent draws: no chain to judge; their ESS is the importance ESS
+        d["r_hat_max"], d["ess_bulk_min"] = None, d["importance_ess"]
+    else:
+        d["r_hat_max"] = float(summ["r_hat"].max())
+        d["ess_bulk_min"] = float(summ["ess_bulk"].min())
     dt.attrs["settings"] = json.dumps({"method": method, "groups": layout.groups, "correlated": layout.correlated,
                                        "members": [m.name for m in members], "labels": labels,
                                        "tau_scale_dex": TAU_SCALE_DEX, **extra})
@@ -649,5 +1029,5 @@ def _summarise(layout, members, labels, gidx, chain, diag, method, min_ess, extr
     for w in warns:
         warnings.warn(w, PoolingWarning, stacklevel=3)
     return PoolResult(datatree=dt, groups=layout.groups, table=table, comparison=comparison, vesicles=vesicles,
-                      predictive=predictive, warnings=warns)
+                      predictive=predictive, warnings=warns, diagnostics=d)
 

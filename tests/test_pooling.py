@@ -200,3 +200,91 @@ def test_calibration_full():
     hits, n = _coverage(25, seed=12)
     lo, hi = stats.binom.interval(0.99, n, 0.9)
     assert lo <= hits <= hi, f"{hits} of {n} 90 % intervals of group means cover the truth"
+
+
+# -- the two-stage hyperposterior: importance sampling, its fallback, the ensemble rule ---------------------------
+
+def _diag(r):
+    return r.diagnostics
+
+
+def test_importance_sampling_agrees_with_emcee(monkeypatch):
+    """The default path (importance sampling) and emcee give the same hyperposterior: quantiles of
+    the group means within 0.1 (median) and 0.15 (5 %, 95 %) posterior sd; both runs have a few
+    thousand effective draws (Monte Carlo error of a difference of 5 % quantiles ~0.05 sd)."""
+    from bayes_ves import pooling
+
+    monkeypatch.setattr(pooling, "MIN_IMPORTANCE_ESS", 3000.0)       # a more precise answer than the default's
+    members, labels = _study(np.random.default_rng(21), POP, n_draws=500, n_per_group=6)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", PoolingWarning)
+        imp = pool(members, labels, seed=3, importance_draws=16000)
+        mc = pool(members, labels, seed=4, sampler="emcee", steps=3000)
+    assert _diag(imp)["method"] == "importance" and _diag(imp)["fallback_reason"] is None
+    assert _diag(imp)["pareto_k"] <= 0.7 and _diag(imp)["importance_ess"] >= 3000
+    assert _diag(mc)["method"] == "emcee" and _diag(mc)["converged"]
+    a, b = imp.datatree["posterior"], mc.datatree["posterior"]
+    for name in [v for v in a.data_vars if v.startswith("mu_")]:
+        x, y = np.asarray(a[name]).ravel(), np.asarray(b[name]).ravel()
+        sd = np.std(y)
+        for q, tol in ((0.05, 0.15), (0.5, 0.1), (0.95, 0.15)):
+            assert abs(np.quantile(x, q) - np.quantile(y, q)) < tol * sd, (name, q)
+        assert np.std(x) == pytest.approx(sd, rel=0.1), name
+    assert "importance sampling, Pareto k-hat" in imp.format() and "hyperposterior: emcee" in mc.format()
+
+
+def test_importance_fallback_is_recorded_and_printed():
+    members, labels = _study(np.random.default_rng(22), {"g": POP["bare"]}, n_draws=300, n_per_group=5)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", PoolingWarning)
+        r = pool(members, labels, seed=1, importance_draws=16, steps=500)     # far too few draws for ESS 1000
+    d = _diag(r)
+    assert d["method"] == "emcee" and d["converged"]
+    assert "importance ESS" in d["fallback_reason"] and d["importance_ess"] < 1000 and d["n_draws"] == 8 * 16 // 2
+    assert d["nested_rhat"] <= 1.01 and d["wall_time_s"] > 0 and d["sampling_time_s"] > 0
+    assert "fell back from importance sampling unreliable (" in r.format() and "ESS 0 < 1000" in r.format()
+    import json
+
+    assert json.loads(r.datatree.attrs["diagnostics"])["fallback_reason"] == d["fallback_reason"]
+    with pytest.raises(ValueError, match="sampler="):
+        pool(members, labels, sampler="grid")
+
+
+def test_importance_sampling_is_reproducible_from_the_seed():
+    members, labels = _study(np.random.default_rng(23), POP, n_draws=300, n_per_group=5)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", PoolingWarning)
+        a, b = (pool(members, labels, seed=7) for _ in range(2))
+        c = pool(members, labels, seed=8)
+    assert _diag(a)["method"] == "importance"
+    np.testing.assert_allclose(a.table.to_numpy(float), b.table.to_numpy(float), rtol=1e-9)
+    np.testing.assert_allclose(a.vesicles.drop(columns="group").to_numpy(float),
+                               b.vesicles.drop(columns="group").to_numpy(float), rtol=1e-9)
+    assert not np.allclose(a.table.to_numpy(float), c.table.to_numpy(float), rtol=1e-9, atol=0)
+    # the same answer within Monte Carlo error
+    assert a.table.loc["bare", "mu_log10_K_A"] == pytest.approx(c.table.loc["bare", "mu_log10_K_A"], abs=0.03)
+
+
+def test_fused_kernel_matches_numpy():
+    from bayes_ves.pooling import _GroupDraws
+
+    members, _ = _study(np.random.default_rng(24), {"g": POP["actin"]}, n_draws=120, n_per_group=4)
+    members.append(VesiclePosterior("odd", members[0].samples[:77] + 0.1, INTERIM))     # unequal draw counts
+    gd = _GroupDraws(members)
+    rng = np.random.default_rng(0)
+    mu = gd.centre + 0.3 * rng.standard_normal((9, 2))
+    tau = 10 ** rng.uniform(-2.5, 0.5, (9, 2))
+    rho = rng.uniform(-0.95, 0.95, 9)
+    np.testing.assert_allclose(gd.log_terms(mu, tau, rho), gd.log_terms_numpy(mu, tau, rho), rtol=1e-10, atol=1e-8)
+
+
+def test_nested_rhat():
+    from bayes_ves.engine import nested_rhat
+
+    rng = np.random.default_rng(0)
+    chain = rng.standard_normal((400, 32, 2))
+    assert nested_rhat(chain) < 1.01
+    chain[:, :8, 1] += 1.0                                   # one superchain of walkers elsewhere
+    assert nested_rhat(chain) > 1.05
+    with pytest.raises(ValueError, match="superchains"):
+        nested_rhat(chain[:, :3])
