@@ -51,6 +51,7 @@ import numpy as np
 from . import _kernels
 from .distributions import Normal
 from .errors import BadValueError, NumericalError
+from .importance import psis
 from .likelihood import LogPosterior, Param, physical_values, sampling_vector
 from .noise import noise_model
 
@@ -475,42 +476,6 @@ def to_sample(mpost: MarginalPosterior, start: dict) -> tuple[str, ...]:
         if (p.lo >= 0 and m < z) or m < p.lo + z or m > p.hi - z:
             out.append(name)
     return tuple(out)
-
-
-def psis(logw: np.ndarray) -> tuple[np.ndarray, float]:
-    """Pareto-smoothed importance sampling (Vehtari et al. 2024) of log weights (any shape, flattened):
-    the smoothed, normalised log weights (same shape) and k-hat.
-
-    arviz-stats' ``psislw`` takes the *negative* log weights (its LOO convention: log-likelihoods);
-    ``pareto_khat(..., log_weights=True)`` fits the tail of the log weights themselves, not of the
-    weights (arviz-stats 1.x does not pass the flag on), and reads a Pareto tail of index 0.67 as 0.1:
-    not used here."""
-    from arviz_stats.base import array_stats
-
-    lw = np.asarray(logw, dtype=float)
-    shape = lw.shape
-    lw = lw.ravel()
-    finite = np.isfinite(lw)
-    if finite.sum() < 10:
-        return np.full(shape, -np.inf), math.inf
-    low = np.min(lw[finite]) - 50.0
-    x = np.where(finite, lw, low) - np.max(lw[finite])
-    if np.ptp(x) <= 1e-12 * max(1.0, float(np.max(np.abs(lw[finite])))):
-        out = np.where(finite, -math.log(finite.sum()), -np.inf)
-        return out.reshape(shape), 0.0        # equal weights: nothing to correct, no tail
-    try:
-        with np.errstate(all="ignore"):
-            slw, k = array_stats.psislw(-x)
-    except ValueError:                    # a tail of one repeated value: no tail fit, not judged reliable
-        return np.where(finite, x, -np.inf).reshape(shape), math.inf
-    slw = np.where(finite, np.asarray(slw, dtype=float), -np.inf)
-    if not np.all(slw < np.inf) or np.isnan(slw).any():
-        return np.where(finite, x, -np.inf).reshape(shape), math.inf
-    from scipy.special import logsumexp
-
-    slw = slw - logsumexp(slw)
-    k = float(k)
-    return slw.reshape(shape), (k if math.isfinite(k) else math.inf)
 
 
 def pareto_k(logw: np.ndarray) -> float:

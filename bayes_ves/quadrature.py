@@ -52,9 +52,10 @@ import numpy as np
 from scipy.special import gammainc, gammaincc, gammaincinv, gammaln, log_ndtr, logsumexp, ndtr, ndtri
 
 from .distributions import LogUniform
-from .errors import BadValueError
+from .errors import BadValueError, BayesVesError
+from .importance import psis_ess, t_logpdf
 from .likelihood import physical_values
-from .marginal import NUISANCE, Z_MIN, MarginalPosterior, psis, solve_block
+from .marginal import NUISANCE, Z_MIN, MarginalPosterior, solve_block
 from .parameters import PARAMETERS
 
 __all__ = ["GRID_MAX_DIM", "MAX_K", "MIN_ESS", "QUANTILE_TOL", "Outcome", "ScaleMarginal", "posterior"]
@@ -76,7 +77,7 @@ EXACT_NODES = 8
 LOGGED = ("radius",)
 
 
-class NotApplicable(Exception):
+class NotApplicable(BayesVesError):
     """The deterministic path does not apply to this posterior (the reason is the message)."""
 
 
@@ -230,8 +231,13 @@ class ScaleMarginal:
     def _log_exact_at(self, mean, root, s):
         """log E[pi(a) | s, phi] (W,) of the exact amplitude at scales ``s`` (W,)."""
         q = self.exact_k
-        sd1 = np.sqrt(np.sum(root[:, q, :] ** 2, axis=1))
-        return self.mpost._exact_grid(mean[:, q], s * sd1)[2]
+        sd = s * np.sqrt(np.sum(root[:, q, :] ** 2, axis=1))
+        m = mean[:, q]
+        valid = np.isfinite(m) & np.isfinite(sd) & (sd > 0)
+        out = np.full(m.shape, -np.inf)
+        if valid.any():
+            out[valid] = self.mpost._exact_grid(m[valid], sd[valid])[2]
+        return out
 
     def _log_exact(self, mean, root, quad, lo, hi):
         """log E_s[E[pi(a) | s, phi]] (W,): the exact amplitude's prior averaged over the scale's
@@ -296,10 +302,17 @@ class ScaleMarginal:
             q = self.exact_k
             cov1 = np.einsum("wik,wjk->wij", root, root)
             sd1 = np.sqrt(cov1[:, q, q])
-            aq = self.mpost._draw_exact(mean[:, q], s * sd1, rng)
+            valid = np.isfinite(aux["logh"]) & (sd1 > 0) & np.isfinite(mean[:, q])
+            prior = self.priors[q]
+            aq = np.full(mean.shape[0], prior.lo)            # rows outside the support: weight zero below
+            if valid.any():
+                aq[valid] = self.mpost._draw_exact(mean[valid, q], s[valid] * sd1[valid], rng)
+            logw[~valid] = -np.inf
+            cov1[~valid] = np.eye(cov1.shape[1])
+            sd1 = np.where(valid, sd1, 1.0)
             logw += self._log_exact_at(mean, root, s)
             gain = cov1[:, :, q] / cov1[:, q, q][:, None]
-            beta = mean + gain * (aq - mean[:, q])[:, None]
+            beta = np.where(valid[:, None], mean, 0.0) + gain * (aq - np.where(valid, mean[:, q], aq))[:, None]
             rest = [k for k in range(mean.shape[1]) if k != q]
             if rest:
                 ccov = (cov1 - gain[:, :, None] * cov1[:, q, :][:, None, :])[:, rest][:, :, rest]
@@ -506,28 +519,31 @@ def _cell_gradients(g: _Grid, u: np.ndarray, P: int, n_basins: int) -> dict:
     n = u.size
     K, M = g.aux["mean"].shape
     dmean, dq = np.zeros((K, P, M)), np.zeros((K, P))
+    valid = np.isfinite(g.logmass)
     for j in range(n_basins):
         sel = np.flatnonzero(g.owner == j)
         idx = np.rint((g.z[sel] + g.width) / g.step).astype(int)
         full = np.full((n,) * P, -1)
         full[tuple(idx.T)] = sel
+        full[full >= 0] = np.where(valid[full[full >= 0]], full[full >= 0], -1)
+        pad = np.pad(full, 1, constant_values=-1)
         for d in range(P):
-            for k_local, cell in enumerate(sel):
-                i = idx[k_local].copy()
-                nb = []
-                for s in (1, -1):
-                    ii = i.copy()
-                    ii[d] += s
-                    if 0 <= ii[d] < n and full[tuple(ii)] >= 0 and np.isfinite(g.logmass[full[tuple(ii)]]):
-                        nb.append((s, full[tuple(ii)]))
-                if len(nb) == 2:
-                    a, b = nb[0][1], nb[1][1]
-                    dmean[cell, d] = (g.aux["mean"][a] - g.aux["mean"][b]) / (2 * g.step)
-                    dq[cell, d] = (g.aux["Q"][a] - g.aux["Q"][b]) / (2 * g.step)
-                elif len(nb) == 1:
-                    s, a = nb[0]
-                    dmean[cell, d] = s * (g.aux["mean"][a] - g.aux["mean"][cell]) / g.step
-                    dq[cell, d] = s * (g.aux["Q"][a] - g.aux["Q"][cell]) / g.step
+            shift = [0] * P
+            nb = {}
+            for s in (1, -1):
+                shift[d] = s
+                sl = tuple(slice(1 + sh, 1 + sh + n) for sh in shift)
+                nb[s] = pad[sl][tuple(idx.T)]                 # the neighbour's cell index, -1 if none
+            up, dn = nb[1], nb[-1]
+            both = (up >= 0) & (dn >= 0)
+            only_up, only_dn = (up >= 0) & ~both, (dn >= 0) & ~both
+            for key, out in (("mean", dmean), ("Q", dq)):
+                a = g.aux[key]
+                val = np.zeros((sel.size, *a.shape[1:]))
+                val[both] = (a[up[both]] - a[dn[both]]) / (2 * g.step)
+                val[only_up] = (a[up[only_up]] - a[sel[only_up]]) / g.step
+                val[only_dn] = (a[sel[only_dn]] - a[dn[only_dn]]) / g.step
+                out[sel, d] = val
     return {"mean": dmean, "Q": dq}
 
 
@@ -619,7 +635,9 @@ def _grid_quantiles(sm: ScaleMarginal, g: _Grid, basins: list[_Basin]) -> tuple[
     cond_sd = s_hat[:, None] * np.sqrt(np.sum(aux["root"] ** 2, axis=2))
     mus.append(aux["mean"] + np.einsum("kpm,kp->km", dmean, m))
     sds.append(np.sqrt(cond_sd**2 + np.einsum("kpm,kp->km", dmean**2, var)))
-    ds = 0.5 * np.einsum("kp,kp->k", dq**2, var) / np.maximum(quad, 1e-300) ** 2 * s_hat**2 / 2
+    with np.errstate(over="ignore"):        # ds/dQ = s / 2Q: the scale's spread within a cell
+        ds = np.nan_to_num((s_hat / (2.0 * np.maximum(quad, 1e-300))) ** 2 * np.einsum("kp,kp->k", dq**2, var),
+                           posinf=0.0)
     mus.append(s_hat[:, None])
     sds.append(np.sqrt(s_hat**2 / (2 * sm.m) + ds)[:, None])
     mu, sd = np.concatenate(mus, axis=1), np.concatenate(sds, axis=1)       # (K, P + M + 1)
@@ -677,13 +695,7 @@ def _near_bound(sm: ScaleMarginal, aux: dict, ok: np.ndarray) -> tuple[str | Non
     return best, zmin
 
 
-def _psis(logw: np.ndarray) -> tuple[np.ndarray, float, float]:
-    """Pareto-smoothed normalised log-weights, k-hat and the importance ESS of the smoothed weights."""
-    slw, k = psis(logw)
-    fin = np.isfinite(slw)
-    if not fin.any():
-        return slw, math.inf, 0.0
-    return slw, k, float(1.0 / np.sum(np.exp(2 * slw[fin])))
+_psis = psis_ess
 
 
 def _resample(slw: np.ndarray, n: int, rng: np.random.Generator) -> np.ndarray:
@@ -1044,7 +1056,7 @@ def _by_grid(sm, basins, rng, n_draws, tol, rec) -> Outcome:
         basins = _refit(g, basins)
     prev = None
     history = []
-    for step in _STEPS[:4 if sm.ndim == 1 else 3]:
+    for step in _STEPS[:4 if sm.ndim == 1 else 2]:
         for _ in range(4):
             g = _grid(sm, basins, step, width)
             rec["evaluations"] += int(g.x.shape[0])
@@ -1074,12 +1086,7 @@ def _by_grid(sm, basins, rng, n_draws, tol, rec) -> Outcome:
     return Outcome(True, values=(v, logw), record=rec)
 
 
-def _mvt_logpdf(x, mode, chol, dof):
-    P = mode.size
-    y = np.linalg.solve(chol, (x - mode).T).T
-    q = np.sum(y * y, axis=1)
-    return (gammaln(0.5 * (dof + P)) - gammaln(0.5 * dof) - 0.5 * P * math.log(dof * math.pi)
-            - np.sum(np.log(np.diag(chol))) - 0.5 * (dof + P) * np.log1p(q / dof))
+_mvt_logpdf = t_logpdf
 
 
 def _by_importance(sm, basins, rng, n_draws, min_ess, rec) -> Outcome:

@@ -70,16 +70,18 @@ for name in ("T0", "K_A"):
           f"{'inside' if inside else 'OUTSIDE'}")
 
 # %%
-# How the sampler got there
-# -------------------------
+# How the posterior was computed
+# ------------------------------
 # With Gaussian noise T0, K_A and the baseline are integrated out exactly
-# (:mod:`bayes_ves.marginal`): the sampler explores only the contact offset and the
-# noise, and the amplitudes are drawn afterwards, importance-weighted by their priors.
-# The run stopped when N >= 50 autocorrelation times, the largest of them no longer
-# growing, R-hat <= 1.01 and the bulk ESS >= 400 (:mod:`bayes_ves.engine`).
+# (:mod:`bayes_ves.marginal`), and the noise scale analytically as well
+# (:mod:`bayes_ves.quadrature`): with the radius known only the contact offset is left,
+# integrated on a grid refined until halving its step moves every quantile by less than
+# 1 % of its sd - no MCMC.  The amplitudes are drawn afterwards, importance-weighted by
+# their priors.  Where that path does not apply, emcee runs until N >= 50 autocorrelation
+# times, the largest of them no longer growing, R-hat <= 1.01 and the bulk ESS >= 400
+# (:mod:`bayes_ves.engine`), and the summary says why.
 d = result.diagnostics
-print(f"converged: {d['converged']} after {d['n_steps']} steps x {d['n_walkers']} walkers; "
-      f"tau = { {k: round(v, 1) for k, v in d['tau'].items()} }")
+print(f"converged: {d['converged']}; " + result.format_summary().splitlines()[-2 - len(result.warnings)])
 lin = d["linear"]
 print(f"amplitudes: {lin['method']} ({', '.join(lin['integrated_out'])}); Pareto k = {lin['pareto_k']:.2f}, "
       f"importance ESS = {lin['importance_ess']:.0f}")

@@ -188,7 +188,7 @@ def test_cli_fits_a_real_jpk_file(tmp_path, capsys):
     assert main(["fit", str(f), "--radius", "10um", "--points", "600", "--seed", "1", "--max-steps", "3000",
                  "--out", str(tmp_path), "--no-plots"]) == 0
     out = capsys.readouterr().out
-    assert "K_A" in out and "steps" in out
+    assert "K_A" in out and ("emcee: steps" in out or "deterministic posterior" in out)
     assert (tmp_path / f"{f.stem}.nc").exists()
     assert main(["inspect", str(f), "--out", str(tmp_path / "i.png")]) == 0
     out = capsys.readouterr().out

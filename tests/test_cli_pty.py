@@ -53,7 +53,7 @@ def curves(tmp_path):
 
 
 def test_fit_progress_bar(tmp_path, curves):
-    rc, text = _under_pty(["fit", curves[0], "--progress", "--out", tmp_path / "o", *FAST])
+    rc, text = _under_pty(["fit", curves[0], "--progress", "--method", "emcee", "--out", tmp_path / "o", *FAST])
     assert rc == 0, text
     assert "emcee" in text and "step" in text and "%|" in text          # tqdm's bar
     assert "Traceback" not in text and "ModuleNotFoundError" not in text

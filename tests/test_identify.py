@@ -101,6 +101,6 @@ def test_from_result_records_why_a_fit_is_unreliable(curve):
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        r = bv.fit(curve, seed=1, max_steps=200)
+        r = bv.fit(curve, seed=1, max_steps=200, method="emcee")
     v = VesiclePosterior.from_result(r, name="short")
     assert "fit not converged" in v.issues

@@ -222,7 +222,7 @@ def test_near_zero_amplitude_is_exact_and_agrees():
     import warnings
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        a = fit_spec(c, spec, SamplerSettings(linear="integrate", max_draws=4000), seed=3)
+        a = fit_spec(c, spec, SamplerSettings(linear="integrate", max_draws=4000, method="emcee"), seed=3)
         b = fit_spec(c, spec, SamplerSettings(linear="sample", max_draws=4000), seed=4)
     assert a.diagnostics["linear"]["by_quadrature"] == "T0" and a.diagnostics["linear"]["kept_sampled"] == []
     for n in ("K_A", "d0"):
@@ -241,7 +241,7 @@ def test_unreliable_weights_fall_back_to_sampling(monkeypatch):
     monkeypatch.setattr(marginal, "PARETO_K_MAX", -10.0)       # no weights pass
     c = _curve("gaussian", n=300, rng=2)
     with pytest.warns(ConvergenceWarning, match="importance weights .* are unreliable"):
-        r = fit(c, radius=10e-6, seed=1)
+        r = fit(c, radius=10e-6, seed=1, method="emcee")
     lin = r.diagnostics["linear"]
     assert lin["method"] == "sampled (integration fell back)" and lin["pareto_k"] > -10
     assert "log10_T0" in r.settings["sampled"] and r.settings["integrated_out"] == []

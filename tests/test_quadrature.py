@@ -7,11 +7,11 @@ import warnings
 import numpy as np
 import pytest
 
-from bayes_ves import fit, load_result, marginal, quadrature
+from bayes_ves import FlatPlate, Sphere, fit, load_result, marginal, quadrature
 from bayes_ves.config import ModelSpec, SamplerSettings
 from bayes_ves.errors import BadValueError, ComputationError
 from bayes_ves.sampling import initial_estimate, posterior_for
-from bayes_ves.simulate import simulate_curve
+from bayes_ves.simulate import simulate_curve, simulate_real_like
 
 
 @pytest.fixture(scope="module")
@@ -83,23 +83,6 @@ def test_grid_posterior_agrees_with_emcee(curve):
         assert np.all(np.abs(qa - qb) < 0.3 * sd), (name, (qa - qb) / sd)
 
 
-@pytest.mark.slow
-@pytest.mark.parametrize("seed", [11, 12, 13])
-def test_grid_posterior_agrees_with_long_emcee(seed):
-    """Long emcee runs (N >= 200 tau) of the same target: quantiles within 0.15 sd."""
-    c = simulate_curve(T0=0.5e-3, K_A=0.05, radius=9e-6, n_points=2000, max_depth_m=5e-6, noise_sd=15e-12,
-                       d0=-80e-9, rng=seed)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        det = fit(c, seed=seed, method="quadrature", max_draws=4000)
-        mc = fit(c, seed=seed, method="emcee", tau_factor=200.0, max_draws=4000)
-    for name in ("T0", "K_A", "d0", "sigma"):
-        a, b = det.samples(name).ravel(), mc.samples(name).ravel()
-        sd = np.std(b)
-        qa, qb = np.quantile(a, [0.05, 0.5, 0.95]), np.quantile(b, [0.05, 0.5, 0.95])
-        assert np.all(np.abs(qa - qb) < 0.15 * sd), (name, (qa - qb) / sd)
-
-
 def test_result_says_which_path_ran_and_survives_the_file(curve, tmp_path):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
@@ -140,3 +123,56 @@ def test_reproducible_from_the_seed(curve):
 def test_unknown_method_is_refused():
     with pytest.raises(BadValueError, match="method='mcmc'"):
         SamplerSettings(method="mcmc")
+
+
+# -- the same posterior: long emcee runs of the same target on 12 configurations (slow) ----------------------
+def _sim(seed, **kw):
+    base = {"T0": 0.5e-3, "K_A": 0.05, "radius": 9e-6, "n_points": 1500, "max_depth_m": 4e-6, "noise_sd": 15e-12,
+            "d0": -60e-9, "rng": seed}
+    return simulate_curve(**{**base, **kw})
+
+
+def _two_basin_curve():
+    # a short baseline and a noisy onset: the start scan finds a second basin of the contact offset
+    return _sim(31, noise_sd=60e-12, d0=250e-9, n_points=800)
+
+
+EQUIVALENCE = {
+    "white, radius known": (lambda: _sim(21), {}),
+    "white, radius unknown": (lambda: _sim(22), {"radius": None}),
+    "white, radius with sd": (lambda: _sim(23), {"radius_sd": 0.5e-6}),
+    "white, half-angle uncertain": (lambda: _sim(24), {"half_angle_sd_deg": 2.0}),
+    "white, sphere": (lambda: _sim(25, indenter=Sphere(2.5e-6)), {"indenter": Sphere(2.5e-6)}),
+    "white, plate": (lambda: _sim(26, indenter=FlatPlate(), max_depth_m=2e-6), {"indenter": FlatPlate()}),
+    "AR(1), radius known": (lambda: _sim(27, ar1_rho=0.8), {"noise": "ar1"}),
+    "AR(1), radius unknown": (lambda: _sim(28, ar1_rho=0.8), {"noise": "ar1", "radius": None}),
+    "GP, waves": (lambda: _sim(29, waves_sd=30e-12, waves_length=0.4e-6), {"noise": "gp"}),
+    "GP, real-like": (lambda: simulate_real_like(3, n_points=3000), {"noise": "gp"}),
+    "GP, real-like, radius unknown": (lambda: simulate_real_like(4, n_points=3000), {"noise": "gp", "radius": None}),
+    "two basins": (_two_basin_curve, {}),
+}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("case", list(EQUIVALENCE))
+def test_auto_is_the_emcee_posterior(case, record_property):
+    """The default path (method="auto": deterministic where its checks pass) against emcee run to
+    N >= 200 tau on the same target: the 5/50/95 % quantiles of every parameter agree within 0.1 sd
+    (median) and 0.15 sd (5 and 95 %: both sides carry Monte Carlo error, ~0.05 sd each)."""
+    make, kw = EQUIVALENCE[case]
+    c = make()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        det = fit(c, seed=1, max_draws=4000, **kw)
+        mc = fit(c, seed=2, method="emcee", tau_factor=200.0, max_draws=4000, max_steps=200000, **kw)
+    record_property("path", det.diagnostics["method"]["method"])
+    worst = 0.0
+    for name in det.parameters:
+        a, b = det.samples(name).ravel(), mc.samples(name).ravel()
+        sd = np.std(b)
+        if not sd > 0:
+            continue
+        dq = (np.quantile(a, [0.05, 0.5, 0.95]) - np.quantile(b, [0.05, 0.5, 0.95])) / sd
+        worst = max(worst, float(np.max(np.abs(dq))))
+        assert abs(dq[1]) < 0.1 and abs(dq[0]) < 0.15 and abs(dq[2]) < 0.15, (case, name, dq)
+    record_property("worst_quantile_difference_sd", worst)
