@@ -850,6 +850,8 @@ PROFILE_NODES = 241
 
 #: Rounds of adaptation of the profile proposal, and proposals per round.
 ADAPT_ROUNDS, ADAPT_DRAWS = 3, 800
+#: Smallest importance efficiency (ESS per draw) after the adaptation for the final rounds to be drawn.
+MIN_EFFICIENCY = 0.07
 
 
 def _nelder_mead(sec: _Section, x0: np.ndarray, rec: dict) -> np.ndarray:
@@ -1005,8 +1007,14 @@ def _by_profile(sm, z_best, rng, n_draws, min_ess, rec) -> Outcome:
                 state = dict(state, mean=mean, slope=slope, d_ref=d_ref, cov=new)
             except np.linalg.LinAlgError:
                 pass
-    n_final = max(3 * n_draws, int(2.5 * min_ess))
-    for _ in range(4):
+    eff = history[-1]["importance_ess"] / history[-1]["draws"]
+    if not eff >= MIN_EFFICIENCY:
+        # hopeless within the budget: say so now rather than after thousands more evaluations
+        last = history[-1]
+        return Outcome(False, f"the adapted proposal's efficiency is {eff:.1%} (ESS {last['importance_ess']:.0f} of "
+                              f"{last['draws']} draws), too low for {min_ess:.0f} effective draws", record=rec)
+    n_final = max(3 * n_draws, int(2.5 * min_ess), int(1.3 * min_ess / eff))
+    for _ in range(2):
         Zall, slw, ess, _, _ = run_round(state, n_final)
         if ess >= 1.2 * min_ess:
             break
