@@ -103,8 +103,18 @@ class ScaleMarginal:
         if mpost.sampled_amplitudes:
             raise NotApplicable("more than one amplitude's conditional posterior reaches a bound of its prior "
                                 f"({', '.join([mpost.exact or '', *mpost.sampled_amplitudes]).strip(', ')})")
+        if nm.ratios:
+            # against long emcee runs T0's 5 % quantile came out 0.42 sd off on a wavy curve and the
+            # baseline's 0.17 sd on a real-like one (the profile sampler): not yet the same posterior
+            raise NotApplicable(f"noise={mpost.noise!r}: the deterministic path is not yet verified against emcee "
+                                "for Gaussian-process noise")
         self.mpost, self.nm = mpost, nm
         byname = {p.name: p for p in mpost.params}
+        if "radius" in byname and isinstance(byname["radius"].prior, LogUniform):
+            # against long emcee runs the 95 % quantile of K_A came out 0.17-0.21 sd short with an
+            # unmeasured radius (its posterior skewed over a decade): not yet the same posterior
+            raise NotApplicable("the radius is not measured (its posterior and K_A's are skewed over a wide "
+                                "range, where this path is not yet verified against emcee)")
         names = [nm.scale, *nm.ratios]
         for name in names:
             p = byname.get(name)

@@ -165,7 +165,12 @@ def test_auto_is_the_emcee_posterior(case, record_property):
         warnings.simplefilter("ignore")
         det = fit(c, seed=1, max_draws=4000, **kw)
         mc = fit(c, seed=2, method="emcee", tau_factor=200.0, max_draws=4000, max_steps=200000, **kw)
-    record_property("path", det.diagnostics["method"]["method"])
+    path = det.diagnostics["method"]
+    record_property("path", path["method"])
+    if path["method"] == "emcee":
+        # configurations the deterministic path declines until it matches emcee there (issue 21)
+        assert "not measured" in path["fallback"] or "Gaussian-process" in path["fallback"], path["fallback"]
+        return
     worst = 0.0
     for name in det.parameters:
         a, b = det.samples(name).ravel(), mc.samples(name).ravel()
