@@ -115,9 +115,9 @@ INLINE = "inline"
 
 #: Amplitude parameters of every force model: their means and sds go into the manifest.
 AMPLITUDES = tuple(dict.fromkeys(a for m in FORCE_MODELS.values() for a in m.amplitudes))
-MANIFEST_COLUMNS = ["name", "input", "input_id", "index", "status", "seconds", "output", "converged", "n_steps",
-                    "r_hat_max", "ess_bulk_min", *(f"{a}_{s}" for a in AMPLITUDES for s in ("mean", "sd")), "flags",
-                    "position_x", "position_y", "input_hash", "config_hash", "error"]
+MANIFEST_COLUMNS = ["name", "input", "input_id", "index", "status", "seconds", "output", "converged", "method",
+                    "n_steps", "r_hat_max", "ess_bulk_min", *(f"{a}_{s}" for a in AMPLITUDES for s in ("mean", "sd")),
+                    "flags", "position_x", "position_y", "input_hash", "config_hash", "error"]
 
 #: Exceptions of result writes that failed midway.  They are kept alive on purpose: after a failed
 #: write, h5netcdf's File object is left open on a broken HDF5 file, and its finaliser (close ->
@@ -632,7 +632,8 @@ def _result_numbers(result) -> dict:
     """Manifest numbers of a result: convergence, the force model's amplitudes (T0, K_A; or E), and the
     parameters the data do not determine (``flags``: name=on_bound/not_identified)."""
     s, d = result.summary, result.diagnostics
-    row = {"converged": d["converged"], "n_steps": d["n_steps"], "r_hat_max": float(s["r_hat"].max()),
+    row = {"converged": d["converged"], "method": (d.get("method") or {}).get("method", "emcee"),
+           "n_steps": d["n_steps"], "r_hat_max": float(s["r_hat"].max()),
            "ess_bulk_min": float(s["ess_bulk"].min()),
            "flags": " ".join(f"{k}={v}" for k, v in result.flags.items())}
     for name in AMPLITUDES:

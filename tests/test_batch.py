@@ -27,7 +27,12 @@ def test_process_pool_batch(tmp_path):
     paths = _files(tmp_path)
     rows = fit_many(paths, out_dir=tmp_path / "out", jobs=2, **FIT)
     assert [r["status"] for r in rows] == ["done"] * 4
-    assert read_manifest(tmp_path / "out" / "manifest.csv")[0]["name"] == "c0"
+    manifest = read_manifest(tmp_path / "out" / "manifest.csv")
+    assert manifest[0]["name"] == "c0"
+    # which path computed each posterior (white noise, radius from the file: the deterministic grid or
+    # the profile sampler where it passes its checks, else emcee)
+    assert all(row["method"] in ("grid", "profile-importance", "importance", "emcee") for row in manifest)
+    assert any(row["method"] != "emcee" for row in manifest)
     ka = [load_result(tmp_path / "out" / f"c{k}.nc").summary.loc["K_A", "mean"] for k in range(4)]
     assert np.all(np.diff(ka) > 0)                    # the four curves' stiffness ordering comes back
 
