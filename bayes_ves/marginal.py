@@ -55,8 +55,8 @@ from .importance import psis
 from .likelihood import LogPosterior, Param, physical_values, sampling_vector
 from .noise import noise_model
 
-__all__ = ["NUISANCE", "PARETO_K_MAX", "Z_MIN", "MarginalPosterior", "importance_ess", "integrable", "pareto_k", "psis",
-           "resample", "solve_block", "to_sample"]
+__all__ = ["NUISANCE", "PARETO_K_MAX", "Z_MIN", "MarginalPosterior", "importance_ess", "integrable", "pareto_k",
+           "prior_at_means", "psis", "resample", "solve_block", "to_sample"]
 
 _LOG2PI = math.log(2.0 * math.pi)
 #: The baseline's linear terms (offset [N], tilt [N/m]), integrated out with the amplitudes.
@@ -296,14 +296,7 @@ class MarginalPosterior:
         sd = np.sqrt(np.sum(root * root, axis=2))
         if self.exact is not None and exact:
             out += self._exact_grid(mean[:, self._exact_k], sd[:, self._exact_k])[2]
-        for k, prior in self._weighted:
-            t = mean[:, k]
-            if prior.lo >= 0:
-                t = np.maximum(t, sd[:, k])
-            t = np.clip(t, prior.lo, prior.hi)
-            with np.errstate(divide="ignore"):
-                out += prior.logpdf(t)
-        return np.where(np.isfinite(out), out, -np.inf)
+        return prior_at_means(self._weighted, mean, sd, out)
 
     _N_GRID = 257
 
@@ -405,6 +398,21 @@ class MarginalPosterior:
             return np.column_stack([p.sampling(v[p.name]) for p in self.full.params])
 
 
+
+
+def prior_at_means(weighted, mean: np.ndarray, sd: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+    """log h (W,): the priors ``(k, prior)`` of ``weighted`` at the conditional means ``mean[:, k]``,
+    kept at least one conditional sd ``sd[:, k]`` above zero for positive priors and inside the prior
+    range, added to ``out``; -inf where not finite."""
+    out = np.zeros(mean.shape[0]) if out is None else out
+    for k, prior in weighted:
+        t = mean[:, k]
+        if prior.lo >= 0:
+            t = np.maximum(t, sd[:, k])
+        t = np.clip(t, prior.lo, prior.hi)
+        with np.errstate(divide="ignore"):
+            out += prior.logpdf(t)
+    return np.where(np.isfinite(out), out, -np.inf)
 
 def solve_block(A: np.ndarray, bvec: np.ndarray, s: np.ndarray, good: np.ndarray):
     """The Gaussian block of every row: ``A`` (W, M, M) the precision of the linear variables,

@@ -87,6 +87,7 @@ import pandas as pd
 from scipy.special import logsumexp
 
 from . import _pool_kernel, engine
+from ._finite_differences import derivatives, stencil
 from .errors import BadValueError, BayesVesError, BayesVesWarning, ComputationError, NumericalError
 from .groups import short_list
 from .importance import psis_ess, t_draws, t_logpdf
@@ -730,35 +731,14 @@ def _mode(f, x0):
 
 def _hessian(f, x, h):
     """Central-difference Hessian of ``f`` at ``x`` with steps ``h`` (P,), in one vectorized call."""
-    P = x.size
-    pts = [x]
-    for i in range(P):
-        for s in (1, -1):
-            y = x.copy()
-            y[i] += s * h[i]
-            pts.append(y)
-    pairs = [(i, j) for i in range(P) for j in range(i + 1, P)]
-    for i, j in pairs:
-        for si, sj in ((1, 1), (1, -1), (-1, 1), (-1, -1)):
-            y = x.copy()
-            y[i] += si * h[i]
-            y[j] += sj * h[j]
-            pts.append(y)
-    pts = np.array(pts)
+    pts = stencil(x, h)
     if np.any(pts < f.lo) or np.any(pts > f.hi):
         raise ImportanceError("the hyperposterior's mode lies at the edge of its support (a spread at its "
                               f"lower bound, 10^{LOG10_TAU_BOUNDS[0]:g} dex, or a mean at its range's end)")
     v = f(pts)
     if not np.all(np.isfinite(v)):
         raise ImportanceError("the hyperposterior density is not finite around its mode")
-    H = np.empty((P, P))
-    for i in range(P):
-        H[i, i] = (v[1 + 2 * i] - 2 * v[0] + v[2 + 2 * i]) / h[i] ** 2
-    o = 1 + 2 * P
-    for n, (i, j) in enumerate(pairs):
-        a, b, c, d = v[o + 4 * n:o + 4 * n + 4]
-        H[i, j] = H[j, i] = (a - b - c + d) / (4 * h[i] * h[j])
-    return H
+    return derivatives(v, h)[2]
 
 
 def _laplace(f, x):

@@ -51,11 +51,12 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.special import gammainc, gammaincc, gammaincinv, gammaln, log_ndtr, logsumexp, ndtr, ndtri
 
+from ._finite_differences import derivatives, stencil
 from .distributions import LogUniform
 from .errors import BadValueError, BayesVesError
 from .importance import psis_ess, t_logpdf
 from .likelihood import physical_values
-from .marginal import NUISANCE, Z_MIN, MarginalPosterior, solve_block
+from .marginal import NUISANCE, Z_MIN, MarginalPosterior, prior_at_means, solve_block
 from .parameters import PARAMETERS
 
 __all__ = ["GRID_MAX_DIM", "MAX_K", "MIN_ESS", "QUANTILE_TOL", "Outcome", "ScaleMarginal", "posterior"]
@@ -262,17 +263,7 @@ class ScaleMarginal:
         """log h(phi): the linear variables' priors at their conditional means (positive amplitudes at
         least one conditional sd above zero, inside the prior range)."""
         sd = s_hat[:, None] * np.sqrt(np.sum(root * root, axis=2))
-        out = np.zeros(mean.shape[0])
-        for k, prior in enumerate(self.priors):
-            if k == self.exact_k:
-                continue
-            t = mean[:, k]
-            if prior.lo >= 0:
-                t = np.maximum(t, sd[:, k])
-            t = np.clip(t, prior.lo, prior.hi)
-            with np.errstate(divide="ignore"):
-                out += prior.logpdf(t)
-        return np.where(np.isfinite(out), out, -np.inf)
+        return prior_at_means([(k, p) for k, p in enumerate(self.priors) if k != self.exact_k], mean, sd)
 
     def z_scores(self, aux: dict, row: int) -> dict[str, tuple[float, float, float]]:
         """Per amplitude at one row: its conditional mean's distance in conditional sds from zero
@@ -350,33 +341,10 @@ def _fd_steps(sm, z: np.ndarray) -> np.ndarray:
 
 def _derivatives(sm: ScaleMarginal, z: np.ndarray, h: np.ndarray):
     """Value, gradient and Hessian at ``z`` by central differences (one vectorized evaluation)."""
-    P = z.size
-    pts = [z]
-    for i in range(P):
-        for s in (1, -1):
-            p = z.copy()
-            p[i] += s * h[i]
-            pts.append(p)
-    pairs = [(i, j) for i in range(P) for j in range(i + 1, P)]
-    for i, j in pairs:
-        for si, sj in ((1, 1), (1, -1), (-1, 1), (-1, -1)):
-            p = z.copy()
-            p[i] += si * h[i]
-            p[j] += sj * h[j]
-            pts.append(p)
-    lp, _ = sm.evaluate(np.array(pts))
+    lp, _ = sm.evaluate(stencil(z, h))
     if not np.all(np.isfinite(lp)):
         return lp[0], None, None
-    f0 = lp[0]
-    g = np.array([(lp[1 + 2 * i] - lp[2 + 2 * i]) / (2 * h[i]) for i in range(P)])
-    H = np.zeros((P, P))
-    for i in range(P):
-        H[i, i] = (lp[1 + 2 * i] - 2 * f0 + lp[2 + 2 * i]) / h[i] ** 2
-    base = 1 + 2 * P
-    for n, (i, j) in enumerate(pairs):
-        pp, pm, mp, mm = lp[base + 4 * n: base + 4 * n + 4]
-        H[i, j] = H[j, i] = (pp - pm - mp + mm) / (4 * h[i] * h[j])
-    return f0, g, H
+    return derivatives(lp, h)
 
 
 @dataclass
