@@ -620,9 +620,10 @@ def _grid_quantiles(sm: ScaleMarginal, g: _Grid, basins: list[_Basin]) -> tuple[
     sds.append(np.sqrt(s_hat**2 / (2 * sm.m) + ds)[:, None])
     mu, sd = np.concatenate(mus, axis=1), np.concatenate(sds, axis=1)       # (K, P + M + 1)
     qs = np.array([_mixture_quantiles(w, mu[:, j], sd[:, j]) for j in range(mu.shape[1])])
-    if sm.ndim == 1:
-        # one dimension: the cells' exact CDFs (a normal per cell errs by O(step) in the quantiles)
-        qs[0] = _cell_quantiles(w, z[:, 0], g.step, modes[:, 0], chol[:, 0, 0])
+    # the first parameter depends on the first whitened coordinate alone (the frames are lower-triangular
+    # Cholesky factors): the cells' exact CDFs there (a normal per cell errs by O(step) in its quantiles,
+    # which for d0 - nearly one cell wide along that axis - kept a 2-d grid from converging)
+    qs[0] = _cell_quantiles(w, z[:, 0], g.step, modes[:, 0], chol[:, 0, 0])
     mean = w @ mu
     total_sd = np.sqrt(w @ (sd**2 + mu**2) - mean**2)
     return qs, total_sd
@@ -1042,7 +1043,7 @@ def _by_grid(sm, basins, rng, n_draws, tol, rec) -> Outcome:
         basins = _refit(g, basins)
     prev = None
     history = []
-    for step in _STEPS[:4 if sm.ndim == 1 else 2]:
+    for step in _STEPS[:4 if sm.ndim == 1 else 3]:
         for _ in range(4):
             g = _grid(sm, basins, step, width)
             rec["evaluations"] += int(g.x.shape[0])

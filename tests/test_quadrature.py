@@ -120,6 +120,22 @@ def test_reproducible_from_the_seed(curve):
     assert np.allclose(a.samples("T0"), b.samples("T0"), rtol=1e-12)
 
 
+def test_two_dimensional_grid_converges_on_a_real_like_curve():
+    """d0 x radius (measured to 10 %) on a dense wavy curve: the grid converges to its 1 % rule within three
+    halvings.  d0 lies along the first whitened axis, where a normal per cell erred by O(step) in its
+    quantiles (0.09 sd at step 1/2, 0.045 at 1/4: the grid never converged and the profile sampler or
+    emcee ran instead); the cells' exact CDFs there converge at once."""
+    c = simulate_real_like(3001)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        r = fit(c, seed=0, method="quadrature")
+    d = r.diagnostics["method"]
+    assert d["method"] == "grid" and d["parameters"] == ["d0", "log10_radius"], d
+    assert d["quantile_error_sd"] < quadrature.QUANTILE_TOL
+    assert [h["step"] for h in d["grid"]][-1] >= 0.25
+    assert d["evaluations"] < 5000
+
+
 def test_unknown_method_is_refused():
     with pytest.raises(BadValueError, match="method='mcmc'"):
         SamplerSettings(method="mcmc")
