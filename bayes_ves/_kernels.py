@@ -83,6 +83,8 @@ if os.environ.get("BAYES_VES_NO_NUMBA", "") in ("", "0"):
         def residual_sums(depth, y, shift, invr, a, b, base, slope, tc, c, mode, coef, e_min, e_max, kk, off,
                           out):  # pragma: no cover - compiled
             """Per row w: sum_j r² (mode 0), sum_j log1p(c[w] r²) (mode 1), or the AR(1) form
+            (the modes are :attr:`bayes_ves.reductions.Reduction.kernel` of Squares, Log1pSquares,
+            AR1Innovations)
             (1 - c²) r_0² + sum_j (r_j - c r_{j-1})² (mode 2); r = y_j - base[w] - slope[w] tc_j
             - f(x_wj) (the baseline's offset and tilt; ``tc`` the tilt column, the depth axis [m]).
 

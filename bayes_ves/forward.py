@@ -46,6 +46,7 @@ from . import _kernels, solver
 from ._validation import as_finite_array, check_radius
 from .errors import BadValueError, ComputationError
 from .indenters import Cone, Indenter
+from .reductions import Reduction, Squares
 
 __all__ = ["X_MIN", "ForwardModel"]
 
@@ -223,16 +224,6 @@ def _lagrange4(theta_deg: np.ndarray, nodes: np.ndarray) -> tuple[np.ndarray, np
     w = np.stack([-(r - 1) * (r - 2) * (r - 3) / 6, r * (r - 2) * (r - 3) / 2,
                   -r * (r - 1) * (r - 3) / 2, r * (r - 1) * (r - 2) / 6])
     return k, w
-
-
-def residual_sums_numpy(r: np.ndarray, c: np.ndarray, mode: int) -> np.ndarray:
-    """Row sums of residuals r (W, N): r² (mode 0), log1p(c r²) (1), AR(1) form with rho = c (2)."""
-    if mode == 0:
-        return np.einsum("ij,ij->i", r, r)
-    if mode == 1:
-        return np.sum(np.log1p(c[:, None] * r * r), axis=1)
-    e = r[:, 1:] - c[:, None] * r[:, :-1]
-    return (1.0 - c**2) * r[:, 0] ** 2 + np.einsum("ij,ij->i", e, e)
 
 
 def _reduced_basis(grid: _Octaves, coef: np.ndarray, x: np.ndarray):
@@ -429,58 +420,61 @@ class ForwardModel:
     def residual_sums(self, depth: np.ndarray, y: np.ndarray, T0: np.ndarray, K_A: np.ndarray,
                       radius: np.ndarray, shift: np.ndarray, baseline: np.ndarray, *,
                       tilt: np.ndarray | None = None, half_angle_deg: np.ndarray | None = None,
-                      scale: np.ndarray | None = None, ar1: np.ndarray | None = None):
-        """Fast path for likelihoods: per parameter set, the sum over points of r² (or of
-        ``log1p(scale r²)``, or with ``ar1=rho`` the AR(1) form ``(1 - rho²) r_0² +
-        sum (r_j - rho r_{j-1})²``), r = y - baseline - tilt depth - f(depth - shift), and the
-        in-domain flag (``tilt`` [N/m] (W,): the baseline's slope along the depth axis; None: 0).
+                      reduction: Reduction | None = None):
+        """Fast path for likelihoods: per parameter set, the sum over points of the noise model's
+        ``reduction`` (:mod:`bayes_ves.reductions`; default :class:`~bayes_ves.reductions.Squares`,
+        ``sum r²``) of r = y - baseline - tilt depth - f(depth - shift), and the in-domain flag
+        (``tilt`` [N/m] (W,): the baseline's slope along the depth axis; None: 0).  Fused with the
+        force in one pass where the reduction has a kernel (and numba is installed), from the
+        residuals otherwise.
 
         Unchecked: ``depth`` and ``y`` (N,) and the parameters (W,) must be finite
         float arrays (the likelihood validates them once).  Rows outside the
         domain get a sum of ``inf``.
         """
+        reduction = Squares() if reduction is None else reduction
         d2 = depth.reshape(1, -1)
         radius = np.ascontiguousarray(radius, dtype=float)
         inside = self._inside(d2, shift, radius, half_angle_deg)
-        mode = 0 if scale is None and ar1 is None else (1 if ar1 is None else 2)
-        c = np.zeros(radius.shape) if mode == 0 else np.ascontiguousarray(scale if mode == 1 else ar1, dtype=float)
         a, b = radius * T0, radius * K_A
         slope = np.zeros(radius.shape) if tilt is None else np.ascontiguousarray(tilt, dtype=float)
-        if _kernels.HAVE_NUMBA and half_angle_deg is None:
+        if _kernels.HAVE_NUMBA and half_angle_deg is None and reduction.kernel is not None:
             tab = self._table_for(radius)
             out = np.empty(radius.shape)
             _kernels.residual_sums(d2, y, np.ascontiguousarray(shift, dtype=float), 1.0 / radius, a, b,
                                    np.ascontiguousarray(baseline, dtype=float), slope,
-                                   np.ascontiguousarray(depth, dtype=float), c, mode, tab.coef,
-                                   *tab.grid.kernel_args(), out)
+                                   np.ascontiguousarray(depth, dtype=float), reduction.coefficients(radius.size),
+                                   reduction.kernel, tab.coef, *tab.grid.kernel_args(), out)
         else:
             r = y[None, :] - baseline[:, None] - slope[:, None] * d2 - self._combine(d2, shift, radius, a, b,
                                                                                    half_angle_deg)
-            out = residual_sums_numpy(r, c, mode)
+            out = reduction.reduce(r)
         out[~inside] = np.inf
         return out, inside
 
     def basis_moments(self, depth: np.ndarray, y: np.ndarray, radius: np.ndarray, shift: np.ndarray, *,
-                      ar1: np.ndarray | None = None):
+                      reduction: Reduction | None = None):
         """Fast path for the integrated-out amplitudes: per parameter set, the moments (W, 5, 5) of the
-        columns (y, G, H, 1, depth) (the last two: the baseline's offset and tilt) - ``sum_j X_j X_jᵀ``,
-        or with ``ar1=rho`` the AR(1) form
-        ``(1 - rho²) X_0 X_0ᵀ + sum (X_j - rho X_{j-1})(...)ᵀ`` - and the in-domain flag, or None
-        without numba (callers then build the columns).  Not for a sampled angle.
+        columns (y, G, H, 1, depth) (the last two: the baseline's offset and tilt) in the form of
+        ``reduction`` (default :class:`~bayes_ves.reductions.Squares`: ``sum_j X_j X_jᵀ``;
+        :class:`~bayes_ves.reductions.AR1Innovations`:
+        ``(1 - rho²) X_0 X_0ᵀ + sum (X_j - rho X_{j-1})(...)ᵀ``) and the in-domain flag, or None
+        without numba or for a reduction without a moments kernel (callers then build the columns).
+        Not for a sampled angle.
 
         Unchecked, as :meth:`residual_sums`.
         """
-        if not _kernels.HAVE_NUMBA:
+        reduction = Squares() if reduction is None else reduction
+        if not _kernels.HAVE_NUMBA or not reduction.moments_kernel:
             return None
         d2 = depth.reshape(1, -1)
         radius = np.ascontiguousarray(radius, dtype=float)
         shift = np.ascontiguousarray(shift, dtype=float)
         inside = self._inside(d2, shift, radius, None)
-        c = np.zeros(radius.shape) if ar1 is None else np.ascontiguousarray(ar1, dtype=float)
         tab = self._table_for(radius)
         out = np.empty((radius.size, 5, 5))
-        _kernels.basis_moments(d2, y, np.ascontiguousarray(depth, dtype=float), shift, 1.0 / radius, radius, c,
-                               0 if ar1 is None else 2, tab.coef,
+        _kernels.basis_moments(d2, y, np.ascontiguousarray(depth, dtype=float), shift, 1.0 / radius, radius,
+                               reduction.coefficients(radius.size), reduction.kernel, tab.coef,
                                *tab.grid.kernel_args(), out)
         return out, inside
 

@@ -209,13 +209,13 @@ class MarginalPosterior:
         """Xᵀ C⁻¹ X (W, 1 + M, 1 + M) of [y - known part, integrated columns], log|C| (W,), in-domain (W,)."""
         nm = self.noise_model
         got = None
-        if nm.moments_form is not None and len(self._all) == 2:
-            got = self.force_model.moments(self.depth, self.force, v,
-                                           ar1=v["rho"] if nm.moments_form == "ar1" else None)
+        # fast paths the force model offers for the form the noise model declares (None where it has none)
+        if (form := nm.moments_reduction(v)) is not None:
+            got = self.force_model.moments(self.depth, self.force, v, reduction=form)
         if got is not None:
             M, inside = got
             gram, logdet = nm.gram_from_moments(M, v)
-        elif len(self._all) == 2 and (table := self.force_model.basis_table(self.depth, v)) is not None \
+        elif (table := self.force_model.basis_table(self.depth, v)) is not None \
                 and (fused := nm.gram_from_table(self.force, v, table[0])) is not None:
             (gram, logdet), inside = fused, table[1]
         else:

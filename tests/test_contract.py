@@ -11,6 +11,7 @@ asserted for every indenter with Gaussian noise on curves from the exact solver.
 
 import concurrent.futures as cf
 import warnings
+from dataclasses import dataclass
 
 import matplotlib
 
@@ -26,10 +27,11 @@ from bayes_ves.cli import main
 from bayes_ves.compare import compare
 from bayes_ves.data import save_text
 from bayes_ves.errors import ConvergenceWarning
-from bayes_ves.models import FORCE_MODELS
-from bayes_ves.noise import NOISE_MODELS
+from bayes_ves.models import FORCE_MODELS, force_model
+from bayes_ves.noise import NOISE_MODELS, NoiseModel
 from bayes_ves.parameters import PARAMETERS
 from bayes_ves.pooling import pool
+from bayes_ves.reductions import Reduction
 from bayes_ves.results import load_result
 
 INDENTERS = {"cone18": bv.Cone(18.0), "cone60": bv.Cone(60.0), "sphere": bv.Sphere(5e-6), "plate": bv.FlatPlate()}
@@ -74,6 +76,63 @@ def test_the_matrix_covers_every_registered_model():
 
 @pytest.mark.parametrize(("ind", "noise", "model"), COMBOS, ids=["-".join(c) for c in COMBOS])
 def test_contract(ind, noise, model, tmp_path):
+    _the_whole_way(ind, noise, model, tmp_path)
+
+
+@dataclass(frozen=True)
+class AbsoluteSum(Reduction):
+    """``sum |r|``: a reduction without a fused kernel (the force models compute the force, then reduce)."""
+
+    def reduce(self, r):
+        return np.sum(np.abs(r), axis=1)
+
+
+class LaplaceNoise(NoiseModel):
+    """A noise model defined here only: Laplace (double-exponential) errors of scale ``sigma``."""
+
+    name = "laplace_contract"
+    parameters = ("sigma",)
+    description = "Laplace noise (the contract test's own model)"
+
+    def reduction(self, v):
+        return AbsoluteSum()
+
+    def loglike(self, model, y, v):
+        s, inside = model.residual_sums(self.depth, y, v, v["baseline"], tilt=v.get("tilt"),
+                                        reduction=self.reduction(v))
+        ll = -s / v["sigma"] - self.n * np.log(2.0 * v["sigma"])
+        ll[~inside] = -np.inf
+        return ll
+
+    def pointwise(self, resid, v):
+        sigma = v["sigma"][:, None]
+        return -np.abs(resid) / sigma - np.log(2.0 * sigma)
+
+    def draw(self, v, n_rows, rng):
+        return v["sigma"][:, None] * rng.laplace(size=(n_rows, self.n))
+
+
+@pytest.mark.parametrize("model", sorted(FORCE_MODELS))
+def test_a_noise_model_defined_outside_the_package_runs_the_whole_way(model, tmp_path, monkeypatch):
+    """A noise model is one class and one registry line: defined here, with a reduction the force
+    models have no kernel for, it goes fit -> file -> plots -> compare -> pool -> batch -> CLI."""
+    monkeypatch.setitem(NOISE_MODELS, LaplaceNoise.name, LaplaceNoise)
+    r = _the_whole_way("cone18", LaplaceNoise.name, model, tmp_path)
+    # the likelihood is the Laplace one: the fused and the numpy sums of the white model agree, and this
+    # model's sum is that of |r| of the force model's own force
+    v = {k: np.array([float(np.median(r.samples(k)))]) for k in r.summary.index}
+    v.setdefault("radius", np.array([RADIUS]))
+    fm = force_model(model, INDENTERS["cone18"])
+    curve = _curve("cone18")
+    f, _ = fm.force(curve.depth, v, v["d0"])
+    resid = curve.force[None, :] - v["baseline"][:, None] - v["tilt"][:, None] * curve.depth[None, :] - f
+    s, _ = fm.residual_sums(curve.depth, curve.force, v, v["baseline"], tilt=v["tilt"], reduction=AbsoluteSum())
+    assert s[0] == pytest.approx(np.sum(np.abs(resid)), rel=1e-9)
+    white, _ = fm.residual_sums(curve.depth, curve.force, v, v["baseline"], tilt=v["tilt"])
+    assert white[0] == pytest.approx(np.sum(resid**2), rel=1e-9)
+
+
+def _the_whole_way(ind, noise, model, tmp_path):
     curve = _curve(ind)
     r = _cached_fit(ind, noise, model)
     fm, nm = FORCE_MODELS[model], NOISE_MODELS[noise]
@@ -120,6 +179,7 @@ def test_contract(ind, noise, model, tmp_path):
                      "--max-steps", "100", "--no-plots", "--out", str(tmp_path / "cli")])
     assert code == 0
     assert load_result(tmp_path / "cli" / "curve.nc").settings["force_model"]["name"] == model
+    return r
 
 
 @pytest.mark.parametrize("ind", sorted(INDENTERS))

@@ -22,6 +22,7 @@ import numpy as np
 
 from ..errors import BadValueError
 from ..indenters import Cone, Indenter, indenter_to_dict
+from ..reductions import Reduction, Squares
 
 __all__ = ["ForceModel", "is_sharp_cone"]
 
@@ -97,18 +98,25 @@ class ForceModel:
         raise NotImplementedError
 
     def residual_sums(self, depth: np.ndarray, y: np.ndarray, v: dict, baseline: np.ndarray, *,
-                      tilt: np.ndarray | None = None, scale: np.ndarray | None = None,
-                      ar1: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-        """Per row, the sum over points of r² (``log1p(scale r²)``; AR(1) form with ``ar1=rho``),
-        r = y - baseline - tilt depth - f (``tilt`` (W,) [N/m] or None), and the in-domain flag
-        (sum ``inf`` outside)."""
-        raise NotImplementedError
+                      tilt: np.ndarray | None = None,
+                      reduction: Reduction | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Per row, the sum over points of the noise model's ``reduction`` (default ``sum r²``) of
+        r = y - baseline - tilt depth - f (``tilt`` (W,) [N/m] or None), and the in-domain flag (sum
+        ``inf`` outside).  The default computes the force and applies :meth:`Reduction.reduce`;
+        models with fused kernels override it."""
+        reduction = Squares() if reduction is None else reduction
+        f, inside = self.force(depth, v, v["d0"])
+        r = y[None, :] - np.reshape(baseline, (-1, 1)) - f
+        if tilt is not None:
+            r -= np.reshape(tilt, (-1, 1)) * np.asarray(depth, dtype=float)[None, :]
+        out = reduction.reduce(r)
+        out[~inside] = np.inf
+        return out, inside
 
-    def moments(self, depth: np.ndarray, y: np.ndarray, v: dict, *, ar1: np.ndarray | None = None):
+    def moments(self, depth: np.ndarray, y: np.ndarray, v: dict, *, reduction: Reduction | None = None):
         """Optional fast path: per row, the moments (W, 5, 5) of the columns (y, basis_1, basis_2, 1, depth)
-        (white, or the AR(1) form with ``ar1=rho``; see
-        :meth:`bayes_ves.forward.ForwardModel.basis_moments`) and the in-domain flag; None when the
-        model has none (the columns are then built from :meth:`force`)."""
+        in the form of ``reduction`` (see :meth:`bayes_ves.forward.ForwardModel.basis_moments`) and the
+        in-domain flag; None when the model has none (the columns are then built from :meth:`force`)."""
         return None
 
     def basis_table(self, depth: np.ndarray, v: dict):

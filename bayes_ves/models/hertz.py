@@ -18,7 +18,6 @@ import math
 import numpy as np
 
 from ..errors import BadValueError
-from ..forward import residual_sums_numpy
 from ..indenters import Indenter, Sphere
 from .base import ForceModel, is_sharp_cone
 
@@ -71,14 +70,6 @@ class HertzModel(ForceModel):
 
     def basis(self, depth, v, d0):
         return (self._g(depth, d0),)
-
-    def residual_sums(self, depth, y, v, baseline, *, tilt=None, scale=None, ar1=None):
-        r = y[None, :] - baseline[:, None] - self.force(depth, v, v["d0"])[0]
-        if tilt is not None:
-            r -= np.reshape(tilt, (-1, 1)) * np.asarray(depth, dtype=float)[None, :]
-        mode = 0 if scale is None and ar1 is None else (1 if ar1 is None else 2)
-        c = np.zeros(r.shape[0]) if mode == 0 else np.asarray(scale if mode == 1 else ar1, dtype=float)
-        return residual_sums_numpy(r, c, mode), np.ones(r.shape[0], dtype=bool)
 
     def to_dict(self):
         return {**super().to_dict(), "poisson": self.poisson}

@@ -63,14 +63,14 @@ class TensionModel(ForceModel):
     def basis(self, depth, v, d0):
         return self.forward.basis(depth, v["radius"], shift=d0, **self._angle(v))
 
-    def residual_sums(self, depth, y, v, baseline, *, tilt=None, scale=None, ar1=None):
+    def residual_sums(self, depth, y, v, baseline, *, tilt=None, reduction=None):
         return self.forward.residual_sums(depth, y, v["T0"], v["K_A"], v["radius"], v["d0"], baseline,
-                                          tilt=tilt, scale=scale, ar1=ar1, **self._angle(v))
+                                          tilt=tilt, reduction=reduction, **self._angle(v))
 
-    def moments(self, depth, y, v, *, ar1=None):
+    def moments(self, depth, y, v, *, reduction=None):
         if self.angle_free:
             return None
-        return self.forward.basis_moments(depth, y, v["radius"], v["d0"], ar1=ar1)
+        return self.forward.basis_moments(depth, y, v["radius"], v["d0"], reduction=reduction)
 
     def basis_table(self, depth, v):
         if self.angle_free:

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..reductions import AR1Innovations
 from .base import LOG_SQRT_2PI, NoiseModel
 
 __all__ = ["AR1Noise"]
@@ -24,19 +25,25 @@ class AR1Noise(NoiseModel):
 
     name = "ar1"
     parameters = ("sigma", "rho")
-    description = "AR(1) noise along the curve (slow waves)"
+    description = "AR(1) noise along the curve (short-range correlation; on slow waves it saturates and misses: use gp)"
     pointwise_note = "conditional terms log p(r_i | r_i-1)"
     compare_note = "AR(1) fits enter with conditional pointwise terms log p(r_i | r_i-1)"
     better = "noise='gp' (or 'gp_ripple' for a periodic ripple)"
     whitens = True
     gaussian = True
     scale = "sigma"
-    moments_form = "ar1"
+
+    def reduction(self, v):
+        return AR1Innovations(np.asarray(v["rho"], dtype=float))
+
+    def moments_reduction(self, v):
+        return self.reduction(v)
 
     def loglike(self, model, y, v):
         sigma, rho = v["sigma"], v["rho"]
         one = 1.0 - rho**2
-        s, inside = model.residual_sums(self.depth, y, v, v["baseline"], tilt=v.get("tilt"), ar1=rho)
+        s, inside = model.residual_sums(self.depth, y, v, v["baseline"], tilt=v.get("tilt"),
+                                        reduction=self.reduction(v))
         ll = -0.5 * s / (sigma**2 * one) - self.n * np.log(sigma) - 0.5 * (self.n - 1) * np.log(one) \
             - self.n * LOG_SQRT_2PI
         ll[~inside] = -np.inf

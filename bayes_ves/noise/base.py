@@ -4,8 +4,10 @@ A noise model, bound to one curve's depth axis, gives
 
 * ``parameters``: its parameters (every one in :data:`bayes_ves.parameters.PARAMETERS`,
   whose default priors it uses);
-* :meth:`NoiseModel.loglike`: the vectorized log-likelihood of parameter rows
-  (fused numba kernels where they exist, behind this call);
+* :meth:`NoiseModel.loglike`: the vectorized log-likelihood of parameter rows;
+* :meth:`NoiseModel.reduction` and :meth:`NoiseModel.moments_reduction`: the sums over the residuals
+  (and the form of the columns' moments) that it needs from the force model
+  (:mod:`bayes_ves.reductions`), which fuses them with the force where a kernel exists;
 * :meth:`NoiseModel.pointwise`: pointwise terms for LOO, and ``pointwise_note``,
   what :func:`bayes_ves.compare.compare` must say about them when they are
   conditional rather than independent;
@@ -28,6 +30,7 @@ from typing import ClassVar
 import numpy as np
 
 from ..errors import BadValueError
+from ..reductions import Reduction
 
 __all__ = ["LOG_SQRT_2PI", "NoiseModel"]
 
@@ -129,11 +132,20 @@ class NoiseModel:
         scale = np.asarray(scale, dtype=float)
         return {**v, self.scale: scale, **{name: v[name] * scale for name in self.ratios}}
 
-    #: The form of the moments :meth:`gram_from_moments` takes ("white", "ar1"; None: no fast path).
-    moments_form: ClassVar[str | None] = None
+    def reduction(self, v: dict) -> Reduction | None:
+        """The reduction of the residuals its likelihood needs at rows ``v`` (:mod:`bayes_ves.reductions`):
+        the force model sums it over the points, fused with the force where the reduction has a
+        kernel.  None: the likelihood reads the forces itself (:meth:`loglike` is then its own)."""
+        return None
+
+    def moments_reduction(self, v: dict) -> Reduction | None:
+        """The form of the columns' moments that :meth:`gram_from_moments` takes (None: no such fast
+        path; the Gram matrices then come from :meth:`gram` of the columns)."""
+        return None
 
     def gram_from_moments(self, M: np.ndarray, v: dict) -> tuple[np.ndarray, np.ndarray]:
-        """:meth:`gram` from the force model's moments (W, M, M) of the columns in ``moments_form``."""
+        """:meth:`gram` from the force model's moments (W, M, M) of the columns in the form of
+        :meth:`moments_reduction`."""
         raise NotImplementedError
 
     def gram_from_table(self, y: np.ndarray, v: dict, table: tuple):

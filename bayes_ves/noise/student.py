@@ -7,6 +7,7 @@ import math
 import numpy as np
 from scipy import special
 
+from ..reductions import Log1pSquares
 from .base import NoiseModel
 
 __all__ = ["StudentNoise"]
@@ -24,10 +25,13 @@ class StudentNoise(NoiseModel):
     def _const(nu, sigma):
         return special.gammaln((nu + 1) / 2) - special.gammaln(nu / 2) - 0.5 * np.log(nu * math.pi) - np.log(sigma)
 
+    def reduction(self, v):
+        return Log1pSquares(1.0 / (np.asarray(v["nu"], dtype=float) * np.asarray(v["sigma"], dtype=float) ** 2))
+
     def loglike(self, model, y, v):
         nu, sigma = v["nu"], v["sigma"]
         s, inside = model.residual_sums(self.depth, y, v, v["baseline"], tilt=v.get("tilt"),
-                                        scale=1.0 / (nu * sigma**2))
+                                        reduction=self.reduction(v))
         ll = self.n * self._const(nu, sigma) - 0.5 * (nu + 1) * s
         ll[~inside] = -np.inf
         return ll
