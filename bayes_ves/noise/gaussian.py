@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..reductions import Squares
 from .base import LOG_SQRT_2PI, NoiseModel
 
 __all__ = ["GaussianNoise"]
@@ -14,15 +15,22 @@ class GaussianNoise(NoiseModel):
 
     name = "gaussian"
     parameters = ("sigma",)
-    description = "white Gaussian noise"
+    description = ("white Gaussian noise, for clean data (the default; fast, but on curves with slow waves or drift "
+                   "its intervals are far too narrow - the residual check then advises gp)")
     better = "noise='ar1' or noise='gp'"
     gaussian = True
     scale = "sigma"
-    moments_form = "white"
+
+    def reduction(self, v):
+        return Squares()
+
+    def moments_reduction(self, v):
+        return Squares()
 
     def loglike(self, model, y, v):
         sigma = v["sigma"]
-        sse, inside = model.residual_sums(self.depth, y, v, v["baseline"], tilt=v.get("tilt"))
+        sse, inside = model.residual_sums(self.depth, y, v, v["baseline"], tilt=v.get("tilt"),
+                                          reduction=self.reduction(v))
         ll = -0.5 * sse / sigma**2 - self.n * np.log(sigma) - self.n * LOG_SQRT_2PI
         ll[~inside] = -np.inf
         return ll

@@ -27,7 +27,8 @@ class GPNoiseModel(NoiseModel):
 
     name = "gp"
     parameters = ("sigma", "gp_sigma", "gp_length")
-    description = "white + Matérn-3/2 Gaussian process along the depth (slow waves)"
+    description = ("white + Matérn-3/2 Gaussian process along the depth (slow waves): calibrated on real-like "
+                   "curves, about 30 s a curve")
     pointwise_note = "conditional terms log p(r_i | r at smaller depths)"
     compare_note = "Gaussian-process fits enter with conditional pointwise terms log p(r_i | r at smaller depths)"
     better = "noise='gp_ripple'"
