@@ -5,7 +5,8 @@ Curves from :func:`bayes_ves.simulate.simulate_real_like` (5000 points; three sm
 a linear drift of 0.3 % of the peak; 4 pN white noise; the radius "measured" to 10 %), each fitted
 with the defaults the checks advise:
 
-* ``noise="gp"`` and ``noise="ar1"`` with the measured radius (normal prior, sd 10 %);
+* ``noise="gaussian"`` (the default), ``noise="gp"`` and ``noise="ar1"`` with the measured radius
+  (normal prior, sd 10 %);
 * the same with the radius unknown (log-uniform 2-50 µm).
 
 Printed per configuration: the fraction converged by the rule (R-hat <= 1.01, ESS >= 400,
@@ -34,6 +35,7 @@ import numpy as np  # noqa: E402
 from bayes_ves import fit, simulate_curve, simulate_real_like  # noqa: E402
 
 CONFIGS = {
+    "gaussian-known": ("gaussian", True),       # the default noise model, for the coverage table
     "gp-known": ("gp", True),
     "ar1-known": ("ar1", True),
     "gp-unknown": ("gp", False),
@@ -67,7 +69,7 @@ def run_config(name: str, n: int, first_seed: int = 1000) -> dict:
         exact = d["linear"].get("by_quadrature")
         tmax = max((t for t in d["tau"].values() if t), default=math.nan)
         print(f"  {name} {i + 1:2d}/{n}: {times[-1]:6.1f} s, converged {conv[-1]}, {d['n_steps']} steps, "
-              f"tau max {tmax:.0f}, method {d['linear']['method']}"
+              f"tau max {tmax:.0f}, path {d['method']['method']}, amplitudes {d['linear']['method']}"
               f"{f' ({kept} sampled)' if kept else ''}{f' ({exact} by quadrature)' if exact else ''}"
               f", T0 covered {cover['T0'][-1]}, K_A covered {cover['K_A'][-1]}"
               f"{'' if conv[-1] else ' - ' + d['failed'][:60]}", flush=True)
