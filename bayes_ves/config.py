@@ -20,6 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .data import ForceCurve, parse_length
+from .engine import Rule
 from .errors import BadValueError
 from .indenters import Cone, Indenter, indenter_to_dict
 from .models import DEFAULT_MODEL, FORCE_MODELS, ForceModel, force_model
@@ -27,10 +28,21 @@ from .noise import NoiseModel, noise_model
 from .parameters import HALF_ANGLE_RANGE_DEG, HALF_ANGLE_RANGE_TEXT, RADIUS_PRIOR_TEXT
 from .priors import Priors, default_priors, prior_names
 
-__all__ = ["FROM_CURVE", "METHODS", "ModelSpec", "SamplerSettings", "canonical", "canonical_hash"]
+__all__ = ["DEFAULT", "FROM_CURVE", "METHODS", "ModelSpec", "SamplerSettings", "canonical", "canonical_hash"]
 
 #: Sentinel: take the vesicle radius (and its sd) from the curve's metadata.
 FROM_CURVE = "from curve"
+
+
+class _Default:
+    """The sentinel :data:`DEFAULT`."""
+
+    def __repr__(self) -> str:
+        return "<the SamplerSettings default>"
+
+
+#: Sentinel for a setting left out: its default is :class:`SamplerSettings`'s (written there alone).
+DEFAULT = _Default()
 _UNMEASURED = ("unknown", "none", "unmeasured")
 
 
@@ -258,15 +270,22 @@ class SamplerSettings:
 
     nwalkers: int | None = None
     max_steps: int | None = None
-    check_every: int = 100
-    tau_factor: float = 50.0
-    tau_rtol: float = 0.05
-    max_rhat: float = 1.01
-    min_ess: float = 400.0
+    # the convergence rule's defaults are the engine's (written once, in bayes_ves.engine.Rule)
+    check_every: int = Rule.check_every
+    tau_factor: float = Rule.tau_factor
+    tau_rtol: float = Rule.tau_rtol
+    max_rhat: float = Rule.max_rhat
+    min_ess: float = Rule.min_ess
     max_draws: int = 1000
     n_predictive: int = 200
     linear: str = "integrate"
     method: str = "auto"
+
+    @classmethod
+    def with_defaults(cls, **given) -> SamplerSettings:
+        """Settings from keywords, each left at :data:`DEFAULT` taking this class's default (so that
+        :func:`bayes_ves.fit` and the batch functions need not repeat the defaults)."""
+        return cls(**{k: v for k, v in given.items() if v is not DEFAULT})
 
     def walkers_for(self, ndim: int, integrated: bool) -> int:
         """The number of walkers for ``ndim`` sampled parameters (see ``nwalkers``)."""

@@ -223,101 +223,154 @@ def run(log_prob: Callable, p0: np.ndarray, *, seed: int, rule: Rule, watch: sli
         that the chain keeps (:attr:`Chain.blobs`; emcee's blobs) - the fits keep the amplitudes'
         conditional moments, so that drawing them needs no second evaluation.
     """
-    import emcee
-
-    nwalkers, ndim = p0.shape
-    fn = log_prob
-    if blobs:
-        def fn(x):
-            lp, blob = log_prob(x)
-            return list(zip(lp, blob, strict=True))    # emcee's form: (log_prob, blob) per walker
-    sampler = emcee.EnsembleSampler(nwalkers, ndim, fn, vectorize=True, moves=moves(),
-                                    blobs_dtype=np.float64 if blobs else None)
-    state = emcee.State(p0, random_state=np.random.RandomState(int(seed) % 2**32).get_state())
-    repair_rng = np.random.default_rng([int(seed) % 2**32, 7])
+    r = _Run(log_prob, p0, seed=seed, rule=rule, watch=watch, blobs=blobs)
     bar = _progress_bar(rule.max_steps, desc) if progress else None
-    tau_prev = None
-    converged = False
-    history, repairs = [], []
-    rhat = ess = math.nan
-    last_repair = 0
-    failed = ""
     try:
         next_check = max(rule.check_every, rule.min_steps)
-        while sampler.iteration < rule.max_steps:
-            start = sampler.iteration
-            n = min(next_check - start, rule.max_steps - start)
-            before = np.array(state.coords, copy=True)
-            # after a repair two walkers may coincide (DE's small jitter separates them): no start check
-            state = sampler.run_mcmc(state, n, progress=False, skip_initial_state_check=bool(repairs))
+        while r.sampler.iteration < rule.max_steps:
+            n = min(next_check - r.sampler.iteration, rule.max_steps - r.sampler.iteration)
+            r.advance(n)
             if bar is not None:
                 bar.update(n)
-            # stuck walkers: not moved at all over this interval while others did, over an interval a
-            # healthy walker would not sit out (probability (1 - a)^n < 1e-6 at the others' acceptance a)
-            block = sampler.get_chain()[start:]
-            moved = np.any(block != before[None], axis=(0, 2))
-            stuck = ~moved
-            if stuck.any() and not stuck.all():
-                steps_moved = np.count_nonzero(np.any(np.diff(block[:, moved], axis=0) != 0, axis=2))
-                a = steps_moved / max(1, (n - 1) * int(moved.sum()))
-                if not (a > 0 and n * -math.log1p(-min(a, 0.999999)) > 14.0):
-                    stuck[:] = False
-            if stuck.any() and not stuck.all():
-                good = np.flatnonzero(~stuck)
-                pick = repair_rng.choice(good, size=int(stuck.sum()))
-                coords = np.array(state.coords, copy=True)
-                coords[stuck] = coords[pick]
-                lp = np.array(state.log_prob, copy=True)
-                lp[stuck] = lp[pick]
-                kept = None
-                if state.blobs is not None:
-                    kept = np.array(state.blobs, copy=True)
-                    kept[stuck] = kept[pick]
-                state = emcee.State(coords, log_prob=lp, blobs=kept, random_state=state.random_state)
-                repairs.append((int(sampler.iteration), int(stuck.sum())))
-                last_repair = sampler.iteration
-                tau_prev = None
-            tau = _tau(sampler, last_repair)
-            finite = bool(np.all(np.isfinite(tau[watch])) and np.all(tau[watch] > 0))
-            tmax = float(np.max(tau[watch])) if finite else math.inf
-            history.append((int(sampler.iteration), tmax if finite else None))
+            finite, tmax = r.measure_tau()
             if bar is not None and finite:
                 bar.set_postfix(tau=f"{tmax:.1f}", need=int(rule.tau_factor * tmax))
-            if finite and tau_prev is not None:
-                stable = tmax < (1.0 + rule.tau_rtol) * float(np.max(tau_prev[watch]))
-                long_enough = sampler.iteration - last_repair >= rule.tau_factor * tmax
-                if stable and long_enough:
-                    burn, thin = _burn_thin(tau[watch], sampler.iteration, last_repair, rule)
-                    rhat, ess = chain_diagnostics(sampler.get_chain(discard=burn, thin=thin)[:, :, watch])
-                    history[-1] += (rhat, ess)
-                    if rhat <= rule.max_rhat and ess >= rule.min_ess:
-                        extra = "" if accept is None else accept(
-                            sampler.get_chain(discard=burn, thin=thin), int(sampler.iteration),
-                            sampler.get_blobs(discard=burn, thin=thin) if blobs else None)
-                        if not extra:
-                            converged = True
-                            break
-                        history[-1] += (extra,)
-            tau_prev = tau if finite else None
-            it = sampler.iteration
-            need = int(0.9 * rule.tau_factor * tmax) - (it - last_repair) if finite else 0
-            next_check = it + max(rule.check_every, it // 20, need)
+            if r.judge(finite, tmax, accept):
+                break
+            next_check = r.next_check(finite, tmax)
     finally:
         if bar is not None:
             bar.close()
-    tau = _tau(sampler, last_repair)
-    finite = np.all(np.isfinite(tau[watch])) and np.all(tau[watch] > 0)
-    n_steps = sampler.iteration
-    if finite:
-        burn, thin = _burn_thin(tau[watch], n_steps, last_repair, rule)
-    else:
-        burn, thin = max(n_steps // 2, last_repair), 1
-    if not converged:
-        failed = _failed(tau[watch], n_steps - last_repair, rule, history, rhat, ess, bool(repairs))
-    return Chain(samples=sampler.get_chain(), log_prob=sampler.get_log_prob(), tau=tau, converged=converged,
-                 burn=int(min(burn, max(n_steps - 1, 0))), thin=int(thin), rule=rule, rhat=rhat, ess=ess,
-                 history=history, acceptance=np.asarray(sampler.acceptance_fraction, dtype=float),
-                 repairs=repairs, failed=failed, blobs=sampler.get_blobs() if blobs else None)
+    return r.chain()
+
+
+class _Run:
+    """One emcee run under a :class:`Rule`, in named steps: :meth:`advance` (sample, then repair stuck
+    walkers), :meth:`measure_tau`, :meth:`judge` (the rule and ``accept``), :meth:`next_check`,
+    :meth:`chain`."""
+
+    def __init__(self, log_prob, p0, *, seed, rule, watch, blobs):
+        import emcee
+
+        self.emcee, self.rule, self.watch, self.n_blobs = emcee, rule, watch, blobs
+        nwalkers, ndim = p0.shape
+        fn = log_prob
+        if blobs:
+            def fn(x):
+                lp, blob = log_prob(x)
+                return list(zip(lp, blob, strict=True))    # emcee's form: (log_prob, blob) per walker
+        self.sampler = emcee.EnsembleSampler(nwalkers, ndim, fn, vectorize=True, moves=moves(),
+                                             blobs_dtype=np.float64 if blobs else None)
+        self.state = emcee.State(p0, random_state=np.random.RandomState(int(seed) % 2**32).get_state())
+        self.repair_rng = np.random.default_rng([int(seed) % 2**32, 7])
+        self.tau_prev = None
+        self.tau = None
+        self.converged = False
+        self.history, self.repairs = [], []
+        self.rhat = self.ess = math.nan
+        self.last_repair = 0
+
+    def advance(self, n: int) -> None:
+        """``n`` more steps; then walkers that did not move at all are put on healthy ones."""
+        start = self.sampler.iteration
+        before = np.array(self.state.coords, copy=True)
+        # after a repair two walkers may coincide (DE's small jitter separates them): no start check
+        self.state = self.sampler.run_mcmc(self.state, n, progress=False, skip_initial_state_check=bool(self.repairs))
+        stuck = self._stuck(self.sampler.get_chain()[start:], before, n)
+        if stuck.any():
+            self._repair(stuck)
+
+    @staticmethod
+    def _stuck(block: np.ndarray, before: np.ndarray, n: int) -> np.ndarray:
+        """Walkers not moved at all over this interval while others did, over an interval a healthy
+        walker would not sit out (probability (1 - a)^n < 1e-6 at the others' acceptance a)."""
+        moved = np.any(block != before[None], axis=(0, 2))
+        stuck = ~moved
+        if stuck.any() and not stuck.all():
+            steps_moved = np.count_nonzero(np.any(np.diff(block[:, moved], axis=0) != 0, axis=2))
+            a = steps_moved / max(1, (n - 1) * int(moved.sum()))
+            if not (a > 0 and n * -math.log1p(-min(a, 0.999999)) > 14.0):
+                stuck[:] = False
+        if stuck.all():
+            stuck[:] = False
+        return stuck
+
+    def _repair(self, stuck: np.ndarray) -> None:
+        """Stuck walkers take the positions (and log-probabilities, blobs) of randomly chosen healthy ones."""
+        good = np.flatnonzero(~stuck)
+        pick = self.repair_rng.choice(good, size=int(stuck.sum()))
+        state = self.state
+        coords = np.array(state.coords, copy=True)
+        coords[stuck] = coords[pick]
+        lp = np.array(state.log_prob, copy=True)
+        lp[stuck] = lp[pick]
+        kept = None
+        if state.blobs is not None:
+            kept = np.array(state.blobs, copy=True)
+            kept[stuck] = kept[pick]
+        self.state = self.emcee.State(coords, log_prob=lp, blobs=kept, random_state=state.random_state)
+        self.repairs.append((int(self.sampler.iteration), int(stuck.sum())))
+        self.last_repair = self.sampler.iteration
+        self.tau_prev = None
+
+    def measure_tau(self) -> tuple[bool, float]:
+        """The autocorrelation times since the last repair; whether they are finite and the largest."""
+        self.tau = _tau(self.sampler, self.last_repair)
+        tw = self.tau[self.watch]
+        finite = bool(np.all(np.isfinite(tw)) and np.all(tw > 0))
+        tmax = float(np.max(tw)) if finite else math.inf
+        self.history.append((int(self.sampler.iteration), tmax if finite else None))
+        return finite, tmax
+
+    def judge(self, finite: bool, tmax: float, accept) -> bool:
+        """The rule: tau stable and N >= tau_factor x tau, then R-hat and ESS, then ``accept``."""
+        rule, sampler, watch = self.rule, self.sampler, self.watch
+        try:
+            if not (finite and self.tau_prev is not None):
+                return False
+            stable = tmax < (1.0 + rule.tau_rtol) * float(np.max(self.tau_prev[watch]))
+            long_enough = sampler.iteration - self.last_repair >= rule.tau_factor * tmax
+            if not (stable and long_enough):
+                return False
+            burn, thin = _burn_thin(self.tau[watch], sampler.iteration, self.last_repair, rule)
+            self.rhat, self.ess = chain_diagnostics(sampler.get_chain(discard=burn, thin=thin)[:, :, watch])
+            self.history[-1] += (self.rhat, self.ess)
+            if not (self.rhat <= rule.max_rhat and self.ess >= rule.min_ess):
+                return False
+            extra = "" if accept is None else accept(
+                sampler.get_chain(discard=burn, thin=thin), int(sampler.iteration),
+                sampler.get_blobs(discard=burn, thin=thin) if self.n_blobs else None)
+            if extra:
+                self.history[-1] += (extra,)
+                return False
+            self.converged = True
+            return True
+        finally:
+            self.tau_prev = self.tau if finite else None
+
+    def next_check(self, finite: bool, tmax: float) -> int:
+        """The step of the next check: soon enough to stop near N = tau_factor x tau, not too often."""
+        it = self.sampler.iteration
+        need = int(0.9 * self.rule.tau_factor * tmax) - (it - self.last_repair) if finite else 0
+        return it + max(self.rule.check_every, it // 20, need)
+
+    def chain(self) -> Chain:
+        """The run as a :class:`Chain`: burn-in and thinning from the final tau, and why it did not converge."""
+        rule, sampler, watch = self.rule, self.sampler, self.watch
+        tau = _tau(sampler, self.last_repair)
+        finite = np.all(np.isfinite(tau[watch])) and np.all(tau[watch] > 0)
+        n_steps = sampler.iteration
+        if finite:
+            burn, thin = _burn_thin(tau[watch], n_steps, self.last_repair, rule)
+        else:
+            burn, thin = max(n_steps // 2, self.last_repair), 1
+        failed = "" if self.converged else _failed(tau[watch], n_steps - self.last_repair, rule, self.history,
+                                                   self.rhat, self.ess, bool(self.repairs))
+        return Chain(samples=sampler.get_chain(), log_prob=sampler.get_log_prob(), tau=tau,
+                     converged=self.converged, burn=int(min(burn, max(n_steps - 1, 0))), thin=int(thin), rule=rule,
+                     rhat=self.rhat, ess=self.ess, history=self.history,
+                     acceptance=np.asarray(sampler.acceptance_fraction, dtype=float), repairs=self.repairs,
+                     failed=failed, blobs=sampler.get_blobs() if self.n_blobs else None)
 
 
 def _burn_thin(tau: np.ndarray, n_steps: int, last_repair: int, rule: Rule) -> tuple[int, int]:

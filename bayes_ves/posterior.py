@@ -28,6 +28,7 @@ from .likelihood import LogPosterior
 from .parameters import PARAMETERS, unit
 from .replay import force_group, predictive_arrays, predictive_draw_index
 from .results import FitResult, summary_json
+from .states import Amplitudes
 
 __all__ = ["LYSIS_STRAIN", "build_result"]
 
@@ -101,7 +102,8 @@ def build_result(curve, lpost: LogPosterior, spec: ModelSpec, settings: SamplerS
         "seed": int(seed), "bayes_ves_version": __version__, "source": curve.source,
         "steps": list(curve.steps), "truth": curve.truth, "curve_radius": curve.radius,
         "curve_radius_sd": curve.radius_sd, "sampled": diag.get("sampled", lpost.names), "fixed": lpost.fixed,
-        "integrated_out": diag["linear"]["integrated_out"] if diag.get("linear", {}).get("method") == "integrated"
+        "integrated_out": diag["linear"]["integrated_out"]
+        if Amplitudes.of(diag.get("linear", {}).get("method")) is Amplitudes.INTEGRATED
         else ([] if lpost.marginal_baseline is None else ["baseline"]),
         "model": fm.name, "force_model": fm.to_dict(), "model_spec": canonical(spec),
         "sampler_settings": canonical(settings), "initial_estimate": start,

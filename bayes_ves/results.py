@@ -35,6 +35,7 @@ from .integrity import CHECKSUM_ATTR, datatree_checksum, verify
 from .parameters import display
 from .priors import Priors
 from .replay import force_model_of, log_likelihood, posterior_predictive
+from .states import Amplitudes, PosteriorPath
 
 __all__ = ["DERIVED_GROUPS", "FitResult", "force_model_of", "load_result", "method_lines", "posterior_median",
            "predict", "summary_json"]
@@ -152,7 +153,8 @@ class FitResult:
         d = self.diagnostics
         rows.extend(method_lines(d))
         lin = d.get("linear", {})
-        if lin.get("method") == "integrated" and d.get("method", {}).get("method", "emcee") == "emcee":
+        if (Amplitudes.of(lin.get("method")) is Amplitudes.INTEGRATED
+                and not PosteriorPath.of(d.get("method", {}).get("method")).deterministic):
             rows.append(f"{', '.join(lin['integrated_out'])} integrated out exactly and drawn afterwards "
                         f"(importance Pareto k {lin['pareto_k']:.2f}, ESS {lin['importance_ess']:.0f})")
         rows.extend(f"warning: {w}" for w in self.warnings)
@@ -326,13 +328,19 @@ def posterior_median(result: FitResult) -> dict[str, float]:
 def method_lines(d: dict) -> list[str]:
     """The summary's lines on how the posterior was explored: the deterministic path with its error
     estimate, or the emcee run (and why emcee ran when the deterministic path was asked for)."""
-    m = d.get("method") or {"method": "emcee"}
-    if m["method"] in ("grid", "importance"):
+    m = d.get("method") or {}
+    path = PosteriorPath.of(m.get("method"))
+    if path.deterministic:
         where = ", ".join(m.get("parameters", []))
-        if m["method"] == "grid":
+        if path is PosteriorPath.GRID:
             g = m["grid"][-1]
             how = (f"deterministic posterior: grid over {where} ({g['cells']} cells of {g['step']:g} sd; halving the "
                    f"step moved the quantiles by {m['quantile_error_sd']:.3f} sd)")
+        elif path is PosteriorPath.PROFILE_IMPORTANCE:
+            prof = m.get("profile", {})
+            drawn = m.get("n_proposals", sum(r["draws"] for r in prof.get("rounds", [])))
+            how = (f"deterministic posterior: importance sampling over {where}, d0 from its profile on "
+                   f"{prof.get('nodes', '?')} nodes ({drawn} proposals)")
         else:
             how = f"deterministic posterior: importance sampling over {where} ({m['n_proposals']} proposals)"
         return [f"{how}; {', '.join(m['integrated_out'])} integrated out exactly; Pareto k {m['pareto_k']:.2f}, "

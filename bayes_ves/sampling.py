@@ -35,7 +35,7 @@ import time
 import numpy as np
 
 from . import engine, marginal, quadrature
-from .config import FROM_CURVE, ModelSpec, SamplerSettings
+from .config import DEFAULT, FROM_CURVE, ModelSpec, SamplerSettings
 from .data import ForceCurve
 from .errors import BadValueError, ComputationError, ConvergenceWarning
 from .indenters import Indenter
@@ -46,6 +46,7 @@ from .posterior import LYSIS_STRAIN, build_result
 from .priors import Priors
 from .results import FitResult
 from .signal_checks import check_signal
+from .states import Amplitudes, PosteriorPath
 
 __all__ = ["FROM_CURVE", "LYSIS_STRAIN", "ConvergenceWarning", "fit", "fit_spec", "initial_estimate",
            "posterior_for"]
@@ -245,7 +246,7 @@ def _draw_linear(mpost, post: np.ndarray, rng: np.random.Generator, blobs: np.nd
     logw = logw.reshape(W, D)
     k = marginal.pareto_k(logw)
     ess = marginal.importance_ess(logw)
-    info = {"method": "integrated", "integrated_out": list(mpost.linear),
+    info = {"method": Amplitudes.INTEGRATED, "integrated_out": list(mpost.linear),
             "kept_sampled": list(mpost.sampled_amplitudes), "by_quadrature": mpost.exact, "pareto_k": k,
             "importance_ess": ess, "n_draws": int(D * W),
             "zero_weight_fraction": float(np.mean(~np.isfinite(logw)))}
@@ -332,10 +333,10 @@ def fit_spec(curve: ForceCurve, spec: ModelSpec, settings: SamplerSettings | Non
     t_start = time.perf_counter()
     signal = check_signal(lpost)
     start = initial_estimate(lpost, polish=False)
-    linear = {"method": "sampled"}
+    linear = {"method": Amplitudes.SAMPLED}
     mpost = None
     scan = None
-    path = {"method": "emcee", "requested": settings.method}
+    path = {"method": PosteriorPath.EMCEE, "requested": settings.method}
     if settings.linear == "integrate" and marginal.integrable(lpost):
         mpost = marginal.MarginalPosterior(lpost)
         scanned, scan = _scan_marginal(mpost, start)
@@ -376,13 +377,13 @@ def fit_spec(curve: ForceCurve, spec: ModelSpec, settings: SamplerSettings | Non
                 f"(Pareto k = {linear['pareto_k']:.2f}, limit {marginal.PARETO_K_MAX}; importance ESS "
                 f"{linear['importance_ess']:.0f}, need {settings.min_ess:.0f}): their posterior presses on a prior "
                 "bound; sampled them directly instead")
-            linear["method"] = "sampled (integration fell back)"
+            linear["method"] = Amplitudes.FELL_BACK
         else:
             D, W, _ = draws.shape
             lp = lpost(draws.reshape(D * W, -1)).reshape(D, W)
             chain = dataclasses.replace(chain, samples=draws, log_prob=lp, burn=0, thin=1, blobs=None)
-    if linear["method"] != "integrated":
-        if linear["method"] == "sampled":
+    if linear["method"] is not Amplitudes.INTEGRATED:
+        if linear["method"] is Amplitudes.SAMPLED:
             start = _polish(lpost, start)
         nwalkers = settings.walkers_for(lpost.ndim, False)
         p0 = _initial_walkers(lpost, lpost.pack(start), nwalkers, rng)
@@ -391,7 +392,7 @@ def fit_spec(curve: ForceCurve, spec: ModelSpec, settings: SamplerSettings | Non
     diag["linear"] = linear
     diag["method"] = path
     diag["start_scan"] = scan
-    diag["sampled"] = mpost.names if linear["method"] == "integrated" else lpost.names
+    diag["sampled"] = mpost.names if linear["method"] is Amplitudes.INTEGRATED else lpost.names
     diag["wall_time_s"] = time.perf_counter() - t_start
     diag["n_walkers"] = nwalkers
     diag["signal"] = signal
@@ -424,8 +425,8 @@ def _deterministic(curve, lpost, mpost, spec, settings, start, scanned, scan, se
             "tau_history": [], "acceptance": math.nan, "acceptance_per_walker": [], "tau_factor": settings.tau_factor,
             "tau_rtol": settings.tau_rtol, "max_steps": 0, "max_rhat": settings.max_rhat, "min_ess": settings.min_ess,
             "rhat_check": None, "ess_check": None, "repairs": [], "failed": "",
-            "method": {"method": rec["path"], "requested": settings.method, **rec},
-            "linear": {"method": "integrated", "integrated_out": [*mpost.linear, mpost.noise_model.scale],
+            "method": {**rec, "method": PosteriorPath(rec["path"]), "requested": settings.method},
+            "linear": {"method": Amplitudes.INTEGRATED, "integrated_out": [*mpost.linear, mpost.noise_model.scale],
                        "kept_sampled": [], "by_quadrature": None, "pareto_k": rec["pareto_k"],
                        "importance_ess": rec["importance_ess"], "n_draws": int(rows.shape[0]),
                        "zero_weight_fraction": 0.0},
@@ -437,10 +438,10 @@ def _deterministic(curve, lpost, mpost, spec, settings, start, scanned, scan, se
 def fit(curve: ForceCurve, *, radius=FROM_CURVE, radius_sd: float | None = None,
         indenter: Indenter | None = None, half_angle_sd_deg: float | None = None,
         priors: Priors | None = None, noise: str = "gaussian", baseline: bool = True, tilt: bool = True,
-        model: str = "tension", seed: int | np.random.Generator | None = None, nwalkers: int | None = None,
-        max_steps: int | None = None, check_every: int = 100,
-        tau_factor: float = 50.0, tau_rtol: float = 0.05, max_rhat: float = 1.01, min_ess: float = 400.0,
-        max_draws: int = 1000, n_predictive: int = 200, linear: str = "integrate", method: str = "auto",
+        model: str = "tension", seed: int | np.random.Generator | None = None, nwalkers: int | None = DEFAULT,
+        max_steps: int | None = DEFAULT, check_every: int = DEFAULT,
+        tau_factor: float = DEFAULT, tau_rtol: float = DEFAULT, max_rhat: float = DEFAULT, min_ess: float = DEFAULT,
+        max_draws: int = DEFAULT, n_predictive: int = DEFAULT, linear: str = DEFAULT, method: str = DEFAULT,
         progress: bool = False) -> FitResult:
     """Posterior of T0 and K_A (with contact offset and noise) for one force curve.
 
@@ -490,7 +491,10 @@ def fit(curve: ForceCurve, *, radius=FROM_CURVE, radius_sd: float | None = None,
         Cap on steps (default 20000; 60000 for GP noise).
     check_every, tau_factor, tau_rtol, max_rhat, min_ess
         The convergence rule (:mod:`bayes_ves.engine`): N >= tau_factor x tau, the
-        largest tau no longer growing by tau_rtol, R-hat <= max_rhat, bulk ESS >= min_ess.
+        largest tau no longer growing by tau_rtol, R-hat <= max_rhat, bulk ESS >= min_ess
+        (defaults 100, 50, 0.05, 1.01, 400).  Every setting from ``nwalkers`` to ``method`` left out
+        takes its default from :class:`~bayes_ves.config.SamplerSettings`, the one place they are
+        written.
     max_draws : int
         Posterior draws stored (all walkers together).
     n_predictive : int
@@ -515,7 +519,8 @@ def fit(curve: ForceCurve, *, radius=FROM_CURVE, radius_sd: float | None = None,
     """
     spec = ModelSpec(indenter=indenter, model=model, noise=noise, radius=radius, radius_sd=radius_sd,
                      half_angle_sd_deg=half_angle_sd_deg, baseline=baseline, tilt=tilt, priors=priors)
-    settings = SamplerSettings(nwalkers=nwalkers, max_steps=max_steps, check_every=check_every,
-                               tau_factor=tau_factor, tau_rtol=tau_rtol, max_rhat=max_rhat, min_ess=min_ess,
-                               max_draws=max_draws, n_predictive=n_predictive, linear=linear, method=method)
+    settings = SamplerSettings.with_defaults(
+        nwalkers=nwalkers, max_steps=max_steps, check_every=check_every, tau_factor=tau_factor, tau_rtol=tau_rtol,
+        max_rhat=max_rhat, min_ess=min_ess, max_draws=max_draws, n_predictive=n_predictive, linear=linear,
+        method=method)
     return fit_spec(curve, spec, settings, seed=seed, progress=progress)

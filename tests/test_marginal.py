@@ -22,6 +22,7 @@ from bayes_ves import fit, simulate_curve
 from bayes_ves.config import ModelSpec, SamplerSettings
 from bayes_ves.marginal import MarginalPosterior, importance_ess, pareto_k, resample
 from bayes_ves.sampling import fit_spec, initial_estimate, posterior_for
+from bayes_ves.states import Amplitudes
 
 NOISES = ["gaussian", "ar1", "gp"]
 
@@ -243,7 +244,7 @@ def test_unreliable_weights_fall_back_to_sampling(monkeypatch):
     with pytest.warns(ConvergenceWarning, match="importance weights .* are unreliable"):
         r = fit(c, radius=10e-6, seed=1, method="emcee")
     lin = r.diagnostics["linear"]
-    assert lin["method"] == "sampled (integration fell back)" and lin["pareto_k"] > -10
+    assert lin["method"] == Amplitudes.FELL_BACK and lin["pareto_k"] > -10
     assert "log10_T0" in r.settings["sampled"] and r.settings["integrated_out"] == []
     assert r.diagnostics["converged"]
 

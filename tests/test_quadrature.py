@@ -10,8 +10,10 @@ import pytest
 from bayes_ves import FlatPlate, Sphere, fit, load_result, marginal, quadrature
 from bayes_ves.config import ModelSpec, SamplerSettings
 from bayes_ves.errors import BadValueError, ComputationError
+from bayes_ves.results import method_lines
 from bayes_ves.sampling import initial_estimate, posterior_for
 from bayes_ves.simulate import simulate_curve, simulate_real_like
+from bayes_ves.states import Amplitudes, PosteriorPath
 
 
 @pytest.fixture(scope="module")
@@ -197,3 +199,30 @@ def test_auto_is_the_emcee_posterior(case, record_property):
         worst = max(worst, float(np.max(np.abs(dq))))
         assert abs(dq[1]) < 0.1 and abs(dq[0]) < 0.15 and abs(dq[2]) < 0.15, (case, name, dq)
     record_property("worst_quantile_difference_sd", worst)
+
+
+# -- the recorded states ------------------------------------------------------------------------------------
+_RECORDS = {
+    PosteriorPath.GRID: {"grid": [{"step": 0.25, "cells": 2401, "quantile_change_sd": 0.004}],
+                         "quantile_error_sd": 0.004},
+    PosteriorPath.IMPORTANCE: {"n_proposals": 3000},
+    PosteriorPath.PROFILE_IMPORTANCE: {"profile": {"nodes": 241, "rounds": [{"draws": 800}, {"draws": 1600}]}},
+}
+
+
+@pytest.mark.parametrize("path", [p for p in PosteriorPath if p.deterministic])
+def test_every_deterministic_path_is_said_as_such(path):
+    """The summary line of each deterministic path names it and its diagnostics - never the emcee line of
+    a chain that did not run (the profile sampler's fits printed 'emcee: steps 0 x 4 walkers')."""
+    m = {"method": path.value, "parameters": ["d0", "log10_radius"], "integrated_out": ["T0", "K_A", "sigma"],
+         "pareto_k": 0.2, "importance_ess": 2500.0, "evaluations": 3000, **_RECORDS[path]}
+    lines = method_lines({"method": m, "wall_time_s": 1.0})
+    assert len(lines) == 1 and lines[0].startswith("deterministic posterior: ") and "emcee" not in lines[0]
+    assert "Pareto k 0.20" in lines[0] and "d0, log10_radius" in lines[0]
+
+
+def test_states_read_back_from_files_written_before_the_enums():
+    assert Amplitudes.of("sampled (integration fell back)") is Amplitudes.FELL_BACK
+    assert Amplitudes.of("integrated") is Amplitudes.INTEGRATED and Amplitudes.INTEGRATED == "integrated"
+    assert PosteriorPath.of(None) is PosteriorPath.EMCEE and not PosteriorPath.EMCEE.deterministic
+    assert {PosteriorPath.of(p.value) for p in PosteriorPath} == set(PosteriorPath)
