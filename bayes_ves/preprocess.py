@@ -33,10 +33,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from ._validation import robust_noise
-from .data import MAX_POINTS, ForceCurve, bin_points
-from .errors import BadValueError, BayesVesWarning
+from .data import ForceCurve, reduce_points
+from .errors import BadValueError
 
-__all__ = ["Preprocessing", "bin_curve", "preprocess", "robust_noise"]
+__all__ = ["Preprocessing", "preprocess", "robust_noise"]
 
 
 @dataclass(frozen=True)
@@ -58,7 +58,7 @@ class Preprocessing:
     max_force, max_depth : float, optional
         Crop [N], [m].
     n_points : int, optional
-        Bin down to about this many points.
+        Bin down to this many points (:func:`bayes_ves.data.reduce_points`, as for text files).
     """
 
     tip_correction: bool = True
@@ -88,18 +88,6 @@ def _line_fit(x, y, n_iter=5):
             break
         keep = new
     return coef
-
-
-def bin_curve(depth: np.ndarray, force: np.ndarray, n_points: int) -> tuple[np.ndarray, np.ndarray, int]:
-    """Average consecutive points in bins of equal count; returns (depth, force, points per bin)."""
-    k = max(1, depth.size // n_points)
-    m = (depth.size // k) * k
-    return (depth[:m].reshape(-1, k).mean(axis=1), force[:m].reshape(-1, k).mean(axis=1), k)
-
-
-def _points_for(curve: ForceCurve, past: int) -> int:
-    """Fewest bins that keep ``past`` points beyond the contact."""
-    return int(np.ceil(past * curve.n_points / max(1, np.count_nonzero(curve.depth > 0))))
 
 
 def preprocess(height, force, *, spring_constant: float | None, settings: Preprocessing | None = None,
@@ -210,23 +198,5 @@ def preprocess(height, force, *, spring_constant: float | None, settings: Prepro
                        **metadata)
     if s.max_force is not None or s.max_depth is not None:
         curve = curve.crop(max_force=s.max_force, max_depth=s.max_depth)
-    if s.n_points is None and curve.n_points > MAX_POINTS:
-        import warnings
-
-        warnings.warn(f"{source or 'the curve'}: {curve.n_points} points binned to {MAX_POINTS} (the default cap "
-                      "bayes_ves.data.MAX_POINTS, to keep the fit's memory bounded); choose with --points N "
-                      "(Preprocessing(n_points=N))", BayesVesWarning, stacklevel=2)
-        curve = bin_points(curve, MAX_POINTS, why=" (default cap MAX_POINTS; --points N to choose)")
-    if s.n_points is not None and curve.n_points > s.n_points:
-        noise_before = robust_noise(curve.force[curve.depth < 0])
-        d, fb, k = bin_curve(curve.depth, curve.force, s.n_points)
-        if np.count_nonzero(d > 0) < 5:
-            raise BadValueError(f"n_points={s.n_points} (CLI --points) bins {k} points together and leaves "
-                                f"{np.count_nonzero(d > 0)} past the contact{where} (of "
-                                f"{np.count_nonzero(curve.depth > 0)} before binning); at least 5 are needed: "
-                                f"raise --points to at least {_points_for(curve, 5)}")
-        noise_after = robust_noise(fb[d < 0])
-        curve = curve.with_step(f"binned {k} points per bin ({curve.n_points} -> {d.size} points); "
-                                f"baseline noise {noise_before:.3g} N -> {noise_after:.3g} N "
-                                "(the fit estimates the binned noise itself)", depth=d, force=fb)
+    curve = reduce_points(curve, s.n_points)
     return curve

@@ -171,6 +171,25 @@ def test_preprocessing_steps_are_explicit():
         preprocess(height, np.random.default_rng(0).normal(0, 1e-11, height.size), spring_constant=0.03)
 
 
+def test_instrument_and_text_curves_are_binned_by_one_rule(tmp_path):
+    """--points bins to exactly that many points for instrument data as for text files (one function,
+    bayes_ves.data.reduce_points): every point enters a bin (none dropped: the instrument path's old
+    equal-count bins dropped the remainder), the mean force is kept, and a choice leaving fewer than 5
+    points past the contact is refused naming a choice that works."""
+    from bayes_ves.data import binning_steps, load_text, save_text
+
+    height, force, *_ = _raw(3, n=3001)
+    full = preprocess(height, force, spring_constant=0.03)
+    c = preprocess(height, force, spring_constant=0.03, settings=Preprocessing(n_points=700))
+    assert c.n_points == 700
+    assert np.mean(c.force) == pytest.approx(np.mean(full.force), rel=2e-3)
+    assert binning_steps(c, chosen_only=True) and "3001 -> 700 points" in binning_steps(c)[0]
+    text = load_text(save_text(full, tmp_path / "c.csv"), n_points=700)
+    np.testing.assert_allclose(text.force, c.force, rtol=1e-9, atol=1e-21)
+    with pytest.raises(ValueError, match="raise --points to at least"):
+        preprocess(height, force, spring_constant=0.03, settings=Preprocessing(n_points=20, max_depth=0.3e-6))
+
+
 def test_raw_to_posterior_end_to_end():
     height, force, *_ = _raw(7, n=2500)
     curve = preprocess(height, force, spring_constant=0.03, radius=11.4e-6)
