@@ -45,3 +45,9 @@ docs: $(DOCS_STAMP)
 
 clean:
 	rm -rf $(VENV) demo-output build *.egg-info docs/_build docs/auto_examples docs/gen docs/sg_execution_times.rst
+
+# the package as a user installs it: sdist and wheel built, the wheel installed (not editable) into a fresh
+# venv, bayes-ves demo and import bayes_ves run from outside the source tree (tools/wheel-check)
+.PHONY: wheel-check
+wheel-check: $(STAMP)
+	tools/wheel-check $(PY)
