@@ -9,7 +9,8 @@ The public API: the physics (:func:`force_curve`, :func:`solve_shape`, the
 indenters), curves in (:func:`load_curve`, :func:`simulate_curve`), one fit
 (:func:`fit`; :class:`ModelSpec` and :class:`SamplerSettings` for the
 configuration as data), many fits (:func:`fit_many`), model comparison
-(:func:`compare`), hierarchical pooling (:func:`pool`), the priors
+(:func:`compare`), hierarchical pooling (:func:`pool`), the study report of a fit folder
+(:func:`report`), the priors
 (:class:`Priors`, :func:`default_priors` and the distributions) and the
 registries of force and noise models.
 """
@@ -41,6 +42,7 @@ from .parameters import PARAMETERS
 from .pooling import pool
 from .preprocess import Preprocessing
 from .priors import Priors, default_priors
+from .report import report
 from .results import FitResult, load_result
 from .sampling import fit, fit_spec
 from .simulate import simulate_curve, simulate_real_like
@@ -101,6 +103,7 @@ __all__ = [
     "max_depth",
     "pool",
     "read_groups",
+    "report",
     "simulate_curve",
     "simulate_real_like",
     "solve_shape",

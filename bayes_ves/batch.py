@@ -489,11 +489,12 @@ def _describe(exc: BaseException) -> str:
 
 
 def _own_output(path: Path, out_dir: Path, names: set[str]) -> bool:
-    """True for a file of ``out_dir`` that this protocol wrote (manifest, results, their summaries and plots)."""
+    """True for a file of ``out_dir`` that this protocol wrote (manifest, results, their summaries and plots,
+    the study report)."""
     if path.parent != out_dir.resolve():
         return False
     n = path.name
-    return (n == "manifest.csv" or (path.suffix == ".nc" and path.stem in names)
+    return (n in ("manifest.csv", "report.html") or (path.suffix == ".nc" and path.stem in names)
             or any(n == f"{name}{c}" for name in names for c in _COMPANIONS)
             or bool(re.fullmatch(r"map_\w+\.png", n)))
 

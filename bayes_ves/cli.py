@@ -39,11 +39,12 @@ from pathlib import Path
 
 from ._version import __version__
 from .config import METHODS
-from .data import MAX_POINTS, MIN_POINTS
+from .data import MAX_POINTS, MIN_POINTS, binning_steps
 from .errors import BadValueError, BayesVesError
 from .models import DEFAULT_MODEL, FORCE_MODELS
 from .noise import NOISE_MODELS
 from .parameters import HALF_ANGLE_RANGE_TEXT, RADIUS_PRIOR_TEXT
+from .pooling import SAMPLERS
 
 __all__ = ["build_parser", "main"]
 
@@ -305,6 +306,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "it the curves are fitted in turn, with a summary and plots each")
     f.add_argument("--no-resume", action="store_true",
                    help="refit curves whose result in --out is up to date (default: skip them)")
+    f.add_argument("--report", action="store_true",
+                   help="at the end, write --out/report.html: the study report of the folder (as bayes-ves report "
+                        "does), with this command line")
     f.set_defaults(func=_cmd_fit)
 
     s = sub.add_parser("simulate", help="write a synthetic force curve (CSV)",
@@ -351,6 +355,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "(ha_001) or its input's name (ha_001.jpk-force)")
     q.add_argument("--method", choices=("two-stage", "joint"), default="two-stage")
     q.add_argument("--correlated", action="store_true", help="sample a T0-K_A correlation per group")
+    q.add_argument("--sampler", choices=SAMPLERS, default="auto",
+                   help="two-stage hyperposterior: auto (default: the importance sampler where its Pareto k-hat and "
+                        "ESS pass, emcee otherwise, said in the summary) or emcee (always)")
     q.add_argument("--reference", default=None, help="group the others are compared with")
     q.add_argument("--seed", type=int, default=0)
     q.add_argument("--exclude-unreliable", action="store_true",
@@ -365,6 +372,25 @@ def build_parser() -> argparse.ArgumentParser:
                                    "AR(1) noise) by their expected log predictive density.")
     c.add_argument("results", nargs="+", type=Path, help="result files of the same curve")
     c.set_defaults(func=_cmd_compare)
+
+    r = sub.add_parser("report", help="write an HTML report of a fit folder (study table, groups, every curve)",
+                       description="Write one self-contained HTML page of a fit folder (figures, styles and "
+                                   "script inside it; no network: it can be mailed): the study table (T0, K_A "
+                                   "with 90 % intervals, convergence, flags by severity; sortable and "
+                                   "filterable), the groups of a pooled result (group table, forest plots, "
+                                   "differences with P(> 0), the vesicles left out and why), and per curve the "
+                                   "fit and residuals, its warnings and links to its files. Drawn from the "
+                                   "stored results: nothing is refitted.")
+    r.add_argument("folder", type=Path, help="the folder bayes-ves fit --out wrote (it holds manifest.csv)")
+    r.add_argument("--pooled", type=Path, action="append", default=None,
+                   help="a pooled result: the pooled.nc of bayes-ves pool, or its folder; may be given more than "
+                        "once (default: FOLDER/pooled.nc and FOLDER/*/pooled.nc where they exist)")
+    r.add_argument("--groups", type=Path, default=None,
+                   help="groups CSV (file,group; as for pool) for the table's group column (default: "
+                        "FOLDER/groups.csv if it exists, else the pooled result's groups)")
+    r.add_argument("--out", type=Path, default=None, help="the HTML file to write (default FOLDER/report.html)")
+    r.add_argument("--no-figures", action="store_true", help="tables and text only, without the figures (faster)")
+    r.set_defaults(func=_cmd_report)
 
     d = sub.add_parser("demo", help="fit the bundled example curve and write a report",
                        description="Fit a curve resembling Schäfer et al. 2015, Fig. 4 (bare GUV, "
@@ -462,9 +488,8 @@ def _print_curve(curve, radius, radius_sd, indenter, *, from_file: bool) -> None
         rtxt = f"{radius * 1e6:.4g} µm (--radius)"
     sd = radius_sd if radius_sd is not None else (curve.radius_sd if from_file else None)
     print(f"{curve.source}: {curve.n_points} points; radius {rtxt}" + (f" ± {sd * 1e6:.3g} µm" if sd else ""))
-    for step in curve.steps:
-        if "binned" in step and "(--points)" in step:
-            print(f"  note: {step}")
+    for step in binning_steps(curve, chosen_only=True):
+        print(f"  note: {step}")
     ind = indenter or curve.indenter
     print(f"  indenter: {ind!r}" if ind else "  indenter: Cone(half_angle_deg=18.0) (default: none given)")
 
@@ -605,8 +630,61 @@ def _cmd_fit(args) -> int:
             plt.close(ax.figure)
             print(f"  wrote {path}")
     if all(str(r["status"]).startswith("done") for r in rows):
-        return 0
-    return 2 if all(r.get("unreadable") for r in rows) else 1      # 2: no input could be read, nothing fitted
+        status = 0
+    else:
+        status = 2 if all(r.get("unreadable") for r in rows) else 1      # 2: no input could be read, nothing fitted
+    return _report_after_fit(args, status) if args.report else status
+
+
+def _fit_command(args) -> str:
+    """The fit command line of parsed ``args``: the files and every option that differs from its default
+    (quantities as plain SI numbers, which the options read as such)."""
+    import shlex
+
+    fit = next(a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction)).choices["fit"]
+    words = ["bayes-ves", "fit", *map(str, args.files)]
+    for action in fit._actions:
+        if not action.option_strings or action.dest == "help":
+            continue
+        value = getattr(args, action.dest, action.default)
+        if value is action.default or value == action.default:
+            continue
+        flag = max(action.option_strings, key=len)
+        if isinstance(action, argparse._StoreTrueAction):
+            words.append(flag)
+        elif value is None:                          # --radius unknown
+            words += [flag, "unknown"]
+        else:
+            words += [flag, f"{value:.12g}" if isinstance(value, float) else str(value)]
+    return shlex.join(words)
+
+
+def _report_after_fit(args, status: int) -> int:
+    """fit --report: the study report of --out, with this command line.  A report that cannot be
+    written is an error line; the fit's status stays (at least 1 then)."""
+    import time
+
+    from .report import report
+
+    t0 = time.perf_counter()
+    try:
+        path = report(args.out, command=_fit_command(args))
+    except BayesVesError as exc:
+        print(f"error: the report was not written: {_cli_words(str(exc), args)}", file=sys.stderr)
+        return max(status, 1)
+    print(f"  wrote {path} ({time.perf_counter() - t0:.1f} s)")
+    return status
+
+
+def _cmd_report(args) -> int:
+    import time
+
+    from .report import report
+
+    t0 = time.perf_counter()
+    path = report(args.folder, pooled=args.pooled, groups=args.groups, out=args.out, figures=not args.no_figures)
+    print(f"wrote {path} ({time.perf_counter() - t0:.1f} s)")
+    return 0
 
 
 def _cli_words(message: str, args=None) -> str:
@@ -741,7 +819,7 @@ def _cmd_pool(args) -> int:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         pooled = pool(results, labels, method=args.method, correlated=args.correlated, seed=args.seed,
-                      reference=args.reference, exclude_unreliable=args.exclude_unreliable)
+                      reference=args.reference, exclude_unreliable=args.exclude_unreliable, sampler=args.sampler)
     print(pooled.format())
     out = args.out
     written = [pooled.to_netcdf(out / "pooled.nc")]

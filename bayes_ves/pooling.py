@@ -415,6 +415,19 @@ class PoolResult:
         out += [f"warning: {w}" for w in self.warnings]
         return "\n".join(out)
 
+    def __repr__(self) -> str:
+        """One line: the groups and their sizes, and each difference with P(> 0)."""
+        from ._display import pool_repr
+
+        return pool_repr(self)
+
+    def _repr_html_(self) -> str:
+        """The notebook view: the group table, the differences with P(> 0), the sampler, warnings and
+        the K_A forest plot."""
+        from ._display import pool_html
+
+        return pool_html(self)
+
     def to_netcdf(self, path):
         from .fileio import atomic_write
 

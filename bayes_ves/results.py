@@ -170,7 +170,16 @@ class FitResult:
         return {k: flag_text(k, v) for k, v in ident.items() if v.get("warn", v["status"] != "ok")}
 
     def __repr__(self) -> str:
-        return f"FitResult(parameters={self.parameters}, source={self.settings.get('source', '')!r})"
+        """One line: the source, T0 and K_A (or E) with 90 % intervals, convergence and flags."""
+        from ._display import fit_repr
+
+        return fit_repr(self)
+
+    def _repr_html_(self) -> str:
+        """The notebook view: flags, the summary table with units, warnings and a small fit figure."""
+        from ._display import fit_html
+
+        return fit_html(self)
 
     # -- io --------------------------------------------------------------------
     def stored_tree(self):

@@ -82,7 +82,7 @@ html_last_updated_fmt = None
 #: The shared instrument files some examples read (never copied into the repository).
 AFM_DATA = Path(os.environ.get("BAYES_VES_AFM_DATA", ROOT.parent / "shared" / "data" / "afm"))
 #: Examples that need them: without the folder they are shown, not run.
-NEEDS_AFM_DATA = ("instrument_file", "real_curves", "force_map")
+NEEDS_AFM_DATA = ("force_map",)
 if AFM_DATA.is_dir():
     _run_pattern = r"/[^_/][^/]*\.py$"                    # every example; helper modules would start with "_"
 else:
@@ -253,16 +253,16 @@ API_GROUPS = [
     ("Force and noise models", ["bayes_ves.models", "bayes_ves.models.base", "bayes_ves.models.tension",
                                 "bayes_ves.models.hertz", "bayes_ves.noise", "bayes_ves.noise.base",
                                 "bayes_ves.noise.gaussian", "bayes_ves.noise.student", "bayes_ves.noise.ar1",
-                                "bayes_ves.noise.gaussian_process", "bayes_ves.gp"]),
+                                "bayes_ves.noise.gaussian_process", "bayes_ves.gp", "bayes_ves.reductions"]),
     ("Parameters, priors, configuration", ["bayes_ves.parameters", "bayes_ves.priors", "bayes_ves.distributions",
                                            "bayes_ves.config"]),
-    ("Inference", ["bayes_ves.sampling", "bayes_ves.engine", "bayes_ves.marginal", "bayes_ves.likelihood",
-                   "bayes_ves.linear", "bayes_ves.signal_checks", "bayes_ves.posterior", "bayes_ves.checks",
-                   "bayes_ves.identify"]),
+    ("Inference", ["bayes_ves.sampling", "bayes_ves.engine", "bayes_ves.marginal", "bayes_ves.quadrature",
+                   "bayes_ves.importance", "bayes_ves.likelihood", "bayes_ves.linear", "bayes_ves.signal_checks",
+                   "bayes_ves.posterior", "bayes_ves.states", "bayes_ves.checks", "bayes_ves.identify"]),
     ("Results, comparison, pooling, batches", ["bayes_ves.results", "bayes_ves.replay", "bayes_ves.compare",
                                                "bayes_ves.pooling", "bayes_ves.population", "bayes_ves.groups",
                                                "bayes_ves.batch",
-                                               "bayes_ves.plots", "bayes_ves.integrity"]),
+                                               "bayes_ves.plots", "bayes_ves.report", "bayes_ves.integrity"]),
     ("Errors and warnings", ["bayes_ves.errors"]),
     ("Command line", ["bayes_ves.cli"]),
 ]

@@ -9,10 +9,11 @@ preprocessed step by step: the approach segment, the tip position
 optional cropping and binning. Each step is drawn, and each is recorded in the
 curve's ``steps``. ``bayes-ves inspect FILE`` prints and plots the same.
 
-The file is read from the shared data folder beside the repository
-(``../shared/data/afm``, or the folder named by ``BAYES_VES_AFM_DATA``); the
-files are never copied into the project. Without the folder the script says so
-and stops::
+The file ships with bayes_ves (``bayes_ves/data/``, installed with the package),
+copied unchanged from the afmformats test data under afmformats' MIT licence
+(``bayes_ves/data/LICENSE-afmformats``). Reading instrument files needs the
+``afm`` extra (``pip install "bayes_ves[afm]"``); without afmformats the script
+says so and stops::
 
     python examples/instrument_file.py [--out DIR]
 """
@@ -21,7 +22,8 @@ and stops::
 # Where the file is
 # -----------------
 import argparse
-import os
+import importlib.util
+from importlib import resources
 from pathlib import Path
 
 import matplotlib.pyplot as plt
@@ -35,12 +37,12 @@ parser = argparse.ArgumentParser(description="Preprocess a JPK force curve step 
 parser.add_argument("--out", type=Path, default=Path("instrument_file_output"), help="folder for the figure")
 args, _ = parser.parse_known_args()
 
-HERE = Path(__file__).resolve().parent if "__file__" in globals() else Path.cwd()
-DATA = Path(os.environ.get("BAYES_VES_AFM_DATA", HERE.parent.parent / "shared" / "data" / "afm"))
-PATH = DATA / "fmt-jpk-fd_spot3-0192.jpk-force"
-if not PATH.exists():
-    print(f"skipped: {PATH} is absent (the shared afmformats test data; set BAYES_VES_AFM_DATA to its folder)")
+#: The bundled JPK file (a path inside the installed package).
+PATH = Path(str(resources.files("bayes_ves") / "data" / "fmt-jpk-fd_spot3-0192.jpk-force"))
+if importlib.util.find_spec("afmformats") is None:
+    print('skipped: afmformats is not installed (pip install "bayes_ves[afm]"): instrument files cannot be read')
     raise SystemExit(0)
+print(f"reading {PATH.name} ({PATH.stat().st_size / 1e3:.0f} kB, bundled with bayes_ves)")
 
 # %%
 # What the file holds
@@ -121,7 +123,8 @@ ax.legend(fontsize=8)
 #
 # .. code-block:: bash
 #
-#     bayes-ves inspect fmt-jpk-fd_spot3-0192.jpk-force              # metadata, steps, raw and preprocessed plots
+#     cd "$(python -c 'from importlib import resources; print(resources.files("bayes_ves") / "data")')"
+#     bayes-ves inspect fmt-jpk-fd_spot3-0192.jpk-force --out ~/   # metadata, steps, raw and preprocessed plots
 #     bayes-ves fit fmt-jpk-fd_spot3-0192.jpk-force --max-force 2nN --points 300 --radius 10um
 #
 # This curve comes from a cell, so the tension model of a vesicle has little to

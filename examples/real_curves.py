@@ -4,10 +4,12 @@ Real curves: inspect, fit, check, and what the data identify
 
 Real force curves are rarely the clean curves of a simulation: their noise is
 correlated (slow waves, drift, interference), the radius is measured only roughly,
-and some curves do not come from vesicles at all. This example takes the JPK files
-of the shared test data (``../shared/data/afm``, or the folder named by
-``BAYES_VES_AFM_DATA``; from the afmformats test suite, curves on cells and gels)
-through the steps of ``bayes-ves inspect``, fits one of them, and reads the
+and some curves do not come from vesicles at all. This example takes the JPK file
+bundled with bayes_ves (``fmt-jpk-fd_spot3-0192.jpk-force`` in ``bayes_ves/data/``,
+from the afmformats test data under afmformats' MIT licence, a curve on a cell), and
+the other JPK files of a folder you name with ``BAYES_VES_AFM_DATA`` (the shared
+afmformats test data ``../shared/data/afm`` beside a development checkout is used
+when it is there), through the steps of ``bayes-ves inspect``, fits one of them, and reads the
 identifiability report. Those curves hold no vesicle indentation the tension model
 could explain, so the noise-model part uses a simulated curve with the pathologies
 of real GUV curves instead (:func:`bayes_ves.simulate_real_like`): a white-noise fit
@@ -27,8 +29,10 @@ process) fit, and the identifiability report of both.
 # preprocesses it (:func:`bayes_ves.load_curve`). Files that lack their calibration
 # are refused with a message naming what to pass.
 import argparse
+import importlib.util
 import os
 import warnings
+from importlib import resources
 from pathlib import Path
 
 import matplotlib.pyplot as plt
@@ -44,14 +48,19 @@ parser.add_argument("--out", type=Path, default=Path("real_curves_output"), help
 parser.add_argument("--points", type=int, default=400, help="bin each fitted curve to about this many points")
 args, _ = parser.parse_known_args()
 
+if importlib.util.find_spec("afmformats") is None:
+    print('skipped: afmformats is not installed (pip install "bayes_ves[afm]"): instrument files cannot be read')
+    raise SystemExit(0)
+#: The JPK file bundled with bayes_ves (a path inside the installed package).
+BUNDLED = Path(str(resources.files("bayes_ves") / "data" / "fmt-jpk-fd_spot3-0192.jpk-force"))
 HERE = Path(__file__).resolve().parent if "__file__" in globals() else Path.cwd()
 DATA = Path(os.environ.get("BAYES_VES_AFM_DATA", HERE.parent.parent / "shared" / "data" / "afm"))
-if not DATA.is_dir():
-    print(f"skipped: {DATA} is absent (the shared afmformats test data; set BAYES_VES_AFM_DATA to its folder)")
-    raise SystemExit(0)
+more = sorted(p for p in DATA.glob("*.jpk-force*") if p.name != BUNDLED.name) if DATA.is_dir() else []
+print(f"the bundled file and {len(more)} more JPK file(s)" + (f" of {DATA}" if more else
+      " (set BAYES_VES_AFM_DATA to a folder of JPK files to inspect yours too)"))
 
 loaded = {}
-for path in sorted(DATA.glob("*.jpk-force*")):
+for path in [BUNDLED, *more]:
     print(f"== {path.name}")
     try:
         raws = read_raw(path)
@@ -92,7 +101,7 @@ fig_files = fig
 # prior - the IdentifiabilityWarning says its interval is set by the prior, not the
 # data. (With the amplitudes against a prior bound, the exact integration of T0
 # and K_A also falls back to sampling them, with a ConvergenceWarning.)
-real = bv.load_curve(DATA / "fmt-jpk-fd_spot3-0192.jpk-force", settings=Preprocessing(n_points=args.points),
+real = bv.load_curve(BUNDLED, settings=Preprocessing(n_points=args.points),
                      radius=10e-6)
 with warnings.catch_warnings(record=True) as caught:
     warnings.simplefilter("always")

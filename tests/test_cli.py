@@ -3,7 +3,6 @@
 import os
 import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -12,6 +11,8 @@ from bayes_ves.cli import build_parser, main
 from bayes_ves.data import load_text
 from bayes_ves.demo import DEMO_FILE, demo_curve, make_demo_curve
 from bayes_ves.results import load_result
+
+from support import AFM_DATA, FAST_CLI, needs_afm_data, run_cli
 
 
 def test_help_lists_subcommands(capsys):
@@ -77,7 +78,7 @@ def test_demo_writes_report(tmp_path, capsys):
     assert (tmp_path / "demo" / "demo.nc").exists() and (tmp_path / "demo" / "demo_fit.png").exists()
 
 
-def test_pool_command(tmp_path, capsys):
+def test_pool_command(tmp_path, capsys, monkeypatch):
     import warnings
 
     from bayes_ves import fit, simulate_curve
@@ -100,6 +101,22 @@ def test_pool_command(tmp_path, capsys):
     assert "pooling 4 vesicles: bare 2, actin 2" in out and "actin - bare" in out and "P(> 0)" in out
     for name in ("pooled.nc", "pooled_summary.txt", "forest_K_A.png", "forest_T0.png", "difference_K_A.png"):
         assert (tmp_path / "pool" / name).exists(), name
+    # the summary says which sampler judged the hyperposterior (two vesicles a group: a funnel, emcee after the
+    # importance sampler's k-hat fails - said there too)
+    assert "hyperposterior: " in (tmp_path / "pool" / "pooled_summary.txt").read_text()
+    import bayes_ves.pooling as pooling
+
+    seen, real = [], pooling.pool
+
+    def short_pool(*a, **kw):                           # --sampler reaches pool(); a short chain keeps this quick
+        seen.append(kw["sampler"])
+        return real(*a, **{**kw, "steps": 200})
+
+    monkeypatch.setattr(pooling, "pool", short_pool)
+    assert main(["pool", *files, "--groups", str(tmp_path / "groups.csv"), "--sampler", "emcee",
+                 "--out", str(tmp_path / "pool_emcee")]) == 0
+    assert seen == ["emcee"] and "hyperposterior: emcee" in capsys.readouterr().out
+    assert "fell back" not in (tmp_path / "pool_emcee" / "pooled_summary.txt").read_text()
     (tmp_path / "bad.csv").write_text("file,group\nv0.nc,bare\n")
     assert main(["pool", *files, "--groups", str(tmp_path / "bad.csv"), "--out", str(tmp_path / "p2")]) == 2
     assert "has no row" in capsys.readouterr().err
@@ -107,20 +124,8 @@ def test_pool_command(tmp_path, capsys):
 
 # -- issue 20: small command-line cases ----------------------------------------------------------------------
 
-DATA = Path(os.environ.get("BAYES_VES_AFM_DATA", Path(__file__).resolve().parents[2] / "shared" / "data" / "afm"))
-needs_data = pytest.mark.skipif(not DATA.is_dir(), reason=f"the real AFM files are absent ({DATA}: the shared "
-                                "afmformats test data beside the repository, or BAYES_VES_AFM_DATA)")
-FAST = ["--max-steps", "300", "--no-plots"]
 
 
-def _run(capsys, *args):
-    try:
-        code = main([str(a) for a in args])
-    except SystemExit as exc:
-        code = exc.code
-    out, err = capsys.readouterr()
-    assert "Traceback" not in out + err
-    return code, out, err
 
 
 @pytest.fixture
@@ -147,29 +152,29 @@ def test_calibration_options_take_units(flag, text, value):
     ("--sensitivity", "60", "a plain number is in m/V, so this is 60 m/V; write the unit, e.g. 60nm"),
     ("--sensitivity", "60pN", "expected a length per volt, e.g. 60nm or 60nm/V")])
 def test_calibration_options_refuse_in_their_words(capsys, flag, text, expected):
-    code, _, err = _run(capsys, "fit", "x.jpk-force", flag, text)
+    code, _, err = run_cli(capsys, "fit", "x.jpk-force", flag, text)
     assert code == 2 and f"argument {flag}" in err and expected in err
 
 
-@needs_data
+@needs_afm_data
 @pytest.mark.parametrize(("name", "flags"), [
     ("fmt-jpk-cl_calibration_force-save-2015.02.04-11.25.21.294.jpk-force", ("--spring-constant", "--sensitivity")),
     ("fmt-jpk-fd_single-modified_2023.jpk-force", ("--spring-constant",)),
     ("fmt-afm-workshop-fd_single_2020-02-14_13.41.25.csv", ("--spring-constant", "--no-tip-correction"))])
 def test_calibration_advice_names_the_options(capsys, tmp_path, name, flags):
     pytest.importorskip("afmformats")
-    code, _, err = _run(capsys, "inspect", DATA / name, "--out", tmp_path)
+    code, _, err = run_cli(capsys, "inspect", AFM_DATA / name, "--out", tmp_path)
     assert code == 2
     for flag in flags:
         assert flag in err
     assert "load_curve(" not in err and "spring_constant=" not in err and "30mN/m" in err
 
 
-@needs_data
+@needs_afm_data
 def test_a_spring_constant_with_units_supplies_the_missing_calibration(capsys, tmp_path):
     pytest.importorskip("afmformats")
-    f = DATA / "fmt-afm-workshop-fd_single_2020-02-14_13.41.25.csv"          # holds no spring constant
-    code, out, err = _run(capsys, "inspect", f, "--spring-constant", "30pN/nm", "--out", tmp_path)
+    f = AFM_DATA / "fmt-afm-workshop-fd_single_2020-02-14_13.41.25.csv"          # holds no spring constant
+    code, out, err = run_cli(capsys, "inspect", f, "--spring-constant", "30pN/nm", "--out", tmp_path)
     assert code == 0, err
     assert "k = 0.03 N/m" in out and (tmp_path / f"{f.stem}_inspect.png").exists()
 
@@ -187,38 +192,38 @@ def test_jobs_beyond_the_curves_says_what_runs(capsys, tmp_path, curves, monkeyp
             super().__init__(max_workers=max_workers, **kw)
 
     monkeypatch.setattr(batch.cf, "ProcessPoolExecutor", Pool)
-    code, out, err = _run(capsys, "fit", *curves, "--jobs", "8", "--out", tmp_path / "o", *FAST)
+    code, out, err = run_cli(capsys, "fit", *curves, "--jobs", "8", "--out", tmp_path / "o", *FAST_CLI)
     assert code == 0, err
     assert "batch: 3 curves on 3 processes (--jobs 8 asked)" in out and sizes == [3]
-    code, out, _ = _run(capsys, "fit", *curves, "--jobs", "2", "--out", tmp_path / "o", "--no-resume", *FAST)
+    code, out, _ = run_cli(capsys, "fit", *curves, "--jobs", "2", "--out", tmp_path / "o", "--no-resume", *FAST_CLI)
     assert "batch: 3 curves on 2 processes ->" in out and "asked" not in out
-    code, out, _ = _run(capsys, "fit", *curves, "--jobs", "2", "--out", tmp_path / "o", *FAST)
+    code, out, _ = run_cli(capsys, "fit", *curves, "--jobs", "2", "--out", tmp_path / "o", *FAST_CLI)
     assert code == 0 and "batch: all 3 curves up to date" in out
 
 
 def test_the_same_seed_gives_the_same_numbers_alone_and_in_a_batch(capsys, tmp_path, curves):
-    assert _run(capsys, "fit", curves[0], "--seed", "5", "--out", tmp_path / "alone", *FAST)[0] == 0
-    assert _run(capsys, "fit", curves[1], curves[0], "--seed", "5", "--jobs", "2", "--out", tmp_path / "batch",
-                *FAST)[0] == 0
+    assert run_cli(capsys, "fit", curves[0], "--seed", "5", "--out", tmp_path / "alone", *FAST_CLI)[0] == 0
+    assert run_cli(capsys, "fit", curves[1], curves[0], "--seed", "5", "--jobs", "2", "--out", tmp_path / "batch",
+                *FAST_CLI)[0] == 0
     alone, batch = load_result(tmp_path / "alone" / "c0.nc"), load_result(tmp_path / "batch" / "c0.nc")
     assert alone.settings["seed"] == batch.settings["seed"]
     for name in ("T0", "K_A", "d0"):
         np.testing.assert_allclose(alone.samples(name), batch.samples(name), rtol=1e-12)
-    assert _run(capsys, "fit", curves[0], "--seed", "6", "--out", tmp_path / "alone", *FAST)[0] == 0   # refitted
+    assert run_cli(capsys, "fit", curves[0], "--seed", "6", "--out", tmp_path / "alone", *FAST_CLI)[0] == 0   # refitted
     assert not np.allclose(load_result(tmp_path / "alone" / "c0.nc").samples("T0"), alone.samples("T0"))
 
 
 @pytest.mark.parametrize("mode", [[], ["--jobs", "1"]], ids=["single", "batch"])
 def test_exit_status_2_for_unreadable_input(capsys, tmp_path, curves, mode):
     missing = tmp_path / "missing.csv"
-    code, out, err = _run(capsys, "fit", curves[0], missing, "--out", tmp_path / "o", *mode, *FAST)
+    code, out, err = run_cli(capsys, "fit", curves[0], missing, "--out", tmp_path / "o", *mode, *FAST_CLI)
     assert code == 2 and f"{missing}: no such file; check the path" in err
     assert not (tmp_path / "o").exists()                             # refused before any work
     corrupt = tmp_path / "corrupt.csv"
     corrupt.write_bytes(bytes(range(256)) * 8)
-    code, out, err = _run(capsys, "fit", corrupt, "--out", tmp_path / "o", *mode, *FAST)
+    code, out, err = run_cli(capsys, "fit", corrupt, "--out", tmp_path / "o", *mode, *FAST_CLI)
     assert code == 2 and "is a binary file, not text" in out + err
-    code, _, _ = _run(capsys, "fit", corrupt, curves[0], "--out", tmp_path / "o", *mode, *FAST)
+    code, _, _ = run_cli(capsys, "fit", corrupt, curves[0], "--out", tmp_path / "o", *mode, *FAST_CLI)
     assert code == 1                                                 # one read and fitted, one not
 
 
@@ -244,5 +249,5 @@ def test_an_ascii_locale_does_not_break_the_output(tmp_path):
 def test_an_unwritable_output_folder_even_for_root(capsys, curves):
     # tests/test_bad_input.py::test_read_only_output_folder is skipped as root (chmod does not stop root);
     # /proc refuses new files to everyone, so this runs on any Linux machine, as any user
-    code, out, err = _run(capsys, "fit", curves[0], "--out", "/proc", *FAST)
+    code, out, err = run_cli(capsys, "fit", curves[0], "--out", "/proc", *FAST_CLI)
     assert code == 2 and "cannot write into the output folder /proc" in err and "points; radius" not in out

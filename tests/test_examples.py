@@ -1,22 +1,21 @@
 """The examples run headless, as scripts, and write what they promise.
 
 Each example is also a page of the documentation's gallery (sphinx-gallery runs it at
-build time); here it runs with small sizes.  Examples that read the real instrument
-files of ../shared/data/afm are skipped when that folder is absent.
+build time); here it runs with small sizes.  The instrument-file examples run on the file
+bundled with the package; the force-map example needs ../shared/data/afm and says so
+without it.
 """
 
 import csv
-import os
 import runpy
 import sys
 from pathlib import Path
 
 import pytest
 
+from support import AFM_DATA, needs_afm_data
+
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
-DATA = Path(os.environ.get("BAYES_VES_AFM_DATA", Path(__file__).resolve().parents[2] / "shared" / "data" / "afm"))
-needs_data = pytest.mark.skipif(not DATA.is_dir(), reason=f"the real AFM files are absent ({DATA}: the shared "
-                                "afmformats test data beside the repository, or BAYES_VES_AFM_DATA)")
 
 
 @pytest.fixture(autouse=True)
@@ -38,7 +37,7 @@ def run(monkeypatch, name, *args):
 def test_every_example_is_tested():
     """A new example gets a test here (and a place in docs/_ext/gallery_args.ORDER)."""
     tested = {"forward_model.py", "fit_one_curve.py", "instrument_file.py", "real_curves.py", "noise_models.py",
-              "tension_vs_hertz.py", "force_map.py", "bare_vs_actin.py"}
+              "tension_vs_hertz.py", "force_map.py", "bare_vs_actin.py", "write_report.py"}
     assert {p.name for p in EXAMPLES.glob("*.py")} == tested
 
 
@@ -61,8 +60,10 @@ def test_fit_one_curve_example(tmp_path, monkeypatch, capsys):
         assert (tmp_path / f"fig4_{name}.png").stat().st_size > 20_000
 
 
-@needs_data
 def test_instrument_file_example(tmp_path, monkeypatch, capsys):
+    """Runs on the instrument file bundled with the package: a user with only the repository has it."""
+    pytest.importorskip("afmformats")
+    monkeypatch.setenv("BAYES_VES_AFM_DATA", str(tmp_path / "absent"))
     run(monkeypatch, "instrument_file.py", "--out", tmp_path)
     text = capsys.readouterr().out
     assert "tip position = height - force/k" in text and "binned" in text
@@ -70,7 +71,7 @@ def test_instrument_file_example(tmp_path, monkeypatch, capsys):
     assert (tmp_path / "crop_and_bin.png").stat().st_size > 10_000
 
 
-@pytest.mark.parametrize("name", ["instrument_file.py", "real_curves.py", "force_map.py"])
+@pytest.mark.parametrize("name", ["force_map.py"])
 def test_examples_without_the_data_say_so(name, tmp_path, monkeypatch, capsys):
     monkeypatch.setenv("BAYES_VES_AFM_DATA", str(tmp_path / "absent"))
     with pytest.raises(SystemExit) as stop:
@@ -79,11 +80,15 @@ def test_examples_without_the_data_say_so(name, tmp_path, monkeypatch, capsys):
     assert not any(tmp_path.iterdir())
 
 
-@needs_data
 def test_real_curves_example(tmp_path, monkeypatch, capsys):
+    """With the bundled file alone (as a user has it), and with the shared files where they are."""
+    pytest.importorskip("afmformats")
     run(monkeypatch, "real_curves.py", "--out", tmp_path, "--points", 300)
     text = capsys.readouterr().out
-    assert "refused:" in text and "lacks spring constant" in text            # inspect: a file without calibration
+    if AFM_DATA.is_dir():
+        assert "refused:" in text and "lacks spring constant" in text        # inspect: a file without calibration
+    else:
+        assert "the bundled file and 0 more JPK file(s)" in text
     assert "'K_A': 'on_bound'" in text                                       # the real cell curve: K_A flagged
     assert "structured: True" in text and "the residuals are structured" in text   # the white-noise fit's checks
     assert "(one-step-ahead predictive)" in text                              # the GP fit's checks
@@ -107,7 +112,7 @@ def test_tension_vs_hertz_example(tmp_path, monkeypatch, capsys):
     assert len(list(tmp_path.glob("*.nc"))) == 4 and (tmp_path / "residuals.png").exists()
 
 
-@needs_data
+@needs_afm_data
 def test_force_map_example(tmp_path, monkeypatch, capsys):
     run(monkeypatch, "force_map.py", "--out", tmp_path, "--points", 400, "--jobs", 2)
     text = capsys.readouterr().out
@@ -116,6 +121,14 @@ def test_force_map_example(tmp_path, monkeypatch, capsys):
     assert len(rows) == 4 and all(r["status"].startswith("done") for r in rows)
     assert "'done (up to date)'" in text                                      # the rerun skipped every curve
     assert (tmp_path / "maps.png").stat().st_size > 10_000
+
+
+def test_write_report_example(tmp_path, monkeypatch, capsys):
+    run(monkeypatch, "write_report.py", "--out", tmp_path, "--points", 200)
+    text = capsys.readouterr().out
+    page = tmp_path / "study" / "report.html"
+    assert page.stat().st_size > 100_000 and "data:image/png;base64" in page.read_text(encoding="utf-8")
+    assert "screenshot:" in text or "chromium is not installed" in text
 
 
 def test_bare_vs_actin_example(tmp_path, monkeypatch, capsys):

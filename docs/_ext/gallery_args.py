@@ -18,6 +18,7 @@ ORDER = [
     "tension_vs_hertz.py",
     "force_map.py",
     "bare_vs_actin.py",
+    "write_report.py",
 ]
 
 #: Command-line arguments of each example in the gallery build: small and fast; outputs
@@ -25,6 +26,7 @@ ORDER = [
 _ARGS = {
     "forward_model.py": lambda out: ["--out", str(out / "fig2_forward_model.png")],
     "bare_vs_actin.py": lambda out: ["--out", str(out), "--points", "400", "--draws", "300"],
+    "write_report.py": lambda out: ["--out", str(out), "--points", "250"],
 }
 
 
