@@ -167,7 +167,7 @@ class MarginalPosterior:
         return lp
 
     # -- the Gaussian block ----------------------------------------------------------------
-    def _columns(self, v: dict) -> tuple[np.ndarray, np.ndarray]:
+    def columns(self, v: dict) -> tuple[np.ndarray, np.ndarray]:
         """Columns [y, every amplitude's basis..., 1, depth] (W, N, 3 + K) and the in-domain flag (W,)."""
         fm, n = self.force_model, self.depth.size
         w = v["d0"].shape[0]
@@ -205,7 +205,7 @@ class MarginalPosterior:
             T[:, 1 + m, self._column(name)] = 1.0
         return T
 
-    def _gram(self, v: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def gram(self, v: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Xᵀ C⁻¹ X (W, 1 + M, 1 + M) of [y - known part, integrated columns], log|C| (W,), in-domain (W,)."""
         nm = self.noise_model
         got = None
@@ -219,7 +219,7 @@ class MarginalPosterior:
                 and (fused := nm.gram_from_table(self.force, v, table[0])) is not None:
             (gram, logdet), inside = fused, table[1]
         else:
-            X, inside = self._columns(v)
+            X, inside = self.columns(v)
             gram, logdet = nm.gram(X, v)
         T = self._projection(v)
         return T @ gram @ np.swapaxes(T, 1, 2), logdet, inside
@@ -236,7 +236,7 @@ class MarginalPosterior:
         log_marginal : ndarray, shape (W,)
             ``log p(y | phi)`` (-inf outside the domain or where the block is singular).
         """
-        gram, logdet_c, inside = self._gram(v)
+        gram, logdet_c, inside = self.gram(v)
         n, m = self.depth.size, len(self.linear)
         s = gram[:, 0, 0].copy()
         bvec = gram[:, 1:, 0].copy()
@@ -295,12 +295,12 @@ class MarginalPosterior:
         out = np.zeros(mean.shape[0])
         sd = np.sqrt(np.sum(root * root, axis=2))
         if self.exact is not None and exact:
-            out += self._exact_grid(mean[:, self._exact_k], sd[:, self._exact_k])[2]
+            out += self.exact_grid(mean[:, self._exact_k], sd[:, self._exact_k])[2]
         return prior_at_means(self._weighted, mean, sd, out)
 
     _N_GRID = 257
 
-    def _exact_grid(self, m: np.ndarray, s: np.ndarray):
+    def exact_grid(self, m: np.ndarray, s: np.ndarray):
         """The exact amplitude's conditional under its prior on a grid: nodes a (W, G) in log spacing
         over the prior range where N(a; m, s) is not negligible, the log density log pi(a) N(a; m, s)
         in log(a) (W, G), and log E[pi(a)] (W,) by the trapezoid rule in log(a)."""
@@ -333,10 +333,10 @@ class MarginalPosterior:
         logE[bad] = -np.inf
         return logs, cells, logE
 
-    def _draw_exact(self, m, s, rng):
+    def draw_exact(self, m, s, rng):
         """Draws of the exact amplitude from pi(a) N(a; m, s) (W,), by inverse CDF on the grid (linear
         within a cell in log(a))."""
-        logs, cells, _ = self._exact_grid(m, s)
+        logs, cells, _ = self.exact_grid(m, s)
         c = np.cumsum(cells, axis=1)
         c /= c[:, -1:]
         q = rng.uniform(size=m.shape)
@@ -374,7 +374,7 @@ class MarginalPosterior:
             q = self._exact_k
             cov = np.einsum("wik,wjk->wij", root, root)
             sq = np.sqrt(cov[:, q, q])
-            aq = self._draw_exact(mean[:, q], sq, rng)
+            aq = self.draw_exact(mean[:, q], sq, rng)
             gain = cov[:, :, q] / cov[:, q, q][:, None]                      # (W, M)
             cmean = mean + gain * (aq - mean[:, q])[:, None]
             ccov = cov - gain[:, :, None] * cov[:, q, :][:, None, :]

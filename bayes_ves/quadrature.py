@@ -206,7 +206,7 @@ class ScaleMarginal:
         if not ok.any():
             return lp, aux
         v = self.unit_rows(Z[ok])
-        gram, logdet1, domain = self.mpost._gram(v)
+        gram, logdet1, domain = self.mpost.gram(v)
         mean, root, quad, logdet_a, good = solve_block(gram[:, 1:, 1:], gram[:, 1:, 0], gram[:, 0, 0],
                                                        domain & np.isfinite(logdet1))
         lo, hi = self.scale_interval(v)
@@ -247,7 +247,7 @@ class ScaleMarginal:
         valid = np.isfinite(m) & np.isfinite(sd) & (sd > 0)
         out = np.full(m.shape, -np.inf)
         if valid.any():
-            out[valid] = self.mpost._exact_grid(m[valid], sd[valid])[2]
+            out[valid] = self.mpost.exact_grid(m[valid], sd[valid])[2]
         return out
 
     def _log_exact(self, mean, root, quad, lo, hi):
@@ -307,7 +307,7 @@ class ScaleMarginal:
             prior = self.priors[q]
             aq = np.full(mean.shape[0], prior.lo)            # rows outside the support: weight zero below
             if valid.any():
-                aq[valid] = self.mpost._draw_exact(mean[valid, q], s[valid] * sd1[valid], rng)
+                aq[valid] = self.mpost.draw_exact(mean[valid, q], s[valid] * sd1[valid], rng)
             logw[~valid] = -np.inf
             cov1[~valid] = np.eye(cov1.shape[1])
             sd1 = np.where(valid, sd1, 1.0)

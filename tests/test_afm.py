@@ -5,7 +5,6 @@ vesicles: the tests judge reading and the pipeline, not the tension model's numb
 """
 
 import warnings
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -19,11 +18,10 @@ from bayes_ves.loading import is_text_file
 from bayes_ves.preprocess import Preprocessing, preprocess, robust_noise
 from bayes_ves.sampling import ConvergenceWarning
 
+from support import AFM_DATA, needs_afm_data
+
 pytest.importorskip("afmformats", reason="afmformats (extra 'afm') is not installed")
 
-DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "afm"
-needs_data = pytest.mark.skipif(not DATA.is_dir(), reason=f"real AFM files not found at {DATA} "
-                                                          "(the shared data folder beside the repository)")
 
 READABLE = {  # file -> (curves, keyword arguments needed)
     "fmt-jpk-fd_spot3-0192.jpk-force": (1, {}),
@@ -38,11 +36,11 @@ READABLE = {  # file -> (curves, keyword arguments needed)
 }
 
 
-@needs_data
+@needs_afm_data
 @pytest.mark.parametrize("name", sorted(READABLE))
 def test_real_files_load(name):
     n, kw = READABLE[name]
-    out = load_curve(DATA / name, **kw)
+    out = load_curve(AFM_DATA / name, **kw)
     curves = out if isinstance(out, list) else [out]
     assert len(curves) == n
     for c in curves:
@@ -55,19 +53,19 @@ def test_real_files_load(name):
         assert len({c.position for c in curves}) == n        # force map: each curve has its position
 
 
-@needs_data
+@needs_afm_data
 def test_files_without_calibration_say_how_to_pass_it():
     with pytest.raises(ValueError, match=r"lacks spring constant: pass load_curve\(path, spring_constant="):
-        load_curve(DATA / "fmt-jpk-fd_single-modified_2023.jpk-force")
+        load_curve(AFM_DATA / "fmt-jpk-fd_single-modified_2023.jpk-force")
     # with the spring constant supplied it reads, but its approach never touches the sample
     with pytest.raises(ValueError, match="no contact found"):
-        load_curve(DATA / "fmt-jpk-fd_single-modified_2023.jpk-force", spring_constant=0.05)
+        load_curve(AFM_DATA / "fmt-jpk-fd_single-modified_2023.jpk-force", spring_constant=0.05)
     with pytest.raises(ValueError, match=r"--spring-constant.*--sensitivity"):
-        load_curve(DATA / "fmt-jpk-cl_calibration_force-save-2015.02.04-11.25.21.294.jpk-force")
+        load_curve(AFM_DATA / "fmt-jpk-cl_calibration_force-save-2015.02.04-11.25.21.294.jpk-force")
     with pytest.raises(ValueError, match="sensitivity"):
-        load_curve(DATA / "fmt-ntmdt-txt-fd_2015_01_17_gel4-0,1_mQ_adh_6B_Curve_DFL_Height_51.txt")
+        load_curve(AFM_DATA / "fmt-ntmdt-txt-fd_2015_01_17_gel4-0,1_mQ_adh_6B_Curve_DFL_Height_51.txt")
     with pytest.raises(ValueError, match=r"spring constant is unknown.*--spring-constant"):
-        load_curve(DATA / "fmt-afm-workshop-fd_single_2020-02-14_13.41.25.csv")
+        load_curve(AFM_DATA / "fmt-afm-workshop-fd_single_2020-02-14_13.41.25.csv")
 
 
 REFUSED = {  # file -> what the message must say (each also read in test_files_without_calibration_say_how_to_pass_it)
@@ -76,13 +74,13 @@ REFUSED = {  # file -> what the message must say (each also read in test_files_w
 }
 
 
-@needs_data
+@needs_afm_data
 def test_every_real_file_is_read_or_refused_with_its_reason():
-    files = sorted(p.name for p in DATA.iterdir() if not p.name.startswith(("README", "LICENSE")))
+    files = sorted(p.name for p in AFM_DATA.iterdir() if not p.name.startswith(("README", "LICENSE")))
     assert files == sorted(READABLE | REFUSED), "a file in the shared folder that no test reads"
     for name, match in REFUSED.items():
         with pytest.raises(DataFormatError, match=match):
-            load_curve(DATA / name)
+            load_curve(AFM_DATA / name)
 
 
 TEXT_EXPORTS = {  # the real text exports: each refused by the table reader, naming its format and load_curve
@@ -92,29 +90,29 @@ TEXT_EXPORTS = {  # the real text exports: each refused by the table reader, nam
 }
 
 
-@needs_data
+@needs_afm_data
 @pytest.mark.parametrize("name", sorted(TEXT_EXPORTS))
 def test_real_text_exports_are_refused_by_the_table_reader_with_the_reason(name):
     # before: "line 2 is not two numbers", "depths reach 8000 m" and numpy's own ValueError (.tab)
-    assert not is_text_file(DATA / name)
+    assert not is_text_file(AFM_DATA / name)
     with pytest.raises(DataFormatError) as exc:
-        load_text(DATA / name)
+        load_text(AFM_DATA / name)
     msg = str(exc.value)
     assert name in msg and TEXT_EXPORTS[name] in msg and "bayes_ves.load_curve(path" in msg and "bayes-ves fit" in msg
     _, kw = READABLE[name]
-    assert isinstance(load_curve(DATA / name, **kw), ForceCurve)       # the loader that reads it
+    assert isinstance(load_curve(AFM_DATA / name, **kw), ForceCurve)       # the loader that reads it
 
 
-@needs_data
+@needs_afm_data
 def test_text_detection_and_segments():
-    assert is_afm_text(DATA / "fmt-afm-workshop-fd_single_2020-02-14_13.41.25.csv")
-    assert is_afm_text(DATA / "fmt-ntmdt-txt-fd_2015_01_17_gel4-0,1_mQ_adh_6B_Curve_DFL_Height_51.txt")
-    raw = read_raw(DATA / "fmt-igor-fd_U3_3_p10004.ibw")[0]
+    assert is_afm_text(AFM_DATA / "fmt-afm-workshop-fd_single_2020-02-14_13.41.25.csv")
+    assert is_afm_text(AFM_DATA / "fmt-ntmdt-txt-fd_2015_01_17_gel4-0,1_mQ_adh_6B_Curve_DFL_Height_51.txt")
+    raw = read_raw(AFM_DATA / "fmt-igor-fd_U3_3_p10004.ibw")[0]
     with pytest.raises(ValueError, match="no retract segment"):
         raw.select("retract")
-    c = load_curve(DATA / "fmt-igor-fd_U3_3_p10004.ibw")
+    c = load_curve(AFM_DATA / "fmt-igor-fd_U3_3_p10004.ibw")
     assert any("turns around" in s for s in c.steps)        # approach and retract in one segment
-    retract = load_curve(DATA / "fmt-jpk-fd_spot3-0192.jpk-force", segment="retract")
+    retract = load_curve(AFM_DATA / "fmt-jpk-fd_spot3-0192.jpk-force", segment="retract")
     assert retract.n_points > 20
 
 
@@ -201,9 +199,9 @@ def test_raw_to_posterior_end_to_end():
         assert row["q05"] - 2 * row["sd"] <= truth <= row["q95"] + 2 * row["sd"], (par, row.to_dict())
 
 
-@needs_data
+@needs_afm_data
 def test_cli_fits_a_real_jpk_file(tmp_path, capsys):
-    f = DATA / "fmt-jpk-fd_spot3-0192.jpk-force"
+    f = AFM_DATA / "fmt-jpk-fd_spot3-0192.jpk-force"
     assert main(["fit", str(f), "--radius", "10um", "--points", "600", "--seed", "1", "--max-steps", "3000",
                  "--out", str(tmp_path), "--no-plots"]) == 0
     out = capsys.readouterr().out

@@ -11,28 +11,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from bayes_ves import simulate_curve
 from bayes_ves.cli import main
 from bayes_ves.data import MAX_POINTS, load_text, save_text
 from bayes_ves.errors import BadValueError, DataFormatError, OutputError
 
-DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "afm"
-FAST = ["--max-steps", "300", "--no-plots"]
-
-
-def _curve(rng=0, **kw):
-    return simulate_curve(T0=5e-4, K_A=0.1, radius=10e-6, n_points=150, max_depth_m=2e-6, rng=rng, **kw)
-
-
-def _cli(capsys, *args):
-    """(exit status, stdout, stderr) of the CLI, with argparse's exits turned into a status."""
-    try:
-        code = main([str(a) for a in args])
-    except SystemExit as exc:
-        code = exc.code
-    out, err = capsys.readouterr()
-    assert "Traceback" not in out + err
-    return code, out, err
+from support import AFM_DATA, FAST_CLI, run_cli, small_curve
 
 
 def _table(path, header, rows, sep=",", encoding="utf-8"):
@@ -44,13 +27,13 @@ def _table(path, header, rows, sep=",", encoding="utf-8"):
 @pytest.fixture(scope="module")
 def um_nn():
     """The tiny curve as (depth µm, force nN) rows."""
-    c = _curve()
+    c = small_curve()
     return np.column_stack([c.depth * 1e6, c.force * 1e9])
 
 
 @pytest.fixture
 def sim(tmp_path):
-    return save_text(_curve(), tmp_path / "sim.csv")
+    return save_text(small_curve(), tmp_path / "sim.csv")
 
 
 # -- 2. command-line arguments: refused by argparse (exit 2) before any work, naming flag and fix ---------------
@@ -77,34 +60,34 @@ ARG_CASES = [
 
 @pytest.mark.parametrize(("extra", "flag", "expected"), ARG_CASES, ids=[" ".join(c[0]) for c in ARG_CASES])
 def test_bad_arguments(capsys, tmp_path, sim, extra, flag, expected):
-    code, _, err = _cli(capsys, "fit", sim, "--out", tmp_path / "o", *extra)
+    code, _, err = run_cli(capsys, "fit", sim, "--out", tmp_path / "o", *extra)
     assert code == 2
     assert f"argument {flag}" in err and expected in err and extra[1] in err
     assert not (tmp_path / "o").exists()             # refused before any work
 
 
 def test_walkers_too_few_for_the_model(capsys, tmp_path, sim):
-    code, _, err = _cli(capsys, "fit", sim, "--walkers", "6", "--out", tmp_path / "o", *FAST)
+    code, _, err = run_cli(capsys, "fit", sim, "--walkers", "6", "--out", tmp_path / "o", *FAST_CLI)
     assert code == 1
     assert "--walkers 6 is too few" in err and "at least 12 walkers" in err
 
 
 def test_radius_sd_without_a_measured_radius(capsys, tmp_path, sim):
-    code, _, err = _cli(capsys, "fit", sim, "--radius", "unknown", "--radius-sd", "1um", "--out", tmp_path / "o")
+    code, _, err = run_cli(capsys, "fit", sim, "--radius", "unknown", "--radius-sd", "1um", "--out", tmp_path / "o")
     assert code == 2
     assert "--radius-sd 1um needs a measured radius" in err and "--radius 11.4um --radius-sd" in err
 
 
 def test_missing_radius_in_cli_words(capsys, tmp_path, um_nn):
     f = _table(tmp_path / "norad.csv", "depth [um],force [nN]", um_nn)
-    code, _, err = _cli(capsys, "fit", f, "--out", tmp_path / "o", *FAST)
+    code, _, err = run_cli(capsys, "fit", f, "--out", tmp_path / "o", *FAST_CLI)
     assert code == 1
     assert "--radius 11.4um" in err and "--radius unknown" in err and "radius=None" not in err
 
 
 def test_missing_radius_in_batch_mode(capsys, tmp_path, um_nn):
     f = _table(tmp_path / "norad.csv", "depth [um],force [nN]", um_nn)
-    code, out, _ = _cli(capsys, "fit", f, "--jobs", "1", "--out", tmp_path / "o", *FAST)
+    code, out, _ = run_cli(capsys, "fit", f, "--jobs", "1", "--out", tmp_path / "o", *FAST_CLI)
     assert code == 1
     assert "--radius 11.4um" in out and "--radius unknown" in out and "radius=None" not in out
 
@@ -114,10 +97,10 @@ def test_missing_radius_in_batch_mode(capsys, tmp_path, um_nn):
     (["--spring-constant", "0.03"], "--spring-constant apply to instrument files"),
 ])
 def test_options_for_the_other_kind_of_file_are_refused(capsys, tmp_path, sim, extra, expected):
-    target = sim if "--spring-constant" in extra else DATA / "fmt-jpk-fd_spot3-0192.jpk-force"
+    target = sim if "--spring-constant" in extra else AFM_DATA / "fmt-jpk-fd_spot3-0192.jpk-force"
     if not Path(target).exists():
-        pytest.skip(f"real AFM files not found at {DATA}")
-    code, _, err = _cli(capsys, "fit", target, "--radius", "10um", "--out", tmp_path / "o", *extra, *FAST)
+        pytest.skip(f"real AFM files not found at {AFM_DATA}")
+    code, _, err = run_cli(capsys, "fit", target, "--radius", "10um", "--out", tmp_path / "o", *extra, *FAST_CLI)
     assert code == 2 and expected in err
 
 
@@ -140,7 +123,7 @@ def test_header_units_refused(capsys, tmp_path, um_nn, header, what, expected):
     with pytest.raises(DataFormatError, match=r"column|unit") as exc:
         load_text(f)
     assert what in str(exc.value) and expected in str(exc.value)
-    code, _, err = _cli(capsys, "fit", f, "--radius", "10um", "--out", tmp_path / "o", *FAST)
+    code, _, err = run_cli(capsys, "fit", f, "--radius", "10um", "--out", tmp_path / "o", *FAST_CLI)
     assert code == 2 and what in err
 
 
@@ -208,9 +191,10 @@ def test_points_and_max_force_apply_to_text_files(capsys, tmp_path, sim):
     c = load_text(sim, n_points=50, max_force=0.5e-9)
     assert c.n_points == 50 and c.force.max() < 0.5e-9
     assert any("crop to force <= 5e-10 N" in s for s in c.steps) and any("binned" in s for s in c.steps)
-    code, out, _ = _cli(capsys, "fit", sim, "--points", "60", "--max-force", "0.6nN", "--out", tmp_path / "o", *FAST)
+    code, out, _ = run_cli(capsys, "fit", sim, "--points", "60", "--max-force", "0.6nN", "--out", tmp_path / "o",
+                           *FAST_CLI)
     assert code == 0 and "sim.csv: 60 points" in out
-    code, _, err = _cli(capsys, "fit", sim, "--max-force", "1pN", "--out", tmp_path / "o", *FAST)
+    code, _, err = run_cli(capsys, "fit", sim, "--max-force", "1pN", "--out", tmp_path / "o", *FAST_CLI)
     assert code == 2 and "--max-force" in err and "raise it" in err
 
 
@@ -252,13 +236,13 @@ def test_hostile_text_files(capsys, tmp_path, what, make, expected):
     with pytest.raises(DataFormatError) as exc:
         load_text(p)
     assert expected in str(exc.value)
-    code, _, err = _cli(capsys, "fit", p, "--radius", "10um", "--out", tmp_path / "o", *FAST)
+    code, _, err = run_cli(capsys, "fit", p, "--radius", "10um", "--out", tmp_path / "o", *FAST_CLI)
     assert code == 2 and expected in err
 
 
 def test_a_folder_instead_of_a_file(capsys, tmp_path):
     (tmp_path / "dir.csv").mkdir()
-    code, _, err = _cli(capsys, "fit", tmp_path / "dir.csv", "--radius", "10um", "--out", tmp_path / "o")
+    code, _, err = run_cli(capsys, "fit", tmp_path / "dir.csv", "--radius", "10um", "--out", tmp_path / "o")
     assert code == 2 and "is a folder, not a file" in err
 
 
@@ -266,7 +250,7 @@ def test_library_bad_values():
     with pytest.raises(BadValueError, match="n_points=5"):
         from bayes_ves.data import bin_points
 
-        bin_points(_curve(), 5)
+        bin_points(small_curve(), 5)
 
 
 # -- 1. no traceback reaches a CLI user -----------------------------------------------------------------------
@@ -279,7 +263,7 @@ def test_internal_errors_are_one_line(monkeypatch, capsys, tmp_path, sim):
 
     monkeypatch.setattr(cli, "_cmd_fit", boom)
     monkeypatch.delenv("BAYES_VES_DEBUG", raising=False)
-    code, _, err = _cli(capsys, "fit", sim)
+    code, _, err = run_cli(capsys, "fit", sim)
     assert code == 1
     assert err.strip().splitlines() == [err.strip()]          # one line
     assert "error: internal error (RuntimeError: something broke); please report it" in err
@@ -296,18 +280,18 @@ def test_interrupt_exits_130(monkeypatch, capsys, sim):
         raise KeyboardInterrupt
 
     monkeypatch.setattr(cli, "_cmd_fit", stop)
-    code, _, err = _cli(capsys, "fit", sim)
+    code, _, err = run_cli(capsys, "fit", sim)
     assert code == 130 and "error: interrupted" in err
 
 
 def test_unwritable_output_folder_is_refused_before_any_fit(capsys, tmp_path, sim):
     blocker = tmp_path / "file.txt"
     blocker.write_text("x")
-    code, out, err = _cli(capsys, "fit", sim, "--out", blocker / "sub", *FAST)
+    code, out, err = run_cli(capsys, "fit", sim, "--out", blocker / "sub", *FAST_CLI)
     assert code == 2
     assert f"cannot create the output folder {blocker / 'sub'}" in err and "--out" in err
     assert "points; radius" not in out                          # nothing was fitted
-    code, _, err = _cli(capsys, "fit", sim, "--jobs", "1", "--out", blocker / "sub", *FAST)
+    code, _, err = run_cli(capsys, "fit", sim, "--jobs", "1", "--out", blocker / "sub", *FAST_CLI)
     assert code == 2 and "cannot create the output folder" in err
     with pytest.raises(OutputError, match="exists as a file"):
         from bayes_ves.batch import check_output_folder
@@ -322,7 +306,7 @@ def test_read_only_output_folder(capsys, tmp_path, sim):
     ro.mkdir()
     ro.chmod(0o555)
     try:
-        code, _, err = _cli(capsys, "fit", sim, "--out", ro, *FAST)
+        code, _, err = run_cli(capsys, "fit", sim, "--out", ro, *FAST_CLI)
     finally:
         ro.chmod(0o755)
     assert code == 2 and f"cannot write into the output folder {ro}" in err
@@ -335,7 +319,7 @@ def same_stem(tmp_path):
     paths = []
     for k, folder in enumerate(("a", "b")):
         (tmp_path / folder).mkdir()
-        paths.append(save_text(_curve(rng=k), tmp_path / folder / "c.csv"))
+        paths.append(save_text(small_curve(rng=k), tmp_path / folder / "c.csv"))
     return paths
 
 
@@ -344,7 +328,7 @@ def same_stem(tmp_path):
 def test_same_stem_in_two_folders(capsys, tmp_path, same_stem, order, mode):
     files = same_stem if order == 0 else same_stem[::-1]
     out = tmp_path / "o"
-    code, _, _ = _cli(capsys, "fit", *files, "--out", out, *mode, *FAST)
+    code, _, _ = run_cli(capsys, "fit", *files, "--out", out, *mode, *FAST_CLI)
     assert code == 0
     from bayes_ves.batch import stored_input
 
@@ -355,28 +339,28 @@ def test_same_stem_in_two_folders(capsys, tmp_path, same_stem, order, mode):
 
 def test_single_mode_never_overwrites_another_inputs_result(capsys, tmp_path, same_stem):
     out = tmp_path / "o"
-    assert _cli(capsys, "fit", same_stem[0], "--out", out, *FAST)[0] == 0
+    assert run_cli(capsys, "fit", same_stem[0], "--out", out, *FAST_CLI)[0] == 0
     before = (out / "c.nc").stat().st_mtime_ns
-    code, out_text, _ = _cli(capsys, "fit", same_stem[1], "--out", out, *FAST)
+    code, out_text, _ = run_cli(capsys, "fit", same_stem[1], "--out", out, *FAST_CLI)
     assert code == 0 and "holds the fit of another input; writing this one as b__c.nc" in out_text
     assert (out / "c.nc").stat().st_mtime_ns == before and (out / "b__c.nc").exists()
-    code, out_text, _ = _cli(capsys, "fit", same_stem[0], "--out", out, *FAST)
+    code, out_text, _ = run_cli(capsys, "fit", same_stem[0], "--out", out, *FAST_CLI)
     assert code == 0 and "replacing" in out_text and "an earlier fit of the same input" in out_text
 
 
 def test_file_given_twice_is_fitted_once(capsys, tmp_path, sim):
-    code, out, _ = _cli(capsys, "fit", sim, sim, "--out", tmp_path / "o", *FAST)
+    code, out, _ = run_cli(capsys, "fit", sim, sim, "--out", tmp_path / "o", *FAST_CLI)
     assert code == 0 and "given twice; fitted once" in out and out.count("sim.csv: 150 points") == 1
 
 
-@pytest.mark.skipif(not DATA.is_dir(), reason=f"real AFM files not found at {DATA}")
+@pytest.mark.skipif(not AFM_DATA.is_dir(), reason=f"real AFM files not found at {AFM_DATA}")
 def test_force_map_index_in_the_name(capsys, tmp_path):
     pytest.importorskip("afmformats")
-    f = DATA / "fmt-jpk-fd_map2x2_extracted.jpk-force-map"
+    f = AFM_DATA / "fmt-jpk-fd_map2x2_extracted.jpk-force-map"
     out = tmp_path / "o"
     for k in (0, 1):
-        code, _, err = _cli(capsys, "fit", f, "--index", k, "--radius", "10um", "--points", "1000", "--out", out,
-                            *FAST)
+        code, _, err = run_cli(capsys, "fit", f, "--index", k, "--radius", "10um", "--points", "1000", "--out", out,
+                            *FAST_CLI)
         assert code == 0, err
     assert (out / f"{f.stem}_idx000.nc").exists() and (out / f"{f.stem}_idx001.nc").exists()
     assert not (out / f"{f.stem}.nc").exists()
@@ -393,7 +377,7 @@ def results(tmp_path_factory):
     for k in range(3):
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            paths.append(fit(_curve(rng=k), seed=k, max_steps=300).to_netcdf(d / f"v{k}.nc"))
+            paths.append(fit(small_curve(rng=k), seed=k, max_steps=300).to_netcdf(d / f"v{k}.nc"))
     return paths
 
 
@@ -413,7 +397,7 @@ def test_groups_file(capsys, tmp_path, results, what, rows, pick, expected):
     g = tmp_path / "groups.csv"
     g.write_text(rows if rows.startswith("name") else "file,group\n" + rows)
     files = [results[k] for k in (pick or range(3))]
-    code, _, err = _cli(capsys, "pool", *files, "--groups", g, "--out", tmp_path / "p")
+    code, _, err = run_cli(capsys, "pool", *files, "--groups", g, "--out", tmp_path / "p")
     assert code == 2 and expected in err
     assert not (tmp_path / "p").exists()
 
@@ -465,19 +449,19 @@ def test_a_table_that_looks_like_an_instrument_export_is_read_as_a_table(capsys,
 
     c = load_curve(p, depth_unit="um", force_unit="nN")
     np.testing.assert_allclose(c.depth, um_nn[:, 0] * 1e-6, atol=1e-13)
-    code, out, err = _cli(capsys, "fit", p, "--radius", "10um", "--depth-unit", "um", "--force-unit", "nN",
-                          "--out", tmp_path / "o", *FAST)
+    code, out, err = run_cli(capsys, "fit", p, "--radius", "10um", "--depth-unit", "um", "--force-unit", "nN",
+                          "--out", tmp_path / "o", *FAST_CLI)
     assert code == 0, err
     assert "excel.txt: 150 points" in out
 
 
 def test_other_commands_writing_under_a_file(capsys, tmp_path, sim):
-    code, _, err = _cli(capsys, "simulate", sim / "x.csv", "--T0", "0.5mN/m", "--K-A", "0.1", "--radius", "10um")
+    code, _, err = run_cli(capsys, "simulate", sim / "x.csv", "--T0", "0.5mN/m", "--K-A", "0.1", "--radius", "10um")
     assert code == 2 and f"error: File exists: {sim}" in err and "in the way of a folder" in err
-    code, _, err = _cli(capsys, "inspect", sim, "--out", sim / "x.png")
+    code, _, err = run_cli(capsys, "inspect", sim, "--out", sim / "x.png")
     assert code == 2 and "in the way of a folder" in err
 
 
 def test_batch_file_given_twice_is_fitted_once(capsys, tmp_path, sim):
-    code, out, err = _cli(capsys, "fit", sim, sim, "--jobs", "1", "--out", tmp_path / "o", *FAST)
+    code, out, err = run_cli(capsys, "fit", sim, sim, "--jobs", "1", "--out", tmp_path / "o", *FAST_CLI)
     assert code == 0 and "is given twice; fitted once" in err and "1 of 1 curves done" in out

@@ -6,7 +6,6 @@ N/m) with a baseline drift of 50 and 200 pN/µm.  Without a tilt the fit missed 
 with no warning; with the default tilt it recovers both within their 90 % intervals.
 """
 
-import warnings
 
 import numpy as np
 import pytest
@@ -22,13 +21,13 @@ from bayes_ves.likelihood import Param
 from bayes_ves.parameters import PARAMETERS
 from bayes_ves.priors import default_priors, prior_names
 
+from support import quiet_fit
+
 PER_UM = 1e-12 / 1e-6          # 1 pN/µm in N/m
 
 
 def _fit(curve, **kw):
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        return bv.fit(curve, **kw)
+    return quiet_fit(curve, ignore=Warning, **kw)
 
 
 def _with(curve, force):

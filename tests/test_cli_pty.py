@@ -15,8 +15,9 @@ import pytest
 from bayes_ves.data import save_text
 from bayes_ves.simulate import simulate_curve
 
+from support import FAST_CLI
+
 pty = pytest.importorskip("pty", reason="needs pseudo-terminals (POSIX)")
-FAST = ["--max-steps", "300", "--no-plots"]
 
 
 def _under_pty(args, *, pre="", timeout=240):
@@ -53,14 +54,14 @@ def curves(tmp_path):
 
 
 def test_fit_progress_bar(tmp_path, curves):
-    rc, text = _under_pty(["fit", curves[0], "--progress", "--method", "emcee", "--out", tmp_path / "o", *FAST])
+    rc, text = _under_pty(["fit", curves[0], "--progress", "--method", "emcee", "--out", tmp_path / "o", *FAST_CLI])
     assert rc == 0, text
     assert "emcee" in text and "step" in text and "%|" in text          # tqdm's bar
     assert "Traceback" not in text and "ModuleNotFoundError" not in text
 
 
 def test_batch_progress_bar_on_a_terminal(tmp_path, curves):
-    rc, text = _under_pty(["fit", *curves, "--jobs", "1", "--out", tmp_path / "o", *FAST])
+    rc, text = _under_pty(["fit", *curves, "--jobs", "1", "--out", tmp_path / "o", *FAST_CLI])
     assert rc == 0, text
     assert "fits" in text and "curve" in text and "2/2" in text
     assert "2 of 2 curves done, 0 failed" in text and "Traceback" not in text
@@ -68,7 +69,7 @@ def test_batch_progress_bar_on_a_terminal(tmp_path, curves):
 
 @pytest.mark.parametrize("mode", [["--progress"], ["--jobs", "1"]], ids=["fit", "batch"])
 def test_without_tqdm_no_bar_and_a_note(tmp_path, curves, mode):
-    rc, text = _under_pty(["fit", curves[0], *mode, "--out", tmp_path / "o", *FAST],
+    rc, text = _under_pty(["fit", curves[0], *mode, "--out", tmp_path / "o", *FAST_CLI],
                           pre="sys.modules['tqdm'] = None  # import tqdm now fails")
     assert rc == 0, text
     assert "note: no progress bar: tqdm is not installed (pip install tqdm)" in text

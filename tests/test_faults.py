@@ -22,9 +22,7 @@ from bayes_ves.batch import fit_many, read_manifest
 from bayes_ves.data import ForceCurve, save_text
 from bayes_ves.simulate import simulate_curve
 
-DATA = Path(os.environ.get("BAYES_VES_AFM_DATA", Path(__file__).resolve().parents[2] / "shared" / "data" / "afm"))
-needs_data = pytest.mark.skipif(not DATA.is_dir(), reason=f"real AFM files not found at {DATA}")
-FAST = ["--max-steps", "300", "--no-plots"]
+from support import AFM_DATA, FAST_CLI, needs_afm_data
 
 
 def _files(folder, n, rng0=0):
@@ -74,14 +72,14 @@ def corrupt_jpk(src: Path, dst: Path, member: str = "segments/0/channels/vDeflec
     return dst
 
 
-@needs_data
+@needs_afm_data
 @pytest.mark.parametrize("mode", [["--jobs", "1"], []], ids=["batch", "single"])
 def test_corrupt_member_in_a_jpk_zip_is_a_recorded_failure(tmp_path, mode):
     pytest.importorskip("afmformats")
-    good = DATA / "fmt-jpk-fd_spot3-0192.jpk-force"
+    good = AFM_DATA / "fmt-jpk-fd_spot3-0192.jpk-force"
     bad = corrupt_jpk(good, tmp_path / "broken.jpk-force")
     out = tmp_path / "out"
-    code, stdout, stderr = _run("fit", bad, good, "--radius", "10um", "--points", "300", "--out", out, *mode, *FAST)
+    code, stdout, stderr = _run("fit", bad, good, "--radius", "10um", "--points", "300", "--out", out, *mode, *FAST_CLI)
     assert code == 1
     assert (out / f"{good.stem}.nc").exists()                  # the good curve went on and was fitted
     if mode:
@@ -110,7 +108,7 @@ def test_manifest_is_merged_and_up_to_date_rows_keep_their_numbers(tmp_path):
 def test_two_batches_into_one_folder_keep_both(tmp_path):
     a, b = _files(tmp_path / "a", 2), _files(tmp_path / "b", 2, rng0=2)
     out = tmp_path / "out"
-    procs = [_cli("fit", *files, "--radius", "10um", "--jobs", "1", "--out", out, *FAST) for files in (a, b)]
+    procs = [_cli("fit", *files, "--radius", "10um", "--jobs", "1", "--out", out, *FAST_CLI) for files in (a, b)]
     for p in procs:
         _, err = p.communicate(timeout=240)
         assert p.returncode == 0, err
@@ -182,7 +180,7 @@ def _workers(pid: int) -> list[int]:
 def test_killed_worker_queued_curves_are_retried(tmp_path):
     paths = _files(tmp_path / "in", 3)
     out = tmp_path / "out"
-    p = _cli("fit", *paths, "--jobs", "1", "--out", out, *FAST)
+    p = _cli("fit", *paths, "--jobs", "1", "--out", out, *FAST_CLI)
     try:
         _wait_for(lambda: any(out.glob(".*.running")), what="a worker to start a fit")
         workers = _workers(p.pid)
@@ -212,7 +210,7 @@ sys.exit(main())                                  # the real command line: argv 
 def _fsize_run(tmp_path):
     csv = _files(tmp_path / "in", 1)[0]
     out = tmp_path / "out"
-    p = subprocess.run([sys.executable, "-c", _FSIZE, "fit", str(csv), "--out", str(out), *FAST],
+    p = subprocess.run([sys.executable, "-c", _FSIZE, "fit", str(csv), "--out", str(out), *FAST_CLI],
                        capture_output=True, text=True, timeout=240)
     return p, out
 

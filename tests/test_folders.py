@@ -13,23 +13,8 @@ import pytest
 from bayes_ves.batch import INLINE, assign_names, fit_many, read_manifest, stored_input
 from bayes_ves.cli import main
 from bayes_ves.data import save_text
-from bayes_ves.simulate import simulate_curve
 
-FAST = ["--max-steps", "300", "--no-plots"]
-
-
-def _curve(rng=0):
-    return simulate_curve(T0=5e-4, K_A=0.1, radius=10e-6, n_points=150, max_depth_m=2e-6, rng=rng)
-
-
-def _cli(capsys, *args):
-    try:
-        code = main([str(a) for a in args])
-    except SystemExit as exc:
-        code = exc.code
-    out, err = capsys.readouterr()
-    assert "Traceback" not in out + err
-    return code, out, err
+from support import FAST_CLI, run_cli, small_curve
 
 
 def _rows(out):
@@ -42,7 +27,7 @@ def _mtimes(out):
 
 @pytest.fixture
 def two(tmp_path):
-    return [save_text(_curve(k), tmp_path / f"c{k}.csv") for k in range(2)]
+    return [save_text(small_curve(k), tmp_path / f"c{k}.csv") for k in range(2)]
 
 
 @pytest.fixture
@@ -50,7 +35,7 @@ def same_stem(tmp_path):
     paths = []
     for k, folder in enumerate(("a", "b")):
         (tmp_path / folder).mkdir()
-        paths.append(save_text(_curve(k), tmp_path / folder / "c.csv"))
+        paths.append(save_text(small_curve(k), tmp_path / folder / "c.csv"))
     return paths
 
 
@@ -58,22 +43,22 @@ def same_stem(tmp_path):
                          ids=["single-single", "single-batch", "batch-single"])
 def test_every_fit_writes_the_manifest_and_resumes_the_same_way(capsys, tmp_path, two, first, second):
     out = tmp_path / "o"
-    code, _, err = _cli(capsys, "fit", *two, "--out", out, *first, *FAST)
+    code, _, err = run_cli(capsys, "fit", *two, "--out", out, *first, *FAST_CLI)
     assert code == 0, err
     rows = _rows(out)                                  # before: a multi-file fit without --jobs wrote none
     assert sorted(rows) == ["c0", "c1"] and all(r["status"] == "done" for r in rows.values())
     assert rows["c0"]["input_id"] == str(two[0].resolve()) and float(rows["c0"]["K_A_mean"]) > 0
     before = _mtimes(out)
-    code, _, err = _cli(capsys, "fit", *two, "--out", out, *second, *FAST)
+    code, _, err = run_cli(capsys, "fit", *two, "--out", out, *second, *FAST_CLI)
     assert code == 0, err
     assert all(r["status"] == "done (up to date)" for r in _rows(out).values())
     assert _mtimes(out) == before                      # nothing refitted, in either mode
-    code, _, _ = _cli(capsys, "fit", two[0], "--out", out, "--no-resume", *second, *FAST)
+    code, _, _ = run_cli(capsys, "fit", two[0], "--out", out, "--no-resume", *second, *FAST_CLI)
     assert code == 0 and _mtimes(out)["c0.nc"] != before["c0.nc"] and _mtimes(out)["c1.nc"] == before["c1.nc"]
 
 
 def test_a_one_file_fit_writes_the_manifest(capsys, tmp_path, two):
-    code, out_text, _ = _cli(capsys, "fit", two[0], "--out", tmp_path / "o", *FAST)
+    code, out_text, _ = run_cli(capsys, "fit", two[0], "--out", tmp_path / "o", *FAST_CLI)
     assert code == 0 and f"wrote {tmp_path / 'o' / 'manifest.csv'}" in out_text
     assert list(_rows(tmp_path / "o")) == ["c0"]
 
@@ -82,12 +67,12 @@ def test_a_one_file_fit_writes_the_manifest(capsys, tmp_path, two):
 def test_names_stay_when_other_inputs_come_and_go(capsys, tmp_path, same_stem, mode):
     a, b = same_stem
     out = tmp_path / "o"
-    assert _cli(capsys, "fit", a, b, "--out", out, *mode, *FAST)[0] == 0
+    assert run_cli(capsys, "fit", a, b, "--out", out, *mode, *FAST_CLI)[0] == 0
     assert stored_input(out / "a__c.nc")["input_path"] == str(a.resolve())
     assert stored_input(out / "b__c.nc")["input_path"] == str(b.resolve())
     before = _mtimes(out)
     # a rerun of a/c.csv alone resumes a__c (before: it wrote c.nc) and keeps b__c's row
-    code, _, err = _cli(capsys, "fit", a, "--out", out, *mode, *FAST)
+    code, _, err = run_cli(capsys, "fit", a, "--out", out, *mode, *FAST_CLI)
     assert code == 0, err
     assert not (out / "c.nc").exists() and _mtimes(out) == before
     rows = _rows(out)
@@ -95,8 +80,8 @@ def test_names_stay_when_other_inputs_come_and_go(capsys, tmp_path, same_stem, m
     assert rows["a__c"]["status"] == "done (up to date)" and rows["b__c"]["status"] == "done"
     # a new input of the same stem gets its own name; the others keep theirs
     (tmp_path / "d").mkdir()
-    d = save_text(_curve(7), tmp_path / "d" / "c.csv")
-    assert _cli(capsys, "fit", b, d, a, "--out", out, *mode, *FAST)[0] == 0
+    d = save_text(small_curve(7), tmp_path / "d" / "c.csv")
+    assert run_cli(capsys, "fit", b, d, a, "--out", out, *mode, *FAST_CLI)[0] == 0
     assert sorted(_rows(out)) == ["a__c", "b__c", "d__c"] and not (out / "c.nc").exists()
     assert {k: v for k, v in _mtimes(out).items() if k != "d__c.nc"} == before
 
@@ -126,9 +111,9 @@ def test_refitting_into_the_input_folder_keeps_plain_names(capsys, tmp_path):
     d = tmp_path / "data"
     d.mkdir()
     for k in (1, 2):
-        save_text(_curve(k), d / f"bare_{k}.csv")
-    assert _cli(capsys, "fit", *sorted(d.glob("*.csv")), "--out", d, *FAST)[0] == 0
-    code, out, err = _cli(capsys, "fit", *sorted(d.glob("bare_1*")), "--out", d, *FAST)
+        save_text(small_curve(k), d / f"bare_{k}.csv")
+    assert run_cli(capsys, "fit", *sorted(d.glob("*.csv")), "--out", d, *FAST_CLI)[0] == 0
+    code, out, err = run_cli(capsys, "fit", *sorted(d.glob("bare_1*")), "--out", d, *FAST_CLI)
     assert code == 0, err
     assert "bare_1.nc is an output of bayes-ves in the output folder, not a curve: skipped" in out
     names = sorted(p.name for p in d.iterdir() if not p.name.startswith("."))
@@ -138,8 +123,8 @@ def test_refitting_into_the_input_folder_keeps_plain_names(capsys, tmp_path):
 
 
 def test_one_stem_in_one_folder_gets_a_short_hash(tmp_path):
-    save_text(_curve(1), tmp_path / "c.csv")
-    save_text(_curve(2), tmp_path / "c.txt")
+    save_text(small_curve(1), tmp_path / "c.csv")
+    save_text(small_curve(2), tmp_path / "c.txt")
     from bayes_ves.batch import _file_tasks
 
     tasks = [t for p in (tmp_path / "c.csv", tmp_path / "c.txt") for t in _file_tasks(p, "c", {})]
@@ -162,13 +147,13 @@ def test_inspect_writes_into_out_default_the_current_folder(capsys, tmp_path, mo
     data, work = tmp_path / "data", tmp_path / "work"
     data.mkdir()
     work.mkdir()
-    f = save_text(_curve(), data / "c.csv")
+    f = save_text(small_curve(), data / "c.csv")
     monkeypatch.chdir(work)
-    code, out, err = _cli(capsys, "inspect", f)
+    code, out, err = run_cli(capsys, "inspect", f)
     assert code == 0, err
     assert (work / "c_inspect.png").stat().st_size > 1000      # before: beside the data
     assert not (data / "c_inspect.png").exists()
-    code, out, _ = _cli(capsys, "inspect", f, "--out", tmp_path / "figs")
+    code, out, _ = run_cli(capsys, "inspect", f, "--out", tmp_path / "figs")
     assert code == 0 and (tmp_path / "figs" / "c_inspect.png").exists()
     assert f"wrote {tmp_path / 'figs' / 'c_inspect.png'}" in out
 
@@ -176,12 +161,12 @@ def test_inspect_writes_into_out_default_the_current_folder(capsys, tmp_path, mo
 def test_simulate_does_not_overwrite_without_force(capsys, tmp_path):
     csv = tmp_path / "s.csv"
     args = ["simulate", csv, "--T0", "0.5mN/m", "--K-A", "0.1", "--radius", "10um", "--points", "100"]
-    assert _cli(capsys, *args, "--seed", "1")[0] == 0
+    assert run_cli(capsys, *args, "--seed", "1")[0] == 0
     first = csv.read_bytes()
-    code, _, err = _cli(capsys, *args, "--seed", "2")
+    code, _, err = run_cli(capsys, *args, "--seed", "2")
     assert code == 2 and f"{csv} exists: give --force to overwrite it" in err
     assert csv.read_bytes() == first
-    assert _cli(capsys, *args, "--seed", "2", "--force")[0] == 0
+    assert run_cli(capsys, *args, "--seed", "2", "--force")[0] == 0
     assert csv.read_bytes() != first
 
 

@@ -2,7 +2,6 @@
 
 import math
 import sys
-import warnings
 
 import numpy as np
 import pytest
@@ -16,8 +15,9 @@ from bayes_ves.forward import ForwardModel
 from bayes_ves.gp import MATERN_EPS_REL, GPNoise
 from bayes_ves.likelihood import LogPosterior
 from bayes_ves.priors import default_priors
-from bayes_ves.sampling import ConvergenceWarning
 from bayes_ves.simulate import simulate_curve
+
+from support import quiet_fit
 
 PARAMS = {"sigma": np.array([20e-12, 5e-12, 80e-12]), "gp_sigma": np.array([50e-12, 1e-10, 1e-13]),
           "gp_length": np.array([0.3e-6, 2e-6, 1e-8]), "ripple_sigma": np.array([30e-12, 1e-11, 2e-10]),
@@ -179,10 +179,7 @@ def test_missing_celerite2_says_how_to_install(monkeypatch):
         fit(c, noise="gp")
 
 
-def _fit(curve, **kw):
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", ConvergenceWarning)
-        return fit(curve, **kw)
+_fit = quiet_fit
 
 
 def _wavy(seed, n=200, ripple=0.0):

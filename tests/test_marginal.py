@@ -87,9 +87,9 @@ def test_marginal_is_the_gaussian_integral(noise, sample):
 def test_moment_kernel_matches_the_columns(noise, monkeypatch):
     """The fused moment kernel and the column path give the same Gram matrices."""
     _, _, mp, v = _setup(noise)
-    fast = mp._gram(v)
+    fast = mp.gram(v)
     monkeypatch.setattr(type(mp.force_model), "moments", lambda self, *a, **k: None)
-    slow = mp._gram(v)
+    slow = mp.gram(v)
     np.testing.assert_allclose(fast[0], slow[0], rtol=1e-9, atol=0)
     np.testing.assert_allclose(fast[1], slow[1], rtol=1e-12)
 
@@ -107,9 +107,9 @@ def test_fused_matern_gram_matches_the_columns(radius, monkeypatch):
     x = mp.pack({k: float(a[0]) for k, a in v.items()})
     rows = x * (1.0 + 0.02 * np.random.default_rng(5).standard_normal((6, x.size)))
     v = mp.unpack(rows)
-    fast = mp._gram(v)
+    fast = mp.gram(v)
     monkeypatch.setattr(type(mp.noise_model), "gram_from_table", lambda self, *a, **k: None)
-    slow = mp._gram(v)
+    slow = mp.gram(v)
     assert np.array_equal(fast[2], slow[2])
     scale = np.sqrt(np.einsum("wii->wi", slow[0]))
     np.testing.assert_allclose(fast[0] / (scale[:, :, None] * scale[:, None, :]),
@@ -123,7 +123,7 @@ def test_gp_gram_backends_agree():
     if not _gp_kernel.HAVE_NUMBA:
         pytest.skip("numba not installed: one backend only")
     _, _, mp, v = _setup("gp")
-    X, _ = mp._columns(v)
+    X, _ = mp.columns(v)
     a = mp.noise_model.gp.gram(X, v, backend="numba")
     b = mp.noise_model.gp.gram(X, v, backend="celerite2")
     np.testing.assert_allclose(a[0], b[0], rtol=1e-8)
@@ -134,7 +134,7 @@ def test_gp_gram_equals_dense_algebra():
     """Xᵀ C⁻¹ X and log|C| against the dense covariance (O(N³), small N)."""
     pytest.importorskip("celerite2")
     _, _, mp, v = _setup("gp")
-    X, _ = mp._columns(v)
+    X, _ = mp.columns(v)
     gram, logdet = mp.noise_model.gram(X, v)
     C = mp.noise_model.gp.dense_covariance(v, 0, offset=False)
     np.testing.assert_allclose(gram[0], X[0].T @ np.linalg.solve(C, X[0]), rtol=1e-6)
@@ -208,10 +208,10 @@ def test_exact_amplitude_quadrature():
     prior = mp.priors["T0"]
     # the last: the normal's bulk entirely below the prior range (a flat-plate fit of a cone curve)
     for m, s in ((3e-5, 1e-5), (2e-4, 4e-6), (-1e-5, 1e-5), (2e-6, 1e-5), (-1.2e-4, 1e-5)):
-        _, _, logE = mp._exact_grid(np.array([m]), np.array([s]))
+        _, _, logE = mp.exact_grid(np.array([m]), np.array([s]))
         ref, cdf = _exact_reference(prior, m, s)
         assert logE[0] == pytest.approx(ref, abs=2e-4), (m, s)
-        draws = mp._draw_exact(np.full(20000, m), np.full(20000, s), np.random.default_rng(0))
+        draws = mp.draw_exact(np.full(20000, m), np.full(20000, s), np.random.default_rng(0))
         for q in (0.1, 0.5, 0.9):
             assert cdf(np.quantile(draws, q)) == pytest.approx(q, abs=0.015), (m, s, q)
 

@@ -1,25 +1,22 @@
 """Noise models, model checks and model comparison (tension vs Hertz)."""
 
 import math
-import warnings
 
 import numpy as np
 import pytest
 from scipy import stats
 
-from bayes_ves import Cone, ForceCurve, fit
+from bayes_ves import Cone, ForceCurve
 from bayes_ves.checks import lag1, runs_test
 from bayes_ves.cli import main
 from bayes_ves.compare import compare
-from bayes_ves.sampling import ConvergenceWarning
 from bayes_ves.simulate import simulate_curve
+
+from support import quiet_fit
 
 
 def _fit(curve, **kw):
-    kw.setdefault("max_steps", 5000)          # keeps the suite's time bounded; fits here take ~2-4k steps
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", ConvergenceWarning)
-        return fit(curve, **kw)
+    return quiet_fit(curve, **{"max_steps": 5000, **kw})     # bounded time; fits here take ~2-4k steps
 
 
 def _ar1_coverage(n, n_points, seed):
