@@ -15,13 +15,13 @@ configuration as data), many fits (:func:`fit_many`), model comparison
 registries of force and noise models.
 """
 
-from ._version import __version__
-from .batch import fit_many
-from .compare import compare
-from .config import ModelSpec, SamplerSettings
-from .data import ForceCurve
-from .distributions import Fixed, LogUniform, Normal, Prior, Uniform
-from .errors import (
+from bayes_ves._version import __version__
+from bayes_ves.batch.run import fit_many
+from bayes_ves.curves.curve import ForceCurve
+from bayes_ves.curves.loading import load_curve
+from bayes_ves.curves.preprocess import Preprocessing
+from bayes_ves.curves.simulate import simulate_curve, simulate_real_like
+from bayes_ves.errors import (
     BadValueError,
     BayesVesError,
     BayesVesWarning,
@@ -32,21 +32,14 @@ from .errors import (
     OutputError,
     ResultFileError,
 )
-from .forward import ForwardModel
-from .groups import match_groups, read_groups
-from .indenters import Cone, FlatPlate, Indenter, Sphere
-from .loading import load_curve
-from .models import FORCE_MODELS
-from .noise import NOISE_MODELS
-from .parameters import PARAMETERS
-from .pooling import pool
-from .preprocess import Preprocessing
-from .priors import Priors, default_priors
-from .report import report
-from .results import FitResult, load_result
-from .sampling import fit, fit_spec
-from .simulate import simulate_curve, simulate_real_like
-from .solver import (
+from bayes_ves.inference.config import ModelSpec, SamplerSettings
+from bayes_ves.inference.default_priors import default_priors
+from bayes_ves.inference.sampling import fit, fit_spec
+from bayes_ves.models import FORCE_MODELS
+from bayes_ves.noise import NOISE_MODELS
+from bayes_ves.physics.forward import ForwardModel
+from bayes_ves.physics.indenters import Cone, FlatPlate, Indenter, Sphere
+from bayes_ves.physics.solver import (
     MAX_AREA_STRAIN,
     Shape,
     depth_at_force,
@@ -56,6 +49,14 @@ from .solver import (
     solve_shape,
     universal_curves,
 )
+from bayes_ves.population.groups import match_groups, read_groups
+from bayes_ves.population.pooling import pool
+from bayes_ves.priors.collection import Priors
+from bayes_ves.priors.distributions import Fixed, LogUniform, Normal, Prior, Uniform
+from bayes_ves.priors.parameters import PARAMETERS
+from bayes_ves.report import report
+from bayes_ves.results.compare import compare
+from bayes_ves.results.result import FitResult, load_result
 
 __all__ = [
     "FORCE_MODELS",

@@ -1,5 +1,5 @@
 """HTML displays of results: the notebook views of :class:`~bayes_ves.FitResult` and
-:class:`~bayes_ves.pooling.PoolResult` (``_repr_html_``, a short ``__repr__``), and the pieces the study
+:class:`~bayes_ves.population.pooling.PoolResult` (``_repr_html_``, a short ``__repr__``), and the pieces the study
 report (:mod:`bayes_ves.report`) assembles from them.
 
 * **flags by severity** (:func:`curve_flags`): what a reader must know about a fit before trusting its
@@ -107,7 +107,7 @@ def name_html(name: str) -> str:
 
 def _display(name: str) -> tuple[str, float]:
     """(display unit, scale from SI) of a parameter; unknown names are shown as they are."""
-    from . import PARAMETERS
+    from bayes_ves.priors.parameters import PARAMETERS
 
     p = PARAMETERS.get(name)
     return (p.display_unit, p.display_scale) if p is not None else ("", 1.0)
@@ -143,7 +143,7 @@ def interval_text(mean, q05, q95, scale: float = 1.0, digits: int = 3) -> str:
 
 def amplitudes_of(names: Iterable[str]) -> list[str]:
     """The force models' amplitudes (T0, K_A; or E) among ``names``, in the registry's order."""
-    from . import FORCE_MODELS
+    from bayes_ves.models import FORCE_MODELS
 
     names = set(names)
     return [a for a in dict.fromkeys(a for m in FORCE_MODELS.values() for a in m.amplitudes) if a in names]
@@ -290,7 +290,8 @@ def fit_figure(result, *, fig=None, dpi: float = 72, n_draws: int = 100) -> byte
     """
     import warnings
 
-    from . import FitResult, plots
+    from bayes_ves import plots
+    from bayes_ves.results.result import FitResult
 
     # drawn from a copy without the recomputed groups (pointwise log-likelihood, predictive): they are
     # attached to the copy and freed with it, so that a report of many results stays small in memory
@@ -316,7 +317,7 @@ def pool_figure(pooled, kind: str, parameter: str, *, fig=None, dpi: float = 72)
     :func:`bayes_ves.plots.plot_group_difference`)."""
     import warnings
 
-    from . import plots
+    from bayes_ves import plots
 
     n = len(pooled.vesicles) + 1.5 * len(pooled.groups)
     size = (7.0, 0.3 * n + 1.6) if kind == "forest" else (6.5, 3.6)
@@ -367,7 +368,7 @@ def fit_summary_table(result) -> str:
 def _method_lines(result) -> list[str]:
     """The summary's lines on how the posterior was computed (none where the diagnostics lack them)."""
     try:
-        from .results import method_lines
+        from bayes_ves.results.result import method_lines
 
         return method_lines(result.diagnostics)
     except (ImportError, KeyError, TypeError, ValueError, ZeroDivisionError):

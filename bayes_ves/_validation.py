@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 
-from .errors import BadValueError
+from bayes_ves.errors import BadValueError
 
 __all__ = ["as_finite_array", "check_depths", "check_nonneg_scalar", "check_radius", "robust_noise"]
 

@@ -18,7 +18,7 @@ unexpected failure says ``internal error`` (set ``BAYES_VES_DEBUG=1`` for the
 traceback).
 
 ``fit`` with ``--out`` follows one folder protocol, with or without ``--jobs``
-(see :mod:`bayes_ves.batch`): ``<name>.nc`` per curve and ``manifest.csv``,
+(see :mod:`bayes_ves.batch.run`): ``<name>.nc`` per curve and ``manifest.csv``,
 merged over runs; a rerun skips curves whose result is up to date (same input
 content, settings and ``--seed``).  A result's name depends on its input alone:
 a name once recorded in the folder is kept; a new input gets its file's stem
@@ -37,14 +37,15 @@ import sys
 import warnings
 from pathlib import Path
 
-from ._version import __version__
-from .config import METHODS
-from .data import MAX_POINTS, MIN_POINTS, binning_steps
-from .errors import BadValueError, BayesVesError
-from .models import DEFAULT_MODEL, FORCE_MODELS
-from .noise import NOISE_MODELS
-from .parameters import HALF_ANGLE_RANGE_TEXT, RADIUS_PRIOR_TEXT
-from .pooling import SAMPLERS
+from bayes_ves._version import __version__
+from bayes_ves.curves.binning import binning_steps
+from bayes_ves.curves.curve import MAX_POINTS, MIN_POINTS
+from bayes_ves.errors import BadValueError, BayesVesError
+from bayes_ves.inference.config import METHODS
+from bayes_ves.models import DEFAULT_MODEL, FORCE_MODELS
+from bayes_ves.noise import NOISE_MODELS
+from bayes_ves.population.pooling import SAMPLERS
+from bayes_ves.priors.parameters import HALF_ANGLE_RANGE_TEXT, RADIUS_PRIOR_TEXT
 
 __all__ = ["build_parser", "main"]
 
@@ -53,7 +54,7 @@ def _typed(kind):
     """An argparse type that parses a quantity with units and keeps our error message."""
 
     def parse(text):
-        from .data import parse_quantity
+        from bayes_ves.curves.units import parse_quantity
 
         try:
             return parse_quantity(text, kind)
@@ -222,9 +223,9 @@ def _add_data_options(p: argparse.ArgumentParser) -> None:
 
 def _load_kwargs(path: Path, args) -> dict:
     """load_curve keywords from the command line's data options, for this kind of file."""
-    from .data import TEXT_SUFFIXES
-    from .loading import is_text_file
-    from .preprocess import Preprocessing
+    from bayes_ves.curves.loading import is_text_file
+    from bayes_ves.curves.preprocess import Preprocessing
+    from bayes_ves.curves.text import TEXT_SUFFIXES
 
     instrument_only = [flag for flag, given in (("--spring-constant", args.spring_constant is not None),
                                                 ("--sensitivity", args.sensitivity is not None),
@@ -251,7 +252,7 @@ def _load_kwargs(path: Path, args) -> dict:
 
 def _load(path: Path, args):
     """load_curve with the command line's data options."""
-    from .loading import load_curve
+    from bayes_ves.curves.loading import load_curve
 
     return load_curve(path, **_load_kwargs(path, args))
 
@@ -403,7 +404,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _indenter(args):
-    from .indenters import Cone, FlatPlate, Sphere
+    from bayes_ves.physics.indenters import Cone, FlatPlate, Sphere
 
     chosen = [args.sphere is not None, args.plate, args.half_angle is not None]
     if sum(chosen) > 1:
@@ -418,11 +419,11 @@ def _indenter(args):
 
 
 def _write_report(result, out: Path, stem: str, plots: bool, netcdf: bool = True) -> list[Path]:
-    from .batch import write_result
+    from bayes_ves.batch.run import write_result
 
     written = [write_result(result, out / f"{stem}.nc")] if netcdf else []
     summary = out / f"{stem}_summary.txt"
-    from .fileio import atomic_write
+    from bayes_ves.fileio import atomic_write
 
     text = result.format_summary() + "\n"
     written.append(atomic_write(summary, lambda tmp: Path(tmp).write_text(text, encoding="utf-8")))
@@ -432,7 +433,7 @@ def _write_report(result, out: Path, stem: str, plots: bool, netcdf: bool = True
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
 
-        from . import plots as pl
+        from bayes_ves import plots as pl
 
         truth = result.settings.get("truth")
         for name, fig in (("fit", pl.plot_fit(result)), ("corner", pl.plot_corner(result, truths=truth)),
@@ -458,7 +459,7 @@ def _progress_ok(wanted: bool) -> bool:
 
 def _check_radius(curve, radius) -> None:
     """Refuse, in CLI words, a curve whose file holds no radius when --radius was not given."""
-    from .sampling import FROM_CURVE
+    from bayes_ves.inference.sampling import FROM_CURVE
 
     if radius is FROM_CURVE and curve.radius is None:
         raise BadValueError(f"{curve.source or 'the curve'} holds no vesicle radius: give the measured radius, "
@@ -495,7 +496,7 @@ def _print_curve(curve, radius, radius_sd, indenter, *, from_file: bool) -> None
 
 
 def _fit_one(curve, args, indenter, out: Path, stem: str, input_id: str | None = None) -> int:
-    from .sampling import FROM_CURVE, fit
+    from bayes_ves.inference.sampling import FROM_CURVE, fit
 
     radius = FROM_CURVE if args.radius is _FROM_FILE else args.radius
     _check_radius(curve, radius)
@@ -533,7 +534,7 @@ def _check_fit_args(args) -> None:
 
 def _fit_kwargs(args, indenter) -> dict:
     """bayes_ves.fit keywords from the command line (the seed is fit_many's base seed)."""
-    from .sampling import FROM_CURVE
+    from bayes_ves.inference.sampling import FROM_CURVE
 
     return {"radius": FROM_CURVE if args.radius is _FROM_FILE else args.radius, "radius_sd": args.radius_sd,
             "indenter": indenter, "half_angle_sd_deg": args.half_angle_sd, "noise": args.noise,
@@ -594,7 +595,7 @@ class _FitReport:
 
 
 def _cmd_fit(args) -> int:
-    from .batch import INLINE, check_output_folder, fit_many, plot_map, summary_table
+    from bayes_ves.batch.run import INLINE, check_output_folder, fit_many, plot_map, summary_table
 
     _check_fit_args(args)
     indenter, label = _indenter(args)
@@ -620,8 +621,8 @@ def _cmd_fit(args) -> int:
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
 
-        from .batch import amplitudes_present
-        from .fileio import atomic_write
+        from bayes_ves.batch.run import amplitudes_present
+        from bayes_ves.fileio import atomic_write
 
         for par in amplitudes_present(rows):
             ax = plot_map(rows, parameter=par)
@@ -664,7 +665,7 @@ def _report_after_fit(args, status: int) -> int:
     written is an error line; the fit's status stays (at least 1 then)."""
     import time
 
-    from .report import report
+    from bayes_ves.report import report
 
     t0 = time.perf_counter()
     try:
@@ -679,7 +680,7 @@ def _report_after_fit(args, status: int) -> int:
 def _cmd_report(args) -> int:
     import time
 
-    from .report import report
+    from bayes_ves.report import report
 
     t0 = time.perf_counter()
     path = report(args.folder, pooled=args.pooled, groups=args.groups, out=args.out, figures=not args.no_figures)
@@ -722,9 +723,9 @@ def _cmd_inspect(args) -> int:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from .afm import read_raw
-    from .fileio import atomic_write
-    from .loading import is_text_file
+    from bayes_ves.curves.afm import read_raw
+    from bayes_ves.curves.loading import is_text_file
+    from bayes_ves.fileio import atomic_write
 
     path = args.file
     raws = None
@@ -762,7 +763,7 @@ def _cmd_inspect(args) -> int:
     fig.tight_layout()
     out = args.out
     if out.suffix.lower() != ".png":                 # a folder (default: the current one), never beside the data
-        from .batch import check_output_folder
+        from bayes_ves.batch.run import check_output_folder
 
         check_output_folder(out)
         out = out / f"{path.stem}{'' if args.index is None else f'_idx{args.index:03d}'}_inspect.png"
@@ -773,16 +774,16 @@ def _cmd_inspect(args) -> int:
 
 
 def _read_groups(path: Path) -> dict[str, str]:
-    """Name -> group from a groups CSV (:func:`bayes_ves.groups.read_groups`, worded for ``--groups``)."""
-    from .groups import read_groups
+    """Name -> group from a groups CSV (:func:`bayes_ves.population.groups.read_groups`, worded for ``--groups``)."""
+    from bayes_ves.population.groups import read_groups
 
     return read_groups(path, cli=True)
 
 
 def _match_groups(results: list[Path], mapping: dict[str, str], groups: Path) -> list[str]:
-    """The group of each result file (:func:`bayes_ves.groups.match_groups`); every file needs a row and every
-    row a file."""
-    from .groups import match_groups
+    """The group of each result file (:func:`bayes_ves.population.groups.match_groups`); every file needs a
+    row and every row a file."""
+    from bayes_ves.population.groups import match_groups
 
     return match_groups(results, mapping, where=str(groups), cli=True)
 
@@ -793,13 +794,13 @@ def _cmd_pool(args) -> int:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from . import plots as pl
-    from .batch import check_output_folder
-    from .errors import ResultFileError
-    from .fileio import atomic_write
-    from .groups import short_list
-    from .pooling import VesiclePosterior, pool
-    from .results import load_result
+    from bayes_ves import plots as pl
+    from bayes_ves.batch.run import check_output_folder
+    from bayes_ves.errors import ResultFileError
+    from bayes_ves.fileio import atomic_write
+    from bayes_ves.population.groups import short_list
+    from bayes_ves.population.pooling import VesiclePosterior, pool
+    from bayes_ves.results.result import load_result
 
     mapping = _read_groups(args.groups)
     resolved = [p.resolve() for p in args.results]
@@ -847,8 +848,8 @@ def _cmd_pool(args) -> int:
 
 
 def _cmd_compare(args) -> int:
-    from .compare import compare
-    from .results import load_result
+    from bayes_ves.results.compare import compare
+    from bayes_ves.results.result import load_result
 
     results = [load_result(p) for p in args.results]
     names = [f"{p.stem} ({r.settings.get('model', 'tension')}/{r.settings['noise']})"
@@ -861,7 +862,7 @@ def _cmd_compare(args) -> int:
         print(table[cols].to_string(float_format=lambda v: f"{v:.4g}"))
     best = table.index[0]
     print(f"preferred: {best}")
-    from .noise import noise_model
+    from bayes_ves.noise import noise_model
 
     for note in dict.fromkeys(noise_model(r.settings["noise"]).compare_note for r in results):
         if note:
@@ -870,10 +871,10 @@ def _cmd_compare(args) -> int:
 
 
 def _cmd_simulate(args) -> int:
-    from .data import save_text
-    from .errors import OutputError
-    from .indenters import Cone
-    from .simulate import simulate_curve
+    from bayes_ves.curves.simulate import simulate_curve
+    from bayes_ves.curves.text import save_text
+    from bayes_ves.errors import OutputError
+    from bayes_ves.physics.indenters import Cone
 
     if args.out.exists() and not args.force:
         raise OutputError(f"{args.out} exists: give --force to overwrite it, or another file name")
@@ -895,7 +896,7 @@ def _cmd_simulate(args) -> int:
 
 
 def _cmd_demo(args) -> int:
-    from .demo import demo_curve, demo_text
+    from bayes_ves.curves.demo import demo_curve, demo_text
 
     curve = demo_curve()
     print(demo_text())
@@ -904,7 +905,7 @@ def _cmd_demo(args) -> int:
                             progress=args.progress, no_plots=False, method="auto")
     _fit_one(curve, ns, None, args.out, "demo")
     truth = curve.truth
-    from .results import load_result
+    from bayes_ves.results.result import load_result
 
     r = load_result(args.out / "demo.nc")
     for name in ("T0", "K_A"):
@@ -921,7 +922,7 @@ def _exit_if_a_write_failed(status: int, argv) -> None:
     Only for the real command line (``argv`` None): the broken HDF5 file object would crash the
     interpreter when finalised at exit.
     """
-    batch = sys.modules.get("bayes_ves.batch")
+    batch = sys.modules.get("bayes_ves.batch.run")
     if argv is None and batch is not None and batch.FAILED_WRITES:
         sys.stdout.flush()
         sys.stderr.flush()
@@ -944,13 +945,13 @@ def _safe_streams() -> None:
 def _raise_interrupted(signum, frame):
     """SIGTERM and SIGINT handler: an Interrupted (a KeyboardInterrupt) in the main thread, so that a batch
     ends its workers and records what finished."""
-    from .batch import Interrupted
+    from bayes_ves.batch.run import Interrupted
 
     raise Interrupted(signum)
 
 
 def _catch_signals() -> dict:
-    """Turn SIGTERM and SIGINT into :class:`bayes_ves.batch.Interrupted` (main thread only); returns the old
+    """Turn SIGTERM and SIGINT into :class:`bayes_ves.batch.run.Interrupted` (main thread only); returns the old
     handlers."""
     import threading
 

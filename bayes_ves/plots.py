@@ -8,8 +8,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .errors import BadValueError
-from .parameters import PARAMETERS, display
+from bayes_ves.errors import BadValueError
+from bayes_ves.priors.parameters import PARAMETERS, display
 
 __all__ = ["plot_corner", "plot_fit", "plot_outline", "plot_trace"]
 
@@ -24,7 +24,7 @@ def _axes(ax):
 
 def plot_outline(shape, *, ax=None, index=None, mirror: bool = True, indenter: bool = True,
                  unit: float = 1e-6, **line_kw):
-    """Draw the vesicle outline of a :class:`~bayes_ves.solver.Shape`.
+    """Draw the vesicle outline of a :class:`~bayes_ves.physics.solver.Shape`.
 
     Parameters
     ----------
@@ -102,8 +102,8 @@ def plot_fit(result, *, fig=None, band: float = 0.9, n_draws: int = 300, inset: 
     -------
     fig : matplotlib Figure
     """
-    from .replay import force_model_of, posterior_of
-    from .results import posterior_median, predict
+    from bayes_ves.results.replay import force_model_of, posterior_of
+    from bayes_ves.results.result import posterior_median, predict
 
     fig = _figure(fig, figsize=(7.5, 6.0))
     gs = fig.add_gridspec(2, 1, height_ratios=(3, 1), hspace=0.05)
@@ -162,7 +162,7 @@ def _display(name):
 
 def _title(summary) -> str:
     """Mean ± sd of the force model's amplitudes in display units."""
-    from .models import FORCE_MODELS
+    from bayes_ves.models import FORCE_MODELS
 
     parts = []
     for name in dict.fromkeys(a for m in FORCE_MODELS.values() for a in m.amplitudes):

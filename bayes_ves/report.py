@@ -38,8 +38,8 @@ from collections import Counter
 from pathlib import Path
 from urllib.parse import quote
 
-from . import _display as D
-from .errors import BadValueError, OutputError, ResultFileError
+from bayes_ves import _display as D
+from bayes_ves.errors import BadValueError, OutputError, ResultFileError
 
 __all__ = ["REPORT_FILE", "report"]
 
@@ -87,7 +87,7 @@ def _study_folder(folder) -> tuple[Path, Path]:
 
 
 def _rows(manifest: Path) -> list[dict]:
-    from .batch import read_manifest
+    from bayes_ves.batch.run import read_manifest
 
     try:
         rows = read_manifest(manifest)
@@ -116,7 +116,7 @@ class _Curve:
         self.png = None
         self.figure_error = ""
         if self.status.startswith("done") and self.path.is_file():
-            from . import load_result
+            from bayes_ves.results.result import load_result
 
             try:
                 self.result = load_result(self.path)
@@ -145,7 +145,7 @@ def _read_pooled(path: Path):
     import pandas as pd
     import xarray as xr
 
-    from .pooling import PoolResult
+    from bayes_ves.population.pooling import PoolResult
 
     try:
         dt = xr.open_datatree(path, engine="h5netcdf")
@@ -258,7 +258,7 @@ def _match(member: str, curves: list[_Curve]) -> _Curve | None:
 
 
 def _groups_from_csv(path, curves: list[_Curve]) -> None:
-    from . import read_groups
+    from bayes_ves.population.groups import read_groups
 
     mapping = read_groups(path)
     for c in curves:
@@ -650,7 +650,7 @@ def _pool_section(k: int, p: _Pooled, figures: dict, out_dir: Path) -> str:
 
 def _header(folder: Path, curves: list[_Curve], pooled: list[_Pooled], fit_cmd: str, fit_notes: list[str],
             recorded: bool, report_cmd: str) -> tuple[str, str]:
-    from . import __version__
+    from bayes_ves._version import __version__
 
     now = _dt.datetime.now().astimezone()
     counts = Counter(c.severity for c in curves)
@@ -810,7 +810,7 @@ def report(folder, *, pooled=None, groups=None, out=None, command: str | None = 
         f"<script>{_SCRIPT}</script></body></html>",
     ]
     text = "\n".join(body)
-    from .fileio import atomic_write
+    from bayes_ves.fileio import atomic_write
 
     try:
         return atomic_write(out, lambda tmp: Path(tmp).write_text(text, encoding="utf-8"))

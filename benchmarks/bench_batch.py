@@ -4,7 +4,7 @@ at scale: 100 real-like vesicles fitted with the default settings on 2 processes
 
 Part 1 - 8 simulated 1000-point curves, in curves per minute on 1 and 2 workers.
 
-Part 2 - 100 curves from :func:`bayes_ves.simulate.simulate_real_like` (5000 points, slow waves of
+Part 2 - 100 curves from :func:`bayes_ves.curves.simulate.simulate_real_like` (5000 points, slow waves of
 0.5 % of the peak, drift, the radius measured to 10 %), fitted by ``fit_many(..., jobs=2)`` with
 the library's defaults (noise, method, priors), then pooled into two groups of 50 (two-stage, the
 default sampler).  Printed: the wall time of each stage and in all, which path computed the
@@ -29,9 +29,9 @@ import warnings  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 from bayes_ves import load_result, pool, simulate_real_like  # noqa: E402
-from bayes_ves.batch import fit_many  # noqa: E402
-from bayes_ves.data import save_text  # noqa: E402
-from bayes_ves.simulate import simulate_curve  # noqa: E402
+from bayes_ves.batch.run import fit_many  # noqa: E402
+from bayes_ves.curves.simulate import simulate_curve  # noqa: E402
+from bayes_ves.curves.text import save_text  # noqa: E402
 
 
 def scaling(tmp: Path) -> None:

@@ -1,7 +1,7 @@
 """Fit benchmark: wall time for a converged posterior of a 2000-point curve, one core.
 
 ``python benchmarks/bench_fit.py paths`` compares the two ways of exploring the posterior in one run
-(issue 21): ``method="auto"`` (the deterministic path of bayes_ves.quadrature where its diagnostics
+(issue 21): ``method="auto"`` (the deterministic path of bayes_ves.inference.quadrature where its diagnostics
 pass, emcee otherwise) against ``method="emcee"``, the median over ``--curves`` curves (default 10) of
 each configuration - white 2000 points radius known and unknown, AR(1) 2000 points, GP 5000 points
 (real-like) - printed as times, as ratios to emcee, and as the fraction of curves the deterministic
@@ -28,7 +28,7 @@ import time  # noqa: E402
 import warnings  # noqa: E402
 
 from bayes_ves import fit  # noqa: E402
-from bayes_ves.simulate import simulate_curve  # noqa: E402
+from bayes_ves.curves.simulate import simulate_curve  # noqa: E402
 
 
 def main() -> None:
@@ -55,8 +55,8 @@ def main() -> None:
 def ar1() -> None:
     import numpy as np
 
-    from bayes_ves.config import ModelSpec
-    from bayes_ves.sampling import posterior_for
+    from bayes_ves.inference.config import ModelSpec
+    from bayes_ves.inference.sampling import posterior_for
 
     curve = simulate_curve(T0=0.76e-3, K_A=0.026, radius=11.4e-6, n_points=2000, max_depth_m=6e-6,
                            noise_sd=20e-12, ar1_rho=0.9, rng=7)
@@ -101,7 +101,7 @@ def gp() -> None:
 def paths(n_curves: int = 10) -> None:
     import numpy as np
 
-    from bayes_ves.simulate import simulate_real_like
+    from bayes_ves.curves.simulate import simulate_real_like
 
     configs = {
         "white, 2000 points, radius known": ({"noise": "gaussian"}, lambda k: simulate_curve(

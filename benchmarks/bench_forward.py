@@ -18,11 +18,11 @@ from bayes_ves import (
     Cone,
     FlatPlate,
     Sphere,
-    _kernels,
     force_curve,
     solve_shape,
 )
-from bayes_ves.forward import (
+from bayes_ves.physics import _kernels
+from bayes_ves.physics.forward import (
     ForwardModel,
     _angle_table,
     _table,

@@ -18,8 +18,8 @@ from pathlib import Path
 
 import numpy as np
 
-from bayes_ves.pooling import VesiclePosterior, pool
-from bayes_ves.priors import LogUniform
+from bayes_ves.population.pooling import VesiclePosterior, pool
+from bayes_ves.priors.collection import LogUniform
 
 INTERIM = (LogUniform(1e-9, 1.0), LogUniform(1e-5, 1e3))
 #: group -> (population mean, spread [dex], measurement sd [dex]) of (log10 T0, log10 K_A)

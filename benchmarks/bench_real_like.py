@@ -1,6 +1,6 @@
 """Real-like curves: convergence, wall time and calibration of the default fits, one core.
 
-Curves from :func:`bayes_ves.simulate.simulate_real_like` (5000 points; three smooth waves of
+Curves from :func:`bayes_ves.curves.simulate.simulate_real_like` (5000 points; three smooth waves of
 0.5 % of the peak force with wavelengths of 1-3 µm - sums of sinusoids, not a Gaussian process;
 a linear drift of 0.3 % of the peak; 4 pN white noise; the radius "measured" to 10 %), each fitted
 with the defaults the checks advise:
@@ -86,8 +86,8 @@ def white_clean() -> tuple[float, float]:
         for linear in ("integrate", "sample"):
             best = math.inf
             for seed in (1, 2, 3):
-                from bayes_ves.config import ModelSpec, SamplerSettings
-                from bayes_ves.sampling import fit_spec
+                from bayes_ves.inference.config import ModelSpec, SamplerSettings
+                from bayes_ves.inference.sampling import fit_spec
 
                 t0 = time.perf_counter()
                 fit_spec(curve, ModelSpec(radius=11.4e-6), SamplerSettings(linear=linear), seed=seed)

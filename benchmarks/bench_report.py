@@ -21,8 +21,8 @@ from pathlib import Path
 import numpy as np
 
 import bayes_ves as bv
-from bayes_ves.batch import MANIFEST_COLUMNS, read_manifest
-from bayes_ves.data import save_text
+from bayes_ves.batch.run import MANIFEST_COLUMNS, read_manifest
+from bayes_ves.curves.text import save_text
 
 
 def make_folder(folder: Path, n_curves: int, n_points: int) -> None:

@@ -31,7 +31,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from bayes_ves import Cone, fit, plots, simulate_curve
-from bayes_ves.pooling import pool
+from bayes_ves.population.pooling import pool
 
 parser = argparse.ArgumentParser(description="Pool simulated bare and actin vesicles and compare the groups.")
 parser.add_argument("--out", type=Path, default=Path("bare_vs_actin_output"), help="folder for the figure and result")

@@ -29,7 +29,7 @@ import matplotlib.pyplot as plt
 
 import bayes_ves as bv
 from bayes_ves import plots
-from bayes_ves.demo import demo_curve
+from bayes_ves.curves.demo import demo_curve
 
 parser = argparse.ArgumentParser(description="Fit the bundled Fig. 4-like curve.")
 parser.add_argument("--out", type=Path, default=Path("fit_one_curve_output"), help="folder for the result")
@@ -73,13 +73,13 @@ for name in ("T0", "K_A"):
 # How the posterior was computed
 # ------------------------------
 # With Gaussian noise T0, K_A and the baseline are integrated out exactly
-# (:mod:`bayes_ves.marginal`), and the noise scale analytically as well
-# (:mod:`bayes_ves.quadrature`): with the radius known only the contact offset is left,
+# (:mod:`bayes_ves.inference.marginal`), and the noise scale analytically as well
+# (:mod:`bayes_ves.inference.quadrature`): with the radius known only the contact offset is left,
 # integrated on a grid refined until halving its step moves every quantile by less than
 # 1 % of its sd - no MCMC.  The amplitudes are drawn afterwards, importance-weighted by
 # their priors.  Where that path does not apply, emcee runs until N >= 50 autocorrelation
 # times, the largest of them no longer growing, R-hat <= 1.01 and the bulk ESS >= 400
-# (:mod:`bayes_ves.engine`), and the summary says why.
+# (:mod:`bayes_ves.inference.engine`), and the summary says why.
 d = result.diagnostics
 print(f"converged: {d['converged']}; " + result.format_summary().splitlines()[-2 - len(result.warnings)])
 lin = d["linear"]
@@ -120,7 +120,7 @@ fig_trace = plots.plot_trace(result)
 c = d["checks"]
 print(f"coverage {c['coverage']:.2f} ({c['coverage_kind']}), lag-1 {c['lag1']:.2f}, runs test p = {c['runs_p']:.2g}")
 print("warnings:", result.warnings, " flags:", result.flags)
-print(f"largest area strain {d['max_area_strain']:.2%} (lysis warning above {bv.sampling.LYSIS_STRAIN:.0%})")
+print(f"largest area strain {d['max_area_strain']:.2%} (lysis warning above {bv.inference.sampling.LYSIS_STRAIN:.0%})")
 
 # %%
 # The result file

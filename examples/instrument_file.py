@@ -30,8 +30,8 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 import bayes_ves as bv
-from bayes_ves.afm import read_raw
-from bayes_ves.preprocess import Preprocessing
+from bayes_ves.curves.afm import read_raw
+from bayes_ves.curves.preprocess import Preprocessing
 
 parser = argparse.ArgumentParser(description="Preprocess a JPK force curve step by step.")
 parser.add_argument("--out", type=Path, default=Path("instrument_file_output"), help="folder for the figure")
@@ -47,7 +47,7 @@ print(f"reading {PATH.name} ({PATH.stat().st_size / 1e3:.0f} kB, bundled with ba
 # %%
 # What the file holds
 # -------------------
-# :func:`bayes_ves.afm.read_raw` returns every curve of the file, unprocessed: piezo
+# :func:`bayes_ves.curves.afm.read_raw` returns every curve of the file, unprocessed: piezo
 # height [m], force [N] (deflection × sensitivity × spring constant, as afmformats
 # computes it) and a segment code (0 approach, 1 retract), with the metadata.
 (raw,) = read_raw(PATH)
@@ -107,7 +107,7 @@ for step in curve.steps:
 # ``n_points`` averages consecutive points into about that many bins (``--points``).
 # Binning lowers the noise per point; the fit estimates the noise of the binned data
 # itself, so it does not fake precision. Curves longer than
-# :data:`bayes_ves.data.MAX_POINTS` are binned to that many by default, with a warning.
+# :data:`bayes_ves.curves.curve.MAX_POINTS` are binned to that many by default, with a warning.
 small = bv.load_curve(PATH, settings=Preprocessing(max_force=2e-9, n_points=300))
 for step in small.steps[-2:]:
     print("-", step)

@@ -9,7 +9,7 @@ example simulates a curve with waves (:func:`bayes_ves.simulate_curve` with
 ``waves_sd`` and ``waves_length``: a squared-exponential process, deliberately not
 the one the package fits), fits it with the white (``gaussian``), ``ar1`` and ``gp``
 noise models, reads the checks of each, and ranks them with
-:func:`bayes_ves.compare` (PSIS-LOO).
+:func:`bayes_ves.results.compare` (PSIS-LOO).
 
 ::
 
@@ -103,7 +103,7 @@ fig.tight_layout()
 # %%
 # Ranking the noise models
 # ------------------------
-# :func:`bayes_ves.compare` ranks fits of the same curve by their expected log
+# :func:`bayes_ves.results.compare` ranks fits of the same curve by their expected log
 # predictive density (PSIS-LOO through arviz; ``bayes-ves compare a.nc b.nc`` from the
 # command line). AR(1) and GP fits enter with conditional pointwise terms,
 # log p(r_i | earlier points): a one-step-ahead check rather than an exact

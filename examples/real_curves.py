@@ -25,7 +25,7 @@ process) fit, and the identifiability report of both.
 # The files, as ``bayes-ves inspect`` sees them
 # ---------------------------------------------
 # ``inspect`` reads every curve of a file without preprocessing
-# (:func:`bayes_ves.afm.read_raw`: metadata, height and force channels), then
+# (:func:`bayes_ves.curves.afm.read_raw`: metadata, height and force channels), then
 # preprocesses it (:func:`bayes_ves.load_curve`). Files that lack their calibration
 # are refused with a message naming what to pass.
 import argparse
@@ -39,9 +39,9 @@ import matplotlib.pyplot as plt
 
 import bayes_ves as bv
 from bayes_ves import plots
-from bayes_ves.afm import read_raw
+from bayes_ves.curves.afm import read_raw
+from bayes_ves.curves.preprocess import Preprocessing
 from bayes_ves.errors import BayesVesError
-from bayes_ves.preprocess import Preprocessing
 
 parser = argparse.ArgumentParser(description="Real JPK curves: inspect, fit, checks, identifiability.")
 parser.add_argument("--out", type=Path, default=Path("real_curves_output"), help="folder for figures and results")
@@ -130,7 +130,7 @@ print(f"truth: T0 = {truth['T0'] * 1e3:.3g} mN/m, K_A = {truth['K_A']:.3g} N/m, 
 # ------------------------------------------
 # With white noise the fit is fast and its intervals are narrow - too narrow: the
 # lag-1 autocorrelation of the residuals is near 1 and the runs test rejects
-# independence, so :mod:`bayes_ves.checks` warns and names the better noise model.
+# independence, so :mod:`bayes_ves.inference.checks` warns and names the better noise model.
 with warnings.catch_warnings():
     warnings.simplefilter("ignore")          # they are all in result.warnings
     white = bv.fit(curve, seed=1)
@@ -185,7 +185,7 @@ fig_intervals = fig
 # What the data identify
 # ----------------------
 # After sampling, every parameter with a bounded prior is checked
-# (:func:`bayes_ves.identify.identifiability`): *on a bound* when 5 % of the
+# (:func:`bayes_ves.results.identify.identifiability`): *on a bound* when 5 % of the
 # posterior lies within 2 % of the prior range from one end, *not identified* when
 # its 90 % interval covers half the prior range or more. ``result.flags`` lists the
 # flagged parameters (``ON PRIOR BOUND`` / ``NOT IDENTIFIED`` in the summary, a

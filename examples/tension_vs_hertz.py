@@ -5,7 +5,7 @@ Tension model or Hertz? Ranking force models by LOO
 Peers fit cells with the Hertz/Sneddon model of an elastic half-space (Young's
 modulus E); the tension model replaces it for vesicles. Which one a curve supports
 is a question of model comparison: fit both to the same curve and rank them by
-their expected log predictive density (PSIS-LOO, :func:`bayes_ves.compare`;
+their expected log predictive density (PSIS-LOO, :func:`bayes_ves.results.compare`;
 ``bayes-ves compare tension.nc hertz.nc`` from the command line). Two simulated
 curves, one from each model, show both answers - and what a wrong force model
 looks like in the model checks.
@@ -68,7 +68,7 @@ print("preferred:", table.index[0])
 fig, axes = plt.subplots(1, 2, figsize=(12, 4), sharey=True)
 for ax, (model, r) in zip(axes, fits.items(), strict=True):
     curve = r.curve
-    mean = np.median(bv.results.predict(r), axis=0)
+    mean = np.median(bv.results.result.predict(r), axis=0)
     ax.plot(curve.depth * 1e6, (curve.force - mean) * 1e12, ".", ms=2)
     ax.axhline(0, color="C3")
     ax.set(title=f"{model}: residuals (lag-1 {r.diagnostics['checks']['lag1']:.2f})",

@@ -43,7 +43,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 import bayes_ves as bv
-from bayes_ves.data import save_text
+from bayes_ves.curves.text import save_text
 
 parser = argparse.ArgumentParser(description="Fit, pool and report a small two-group study.")
 parser.add_argument("--out", type=Path, default=Path("write_report_output"), help="folder for the study")

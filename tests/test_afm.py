@@ -10,13 +10,13 @@ import numpy as np
 import pytest
 
 from bayes_ves import Cone, ForceCurve, fit, force_curve, load_curve
-from bayes_ves.afm import is_afm_text, read_raw
 from bayes_ves.cli import main
-from bayes_ves.data import load_text
+from bayes_ves.curves.afm import is_afm_text, read_raw
+from bayes_ves.curves.loading import is_text_file
+from bayes_ves.curves.preprocess import Preprocessing, preprocess, robust_noise
+from bayes_ves.curves.text import load_text
 from bayes_ves.errors import DataFormatError
-from bayes_ves.loading import is_text_file
-from bayes_ves.preprocess import Preprocessing, preprocess, robust_noise
-from bayes_ves.sampling import ConvergenceWarning
+from bayes_ves.inference.sampling import ConvergenceWarning
 
 from support import AFM_DATA, needs_afm_data
 
@@ -171,10 +171,11 @@ def test_preprocessing_steps_are_explicit():
 
 def test_instrument_and_text_curves_are_binned_by_one_rule(tmp_path):
     """--points bins to exactly that many points for instrument data as for text files (one function,
-    bayes_ves.data.reduce_points): every point enters a bin (none dropped: the instrument path's old
+    bayes_ves.curves.binning.reduce_points): every point enters a bin (none dropped: the instrument path's old
     equal-count bins dropped the remainder), the mean force is kept, and a choice leaving fewer than 5
     points past the contact is refused naming a choice that works."""
-    from bayes_ves.data import binning_steps, load_text, save_text
+    from bayes_ves.curves.binning import binning_steps
+    from bayes_ves.curves.text import load_text, save_text
 
     height, force, *_ = _raw(3, n=3001)
     full = preprocess(height, force, spring_constant=0.03)

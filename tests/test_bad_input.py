@@ -12,7 +12,8 @@ import numpy as np
 import pytest
 
 from bayes_ves.cli import main
-from bayes_ves.data import MAX_POINTS, load_text, save_text
+from bayes_ves.curves.curve import MAX_POINTS
+from bayes_ves.curves.text import load_text, save_text
 from bayes_ves.errors import BadValueError, DataFormatError, OutputError
 
 from support import AFM_DATA, FAST_CLI, run_cli, small_curve
@@ -248,7 +249,7 @@ def test_a_folder_instead_of_a_file(capsys, tmp_path):
 
 def test_library_bad_values():
     with pytest.raises(BadValueError, match="n_points=5"):
-        from bayes_ves.data import bin_points
+        from bayes_ves.curves.binning import bin_points
 
         bin_points(small_curve(), 5)
 
@@ -294,7 +295,7 @@ def test_unwritable_output_folder_is_refused_before_any_fit(capsys, tmp_path, si
     code, _, err = run_cli(capsys, "fit", sim, "--jobs", "1", "--out", blocker / "sub", *FAST_CLI)
     assert code == 2 and "cannot create the output folder" in err
     with pytest.raises(OutputError, match="exists as a file"):
-        from bayes_ves.batch import check_output_folder
+        from bayes_ves.batch.run import check_output_folder
 
         check_output_folder(blocker)
 
@@ -330,7 +331,7 @@ def test_same_stem_in_two_folders(capsys, tmp_path, same_stem, order, mode):
     out = tmp_path / "o"
     code, _, _ = run_cli(capsys, "fit", *files, "--out", out, *mode, *FAST_CLI)
     assert code == 0
-    from bayes_ves.batch import stored_input
+    from bayes_ves.batch.run import stored_input
 
     for name, src in (("a__c", same_stem[0]), ("b__c", same_stem[1])):
         assert stored_input(out / f"{name}.nc")["input_path"] == str(src.resolve())
@@ -445,7 +446,7 @@ def test_a_table_that_looks_like_an_instrument_export_is_read_as_a_table(capsys,
     pytest.importorskip("afmformats")
     p = tmp_path / "excel.txt"              # tab-separated decimal commas, no header: looks like NT-MDT text
     p.write_text(_rows_text(um_nn, "{a}\t{b}", True) + "\n")
-    from bayes_ves.loading import load_curve
+    from bayes_ves.curves.loading import load_curve
 
     c = load_curve(p, depth_unit="um", force_unit="nN")
     np.testing.assert_allclose(c.depth, um_nn[:, 0] * 1e-6, atol=1e-13)

@@ -12,14 +12,14 @@ import pytest
 
 import bayes_ves as bv
 from bayes_ves.cli import build_parser
-from bayes_ves.data import ForceCurve
-from bayes_ves.demo import demo_curve
-from bayes_ves.distributions import Fixed, LogUniform
+from bayes_ves.curves.curve import ForceCurve
+from bayes_ves.curves.demo import demo_curve
 from bayes_ves.errors import BadValueError
-from bayes_ves.identify import identifiability
-from bayes_ves.likelihood import Param
-from bayes_ves.parameters import PARAMETERS
-from bayes_ves.priors import default_priors, prior_names
+from bayes_ves.inference.default_priors import default_priors, prior_names
+from bayes_ves.models.likelihood import Param
+from bayes_ves.priors.distributions import Fixed, LogUniform
+from bayes_ves.priors.parameters import PARAMETERS
+from bayes_ves.results.identify import identifiability
 
 from support import quiet_fit
 
@@ -128,7 +128,7 @@ def test_adhesion_dip_is_named():
 def test_baseline_checks_ignore_slow_waves():
     """Correlated waves before contact are neither a drift nor an adhesion dip: the checks judge the
     trend and the dip against the noise with its autocorrelation time."""
-    from bayes_ves.checks import baseline_checks
+    from bayes_ves.inference.checks import baseline_checks
 
     rng = np.random.default_rng(7)
     d = np.linspace(-2e-6, 3e-6, 5000)
@@ -142,7 +142,7 @@ def test_baseline_checks_ignore_slow_waves():
 def test_amplitudes_are_conditional_on_a_flagged_radius():
     rng = np.random.default_rng(0)
     params = [Param("T0", LogUniform(1e-6, 1e-1), True), Param("radius", LogUniform(2e-6, 50e-6), False),
-              Param("d0", bv.distributions.Uniform(-1e-6, 1e-6), False)]
+              Param("d0", bv.Uniform(-1e-6, 1e-6), False)]
     draws = {"T0": 10 ** rng.normal(-3, 0.01, 4000),
              "radius": np.minimum(50e-6, 49e-6 + 2e-6 * rng.random(4000)),       # piled on the upper bound
              "d0": rng.normal(0, 1e-8, 4000)}
@@ -156,7 +156,7 @@ def test_amplitudes_are_conditional_on_a_flagged_radius():
 
 def test_unknown_radius_flags_t0_and_k_a_in_result_summary_and_manifest_row():
     """A curve too shallow to fix the radius: T0 and K_A are not printed as clean measurements."""
-    from bayes_ves.batch import _result_numbers
+    from bayes_ves.batch.run import _result_numbers
 
     c = bv.simulate_curve(T0=5e-4, K_A=0.1, radius=40e-6, n_points=400, max_depth_m=1.5e-6, rng=3)
     r = _fit(c, radius=None, seed=1)

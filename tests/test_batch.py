@@ -6,11 +6,11 @@ import os
 import numpy as np
 import pytest
 
-from bayes_ves.batch import fit_many, read_manifest
+from bayes_ves.batch.run import fit_many, read_manifest
 from bayes_ves.cli import main
-from bayes_ves.data import save_text
-from bayes_ves.results import load_result
-from bayes_ves.simulate import simulate_curve
+from bayes_ves.curves.simulate import simulate_curve
+from bayes_ves.curves.text import save_text
+from bayes_ves.results.result import load_result
 
 FIT = {"max_steps": 1200}
 

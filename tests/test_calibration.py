@@ -13,9 +13,9 @@ import pytest
 from scipy import stats
 
 from bayes_ves import Cone, fit
-from bayes_ves.priors import Fixed, LogUniform, Normal, Priors, Uniform
-from bayes_ves.sampling import ConvergenceWarning
-from bayes_ves.simulate import simulate_curve
+from bayes_ves.curves.simulate import simulate_curve
+from bayes_ves.inference.sampling import ConvergenceWarning
+from bayes_ves.priors.collection import Fixed, LogUniform, Normal, Priors, Uniform
 
 PARAMS = ("T0", "K_A", "d0")
 

@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 
 from bayes_ves.cli import build_parser, main
-from bayes_ves.data import load_text
-from bayes_ves.demo import DEMO_FILE, demo_curve, make_demo_curve
-from bayes_ves.results import load_result
+from bayes_ves.curves.demo import DEMO_FILE, demo_curve, make_demo_curve
+from bayes_ves.curves.text import load_text
+from bayes_ves.results.result import load_result
 
 from support import AFM_DATA, FAST_CLI, needs_afm_data, run_cli
 
@@ -82,7 +82,7 @@ def test_pool_command(tmp_path, capsys, monkeypatch):
     import warnings
 
     from bayes_ves import fit, simulate_curve
-    from bayes_ves.sampling import ConvergenceWarning
+    from bayes_ves.inference.sampling import ConvergenceWarning
 
     rows = ["file,group"]
     rng = np.random.default_rng(0)
@@ -104,7 +104,7 @@ def test_pool_command(tmp_path, capsys, monkeypatch):
     # the summary says which sampler judged the hyperposterior (two vesicles a group: a funnel, emcee after the
     # importance sampler's k-hat fails - said there too)
     assert "hyperposterior: " in (tmp_path / "pool" / "pooled_summary.txt").read_text()
-    import bayes_ves.pooling as pooling
+    import bayes_ves.population.pooling as pooling
 
     seen, real = [], pooling.pool
 
@@ -130,8 +130,8 @@ def test_pool_command(tmp_path, capsys, monkeypatch):
 
 @pytest.fixture
 def curves(tmp_path):
-    from bayes_ves.data import save_text
-    from bayes_ves.simulate import simulate_curve
+    from bayes_ves.curves.simulate import simulate_curve
+    from bayes_ves.curves.text import save_text
 
     return [save_text(simulate_curve(T0=5e-4, K_A=0.1, radius=10e-6, n_points=150, max_depth_m=2e-6, rng=k),
                       tmp_path / f"c{k}.csv") for k in range(3)]
@@ -182,7 +182,7 @@ def test_a_spring_constant_with_units_supplies_the_missing_calibration(capsys, t
 def test_jobs_beyond_the_curves_says_what_runs(capsys, tmp_path, curves, monkeypatch):
     import concurrent.futures as cf
 
-    import bayes_ves.batch as batch
+    import bayes_ves.batch.run as batch
 
     sizes = []
 

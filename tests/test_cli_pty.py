@@ -12,8 +12,8 @@ import time
 
 import pytest
 
-from bayes_ves.data import save_text
-from bayes_ves.simulate import simulate_curve
+from bayes_ves.curves.simulate import simulate_curve
+from bayes_ves.curves.text import save_text
 
 from support import FAST_CLI
 

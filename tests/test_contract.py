@@ -22,17 +22,17 @@ import pytest
 
 import bayes_ves as bv
 from bayes_ves import plots
-from bayes_ves.batch import fit_many, read_manifest
+from bayes_ves.batch.run import fit_many, read_manifest
 from bayes_ves.cli import main
-from bayes_ves.compare import compare
-from bayes_ves.data import save_text
+from bayes_ves.curves.text import save_text
 from bayes_ves.errors import ConvergenceWarning
 from bayes_ves.models import FORCE_MODELS, force_model
 from bayes_ves.noise import NOISE_MODELS, NoiseModel
-from bayes_ves.parameters import PARAMETERS
-from bayes_ves.pooling import pool
-from bayes_ves.reductions import Reduction
-from bayes_ves.results import load_result
+from bayes_ves.physics.reductions import Reduction
+from bayes_ves.population.pooling import pool
+from bayes_ves.priors.parameters import PARAMETERS
+from bayes_ves.results.compare import compare
+from bayes_ves.results.result import load_result
 
 INDENTERS = {"cone18": bv.Cone(18.0), "cone60": bv.Cone(60.0), "sphere": bv.Sphere(5e-6), "plate": bv.FlatPlate()}
 #: the command line's words for each indenter

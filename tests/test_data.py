@@ -4,9 +4,11 @@ import numpy as np
 import pytest
 
 from bayes_ves import Cone
-from bayes_ves.data import ForceCurve, load_text, parse_quantity, save_text
-from bayes_ves.loading import load_curve
-from bayes_ves.simulate import simulate_curve
+from bayes_ves.curves.curve import ForceCurve
+from bayes_ves.curves.loading import load_curve
+from bayes_ves.curves.simulate import simulate_curve
+from bayes_ves.curves.text import load_text, save_text
+from bayes_ves.curves.units import parse_quantity
 
 
 def _curve(**kw):

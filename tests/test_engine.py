@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from bayes_ves import engine
+from bayes_ves.inference import engine
 
 
 def _gauss(X):

@@ -18,9 +18,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from bayes_ves.batch import fit_many, read_manifest
-from bayes_ves.data import ForceCurve, save_text
-from bayes_ves.simulate import simulate_curve
+from bayes_ves.batch.run import fit_many, read_manifest
+from bayes_ves.curves.curve import ForceCurve
+from bayes_ves.curves.simulate import simulate_curve
+from bayes_ves.curves.text import save_text
 
 from support import AFM_DATA, FAST_CLI, needs_afm_data
 

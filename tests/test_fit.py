@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 from bayes_ves import Cone, fit
-from bayes_ves.results import load_result
-from bayes_ves.sampling import ConvergenceWarning
-from bayes_ves.simulate import simulate_curve
+from bayes_ves.curves.simulate import simulate_curve
+from bayes_ves.inference.sampling import ConvergenceWarning
+from bayes_ves.results.result import load_result
 
 # docs/theory.rst / issue 4: the paper's Fig. 4 (bare GUV) and Fig. 5 (actin shell) parameters,
 # theta = 18°, 2000 points to about 6 µm, 20 pN noise, contact offset unknown within ±200 nm.

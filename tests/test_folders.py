@@ -10,9 +10,9 @@ import os
 import numpy as np
 import pytest
 
-from bayes_ves.batch import INLINE, assign_names, fit_many, read_manifest, stored_input
+from bayes_ves.batch.run import INLINE, assign_names, fit_many, read_manifest, stored_input
 from bayes_ves.cli import main
-from bayes_ves.data import save_text
+from bayes_ves.curves.text import save_text
 
 from support import FAST_CLI, run_cli, small_curve
 
@@ -96,7 +96,7 @@ def test_a_name_given_alone_is_kept_when_a_same_stem_input_joins(tmp_path, same_
 
 
 def test_names_do_not_depend_on_the_argument_order(tmp_path, same_stem):
-    from bayes_ves.batch import _file_tasks
+    from bayes_ves.batch.run import _file_tasks
 
     tasks = [t for p in same_stem for t in _file_tasks(p, "c", {})]
     one, _ = assign_names(tasks, tmp_path / "x")
@@ -125,7 +125,7 @@ def test_refitting_into_the_input_folder_keeps_plain_names(capsys, tmp_path):
 def test_one_stem_in_one_folder_gets_a_short_hash(tmp_path):
     save_text(small_curve(1), tmp_path / "c.csv")
     save_text(small_curve(2), tmp_path / "c.txt")
-    from bayes_ves.batch import _file_tasks
+    from bayes_ves.batch.run import _file_tasks
 
     tasks = [t for p in (tmp_path / "c.csv", tmp_path / "c.txt") for t in _file_tasks(p, "c", {})]
     named, _ = assign_names(tasks, tmp_path / "o")
@@ -173,7 +173,7 @@ def test_simulate_does_not_overwrite_without_force(capsys, tmp_path):
 def test_an_interrupt_records_the_results_written(tmp_path, two, monkeypatch):
     """The library side of the signal handling: a KeyboardInterrupt after a result is written (before its
     row came back) leaves the row in the manifest and raises Interrupted with the counts."""
-    import bayes_ves.batch as batch
+    import bayes_ves.batch.run as batch
 
     real = batch._run_task
 

@@ -6,8 +6,9 @@ import numpy as np
 import pytest
 from scipy.integrate import quad
 
-from bayes_ves import Cone, FlatPlate, Sphere, _kernels, force_curve, solve_shape
-from bayes_ves.forward import ForwardModel
+from bayes_ves import Cone, FlatPlate, Sphere, force_curve, solve_shape
+from bayes_ves.physics import _kernels
+from bayes_ves.physics.forward import ForwardModel
 
 UM = 1e-6
 RTOL = 1e-7

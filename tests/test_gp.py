@@ -10,12 +10,12 @@ from scipy import linalg, stats
 pytest.importorskip("celerite2", reason="the Gaussian-process noise model needs the 'gp' extra (celerite2)")
 
 from bayes_ves import Cone, fit
-from bayes_ves.checks import lag1
-from bayes_ves.forward import ForwardModel
-from bayes_ves.gp import MATERN_EPS_REL, GPNoise
-from bayes_ves.likelihood import LogPosterior
-from bayes_ves.priors import default_priors
-from bayes_ves.simulate import simulate_curve
+from bayes_ves.curves.simulate import simulate_curve
+from bayes_ves.inference.checks import lag1
+from bayes_ves.inference.default_priors import default_priors
+from bayes_ves.models.likelihood import LogPosterior
+from bayes_ves.noise.gp_algebra import MATERN_EPS_REL, GPNoise
+from bayes_ves.physics.forward import ForwardModel
 
 from support import quiet_fit
 
@@ -113,7 +113,7 @@ def test_offset_is_integrated_out_exactly():
     dens = lambda b: math.exp(ll_plain(b) - peak) * stats.norm(0, sd).pdf(b)  # noqa: E731
     val, _ = integrate.quad(dens, -6 * sd, 6 * sd, points=[2e-10], epsabs=0, epsrel=1e-11, limit=200)
     expected = peak + math.log(val)
-    from bayes_ves import _gp_kernel
+    from bayes_ves.noise import _gp_kernel
 
     for backend in ("celerite2", "numba") if _gp_kernel.HAVE_NUMBA else ("celerite2",):
         assert marg.loglike(r, v, backend=backend)[0] == pytest.approx(expected, abs=1e-6)
@@ -228,9 +228,9 @@ def test_gp_fit_pipeline_and_cli(tmp_path, capsys):
     """A short GP fit end to end: parameters with units, stored conditional terms, netCDF, plots,
     compare and the command line (a plumbing test; the statistics are tested above)."""
     from bayes_ves.cli import main
-    from bayes_ves.compare import compare
     from bayes_ves.plots import plot_corner, plot_fit
-    from bayes_ves.results import load_result
+    from bayes_ves.results.compare import compare
+    from bayes_ves.results.result import load_result
 
     csv = tmp_path / "wavy.csv"
     assert main(["simulate", str(csv), "--T0", "0.5mN/m", "--K-A", "0.05", "--radius", "10um", "--points", "200",
@@ -264,7 +264,7 @@ def test_gp_fit_pipeline_and_cli(tmp_path, capsys):
 
 @pytest.mark.parametrize("ripple", [False, True])
 def test_fused_kernel_matches_celerite2(ripple):
-    from bayes_ves import _gp_kernel
+    from bayes_ves.noise import _gp_kernel
 
     if not _gp_kernel.HAVE_NUMBA:
         pytest.skip("numba is not installed (extra 'fast'): the celerite2 path is the only one")

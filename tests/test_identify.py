@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 
 import bayes_ves as bv
-from bayes_ves.distributions import LogUniform, Uniform
 from bayes_ves.errors import ConvergenceWarning, IdentifiabilityWarning, NoSignalError
-from bayes_ves.identify import identifiability
-from bayes_ves.likelihood import Param
+from bayes_ves.models.likelihood import Param
+from bayes_ves.priors.distributions import LogUniform, Uniform
+from bayes_ves.results.identify import identifiability
 
 
 @pytest.fixture(scope="module")
@@ -69,7 +69,7 @@ def test_unmeasured_radius_on_a_shallow_curve_is_flagged(curve):
 
 
 def _members(rng, issues_of=()):
-    from bayes_ves.pooling import VesiclePosterior
+    from bayes_ves.population.pooling import VesiclePosterior
 
     out = []
     for k in range(6):
@@ -81,7 +81,7 @@ def _members(rng, issues_of=()):
 
 
 def test_pool_names_unreliable_vesicles_and_can_leave_them_out():
-    from bayes_ves.pooling import PoolingWarning
+    from bayes_ves.population.pooling import PoolingWarning
 
     rng = np.random.default_rng(0)
     members = _members(rng, issues_of=(1,))
@@ -97,7 +97,7 @@ def test_pool_names_unreliable_vesicles_and_can_leave_them_out():
 
 
 def test_from_result_records_why_a_fit_is_unreliable(curve):
-    from bayes_ves.pooling import VesiclePosterior
+    from bayes_ves.population.pooling import VesiclePosterior
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")

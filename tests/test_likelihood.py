@@ -6,10 +6,10 @@ from scipy import stats
 
 from bayes_ves import Cone
 from bayes_ves import force_curve as exact_force
-from bayes_ves.forward import ForwardModel
-from bayes_ves.likelihood import LogPosterior
-from bayes_ves.priors import default_priors
-from bayes_ves.simulate import simulate_curve
+from bayes_ves.curves.simulate import simulate_curve
+from bayes_ves.inference.default_priors import default_priors
+from bayes_ves.models.likelihood import LogPosterior
+from bayes_ves.physics.forward import ForwardModel
 
 
 @pytest.fixture(scope="module")

@@ -1,4 +1,4 @@
-"""The amplitudes integrated out exactly (bayes_ves.marginal): identities and agreement with brute force.
+"""The amplitudes integrated out exactly (bayes_ves.inference.marginal): identities and agreement with brute force.
 
 * The marginal likelihood is the Gaussian integral of the full likelihood: at the conditional
   mean, ``log p(y|phi) = log p(y|phi, beta_hat) + log p(b_hat) + M/2 log 2pi - 1/2 log|A|``, and
@@ -19,10 +19,10 @@ import numpy as np
 import pytest
 
 from bayes_ves import fit, simulate_curve
-from bayes_ves.config import ModelSpec, SamplerSettings
-from bayes_ves.marginal import MarginalPosterior, importance_ess, pareto_k, resample
-from bayes_ves.sampling import fit_spec, initial_estimate, posterior_for
-from bayes_ves.states import Amplitudes
+from bayes_ves.inference.config import ModelSpec, SamplerSettings
+from bayes_ves.inference.marginal import MarginalPosterior, importance_ess, pareto_k, resample
+from bayes_ves.inference.sampling import fit_spec, initial_estimate, posterior_for
+from bayes_ves.results.states import Amplitudes
 
 NOISES = ["gaussian", "ar1", "gp"]
 
@@ -100,7 +100,7 @@ def test_fused_matern_gram_matches_the_columns(radius, monkeypatch):
     give the same Gram matrices and log-determinants, over rows of different contact offsets, radii
     and GP parameters."""
     pytest.importorskip("celerite2")
-    from bayes_ves import _gp_kernel
+    from bayes_ves.noise import _gp_kernel
     if not _gp_kernel.HAVE_NUMBA:
         pytest.skip("numba not installed: the column path only")
     _, _, mp, v = _setup("gp", radius=radius)
@@ -119,7 +119,7 @@ def test_fused_matern_gram_matches_the_columns(radius, monkeypatch):
 
 def test_gp_gram_backends_agree():
     pytest.importorskip("celerite2")
-    from bayes_ves import _gp_kernel
+    from bayes_ves.noise import _gp_kernel
     if not _gp_kernel.HAVE_NUMBA:
         pytest.skip("numba not installed: one backend only")
     _, _, mp, v = _setup("gp")
@@ -236,7 +236,7 @@ def test_near_zero_amplitude_is_exact_and_agrees():
 
 def test_unreliable_weights_fall_back_to_sampling(monkeypatch):
     """Weights whose Pareto-k exceeds the limit are not used: the fit samples every parameter and says so."""
-    import bayes_ves.marginal as marginal
+    import bayes_ves.inference.marginal as marginal
     from bayes_ves.errors import ConvergenceWarning
 
     monkeypatch.setattr(marginal, "PARETO_K_MAX", -10.0)       # no weights pass

@@ -7,10 +7,10 @@ import pytest
 from scipy import stats
 
 from bayes_ves import Cone, ForceCurve
-from bayes_ves.checks import lag1, runs_test
 from bayes_ves.cli import main
-from bayes_ves.compare import compare
-from bayes_ves.simulate import simulate_curve
+from bayes_ves.curves.simulate import simulate_curve
+from bayes_ves.inference.checks import lag1, runs_test
+from bayes_ves.results.compare import compare
 
 from support import quiet_fit
 
@@ -93,7 +93,7 @@ def test_loo_prefers_the_true_force_model(tmp_path, capsys):
 
 
 def load(path):
-    from bayes_ves.results import load_result
+    from bayes_ves.results.result import load_result
 
     return load_result(path)
 

@@ -15,8 +15,8 @@ from bayes_ves import (
     plots,
     solve_shape,
 )
-from bayes_ves.sampling import ConvergenceWarning
-from bayes_ves.simulate import simulate_curve
+from bayes_ves.curves.simulate import simulate_curve
+from bayes_ves.inference.sampling import ConvergenceWarning
 
 
 @pytest.fixture(scope="module")

@@ -9,12 +9,12 @@ import pytest
 
 import bayes_ves as bv
 from bayes_ves.cli import main
-from bayes_ves.data import save_text
+from bayes_ves.curves.text import save_text
 from bayes_ves.errors import BadValueError, BayesVesWarning
-from bayes_ves.groups import match_groups, read_groups, result_names, short_list
-from bayes_ves.pooling import PoolingWarning, VesiclePosterior, issue_text, pool
-from bayes_ves.priors import LogUniform, Normal, Uniform
-from bayes_ves.results import FitResult
+from bayes_ves.population.groups import match_groups, read_groups, result_names, short_list
+from bayes_ves.population.pooling import PoolingWarning, VesiclePosterior, issue_text, pool
+from bayes_ves.priors.collection import LogUniform, Normal, Uniform
+from bayes_ves.results.result import FitResult
 
 WIDE = (LogUniform(1e-9, 1.0), LogUniform(1e-5, 1e3))
 MU, TAU, ERR = np.array([-3.2, -2.1]), np.array([0.1, 0.15]), 0.03

@@ -7,10 +7,10 @@ import pytest
 from scipy import stats
 
 from bayes_ves import Cone, fit
-from bayes_ves.pooling import PoolingWarning, VesiclePosterior, pool
-from bayes_ves.priors import Fixed, LogUniform, Normal, Priors, Uniform
-from bayes_ves.sampling import ConvergenceWarning
-from bayes_ves.simulate import simulate_curve
+from bayes_ves.curves.simulate import simulate_curve
+from bayes_ves.inference.sampling import ConvergenceWarning
+from bayes_ves.population.pooling import PoolingWarning, VesiclePosterior, pool
+from bayes_ves.priors.collection import Fixed, LogUniform, Normal, Priors, Uniform
 
 # a wide interim prior for synthetic posteriors (the default fit priors are narrower)
 INTERIM = (LogUniform(1e-9, 1.0), LogUniform(1e-5, 1e3))
@@ -212,7 +212,7 @@ def test_importance_sampling_agrees_with_emcee(monkeypatch):
     """The default path (importance sampling) and emcee give the same hyperposterior: quantiles of
     the group means within 0.1 (median) and 0.15 (5 %, 95 %) posterior sd; both runs have a few
     thousand effective draws (Monte Carlo error of a difference of 5 % quantiles ~0.05 sd)."""
-    from bayes_ves import pooling
+    from bayes_ves.population import pooling
 
     monkeypatch.setattr(pooling, "MIN_IMPORTANCE_ESS", 3000.0)       # a more precise answer than the default's
     members, labels = _study(np.random.default_rng(21), POP, n_draws=500, n_per_group=6)
@@ -266,7 +266,7 @@ def test_importance_sampling_is_reproducible_from_the_seed():
 
 
 def test_fused_kernel_matches_numpy():
-    from bayes_ves.pooling import _GroupDraws
+    from bayes_ves.population.pooling import _GroupDraws
 
     members, _ = _study(np.random.default_rng(24), {"g": POP["actin"]}, n_draws=120, n_per_group=4)
     members.append(VesiclePosterior("odd", members[0].samples[:77] + 0.1, INTERIM))     # unequal draw counts
@@ -279,7 +279,7 @@ def test_fused_kernel_matches_numpy():
 
 
 def test_nested_rhat():
-    from bayes_ves.engine import nested_rhat
+    from bayes_ves.inference.engine import nested_rhat
 
     rng = np.random.default_rng(0)
     chain = rng.standard_normal((400, 32, 2))

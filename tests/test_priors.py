@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 from scipy.integrate import quad
 
-from bayes_ves.priors import Fixed, LogUniform, Normal, Priors, Uniform, default_priors, prior_from_dict
+from bayes_ves.inference.default_priors import default_priors
+from bayes_ves.priors.collection import Fixed, LogUniform, Normal, Priors, Uniform, prior_from_dict
 
 
 @pytest.mark.parametrize("prior", [Uniform(-2e-7, 3e-7), LogUniform(1e-4, 1e-1), Normal(1e-5, 1e-6),

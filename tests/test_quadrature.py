@@ -1,4 +1,4 @@
-"""The deterministic posterior path (bayes_ves.quadrature): the analytic integral over the noise scale,
+"""The deterministic posterior path (bayes_ves.inference.quadrature): the analytic integral over the noise scale,
 the grid's own error estimate, agreement with emcee on the same target, and the auto fallback."""
 
 import math
@@ -7,13 +7,14 @@ import warnings
 import numpy as np
 import pytest
 
-from bayes_ves import FlatPlate, Sphere, fit, load_result, marginal, quadrature
-from bayes_ves.config import ModelSpec, SamplerSettings
+from bayes_ves import FlatPlate, Sphere, fit, load_result
+from bayes_ves.curves.simulate import simulate_curve, simulate_real_like
 from bayes_ves.errors import BadValueError, ComputationError
-from bayes_ves.results import method_lines
-from bayes_ves.sampling import initial_estimate, posterior_for
-from bayes_ves.simulate import simulate_curve, simulate_real_like
-from bayes_ves.states import Amplitudes, PosteriorPath
+from bayes_ves.inference import marginal, quadrature
+from bayes_ves.inference.config import ModelSpec, SamplerSettings
+from bayes_ves.inference.sampling import initial_estimate, posterior_for
+from bayes_ves.results.result import method_lines
+from bayes_ves.results.states import Amplitudes, PosteriorPath
 
 
 @pytest.fixture(scope="module")

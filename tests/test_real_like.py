@@ -81,13 +81,13 @@ def test_second_basin_is_found_and_reported():
     assert scan["nodes"] == [61, 25]
     assert scan["other_modes"], scan
     best, other = scan["best"], scan["other_modes"][0]
-    assert best["log_post"] - other["log_post"] < bv.sampling.SECOND_MODE_NATS
+    assert best["log_post"] - other["log_post"] < bv.inference.sampling.SECOND_MODE_NATS
     assert (best["d0"] - other["d0"]) * (best["radius"] - other["radius"]) > 0     # opposite corners
     assert any("second mode" in w for w in r.warnings), r.warnings
 
 
 def test_other_maxima_separates_basins_from_ridges():
-    from bayes_ves.sampling import _other_maxima
+    from bayes_ves.inference.sampling import _other_maxima
 
     x, y = np.meshgrid(np.linspace(-1, 1, 31), np.linspace(-1, 1, 21), indexing="ij")
     d0s, radii = np.linspace(-1, 1, 31), np.linspace(-1, 1, 21)

@@ -22,9 +22,9 @@ import numpy as np
 import pytest
 
 import bayes_ves as bv
-from bayes_ves.batch import read_manifest
+from bayes_ves.batch.run import read_manifest
 from bayes_ves.cli import build_parser, main
-from bayes_ves.data import save_text
+from bayes_ves.curves.text import save_text
 from bayes_ves.errors import BadValueError, ResultFileError
 
 DATA = Path(os.environ.get("BAYES_VES_AFM_DATA", Path(__file__).resolve().parents[2] / "shared" / "data" / "afm"))
@@ -73,7 +73,7 @@ def real_batch(tmp_path_factory):
 @pytest.fixture(scope="module")
 def study(tmp_path_factory):
     """Nine simulated vesicles fitted into one folder and pooled (the shallow one left out)."""
-    import bayes_ves.pooling as pooling
+    import bayes_ves.population.pooling as pooling
 
     root = tmp_path_factory.mktemp("study")
     curves = root / "curves"
@@ -192,14 +192,14 @@ def test_real_file_report_in_a_browser(real_batch, tmp_path):
 # -- the synthetic two-group study ------------------------------------------------------------------
 def test_report_of_a_two_group_study(study, capsys, monkeypatch):
     out = study["out"]
-    import bayes_ves.engine
-    import bayes_ves.sampling
+    import bayes_ves.inference.engine
+    import bayes_ves.inference.sampling
 
     def no_refit(*a, **kw):
         raise AssertionError("the report must not refit")
 
-    monkeypatch.setattr(bayes_ves.sampling, "fit", no_refit)
-    monkeypatch.setattr(bayes_ves.engine, "run", no_refit)
+    monkeypatch.setattr(bayes_ves.inference.sampling, "fit", no_refit)
+    monkeypatch.setattr(bayes_ves.inference.engine, "run", no_refit)
     code, stdout, _ = _run(capsys, "report", out)
     assert code == 0 and f"wrote {out / 'report.html'}" in stdout
     text = (out / "report.html").read_text(encoding="utf-8")

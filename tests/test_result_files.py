@@ -7,7 +7,7 @@ import pytest
 
 import bayes_ves as bv
 from bayes_ves.errors import ConvergenceWarning, OutputError, ResultFileError
-from bayes_ves.results import load_result
+from bayes_ves.results.result import load_result
 
 
 def _fit(n_points, noise="gaussian", **kw):
@@ -134,7 +134,7 @@ def test_a_write_that_fails_midway_keeps_the_previous_result(small, tmp_path, mo
 _KILL_MIDWAY = """
 import os, signal, sys
 from pathlib import Path
-from bayes_ves.results import load_result
+from bayes_ves.results.result import load_result
 
 def half_then_killed(self, data):
     with open(self, "wb") as fh:

@@ -17,9 +17,9 @@ from pathlib import Path
 
 import pytest
 
-from bayes_ves.batch import read_manifest
-from bayes_ves.data import save_text
-from bayes_ves.simulate import simulate_curve
+from bayes_ves.batch.run import read_manifest
+from bayes_ves.curves.simulate import simulate_curve
+from bayes_ves.curves.text import save_text
 
 pytestmark = pytest.mark.skipif(not hasattr(os, "killpg") or not Path("/proc/self/stat").exists(),
                                 reason="needs POSIX signals and /proc (Linux)")

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 import shooting
 
-import bayes_ves._family as family
+import bayes_ves.physics._family as family
 from bayes_ves import Cone, FlatPlate, Sphere, depth_at_force, force_curve, solve_shape
-from bayes_ves.solver import domain, max_depth, universal_curves
+from bayes_ves.physics.solver import domain, max_depth, universal_curves
 
 UM = 1e-6
 

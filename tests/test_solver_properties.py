@@ -9,7 +9,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from bayes_ves import Cone, force_curve, solve_shape
-from bayes_ves.solver import domain, universal_curves
+from bayes_ves.physics.solver import domain, universal_curves
 
 UM = 1e-6
 theta_st = st.floats(5.0, 89.0)

@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 
 from bayes_ves.cli import main
-from bayes_ves.data import load_text
+from bayes_ves.curves.loading import is_text_file, load_curve
+from bayes_ves.curves.text import load_text
 from bayes_ves.errors import BadValueError, BayesVesWarning, DataFormatError
-from bayes_ves.loading import is_text_file, load_curve
 
 JPK_TEXT = Path(__file__).parent / "data" / "jpk-force-save-text-export.txt"
 

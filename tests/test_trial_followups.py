@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 
 import bayes_ves as bv
-from bayes_ves.demo import demo_curve
+from bayes_ves.curves.demo import demo_curve
 from bayes_ves.errors import BadValueError, BayesVesError
-from bayes_ves.groups import match_groups, read_groups
-from bayes_ves.priors import default_priors
+from bayes_ves.inference.default_priors import default_priors
+from bayes_ves.population.groups import match_groups, read_groups
 
 
 def _tiny():

@@ -8,17 +8,17 @@ hertz      Hertz (sphere) / Sneddon (cone) elastic half-space     E [Pa]
 =========  =====================================================  ================
 
 A new model is one module with a :class:`~bayes_ves.models.base.ForceModel`
-subclass, its parameters in :data:`bayes_ves.parameters.PARAMETERS`, and one
+subclass, its parameters in :data:`bayes_ves.priors.parameters.PARAMETERS`, and one
 line in :data:`FORCE_MODELS`; the contract tests pick it up from there.
 """
 
 from __future__ import annotations
 
-from ..errors import BadValueError
-from ..indenters import Indenter, indenter_from_dict
-from .base import ForceModel, is_sharp_cone
-from .hertz import HertzModel
-from .tension import TensionModel
+from bayes_ves.errors import BadValueError
+from bayes_ves.models.base import ForceModel, is_sharp_cone
+from bayes_ves.models.hertz import HertzModel
+from bayes_ves.models.tension import TensionModel
+from bayes_ves.physics.indenters import Indenter, indenter_from_dict
 
 __all__ = ["DEFAULT_MODEL", "FORCE_MODELS", "ForceModel", "HertzModel", "TensionModel", "force_model",
            "force_model_from_dict", "is_sharp_cone"]

@@ -11,7 +11,7 @@ declares
 * :meth:`applies_to`: the indenters it describes.
 
 Parameter values come as a dict name -> array (W,) in SI units; every
-parameter is declared in :data:`bayes_ves.parameters.PARAMETERS`.
+parameter is declared in :data:`bayes_ves.priors.parameters.PARAMETERS`.
 """
 
 from __future__ import annotations
@@ -20,9 +20,9 @@ from typing import ClassVar
 
 import numpy as np
 
-from ..errors import BadValueError
-from ..indenters import Cone, Indenter, indenter_to_dict
-from ..reductions import Reduction, Squares
+from bayes_ves.errors import BadValueError
+from bayes_ves.physics.indenters import Cone, Indenter, indenter_to_dict
+from bayes_ves.physics.reductions import Reduction, Squares
 
 __all__ = ["ForceModel", "is_sharp_cone"]
 
@@ -115,13 +115,13 @@ class ForceModel:
 
     def moments(self, depth: np.ndarray, y: np.ndarray, v: dict, *, reduction: Reduction | None = None):
         """Optional fast path: per row, the moments (W, 5, 5) of the columns (y, basis_1, basis_2, 1, depth)
-        in the form of ``reduction`` (see :meth:`bayes_ves.forward.ForwardModel.basis_moments`) and the
+        in the form of ``reduction`` (see :meth:`bayes_ves.physics.forward.ForwardModel.basis_moments`) and the
         in-domain flag; None when the model has none (the columns are then built from :meth:`force`)."""
         return None
 
     def basis_table(self, depth: np.ndarray, v: dict):
         """Optional fast path for fused kernels: the forward model's table arguments and the
-        in-domain flag (:meth:`bayes_ves.forward.ForwardModel.basis_table`) for the rows ``v``, or
+        in-domain flag (:meth:`bayes_ves.physics.forward.ForwardModel.basis_table`) for the rows ``v``, or
         None when the model has none."""
         return None
 
@@ -130,7 +130,7 @@ class ForceModel:
         return float("inf")
 
     def deepest_shape(self, depth: float, v: dict):
-        """The membrane shape at indentation ``depth`` [m] (a :class:`bayes_ves.solver.Shape`), or
+        """The membrane shape at indentation ``depth`` [m] (a :class:`bayes_ves.physics.solver.Shape`), or
         None when the model has no shape (elastic half-space)."""
         return None
 

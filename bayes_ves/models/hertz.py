@@ -6,7 +6,7 @@ An elastic half-space of Young's modulus E and Poisson ratio nu:
 * a sphere of radius R_p (Hertz): ``F = (4/3) E/(1 - nu²) sqrt(R_p) delta^(3/2)``.
 
 It is what peers fit to cells and what the tension model replaces for
-vesicles; :func:`bayes_ves.compare.compare` weighs the two on the same curve.
+vesicles; :func:`bayes_ves.results.compare.compare` weighs the two on the same curve.
 A flat plate has no Hertz counterpart.  The force is linear in E (its one
 amplitude) and has no domain limit and no geometry parameter.
 """
@@ -17,9 +17,9 @@ import math
 
 import numpy as np
 
-from ..errors import BadValueError
-from ..indenters import Indenter, Sphere
-from .base import ForceModel, is_sharp_cone
+from bayes_ves.errors import BadValueError
+from bayes_ves.models.base import ForceModel, is_sharp_cone
+from bayes_ves.physics.indenters import Indenter, Sphere
 
 __all__ = ["HertzModel"]
 

@@ -2,20 +2,20 @@
 
 ``f(delta) = R_v [T0 G(x) + K_A H(x)]``, ``x = delta / R_v``: linear in the
 amplitudes T0 and K_A [N/m], evaluated by the interpolated exact solver
-(:class:`bayes_ves.forward.ForwardModel`).  Geometry: the vesicle radius, and
+(:class:`bayes_ves.physics.forward.ForwardModel`).  Geometry: the vesicle radius, and
 for a sharp cone its half-angle (sampled within
-:data:`bayes_ves.parameters.HALF_ANGLE_RANGE_DEG` when ``angle_free``).  A
+:data:`bayes_ves.priors.parameters.HALF_ANGLE_RANGE_DEG` when ``angle_free``).  A
 spherical probe's tables depend on the probe-to-vesicle radius ratio, so it
 needs a fixed (measured) vesicle radius.
 """
 
 from __future__ import annotations
 
-from ..errors import BadValueError
-from ..forward import ForwardModel
-from ..indenters import Cone, Indenter
-from ..parameters import HALF_ANGLE_RANGE_DEG
-from .base import ForceModel, is_sharp_cone
+from bayes_ves.errors import BadValueError
+from bayes_ves.models.base import ForceModel, is_sharp_cone
+from bayes_ves.physics.forward import ForwardModel
+from bayes_ves.physics.indenters import Cone, Indenter
+from bayes_ves.priors.parameters import HALF_ANGLE_RANGE_DEG
 
 __all__ = ["TensionModel"]
 
@@ -82,7 +82,7 @@ class TensionModel(ForceModel):
                                       float(v["half_angle_deg"]) if self.angle_free else None)
 
     def deepest_shape(self, depth, v):
-        from ..solver import solve_shape
+        from bayes_ves.physics.solver import solve_shape
 
         ind = Cone(float(v["half_angle_deg"])) if self.angle_free else self.indenter
         try:

@@ -11,18 +11,18 @@ gp_ripple    white + Matérn-3/2 + SHO ripple (celerite2)                 ... ri
 ===========  ==========================================================  ============================
 
 A new model is one module with a :class:`~bayes_ves.noise.base.NoiseModel`
-subclass, its parameters in :data:`bayes_ves.parameters.PARAMETERS`, and one
+subclass, its parameters in :data:`bayes_ves.priors.parameters.PARAMETERS`, and one
 line in :data:`NOISE_MODELS`; the contract tests pick it up from there.
 """
 
 from __future__ import annotations
 
-from ..errors import BadValueError
-from .ar1 import AR1Noise
-from .base import NoiseModel
-from .gaussian import GaussianNoise
-from .gaussian_process import GPNoiseModel, GPRippleNoiseModel
-from .student import StudentNoise
+from bayes_ves.errors import BadValueError
+from bayes_ves.noise.ar1 import AR1Noise
+from bayes_ves.noise.base import NoiseModel
+from bayes_ves.noise.gaussian import GaussianNoise
+from bayes_ves.noise.gaussian_process import GPNoiseModel, GPRippleNoiseModel
+from bayes_ves.noise.student import StudentNoise
 
 __all__ = ["NOISE_MODELS", "AR1Noise", "GPNoiseModel", "GPRippleNoiseModel", "GaussianNoise", "NoiseModel",
            "StudentNoise", "noise_model"]

@@ -14,8 +14,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..reductions import AR1Innovations
-from .base import LOG_SQRT_2PI, NoiseModel
+from bayes_ves.noise.base import LOG_SQRT_2PI, NoiseModel
+from bayes_ves.physics.reductions import AR1Innovations
 
 __all__ = ["AR1Noise"]
 

@@ -2,19 +2,19 @@
 
 A noise model, bound to one curve's depth axis, gives
 
-* ``parameters``: its parameters (every one in :data:`bayes_ves.parameters.PARAMETERS`,
+* ``parameters``: its parameters (every one in :data:`bayes_ves.priors.parameters.PARAMETERS`,
   whose default priors it uses);
 * :meth:`NoiseModel.loglike`: the vectorized log-likelihood of parameter rows;
 * :meth:`NoiseModel.reduction` and :meth:`NoiseModel.moments_reduction`: the sums over the residuals
   (and the form of the columns' moments) that it needs from the force model
-  (:mod:`bayes_ves.reductions`), which fuses them with the force where a kernel exists;
+  (:mod:`bayes_ves.physics.reductions`), which fuses them with the force where a kernel exists;
 * :meth:`NoiseModel.pointwise`: pointwise terms for LOO, and ``pointwise_note``,
-  what :func:`bayes_ves.compare.compare` must say about them when they are
+  what :func:`bayes_ves.results.compare.compare` must say about them when they are
   conditional rather than independent;
 * :meth:`NoiseModel.whiten`: the residuals the model says are white (innovations);
 * :meth:`NoiseModel.draw`: predictive noise draws;
 * :meth:`NoiseModel.gram` (Gaussian models, ``gaussian = True``): the quadratic forms the
-  exact integration over the amplitudes needs (:mod:`bayes_ves.marginal`);
+  exact integration over the amplitudes needs (:mod:`bayes_ves.inference.marginal`);
 * :meth:`NoiseModel.start`: moment estimates of its parameters from least-squares residuals;
 * ``better``: the richer model the checks recommend when the whitened residuals
   are still structured.
@@ -29,8 +29,8 @@ from typing import ClassVar
 
 import numpy as np
 
-from ..errors import BadValueError
-from ..reductions import Reduction
+from bayes_ves.errors import BadValueError
+from bayes_ves.physics.reductions import Reduction
 
 __all__ = ["LOG_SQRT_2PI", "NoiseModel"]
 
@@ -72,7 +72,7 @@ class NoiseModel:
     #: Optional dependency the model needs, as a pip extra (None: none).
     extra: ClassVar[str | None] = None
     #: The likelihood is Gaussian in the force (:meth:`gram` exists): the amplitudes and the
-    #: baseline can be integrated out exactly (:mod:`bayes_ves.marginal`).
+    #: baseline can be integrated out exactly (:mod:`bayes_ves.inference.marginal`).
     gaussian: ClassVar[bool] = False
 
     def __init__(self, depth: np.ndarray, *, offset: tuple[float, float] | None = None) -> None:
@@ -110,7 +110,7 @@ class NoiseModel:
         raise NotImplementedError(f"noise={self.name!r} is not Gaussian in the force")
 
     #: The parameter that scales the whole noise covariance, ``C = s² C₁`` (None: no such scale).  The
-    #: deterministic path (:mod:`bayes_ves.quadrature`) integrates it out analytically under its
+    #: deterministic path (:mod:`bayes_ves.inference.quadrature`) integrates it out analytically under its
     #: log-uniform prior and draws it afterwards.
     scale: ClassVar[str | None] = None
     #: Amplitudes of further covariance terms, written there as ratios to the scale (their log10 is
@@ -133,7 +133,7 @@ class NoiseModel:
         return {**v, self.scale: scale, **{name: v[name] * scale for name in self.ratios}}
 
     def reduction(self, v: dict) -> Reduction | None:
-        """The reduction of the residuals its likelihood needs at rows ``v`` (:mod:`bayes_ves.reductions`):
+        """The reduction of the residuals its likelihood needs at rows ``v`` (:mod:`bayes_ves.physics.reductions`):
         the force model sums it over the points, fused with the force where the reduction has a
         kernel.  None: the likelihood reads the forces itself (:meth:`loglike` is then its own)."""
         return None
@@ -151,12 +151,12 @@ class NoiseModel:
     def gram_from_table(self, y: np.ndarray, v: dict, table: tuple):
         """Optional fast path: :meth:`gram` of the columns (y, G, H, 1, depth) with the basis computed
         inside a fused kernel from the forward model's ``table``
-        (:meth:`bayes_ves.forward.ForwardModel.basis_table`); None when this model has none."""
+        (:meth:`bayes_ves.physics.forward.ForwardModel.basis_table`); None when this model has none."""
         return None
 
     def start(self, resid: np.ndarray, priors) -> dict[str, float]:
         """Start values of the parameters from least-squares residuals (N,) [N] in stored order,
-        inside ``priors`` (:class:`bayes_ves.priors.Priors`)."""
+        inside ``priors`` (:class:`bayes_ves.priors.collection.Priors`)."""
         return {"sigma": math.sqrt(max(float(np.mean(resid**2)), 1e-300))}
 
     def __repr__(self) -> str:

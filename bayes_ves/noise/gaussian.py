@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..reductions import Squares
-from .base import LOG_SQRT_2PI, NoiseModel
+from bayes_ves.noise.base import LOG_SQRT_2PI, NoiseModel
+from bayes_ves.physics.reductions import Squares
 
 __all__ = ["GaussianNoise"]
 

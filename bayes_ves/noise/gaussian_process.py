@@ -3,7 +3,7 @@
 ``gp``: a Matérn-3/2 term (amplitude ``gp_sigma`` [N], length ``gp_length``
 [m]) for slow waves; ``gp_ripple``: plus an SHO term (``ripple_sigma`` [N],
 ``ripple_period`` [m], ``ripple_q``) for an interference ripple.  The algebra
-lives in :class:`bayes_ves.gp.GPNoise` (O(N), with a fused numba likelihood).
+lives in :class:`bayes_ves.noise.gp_algebra.GPNoise` (O(N), with a fused numba likelihood).
 A baseline under an untruncated normal prior is integrated out exactly (a
 constant covariance term) and drawn from its conditional posterior afterwards.
 Pointwise terms are the sequential conditionals log p(r_i | r at smaller depths).
@@ -15,9 +15,9 @@ import math
 
 import numpy as np
 
-from ..errors import BadValueError
-from ..gp import GPNoise, require_celerite2
-from .base import NoiseModel
+from bayes_ves.errors import BadValueError
+from bayes_ves.noise.base import NoiseModel
+from bayes_ves.noise.gp_algebra import GPNoise, require_celerite2
 
 __all__ = ["GPNoiseModel", "GPRippleNoiseModel"]
 

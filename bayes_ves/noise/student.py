@@ -7,8 +7,8 @@ import math
 import numpy as np
 from scipy import special
 
-from ..reductions import Log1pSquares
-from .base import NoiseModel
+from bayes_ves.noise.base import NoiseModel
+from bayes_ves.physics.reductions import Log1pSquares
 
 __all__ = ["StudentNoise"]
 

@@ -1,0 +1,151 @@
+"""The force-curve container: a :class:`ForceCurve` holds the tip displacement relative to a first
+contact estimate (``depth`` [m], positive into the vesicle; negative before contact) and the force on the
+cantilever (``force`` [N]), with what is known about the measurement, and records every step applied to it.
+
+Readers: plain text in :mod:`bayes_ves.curves.text`, instrument files in :mod:`bayes_ves.curves.afm`;
+:func:`bayes_ves.curves.loading.load_curve` dispatches on the file type.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from bayes_ves.errors import BadValueError
+from bayes_ves.physics.indenters import Indenter
+
+__all__ = ['MAX_POINTS', 'MIN_POINTS', 'UNITS', 'ForceCurve']
+
+
+_META_PREFIX = "# bayes_ves:"
+
+
+#: Fewest points a curve may have.
+MIN_POINTS = 20
+
+
+#: Unit names understood in headers, flags and ``11.4um``-style strings, to SI.
+UNITS = {
+    "m": 1.0, "mm": 1e-3, "um": 1e-6, "µm": 1e-6, "μm": 1e-6, "micron": 1e-6, "nm": 1e-9, "pm": 1e-12,
+    "n": 1.0, "mn": 1e-3, "un": 1e-6, "µn": 1e-6, "μn": 1e-6, "nn": 1e-9, "pn": 1e-12,
+}
+
+
+@dataclass(frozen=True)
+class ForceCurve:
+    """One approach curve: depth and force in SI units, plus metadata.
+
+    Parameters
+    ----------
+    depth : array_like, shape (N,)
+        Tip displacement relative to a first contact estimate [m], positive
+        into the vesicle (the fit adds a contact offset ``d0``).
+    force : array_like, shape (N,)
+        Force [N], positive when the tip presses on the vesicle.
+    radius : float, optional
+        Vesicle radius [m] if measured (e.g. optically).
+    radius_sd : float, optional
+        Its standard uncertainty [m].
+    indenter : Indenter, optional
+        The tip, if known.
+    spring_constant : float, optional
+        Cantilever spring constant [N/m].
+    source : str
+        Where the curve came from (file name, "simulated", ...).
+    steps : tuple of str
+        Preprocessing steps applied, in order.
+    truth : dict, optional
+        True parameters of a simulated curve (SI units).
+    position : tuple of float, optional
+        Position (x, y) [m] of the curve in a force map.
+
+    Raises
+    ------
+    ValueError
+        For non-finite values, mismatched lengths, fewer than ``MIN_POINTS``
+        points, values that look like µm or nm (or nN, pN) passed as SI, or no
+        point past the contact estimate.
+    """
+
+    depth: np.ndarray
+    force: np.ndarray
+    radius: float | None = None
+    radius_sd: float | None = None
+    indenter: Indenter | None = None
+    spring_constant: float | None = None
+    source: str = ""
+    steps: tuple[str, ...] = ()
+    truth: dict | None = None
+    position: tuple[float, float] | None = None
+    extra: dict = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        depth = np.array(self.depth, dtype=float)
+        force = np.array(self.force, dtype=float)
+        where = f" ({self.source})" if self.source else ""
+        if depth.ndim != 1 or force.ndim != 1 or depth.shape != force.shape:
+            raise BadValueError(f"depth and force must be 1-d arrays of equal length, got shapes "
+                                f"{depth.shape} and {force.shape}{where}")
+        for name, arr in (("depth", depth), ("force", force)):
+            bad = ~np.isfinite(arr)
+            if np.any(bad):
+                raise BadValueError(f"{name} has {int(bad.sum())} non-finite values (first at index "
+                                    f"{int(np.argmax(bad))}){where}; remove or repair them")
+        if depth.size < MIN_POINTS:
+            raise BadValueError(f"a force curve needs at least {MIN_POINTS} points, got {depth.size}{where}")
+        span = float(np.max(np.abs(depth)))
+        if span > 1e-3:
+            guess = "micrometres" if span < 1e3 else "nanometres"
+            raise BadValueError(
+                f"depths reach {span:.4g} m{where}: indentations of giant vesicles are micrometres; "
+                f"these look like {guess} passed as metres (pass depth in m, e.g. 6e-6 for 6 µm)")
+        fmax = float(np.max(np.abs(force)))
+        if fmax > 1e-3:
+            guess = "nanonewtons" if fmax < 1e6 else "piconewtons"
+            raise BadValueError(
+                f"forces reach {fmax:.4g} N{where}: vesicle indentation forces are nN; these look like "
+                f"{guess} passed as newtons (pass force in N, e.g. 2e-8 for 20 nN)")
+        if np.count_nonzero(depth > 0) < 5:
+            raise BadValueError(f"fewer than 5 points lie past the contact estimate (depth > 0){where}: "
+                                "is the sign of the depth axis right (positive into the vesicle)?")
+        for name in ("radius", "radius_sd", "spring_constant"):
+            v = getattr(self, name)
+            if v is not None and (not math.isfinite(float(v)) or float(v) <= 0):
+                raise BadValueError(f"{name}={v!r} must be a finite number > 0 (SI units)")
+        if self.radius is not None and float(self.radius) > 1e-3:
+            raise BadValueError(f"radius={self.radius!r} m is larger than 1 mm: did you pass micrometres?")
+        depth.setflags(write=False)
+        force.setflags(write=False)
+        object.__setattr__(self, "depth", depth)
+        object.__setattr__(self, "force", force)
+        object.__setattr__(self, "steps", tuple(self.steps))
+
+    @property
+    def n_points(self) -> int:
+        return int(self.depth.size)
+
+    def with_step(self, step: str, **changes) -> ForceCurve:
+        """A copy with ``changes`` applied and ``step`` appended to the record."""
+        return replace(self, steps=(*self.steps, step), **changes)
+
+    def crop(self, *, max_force: float | None = None, max_depth: float | None = None) -> ForceCurve:
+        """Keep points up to the first that exceeds ``max_force`` [N] or ``max_depth`` [m]."""
+        keep = np.ones(self.n_points, dtype=bool)
+        notes = []
+        if max_force is not None:
+            keep &= self.force <= max_force
+            notes.append(f"force <= {max_force:.4g} N")
+        if max_depth is not None:
+            keep &= self.depth <= max_depth
+            notes.append(f"depth <= {max_depth:.4g} m")
+        stop = self.n_points if keep.all() else int(np.argmin(keep))
+        return self.with_step(f"crop to {', '.join(notes)} ({stop} of {self.n_points} points)",
+                              depth=self.depth[:stop], force=self.force[:stop])
+
+
+#: Default cap on the points of a text/CSV curve: longer curves are binned down to this many
+#: (recorded in ``steps``, with a warning) so that a fit's memory stays bounded; pass
+#: ``n_points`` (CLI ``--points``) to choose another number.
+MAX_POINTS = 20000

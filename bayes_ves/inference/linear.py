@@ -1,0 +1,122 @@
+"""The force is linear in its amplitudes: closed-form least squares for the start and the checks.
+
+For a fixed contact offset and geometry, ``F = b + b' depth + sum_k a_k B_k(depth)``;
+:func:`nnls2` solves the two-amplitude non-negative least squares (the baseline's offset
+and tilt profiled out) row by row for many contact offsets at once,
+:func:`baseline_columns` gives the baseline's columns of a fit, :func:`baseline_fit` the
+least-squares baseline of residuals, and :func:`d0_grid` the offsets to scan.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from bayes_ves.errors import BadValueError
+from bayes_ves.priors.distributions import Normal, Uniform
+
+__all__ = ["ContactScan", "baseline_columns", "baseline_fit", "d0_grid", "nnls2", "scan_contact"]
+
+
+def baseline_columns(priors, depth: np.ndarray) -> np.ndarray | None:
+    """The baseline's columns (N, m) of a fit with ``priors``: 1 for a free offset, the depth [m] for
+    a free tilt (in that order); None when the baseline has neither."""
+    cols = [np.ones(depth.size)] if priors.get("baseline") is not None and not priors["baseline"].fixed else []
+    if priors.get("tilt") is not None and not priors["tilt"].fixed:
+        cols.append(np.asarray(depth, dtype=float))
+    return np.column_stack(cols) if cols else None
+
+
+def baseline_fit(resid: np.ndarray, priors, depth: np.ndarray) -> dict[str, float]:
+    """Least-squares baseline of residuals (N,) [N]: {"baseline": offset [N], "tilt": slope [N/m]} for
+    the free terms of ``priors``."""
+    X = baseline_columns(priors, depth)
+    if X is None:
+        return {}
+    coef = np.linalg.lstsq(X, resid, rcond=None)[0]
+    names = [n for n in ("baseline", "tilt") if priors.get(n) is not None and not priors[n].fixed]
+    return {n: float(c) for n, c in zip(names, coef, strict=True)}
+
+
+def _project_out(X: np.ndarray, *arrays):
+    """The arrays (rows of length N, or (N,)) with their components along the columns of X (N, m) removed."""
+    Q, _ = np.linalg.qr(X)
+    return [a - (a @ Q) @ Q.T for a in arrays]
+
+
+def nnls2(G, H, y, baseline):
+    """Row-wise min ||y - X beta - a G - c H||² over a, c >= 0 and free beta; (K, N) inputs.
+
+    ``baseline``: the baseline's columns X (N, m) (:func:`baseline_columns`), None for none; True is
+    the offset alone (a column of ones), False none."""
+    if baseline is True:
+        baseline = np.ones((y.size, 1))
+    if baseline is not None and baseline is not False:
+        G, H, y = _project_out(np.asarray(baseline, dtype=float), G, H, y)
+    Sgg, Shh, Sgh = np.sum(G * G, 1), np.sum(H * H, 1), np.sum(G * H, 1)
+    Sgy, Shy, Syy = G @ y, H @ y, float(y @ y)
+    det = Sgg * Shh - Sgh**2
+    with np.errstate(divide="ignore", invalid="ignore"):
+        a = (Shh * Sgy - Sgh * Shy) / det
+        c = (Sgg * Shy - Sgh * Sgy) / det
+        both = (a >= 0) & (c >= 0) & (det > 0)
+        sse_both = np.where(both, Syy - a * Sgy - c * Shy, np.inf)
+        a1 = np.where(Sgg > 0, np.maximum(Sgy / Sgg, 0), 0.0)
+        sse_a = Syy - a1 * Sgy
+        c1 = np.where(Shh > 0, np.maximum(Shy / Shh, 0), 0.0)
+        sse_c = Syy - c1 * Shy
+    choice = np.argmin(np.stack([sse_both, sse_a, sse_c]), axis=0)
+    A = np.choose(choice, [np.where(both, a, 0), a1, np.zeros_like(a1)])
+    C = np.choose(choice, [np.where(both, c, 0), np.zeros_like(c1), c1])
+    sse = np.choose(choice, [sse_both, sse_a, sse_c])
+    return A, C, np.maximum(sse, 0.0)
+
+
+def d0_grid(prior, n: int = 241) -> np.ndarray:
+    """Contact offsets [m] to scan over the prior of d0: its range, or +-4 sd of a normal prior."""
+    if isinstance(prior, Uniform):
+        return np.linspace(prior.lo, prior.hi, n)
+    if isinstance(prior, Normal):
+        lo, hi = max(prior.lo, prior.mu - 4 * prior.sd), min(prior.hi, prior.mu + 4 * prior.sd)
+        return np.linspace(lo, hi, n)
+    return np.array([prior.median()])
+
+
+@dataclass
+class ContactScan:
+    """The best linear fit over contact offsets: the offsets scanned (K,), the geometry used,
+    the two amplitude columns (K, N) (the second zero for one-amplitude models), and per offset
+    the non-negative amplitudes and residual sum of squares (K,)."""
+
+    d0: np.ndarray
+    geometry: dict
+    G: np.ndarray
+    H: np.ndarray
+    a: np.ndarray
+    c: np.ndarray
+    sse: np.ndarray
+    n_amplitudes: int
+
+    @property
+    def best(self) -> int:
+        return int(np.argmin(self.sse))
+
+
+def scan_contact(force_model, priors, depth: np.ndarray, force: np.ndarray) -> ContactScan:
+    """Scan the contact offset over its prior range at the geometry's prior medians and fit the
+    amplitudes by :func:`nnls2` (the baseline's offset and tilt profiled out when the priors have them).
+
+    Raises BadValueError when every offset puts the curve beyond the model's domain.
+    """
+    geo = {name: priors[name].median() for name in force_model.geometry()}
+    d0s = d0_grid(priors.d0)
+    dmax = force_model.max_depth(geo)
+    d0s = d0s[np.max(depth) - d0s <= dmax]
+    if d0s.size == 0:
+        raise BadValueError(f"the curve's depths ({np.max(depth):.4g} m) exceed the model's domain "
+                            f"({dmax:.4g} m) for every contact offset in the prior; crop the curve")
+    basis = force_model.basis(depth, geo, d0s)
+    G, H = (basis[0], basis[1]) if len(basis) == 2 else (basis[0], np.zeros_like(basis[0]))
+    a, c, sse = nnls2(G, H, force, baseline_columns(priors, depth))
+    return ContactScan(d0=d0s, geometry=geo, G=G, H=H, a=a, c=c, sse=sse, n_amplitudes=len(basis))

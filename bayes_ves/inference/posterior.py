@@ -1,0 +1,214 @@
+"""Assemble a :class:`~bayes_ves.results.result.FitResult` from a converged (or not) chain.
+
+Summary and diagnostics come from the post-burn-in chain thinned by tau_min / 2
+through arviz (walkers as chains) - the chain the convergence check judged, so
+the R-hat and ESS printed are the ones it passed.  The stored posterior is
+thinned further to at most ``max_draws`` draws; the posterior predictive uses
+the noise model's draws; the checks (:mod:`bayes_ves.inference.checks`) its whitened
+residuals.  The result records the model specification and sampler settings
+(:func:`bayes_ves.inference.config.canonical`) next to the priors.
+"""
+
+from __future__ import annotations
+
+import json
+import warnings
+
+import numpy as np
+import pandas as pd
+
+from bayes_ves._version import __version__
+from bayes_ves.errors import ConvergenceWarning, IdentifiabilityWarning
+from bayes_ves.inference.checks import baseline_checks, model_checks, tilt_gain
+from bayes_ves.inference.config import ModelSpec, SamplerSettings, canonical
+from bayes_ves.inference.engine import Chain
+from bayes_ves.models.likelihood import LogPosterior
+from bayes_ves.physics.indenters import indenter_to_dict
+from bayes_ves.priors.parameters import PARAMETERS, unit
+from bayes_ves.results.identify import identifiability
+from bayes_ves.results.replay import force_group, predictive_arrays, predictive_draw_index
+from bayes_ves.results.result import FitResult, summary_json
+from bayes_ves.results.states import Amplitudes
+
+__all__ = ["LYSIS_STRAIN", "build_result"]
+
+#: Area strain above which lipid bilayers typically lyse (2-5 %): a warning, not a limit.
+LYSIS_STRAIN = 0.03
+
+
+def _physical_chain(lpost: LogPosterior, chain: np.ndarray) -> dict[str, np.ndarray]:
+    """Dict of physical arrays (walkers, steps) for every sampled parameter."""
+    steps, walkers, ndim = chain.shape
+    v = lpost.unpack(chain.reshape(-1, ndim))
+    return {p.name: v[p.name].reshape(steps, walkers).T for p in lpost.params}
+
+
+def _summary_rows(azb, azs, draws: dict[str, np.ndarray], map_v: dict[str, float]) -> pd.DataFrame:
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        summ = azs.summary(azb.from_dict({"posterior": draws}), ci_prob=0.9, ci_kind="eti", round_to="none")
+    return pd.DataFrame({
+        "mean": summ["mean"], "sd": summ["sd"], "q05": summ["eti90_lb"], "q95": summ["eti90_ub"],
+        "map": [map_v[n] for n in summ.index], "ess_bulk": summ["ess_bulk"], "ess_tail": summ["ess_tail"],
+        "r_hat": summ["r_hat"], "unit": [unit(n) for n in summ.index],
+    })
+
+
+def build_result(curve, lpost: LogPosterior, spec: ModelSpec, settings: SamplerSettings, chain: Chain,
+                 diag: dict, start: dict, seed: int, rng: np.random.Generator) -> FitResult:
+    """The result of a fit (see the module docstring)."""
+    # arviz-base/-stats directly: the arviz umbrella also imports matplotlib (1.5 s)
+    import arviz_base as azb
+    import arviz_stats as azs
+
+    samples, lps = chain.samples, chain.log_prob
+    burn, thin = chain.burn, chain.thin
+    post_chain = samples[burn:]
+    # MAP: the best of the optimiser and the chain
+    flat_lp = lps.reshape(-1)
+    k = int(np.argmax(flat_lp))
+    x_best = samples.reshape(-1, samples.shape[2])[k]
+    x_opt = lpost.pack(start)
+    if lpost(x_opt[None, :])[0] > flat_lp[k]:
+        x_best = x_opt
+    map_v = {name: float(a[0]) for name, a in lpost.unpack(x_best[None, :]).items()}
+    summary = _summary_rows(azb, azs, _physical_chain(lpost, post_chain[::thin]), map_v)
+
+    # stored draws: thinned to at most max_draws
+    nwalk = post_chain.shape[1]
+    per_chain = max(1, min(post_chain.shape[0] // thin, settings.max_draws // nwalk))
+    idx = np.linspace(0, post_chain.shape[0] - 1, per_chain).round().astype(int)
+    stored = post_chain[idx]                                   # (draws, walkers, ndim)
+    posterior = _physical_chain(lpost, stored)
+    flat = stored.transpose(1, 0, 2).reshape(-1, stored.shape[2])          # chain-major
+    if lpost.marginal_baseline is not None:
+        # the integrated-out baseline: one draw from its conditional posterior per stored draw
+        posterior["baseline"] = lpost.baseline_draws(flat, rng).reshape(nwalk, per_chain)
+        map_v["baseline"] = float(lpost.baseline_draws(x_best, None)[0])
+        summary = pd.concat([summary, _summary_rows(azb, azs, {"baseline": posterior["baseline"]}, map_v)])
+    # posterior predictive: evenly spaced stored draws of every walker, noise from a recorded seed
+    # (bayes_ves.results.replay recomputes the same arrays from a file, which does not store them)
+    pick = predictive_draw_index(per_chain, nwalk, settings.n_predictive)
+    mean, yrep, v = predictive_arrays(lpost, posterior, pick, seed)
+    lp_stored = lps[burn:][idx].T
+    with warnings.catch_warnings():
+        # 32 walkers x fewer stored draws makes arviz suspect swapped dims: they are not
+        warnings.filterwarnings("ignore", message="Found chain dimension to be longer")
+        dt = _datatree(azb, posterior, lp_stored, curve)
+    fm = lpost.force_model
+    record = {
+        "indenter": indenter_to_dict(fm.indenter), "noise": lpost.noise, "baseline": lpost.priors.baseline is not None,
+        "tilt": lpost.priors.get("tilt") is not None,
+        "seed": int(seed), "bayes_ves_version": __version__, "source": curve.source,
+        "steps": list(curve.steps), "truth": curve.truth, "curve_radius": curve.radius,
+        "curve_radius_sd": curve.radius_sd, "sampled": diag.get("sampled", lpost.names), "fixed": lpost.fixed,
+        "integrated_out": diag["linear"]["integrated_out"]
+        if Amplitudes.of(diag.get("linear", {}).get("method")) is Amplitudes.INTEGRATED
+        else ([] if lpost.marginal_baseline is None else ["baseline"]),
+        "model": fm.name, "force_model": fm.to_dict(), "model_spec": canonical(spec),
+        "sampler_settings": canonical(settings), "initial_estimate": start,
+        "predictive": {"seed": int(seed), "n_predictive": int(settings.n_predictive)},
+        "units": {n: PARAMETERS[n].unit for n in posterior},
+    }
+    dt.attrs["priors"] = json.dumps(lpost.priors.to_dict())
+    dt.attrs["settings"] = json.dumps(record, default=float)
+    med = {k: np.array([np.median(a)]) for k, a in v.items()}
+    diag["checks"] = model_checks(curve.force, mean, yrep, lpost.noise_model, med)
+    base = baseline_checks(curve.depth, curve.force, np.median(np.reshape(mean, (-1, curve.n_points)), axis=0),
+                           float(med["d0"][0]), tilt_fitted="tilt" in lpost.priors and not lpost.priors["tilt"].fixed,
+                           tilt_gain=tilt_gain(lpost))
+    diag["checks"]["warnings"] += base.pop("warnings")
+    diag["checks"]["baseline"] = base
+    depends = {a: ("d0", *fm.geometry()) for a in fm.amplitudes}
+    diag["identifiability"] = identifiability(posterior, lpost.params, depends=depends)
+    flagged = [f["message"] for f in diag["identifiability"].values() if f["warn"]]
+    warns = _warnings(summary, diag, lpost, map_v) + diag["checks"].pop("warnings")
+    for w in warns:
+        warnings.warn(w, ConvergenceWarning, stacklevel=4)
+    for w in flagged:
+        warnings.warn(w, IdentifiabilityWarning, stacklevel=4)
+    warns += flagged
+    result = FitResult(datatree=dt, summary=summary, diagnostics=diag, warnings=warns)
+    # the derived groups, as bayes_ves.results.replay recomputes them for a loaded file
+    dt["log_likelihood"] = force_group(lpost.pointwise(flat).reshape(nwalk, per_chain, -1).astype(np.float32))
+    dt["posterior_predictive"] = force_group(yrep.astype(np.float32), draw=pick)
+    result.datatree.attrs["summary"] = summary_json(summary)
+    result.datatree.attrs["diagnostics"] = json.dumps(diag)
+    result.datatree.attrs["warnings"] = json.dumps(warns)
+    return result
+
+
+def _datatree(azb, posterior, lp, curve):
+    """The stored groups of a fit's arviz DataTree (see bayes_ves.results.result)."""
+    return azb.from_dict(
+        {
+            "posterior": posterior,
+            "sample_stats": {"lp": lp},
+            "observed_data": {"force": np.asarray(curve.force)},
+            "constant_data": {"depth": np.asarray(curve.depth)},
+        },
+        dims={"force": ["obs"], "depth": ["obs"]},
+        coords={"obs": np.arange(curve.n_points)},
+    )
+
+
+def _mode_warnings(summary: pd.DataFrame, scan: dict | None) -> list[str]:
+    """A second basin of the start scan (:func:`bayes_ves.inference.sampling._scan_marginal`) that the posterior's
+    90 % intervals leave out: the walkers explored one mode of a posterior that may have two."""
+    out = []
+    for m in (scan or {}).get("other_modes", []):
+        outside = [name for name in ("d0", "radius") if name in summary.index
+                   and not summary.loc[name, "q05"] <= m[name] <= summary.loc[name, "q95"]]
+        if outside:
+            gap = scan["best"]["log_post"] - m["log_post"]
+            out.append(f"the posterior may have a second mode at d0 = {m['d0']:.3g} m, radius = {m['radius']:.3g} m "
+                       f"(log posterior {gap:.1f} below the best in the start scan, outside the 90 % interval of "
+                       f"{' and '.join(outside)}): the walkers explored one mode; the data do not pin the contact "
+                       "and the radius down - measure the radius (CLI --radius), record a longer baseline, or "
+                       "narrow the d0 prior")
+            break
+    return out
+
+
+def _warnings(summary: pd.DataFrame, diag: dict, lpost: LogPosterior, map_v: dict) -> list[str]:
+    """Convergence warnings consistent with the engine's rule, and the physics of the deepest point."""
+    out = [diag["linear"]["warning"]] if diag.get("linear", {}).get("warning") else []
+    if not diag["converged"]:
+        taus = [t for t in diag["tau"].values() if t is not None]
+        need = f"{diag['tau_factor']:.0f} x tau = {diag['tau_factor'] * max(taus):.0f}" if taus else \
+            f"{diag['tau_factor']:.0f} x tau"
+        out.append(f"not converged within max_steps={diag['max_steps']}: N = {diag['n_steps']} steps; "
+                   f"failed: {diag.get('failed') or 'see diagnostics'} (the rule: N >= {need}, tau growing by < "
+                   f"{diag['tau_rtol']:.0%}, R-hat <= {diag['max_rhat']}, ESS >= {diag['min_ess']:.0f}); "
+                   "raise max_steps")
+        sampled = {p.name for p in lpost.params}
+        for name, r in summary.iterrows():
+            if name not in sampled:
+                continue
+            if r["r_hat"] > diag["max_rhat"]:
+                out.append(f"r_hat of {name} is {r['r_hat']:.3f} > {diag['max_rhat']}")
+            if r["ess_bulk"] < diag["min_ess"] or r["ess_tail"] < diag["min_ess"]:
+                out.append(f"effective sample size of {name} is low (bulk {r['ess_bulk']:.0f}, "
+                           f"tail {r['ess_tail']:.0f} < {diag['min_ess']:.0f})")
+    out += _mode_warnings(summary, diag.get("start_scan"))
+    if diag.get("method", {}).get("method", "emcee") == "emcee" and not 0.15 <= diag["acceptance"] <= 0.7:
+        out.append(f"mean acceptance fraction {diag['acceptance']:.2f} is outside [0.15, 0.7]")
+    # geometry: a spherical probe as large as the vesicle is more likely swapped or mistyped radii
+    probe = getattr(lpost.force_model.indenter, "radius", None)
+    ves = lpost.fixed.get("radius")
+    if probe is not None and ves is not None and probe >= ves:
+        out.append(f"the spherical probe (radius {probe * 1e6:.3g} µm) is as large as or larger than the vesicle "
+                   f"(radius {ves * 1e6:.3g} µm): check the two radii and their units (CLI --sphere is the probe's "
+                   "radius, --radius the vesicle's; colloidal probes are usually 1-10 µm); the tension model holds "
+                   "for any size ratio, but such a pairing is usually a mistake")
+    # physics: the strain at the deepest point for the MAP parameters
+    deepest = float(np.max(lpost.curve.depth) - map_v["d0"])
+    if deepest > 0:
+        shape = lpost.force_model.deepest_shape(deepest, map_v)
+        if shape is not None:
+            eps = float(shape.area_strain)
+            diag["max_area_strain"] = eps
+            if eps > LYSIS_STRAIN:
+                out.append(f"the area strain at the deepest point is {eps:.1%}, past typical lysis strains "
+                           f"(2-5 %): the membrane may have ruptured; consider cropping the curve")
+    return out

@@ -1,0 +1,1099 @@
+"""The deterministic posterior: the noise scale integrated out analytically, then a grid or
+Pareto-smoothed importance sampling over the few parameters left.
+
+With the amplitudes and the baseline integrated out (:mod:`bayes_ves.inference.marginal`), a Gaussian
+noise model whose covariance is ``s² C₁(psi)`` (:attr:`~bayes_ves.noise.base.NoiseModel.scale`;
+further amplitudes written as ratios to ``s``, :attr:`~bayes_ves.noise.base.NoiseModel.ratios`)
+leaves, under a flat prior on the ``M`` linear variables ``beta``, ::
+
+    p(y | phi, s) = (2 pi s²)^(-(N-M)/2) |C₁|^(-1/2) |Xᵀ C₁⁻¹ X|^(-1/2) exp(-Q / (2 s²)),
+
+``Q`` the generalised residual sum at the conditional mean.  Under the log-uniform prior of ``s``
+on ``[a, b]`` (intersected, for each ratio ``r``, with the amplitude's own log-uniform range
+divided by ``r``: the joint prior of the scale and the amplitude is kept exactly) the integral
+over ``s`` is ::
+
+    (pi Q)^(-m/2) Gamma(m/2) [P(m/2, Q/2a²) - P(m/2, Q/2b²)] / (2 ln(b/a)),   m = N - M,
+
+with ``P`` the regularised incomplete gamma function (``../shared/DESIGN.md`` §3a), and ``s | phi, y``
+is a truncated inverse-gamma: ``u = Q / 2s²`` is Gamma(m/2) truncated to ``[Q/2b², Q/2a²]``, drawn
+exactly by inverse CDF; then ``beta | s, phi, y ~ N(beta_hat, s² (Xᵀ C₁⁻¹ X)⁻¹)``.  The priors of
+``beta`` (the amplitudes' log-uniform priors, the baseline's and tilt's normal priors) enter by
+importance weights ``pi(beta) / h(phi)``, ``h`` those priors at the conditional mean (as in
+:mod:`bayes_ves.inference.marginal`), whose Pareto k-hat is checked.
+
+What is left, ``phi`` (the contact offset; ρ; the GP's log ratio and length; the radius; the
+half-angle), has 1-5 dimensions:
+
+* **1-2 dimensions: a grid.** Around each basin (Newton on finite-difference derivatives from
+  every start the start scan found; basins closer than 3 sd merged) the grid is uniform in the
+  basin's whitened coordinates ``z`` (Laplace covariance ``L Lᵀ``), cells of width ``h`` over
+  ``|z| <= 6`` (widened while the edge cells carry mass).  Each cell's mass is the ratio of the
+  posterior to the Laplace normal at its centre times the normal's mass of the cell, so the rule is
+  exact for a normal posterior; a node belongs to the basin nearest in that basin's metric.  The
+  step is halved (``h`` = 1, 1/2, 1/4, 1/8) until halving it moves every reported quantile (5, 50,
+  95 % of every parameter, the amplitudes and the noise scale included) by less than
+  :data:`QUANTILE_TOL` of its sd; that change is recorded as the grid's error estimate.
+* **3 or more: importance sampling** from a mixture of multivariate-t distributions (4 degrees of
+  freedom) at the basins' Laplace approximations, Pareto-smoothed (PSIS; Vehtari, Simpson, Gelman,
+  Yao & Gabry 2024, JMLR 25:72); k-hat <= :data:`MAX_K` and importance ESS >= :data:`MIN_ESS`
+  required.
+
+Draws are resampled to equal weights.  Whatever does not pass is returned with its reason, and the
+caller (:func:`bayes_ves.inference.sampling.fit_spec`, ``method="auto"``) runs emcee instead and says so.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.special import gammainc, gammaincc, gammaincinv, gammaln, log_ndtr, logsumexp, ndtr, ndtri
+
+from bayes_ves.errors import BadValueError, BayesVesError
+from bayes_ves.inference._finite_differences import derivatives, stencil
+from bayes_ves.inference.importance import psis_ess, t_logpdf
+from bayes_ves.inference.marginal import NUISANCE, Z_MIN, MarginalPosterior, prior_at_means, solve_block
+from bayes_ves.models.likelihood import physical_values
+from bayes_ves.priors.distributions import LogUniform
+from bayes_ves.priors.parameters import PARAMETERS
+
+__all__ = ["GRID_MAX_DIM", "MAX_K", "MIN_ESS", "QUANTILE_TOL", "Outcome", "ScaleMarginal", "posterior"]
+
+#: Largest number of parameters left that a grid integrates (more: importance sampling).
+GRID_MAX_DIM = 2
+#: Largest Pareto k-hat of the importance weights accepted (PSIS: above 0.7 unreliable).
+MAX_K = 0.7
+#: Smallest importance ESS accepted on the importance-sampling path.
+MIN_ESS = 1000.0
+#: The grid is refined until halving its step moves every reported quantile by less than this many sd.
+QUANTILE_TOL = 0.01
+_QUANTILES = (0.05, 0.5, 0.95)
+_STEPS = (1.0, 0.5, 0.25, 0.125)
+_T_DOF = 4.0
+#: Nodes of the scale's conditional over which an exact amplitude's prior is averaged.
+EXACT_NODES = 8
+#: Parameters sampled linearly elsewhere that this path takes in log10.
+LOGGED = ("radius",)
+
+
+class NotApplicable(BayesVesError):
+    """The deterministic path does not apply to this posterior (the reason is the message)."""
+
+
+class ScaleMarginal:
+    """log p(phi | y) with the amplitudes, the baseline and the noise scale integrated out.
+
+    Parameters
+    ----------
+    mpost : MarginalPosterior
+        The posterior with the amplitudes and the baseline integrated out; its noise model must
+        declare a scale (:attr:`~bayes_ves.noise.base.NoiseModel.scale`) under a log-uniform prior.
+
+    Raises
+    ------
+    NotApplicable
+        Naming why (no scale, a prior of another form, an amplitude kept sampled or by quadrature).
+    """
+
+    def __init__(self, mpost: MarginalPosterior) -> None:
+        nm = mpost.noise_model
+        if nm.scale is None:
+            raise NotApplicable(f"noise={mpost.noise!r} has no overall scale to integrate out")
+        if mpost.sampled_amplitudes:
+            raise NotApplicable("more than one amplitude's conditional posterior reaches a bound of its prior "
+                                f"({', '.join([mpost.exact or '', *mpost.sampled_amplitudes]).strip(', ')})")
+        if nm.ratios:
+            # against long emcee runs T0's 5 % quantile came out 0.42 sd off on a wavy curve and the
+            # baseline's 0.17 sd on a real-like one (the profile sampler): not yet the same posterior
+            raise NotApplicable(f"noise={mpost.noise!r}: the deterministic path is not yet verified against emcee "
+                                "for Gaussian-process noise")
+        self.mpost, self.nm = mpost, nm
+        byname = {p.name: p for p in mpost.params}
+        if "radius" in byname and isinstance(byname["radius"].prior, LogUniform):
+            # against long emcee runs the 95 % quantile of K_A came out 0.17-0.21 sd short with an
+            # unmeasured radius (its posterior skewed over a decade): not yet the same posterior
+            raise NotApplicable("the radius is not measured (its posterior and K_A's are skewed over a wide "
+                                "range, where this path is not yet verified against emcee)")
+        names = [nm.scale, *nm.ratios]
+        for name in names:
+            p = byname.get(name)
+            if p is None:
+                raise NotApplicable(f"{name} is fixed")
+            if not (p.log10 and isinstance(p.prior, LogUniform)):
+                raise NotApplicable(f"the prior of {name} is {p.prior!r}, not log-uniform")
+        self.scale_bounds = (byname[nm.scale].prior.lo, byname[nm.scale].prior.hi)
+        self.ratio_bounds = [(byname[r].prior.lo, byname[r].prior.hi) for r in nm.ratios]
+        self.params = [p for p in mpost.params if p.name not in names]
+        #: parameters sampled linearly by emcee that this path takes in log10 (a positive geometry
+        #: parameter whose posterior is skewed: the radius), its Jacobian entering the prior
+        self.logged = [p.name in LOGGED and not p.log10 and p.prior.lo >= 0 for p in self.params]
+        self.ratio_names = list(nm.ratios)
+        self.names = [f"log10_{p.name}" if lg else p.sample_name
+                      for p, lg in zip(self.params, self.logged, strict=True)] + [f"log10_{r}_ratio"
+                                                                                  for r in self.ratio_names]
+        self.ndim = len(self.names)
+        self.n, self.k = mpost.depth.size, len(mpost.linear)
+        self.m = self.n - self.k
+        if self.m < 2:
+            raise NotApplicable(f"{self.n} points for {self.k} linear variables")
+        self.linear = list(mpost.linear)
+        self.priors = [mpost.priors[name] for name in self.linear]
+        #: the amplitude whose prior enters by quadrature (its conditional reaches towards a bound):
+        #: ``E[pi(a) | s, phi]`` averaged over the scale's conditional at :data:`EXACT_NODES` quantiles
+        self.exact_k = None if mpost.exact is None else self.linear.index(mpost.exact)
+        lo = [p.prior.lo for p in self.params] + [math.log10(g0 / self.scale_bounds[1])
+                                                   for g0, _ in self.ratio_bounds]
+        hi = [p.prior.hi for p in self.params] + [math.log10(g1 / self.scale_bounds[0])
+                                                   for _, g1 in self.ratio_bounds]
+        for k, p in enumerate(self.params):
+            if p.log10 or self.logged[k]:
+                lo[k], hi[k] = math.log10(p.prior.lo) if p.prior.lo > 0 else -math.inf, math.log10(p.prior.hi)
+        self.lo, self.hi = np.array(lo, dtype=float), np.array(hi, dtype=float)
+        self._const = -math.log(2.0 * math.log(self.scale_bounds[1] / self.scale_bounds[0])) \
+            - sum(math.log(math.log(g1 / g0)) for g0, g1 in self.ratio_bounds) + gammaln(0.5 * self.m)
+
+    # -- variables -------------------------------------------------------------------------
+    def pack(self, values: dict) -> np.ndarray:
+        """The vector ``phi`` (P,) of physical values (scale and ratio amplitudes included)."""
+        x = [math.log10(float(values[p.name])) if lg else float(p.sampling(np.float64(values[p.name])))
+             for p, lg in zip(self.params, self.logged, strict=True)]
+        s = float(values[self.nm.scale])
+        return np.array(x + [math.log10(float(values[r]) / s) for r in self.ratio_names])
+
+    def unit_rows(self, Z: np.ndarray) -> dict:
+        """Physical values (W,) at unit scale of rows ``Z`` (W, P)."""
+        Z = np.atleast_2d(Z)
+        p = len(self.params)
+        X = Z[:, :p].copy()
+        for k, lg in enumerate(self.logged):
+            if lg:
+                X[:, k] = 10.0 ** X[:, k]
+        v = physical_values(self.params, self.mpost.fixed, X)
+        return self.nm.unit_scale(v, {r: 10.0 ** Z[:, p + i] for i, r in enumerate(self.ratio_names)})
+
+    def scale_interval(self, v: dict) -> tuple[np.ndarray, np.ndarray]:
+        """The interval (W,), (W,) of the scale the priors allow at the rows' ratios."""
+        a, b = self.scale_bounds
+        w = v["d0"].shape[0]
+        lo, hi = np.full(w, a), np.full(w, b)
+        for r, (g0, g1) in zip(self.ratio_names, self.ratio_bounds, strict=True):
+            lo = np.maximum(lo, g0 / v[r])
+            hi = np.minimum(hi, g1 / v[r])
+        return lo, hi
+
+    # -- density -----------------------------------------------------------------------------
+    def evaluate(self, Z: np.ndarray) -> tuple[np.ndarray, dict]:
+        """log p(phi | y) + log h(phi) (W,) up to a constant, and what the draws need per row:
+        ``mean`` (W, M), ``root`` (W, M, M) at unit scale, ``Q``, ``lo``, ``hi``, ``logh`` (W,)."""
+        Z = np.atleast_2d(np.asarray(Z, dtype=float))
+        W, M = Z.shape[0], self.k
+        lp = np.zeros(W)
+        with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+            for k, p in enumerate(self.params):
+                if self.logged[k]:
+                    x = 10.0 ** Z[:, k]
+                    lp += p.prior.logpdf(x) + np.log(x * math.log(10.0))
+                else:
+                    lp += p.log_prior(Z[:, k])
+        lp = np.where(np.isnan(lp), -np.inf, lp)
+        inside = np.all((Z >= self.lo) & (Z <= self.hi), axis=1)
+        lp[~inside] = -np.inf
+        aux = {"mean": np.zeros((W, M)), "root": np.zeros((W, M, M)), "Q": np.ones(W), "lo": np.ones(W),
+               "hi": np.ones(W), "logh": np.zeros(W)}
+        ok = np.isfinite(lp)
+        if not ok.any():
+            return lp, aux
+        v = self.unit_rows(Z[ok])
+        gram, logdet1, domain = self.mpost.gram(v)
+        mean, root, quad, logdet_a, good = solve_block(gram[:, 1:, 1:], gram[:, 1:, 0], gram[:, 0, 0],
+                                                       domain & np.isfinite(logdet1))
+        lo, hi = self.scale_interval(v)
+        good &= (quad > 0) & (hi > lo)
+        quad = np.where(good, quad, 1.0)
+        half = 0.5 * self.m
+        x_hi, x_lo = quad / (2.0 * hi * hi), quad / (2.0 * lo * lo)
+        # the Gamma(m/2) mass between them, from the tail that keeps the digits
+        upper = x_hi > half
+        mass = np.where(upper, gammaincc(half, x_hi) - gammaincc(half, x_lo),
+                        gammainc(half, x_lo) - gammainc(half, x_hi))
+        good &= mass > 0
+        with np.errstate(divide="ignore", invalid="ignore"):
+            logml = -half * np.log(math.pi * quad) - 0.5 * logdet1 - 0.5 * logdet_a + np.log(mass) + self._const
+        logh = self._logh(mean, root, np.sqrt(quad / self.m))
+        if self.exact_k is not None:
+            logh = logh + self._log_exact(mean, root, quad, lo, hi)
+        val = np.where(good, logml + logh, -np.inf)
+        lp[ok] += val
+        for key, a in (("mean", mean), ("root", root), ("Q", quad), ("lo", lo), ("hi", hi), ("logh", logh)):
+            aux[key][ok] = a
+        if np.isnan(lp).any():
+            raise BadValueError(f"the scale-marginal posterior is NaN at {Z[np.isnan(lp)][0]}: a bug, please report it")
+        return lp, aux
+
+    def _scale_nodes(self, quad, lo, hi, p):
+        """Scales (W, J) at the probabilities ``p`` (J,) of s | phi, y (the truncated inverse gamma)."""
+        half = 0.5 * self.m
+        c_lo, c_hi = gammainc(half, quad / (2.0 * hi * hi)), gammainc(half, quad / (2.0 * lo * lo))
+        u = gammaincinv(half, c_lo[:, None] + np.asarray(p)[None, :] * (c_hi - c_lo)[:, None])
+        return np.clip(np.sqrt(quad[:, None] / (2.0 * np.maximum(u, 1e-300))), lo[:, None], hi[:, None])
+
+    def _log_exact_at(self, mean, root, s):
+        """log E[pi(a) | s, phi] (W,) of the exact amplitude at scales ``s`` (W,)."""
+        q = self.exact_k
+        sd = s * np.sqrt(np.sum(root[:, q, :] ** 2, axis=1))
+        m = mean[:, q]
+        valid = np.isfinite(m) & np.isfinite(sd) & (sd > 0)
+        out = np.full(m.shape, -np.inf)
+        if valid.any():
+            out[valid] = self.mpost.exact_grid(m[valid], sd[valid])[2]
+        return out
+
+    def _log_exact(self, mean, root, quad, lo, hi):
+        """log E_s[E[pi(a) | s, phi]] (W,): the exact amplitude's prior averaged over the scale's
+        conditional, at :data:`EXACT_NODES` equal-probability nodes."""
+        p = (np.arange(EXACT_NODES) + 0.5) / EXACT_NODES
+        sj = self._scale_nodes(quad, lo, hi, p)
+        logs = np.stack([self._log_exact_at(mean, root, sj[:, j]) for j in range(EXACT_NODES)], axis=1)
+        with np.errstate(divide="ignore"):
+            return logsumexp(logs, axis=1) - math.log(EXACT_NODES)
+
+    def _logh(self, mean, root, s_hat):
+        """log h(phi): the linear variables' priors at their conditional means (positive amplitudes at
+        least one conditional sd above zero, inside the prior range)."""
+        sd = s_hat[:, None] * np.sqrt(np.sum(root * root, axis=2))
+        return prior_at_means([(k, p) for k, p in enumerate(self.priors) if k != self.exact_k], mean, sd)
+
+    def z_scores(self, aux: dict, row: int) -> dict[str, tuple[float, float, float]]:
+        """Per amplitude at one row: its conditional mean's distance in conditional sds from zero
+        (positive priors), from its prior's lower and from its upper bound."""
+        s_hat = math.sqrt(aux["Q"][row] / self.m)
+        sd = s_hat * np.sqrt(np.sum(aux["root"][row] ** 2, axis=1))
+        out = {}
+        for k, (name, prior) in enumerate(zip(self.linear, self.priors, strict=True)):
+            if name in NUISANCE:
+                continue
+            m = float(aux["mean"][row, k])
+            out[name] = (m / sd[k] if prior.lo >= 0 else math.inf, (m - prior.lo) / sd[k], (prior.hi - m) / sd[k])
+        return out
+
+    # -- draws ---------------------------------------------------------------------------------
+    def draw(self, Z: np.ndarray, aux: dict, rng: np.random.Generator, *, mean: np.ndarray | None = None,
+             quad: np.ndarray | None = None) -> tuple[dict, np.ndarray]:
+        """One draw of the scale and the linear variables per row of ``Z`` (W, P) from their exact
+        conditionals (``aux`` from :meth:`evaluate` for these rows; ``mean``/``quad`` override the
+        conditional mean and residual sum, e.g. interpolated within a grid cell).  Returns physical
+        values of every parameter and the log importance weights ``log pi(beta) - log h(phi)`` (W,)."""
+        mean = aux["mean"] if mean is None else mean
+        quad = aux["Q"] if quad is None else np.maximum(quad, 1e-300)
+        half = 0.5 * self.m
+        lo, hi = aux["lo"], aux["hi"]
+        c_lo, c_hi = gammainc(half, quad / (2.0 * hi * hi)), gammainc(half, quad / (2.0 * lo * lo))
+        u = gammaincinv(half, c_lo + rng.uniform(size=quad.shape) * (c_hi - c_lo))
+        s = np.sqrt(quad / (2.0 * np.maximum(u, 1e-300)))
+        s = np.clip(s, lo, hi)
+        root = aux["root"]
+        logw = -aux["logh"].copy()
+        if self.exact_k is None:
+            beta = mean + s[:, None] * np.einsum("wij,wj->wi", root, rng.standard_normal(mean.shape))
+        else:
+            # the exact amplitude from pi(a) N(a; m, s² v) by inverse CDF, the rest normal given it; its
+            # weight E[pi | s] / E_s[E[pi | s]] (the target averaged the prior over the scale)
+            q = self.exact_k
+            cov1 = np.einsum("wik,wjk->wij", root, root)
+            sd1 = np.sqrt(cov1[:, q, q])
+            valid = np.isfinite(aux["logh"]) & (sd1 > 0) & np.isfinite(mean[:, q])
+            prior = self.priors[q]
+            aq = np.full(mean.shape[0], prior.lo)            # rows outside the support: weight zero below
+            if valid.any():
+                aq[valid] = self.mpost.draw_exact(mean[valid, q], s[valid] * sd1[valid], rng)
+            logw[~valid] = -np.inf
+            cov1[~valid] = np.eye(cov1.shape[1])
+            sd1 = np.where(valid, sd1, 1.0)
+            logw += self._log_exact_at(mean, root, s)
+            gain = cov1[:, :, q] / cov1[:, q, q][:, None]
+            beta = np.where(valid[:, None], mean, 0.0) + gain * (aq - np.where(valid, mean[:, q], aq))[:, None]
+            rest = [k for k in range(mean.shape[1]) if k != q]
+            if rest:
+                ccov = (cov1 - gain[:, :, None] * cov1[:, q, :][:, None, :])[:, rest][:, :, rest]
+                ccov = 0.5 * (ccov + np.swapaxes(ccov, 1, 2)) + 1e-300 * np.eye(len(rest))
+                L = np.linalg.cholesky(ccov * (s * s)[:, None, None])
+                beta[:, rest] += np.einsum("wij,wj->wi", L, rng.standard_normal((mean.shape[0], len(rest))))
+            beta[:, q] = aq
+        v = self.nm.scaled(self.unit_rows(Z), s)
+        for k, name in enumerate(self.linear):
+            v[name] = beta[:, k]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            for k, prior in enumerate(self.priors):
+                if k != self.exact_k:
+                    logw += prior.logpdf(beta[:, k])
+        return v, np.where(np.isfinite(logw), logw, -np.inf)
+
+
+# -- the search for basins ------------------------------------------------------------------
+def _fd_steps(sm, z: np.ndarray) -> np.ndarray:
+    if isinstance(sm, _Section):
+        return sm.fd_steps(z)
+    steps = [1e-4 if sm.logged[k] else PARAMETERS[p.name].step(float(z[k]), 1.0) for k, p in enumerate(sm.params)]
+    return np.array(steps + [1e-3] * len(sm.ratio_names))
+
+
+def _derivatives(sm: ScaleMarginal, z: np.ndarray, h: np.ndarray):
+    """Value, gradient and Hessian at ``z`` by central differences (one vectorized evaluation)."""
+    lp, _ = sm.evaluate(stencil(z, h))
+    if not np.all(np.isfinite(lp)):
+        return lp[0], None, None
+    return derivatives(lp, h)
+
+
+@dataclass
+class _Basin:
+    mode: np.ndarray
+    log_post: float
+    cov: np.ndarray
+
+    @property
+    def chol(self) -> np.ndarray:
+        return np.linalg.cholesky(self.cov)
+
+
+def _newton(sm: ScaleMarginal, z0: np.ndarray, max_iter: int = 40) -> tuple[_Basin | None, str, int]:
+    """The mode and Laplace covariance of the basin of ``z0``: damped Newton steps on finite-difference
+    derivatives whose steps grow to half a Laplace sd - the curvature averaged over the posterior's width,
+    not the local one: the log density is rough on small scales in the contact offset (each data point
+    the contact passes), and its local curvature can be a hundred times the width's.  Steps stay inside
+    the prior box.  Returns (basin or None, why not, evaluations)."""
+    z = np.array(z0, dtype=float)
+    h = _fd_steps(sm, z)
+    h0 = h.copy()
+    evals = 0
+    why = "no finite posterior density around the start"
+    for _ in range(max_iter):
+        room = np.minimum(z - sm.lo, sm.hi - z) / 1.01
+        h = np.minimum(h, np.where(room > 0, room, h))
+        f0, g, H = _derivatives(sm, z, h)
+        evals += 1 + 2 * z.size * z.size
+        if g is None:
+            if not np.isfinite(f0):
+                return None, why, evals
+            h = h * 0.25
+            if np.all(h < 1e-6 * h0):
+                return None, "the posterior density is not finite around its mode", evals
+            continue
+        try:
+            cov = np.linalg.inv(-H)
+            np.linalg.cholesky(cov)
+            delta = cov @ g
+        except np.linalg.LinAlgError:
+            cov = None
+            delta = np.sign(g) * 3.0 * h
+            h = 0.5 * h                          # a curvature averaged over less of a skewed posterior
+        alphas = np.array([1.0, 0.5, 0.25, 0.1, 0.03, 0.0])
+        cand = z[None, :] + alphas[:, None] * delta[None, :]
+        lp, _ = sm.evaluate(cand)
+        evals += alphas.size
+        best = int(np.argmax(np.where(np.isfinite(lp), lp, -np.inf)))
+        z = cand[best]
+        why = "Newton's method found no mode with a negative-definite Hessian"
+        if cov is None:
+            continue
+        sd = np.sqrt(np.diag(cov))
+        h_new = np.clip(0.5 * sd, 1e-4 * h0, 1e6 * h0)
+        settled = np.all(np.abs(h_new - h) <= 0.2 * h)
+        h = h_new
+        if settled and np.all(np.abs(alphas[best] * delta) <= 0.05 * sd):
+            at = [sm.names[k] for k in range(z.size) if z[k] - sd[k] < sm.lo[k] or z[k] + sd[k] > sm.hi[k]]
+            if at:
+                return None, f"the posterior reaches a prior bound within one sd of its mode ({', '.join(at)})", evals
+            return _Basin(z, float(f0), cov), "", evals
+    return None, why, evals
+
+
+def _mahalanobis(b: _Basin, x: np.ndarray) -> np.ndarray:
+    d = x - b.mode
+    return np.einsum("...i,ij,...j->...", d, np.linalg.inv(b.cov), d)
+
+
+def _basins(sm: ScaleMarginal, starts: list[np.ndarray]) -> tuple[list[_Basin], str, int]:
+    out, why, evals = [], "", 0
+    for z0 in starts:
+        if any(_mahalanobis(b, z0) < 9.0 for b in out):
+            continue
+        b, reason, n = _newton(sm, z0)
+        evals += n
+        if b is None:
+            why = why or reason
+            continue
+        if any(_mahalanobis(o, b.mode) < 9.0 or _mahalanobis(b, o.mode) < 9.0 for o in out):
+            continue
+        out.append(b)
+    return out, why, evals
+
+
+# -- the grid ----------------------------------------------------------------------------------
+@dataclass
+class _Grid:
+    step: float
+    width: float
+    z: np.ndarray            # (K, P) cell centres in the owning basin's whitened coordinates
+    x: np.ndarray            # (K, P) the same in phi
+    owner: np.ndarray        # (K,)
+    logmass: np.ndarray      # (K,)
+    aux: dict
+    jac: dict = field(default_factory=dict)    # d mean / d z and d Q / d z per cell
+    edge_mass: float = 0.0
+
+
+def _log_cell_mass(u: np.ndarray, step: float) -> np.ndarray:
+    """log of the standard normal's mass in ``[u - step/2, u + step/2]``, from the near tail."""
+    c = -np.abs(u)
+    la, lb = log_ndtr(c - step / 2), log_ndtr(c + step / 2)
+    return lb + np.log1p(-np.exp(la - lb))
+
+
+def _truncated_draw(zc: np.ndarray, step: float, uniform: np.ndarray) -> np.ndarray:
+    """Standard normals truncated to the cells ``[zc - step/2, zc + step/2]`` by inverse CDF (from the
+    near tail: no cancellation far out)."""
+    flip = zc > 0
+    c = np.where(flip, -zc, zc)
+    lo, hi = ndtr(c - step / 2), ndtr(c + step / 2)
+    z = np.clip(ndtri(lo + uniform * (hi - lo)), c - step / 2, c + step / 2)
+    return np.where(flip, -z, z)
+
+
+def _grid(sm: ScaleMarginal, basins: list[_Basin], step: float, width: float) -> _Grid:
+    P = sm.ndim
+    u = np.arange(-width, width + 1e-9, step)
+    mesh = np.stack(np.meshgrid(*([u] * P), indexing="ij"), axis=-1).reshape(-1, P)
+    cell = np.sum(_log_cell_mass(mesh, step), axis=1)
+    log_phi = -0.5 * np.sum(mesh * mesh, axis=1) - 0.5 * P * math.log(2 * math.pi)
+    zs, xs, owners, base = [], [], [], []
+    for j, b in enumerate(basins):
+        x = b.mode + mesh @ b.chol.T
+        keep = np.ones(len(x), dtype=bool)
+        if len(basins) > 1:
+            d = np.stack([_mahalanobis(o, x) for o in basins])
+            keep = np.argmin(d, axis=0) == j
+        zs.append(mesh[keep])
+        xs.append(x[keep])
+        owners.append(np.full(int(keep.sum()), j))
+        base.append(cell[keep] - log_phi[keep])
+    z, x, owner, base = np.concatenate(zs), np.concatenate(xs), np.concatenate(owners), np.concatenate(base)
+    lp, aux = sm.evaluate(x)
+    logmass = lp + base
+    edge = np.any(np.abs(z) >= width - 1e-9, axis=1)
+    total = logsumexp(logmass) if np.any(np.isfinite(logmass)) else -np.inf
+    edge_mass = float(np.exp(logsumexp(logmass[edge]) - total)) if np.any(np.isfinite(logmass[edge])) else 0.0
+    g = _Grid(step, width, z, x, owner, logmass, aux, edge_mass=edge_mass)
+    g.jac = _cell_gradients(g, u, P, len(basins))
+    return g
+
+
+def _cell_gradients(g: _Grid, u: np.ndarray, P: int, n_basins: int) -> dict:
+    """Gradients in z of the conditional mean and the residual sum at every cell (central differences
+    between neighbouring cells of the same basin; one-sided at the edges): the draws interpolate them
+    within a cell."""
+    n = u.size
+    K, M = g.aux["mean"].shape
+    dmean, dq = np.zeros((K, P, M)), np.zeros((K, P))
+    valid = np.isfinite(g.logmass)
+    for j in range(n_basins):
+        sel = np.flatnonzero(g.owner == j)
+        idx = np.rint((g.z[sel] + g.width) / g.step).astype(int)
+        full = np.full((n,) * P, -1)
+        full[tuple(idx.T)] = sel
+        full[full >= 0] = np.where(valid[full[full >= 0]], full[full >= 0], -1)
+        pad = np.pad(full, 1, constant_values=-1)
+        for d in range(P):
+            shift = [0] * P
+            nb = {}
+            for s in (1, -1):
+                shift[d] = s
+                sl = tuple(slice(1 + sh, 1 + sh + n) for sh in shift)
+                nb[s] = pad[sl][tuple(idx.T)]                 # the neighbour's cell index, -1 if none
+            up, dn = nb[1], nb[-1]
+            both = (up >= 0) & (dn >= 0)
+            only_up, only_dn = (up >= 0) & ~both, (dn >= 0) & ~both
+            for key, out in (("mean", dmean), ("Q", dq)):
+                a = g.aux[key]
+                val = np.zeros((sel.size, *a.shape[1:]))
+                val[both] = (a[up[both]] - a[dn[both]]) / (2 * g.step)
+                val[only_up] = (a[up[only_up]] - a[sel[only_up]]) / g.step
+                val[only_dn] = (a[sel[only_dn]] - a[dn[only_dn]]) / g.step
+                out[sel, d] = val
+    return {"mean": dmean, "Q": dq}
+
+
+def _grid_draws(sm: ScaleMarginal, g: _Grid, basins: list[_Basin], n: int, rng: np.random.Generator):
+    """``n`` draws from the grid: a cell by its mass, a point in it from the basin's normal truncated
+    to the cell, the linear variables from the conditional interpolated to that point.  Returns
+    (Z (n, P), values, log-weights (n,))."""
+    w = np.exp(g.logmass - logsumexp(g.logmass))
+    cells = rng.choice(w.size, size=n, p=w / w.sum())
+    zc = g.z[cells]
+    zz = _truncated_draw(zc, g.step, rng.uniform(size=zc.shape))
+    chol = np.stack([b.chol for b in basins])
+    modes = np.stack([b.mode for b in basins])
+    own = g.owner[cells]
+    Z = modes[own] + np.einsum("nij,nj->ni", chol[own], zz)
+    dz = zz - zc
+    aux = {k: a[cells] for k, a in g.aux.items()}
+    mean = aux["mean"] + np.einsum("npm,np->nm", g.jac["mean"][cells], dz)
+    quad = aux["Q"] + np.einsum("np,np->n", g.jac["Q"][cells], dz)
+    v, logw = sm.draw(Z, aux, rng, mean=mean, quad=np.where(quad > 0, quad, aux["Q"]))
+    return Z, v, logw
+
+
+def _truncated_moments(u: np.ndarray, step: float) -> tuple[np.ndarray, np.ndarray]:
+    """The offset of the mean from the cell's centre ``u`` and the variance of a standard normal
+    truncated to ``[u - step/2, u + step/2]`` (any shape)."""
+    flip = u > 0
+    c = np.where(flip, -u, u)                    # the cell on the left tail: no cancellation
+    a, b = c - step / 2, c + step / 2
+    Z = ndtr(b) - ndtr(a)
+    pa, pb = np.exp(-0.5 * a * a), np.exp(-0.5 * b * b)
+    k = 1.0 / math.sqrt(2 * math.pi)
+    m = k * (pa - pb) / Z
+    var = 1.0 + k * (a * pa - b * pb) / Z - m * m
+    return np.where(flip, c - m, m - c), np.maximum(var, 0.0)
+
+
+def _mixture_quantiles(w: np.ndarray, mu: np.ndarray, sd: np.ndarray, q=_QUANTILES) -> np.ndarray:
+    """Quantiles of the normal mixture sum_c w_c N(mu_c, sd_c) by bisection (``w`` normalised)."""
+    sd = np.maximum(sd, 1e-300)
+    lo = np.full(len(q), float(np.min(mu - 10 * sd)))
+    hi = np.full(len(q), float(np.max(mu + 10 * sd)))
+    target = np.asarray(q, dtype=float)
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        cdf = np.sum(w[None, :] * ndtr((mid[:, None] - mu[None, :]) / sd[None, :]), axis=1)
+        below = cdf < target
+        lo, hi = np.where(below, mid, lo), np.where(below, hi, mid)
+    return 0.5 * (lo + hi)
+
+
+def _cell_quantiles(w, z, step, mode, scale, q=_QUANTILES) -> np.ndarray:
+    """Quantiles of x = mode + scale z, z a standard normal truncated to each cell
+    ``[z - step/2, z + step/2]`` with mass ``w``, by bisection on the exact CDF."""
+    flip = z > 0                      # cells on the right tail from the left one: no cancellation
+    c = np.where(flip, -z, z)
+    a, b = ndtr(c - step / 2), ndtr(c + step / 2)
+    lo = np.full(len(q), float(np.min(mode + scale * (z - step))))
+    hi = np.full(len(q), float(np.max(mode + scale * (z + step))))
+    target = np.asarray(q, dtype=float)
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        zc = (mid[:, None] - mode[None, :]) / scale[None, :]
+        zc = np.where(flip[None, :], -zc, zc)
+        frac = np.clip((ndtr(zc) - a[None, :]) / np.maximum(b - a, 1e-300)[None, :], 0.0, 1.0)
+        frac = np.where(flip[None, :], 1.0 - frac, frac)
+        below = frac @ w < target
+        lo, hi = np.where(below, mid, lo), np.where(below, hi, mid)
+    return 0.5 * (lo + hi)
+
+
+def _grid_quantiles(sm: ScaleMarginal, g: _Grid, basins: list[_Basin]) -> tuple[np.ndarray, np.ndarray]:
+    """The reported quantiles (5, 50, 95 %) of every parameter of the grid's distribution: rows of
+    (P + M + 1, 3) for phi, the linear variables and the scale, and their sds.  Computed, not drawn:
+    each cell is the normal with the cell's exact first two moments (the basin's normal truncated to
+    the cell; the linear variables' conditional interpolated within it)."""
+    ok = np.isfinite(g.logmass)
+    w = np.exp(g.logmass[ok] - logsumexp(g.logmass[ok]))
+    z = g.z[ok]
+    m, var = _truncated_moments(z, g.step)
+    chol = np.stack([b.chol for b in basins])[g.owner[ok]]          # (K, P, P)
+    modes = np.stack([b.mode for b in basins])[g.owner[ok]]
+    mus = [modes + np.einsum("kij,kj->ki", chol, z + m)]
+    sds = [np.sqrt(np.einsum("kij,kj->ki", chol * chol, var))]
+    aux = {key: a[ok] for key, a in g.aux.items()}
+    dmean, dq = g.jac["mean"][ok], g.jac["Q"][ok]
+    quad = aux["Q"] + np.einsum("kp,kp->k", dq, m)
+    s_hat = np.sqrt(np.maximum(quad, 1e-300) / sm.m)
+    cond_sd = s_hat[:, None] * np.sqrt(np.sum(aux["root"] ** 2, axis=2))
+    mus.append(aux["mean"] + np.einsum("kpm,kp->km", dmean, m))
+    sds.append(np.sqrt(cond_sd**2 + np.einsum("kpm,kp->km", dmean**2, var)))
+    with np.errstate(over="ignore"):        # ds/dQ = s / 2Q: the scale's spread within a cell
+        ds = np.nan_to_num((s_hat / (2.0 * np.maximum(quad, 1e-300))) ** 2 * np.einsum("kp,kp->k", dq**2, var),
+                           posinf=0.0)
+    mus.append(s_hat[:, None])
+    sds.append(np.sqrt(s_hat**2 / (2 * sm.m) + ds)[:, None])
+    mu, sd = np.concatenate(mus, axis=1), np.concatenate(sds, axis=1)       # (K, P + M + 1)
+    qs = np.array([_mixture_quantiles(w, mu[:, j], sd[:, j]) for j in range(mu.shape[1])])
+    # the first parameter depends on the first whitened coordinate alone (the frames are lower-triangular
+    # Cholesky factors): the cells' exact CDFs there (a normal per cell errs by O(step) in its quantiles,
+    # which for d0 - nearly one cell wide along that axis - kept a 2-d grid from converging)
+    qs[0] = _cell_quantiles(w, z[:, 0], g.step, modes[:, 0], chol[:, 0, 0])
+    mean = w @ mu
+    total_sd = np.sqrt(w @ (sd**2 + mu**2) - mean**2)
+    return qs, total_sd
+
+
+# -- the result ----------------------------------------------------------------------------------
+@dataclass
+class Outcome:
+    """What the deterministic path found.
+
+    Attributes
+    ----------
+    ok : bool
+        Its diagnostics passed: ``values`` are equal-weight posterior draws.
+    reason : str
+        Why not (empty when ``ok``).
+    values : dict of ndarray, shape (n,)
+        Physical values of every parameter, equal-weight draws.
+    record : dict
+        Path ("grid" or "importance"), grid steps and error estimate or k-hat and ESS, basins,
+        evaluations (JSON-able).
+    """
+
+    ok: bool
+    reason: str = ""
+    values: dict | None = None
+    record: dict = field(default_factory=dict)
+
+
+def _near_bound(sm: ScaleMarginal, aux: dict, ok: np.ndarray) -> tuple[str | None, float]:
+    """The amplitude whose conditional mean comes nearest (1 % quantile over the rows ``ok``, in
+    conditional sds) to zero or a bound of its prior, and that distance."""
+    if not ok.any() or sm.exact_k is not None:
+        return None, math.inf
+    s_hat = np.sqrt(aux["Q"][ok] / sm.m)
+    sd = s_hat[:, None] * np.sqrt(np.sum(aux["root"][ok] ** 2, axis=2))
+    best, zmin = None, math.inf
+    for k, (name, prior) in enumerate(zip(sm.linear, sm.priors, strict=True)):
+        if name in NUISANCE:
+            continue
+        m = aux["mean"][ok, k]
+        z = np.minimum((m - prior.lo) / sd[:, k], (prior.hi - m) / sd[:, k])
+        if prior.lo >= 0:
+            z = np.minimum(z, m / sd[:, k])
+        q = float(np.quantile(z, 0.01))
+        if q < zmin:
+            best, zmin = name, q
+    return best, zmin
+
+
+_psis = psis_ess
+
+
+def _resample(slw: np.ndarray, n: int, rng: np.random.Generator) -> np.ndarray:
+    """Systematic resampling: ``n`` indices, in random order."""
+    c = np.cumsum(np.exp(slw - logsumexp(slw)))
+    c[-1] = 1.0
+    idx = np.searchsorted(c, (rng.uniform() + np.arange(n)) / n)
+    return rng.permutation(idx)
+
+
+def posterior(mpost: MarginalPosterior, starts: list[dict], rng: np.random.Generator, *, n_draws: int = 1000,
+              max_k: float = MAX_K, min_ess: float = MIN_ESS, quantile_tol: float = QUANTILE_TOL,
+              _skip: tuple[str, ...] = ()) -> Outcome:
+    """The posterior of ``mpost`` by the deterministic path (see the module docstring).
+
+    Parameters
+    ----------
+    mpost : MarginalPosterior
+    starts : list of dict
+        Physical values (every parameter of ``mpost``, the scale included) to start the search for
+        basins from: the start scan's best node and its other basins, the least-squares start.
+    rng : numpy.random.Generator
+        For the draws.
+    n_draws : int
+        Equal-weight draws returned (at least 1000).
+    max_k, min_ess, quantile_tol : float
+        The diagnostics' limits.
+
+    Returns
+    -------
+    Outcome
+    """
+    n_draws = max(int(n_draws), 1000)
+    try:
+        sm = ScaleMarginal(mpost)
+    except NotApplicable as e:
+        return Outcome(False, str(e))
+    rec = {"parameters": sm.names, "integrated_out": [*sm.linear, sm.nm.scale], "evaluations": 0}
+    zs = []
+    for s in starts:
+        try:
+            zs.append(sm.pack(s))
+        except (KeyError, ValueError, ZeroDivisionError):
+            continue
+    basins, why, evals = ([], "it found no basin before", 0) if "laplace" in _skip else _basins(sm, zs)
+    rec["evaluations"] += evals
+    basins.sort(key=lambda b: -b.log_post)
+    if basins:
+        top = basins[0].log_post
+        basins = [b for b in basins if b.log_post > top - 30.0]
+        z_best = basins[0].mode
+    else:
+        lp0, _ = sm.evaluate(np.array(zs))
+        if not np.any(np.isfinite(lp0)):
+            return Outcome(False, why or "no finite posterior density at the starts", record=rec)
+        z_best = zs[int(np.argmax(lp0))]
+    rec["basins"] = [{"mode": dict(zip(sm.names, map(float, b.mode), strict=True)), "log_post": b.log_post,
+                      "sd": dict(zip(sm.names, map(float, np.sqrt(np.diag(b.cov))), strict=True))} for b in basins]
+    _, aux0 = sm.evaluate(z_best[None, :])
+    near = [(name, min(zs3)) for name, zs3 in sm.z_scores(aux0, 0).items() if min(zs3) < Z_MIN]
+    if near and sm.exact_k is None:
+        names = [n for n, _ in near]
+        if len(near) > 1 or not mpost.priors[names[0]].lo > 0:
+            return Outcome(False, f"the conditional posteriors of {', '.join(names)} reach bounds of their priors "
+                                  f"(within {min(z for _, z in near):.1f} sd < {Z_MIN:g})", record=rec)
+        # its prior enters exactly (by quadrature); the search for basins again, on that target
+        rec["by_quadrature"] = names[0]
+        out = posterior(MarginalPosterior(mpost.full, exact=names[0]), starts, rng, n_draws=n_draws, max_k=max_k,
+                        min_ess=min_ess, quantile_tol=quantile_tol, _skip=() if basins else ("laplace",))
+        out.record["by_quadrature"] = names[0]
+        return out
+    tried = []
+    if basins:
+        how = _by_grid if sm.ndim <= GRID_MAX_DIM else _by_importance
+        out = _finish(how(sm, basins, rng, n_draws, quantile_tol if how is _by_grid else min_ess, rec), rec, rng,
+                      n_draws, max_k, min_ess)
+        if out.ok:
+            rec.pop("near_bound", None)
+            return out
+        tried.append(f"{rec['path']}: {out.reason}")
+    else:
+        tried.append(f"Laplace: {why}")
+    if "d0" in sm.names:
+        out = _finish(_by_profile(sm, z_best, rng, n_draws, min_ess, rec), rec, rng, n_draws, max_k, min_ess)
+        if out.ok:
+            rec["tried"] = tried
+            rec.pop("near_bound", None)
+            return out
+        tried.append(f"{rec['path']}: {out.reason}")
+    rec["tried"] = tried
+    name, z = rec.pop("near_bound", (None, math.inf))
+    if name is not None and z < Z_MIN and mpost.priors[name].lo > 0:
+        # across the draws an amplitude's conditional reaches towards a bound: its prior enters exactly
+        out = posterior(MarginalPosterior(mpost.full, exact=name), starts, rng, n_draws=n_draws, max_k=max_k,
+                        min_ess=min_ess, quantile_tol=quantile_tol, _skip=() if basins else ("laplace",))
+        out.record["by_quadrature"] = name
+        out.record["tried_before"] = tried
+        return out
+    return Outcome(False, "; ".join(tried), record=rec)
+
+
+def _finish(out: Outcome, rec: dict, rng, n_draws, max_k, min_ess) -> Outcome:
+    """Pareto-smoothed weights of a path's weighted draws, their checks, equal-weight resampling."""
+    if not out.ok:
+        return out
+    v, logw = out.values
+    slw, k, ess = _psis(logw)
+    more = out.record.pop("_more", None)
+    if more is not None and k <= max_k and 0 < ess < min_ess:
+        # reliable weights, too few of them: draw more from the same proposal (at most 4x)
+        n_more = int(min(4 * logw.size, math.ceil(logw.size * (1.3 * min_ess / ess - 1.0))))
+        v2, logw2 = more(n_more)
+        v = {name: np.concatenate([v[name], v2[name]]) for name in v}
+        logw = np.concatenate([logw, logw2])
+        slw, k, ess = _psis(logw)
+    rec.update({"pareto_k": k, "importance_ess": ess, "n_proposals": int(logw.size)})
+    if not k <= max_k:
+        return Outcome(False, f"the importance weights are unreliable (Pareto k {k:.2f} > {max_k})", record=rec)
+    if rec["path"] != "grid" and ess < min_ess:
+        return Outcome(False, f"the importance ESS {ess:.0f} < {min_ess:.0f}", record=rec)
+    idx = _resample(slw, n_draws, rng)
+    return Outcome(True, values={name: np.asarray(a)[idx] for name, a in v.items()}, record=rec)
+
+
+class _Section:
+    """The scale-marginal posterior with one coordinate held at ``value`` (what :func:`_newton` needs)."""
+
+    def __init__(self, sm: ScaleMarginal, k: int, value: float) -> None:
+        self.sm, self.k, self.value = sm, k, float(value)
+        self.keep = [i for i in range(sm.ndim) if i != k]
+        self.lo, self.hi = sm.lo[self.keep], sm.hi[self.keep]
+        self.names = [sm.names[i] for i in self.keep]
+        self.ndim = len(self.keep)
+
+    def full(self, Z: np.ndarray) -> np.ndarray:
+        Z = np.atleast_2d(Z)
+        out = np.empty((Z.shape[0], self.sm.ndim))
+        out[:, self.keep] = Z
+        out[:, self.k] = self.value
+        return out
+
+    def evaluate(self, Z):
+        return self.sm.evaluate(self.full(Z))
+
+    def fd_steps(self, z):
+        return _fd_steps(self.sm, self.full(z)[0])[self.keep]
+
+
+#: Nodes of the contact offset's profile (coarse over the prior range, then over where it has mass).
+PROFILE_NODES = 241
+
+
+#: Rounds of adaptation of the profile proposal, and proposals per round.
+ADAPT_ROUNDS, ADAPT_DRAWS = 3, 800
+#: Smallest importance efficiency (ESS per draw) after the adaptation for the final rounds to be drawn.
+MIN_EFFICIENCY = 0.07
+
+
+def _nelder_mead(sec: _Section, x0: np.ndarray, rec: dict) -> np.ndarray:
+    """The best point Nelder-Mead finds from ``x0`` (where Newton's method found no negative-definite
+    Hessian: a ridge the data hardly determine)."""
+    from scipy.optimize import minimize
+
+    def nlp(x):
+        v = sec.evaluate(x[None, :])[0][0]
+        return -v if np.isfinite(v) else 1e300
+
+    res = minimize(nlp, x0, method="Nelder-Mead", options={"maxfev": 400, "xatol": 1e-4, "fatol": 1e-3,
+                                                            "adaptive": True})
+    rec["evaluations"] += int(res.nfev)
+    return res.x if res.fun <= nlp(x0) else x0
+
+
+def _start_covariance(sec: _Section, psi: np.ndarray) -> np.ndarray:
+    """A proposal covariance for the parameters other than d0 at ``psi``: the inverse of the negative
+    finite-difference Hessian with its eigenvalues floored (a direction the data hardly determine - the
+    Gaussian process's length against its amplitude - gets a wide proposal, not a failure)."""
+    cap = np.where(np.isfinite(sec.hi - sec.lo), (sec.hi - sec.lo) / 4.0, 1.0)
+    h = np.minimum(_fd_steps(sec, psi) * 30.0, cap / 10.0)
+    room = np.minimum(psi - sec.lo, sec.hi - psi) / 1.01
+    h = np.minimum(h, np.where(room > 0, room, h))
+    _, _, H = _derivatives(sec, psi, h)
+    if H is None or not np.all(np.isfinite(H)):
+        return np.diag(cap**2 / 4.0)
+    lam, V = np.linalg.eigh(-0.5 * (H + H.T))
+    lam = np.maximum(lam, 1.0 / float(np.max(cap)) ** 2)
+    cov = (V / lam) @ V.T
+    sd = np.sqrt(np.diag(cov))
+    shrink = np.minimum(1.0, cap / sd)
+    return cov * np.outer(shrink, shrink)
+
+
+def _by_profile(sm, z_best, rng, n_draws, min_ess, rec) -> Outcome:
+    """Adaptive importance sampling with a proposal built for a rough contact offset: d0 from a
+    piecewise-constant density on a fine grid - its profile with the other parameters at the best
+    point, then mixed with the weighted draws' histogram - and the others from a multivariate t whose
+    mean follows d0 linearly (mean, slope and covariance refitted to the Pareto-smoothed weighted draws
+    of each round).  The final weights correct everything; their k-hat and ESS judge it."""
+    rec["path"] = "profile-importance"
+    k = sm.names.index("d0")
+    z_best = np.array(z_best, dtype=float)
+    sec = _Section(sm, k, z_best[k])
+    keep = sec.keep
+
+    def profile(d):
+        rows = np.repeat(z_best[None, :], d.size, axis=0)
+        rows[:, k] = d
+        return sm.evaluate(rows)[0]
+
+    lo, hi = float(sm.lo[k]), float(sm.hi[k])
+    d = np.linspace(lo, hi, PROFILE_NODES)
+    lp = profile(d)
+    rec["evaluations"] += d.size
+    if not np.any(np.isfinite(lp)):
+        return Outcome(False, "the contact offset's profile has no finite density", record=rec)
+    top = float(np.max(lp[np.isfinite(lp)]))
+    live = np.flatnonzero(np.isfinite(lp) & (lp > top - 25.0))
+    step = d[1] - d[0]
+    a, b = max(lo, d[live[0]] - 2 * step), min(hi, d[live[-1]] + 2 * step)
+    d = np.linspace(a, b, PROFILE_NODES)
+    lp = profile(d)
+    rec["evaluations"] += d.size
+    edges = np.concatenate([[a], 0.5 * (d[1:] + d[:-1]), [b]])
+    width = np.diff(edges)
+    finite = np.isfinite(lp)
+    t = np.where(finite, 0.8 * (lp - np.max(lp[finite])), -np.inf)
+    prof_mass = np.exp(t) * width
+    prof_mass /= prof_mass.sum()
+    mass = 0.95 * prof_mass + 0.05 * width / width.sum()
+    psi_mean = z_best[keep]
+    if keep:
+        b_sec, _, ev = _newton(sec, psi_mean)
+        rec["evaluations"] += ev
+        psi_mean = b_sec.mode if b_sec is not None else _nelder_mead(sec, psi_mean, rec)
+        z_best[keep] = psi_mean
+    cov = _start_covariance(sec, psi_mean) if keep else np.zeros((0, 0))
+    rec["evaluations"] += 1 + 2 * len(keep) ** 2
+    state = {"mass": mass, "mean": psi_mean, "slope": np.zeros(len(keep)), "d_ref": float(z_best[k]), "cov": cov}
+    scale = 1.3
+
+    def propose(st, n):
+        cell = rng.choice(d.size, size=n, p=st["mass"] / st["mass"].sum())
+        Z = np.repeat(z_best[None, :], n, axis=0)
+        Z[:, k] = edges[cell] + rng.uniform(size=n) * width[cell]
+        if keep:
+            chol = np.linalg.cholesky(st["cov"])
+            centre = st["mean"][None, :] + np.outer(Z[:, k] - st["d_ref"], st["slope"])
+            g = rng.chisquare(_T_DOF, size=n) / _T_DOF
+            Z[:, keep] = centre + scale * (rng.standard_normal((n, len(keep))) @ chol.T) / np.sqrt(g)[:, None]
+        return Z
+
+    def logq(st, Z):
+        cell = np.clip(np.searchsorted(edges, Z[:, k], side="right") - 1, 0, d.size - 1)
+        out = np.log(st["mass"][cell] / st["mass"].sum() / width[cell])
+        if keep:
+            chol = np.linalg.cholesky(st["cov"])
+            centre = st["mean"][None, :] + np.outer(Z[:, k] - st["d_ref"], st["slope"])
+            out = out + _mvt_logpdf(Z[:, keep] - centre + st["mean"], st["mean"], scale * chol, _T_DOF)
+        return out
+
+    # adaptive multiple importance sampling (Cornuet, Marin, Mira & Robert 2012): each round's proposal
+    # refitted to the weighted draws so far, every draw weighted against the mixture of all rounds' proposals
+    states, Zs, lps, auxs, sizes, history = [], [], [], [], [], []
+
+    def mixture_logq(Z):
+        n = float(sum(sizes))
+        return logsumexp(np.stack([math.log(m / n) + logq(st, Z) for st, m in zip(states, sizes, strict=True)]),
+                         axis=0)
+
+    def run_round(st, n):
+        Z = propose(st, n)
+        lpz, aux = sm.evaluate(Z)
+        rec["evaluations"] += n
+        states.append(st)
+        Zs.append(Z)
+        lps.append(lpz)
+        auxs.append(aux)
+        sizes.append(n)
+        Zall, lpall = np.concatenate(Zs), np.concatenate(lps)
+        slw, kk, ess = _psis(lpall - mixture_logq(Zall))
+        history.append({"draws": int(Zall.shape[0]), "pareto_k": kk, "importance_ess": ess})
+        return Zall, slw, ess, aux, lpz
+
+    for r in range(ADAPT_ROUNDS):
+        Zall, slw, ess, aux, lpz = run_round(state, ADAPT_DRAWS)
+        if r == 0:
+            name, z = _near_bound(sm, aux, np.isfinite(lpz))
+            if name is not None and z < Z_MIN:
+                rec["near_bound"] = (name, z)
+                return Outcome(False, f"the conditional posterior of {name} reaches within {z:.1f} sd of a bound of "
+                                      "its prior", record=rec)
+        if not ess >= 30:
+            continue
+        w = np.exp(slw)
+        cell = np.clip(np.searchsorted(edges, Zall[:, k], side="right") - 1, 0, d.size - 1)
+        hist = np.bincount(cell, weights=w, minlength=d.size)
+        state = dict(state, mass=0.45 * prof_mass + 0.5 * hist / hist.sum() + 0.05 * width / width.sum())
+        if keep:
+            dd = Zall[:, k]
+            d_ref = float(w @ dd)
+            var_d = float(w @ (dd - d_ref) ** 2)
+            mean = w @ Zall[:, keep]
+            dpsi = Zall[:, keep] - mean
+            slope = (w @ (dpsi * (dd - d_ref)[:, None])) / var_d if var_d > 0 else np.zeros(len(keep))
+            res = dpsi - np.outer(dd - d_ref, slope)
+            new = np.einsum("n,ni,nj->ij", w, res, res)
+            try:
+                np.linalg.cholesky(new)
+                state = dict(state, mean=mean, slope=slope, d_ref=d_ref, cov=new)
+            except np.linalg.LinAlgError:
+                pass
+    eff = history[-1]["importance_ess"] / history[-1]["draws"]
+    if not eff >= MIN_EFFICIENCY:
+        # hopeless within the budget: say so now rather than after thousands more evaluations
+        last = history[-1]
+        return Outcome(False, f"the adapted proposal's efficiency is {eff:.1%} (ESS {last['importance_ess']:.0f} of "
+                              f"{last['draws']} draws), too low for {min_ess:.0f} effective draws", record=rec)
+    n_final = max(3 * n_draws, int(2.5 * min_ess), int(1.3 * min_ess / eff))
+    for _ in range(2):
+        Zall, slw, ess, _, _ = run_round(state, n_final)
+        if ess >= 1.2 * min_ess:
+            break
+    aux = {key: np.concatenate([a[key] for a in auxs]) for key in auxs[0]}
+    lpall = np.concatenate(lps)
+    rec["near_bound"] = _near_bound(sm, aux, np.isfinite(lpall))
+    v, logw_beta = sm.draw(Zall, aux, rng)
+    rec["profile"] = {"nodes": int(d.size), "range": [float(a), float(b)], "rounds": history}
+    return Outcome(True, values=(v, lpall - mixture_logq(Zall) + logw_beta), record=rec)
+
+
+def _refit(g: _Grid, basins: list[_Basin]) -> list[_Basin]:
+    """Each basin's frame moved to the mean and covariance of its cells (the grid's own moments): the
+    ratio of the posterior to the frame's normal, which the cells evaluate at their centres, is then
+    flatter than with the Laplace approximation at the mode."""
+    m, var = _truncated_moments(g.z, g.step)
+    out = []
+    for j, b in enumerate(basins):
+        sel = (g.owner == j) & np.isfinite(g.logmass)
+        if sel.sum() < 3:
+            out.append(b)
+            continue
+        w = np.exp(g.logmass[sel] - logsumexp(g.logmass[sel]))
+        L = b.chol
+        mu_c = b.mode + (g.z[sel] + m[sel]) @ L.T
+        mean = w @ mu_c
+        d = mu_c - mean
+        within = np.einsum("k,kp,ip,jp->ij", w, var[sel], L, L)
+        cov = np.einsum("k,ki,kj->ij", w, d, d) + within
+        try:
+            np.linalg.cholesky(cov)
+        except np.linalg.LinAlgError:
+            out.append(b)
+            continue
+        out.append(_Basin(mean, b.log_post, cov))
+    return out
+
+
+def _by_grid(sm, basins, rng, n_draws, tol, rec) -> Outcome:
+    rec["path"] = "grid"
+    width = 6.0
+    for _ in range(2):                     # the frames from the grid's own moments, twice at h = 1
+        g = _grid(sm, basins, 1.0, 8.0)
+        rec["evaluations"] += int(g.x.shape[0])
+        if not np.any(np.isfinite(g.logmass)):
+            return Outcome(False, "the grid found no posterior mass", record=rec)
+        basins = _refit(g, basins)
+    prev = None
+    history = []
+    for step in _STEPS[:4 if sm.ndim == 1 else 3]:
+        for _ in range(4):
+            g = _grid(sm, basins, step, width)
+            rec["evaluations"] += int(g.x.shape[0])
+            if g.edge_mass < 1e-6 or width > 20:
+                break
+            width *= 1.5
+        if not np.any(np.isfinite(g.logmass)):
+            return Outcome(False, "the grid found no posterior mass", record=rec)
+        q, sd = _grid_quantiles(sm, g, basins)
+        if prev is not None:
+            err = float(np.max(np.abs(q - prev) / np.maximum(sd, 1e-300)[:, None]))
+            history.append({"step": step, "cells": int(g.x.shape[0]), "quantile_change_sd": err})
+            if err < tol:
+                break
+        else:
+            history.append({"step": step, "cells": int(g.x.shape[0]), "quantile_change_sd": None})
+        prev = q
+    rec.update({"grid": history, "grid_width_sd": width, "edge_mass": g.edge_mass,
+                "quantile_error_sd": history[-1]["quantile_change_sd"]})
+    if history[-1]["quantile_change_sd"] is None or history[-1]["quantile_change_sd"] >= tol:
+        return Outcome(False, f"the grid did not converge: halving the step to {history[-1]['step']:g} sd moved a "
+                              f"quantile by {history[-1]['quantile_change_sd']:.3f} sd (limit {tol:g})", record=rec)
+    if g.edge_mass >= 1e-6:
+        return Outcome(False, f"the posterior reaches beyond {width:g} sd of its mode (edge mass {g.edge_mass:.1e})",
+                       record=rec)
+    _, v, logw = _grid_draws(sm, g, basins, 4 * n_draws, rng)
+    return Outcome(True, values=(v, logw), record=rec)
+
+
+_mvt_logpdf = t_logpdf
+
+
+def _by_importance(sm, basins, rng, n_draws, min_ess, rec) -> Outcome:
+    rec["path"] = "importance"
+    n_prop = max(3 * n_draws, int(2.5 * min_ess))
+    logdet = np.array([np.sum(np.log(np.diag(b.chol))) for b in basins])
+    logmix = np.array([b.log_post for b in basins]) + logdet
+    mix = np.exp(logmix - logsumexp(logmix))
+    which = rng.choice(len(basins), size=n_prop, p=mix / mix.sum())
+    scale = 1.2                                     # a little wider than the Laplace normal
+    Z = np.empty((n_prop, sm.ndim))
+    for j, b in enumerate(basins):
+        sel = which == j
+        k = int(sel.sum())
+        g = rng.chisquare(_T_DOF, size=k) / _T_DOF
+        Z[sel] = b.mode + scale * (rng.standard_normal((k, sm.ndim)) @ b.chol.T) / np.sqrt(g)[:, None]
+    lq = logsumexp(np.stack([np.log(mix[j]) + _mvt_logpdf(Z, b.mode, scale * b.chol, _T_DOF)
+                             for j, b in enumerate(basins)]), axis=0)
+    lp, aux = sm.evaluate(Z)
+    rec["evaluations"] += n_prop
+    rec["near_bound"] = _near_bound(sm, aux, np.isfinite(lp))
+    v, logw_beta = sm.draw(Z, aux, rng)
+    return Outcome(True, values=(v, lp - lq + logw_beta), record=rec)

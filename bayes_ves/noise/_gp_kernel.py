@@ -1,0 +1,402 @@
+"""A fused celerite log-likelihood over many walkers (optional numba).
+
+celerite2's driver runs three calls per parameter row (build U and V, factorize,
+solve), each with Python overhead, and keeps every matrix.  During sampling only the
+log-likelihood is needed, so this kernel streams the same recursions of
+Foreman-Mackey et al. (2017; celerite2's ``factor`` and ``solve_lower``) in one pass
+per row, keeping the J x J state and nothing else:
+
+    S_n = P_n (S_{n-1} + d_{n-1} W_{n-1}ᵀ W_{n-1}) P_n,     P_n = diag(exp(-c Δt_n))
+    d_n = a_n - U_n S_n U_nᵀ,   W_n = (V_n - U_n S_n) / d_n
+    f_n = P_n (f_{n-1} + W_{n-1} z_{n-1}),   z_n = y_n - U_n f_n
+
+for complex terms (a_j, b_j, c_j, d_j): U_n = (a cos + b sin, a sin - b cos),
+V_n = (cos, sin) of d_j t_n, and a_n = 1 + Σ a_j (unit white diagonal).  The result is
+tested against celerite2 (:mod:`bayes_ves.noise.gp_algebra`), which stays the reference and the path
+without numba (``BAYES_VES_NO_NUMBA=1`` forces it, as for :mod:`bayes_ves.physics._kernels`).
+
+For the integrated-out amplitudes (:mod:`bayes_ves.inference.marginal`), :func:`celerite_gram` carries
+the recursion for M columns, and :func:`matern_basis_gram` is its form for the one Matérn term
+of ``noise="gp"`` with the columns (y, G, H, 1): the basis is evaluated from the forward
+model's table inside the loop and the whole state lives in scalars (3.2x faster than building
+the columns and calling :func:`celerite_gram`; 47 ns per point and row).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from bayes_ves.physics._kernels import HAVE_NUMBA
+
+if HAVE_NUMBA:
+    from bayes_ves.physics._kernels import _locate, _store5
+
+__all__ = ["HAVE_NUMBA", "celerite_gram", "celerite_loglike", "matern_basis_gram"]
+
+celerite_loglike = None
+
+if HAVE_NUMBA:              # the one numba switch of the package: bayes_ves.physics._kernels
+    import numba
+
+    @numba.njit(cache=True)
+    def celerite_loglike(t, y, ac, bc, cc, dc, out):  # pragma: no cover - compiled
+        """out[w] = log N(y[w] | 0, I + K_w) for rows w; -inf where the factorization fails.
+
+        t (N,) sorted; y (W, N); ac, bc, cc, dc (W, Jc) complex-term coefficients.
+        A term whose phase step d Δt stays below 1e-3 (the Matérn term always) advances
+        cos/sin by rotation with Taylor-series step factors
+        instead of two trigonometric calls per point (error < 1e-20 per step).
+        """
+        nw, n = y.shape
+        jc = ac.shape[1]
+        J = 2 * jc
+        dtmax = 0.0
+        for i in range(1, n):
+            dtmax = max(dtmax, t[i] - t[i - 1])
+        cs_ = np.empty(jc)
+        sn_ = np.empty(jc)
+        rot = np.empty(jc, dtype=np.bool_)
+        S = np.empty((J, J))
+        U = np.empty(J)
+        V = np.empty(J)
+        Wp = np.empty(J)
+        f = np.empty(J)
+        tmp = np.empty(J)
+        p = np.empty(J)
+        c = np.empty(J)
+        log2pi = math.log(2.0 * math.pi)
+        for w in range(nw):
+            asum = 1.0
+            for j in range(jc):
+                asum += ac[w, j]
+                c[2 * j] = cc[w, j]
+                c[2 * j + 1] = cc[w, j]
+            S[:, :] = 0.0
+            f[:] = 0.0
+            # n = 0
+            for j in range(jc):
+                cs = math.cos(dc[w, j] * t[0])
+                sn = math.sin(dc[w, j] * t[0])
+                V[2 * j] = cs
+                V[2 * j + 1] = sn
+                cs_[j] = cs
+                sn_[j] = sn
+                rot[j] = abs(dc[w, j]) * dtmax < 1e-3
+            dprev = asum
+            if not dprev > 0.0:
+                out[w] = -np.inf
+                continue
+            for k in range(J):
+                Wp[k] = V[k] / dprev
+            zprev = y[w, 0]
+            quad = zprev * zprev / dprev
+            logdet = math.log(dprev)
+            ok = True
+            for i in range(1, n):
+                dt = t[i] - t[i - 1]
+                for j in range(jc):
+                    e = math.exp(-c[2 * j] * dt)
+                    p[2 * j] = e
+                    p[2 * j + 1] = e
+                    if rot[j]:
+                        x = dc[w, j] * dt
+                        x2 = x * x
+                        cd = 1.0 - x2 * (0.5 - x2 / 24.0)
+                        sd = x * (1.0 - x2 * (1.0 / 6.0 - x2 / 120.0))
+                        cs = cs_[j] * cd - sn_[j] * sd
+                        sn = sn_[j] * cd + cs_[j] * sd
+                    else:
+                        arg = dc[w, j] * t[i]
+                        cs = math.cos(arg)
+                        sn = math.sin(arg)
+                    cs_[j] = cs
+                    sn_[j] = sn
+                    U[2 * j] = ac[w, j] * cs + bc[w, j] * sn
+                    U[2 * j + 1] = ac[w, j] * sn - bc[w, j] * cs
+                    V[2 * j] = cs
+                    V[2 * j + 1] = sn
+                # S <- P (S + d W W^T) P ;  f <- P (f + W z)
+                for k in range(J):
+                    f[k] = p[k] * (f[k] + Wp[k] * zprev)
+                    for m in range(J):
+                        S[k, m] = p[k] * p[m] * (S[k, m] + dprev * Wp[k] * Wp[m])
+                # tmp = S U ; d = a - U tmp
+                dn = asum
+                for k in range(J):
+                    s = 0.0
+                    for m in range(J):
+                        s += S[k, m] * U[m]
+                    tmp[k] = s
+                    dn -= U[k] * s
+                if not dn > 0.0:
+                    ok = False
+                    break
+                z = y[w, i]
+                for k in range(J):
+                    z -= U[k] * f[k]
+                    Wp[k] = (V[k] - tmp[k]) / dn
+                quad += z * z / dn
+                logdet += math.log(dn)
+                dprev = dn
+                zprev = z
+            out[w] = -0.5 * (quad + logdet + n * log2pi) if ok else -np.inf
+
+
+celerite_gram = None
+
+if HAVE_NUMBA:
+    @numba.njit(cache=True, error_model="numpy")
+    def celerite_gram(t, y, ac, bc, cc, dc, gram, logdet):  # pragma: no cover - compiled
+        """gram[w] = Yᵀ (I + K_w)⁻¹ Y and logdet[w] = log|I + K_w| for the columns Y = y[w] (N, M).
+
+        The recursion of :func:`celerite_loglike` carried for M right-hand sides at once
+        (f is J x M); ``logdet`` is -inf where the factorization fails.
+        """
+        nw, n, M = y.shape
+        jc = ac.shape[1]
+        J = 2 * jc
+        dtmax = 0.0
+        for i in range(1, n):
+            dtmax = max(dtmax, t[i] - t[i - 1])
+        cs_ = np.empty(jc)
+        sn_ = np.empty(jc)
+        rot = np.empty(jc, dtype=np.bool_)
+        S = np.empty((J, J))
+        U = np.empty(J)
+        V = np.empty(J)
+        Wp = np.empty(J)
+        f = np.empty((J, M))
+        tmp = np.empty(J)
+        p = np.empty(J)
+        c = np.empty(J)
+        zprev = np.empty(M)
+        z = np.empty(M)
+        G = np.empty((M, M))
+        for w in range(nw):
+            asum = 1.0
+            for j in range(jc):
+                asum += ac[w, j]
+                c[2 * j] = cc[w, j]
+                c[2 * j + 1] = cc[w, j]
+            S[:, :] = 0.0
+            f[:, :] = 0.0
+            G[:, :] = 0.0
+            for j in range(jc):
+                cs = math.cos(dc[w, j] * t[0])
+                sn = math.sin(dc[w, j] * t[0])
+                V[2 * j] = cs
+                V[2 * j + 1] = sn
+                cs_[j] = cs
+                sn_[j] = sn
+                rot[j] = abs(dc[w, j]) * dtmax < 1e-3
+            dprev = asum
+            if not dprev > 0.0:
+                gram[w, :, :] = 0.0
+                logdet[w] = -np.inf
+                continue
+            for k in range(J):
+                Wp[k] = V[k] / dprev
+            for m in range(M):
+                zprev[m] = y[w, 0, m]
+            for a in range(M):
+                for b in range(M):
+                    G[a, b] += zprev[a] * zprev[b] / dprev
+            ld = math.log(dprev)
+            ok = True
+            for i in range(1, n):
+                dt = t[i] - t[i - 1]
+                for j in range(jc):
+                    e = math.exp(-c[2 * j] * dt)
+                    p[2 * j] = e
+                    p[2 * j + 1] = e
+                    if rot[j]:
+                        x = dc[w, j] * dt
+                        x2 = x * x
+                        cd = 1.0 - x2 * (0.5 - x2 / 24.0)
+                        sd = x * (1.0 - x2 * (1.0 / 6.0 - x2 / 120.0))
+                        cs = cs_[j] * cd - sn_[j] * sd
+                        sn = sn_[j] * cd + cs_[j] * sd
+                    else:
+                        arg = dc[w, j] * t[i]
+                        cs = math.cos(arg)
+                        sn = math.sin(arg)
+                    cs_[j] = cs
+                    sn_[j] = sn
+                    U[2 * j] = ac[w, j] * cs + bc[w, j] * sn
+                    U[2 * j + 1] = ac[w, j] * sn - bc[w, j] * cs
+                    V[2 * j] = cs
+                    V[2 * j + 1] = sn
+                for k in range(J):
+                    for m in range(M):
+                        f[k, m] = p[k] * (f[k, m] + Wp[k] * zprev[m])
+                    for m in range(J):
+                        S[k, m] = p[k] * p[m] * (S[k, m] + dprev * Wp[k] * Wp[m])
+                dn = asum
+                for k in range(J):
+                    s = 0.0
+                    for m in range(J):
+                        s += S[k, m] * U[m]
+                    tmp[k] = s
+                    dn -= U[k] * s
+                if not dn > 0.0:
+                    ok = False
+                    break
+                for m in range(M):
+                    zz = y[w, i, m]
+                    for k in range(J):
+                        zz -= U[k] * f[k, m]
+                    z[m] = zz
+                for k in range(J):
+                    Wp[k] = (V[k] - tmp[k]) / dn
+                for a in range(M):
+                    za = z[a] / dn
+                    for b in range(a, M):
+                        G[a, b] += za * z[b]
+                ld += math.log(dn)
+                dprev = dn
+                for m in range(M):
+                    zprev[m] = z[m]
+            if ok:
+                for a in range(M):
+                    for b in range(M):
+                        gram[w, a, b] = G[a, b] if b >= a else G[b, a]
+                logdet[w] = ld
+            else:
+                gram[w, :, :] = 0.0
+                logdet[w] = -np.inf
+
+
+matern_basis_gram = None
+
+if HAVE_NUMBA:
+    @numba.njit(cache=True, error_model="numpy")
+    def matern_basis_gram(t, ds, y, tc, shift, invr, rad, invsig, ac, bc, cc, dc, coef, e_min, e_max, kk, off,
+                          gram, logdet):  # pragma: no cover - compiled
+        """:func:`celerite_gram` for one complex term (the Matérn-3/2 process) and the columns
+        X = (y, G, H, 1, tc) / sigma, the basis computed on the fly and never stored.
+
+        t (N,) the scaled sorted depths; ds (N,) the same depths [m], y (N,) the forces [N] and
+        tc (N,) the baseline tilt's column (the depth axis [m]) in that order; per row w: the contact
+        offset shift, 1 / radius (invr), the radius (rad), 1 / sigma (invsig) and the term
+        coefficients ac..dc (W, 1); coef and the grid arguments
+        are the forward model's table (:func:`bayes_ves.physics._kernels.basis_moments`).  The basis is
+        G = R x g(x), H = R x³ h(x) at x = (ds - shift) / R (zero for x <= 0).  Everything of the
+        recursion lives in scalars; log|C| is accumulated as products of 16 factors.
+        """
+        nw = shift.shape[0]
+        n = t.shape[0]
+        n_b = coef.shape[1]
+        dtmax = 0.0
+        for i in range(1, n):
+            dtmax = max(dtmax, t[i] - t[i - 1])
+        buf = np.empty(1)
+        bi = buf.view(np.int64)
+        for w in range(nw):
+            a, b, c, d = ac[w, 0], bc[w, 0], cc[w, 0], dc[w, 0]
+            asum = 1.0 + a
+            sw, rw, Rw, iv = shift[w], invr[w], rad[w], invsig[w]
+            rot = abs(d) * dtmax < 1e-3
+            block = 16 if asum < 1e15 else 1
+            if not asum > 0.0:
+                gram[w, :, :] = 0.0
+                logdet[w] = -np.inf
+                continue
+            # the state before point 0: zero (point 0 is then the loop's first step, with dt = 0)
+            cs = math.cos(d * t[0])
+            sn = math.sin(d * t[0])
+            dprev = 0.0
+            w0 = w1 = 0.0
+            z0 = z1 = z2 = z3 = z4 = 0.0
+            g00 = g01 = g02 = g03 = g04 = g11 = g12 = g13 = g14 = g22 = g23 = g24 = g33 = g34 = g44 = 0.0
+            ld = 0.0
+            prod = 1.0
+            cnt = 0
+            s00 = s01 = s11 = 0.0
+            f00 = f01 = f02 = f03 = f04 = 0.0
+            f10 = f11 = f12 = f13 = f14 = 0.0
+            ok = True
+            for i in range(n):
+                dt = t[i] - t[i - 1] if i else 0.0
+                e = math.exp(-c * dt)
+                if rot:
+                    xx = d * dt
+                    x2 = xx * xx
+                    cd = 1.0 - x2 * (0.5 - x2 / 24.0)
+                    sd = xx * (1.0 - x2 * (1.0 / 6.0 - x2 / 120.0))
+                    cs, sn = cs * cd - sn * sd, sn * cd + cs * sd
+                else:
+                    cs = math.cos(d * t[i])
+                    sn = math.sin(d * t[i])
+                U0 = a * cs + b * sn
+                U1 = a * sn - b * cs
+                # f <- P (f + W z_prev);  S <- P (S + d W Wᵀ) P
+                f00 = e * (f00 + w0 * z0)
+                f01 = e * (f01 + w0 * z1)
+                f02 = e * (f02 + w0 * z2)
+                f03 = e * (f03 + w0 * z3)
+                f04 = e * (f04 + w0 * z4)
+                f10 = e * (f10 + w1 * z0)
+                f11 = e * (f11 + w1 * z1)
+                f12 = e * (f12 + w1 * z2)
+                f13 = e * (f13 + w1 * z3)
+                f14 = e * (f14 + w1 * z4)
+                e2 = e * e
+                s00 = e2 * (s00 + dprev * w0 * w0)
+                s01 = e2 * (s01 + dprev * w0 * w1)
+                s11 = e2 * (s11 + dprev * w1 * w1)
+                t0 = s00 * U0 + s01 * U1
+                t1 = s01 * U0 + s11 * U1
+                dn = asum - U0 * t0 - U1 * t1
+                if not dn > 0.0:
+                    ok = False
+                    break
+                x = (ds[i] - sw) * rw
+                c1 = 0.0
+                c2 = 0.0
+                if x > 0.0:
+                    buf[0] = x
+                    k, u = _locate(bi[0], e_min, e_max, kk, off, n_b)
+                    g = ((coef[3, k] * u + coef[2, k]) * u + coef[1, k]) * u + coef[0, k]
+                    h = ((coef[7, k] * u + coef[6, k]) * u + coef[5, k]) * u + coef[4, k]
+                    c1 = Rw * x * g * iv
+                    c2 = Rw * x * x * x * h * iv
+                z0 = y[i] * iv - U0 * f00 - U1 * f10
+                z1 = c1 - U0 * f01 - U1 * f11
+                z2 = c2 - U0 * f02 - U1 * f12
+                z3 = iv - U0 * f03 - U1 * f13
+                z4 = tc[i] * iv - U0 * f04 - U1 * f14
+                inv = 1.0 / dn
+                w0 = (cs - t0) * inv
+                w1 = (sn - t1) * inv
+                q0, q1, q2, q3 = z0 * inv, z1 * inv, z2 * inv, z3 * inv
+                g00 += q0 * z0
+                g01 += q0 * z1
+                g02 += q0 * z2
+                g03 += q0 * z3
+                g04 += q0 * z4
+                g11 += q1 * z1
+                g12 += q1 * z2
+                g13 += q1 * z3
+                g14 += q1 * z4
+                g22 += q2 * z2
+                g23 += q2 * z3
+                g24 += q2 * z4
+                g33 += q3 * z3
+                g34 += q3 * z4
+                g44 += z4 * z4 * inv
+                prod *= dn
+                cnt += 1
+                if cnt == block:
+                    ld += math.log(prod)
+                    prod = 1.0
+                    cnt = 0
+                dprev = dn
+            if ok:
+                ld += math.log(prod)
+                _store5(gram, w, g00, g01, g02, g03, g04, g11, g12, g13, g14, g22, g23, g24, g33, g34, g44)
+                logdet[w] = ld
+            else:
+                gram[w, :, :] = 0.0
+                logdet[w] = -np.inf
