@@ -1,6 +1,7 @@
 """Result files: small, checksummed, and complete again when loaded (derived groups recomputed)."""
 
 import warnings
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -161,3 +162,26 @@ def test_a_run_killed_while_writing_leaves_the_previous_result_whole(small, tmp_
     leftovers = [q.name for q in tmp_path.iterdir() if q.name != "r.nc"]
     assert len(leftovers) == 1 and leftovers[0].startswith(".r.nc.") and leftovers[0].endswith(".tmp")
     assert load_result(path).summary.equals(small.summary)
+
+
+def test_a_file_written_before_the_subpackages_reads_back(tmp_path):
+    """tests/data/result_before_the_layers.nc was written by the package as it stood before its modules
+    moved into subpackages (commit d37c244): it loads, its checksum verifies, its summary and the derived
+    groups (recomputed from the stored draws by the moved modules) are there, and it plots."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from bayes_ves import plots
+
+    path = Path(__file__).parent / "data" / "result_before_the_layers.nc"
+    r = bv.load_result(path)
+    assert r.summary.loc["K_A", "mean"] == pytest.approx(0.07395016798766936, rel=1e-9)
+    assert "deterministic posterior: grid over d0" in r.format_summary()
+    assert r.datatree["log_likelihood"]["force"].shape[-1] == 120
+    fig = plots.plot_fit(r)
+    assert fig.axes
+    plt.close(fig)
+    again = bv.load_result(r.to_netcdf(tmp_path / "again.nc"))
+    np.testing.assert_array_equal(again.summary.values, r.summary.values)
