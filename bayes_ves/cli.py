@@ -419,7 +419,7 @@ def _indenter(args):
 
 
 def _write_report(result, out: Path, stem: str, plots: bool, netcdf: bool = True) -> list[Path]:
-    from bayes_ves.batch.run import write_result
+    from bayes_ves.batch.folder import write_result
 
     written = [write_result(result, out / f"{stem}.nc")] if netcdf else []
     summary = out / f"{stem}_summary.txt"
@@ -595,7 +595,9 @@ class _FitReport:
 
 
 def _cmd_fit(args) -> int:
-    from bayes_ves.batch.run import INLINE, check_output_folder, fit_many, plot_map, summary_table
+    from bayes_ves.batch.folder import check_output_folder
+    from bayes_ves.batch.run import INLINE, fit_many, summary_table
+    from bayes_ves.plots import plot_map
 
     _check_fit_args(args)
     indenter, label = _indenter(args)
@@ -621,7 +623,7 @@ def _cmd_fit(args) -> int:
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
 
-        from bayes_ves.batch.run import amplitudes_present
+        from bayes_ves.batch.folder import amplitudes_present
         from bayes_ves.fileio import atomic_write
 
         for par in amplitudes_present(rows):
@@ -763,7 +765,7 @@ def _cmd_inspect(args) -> int:
     fig.tight_layout()
     out = args.out
     if out.suffix.lower() != ".png":                 # a folder (default: the current one), never beside the data
-        from bayes_ves.batch.run import check_output_folder
+        from bayes_ves.batch.folder import check_output_folder
 
         check_output_folder(out)
         out = out / f"{path.stem}{'' if args.index is None else f'_idx{args.index:03d}'}_inspect.png"
@@ -795,7 +797,7 @@ def _cmd_pool(args) -> int:
     import matplotlib.pyplot as plt
 
     from bayes_ves import plots as pl
-    from bayes_ves.batch.run import check_output_folder
+    from bayes_ves.batch.folder import check_output_folder
     from bayes_ves.errors import ResultFileError
     from bayes_ves.fileio import atomic_write
     from bayes_ves.population.groups import short_list

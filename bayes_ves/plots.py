@@ -11,7 +11,7 @@ import numpy as np
 from bayes_ves.errors import BadValueError
 from bayes_ves.priors.parameters import PARAMETERS, display
 
-__all__ = ["plot_corner", "plot_fit", "plot_outline", "plot_trace"]
+__all__ = ["plot_corner", "plot_fit", "plot_forest", "plot_group_difference", "plot_map", "plot_outline", "plot_trace"]
 
 
 def _axes(ax):
@@ -305,4 +305,29 @@ def plot_group_difference(pooled, *, parameter: str = "K_A", ax=None):
     ax.set_xlabel(f"difference of group means of log10 {PARAMETERS[parameter].label} [dex] (shaded: 90 %)")
     ax.set_ylabel("posterior density")
     ax.legend(fontsize=8)
+    return ax
+
+
+def plot_map(rows: list[dict], *, parameter: str = "K_A", ax=None):
+    """A force map's fitted parameter (an amplitude: T0, K_A or E) at each curve's position (squares), in µm.
+
+    Returns
+    -------
+    ax : matplotlib Axes
+    """
+    if ax is None:
+        import matplotlib.pyplot as plt
+
+        _, ax = plt.subplots(figsize=(5, 4.2))
+    pts = [(float(r["position_x"]), float(r["position_y"]), float(r[f"{parameter}_mean"])) for r in rows
+           if str(r.get("status", "")).startswith("done") and r.get("position_x") not in ("", None)
+           and str(r.get(f"{parameter}_mean", "")).strip() not in ("", "nan")]
+    if not pts:
+        raise BadValueError(f"no fitted curves with positions and a value of {parameter}: not a force map, or "
+                            f"{parameter} is not a parameter of these fits")
+    x, y, v = (np.array(c) for c in zip(*pts, strict=True))
+    _, scale, label = display(parameter)
+    sc = ax.scatter(x * 1e6, y * 1e6, c=v * scale, marker="s", s=400, cmap="viridis")
+    ax.figure.colorbar(sc, ax=ax, label=label)
+    ax.set(xlabel="x [µm]", ylabel="y [µm]", aspect="equal")
     return ax

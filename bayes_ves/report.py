@@ -87,7 +87,7 @@ def _study_folder(folder) -> tuple[Path, Path]:
 
 
 def _rows(manifest: Path) -> list[dict]:
-    from bayes_ves.batch.run import read_manifest
+    from bayes_ves.batch.folder import read_manifest
 
     try:
         rows = read_manifest(manifest)

@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 import bayes_ves as bv
-from bayes_ves.batch.run import MANIFEST_COLUMNS, read_manifest
+from bayes_ves.batch.folder import MANIFEST_COLUMNS, read_manifest
 from bayes_ves.curves.text import save_text
 
 

@@ -273,7 +273,7 @@ API_GROUPS = [(f"{layer.name.capitalize()}: {layer.role}", _layer_modules(layer)
 API_GROUPS = [(title, mods) for title, mods in API_GROUPS if mods]
 
 #: Public functions a module defines but does not (yet) list in its __all__.
-EXTRA_PUBLIC = {"bayes_ves.plots": ["plot_forest", "plot_group_difference"]}
+EXTRA_PUBLIC: dict[str, list[str]] = {}
 
 _API_MODULES = [m for _, mods in API_GROUPS for m in mods]
 

@@ -7,7 +7,7 @@ every curve of every file given - here the four curves of a 2 × 2 JPK map
 (``fmt-jpk-fd_map2x2_extracted.jpk-force-map`` from the afmformats test data: a
 cell, so the numbers are not a vesicle's) - on a pool of worker processes, writes
 one result file per curve and a ``manifest.csv``, and can be rerun: curves whose
-result is up to date are skipped. :func:`bayes_ves.batch.run.plot_map` draws a fitted
+result is up to date are skipped. :func:`bayes_ves.plots.plot_map` draws a fitted
 parameter at each curve's position. From the command line::
 
     bayes-ves fit map.jpk-force-map --radius 10um --points 400 --jobs 2 --out results/
@@ -36,8 +36,9 @@ from pathlib import Path
 import matplotlib.pyplot as plt
 
 import bayes_ves as bv
-from bayes_ves.batch.run import plot_map, summary_table
+from bayes_ves.batch.run import summary_table
 from bayes_ves.curves.preprocess import Preprocessing
+from bayes_ves.plots import plot_map
 
 parser = argparse.ArgumentParser(description="Fit the curves of a JPK force map and draw T0 and K_A maps.")
 parser.add_argument("--out", type=Path, default=Path("force_map_output"), help="folder for results and manifest")

@@ -295,7 +295,7 @@ def test_unwritable_output_folder_is_refused_before_any_fit(capsys, tmp_path, si
     code, _, err = run_cli(capsys, "fit", sim, "--jobs", "1", "--out", blocker / "sub", *FAST_CLI)
     assert code == 2 and "cannot create the output folder" in err
     with pytest.raises(OutputError, match="exists as a file"):
-        from bayes_ves.batch.run import check_output_folder
+        from bayes_ves.batch.folder import check_output_folder
 
         check_output_folder(blocker)
 
@@ -331,7 +331,7 @@ def test_same_stem_in_two_folders(capsys, tmp_path, same_stem, order, mode):
     out = tmp_path / "o"
     code, _, _ = run_cli(capsys, "fit", *files, "--out", out, *mode, *FAST_CLI)
     assert code == 0
-    from bayes_ves.batch.run import stored_input
+    from bayes_ves.batch.folder import stored_input
 
     for name, src in (("a__c", same_stem[0]), ("b__c", same_stem[1])):
         assert stored_input(out / f"{name}.nc")["input_path"] == str(src.resolve())

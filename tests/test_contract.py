@@ -22,7 +22,8 @@ import pytest
 
 import bayes_ves as bv
 from bayes_ves import plots
-from bayes_ves.batch.run import fit_many, read_manifest
+from bayes_ves.batch.folder import read_manifest
+from bayes_ves.batch.run import fit_many
 from bayes_ves.cli import main
 from bayes_ves.curves.text import save_text
 from bayes_ves.errors import ConvergenceWarning

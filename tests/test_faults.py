@@ -18,7 +18,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from bayes_ves.batch.run import fit_many, read_manifest
+from bayes_ves.batch.folder import read_manifest
+from bayes_ves.batch.run import fit_many
 from bayes_ves.curves.curve import ForceCurve
 from bayes_ves.curves.simulate import simulate_curve
 from bayes_ves.curves.text import save_text

@@ -10,7 +10,8 @@ import os
 import numpy as np
 import pytest
 
-from bayes_ves.batch.run import INLINE, assign_names, fit_many, read_manifest, stored_input
+from bayes_ves.batch.folder import assign_names, read_manifest, stored_input
+from bayes_ves.batch.run import INLINE, fit_many
 from bayes_ves.cli import main
 from bayes_ves.curves.text import save_text
 

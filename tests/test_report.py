@@ -22,7 +22,7 @@ import numpy as np
 import pytest
 
 import bayes_ves as bv
-from bayes_ves.batch.run import read_manifest
+from bayes_ves.batch.folder import read_manifest
 from bayes_ves.cli import build_parser, main
 from bayes_ves.curves.text import save_text
 from bayes_ves.errors import BadValueError, ResultFileError

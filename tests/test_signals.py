@@ -17,7 +17,7 @@ from pathlib import Path
 
 import pytest
 
-from bayes_ves.batch.run import read_manifest
+from bayes_ves.batch.folder import read_manifest
 from bayes_ves.curves.simulate import simulate_curve
 from bayes_ves.curves.text import save_text
 
