@@ -21,7 +21,8 @@ import pytest
 from bayes_ves import fit, simulate_curve
 from bayes_ves.inference.config import ModelSpec, SamplerSettings
 from bayes_ves.inference.marginal import MarginalPosterior, importance_ess, pareto_k, resample
-from bayes_ves.inference.sampling import fit_spec, initial_estimate, posterior_for
+from bayes_ves.inference.sampling import fit_spec, posterior_for
+from bayes_ves.inference.start import initial_estimate
 from bayes_ves.results.states import Amplitudes
 
 NOISES = ["gaussian", "ar1", "gp"]

@@ -12,7 +12,8 @@ from bayes_ves.curves.simulate import simulate_curve, simulate_real_like
 from bayes_ves.errors import BadValueError, ComputationError
 from bayes_ves.inference import marginal, quadrature
 from bayes_ves.inference.config import ModelSpec, SamplerSettings
-from bayes_ves.inference.sampling import initial_estimate, posterior_for
+from bayes_ves.inference.sampling import posterior_for
+from bayes_ves.inference.start import initial_estimate
 from bayes_ves.results.result import method_lines
 from bayes_ves.results.states import Amplitudes, PosteriorPath
 

@@ -81,20 +81,20 @@ def test_second_basin_is_found_and_reported():
     assert scan["nodes"] == [61, 25]
     assert scan["other_modes"], scan
     best, other = scan["best"], scan["other_modes"][0]
-    assert best["log_post"] - other["log_post"] < bv.inference.sampling.SECOND_MODE_NATS
+    assert best["log_post"] - other["log_post"] < bv.inference.start.SECOND_MODE_NATS
     assert (best["d0"] - other["d0"]) * (best["radius"] - other["radius"]) > 0     # opposite corners
     assert any("second mode" in w for w in r.warnings), r.warnings
 
 
 def test_other_maxima_separates_basins_from_ridges():
-    from bayes_ves.inference.sampling import _other_maxima
+    from bayes_ves.inference.start import other_maxima
 
     x, y = np.meshgrid(np.linspace(-1, 1, 31), np.linspace(-1, 1, 21), indexing="ij")
     d0s, radii = np.linspace(-1, 1, 31), np.linspace(-1, 1, 21)
     two = np.maximum(-40 * ((x - 0.6) ** 2 + (y - 0.6) ** 2), -1.0 - 40 * ((x + 0.6) ** 2 + (y + 0.6) ** 2))
     best = np.unravel_index(np.argmax(two), two.shape)
-    found = _other_maxima(two, best, d0s, radii, two[best] - 5.0)
+    found = other_maxima(two, best, d0s, radii, two[best] - 5.0)
     assert len(found) == 1 and found[0]["d0"] == pytest.approx(-0.6, abs=0.05)
     ridge = -40 * (y - x) ** 2 + 0.5 * x                   # one curved ridge: no second basin
     best = np.unravel_index(np.argmax(ridge), ridge.shape)
-    assert _other_maxima(ridge, best, d0s, radii, ridge[best] - 5.0) == []
+    assert other_maxima(ridge, best, d0s, radii, ridge[best] - 5.0) == []

@@ -153,7 +153,7 @@ def _datatree(azb, posterior, lp, curve):
 
 
 def _mode_warnings(summary: pd.DataFrame, scan: dict | None) -> list[str]:
-    """A second basin of the start scan (:func:`bayes_ves.inference.sampling._scan_marginal`) that the posterior's
+    """A second basin of the start scan (:func:`bayes_ves.inference.start.scan_marginal`) that the posterior's
     90 % intervals leave out: the walkers explored one mode of a posterior that may have two."""
     out = []
     for m in (scan or {}).get("other_modes", []):

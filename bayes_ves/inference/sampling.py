@@ -1,4 +1,5 @@
-"""Fit one force curve: deterministic start, the MCMC engine, the result.
+"""Fit one force curve: the start (:mod:`bayes_ves.inference.start`), the deterministic path or the MCMC
+engine, the amplitudes drawn after it (:mod:`bayes_ves.inference.amplitudes`), the result.
 
 The sampler only sees a log-probability callable (:class:`LogPosterior`);
 nothing here knows the physics.  :func:`fit` takes the simple keyword form;
@@ -37,249 +38,19 @@ import numpy as np
 from bayes_ves.curves.curve import ForceCurve
 from bayes_ves.errors import BadValueError, ComputationError, ConvergenceWarning
 from bayes_ves.inference import engine, marginal, quadrature
+from bayes_ves.inference.amplitudes import AmplitudeRhat, draw_linear
 from bayes_ves.inference.config import DEFAULT, FROM_CURVE, ModelSpec, SamplerSettings
-from bayes_ves.inference.linear import baseline_fit, scan_contact
 from bayes_ves.inference.posterior import LYSIS_STRAIN, build_result
 from bayes_ves.inference.signal_checks import check_signal
+from bayes_ves.inference.start import initial_estimate, initial_walkers, polish_estimate, polish_marginal, scan_marginal
 from bayes_ves.models.likelihood import LogPosterior
 from bayes_ves.physics.indenters import Indenter
 from bayes_ves.priors.collection import Priors
-from bayes_ves.priors.parameters import PARAMETERS
 from bayes_ves.results.result import FitResult
 from bayes_ves.results.states import Amplitudes, PosteriorPath
 
 __all__ = ["FROM_CURVE", "LYSIS_STRAIN", "ConvergenceWarning", "fit", "fit_spec", "initial_estimate",
            "posterior_for"]
-
-
-# -- deterministic start -----------------------------------------------------------
-def initial_estimate(lpost: LogPosterior, *, polish: bool = True) -> dict[str, float]:
-    """Deterministic point estimate: d0 scan with linear least squares, then (``polish``) Nelder-Mead.
-
-    Returns physical values of every parameter (the approximate MAP).
-    """
-    pri, curve, fm = lpost.priors, lpost.curve, lpost.force_model
-    scan = scan_contact(fm, pri, curve.depth, curve.force)
-    k = scan.best
-    amps = (scan.a[k], scan.c[k])[:scan.n_amplitudes]
-    start = {"d0": scan.d0[k], **scan.geometry, **dict(zip(fm.amplitudes, amps, strict=True))}
-    resid = curve.force - scan.a[k] * scan.G[k] - scan.c[k] * scan.H[k]
-    base = baseline_fit(resid, pri, curve.depth)
-    start.update(base)
-    resid = resid - base.get("baseline", 0.0) - base.get("tilt", 0.0) * curve.depth
-    start.update(lpost.noise_model.start(resid, pri))
-    # keep the start strictly inside the prior support of log10 parameters
-    for name in list(start):
-        p = pri.get(name)
-        if p is not None and PARAMETERS[name].log10 and not p.fixed:
-            start[name] = float(np.clip(start[name], p.lo * 1.001, p.hi * 0.999))
-    x0 = lpost.pack(start)
-    if not np.isfinite(lpost(x0[None, :])[0]):
-        raise BadValueError(f"the initial estimate {start} has zero posterior density; check priors and units")
-    return _polish(lpost, start) if polish else {**start, **lpost.fixed}
-
-
-def _nelder_mead(post, x0: np.ndarray) -> np.ndarray:
-    """Nelder-Mead from x0 on the log-posterior callable ``post``; the better of the two."""
-    from scipy.optimize import minimize
-
-    def nlp(x):
-        v = post(x[None, :])[0]
-        return -v if np.isfinite(v) else 1e300
-
-    res = minimize(nlp, x0, method="Nelder-Mead",
-                   options={"maxiter": 4000, "maxfev": 8000, "xatol": 1e-10, "fatol": 1e-9, "adaptive": True})
-    return res.x if res.fun <= nlp(x0) else x0
-
-
-def _polish(lpost: LogPosterior, start: dict) -> dict[str, float]:
-    """Nelder-Mead on the full log-posterior from ``start``."""
-    best = _nelder_mead(lpost, lpost.pack(start))
-    return {name: float(v[0]) for name, v in lpost.unpack(best[None, :]).items()}
-
-
-def _polish_marginal(mpost, start: dict) -> dict[str, float]:
-    """Nelder-Mead on the marginal posterior (the non-linear parameters), the amplitudes and baseline
-    then at their conditional mean (amplitudes kept inside their priors)."""
-    x = _nelder_mead(mpost, mpost.pack(start))
-    v = mpost.unpack(x[None, :])
-    mean, _, _ = mpost.conditional(v)
-    out = {name: float(a[0]) for name, a in v.items()}
-    for k, name in enumerate(mpost.linear):
-        val = float(mean[0, k])
-        p = mpost.priors[name]
-        if name not in marginal.NUISANCE:
-            val = float(np.clip(val, p.lo * 1.001 if p.lo > 0 else p.lo, p.hi * 0.999))
-        out[name] = val
-    for name in marginal.NUISANCE:
-        if name in start and name not in out:
-            out[name] = start[name]
-    return out
-
-
-#: A second basin of the start scan within this many nats of the best is reported (a possible mode).
-SECOND_MODE_NATS = 5.0
-
-
-def _scan_marginal(mpost, start: dict) -> tuple[dict, dict]:
-    """A global look before the local polish: the marginal posterior on a grid of contact offsets
-    (the d0 prior range, 61 nodes) x vesicle radii (25 nodes in log spacing over a sampled radius's
-    prior range, else the start's radius), the other parameters at ``start``.
-
-    Returns the best node as a start (when it beats ``start``) and a record: the nodes, the best
-    value, and any other local maximum of the grid within :data:`SECOND_MODE_NATS` of the best and
-    separated from it (a posterior with two basins: the walkers start in the better one, and the
-    fit warns).  Cost: ~1500 marginal evaluations (0.4 s for a 5000-point GP curve).
-    """
-    from bayes_ves.inference.linear import d0_grid
-
-    pri = mpost.priors
-    sampled = set(mpost.names)
-    if "d0" not in sampled:
-        return start, None
-    d0s = d0_grid(pri.d0, 61)
-    rp = pri.get("radius")
-    radii = (np.geomspace(rp.lo, rp.hi, 25) if "radius" in sampled and math.isfinite(rp.lo) and rp.lo > 0
-             and math.isfinite(rp.hi) else np.array([start.get("radius", math.nan)]))
-    rows = []
-    for d in d0s:
-        for r in radii:
-            node = {**start, "d0": float(d)}
-            if "radius" in start:
-                node["radius"] = float(r)
-            rows.append(mpost.pack(node))
-    lp = mpost(np.array(rows)).reshape(d0s.size, radii.size)
-    x0 = mpost.pack(start)
-    lp0 = float(mpost(x0[None, :])[0])
-    rec = {"nodes": [int(d0s.size), int(radii.size)], "start_log_post": lp0}
-    if not np.any(np.isfinite(lp)):
-        return start, rec
-    i, j = np.unravel_index(int(np.nanargmax(np.where(np.isfinite(lp), lp, -np.inf))), lp.shape)
-    best = float(lp[i, j])
-    rec["best"] = {"d0": float(d0s[i]), "radius": float(radii[j]), "log_post": best}
-    rec["other_modes"] = _other_maxima(lp, (i, j), d0s, radii, best - SECOND_MODE_NATS)
-    if best > lp0:
-        start = {**start, "d0": float(d0s[i])}
-        if "radius" in sampled:
-            start["radius"] = float(radii[j])
-    return start, rec
-
-
-def _other_maxima(lp, best, d0s, radii, floor) -> list[dict]:
-    """Local maxima of a grid (8 neighbours) above ``floor`` whose path to the best node dips below
-    ``floor`` (separate basins, not bumps on one ridge), by a flood fill of the region above it."""
-    ok = np.isfinite(lp) & (lp >= floor)
-    region = np.zeros_like(ok)
-    stack = [best]
-    while stack:
-        a, b = stack.pop()
-        if not (0 <= a < lp.shape[0] and 0 <= b < lp.shape[1]) or region[a, b] or not ok[a, b]:
-            continue
-        region[a, b] = True
-        stack.extend((a + da, b + db) for da in (-1, 0, 1) for db in (-1, 0, 1) if da or db)
-    out = []
-    pad = np.pad(np.where(np.isfinite(lp), lp, -np.inf), 1, constant_values=-np.inf)
-    for a, b in zip(*np.nonzero(ok & ~region), strict=True):
-        window = pad[a:a + 3, b:b + 3]
-        if lp[a, b] >= np.max(window):
-            out.append({"d0": float(d0s[a]), "radius": float(radii[b]), "log_post": float(lp[a, b])})
-    out.sort(key=lambda m: -m["log_post"])
-    return out[:3]
-
-
-def _steps(lpost: LogPosterior, x: np.ndarray) -> np.ndarray:
-    """Finite-difference steps per sampling variable (the parameter table's rule)."""
-    sigma = float(lpost.unpack(x[None, :])["sigma"][0])
-    return np.array([PARAMETERS[p.name].step(float(x[k]), sigma) for k, p in enumerate(lpost.params)])
-
-
-def _laplace(lpost: LogPosterior, x: np.ndarray) -> np.ndarray | None:
-    """Covariance from the finite-difference Hessian at x, or None if not positive definite."""
-    n = lpost.ndim
-    h = _steps(lpost, x)
-    pts = [x]
-    for i in range(n):
-        for j in range(i, n):
-            for si, sj in ((1, 1), (1, -1), (-1, 1), (-1, -1)):
-                p = x.copy()
-                p[i] += si * h[i]
-                p[j] += sj * h[j]
-                pts.append(p)
-    lp = lpost(np.array(pts))
-    if not np.all(np.isfinite(lp)):
-        return None
-    Hm = np.zeros((n, n))
-    k = 1
-    for i in range(n):
-        for j in range(i, n):
-            pp, pm, mp, mm = lp[k:k + 4]
-            Hm[i, j] = Hm[j, i] = (pp - pm - mp + mm) / (4 * h[i] * h[j])
-            k += 4
-    try:
-        cov = np.linalg.inv(-Hm)
-        np.linalg.cholesky(cov)
-    except np.linalg.LinAlgError:
-        return None
-    return cov
-
-
-def _initial_walkers(lpost, x, nwalkers, rng):
-    cov = _laplace(lpost, x)
-    chol = np.diag(10 * _steps(lpost, x)) if cov is None else np.linalg.cholesky(cov)
-    return engine.place_walkers(lpost, x, chol, nwalkers, rng)
-
-
-def _draw_linear(mpost, post: np.ndarray, rng: np.random.Generator, blobs: np.ndarray | None = None):
-    """Exact draws of the integrated-out amplitudes for a post-burn-in chain (D, W, P), importance-weighted
-    by their priors and resampled within each walker: the draws in the full posterior's variables
-    (D', W, P_full) (None when the weights are unreliable) and the record of the step.  ``blobs``
-    (D, W, K): the chain's stored conditional moments (:meth:`MarginalPosterior.with_conditional`)."""
-    D, W, P = post.shape
-    cap = max(1, -(-6000 // W))                                  # enough for the importance ESS
-    if D > cap:
-        pick = np.linspace(0, D - 1, cap).round().astype(int)
-        post = post[pick]
-        blobs = None if blobs is None else blobs[pick]
-        D = cap
-    cond = None if blobs is None else blobs.transpose(1, 0, 2).reshape(W * D, -1)
-    v, logw = mpost.draw(post.transpose(1, 0, 2).reshape(-1, P), rng, cond=cond)
-    logw = logw.reshape(W, D)
-    k = marginal.pareto_k(logw)
-    ess = marginal.importance_ess(logw)
-    info = {"method": Amplitudes.INTEGRATED, "integrated_out": list(mpost.linear),
-            "kept_sampled": list(mpost.sampled_amplitudes), "by_quadrature": mpost.exact, "pareto_k": k,
-            "importance_ess": ess, "n_draws": int(D * W),
-            "zero_weight_fraction": float(np.mean(~np.isfinite(logw)))}
-    if not (k <= marginal.PARETO_K_MAX and np.all(np.any(np.isfinite(logw), axis=1))):
-        return None, info
-    idx = marginal.resample(logw, rng)                           # (W, D)
-    rows = mpost.full_rows(v).reshape(W, D, -1)
-    rows = np.take_along_axis(rows, idx[:, :, None], axis=1)     # resampled, in order
-    return np.ascontiguousarray(rows.transpose(1, 0, 2)), info   # (D, W, P_full)
-
-
-class _AmplitudeRhat:
-    """The engine's further criterion for an integrated-out run: with the amplitudes drawn and
-    resampled, R-hat of every parameter within the rule (so the summary, computed on the same draws,
-    agrees with it).  Sampling goes on while it fails, up to three times the steps at which the rest
-    of the rule first held; then the run is accepted and the R-hat recorded
-    (``diagnostics["linear"]["rhat_drawn"]``).  Unreliable weights are left to the fallback."""
-
-    def __init__(self, mpost, rng: np.random.Generator, max_rhat: float) -> None:
-        self.mpost, self.rng, self.max_rhat = mpost, rng, max_rhat
-        self.draws = self.info = None
-        self.first = None
-
-    def __call__(self, post: np.ndarray, n_steps: int, blobs: np.ndarray | None = None) -> str:
-        self.draws, self.info = _draw_linear(self.mpost, post, self.rng, blobs)
-        if self.draws is None:
-            return ""
-        rhat, _ = engine.chain_diagnostics(self.draws)
-        self.info["rhat_drawn"] = rhat
-        self.first = self.first or n_steps
-        if rhat <= self.max_rhat or n_steps >= 3 * self.first:
-            return ""
-        return f"with the amplitudes drawn, R-hat {rhat:.3f} > {self.max_rhat}"
 
 
 # -- the fit ---------------------------------------------------------------------------
@@ -339,7 +110,7 @@ def fit_spec(curve: ForceCurve, spec: ModelSpec, settings: SamplerSettings | Non
     path = {"method": PosteriorPath.EMCEE, "requested": settings.method}
     if settings.linear == "integrate" and marginal.integrable(lpost):
         mpost = marginal.MarginalPosterior(lpost)
-        scanned, scan = _scan_marginal(mpost, start)
+        scanned, scan = scan_marginal(mpost, start)
         if settings.method != "emcee":
             det = _deterministic(curve, lpost, mpost, spec, settings, start, scanned, scan, seed, rng, t_start,
                                  signal)
@@ -347,13 +118,13 @@ def fit_spec(curve: ForceCurve, spec: ModelSpec, settings: SamplerSettings | Non
                 return det
             path["fallback"] = det
         # polish from the least-squares start and from the scan's best node; keep the better
-        cands = [_polish_marginal(mpost, start)] + ([_polish_marginal(mpost, scanned)] if scanned is not start else [])
+        cands = [polish_marginal(mpost, start)] + ([polish_marginal(mpost, scanned)] if scanned is not start else [])
         start = max(cands, key=lambda c: float(mpost(mpost.pack(c)[None, :])[0]))
         near_zero = marginal.to_sample(mpost, start)
         if near_zero:
             # the first enters by quadrature (exact), any other stays sampled
             mpost = marginal.MarginalPosterior(lpost, exact=near_zero[0], sample=near_zero[1:])
-            start = _polish_marginal(mpost, start)
+            start = polish_marginal(mpost, start)
     elif settings.method != "emcee":
         path["fallback"] = ("the amplitudes cannot be integrated out (noise={!r}{})".format(
             lpost.noise, ", linear='sample'" if settings.linear != "integrate" else ""))
@@ -362,15 +133,15 @@ def fit_spec(curve: ForceCurve, spec: ModelSpec, settings: SamplerSettings | Non
                                "method='auto' (CLI --method auto) to fall back to emcee, or method='emcee'")
     if mpost is not None:
         nwalkers = settings.walkers_for(mpost.ndim, True)
-        p0 = _initial_walkers(mpost, mpost.pack(start), nwalkers, rng)
-        check = _AmplitudeRhat(mpost, rng, settings.max_rhat)
+        p0 = initial_walkers(mpost, mpost.pack(start), nwalkers, rng)
+        check = AmplitudeRhat(mpost, rng, settings.max_rhat)
         chain = engine.run(mpost.with_conditional, p0, seed=seed, rule=rule, progress=progress, accept=check,
                            blobs=mpost.blob_size)
         diag = chain.diagnostics(mpost.names)
         if chain.converged and check.draws is not None:
             draws, linear = check.draws, check.info          # the draws the check judged
         else:
-            draws, linear = _draw_linear(mpost, chain.posterior(), rng, chain.posterior_blobs())
+            draws, linear = draw_linear(mpost, chain.posterior(), rng, chain.posterior_blobs())
         if draws is None or linear["importance_ess"] < settings.min_ess:
             linear["warning"] = (
                 f"the importance weights of the integrated-out {', '.join(mpost.linear)} are unreliable "
@@ -384,9 +155,9 @@ def fit_spec(curve: ForceCurve, spec: ModelSpec, settings: SamplerSettings | Non
             chain = dataclasses.replace(chain, samples=draws, log_prob=lp, burn=0, thin=1, blobs=None)
     if linear["method"] is not Amplitudes.INTEGRATED:
         if linear["method"] is Amplitudes.SAMPLED:
-            start = _polish(lpost, start)
+            start = polish_estimate(lpost, start)
         nwalkers = settings.walkers_for(lpost.ndim, False)
-        p0 = _initial_walkers(lpost, lpost.pack(start), nwalkers, rng)
+        p0 = initial_walkers(lpost, lpost.pack(start), nwalkers, rng)
         chain = engine.run(lpost, p0, seed=seed, rule=rule, progress=progress)
         diag = chain.diagnostics(lpost.names)
     diag["linear"] = linear
@@ -397,7 +168,6 @@ def fit_spec(curve: ForceCurve, spec: ModelSpec, settings: SamplerSettings | Non
     diag["n_walkers"] = nwalkers
     diag["signal"] = signal
     return build_result(curve, lpost, spec, settings, chain, diag, start, seed, rng)
-
 
 
 def _deterministic(curve, lpost, mpost, spec, settings, start, scanned, scan, seed, rng, t_start, signal):

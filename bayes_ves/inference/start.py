@@ -1,0 +1,200 @@
+"""The start of a fit: where the posterior is before any sampling.
+
+:func:`initial_estimate` scans the contact offset over its prior range (for each d0 the force is linear in
+its amplitudes: a non-negative least squares, the baseline profiled out) and takes the noise model's
+moment estimates from the residuals; :func:`scan_marginal` does the same on the posterior with the
+amplitudes integrated out and records the other basins it finds; the polishes (Nelder-Mead) and a
+finite-difference Laplace covariance place the walkers.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from bayes_ves.errors import BadValueError
+from bayes_ves.inference import engine, marginal
+from bayes_ves.inference.linear import baseline_fit, scan_contact
+from bayes_ves.models.likelihood import LogPosterior
+from bayes_ves.priors.parameters import PARAMETERS
+
+__all__ = ["SECOND_MODE_NATS", "initial_estimate", "initial_walkers", "other_maxima", "polish_estimate",
+           "polish_marginal", "scan_marginal"]
+
+
+# -- deterministic start -----------------------------------------------------------
+def initial_estimate(lpost: LogPosterior, *, polish: bool = True) -> dict[str, float]:
+    """Deterministic point estimate: d0 scan with linear least squares, then (``polish``) Nelder-Mead.
+
+    Returns physical values of every parameter (the approximate MAP).
+    """
+    pri, curve, fm = lpost.priors, lpost.curve, lpost.force_model
+    scan = scan_contact(fm, pri, curve.depth, curve.force)
+    k = scan.best
+    amps = (scan.a[k], scan.c[k])[:scan.n_amplitudes]
+    start = {"d0": scan.d0[k], **scan.geometry, **dict(zip(fm.amplitudes, amps, strict=True))}
+    resid = curve.force - scan.a[k] * scan.G[k] - scan.c[k] * scan.H[k]
+    base = baseline_fit(resid, pri, curve.depth)
+    start.update(base)
+    resid = resid - base.get("baseline", 0.0) - base.get("tilt", 0.0) * curve.depth
+    start.update(lpost.noise_model.start(resid, pri))
+    # keep the start strictly inside the prior support of log10 parameters
+    for name in list(start):
+        p = pri.get(name)
+        if p is not None and PARAMETERS[name].log10 and not p.fixed:
+            start[name] = float(np.clip(start[name], p.lo * 1.001, p.hi * 0.999))
+    x0 = lpost.pack(start)
+    if not np.isfinite(lpost(x0[None, :])[0]):
+        raise BadValueError(f"the initial estimate {start} has zero posterior density; check priors and units")
+    return polish_estimate(lpost, start) if polish else {**start, **lpost.fixed}
+
+
+def _nelder_mead(post, x0: np.ndarray) -> np.ndarray:
+    """Nelder-Mead from x0 on the log-posterior callable ``post``; the better of the two."""
+    from scipy.optimize import minimize
+
+    def nlp(x):
+        v = post(x[None, :])[0]
+        return -v if np.isfinite(v) else 1e300
+
+    res = minimize(nlp, x0, method="Nelder-Mead",
+                   options={"maxiter": 4000, "maxfev": 8000, "xatol": 1e-10, "fatol": 1e-9, "adaptive": True})
+    return res.x if res.fun <= nlp(x0) else x0
+
+
+def polish_estimate(lpost: LogPosterior, start: dict) -> dict[str, float]:
+    """Nelder-Mead on the full log-posterior from ``start``."""
+    best = _nelder_mead(lpost, lpost.pack(start))
+    return {name: float(v[0]) for name, v in lpost.unpack(best[None, :]).items()}
+
+
+def polish_marginal(mpost, start: dict) -> dict[str, float]:
+    """Nelder-Mead on the marginal posterior (the non-linear parameters), the amplitudes and baseline
+    then at their conditional mean (amplitudes kept inside their priors)."""
+    x = _nelder_mead(mpost, mpost.pack(start))
+    v = mpost.unpack(x[None, :])
+    mean, _, _ = mpost.conditional(v)
+    out = {name: float(a[0]) for name, a in v.items()}
+    for k, name in enumerate(mpost.linear):
+        val = float(mean[0, k])
+        p = mpost.priors[name]
+        if name not in marginal.NUISANCE:
+            val = float(np.clip(val, p.lo * 1.001 if p.lo > 0 else p.lo, p.hi * 0.999))
+        out[name] = val
+    for name in marginal.NUISANCE:
+        if name in start and name not in out:
+            out[name] = start[name]
+    return out
+
+
+#: A second basin of the start scan within this many nats of the best is reported (a possible mode).
+SECOND_MODE_NATS = 5.0
+
+
+def scan_marginal(mpost, start: dict) -> tuple[dict, dict]:
+    """A global look before the local polish: the marginal posterior on a grid of contact offsets
+    (the d0 prior range, 61 nodes) x vesicle radii (25 nodes in log spacing over a sampled radius's
+    prior range, else the start's radius), the other parameters at ``start``.
+
+    Returns the best node as a start (when it beats ``start``) and a record: the nodes, the best
+    value, and any other local maximum of the grid within :data:`SECOND_MODE_NATS` of the best and
+    separated from it (a posterior with two basins: the walkers start in the better one, and the
+    fit warns).  Cost: ~1500 marginal evaluations (0.4 s for a 5000-point GP curve).
+    """
+    from bayes_ves.inference.linear import d0_grid
+
+    pri = mpost.priors
+    sampled = set(mpost.names)
+    if "d0" not in sampled:
+        return start, None
+    d0s = d0_grid(pri.d0, 61)
+    rp = pri.get("radius")
+    radii = (np.geomspace(rp.lo, rp.hi, 25) if "radius" in sampled and math.isfinite(rp.lo) and rp.lo > 0
+             and math.isfinite(rp.hi) else np.array([start.get("radius", math.nan)]))
+    rows = []
+    for d in d0s:
+        for r in radii:
+            node = {**start, "d0": float(d)}
+            if "radius" in start:
+                node["radius"] = float(r)
+            rows.append(mpost.pack(node))
+    lp = mpost(np.array(rows)).reshape(d0s.size, radii.size)
+    x0 = mpost.pack(start)
+    lp0 = float(mpost(x0[None, :])[0])
+    rec = {"nodes": [int(d0s.size), int(radii.size)], "start_log_post": lp0}
+    if not np.any(np.isfinite(lp)):
+        return start, rec
+    i, j = np.unravel_index(int(np.nanargmax(np.where(np.isfinite(lp), lp, -np.inf))), lp.shape)
+    best = float(lp[i, j])
+    rec["best"] = {"d0": float(d0s[i]), "radius": float(radii[j]), "log_post": best}
+    rec["other_modes"] = other_maxima(lp, (i, j), d0s, radii, best - SECOND_MODE_NATS)
+    if best > lp0:
+        start = {**start, "d0": float(d0s[i])}
+        if "radius" in sampled:
+            start["radius"] = float(radii[j])
+    return start, rec
+
+
+def other_maxima(lp, best, d0s, radii, floor) -> list[dict]:
+    """Local maxima of a grid (8 neighbours) above ``floor`` whose path to the best node dips below
+    ``floor`` (separate basins, not bumps on one ridge), by a flood fill of the region above it."""
+    ok = np.isfinite(lp) & (lp >= floor)
+    region = np.zeros_like(ok)
+    stack = [best]
+    while stack:
+        a, b = stack.pop()
+        if not (0 <= a < lp.shape[0] and 0 <= b < lp.shape[1]) or region[a, b] or not ok[a, b]:
+            continue
+        region[a, b] = True
+        stack.extend((a + da, b + db) for da in (-1, 0, 1) for db in (-1, 0, 1) if da or db)
+    out = []
+    pad = np.pad(np.where(np.isfinite(lp), lp, -np.inf), 1, constant_values=-np.inf)
+    for a, b in zip(*np.nonzero(ok & ~region), strict=True):
+        window = pad[a:a + 3, b:b + 3]
+        if lp[a, b] >= np.max(window):
+            out.append({"d0": float(d0s[a]), "radius": float(radii[b]), "log_post": float(lp[a, b])})
+    out.sort(key=lambda m: -m["log_post"])
+    return out[:3]
+
+
+def _steps(lpost: LogPosterior, x: np.ndarray) -> np.ndarray:
+    """Finite-difference steps per sampling variable (the parameter table's rule)."""
+    sigma = float(lpost.unpack(x[None, :])["sigma"][0])
+    return np.array([PARAMETERS[p.name].step(float(x[k]), sigma) for k, p in enumerate(lpost.params)])
+
+
+def _laplace(lpost: LogPosterior, x: np.ndarray) -> np.ndarray | None:
+    """Covariance from the finite-difference Hessian at x, or None if not positive definite."""
+    n = lpost.ndim
+    h = _steps(lpost, x)
+    pts = [x]
+    for i in range(n):
+        for j in range(i, n):
+            for si, sj in ((1, 1), (1, -1), (-1, 1), (-1, -1)):
+                p = x.copy()
+                p[i] += si * h[i]
+                p[j] += sj * h[j]
+                pts.append(p)
+    lp = lpost(np.array(pts))
+    if not np.all(np.isfinite(lp)):
+        return None
+    Hm = np.zeros((n, n))
+    k = 1
+    for i in range(n):
+        for j in range(i, n):
+            pp, pm, mp, mm = lp[k:k + 4]
+            Hm[i, j] = Hm[j, i] = (pp - pm - mp + mm) / (4 * h[i] * h[j])
+            k += 4
+    try:
+        cov = np.linalg.inv(-Hm)
+        np.linalg.cholesky(cov)
+    except np.linalg.LinAlgError:
+        return None
+    return cov
+
+
+def initial_walkers(lpost, x, nwalkers, rng):
+    cov = _laplace(lpost, x)
+    chol = np.diag(10 * _steps(lpost, x)) if cov is None else np.linalg.cholesky(cov)
+    return engine.place_walkers(lpost, x, chol, nwalkers, rng)
