@@ -919,13 +919,13 @@ def _cmd_demo(args) -> int:
 
 
 def _exit_if_a_write_failed(status: int, argv) -> None:
-    """End the command-line process now if a result write failed midway (see batch.FAILED_WRITES).
+    """End the command-line process now if a result write failed midway (see batch.folder.FAILED_WRITES).
 
     Only for the real command line (``argv`` None): the broken HDF5 file object would crash the
     interpreter when finalised at exit.
     """
-    batch = sys.modules.get("bayes_ves.batch.run")
-    if argv is None and batch is not None and batch.FAILED_WRITES:
+    folder = sys.modules.get("bayes_ves.batch.folder")
+    if argv is None and folder is not None and folder.FAILED_WRITES:
         sys.stdout.flush()
         sys.stderr.flush()
         import os
