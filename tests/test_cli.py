@@ -96,26 +96,25 @@ def test_pool_command(tmp_path, capsys, monkeypatch):
         rows.append(f"v{k}.nc,{g}")
     (tmp_path / "groups.csv").write_text("\n".join(rows) + "\n")
     files = [str(tmp_path / f"v{k}.nc") for k in range(4)]
+    import bayes_ves.population.pooling as pooling
+
+    seen, real = [], pooling.pool
+
+    def short_pool(*a, **kw):       # the options reach pool(); a short chain keeps this quick (two vesicles a
+        seen.append(kw["sampler"])  # group: a funnel, where the importance sampler's k-hat fails and emcee runs)
+        return real(*a, **{**kw, "steps": 200})
+
+    monkeypatch.setattr(pooling, "pool", short_pool)
     assert main(["pool", *files, "--groups", str(tmp_path / "groups.csv"), "--out", str(tmp_path / "pool")]) == 0
     out = capsys.readouterr().out
     assert "pooling 4 vesicles: bare 2, actin 2" in out and "actin - bare" in out and "P(> 0)" in out
     for name in ("pooled.nc", "pooled_summary.txt", "forest_K_A.png", "forest_T0.png", "difference_K_A.png"):
         assert (tmp_path / "pool" / name).exists(), name
-    # the summary says which sampler judged the hyperposterior (two vesicles a group: a funnel, emcee after the
-    # importance sampler's k-hat fails - said there too)
+    # the summary says which sampler judged the hyperposterior
     assert "hyperposterior: " in (tmp_path / "pool" / "pooled_summary.txt").read_text()
-    import bayes_ves.population.pooling as pooling
-
-    seen, real = [], pooling.pool
-
-    def short_pool(*a, **kw):                           # --sampler reaches pool(); a short chain keeps this quick
-        seen.append(kw["sampler"])
-        return real(*a, **{**kw, "steps": 200})
-
-    monkeypatch.setattr(pooling, "pool", short_pool)
     assert main(["pool", *files, "--groups", str(tmp_path / "groups.csv"), "--sampler", "emcee",
                  "--out", str(tmp_path / "pool_emcee")]) == 0
-    assert seen == ["emcee"] and "hyperposterior: emcee" in capsys.readouterr().out
+    assert seen == ["auto", "emcee"] and "hyperposterior: emcee" in capsys.readouterr().out
     assert "fell back" not in (tmp_path / "pool_emcee" / "pooled_summary.txt").read_text()
     (tmp_path / "bad.csv").write_text("file,group\nv0.nc,bare\n")
     assert main(["pool", *files, "--groups", str(tmp_path / "bad.csv"), "--out", str(tmp_path / "p2")]) == 2
