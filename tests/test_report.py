@@ -27,9 +27,8 @@ from bayes_ves.cli import build_parser, main
 from bayes_ves.curves.text import save_text
 from bayes_ves.errors import BadValueError, ResultFileError
 
-DATA = Path(os.environ.get("BAYES_VES_AFM_DATA", Path(__file__).resolve().parents[2] / "shared" / "data" / "afm"))
-needs_data = pytest.mark.skipif(not DATA.is_dir(), reason=f"the real AFM files are absent ({DATA}: the shared "
-                                "afmformats test data beside the repository, or BAYES_VES_AFM_DATA)")
+from support import AFM_DATA, needs_afm_data, run_cli
+
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 needs_chromium = pytest.mark.skipif(CHROMIUM is None, reason="chromium is not installed (Debian: apt-get install "
                                     "chromium; .ci/run installs it): the report is not opened in a browser")
@@ -38,16 +37,6 @@ REAL = ["fmt-jpk-fd_spot3-0192.jpk-force", "fmt-tab-fd_version_0.13.3.tab",
         "fmt-jpk-fd_flipsign_2015.05.22-15.31.49.352.jpk-force",
         "fmt-afm-workshop-fd_single_2020-02-14_13.41.25.csv",
         "fmt-jpk-cl_calibration_force-save-2015.02.04-11.25.21.294.jpk-force"]
-
-
-def _run(capsys, *args):
-    try:
-        code = main([str(a) for a in args])
-    except SystemExit as exc:
-        code = exc.code
-    out, err = capsys.readouterr()
-    assert "Traceback" not in out + err
-    return code, out, err
 
 
 def _cli(*args):
@@ -62,10 +51,10 @@ def _cli(*args):
 @pytest.fixture(scope="module")
 def real_batch(tmp_path_factory):
     pytest.importorskip("afmformats")
-    if not DATA.is_dir():
-        pytest.skip(f"the real AFM files are absent ({DATA})")
+    if not AFM_DATA.is_dir():
+        pytest.skip(f"the real AFM files are absent ({AFM_DATA})")
     out = tmp_path_factory.mktemp("real") / "batch"
-    code = _cli("fit", *(DATA / n for n in REAL), "--out", out, "--radius", "10um", "--points", "200",
+    code = _cli("fit", *(AFM_DATA / n for n in REAL), "--out", out, "--radius", "10um", "--points", "200",
                 "--max-steps", "300", "--no-plots", "--report")
     return {"out": out, "code": code}
 
@@ -156,7 +145,7 @@ def _self_contained(text: str) -> None:
 
 
 # -- the real-file batch ---------------------------------------------------------------------------
-@needs_data
+@needs_afm_data
 def test_fit_report_of_a_real_file_batch(real_batch):
     out, code = real_batch["out"], real_batch["code"]
     assert code == 1                                   # two files could not be fitted: said, not hidden
@@ -181,7 +170,7 @@ def test_fit_report_of_a_real_file_batch(real_batch):
     assert [p.name for p in args.files] == REAL
 
 
-@needs_data
+@needs_afm_data
 @needs_chromium
 def test_real_file_report_in_a_browser(real_batch, tmp_path):
     dom = open_in_browser(real_batch["out"] / "report.html", "real_files", tmp_path)
@@ -200,7 +189,7 @@ def test_report_of_a_two_group_study(study, capsys, monkeypatch):
 
     monkeypatch.setattr(bayes_ves.inference.sampling, "fit", no_refit)
     monkeypatch.setattr(bayes_ves.inference.engine, "run", no_refit)
-    code, stdout, _ = _run(capsys, "report", out)
+    code, stdout, _ = run_cli(capsys, "report", out)
     assert code == 0 and f"wrote {out / 'report.html'}" in stdout
     text = (out / "report.html").read_text(encoding="utf-8")
     _self_contained(text)
@@ -244,20 +233,20 @@ def test_report_refuses_what_is_not_a_fit_folder(tmp_path, capsys):
         bv.report(3)
     empty = tmp_path / "empty"
     empty.mkdir()
-    code, _, err = _run(capsys, "report", empty)
+    code, _, err = run_cli(capsys, "report", empty)
     assert code == 2 and f"error: {empty} is empty" in err and "bayes-ves fit FILES --out" in err
     (empty / "notes.txt").write_text("x")
-    code, _, err = _run(capsys, "report", empty)
+    code, _, err = run_cli(capsys, "report", empty)
     assert code == 2 and "holds no manifest.csv" in err
     (empty / "manifest.csv").write_text("name,input,status\n")
-    code, _, err = _run(capsys, "report", empty)
+    code, _, err = run_cli(capsys, "report", empty)
     assert code == 2 and "lists no curves" in err
-    code, _, err = _run(capsys, "report", empty / "notes.txt")
+    code, _, err = run_cli(capsys, "report", empty / "notes.txt")
     assert code == 2 and "is a file, not a fit folder" in err
     demo = tmp_path / "demo"                               # what bayes-ves demo writes: results, no manifest
     demo.mkdir()
     (demo / "demo.nc").write_bytes(b"")
-    code, _, err = _run(capsys, "report", demo)
+    code, _, err = run_cli(capsys, "report", demo)
     assert code == 2 and "holds 1 result file(s) (demo.nc, ...) but no manifest.csv" in err
 
 
