@@ -43,8 +43,8 @@ class Layer:
 
 #: The layers, bottom to top.
 LAYERS: tuple[Layer, ...] = (
-    Layer("foundation", "errors and warnings, atomic writes, input validation, the version",
-          ("errors", "fileio", "_validation", "_version", "_layout"), ()),
+    Layer("foundation", "errors and warnings, atomic writes, the compiled-kernel switch, input validation, the version",
+          ("errors", "fileio", "compiled", "_validation", "_version", "_layout"), ()),
     Layer("physics", "the exact membrane solver, indenters, the interpolated forward model and its kernels",
           ("physics",), ("foundation",)),
     Layer("curves", "the force-curve container, text and instrument files, preprocessing, simulation",

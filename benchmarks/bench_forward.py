@@ -18,10 +18,10 @@ from bayes_ves import (
     Cone,
     FlatPlate,
     Sphere,
+    compiled,
     force_curve,
     solve_shape,
 )
-from bayes_ves.physics import _kernels
 from bayes_ves.physics.forward import (
     ForwardModel,
     _angle_table,
@@ -44,7 +44,7 @@ def accuracy_report() -> None:
 
 
 def main() -> None:
-    print(f"numba kernels: {'yes' if _kernels.HAVE_NUMBA else 'no (numpy path)'}")
+    print(f"numba kernels: {'yes' if compiled.enabled() else 'no (numpy path)'}")
     accuracy_report()
     W, N = 32, 2000
     rng = np.random.default_rng(0)

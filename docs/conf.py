@@ -269,7 +269,8 @@ def _layer_modules(layer) -> list[str]:
 from bayes_ves._layout import LAYERS  # noqa: E402
 
 API_GROUPS = [(f"{layer.name.capitalize()}: {layer.role}", _layer_modules(layer)) for layer in LAYERS
-              if layer.name not in ("foundation",)] + [("Foundation: errors and warnings", ["bayes_ves.errors"])]
+              if layer.name not in ("foundation",)] + [("Foundation: errors and warnings; the compiled kernels",
+                                                        ["bayes_ves.errors", "bayes_ves.compiled"])]
 API_GROUPS = [(title, mods) for title, mods in API_GROUPS if mods]
 
 #: Public functions a module defines but does not (yet) list in its __all__.

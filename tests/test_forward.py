@@ -6,8 +6,7 @@ import numpy as np
 import pytest
 from scipy.integrate import quad
 
-from bayes_ves import Cone, FlatPlate, Sphere, force_curve, solve_shape
-from bayes_ves.physics import _kernels
+from bayes_ves import Cone, FlatPlate, Sphere, compiled, force_curve, solve_shape
 from bayes_ves.physics.forward import ForwardModel
 
 UM = 1e-6
@@ -21,12 +20,14 @@ def _worst(approx, exact, x):
 
 
 @pytest.fixture(params=[True, False], ids=["numba", "numpy"])
-def kernel_path(request, monkeypatch):
-    if request.param and not _kernels.HAVE_NUMBA:
+def kernel_path(request):
+    if request.param and not compiled.INSTALLED:
         pytest.skip("numba is not installed: the fused kernels are not available")
-    if not request.param:
-        monkeypatch.setattr(_kernels, "HAVE_NUMBA", False)
-    return request.param
+    if request.param:
+        yield request.param
+        return
+    with compiled.disabled():
+        yield request.param
 
 
 @pytest.mark.parametrize("ind", [Cone(5), Cone(18), Cone(40), Cone(70), FlatPlate(), Sphere(3 * UM)], ids=repr)
@@ -108,8 +109,8 @@ def test_broadcasting_shift_and_zero_before_contact(kernel_path):
     np.testing.assert_allclose(T0[:, None] * G + K_A[:, None] * H, f, rtol=1e-13)
 
 
-def test_kernel_paths_agree(monkeypatch):
-    if not _kernels.HAVE_NUMBA:
+def test_kernel_paths_agree():
+    if not compiled.INSTALLED:
         pytest.skip("numba is not installed")
     rng = np.random.default_rng(2)
     d = np.linspace(-0.5 * UM, 6 * UM, 500)
@@ -119,9 +120,8 @@ def test_kernel_paths_agree(monkeypatch):
                       (ForwardModel(Cone(18), half_angle_range_deg=(10, 40)),
                        {"half_angle_deg": rng.uniform(10, 40, 8)})):
         fast = fm.force(d, *args, **kw, **extra)
-        monkeypatch.setattr(_kernels, "HAVE_NUMBA", False)
-        slow = fm.force(d, *args, **kw, **extra)
-        monkeypatch.setattr(_kernels, "HAVE_NUMBA", True)
+        with compiled.disabled():
+            slow = fm.force(d, *args, **kw, **extra)
         np.testing.assert_allclose(fast, slow, rtol=1e-12, atol=0)
 
 

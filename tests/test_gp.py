@@ -113,9 +113,9 @@ def test_offset_is_integrated_out_exactly():
     dens = lambda b: math.exp(ll_plain(b) - peak) * stats.norm(0, sd).pdf(b)  # noqa: E731
     val, _ = integrate.quad(dens, -6 * sd, 6 * sd, points=[2e-10], epsabs=0, epsrel=1e-11, limit=200)
     expected = peak + math.log(val)
-    from bayes_ves.noise import _gp_kernel
+    from bayes_ves import compiled
 
-    for backend in ("celerite2", "numba") if _gp_kernel.HAVE_NUMBA else ("celerite2",):
+    for backend in ("celerite2", "numba") if compiled.INSTALLED else ("celerite2",):
         assert marg.loglike(r, v, backend=backend)[0] == pytest.approx(expected, abs=1e-6)
     K = marg.dense_covariance(v, 0)
     Ki = np.linalg.inv(K)
@@ -264,9 +264,9 @@ def test_gp_fit_pipeline_and_cli(tmp_path, capsys):
 
 @pytest.mark.parametrize("ripple", [False, True])
 def test_fused_kernel_matches_celerite2(ripple):
-    from bayes_ves.noise import _gp_kernel
+    from bayes_ves import compiled
 
-    if not _gp_kernel.HAVE_NUMBA:
+    if not compiled.INSTALLED:
         pytest.skip("numba is not installed (extra 'fast'): the celerite2 path is the only one")
     depth = _depth(500, seed=7)
     gp = GPNoise(depth, ripple=ripple)

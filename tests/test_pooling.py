@@ -266,16 +266,22 @@ def test_importance_sampling_is_reproducible_from_the_seed():
 
 
 def test_fused_kernel_matches_numpy():
-    from bayes_ves.population.pooling import _GroupDraws
+    """The pooling's fused per-vesicle kernel and its numpy path (bayes_ves.compiled.disabled) give the same
+    hyperposterior, with unequal draw counts per vesicle."""
+    from bayes_ves import compiled
 
-    members, _ = _study(np.random.default_rng(24), {"g": POP["actin"]}, n_draws=120, n_per_group=4)
+    if not compiled.INSTALLED:
+        pytest.skip("numba is not installed (extra 'fast'): the numpy path is the only one")
+    members, labels = _study(np.random.default_rng(24), {"g": POP["actin"]}, n_draws=120, n_per_group=4)
     members.append(VesiclePosterior("odd", members[0].samples[:77] + 0.1, INTERIM))     # unequal draw counts
-    gd = _GroupDraws(members)
-    rng = np.random.default_rng(0)
-    mu = gd.centre + 0.3 * rng.standard_normal((9, 2))
-    tau = 10 ** rng.uniform(-2.5, 0.5, (9, 2))
-    rho = rng.uniform(-0.95, 0.95, 9)
-    np.testing.assert_allclose(gd.log_terms(mu, tau, rho), gd.log_terms_numpy(mu, tau, rho), rtol=1e-10, atol=1e-8)
+    labels.append("g")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", PoolingWarning)
+        fast = pool(members, labels, seed=3)
+        with compiled.disabled():
+            slow = pool(members, labels, seed=3)
+    assert _diag(fast)["method"] == _diag(slow)["method"]
+    np.testing.assert_allclose(fast.table.to_numpy(float), slow.table.to_numpy(float), rtol=1e-7, atol=1e-12)
 
 
 def test_nested_rhat():

@@ -48,6 +48,7 @@ import math
 
 import numpy as np
 
+from bayes_ves import compiled
 from bayes_ves.errors import BadValueError, NumericalError
 from bayes_ves.inference.importance import psis
 from bayes_ves.models.likelihood import LogPosterior, Param, physical_values, sampling_vector
@@ -440,7 +441,7 @@ def solve_block(A: np.ndarray, bvec: np.ndarray, s: np.ndarray, good: np.ndarray
     As = A / (dg[:, :, None] * dg[:, None, :])
     As[~good] = np.eye(m)
     bs = np.where(good[:, None], bvec / dg, 0.0)
-    if _kernels.HAVE_NUMBA:
+    if compiled.enabled():
         w = As.shape[0]
         linv, u, xs, logdiag = np.zeros((w, m, m)), np.zeros((w, m)), np.zeros((w, m)), np.zeros(w)
         _kernels.small_cholesky(np.ascontiguousarray(As), np.ascontiguousarray(bs), good, linv, u, xs, logdiag)

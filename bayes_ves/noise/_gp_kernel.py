@@ -13,7 +13,7 @@ per row, keeping the J x J state and nothing else:
 for complex terms (a_j, b_j, c_j, d_j): U_n = (a cos + b sin, a sin - b cos),
 V_n = (cos, sin) of d_j t_n, and a_n = 1 + Σ a_j (unit white diagonal).  The result is
 tested against celerite2 (:mod:`bayes_ves.noise.gp_algebra`), which stays the reference and the path
-without numba (``BAYES_VES_NO_NUMBA=1`` forces it, as for :mod:`bayes_ves.physics._kernels`).
+without numba (which path runs is decided in :mod:`bayes_ves.compiled`).
 
 For the integrated-out amplitudes (:mod:`bayes_ves.inference.marginal`), :func:`celerite_gram` carries
 the recursion for M columns, and :func:`matern_basis_gram` is its form for the one Matérn term
@@ -28,17 +28,16 @@ import math
 
 import numpy as np
 
-from bayes_ves.physics._kernels import HAVE_NUMBA
+from bayes_ves.compiled import numba
 
-if HAVE_NUMBA:
+if numba is not None:
     from bayes_ves.physics._kernels import _locate, _store5
 
-__all__ = ["HAVE_NUMBA", "celerite_gram", "celerite_loglike", "matern_basis_gram"]
+__all__ = ["celerite_gram", "celerite_loglike", "matern_basis_gram"]
 
 celerite_loglike = None
 
-if HAVE_NUMBA:              # the one numba switch of the package: bayes_ves.physics._kernels
-    import numba
+if numba is not None:              # the one numba switch of the package: bayes_ves.compiled
 
     @numba.njit(cache=True)
     def celerite_loglike(t, y, ac, bc, cc, dc, out):  # pragma: no cover - compiled
@@ -146,7 +145,7 @@ if HAVE_NUMBA:              # the one numba switch of the package: bayes_ves.phy
 
 celerite_gram = None
 
-if HAVE_NUMBA:
+if numba is not None:
     @numba.njit(cache=True, error_model="numpy")
     def celerite_gram(t, y, ac, bc, cc, dc, gram, logdet):  # pragma: no cover - compiled
         """gram[w] = Yᵀ (I + K_w)⁻¹ Y and logdet[w] = log|I + K_w| for the columns Y = y[w] (N, M).
@@ -270,7 +269,7 @@ if HAVE_NUMBA:
 
 matern_basis_gram = None
 
-if HAVE_NUMBA:
+if numba is not None:
     @numba.njit(cache=True, error_model="numpy")
     def matern_basis_gram(t, ds, y, tc, shift, invr, rad, invsig, ac, bc, cc, dc, coef, e_min, e_max, kk, off,
                           gram, logdet):  # pragma: no cover - compiled

@@ -41,6 +41,7 @@ import math
 
 import numpy as np
 
+from bayes_ves import compiled
 from bayes_ves.errors import BadValueError
 
 __all__ = ["MATERN_EPS_REL", "GPNoise", "require_celerite2"]
@@ -184,9 +185,9 @@ class GPNoise:
         resid = np.atleast_2d(resid)
         sig = np.asarray(v["sigma"], dtype=float)
         coef = self._coefficients(v)
-        backend = backend or ("numba" if _gp_kernel.HAVE_NUMBA else "celerite2")
+        backend = backend or ("numba" if compiled.enabled() else "celerite2")
         if backend == "numba":
-            if not _gp_kernel.HAVE_NUMBA:
+            if not compiled.enabled():
                 raise BadValueError("backend='numba' needs numba (pip install 'bayes_ves[fast]')")
             y = np.ascontiguousarray(resid[:, self.order] / sig[:, None])
             out = np.empty(resid.shape[0])
@@ -212,9 +213,9 @@ class GPNoise:
         coef = self._coefficients(v, offset=False)
         gram = np.empty((nw, M, M))
         logdet = np.empty(nw)
-        backend = backend or ("numba" if _gp_kernel.HAVE_NUMBA else "celerite2")
+        backend = backend or ("numba" if compiled.enabled() else "celerite2")
         if backend == "numba":
-            if not _gp_kernel.HAVE_NUMBA:
+            if not compiled.enabled():
                 raise BadValueError("backend='numba' needs numba (pip install 'bayes_ves[fast]')")
             _gp_kernel.celerite_gram(self.t, Y, *coef, gram, logdet)
         elif backend == "celerite2":
@@ -244,7 +245,7 @@ class GPNoise:
         """
         from bayes_ves.noise import _gp_kernel
 
-        if not _gp_kernel.HAVE_NUMBA or self.ripple or self.offset_sd is not None:
+        if not compiled.enabled() or self.ripple or self.offset_sd is not None:
             return None
         sig = np.asarray(v["sigma"], dtype=float)
         radius = np.ascontiguousarray(v["radius"], dtype=float)

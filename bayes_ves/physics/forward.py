@@ -42,6 +42,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.interpolate import CubicSpline
 
+from bayes_ves import compiled
 from bayes_ves._validation import as_finite_array, check_radius
 from bayes_ves.errors import BadValueError, ComputationError
 from bayes_ves.physics import _kernels, solver
@@ -381,7 +382,7 @@ class ForwardModel:
     def _combine(self, d2, shift_r, radius_r, a_r, b_r, theta_r) -> np.ndarray:
         """Rows of a x (G/x) + b x³ (H/x³), zero for x <= 0; shape (rows, N)."""
         rows = radius_r.size
-        if _kernels.HAVE_NUMBA:
+        if compiled.enabled():
             out = np.empty((rows, d2.shape[1]))
             invr = 1.0 / radius_r
             if theta_r is None:
@@ -438,7 +439,7 @@ class ForwardModel:
         inside = self._inside(d2, shift, radius, half_angle_deg)
         a, b = radius * T0, radius * K_A
         slope = np.zeros(radius.shape) if tilt is None else np.ascontiguousarray(tilt, dtype=float)
-        if _kernels.HAVE_NUMBA and half_angle_deg is None and reduction.kernel is not None:
+        if compiled.enabled() and half_angle_deg is None and reduction.kernel is not None:
             tab = self._table_for(radius)
             out = np.empty(radius.shape)
             _kernels.residual_sums(d2, y, np.ascontiguousarray(shift, dtype=float), 1.0 / radius, a, b,
@@ -465,7 +466,7 @@ class ForwardModel:
         Unchecked, as :meth:`residual_sums`.
         """
         reduction = Squares() if reduction is None else reduction
-        if not _kernels.HAVE_NUMBA or not reduction.moments_kernel:
+        if not compiled.enabled() or not reduction.moments_kernel:
             return None
         d2 = depth.reshape(1, -1)
         radius = np.ascontiguousarray(radius, dtype=float)
@@ -485,7 +486,7 @@ class ForwardModel:
         numba.  The basis is ``G = R x g(x)``, ``H = R x³ h(x)`` at ``x = (depth - shift) / R``
         with ``g, h`` the cubic pieces of ``coef``.  Not for a sampled angle.
         """
-        if not _kernels.HAVE_NUMBA:
+        if not compiled.enabled():
             return None
         radius = np.ascontiguousarray(radius, dtype=float)
         shift = np.ascontiguousarray(shift, dtype=float)

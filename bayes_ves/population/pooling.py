@@ -86,6 +86,7 @@ import numpy as np
 import pandas as pd
 from scipy.special import logsumexp
 
+from bayes_ves import compiled
 from bayes_ves.errors import BadValueError, BayesVesError, BayesVesWarning, ComputationError, NumericalError
 from bayes_ves.inference import engine
 from bayes_ves.inference._finite_differences import derivatives, stencil
@@ -288,7 +289,7 @@ class _GroupDraws:
 
         The fused kernel (:mod:`bayes_ves.population._pool_kernel`) when numba is installed, else numpy
         (:meth:`log_terms_numpy`)."""
-        if not _pool_kernel.HAVE_NUMBA:
+        if not compiled.enabled():
             return self.log_terms_numpy(mu, tau, rho)
         coef = np.ascontiguousarray(_quadratic_coefficients(mu - self.centre, tau, rho))
         out = np.empty((coef.shape[0], self.K.size))
