@@ -25,10 +25,11 @@ $(DOCS_STAMP): $(STAMP) pyproject.toml
 demo: $(STAMP)
 	$(VENV)/bin/bayes-ves demo --out demo-output
 
-# the suite on two processes (pytest-xdist; a test file stays on one process, so its fixtures are
-# made once); plain `python -m pytest` runs it on one
+# the suite on two processes (pytest-xdist; --dist worksteal: a process that runs out of tests takes
+# some of the other's, so one slow file does not leave a core idle - 8.1 min against 11.1 with loadfile;
+# a module's fixtures may then be made on both processes); plain `python -m pytest` runs it on one
 test: $(STAMP)
-	$(PY) -m pytest -n 2 --dist loadfile
+	$(PY) -m pytest -n 2 --dist worksteal
 
 test-slow: $(STAMP)
 	$(PY) -m pytest -m slow

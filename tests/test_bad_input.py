@@ -257,6 +257,8 @@ def test_library_bad_values():
 # -- 1. no traceback reaches a CLI user -----------------------------------------------------------------------
 
 def test_internal_errors_are_one_line(monkeypatch, capsys, tmp_path, sim):
+    # a fault injected into the command's body (a private name on purpose: a bug there is what the top-level
+    # handler is for; every public function a command calls has its own error path)
     import bayes_ves.cli as cli
 
     def boom(args):

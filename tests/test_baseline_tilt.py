@@ -156,7 +156,7 @@ def test_amplitudes_are_conditional_on_a_flagged_radius():
 
 def test_unknown_radius_flags_t0_and_k_a_in_result_summary_and_manifest_row():
     """A curve too shallow to fix the radius: T0 and K_A are not printed as clean measurements."""
-    from bayes_ves.batch.folder import _result_numbers
+    from bayes_ves.batch.folder import manifest_numbers
 
     c = bv.simulate_curve(T0=5e-4, K_A=0.1, radius=40e-6, n_points=400, max_depth_m=1.5e-6, rng=3)
     r = _fit(c, radius=None, seed=1)
@@ -167,8 +167,8 @@ def test_unknown_radius_flags_t0_and_k_a_in_result_summary_and_manifest_row():
     assert "conditional:radius" in r.flags.values()
     text = r.format_summary()
     assert "CONDITIONAL ON radius" in text
-    assert "T0=conditional:radius" in _result_numbers(r)["flags"] or "K_A=conditional:radius" in \
-        _result_numbers(r)["flags"]
+    assert "T0=conditional:radius" in manifest_numbers(r)["flags"] or "K_A=conditional:radius" in \
+        manifest_numbers(r)["flags"]
 
 
 # -- keywords with priors= ---------------------------------------------------------------------

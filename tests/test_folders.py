@@ -97,9 +97,9 @@ def test_a_name_given_alone_is_kept_when_a_same_stem_input_joins(tmp_path, same_
 
 
 def test_names_do_not_depend_on_the_argument_order(tmp_path, same_stem):
-    from bayes_ves.batch.run import _file_tasks
+    from bayes_ves.batch.run import file_tasks
 
-    tasks = [t for p in same_stem for t in _file_tasks(p, "c", {})]
+    tasks = [t for p in same_stem for t in file_tasks(p, "c", {})]
     one, _ = assign_names(tasks, tmp_path / "x")
     two, _ = assign_names(tasks[::-1], tmp_path / "x")
     assert sorted((t.input, t.name) for t in one) == sorted((t.input, t.name) for t in two)
@@ -126,9 +126,9 @@ def test_refitting_into_the_input_folder_keeps_plain_names(capsys, tmp_path):
 def test_one_stem_in_one_folder_gets_a_short_hash(tmp_path):
     save_text(small_curve(1), tmp_path / "c.csv")
     save_text(small_curve(2), tmp_path / "c.txt")
-    from bayes_ves.batch.run import _file_tasks
+    from bayes_ves.batch.run import file_tasks
 
-    tasks = [t for p in (tmp_path / "c.csv", tmp_path / "c.txt") for t in _file_tasks(p, "c", {})]
+    tasks = [t for p in (tmp_path / "c.csv", tmp_path / "c.txt") for t in file_tasks(p, "c", {})]
     named, _ = assign_names(tasks, tmp_path / "o")
     names = [t.name for t in named]
     assert len(set(names)) == 2
@@ -174,17 +174,13 @@ def test_simulate_does_not_overwrite_without_force(capsys, tmp_path):
 def test_an_interrupt_records_the_results_written(tmp_path, two, monkeypatch):
     """The library side of the signal handling: a KeyboardInterrupt after a result is written (before its
     row came back) leaves the row in the manifest and raises Interrupted with the counts."""
-    import bayes_ves.batch.run as batch
+    from bayes_ves.batch.run import Interrupted
 
-    real = batch._run_task
+    def interrupt(task, result, path):
+        raise KeyboardInterrupt                 # the result is written; the run is interrupted before its row
 
-    def run_then_interrupt(task, *args):
-        real(task, *args)                       # the result is written ...
-        raise KeyboardInterrupt                 # ... and the run is interrupted before its row is recorded
-
-    monkeypatch.setattr(batch, "_run_task", run_then_interrupt)
-    with pytest.raises(batch.Interrupted) as exc:
-        fit_many(two, out_dir=tmp_path / "o", executor=INLINE, max_steps=300)
+    with pytest.raises(Interrupted) as exc:
+        fit_many(two, out_dir=tmp_path / "o", executor=INLINE, max_steps=300, after_fit=interrupt)
     assert (exc.value.done, exc.value.total, exc.value.exit_status) == (1, 2, 130)
     rows = _rows(tmp_path / "o")
     assert list(rows) == ["c0"] and rows["c0"]["status"] == "done" and float(rows["c0"]["T0_mean"]) > 0

@@ -3,6 +3,7 @@
 import warnings
 from pathlib import Path
 
+import h5py
 import numpy as np
 import pytest
 
@@ -38,8 +39,10 @@ def test_derived_groups_are_recomputed_exactly(noise, tmp_path):
     r = _fit(150, noise=noise, max_steps=200)
     ll0 = r.datatree["log_likelihood"]["force"].values
     pp0 = r.datatree["posterior_predictive"]["force"].values
-    back = load_result(r.to_netcdf(tmp_path / "r.nc"))
-    assert "log_likelihood" not in back._tree.children          # not read from the file ...
+    path = r.to_netcdf(tmp_path / "r.nc")
+    with h5py.File(path, "r") as f:                              # not in the file ...
+        assert "log_likelihood" not in f and "posterior_predictive" not in f and "posterior" in f
+    back = load_result(path)
     ll1 = back.datatree["log_likelihood"]["force"].values        # ... recomputed on first use
     pp1 = back.datatree["posterior_predictive"]["force"].values
     np.testing.assert_allclose(ll1, ll0, rtol=1e-5, atol=1e-3)

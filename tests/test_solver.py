@@ -6,6 +6,8 @@ import numpy as np
 import pytest
 import shooting
 
+# white-box on purpose: the shape family's own quadrature (its panel counts) and its tip-side force, which no
+# public function exposes
 import bayes_ves.physics._family as family
 from bayes_ves import Cone, FlatPlate, Sphere, depth_at_force, force_curve, solve_shape
 from bayes_ves.physics.solver import domain, max_depth, universal_curves

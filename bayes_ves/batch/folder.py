@@ -82,6 +82,7 @@ __all__ = [
     "clean_stale_temporaries",
     "folder_lock",
     "input_parents",
+    "manifest_numbers",
     "map_name",
     "read_manifest",
     "stored_input",
@@ -445,9 +446,20 @@ def write_result(result, path: Path) -> Path:
                           "--out") from None
 
 
-def _result_numbers(result) -> dict:
-    """Manifest numbers of a result: convergence, the force model's amplitudes (T0, K_A; or E), and the
-    parameters the data do not determine (``flags``: name=on_bound/not_identified)."""
+def manifest_numbers(result) -> dict:
+    """The numbers of a result that go into its manifest row.
+
+    Parameters
+    ----------
+    result : FitResult
+
+    Returns
+    -------
+    dict
+        ``converged``, ``method``, ``n_steps``, ``r_hat_max``, ``ess_bulk_min``; ``<amplitude>_mean`` and
+        ``_sd`` for the force model's amplitudes (T0, K_A [N/m]; or E [Pa]); ``flags``: the parameters the data
+        do not determine, ``name=status`` separated by spaces (on_bound, not_identified, conditional:radius).
+    """
     s, d = result.summary, result.diagnostics
     row = {"converged": d["converged"], "method": (d.get("method") or {}).get("method", "emcee"),
            "n_steps": d["n_steps"], "r_hat_max": float(s["r_hat"].max()),
@@ -520,7 +532,7 @@ def _up_to_date_row(task: Task, out_dir: Path, previous: dict | None, status: st
         try:
             from bayes_ves.results.result import load_result
 
-            row.update(_result_numbers(load_result(out)))
+            row.update(manifest_numbers(load_result(out)))
         except Exception as exc:  # a damaged result: refit it
             print(f"note: {out} cannot be read ({_describe(exc)}); refitting it", file=sys.stderr)
             return None

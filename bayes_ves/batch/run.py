@@ -45,7 +45,6 @@ from bayes_ves.batch.folder import (
     _merge_manifest,
     _own_output,
     _records,
-    _result_numbers,
     _safe,
     _up_to_date,
     _up_to_date_row,
@@ -53,6 +52,7 @@ from bayes_ves.batch.folder import (
     assign_names,
     check_output_folder,
     folder_lock,
+    manifest_numbers,
     map_name,
     read_manifest,
     task_seed,
@@ -62,7 +62,7 @@ from bayes_ves.curves.curve import ForceCurve
 from bayes_ves.errors import BadValueError
 from bayes_ves.priors.parameters import RADIUS_PRIOR_TEXT, display
 
-__all__ = ['INLINE', 'Interrupted', 'curve_index', 'fit_many', 'summary_table']
+__all__ = ['INLINE', 'Interrupted', 'curve_index', 'file_tasks', 'fit_many', 'summary_table']
 
 
 #: ``fit_many(executor=INLINE)``: fit in this process, one curve after another.
@@ -98,8 +98,23 @@ class Interrupted(KeyboardInterrupt):
         return 128 + self.signum
 
 
-def _file_tasks(path: Path, name: str, load_kwargs: dict) -> list[Task]:
-    """The tasks of one input file: one, or one per curve of a force map (unreadable -> one failing task)."""
+def file_tasks(path: Path, name: str, load_kwargs: dict) -> list[Task]:
+    """The tasks of one input file, before :func:`~bayes_ves.batch.folder.assign_names` qualifies their names.
+
+    Parameters
+    ----------
+    path : Path
+        A curve file or a force map.
+    name : str
+        The plain name (the file's stem); a force map's curves get ``<name>_<k>`` (:func:`map_name`).
+    load_kwargs : dict
+        Keywords of :func:`bayes_ves.load_curve` for this file.
+
+    Returns
+    -------
+    list of Task
+        One, or one per curve of a force map; an unreadable file gives one task that fails with the reason.
+    """
     from bayes_ves.curves.loading import load_curve
 
     try:
@@ -152,7 +167,7 @@ def _tasks(items, load_kwargs, out_dir: Path) -> tuple[list[Task], list[str]]:
         if _own_output(key, out_dir, set(recorded) | {_safe(key.stem)}):
             notes.append(f"{item} is an output of bayes-ves in the output folder, not a curve: skipped")
             continue
-        tasks.extend(_file_tasks(Path(item), _safe(Path(item).stem), dict(loader(Path(item)))))
+        tasks.extend(file_tasks(Path(item), _safe(Path(item).stem), dict(loader(Path(item)))))
     return tasks, notes
 
 
@@ -217,7 +232,7 @@ def _run_task(task: Task, out_dir: str, fit_kwargs: dict, base_seed: int, before
         out = write_result(result, Path(out_dir) / f"{task.name}.nc")
         if after_fit is not None:
             after_fit(task, result, out)
-        row.update(_result_numbers(result))
+        row.update(manifest_numbers(result))
         row.update({"status": "done", "output": str(out), "error": "; ".join(result.warnings)})
         if curve.position is not None:
             row["position_x"], row["position_y"] = curve.position
