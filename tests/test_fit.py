@@ -69,6 +69,24 @@ def test_result_contents(recovered):
     assert "T0" in r.format_summary() and "mN/m" in r.format_summary()
 
 
+def test_summary_is_arviz_summary_of_the_draws(recovered):
+    """The summary table (computed with arviz-stats' array functions, without xarray) holds the numbers of
+    arviz_stats.summary of the same draws: for the deterministic path every stored draw is summarised."""
+    import arviz_base as azb
+    import arviz_stats as azs
+
+    _, _, r = recovered
+    if r.diagnostics["method"]["method"] == "emcee":
+        pytest.skip("emcee summarises the chain before the stored draws are thinned")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        ref = azs.summary(azb.from_dict({"posterior": r.draws()}), ci_prob=0.9, ci_kind="eti", round_to="none")
+    s = r.summary.loc[ref.index]
+    for ours, theirs in (("mean", "mean"), ("sd", "sd"), ("q05", "eti90_lb"), ("q95", "eti90_ub"),
+                         ("ess_bulk", "ess_bulk"), ("ess_tail", "ess_tail"), ("r_hat", "r_hat")):
+        np.testing.assert_allclose(s[ours].to_numpy(float), ref[theirs].to_numpy(float), rtol=1e-9, err_msg=ours)
+
+
 def test_netcdf_round_trip(recovered, tmp_path):
     _, curve, r = recovered
     path = r.to_netcdf(tmp_path / "sub" / "r.nc")

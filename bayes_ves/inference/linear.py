@@ -16,7 +16,8 @@ import numpy as np
 from bayes_ves.errors import BadValueError
 from bayes_ves.priors.distributions import Normal, Uniform
 
-__all__ = ["ContactScan", "baseline_columns", "baseline_fit", "d0_grid", "nnls2", "scan_contact"]
+__all__ = ["ContactBasis", "ContactScan", "baseline_columns", "baseline_fit", "contact_basis", "d0_grid", "nnls2",
+           "scan_contact"]
 
 
 def baseline_columns(priors, depth: np.ndarray) -> np.ndarray | None:
@@ -39,22 +40,22 @@ def baseline_fit(resid: np.ndarray, priors, depth: np.ndarray) -> dict[str, floa
     return {n: float(c) for n, c in zip(names, coef, strict=True)}
 
 
-def _project_out(X: np.ndarray, *arrays):
-    """The arrays (rows of length N, or (N,)) with their components along the columns of X (N, m) removed."""
-    Q, _ = np.linalg.qr(X)
-    return [a - (a @ Q) @ Q.T for a in arrays]
-
-
 def nnls2(G, H, y, baseline):
     """Row-wise min ||y - X beta - a G - c H||² over a, c >= 0 and free beta; (K, N) inputs.
 
     ``baseline``: the baseline's columns X (N, m) (:func:`baseline_columns`), None for none; True is
-    the offset alone (a column of ones), False none."""
+    the offset alone (a column of ones), False none.  The baseline is profiled out with the projection
+    P = I - QQᵀ (Q an orthonormal basis of its columns): the data are projected, and the columns' inner
+    products corrected (u·Pv = u·v - (Qᵀu)·(Qᵀv)) without forming the projected (K, N) arrays."""
     if baseline is True:
         baseline = np.ones((y.size, 1))
+    Sgg, Shh, Sgh = np.einsum("kn,kn->k", G, G), np.einsum("kn,kn->k", H, H), np.einsum("kn,kn->k", G, H)
     if baseline is not None and baseline is not False:
-        G, H, y = _project_out(np.asarray(baseline, dtype=float), G, H, y)
-    Sgg, Shh, Sgh = np.sum(G * G, 1), np.sum(H * H, 1), np.sum(G * H, 1)
+        Q, _ = np.linalg.qr(np.asarray(baseline, dtype=float))
+        y = y - Q @ (Q.T @ y)                                  # the data projected (G·Py = PG·Py: exact)
+        gq, hq = G @ Q, H @ Q                                  # (K, m)
+        Sgg, Shh, Sgh = Sgg - np.einsum("km,km->k", gq, gq), Shh - np.einsum("km,km->k", hq, hq), \
+            Sgh - np.einsum("km,km->k", gq, hq)
     Sgy, Shy, Syy = G @ y, H @ y, float(y @ y)
     det = Sgg * Shh - Sgh**2
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -103,9 +104,21 @@ class ContactScan:
         return int(np.argmin(self.sse))
 
 
-def scan_contact(force_model, priors, depth: np.ndarray, force: np.ndarray) -> ContactScan:
-    """Scan the contact offset over its prior range at the geometry's prior medians and fit the
-    amplitudes by :func:`nnls2` (the baseline's offset and tilt profiled out when the priors have them).
+@dataclass(frozen=True)
+class ContactBasis:
+    """The amplitude columns of a force model over contact offsets: the offsets (K,), the geometry (the
+    priors' medians), the columns G, H (K, N) (H zero for one-amplitude models) and the number of
+    amplitudes.  One basis serves every scan of the same depths, geometry and offsets."""
+
+    d0: np.ndarray
+    geometry: dict
+    G: np.ndarray
+    H: np.ndarray
+    n_amplitudes: int
+
+
+def contact_basis(force_model, priors, depth: np.ndarray) -> ContactBasis:
+    """The columns :func:`scan_contact` fits: offsets over the prior of d0, at the geometry's prior medians.
 
     Raises BadValueError when every offset puts the curve beyond the model's domain.
     """
@@ -118,5 +131,19 @@ def scan_contact(force_model, priors, depth: np.ndarray, force: np.ndarray) -> C
                             f"({dmax:.4g} m) for every contact offset in the prior; crop the curve")
     basis = force_model.basis(depth, geo, d0s)
     G, H = (basis[0], basis[1]) if len(basis) == 2 else (basis[0], np.zeros_like(basis[0]))
-    a, c, sse = nnls2(G, H, force, baseline_columns(priors, depth))
-    return ContactScan(d0=d0s, geometry=geo, G=G, H=H, a=a, c=c, sse=sse, n_amplitudes=len(basis))
+    return ContactBasis(d0=d0s, geometry=geo, G=G, H=H, n_amplitudes=len(basis))
+
+
+def scan_contact(force_model, priors, depth: np.ndarray, force: np.ndarray, *,
+                 basis: ContactBasis | None = None) -> ContactScan:
+    """Scan the contact offset over its prior range at the geometry's prior medians and fit the
+    amplitudes by :func:`nnls2` (the baseline's offset and tilt profiled out when the priors have them).
+
+    ``basis``: the columns of :func:`contact_basis` for these depths and priors (computed when omitted;
+    pass it to scan one curve several times, e.g. with and without a tilt, or the force negated).
+
+    Raises BadValueError when every offset puts the curve beyond the model's domain.
+    """
+    b = contact_basis(force_model, priors, depth) if basis is None else basis
+    a, c, sse = nnls2(b.G, b.H, force, baseline_columns(priors, depth))
+    return ContactScan(d0=b.d0, geometry=b.geometry, G=b.G, H=b.H, a=a, c=c, sse=sse, n_amplitudes=b.n_amplitudes)

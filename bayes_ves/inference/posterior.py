@@ -5,7 +5,8 @@ through arviz (walkers as chains) - the chain the convergence check judged, so
 the R-hat and ESS printed are the ones it passed.  The stored posterior is
 thinned further to at most ``max_draws`` draws; the posterior predictive uses
 the noise model's draws; the checks (:mod:`bayes_ves.inference.checks`) its whitened
-residuals.  The result records the model specification and sampler settings
+residuals.  The pointwise log-likelihood (draws x points, for LOO and compare) is not computed here: the
+result computes it on first use, as for a loaded file.  The result records the model specification and sampler settings
 (:func:`bayes_ves.inference.config.canonical`) next to the priors.
 """
 
@@ -43,23 +44,34 @@ def _physical_chain(lpost: LogPosterior, chain: np.ndarray) -> dict[str, np.ndar
     return {p.name: v[p.name].reshape(steps, walkers).T for p in lpost.params}
 
 
-def _summary_rows(azb, azs, draws: dict[str, np.ndarray], map_v: dict[str, float]) -> pd.DataFrame:
-    with warnings.catch_warnings():
+def _summary_rows(draws: dict[str, np.ndarray], map_v: dict[str, float]) -> pd.DataFrame:
+    """The summary table of draws (chain, draw) by name: arviz-stats' array functions, the numbers of
+    ``arviz_stats.summary`` (sd with ddof 1; rank-normalised split R-hat; bulk ESS; tail ESS at arviz's
+    ``stats.ci_prob``), without building an xarray dataset (a tenth of the time)."""
+    from arviz_base import rcParams
+    from arviz_stats.base import array_stats
+
+    names = list(draws)
+    a = np.stack([np.asarray(draws[n], dtype=float) for n in names])         # (P, chain, draw)
+    flat = a.reshape(len(names), -1)
+    q05, q95 = np.quantile(flat, [0.05, 0.95], axis=1)
+    with warnings.catch_warnings(), np.errstate(invalid="ignore", divide="ignore"):
         warnings.simplefilter("ignore")
-        summ = azs.summary(azb.from_dict({"posterior": draws}), ci_prob=0.9, ci_kind="eti", round_to="none")
+        ess_bulk = array_stats.ess(a, method="bulk")
+        ess_tail = array_stats.ess(a, method="tail", prob=rcParams["stats.ci_prob"])
+        r_hat = array_stats.rhat(a)
     return pd.DataFrame({
-        "mean": summ["mean"], "sd": summ["sd"], "q05": summ["eti90_lb"], "q95": summ["eti90_ub"],
-        "map": [map_v[n] for n in summ.index], "ess_bulk": summ["ess_bulk"], "ess_tail": summ["ess_tail"],
-        "r_hat": summ["r_hat"], "unit": [unit(n) for n in summ.index],
-    })
+        "mean": flat.mean(axis=1), "sd": flat.std(axis=1, ddof=1), "q05": q05, "q95": q95,
+        "map": [map_v[n] for n in names], "ess_bulk": ess_bulk, "ess_tail": ess_tail, "r_hat": r_hat,
+        "unit": [unit(n) for n in names],
+    }, index=pd.Index(names))
 
 
 def build_result(curve, lpost: LogPosterior, spec: ModelSpec, settings: SamplerSettings, chain: Chain,
                  diag: dict, start: dict, seed: int, rng: np.random.Generator) -> FitResult:
     """The result of a fit (see the module docstring)."""
-    # arviz-base/-stats directly: the arviz umbrella also imports matplotlib (1.5 s)
+    # arviz-base directly: the arviz umbrella also imports matplotlib (1.5 s)
     import arviz_base as azb
-    import arviz_stats as azs
 
     samples, lps = chain.samples, chain.log_prob
     burn, thin = chain.burn, chain.thin
@@ -72,7 +84,7 @@ def build_result(curve, lpost: LogPosterior, spec: ModelSpec, settings: SamplerS
     if lpost(x_opt[None, :])[0] > flat_lp[k]:
         x_best = x_opt
     map_v = {name: float(a[0]) for name, a in lpost.unpack(x_best[None, :]).items()}
-    summary = _summary_rows(azb, azs, _physical_chain(lpost, post_chain[::thin]), map_v)
+    summary = _summary_rows(_physical_chain(lpost, post_chain[::thin]), map_v)
 
     # stored draws: thinned to at most max_draws
     nwalk = post_chain.shape[1]
@@ -85,7 +97,7 @@ def build_result(curve, lpost: LogPosterior, spec: ModelSpec, settings: SamplerS
         # the integrated-out baseline: one draw from its conditional posterior per stored draw
         posterior["baseline"] = lpost.baseline_draws(flat, rng).reshape(nwalk, per_chain)
         map_v["baseline"] = float(lpost.baseline_draws(x_best, None)[0])
-        summary = pd.concat([summary, _summary_rows(azb, azs, {"baseline": posterior["baseline"]}, map_v)])
+        summary = pd.concat([summary, _summary_rows({"baseline": posterior["baseline"]}, map_v)])
     # posterior predictive: evenly spaced stored draws of every walker, noise from a recorded seed
     # (bayes_ves.results.replay recomputes the same arrays from a file, which does not store them)
     pick = predictive_draw_index(per_chain, nwalk, settings.n_predictive)
@@ -129,12 +141,12 @@ def build_result(curve, lpost: LogPosterior, spec: ModelSpec, settings: SamplerS
         warnings.warn(w, IdentifiabilityWarning, stacklevel=4)
     warns += flagged
     result = FitResult(datatree=dt, summary=summary, diagnostics=diag, warnings=warns)
-    # the derived groups, as bayes_ves.results.replay recomputes them for a loaded file
-    dt["log_likelihood"] = force_group(lpost.pointwise(flat).reshape(nwalk, per_chain, -1).astype(np.float32))
+    # the predictive the checks judged; the pointwise log-likelihood (draws x points, for LOO) is computed on
+    # first use, by bayes_ves.results.replay as for a loaded file
     dt["posterior_predictive"] = force_group(yrep.astype(np.float32), draw=pick)
-    result.datatree.attrs["summary"] = summary_json(summary)
-    result.datatree.attrs["diagnostics"] = json.dumps(diag)
-    result.datatree.attrs["warnings"] = json.dumps(warns)
+    dt.attrs["summary"] = summary_json(summary)
+    dt.attrs["diagnostics"] = json.dumps(diag)
+    dt.attrs["warnings"] = json.dumps(warns)
     return result
 
 

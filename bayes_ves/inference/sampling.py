@@ -40,8 +40,9 @@ from bayes_ves.errors import BadValueError, ComputationError, ConvergenceWarning
 from bayes_ves.inference import engine, marginal, quadrature
 from bayes_ves.inference.amplitudes import AmplitudeRhat, draw_linear
 from bayes_ves.inference.config import DEFAULT, FROM_CURVE, ModelSpec, SamplerSettings
+from bayes_ves.inference.linear import contact_basis
 from bayes_ves.inference.posterior import LYSIS_STRAIN, build_result
-from bayes_ves.inference.signal_checks import check_signal
+from bayes_ves.inference.signal_checks import check_force_range, check_signal
 from bayes_ves.inference.start import initial_estimate, initial_walkers, polish_estimate, polish_marginal, scan_marginal
 from bayes_ves.models.likelihood import LogPosterior
 from bayes_ves.physics.indenters import Indenter
@@ -102,8 +103,10 @@ def fit_spec(curve: ForceCurve, spec: ModelSpec, settings: SamplerSettings | Non
     rule = engine.Rule(max_steps=max_steps, check_every=settings.check_every, tau_factor=settings.tau_factor,
                        tau_rtol=settings.tau_rtol, max_rhat=settings.max_rhat, min_ess=settings.min_ess)
     t_start = time.perf_counter()
-    signal = check_signal(lpost)
-    start = initial_estimate(lpost, polish=False)
+    check_force_range(curve)                       # the force's unit first: its message names the likely mistake
+    basis = contact_basis(lpost.force_model, lpost.priors, curve.depth)       # the signal check's and the start's
+    signal = check_signal(lpost, basis=basis)
+    start = initial_estimate(lpost, polish=False, basis=basis)
     linear = {"method": Amplitudes.SAMPLED}
     mpost = None
     scan = None

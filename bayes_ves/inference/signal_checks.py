@@ -23,9 +23,9 @@ import numpy as np
 
 from bayes_ves._validation import robust_noise
 from bayes_ves.errors import BadValueError, NoSignalError
-from bayes_ves.inference.linear import baseline_columns, scan_contact
+from bayes_ves.inference.linear import ContactBasis, baseline_columns, contact_basis, scan_contact
 
-__all__ = ["MAX_FORCE_N", "MIN_DELTA_CHI2", "MIN_FORCE_N", "check_signal"]
+__all__ = ["MAX_FORCE_N", "MIN_DELTA_CHI2", "MIN_FORCE_N", "check_force_range", "check_signal"]
 
 #: Smallest and largest plausible force change along a vesicle indentation curve [N].
 MIN_FORCE_N, MAX_FORCE_N = 1e-12, 1e-5
@@ -33,19 +33,39 @@ MIN_FORCE_N, MAX_FORCE_N = 1e-12, 1e-5
 MIN_DELTA_CHI2 = 30.0
 
 
-def _best_sse(force_model, priors, force: np.ndarray, depth: np.ndarray) -> float:
+def _best_sse(force_model, priors, force: np.ndarray, depth: np.ndarray, basis: ContactBasis | None = None) -> float:
     """Smallest residual sum of squares of the force model (non-negative amplitudes), scanning the
     contact offset over its prior range at the geometry's prior medians."""
-    return float(np.min(scan_contact(force_model, priors, depth, force).sse))
+    return float(np.min(scan_contact(force_model, priors, depth, force, basis=basis).sse))
 
 
-def check_signal(lpost, *, min_delta_chi2: float = MIN_DELTA_CHI2) -> dict:
+def check_force_range(curve) -> float:
+    """Raise NoSignalError if the force change along ``curve`` lies outside [MIN_FORCE_N, MAX_FORCE_N]
+    (forces in the wrong unit); else return it [N].  The first check of :func:`check_signal`, on the
+    data alone."""
+    span = float(np.ptp(curve.force))
+    where = f"{curve.source or 'the curve'}"
+    if not span >= MIN_FORCE_N:
+        raise NoSignalError(f"{where}: the force changes by only {span:.3g} N along the curve, less than "
+                            f"{MIN_FORCE_N:g} N: no vesicle indentation is that small - were forces in N read as nN "
+                            "(units off by 1e9)? Check the force unit (CLI: --force-unit, or the header's unit)")
+    if span > MAX_FORCE_N:
+        raise NoSignalError(f"{where}: the force changes by {span:.3g} N along the curve, more than "
+                            f"{MAX_FORCE_N:g} N: far beyond an AFM indentation of a vesicle - were forces in nN "
+                            "read as N (units off by 1e9 or 1e3)? Check the force unit (CLI: --force-unit)")
+    return span
+
+
+def check_signal(lpost, *, min_delta_chi2: float = MIN_DELTA_CHI2, basis: ContactBasis | None = None) -> dict:
     """Raise NoSignalError if the curve of ``lpost`` shows no indentation; else return the numbers.
 
     The indentation is judged against the baseline-only model of the fit (offset and tilt); the
     wrong sign and the reversed depth axis are judged without a tilt (a steep tilt could make up
     for a reversed curve's ramp), as the flipped or reversed curve fitting far better than the
     curve as given.
+
+    ``basis``: the contact scan's columns of the curve (:func:`~bayes_ves.inference.linear.contact_basis`
+    with ``lpost``'s force model and priors), when the caller has them already.
 
     Returns
     -------
@@ -57,26 +77,19 @@ def check_signal(lpost, *, min_delta_chi2: float = MIN_DELTA_CHI2) -> dict:
     fm = lpost.force_model
     y, d = curve.force, curve.depth
     order = np.argsort(d, kind="stable")
-    span = float(np.ptp(y))
+    span = check_force_range(curve)
     where = f"{curve.source or 'the curve'}"
-    if not span >= MIN_FORCE_N:
-        raise NoSignalError(f"{where}: the force changes by only {span:.3g} N along the curve, less than "
-                            f"{MIN_FORCE_N:g} N: no vesicle indentation is that small - were forces in N read as nN "
-                            "(units off by 1e9)? Check the force unit (CLI: --force-unit, or the header's unit)")
-    if span > MAX_FORCE_N:
-        raise NoSignalError(f"{where}: the force changes by {span:.3g} N along the curve, more than "
-                            f"{MAX_FORCE_N:g} N: far beyond an AFM indentation of a vesicle - were forces in nN "
-                            "read as N (units off by 1e9 or 1e3)? Check the force unit (CLI: --force-unit)")
     sd = robust_noise(y[order])
     sd = sd if sd > 0 else span * 1e-6
     X = baseline_columns(lpost.priors, d)                 # the baseline-only model: offset (and tilt)
     sse0 = float(np.sum((y - (0.0 if X is None else X @ np.linalg.lstsq(X, y, rcond=None)[0])) ** 2))
-    sse1 = _best_sse(fm, lpost.priors, y, d)
+    basis = contact_basis(fm, lpost.priors, d) if basis is None else basis      # one basis: the tilt, the
+    sse1 = _best_sse(fm, lpost.priors, y, d, basis)                              # sign change keep it
     delta = (sse0 - sse1) / sd**2
     out = {"force_range": span, "noise_sd": sd, "delta_chi2": delta}
     flat = lpost.priors.replace(tilt=None) if lpost.priors.get("tilt") is not None else lpost.priors
-    as_given = _best_sse(fm, flat, y, d)
-    flipped = (as_given - _best_sse(fm, flat, -y, d)) / sd**2
+    as_given = _best_sse(fm, flat, y, d, basis)
+    flipped = (as_given - _best_sse(fm, flat, -y, d, basis)) / sd**2
     try:
         reversed_ = (as_given - _best_sse(fm, flat, y, -d)) / sd**2
     except BadValueError:            # the reversed axis reaches beyond the domain: not the explanation

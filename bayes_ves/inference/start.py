@@ -15,7 +15,7 @@ import numpy as np
 
 from bayes_ves.errors import BadValueError
 from bayes_ves.inference import engine, marginal
-from bayes_ves.inference.linear import baseline_fit, scan_contact
+from bayes_ves.inference.linear import ContactBasis, baseline_fit, scan_contact
 from bayes_ves.models.likelihood import LogPosterior
 from bayes_ves.priors.parameters import PARAMETERS
 
@@ -24,13 +24,17 @@ __all__ = ["SECOND_MODE_NATS", "initial_estimate", "initial_walkers", "other_max
 
 
 # -- deterministic start -----------------------------------------------------------
-def initial_estimate(lpost: LogPosterior, *, polish: bool = True) -> dict[str, float]:
+def initial_estimate(lpost: LogPosterior, *, polish: bool = True,
+                     basis: ContactBasis | None = None) -> dict[str, float]:
     """Deterministic point estimate: d0 scan with linear least squares, then (``polish``) Nelder-Mead.
+
+    ``basis``: the scan's columns (:func:`~bayes_ves.inference.linear.contact_basis` of the curve with
+    ``lpost``'s force model and priors), when the caller has them already.
 
     Returns physical values of every parameter (the approximate MAP).
     """
     pri, curve, fm = lpost.priors, lpost.curve, lpost.force_model
-    scan = scan_contact(fm, pri, curve.depth, curve.force)
+    scan = scan_contact(fm, pri, curve.depth, curve.force, basis=basis)
     k = scan.best
     amps = (scan.a[k], scan.c[k])[:scan.n_amplitudes]
     start = {"d0": scan.d0[k], **scan.geometry, **dict(zip(fm.amplitudes, amps, strict=True))}

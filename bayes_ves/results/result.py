@@ -81,7 +81,8 @@ class FitResult:
 
     @property
     def datatree(self):
-        """The arviz DataTree, with the derived groups (recomputed on first use after loading)."""
+        """The arviz DataTree, with the derived groups (computed on first use: ``log_likelihood`` always,
+        ``posterior_predictive`` after loading)."""
         for group in DERIVED_GROUPS:
             if group not in self._tree.children:
                 self._attach(group)
