@@ -186,7 +186,7 @@ def test_auto_is_the_emcee_posterior(case, record_property):
         det = fit(c, seed=1, max_draws=4000, **kw)
         mc = fit(c, seed=2, method="emcee", tau_factor=200.0, max_draws=4000, max_steps=200000, **kw)
     path = det.diagnostics["method"]
-    record_property("path", path["method"])
+    record_property("path", str(path["method"]))          # a plain str: xdist cannot send an enum
     if path["method"] == "emcee":
         # configurations the deterministic path declines until it matches emcee there (issue 21)
         assert "not measured" in path["fallback"] or "Gaussian-process" in path["fallback"], path["fallback"]

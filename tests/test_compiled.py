@@ -1,0 +1,41 @@
+"""The compiled-kernel switch (bayes_ves.compiled): what it says, what it turns off, what it restores."""
+
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from bayes_ves import Cone, compiled
+from bayes_ves.physics.forward import ForwardModel
+
+
+def test_disabled_turns_the_kernels_off_and_restores_them_after_an_error():
+    before = compiled.enabled()
+    assert before == compiled.INSTALLED
+    with pytest.raises(RuntimeError), compiled.disabled():
+        assert not compiled.enabled()
+        with compiled.disabled():                   # nested: still off, and off again after the inner block
+            assert not compiled.enabled()
+        assert not compiled.enabled()
+        raise RuntimeError("inside")
+    assert compiled.enabled() == before
+
+
+def test_both_paths_give_the_same_forces():
+    fm = ForwardModel(Cone(18))
+    d = np.linspace(-0.3e-6, 5e-6, 400)
+    args = (np.array([5e-4, 1e-3]), np.array([0.05, 0.2]), 10e-6)
+    fast = fm.force(d, *args, shift=np.array([0.0, 1e-7]))
+    with compiled.disabled():
+        slow = fm.force(d, *args, shift=np.array([0.0, 1e-7]))
+    np.testing.assert_allclose(fast, slow, rtol=1e-12, atol=0)
+
+
+def test_the_environment_variable_keeps_numba_out_of_the_process():
+    code = ("import sys, bayes_ves as bv; from bayes_ves import compiled; "
+            "print(compiled.INSTALLED, compiled.enabled(), 'numba' in sys.modules)")
+    env = {**os.environ, "BAYES_VES_NO_NUMBA": "1"}
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
+    assert out.stdout.split() == ["False", "False", "False"], out.stdout + out.stderr
