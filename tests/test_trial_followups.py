@@ -76,3 +76,29 @@ def test_groups_rows_with_folders_tell_apart_results_of_one_name(tmp_path):
     # a folder part that names no result falls back to the name (a groups file written elsewhere)
     one = [paths[0]]
     assert match_groups(one, {"elsewhere/g1.nc": "A"}) == ["A"]
+
+
+def test_a_baseline_far_outside_its_prior_is_refused_not_fitted():
+    """The hostile trial of the ninth session: a force offset of 1 µN (1000 sd of the baseline prior, which is
+    for what is left after the baseline is subtracted) moved K_A by 2 sd with no word, 3 µN sent T0 and K_A to
+    their prior bounds with exit status 0.  Such a curve is refused, naming the offset and the fix; a small
+    residual offset still fits, and a prior that holds the offset fits it."""
+    import dataclasses
+
+    from bayes_ves import fit, simulate_curve
+    from bayes_ves.priors.distributions import Normal
+
+    c = simulate_curve(T0=5e-4, K_A=0.1, radius=10e-6, n_points=600, rng=1)
+    with pytest.raises(BadValueError, match=r"baseline lies at 1e-06 N, 1000 sd of the baseline prior") as exc:
+        fit(dataclasses.replace(c, force=c.force + 1e-6), seed=0)
+    assert "Subtract the pre-contact force level" in str(exc.value)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        plain = fit(c, seed=0)
+        near = fit(dataclasses.replace(c, force=c.force + 5e-9), seed=0)
+        pri = default_priors(float(np.ptp(c.depth)), radius=10e-6).replace(baseline=Normal(1e-6, 1e-8))
+        held = fit(dataclasses.replace(c, force=c.force + 1e-6), priors=pri, seed=0)
+    sd = plain.summary.loc["K_A", "sd"]
+    for r in (near, held):                      # the same posterior as without the offset
+        assert abs(r.summary.loc["K_A", "mean"] - plain.summary.loc["K_A", "mean"]) < 0.05 * sd
+    assert held.summary.loc["baseline", "mean"] == pytest.approx(1e-6, rel=1e-3)

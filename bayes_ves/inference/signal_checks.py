@@ -14,7 +14,10 @@ floors with tight-looking intervals; these checks refuse such curves with a
 * **wrong sign**: if the curve is explained far better with the force's sign
   flipped (the force falls as the tip goes in), say so;
 * **reversed depth axis**: if it is explained far better with the depth axis
-  reversed (the force rises towards negative depths), say so.
+  reversed (the force rises towards negative depths), say so;
+* **baseline not subtracted**: the offset of the best contact fit lies more than
+  ``MAX_BASELINE_Z`` sd of the baseline's normal prior from its mean (the prior is for
+  the residual offset after subtraction).
 """
 
 from __future__ import annotations
@@ -23,20 +26,46 @@ import numpy as np
 
 from bayes_ves._validation import robust_noise
 from bayes_ves.errors import BadValueError, NoSignalError
-from bayes_ves.inference.linear import ContactBasis, baseline_columns, contact_basis, scan_contact
+from bayes_ves.inference.linear import ContactBasis, baseline_columns, baseline_fit, contact_basis, scan_contact
+from bayes_ves.priors.distributions import Normal
 
-__all__ = ["MAX_FORCE_N", "MIN_DELTA_CHI2", "MIN_FORCE_N", "check_force_range", "check_signal"]
+__all__ = ["MAX_BASELINE_Z", "MAX_FORCE_N", "MIN_DELTA_CHI2", "MIN_FORCE_N", "check_force_range", "check_signal"]
 
 #: Smallest and largest plausible force change along a vesicle indentation curve [N].
 MIN_FORCE_N, MAX_FORCE_N = 1e-12, 1e-5
 #: Required improvement of chi-square (in white-noise variances) of the contact model over the baseline alone.
 MIN_DELTA_CHI2 = 30.0
+#: Largest distance of the curve's baseline offset from the mean of its normal prior, in prior sds (10 nN for
+#: the default 1 nN: offsets of 20 nN, 100 nN and 1 µN moved K_A by 0.09, 0.2 and 2 sd).
+MAX_BASELINE_Z = 10.0
 
 
 def _best_sse(force_model, priors, force: np.ndarray, depth: np.ndarray, basis: ContactBasis | None = None) -> float:
     """Smallest residual sum of squares of the force model (non-negative amplitudes), scanning the
     contact offset over its prior range at the geometry's prior medians."""
     return float(np.min(scan_contact(force_model, priors, depth, force, basis=basis).sse))
+
+
+def _check_baseline_level(lpost, scan, where: str) -> None:
+    """Raise BadValueError if the curve's baseline (the offset of the best contact-scan fit) lies more than
+    :data:`MAX_BASELINE_Z` sd of the baseline's normal prior from its mean: the prior describes what is left
+    after the baseline was subtracted, and an offset of thousands of prior sd pulls the fit (a 1 µN offset
+    moved K_A by 2 sd; 3 µN sent T0 and K_A to their prior bounds)."""
+    prior = lpost.priors.get("baseline")
+    if prior is None or prior.fixed or not isinstance(prior, Normal):
+        return
+    k = scan.best
+    resid = lpost.curve.force - scan.a[k] * scan.G[k] - scan.c[k] * scan.H[k]
+    level = baseline_fit(resid, lpost.priors, lpost.curve.depth).get("baseline", 0.0)
+    z = abs(level - prior.mu) / prior.sd
+    if z > MAX_BASELINE_Z:
+        raise BadValueError(
+            f"{where}: the force's baseline lies at {level:.3g} N, {z:.0f} sd of the baseline prior "
+            f"(normal, mean {prior.mu:g} N, sd {prior.sd:g} N) from its mean: the prior is for what is left after "
+            "the baseline is subtracted, and this offset would pull the fit. Subtract the pre-contact force level "
+            "from the force first (instrument files: the preprocessing does it; a text file: subtract the median "
+            "force before contact), or give a baseline prior that holds it (fit(curve, priors=bayes_ves.default_priors("
+            "...).replace(baseline=Normal(mean, sd))))")
 
 
 def check_force_range(curve) -> float:
@@ -84,7 +113,8 @@ def check_signal(lpost, *, min_delta_chi2: float = MIN_DELTA_CHI2, basis: Contac
     X = baseline_columns(lpost.priors, d)                 # the baseline-only model: offset (and tilt)
     sse0 = float(np.sum((y - (0.0 if X is None else X @ np.linalg.lstsq(X, y, rcond=None)[0])) ** 2))
     basis = contact_basis(fm, lpost.priors, d) if basis is None else basis      # one basis: the tilt, the
-    sse1 = _best_sse(fm, lpost.priors, y, d, basis)                              # sign change keep it
+    scan = scan_contact(fm, lpost.priors, d, y, basis=basis)                     # sign change keep it
+    sse1 = float(np.min(scan.sse))
     delta = (sse0 - sse1) / sd**2
     out = {"force_range": span, "noise_sd": sd, "delta_chi2": delta}
     flat = lpost.priors.replace(tilt=None) if lpost.priors.get("tilt") is not None else lpost.priors
@@ -104,6 +134,7 @@ def check_signal(lpost, *, min_delta_chi2: float = MIN_DELTA_CHI2, basis: Contac
                             "wrong sign - flip it (instrument files: Preprocessing(flip_sign=True); text files: "
                             "negate the force column)")
     if delta >= min_delta_chi2:
+        _check_baseline_level(lpost, scan, where)
         return out
     raise NoSignalError(f"{where}: no indentation in the data: a model with contact fits no better than the "
                         f"baseline (chi-square better by {delta:.1f} < {min_delta_chi2:g} white-noise variances; "
