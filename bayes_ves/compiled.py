@@ -8,8 +8,8 @@ celerite2) path with the same arithmetic, and the two are tested against each ot
 
 Which path runs is decided here, in one place:
 
-* numba is used when it imports and the environment variable ``BAYES_VES_NO_NUMBA`` is unset or ``0``
-  (``BAYES_VES_NO_NUMBA=1`` before the import: numba is never imported);
+* numba is used when it imports and the environment variable ``BAYES_VES_NO_NUMBA`` is unset, empty,
+  ``0``, ``false``, ``no`` or ``off`` (``BAYES_VES_NO_NUMBA=1`` before the import: numba is never imported);
 * :func:`disabled` turns the compiled kernels off for a block of code, for checks or to rule them out
   when a result looks wrong;
 * :func:`enabled` says whether they run now.
@@ -29,11 +29,15 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from types import ModuleType
 
-__all__ = ["INSTALLED", "disabled", "enabled", "numba"]
+__all__ = ["INSTALLED", "KEEP_VALUES", "disabled", "enabled", "numba"]
+
+
+#: Values of ``BAYES_VES_NO_NUMBA`` that leave numba on (any other value turns it off; case is ignored).
+KEEP_VALUES = ("", "0", "false", "no", "off")
 
 
 def _import_numba() -> ModuleType | None:
-    if os.environ.get("BAYES_VES_NO_NUMBA", "") not in ("", "0"):
+    if os.environ.get("BAYES_VES_NO_NUMBA", "").strip().lower() not in KEEP_VALUES:
         return None
     try:
         import numba as module

@@ -39,3 +39,14 @@ def test_the_environment_variable_keeps_numba_out_of_the_process():
     env = {**os.environ, "BAYES_VES_NO_NUMBA": "1"}
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
     assert out.stdout.split() == ["False", "False", "False"], out.stdout + out.stderr
+
+
+@pytest.mark.skipif(not compiled.INSTALLED, reason="numba is not installed (extra 'fast')")
+def test_words_that_mean_no_leave_numba_on():
+    """BAYES_VES_NO_NUMBA=false (or no, off, 0, empty) keeps the kernels on: before, any value but '' and '0'
+    turned them off, so 'false' did the opposite of what it says."""
+    code = "from bayes_ves import compiled; print(compiled.INSTALLED)"
+    for value in ("false", "No", "off", "0", ""):
+        env = {**os.environ, "BAYES_VES_NO_NUMBA": value}
+        out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
+        assert out.stdout.split() == ["True"], (value, out.stdout + out.stderr)

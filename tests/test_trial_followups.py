@@ -102,3 +102,20 @@ def test_a_baseline_far_outside_its_prior_is_refused_not_fitted():
     for r in (near, held):                      # the same posterior as without the offset
         assert abs(r.summary.loc["K_A", "mean"] - plain.summary.loc["K_A", "mean"]) < 0.05 * sd
     assert held.summary.loc["baseline", "mean"] == pytest.approx(1e-6, rel=1e-3)
+
+
+def test_compare_refuses_fits_with_too_few_draws_in_its_own_words():
+    """The hostile trial: fits with max_draws=10 made compare fail inside arviz ('n_draws_tail must be at least
+    5', 'index 0 is out of bounds'); it now says how many draws LOO needs and how to get them."""
+    from bayes_ves import compare, fit, simulate_curve
+    from bayes_ves.results.compare import MIN_LOO_DRAWS
+
+    c = simulate_curve(T0=5e-4, K_A=0.1, radius=10e-6, n_points=300, rng=2)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        few = fit(c, seed=0, max_draws=10)
+        full = fit(c, seed=0)
+    with pytest.raises(BadValueError, match=rf"holds {few.samples('T0').size} posterior draws; PSIS-LOO needs at "
+                                            rf"least {MIN_LOO_DRAWS}"):
+        compare({"few": few, "full": full})
+    assert len(compare({"a": full, "b": fit(c, seed=1)})) == 2

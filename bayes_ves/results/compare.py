@@ -21,7 +21,11 @@ from bayes_ves.errors import BadValueError
 from bayes_ves.models import DEFAULT_MODEL
 from bayes_ves.noise import noise_model
 
-__all__ = ["compare"]
+__all__ = ["MIN_LOO_DRAWS", "compare"]
+
+#: Fewest stored posterior draws of a fit that compare() takes (PSIS fits its tail to the largest ~20 %
+#: of the importance ratios: fewer draws fail inside arviz or give no reliable k-hat).
+MIN_LOO_DRAWS = 100
 
 
 def _label(result) -> str:
@@ -64,6 +68,12 @@ def compare(results, names: list[str] | None = None) -> pd.DataFrame:
     names = names or [_label(r) for r in results]
     if len(set(names)) != len(names):
         names = [f"{n}#{k}" for k, n in enumerate(names)]
+    for name, r in zip(names, results, strict=True):
+        n = r.samples(r.parameters[0]).size
+        if n < MIN_LOO_DRAWS:
+            raise BadValueError(f"compare: {name} holds {n} posterior draws; PSIS-LOO needs at least {MIN_LOO_DRAWS} "
+                                "(its Pareto tail is fitted to the largest 20 %): refit with more stored draws "
+                                "(max_draws=1000, the default)")
     y0 = np.asarray(results[0].datatree["observed_data"]["force"].values)
     for r in results[1:]:
         y = np.asarray(r.datatree["observed_data"]["force"].values)
