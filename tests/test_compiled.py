@@ -50,3 +50,19 @@ def test_words_that_mean_no_leave_numba_on():
         env = {**os.environ, "BAYES_VES_NO_NUMBA": value}
         out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
         assert out.stdout.split() == ["True"], (value, out.stdout + out.stderr)
+
+
+@pytest.mark.skipif(not compiled.INSTALLED, reason="numba is not installed (extra 'fast')")
+def test_a_kernel_asked_for_by_name_runs_inside_disabled():
+    """disabled() changes the default path only: the GP's numba backend asked for by name still runs (it said
+    'needs numba (pip install ...)' with numba installed), and equals celerite2."""
+    pytest.importorskip("celerite2")
+    from bayes_ves.noise.gp_algebra import GPNoise
+
+    depth = np.linspace(-0.5e-6, 5e-6, 300)
+    gp = GPNoise(depth, ripple=False)
+    v = {"sigma": np.array([2e-11]), "gp_sigma": np.array([3e-11]), "gp_length": np.array([1e-6])}
+    r = np.random.default_rng(3).standard_normal((1, depth.size)) * 3e-11
+    with compiled.disabled():
+        fused = gp.loglike(r, v, backend="numba")
+    np.testing.assert_allclose(fused, gp.loglike(r, v, backend="celerite2"), rtol=1e-9)

@@ -177,8 +177,8 @@ class GPNoise:
     def loglike(self, resid: np.ndarray, v: dict, *, backend: str | None = None) -> np.ndarray:
         """Log-likelihood of each row of residuals, shape (W, N) -> (W,).
 
-        ``backend``: "numba" (the fused kernel of :mod:`bayes_ves.noise._gp_kernel`, the default
-        when numba is installed) or "celerite2".
+        ``backend``: "numba" (the fused kernel of :mod:`bayes_ves.noise._gp_kernel`; the default where
+        :func:`bayes_ves.compiled.enabled`, and usable by name wherever numba is installed) or "celerite2".
         """
         from bayes_ves.noise import _gp_kernel
 
@@ -187,8 +187,9 @@ class GPNoise:
         coef = self._coefficients(v)
         backend = backend or ("numba" if compiled.enabled() else "celerite2")
         if backend == "numba":
-            if not compiled.enabled():
-                raise BadValueError("backend='numba' needs numba (pip install 'bayes_ves[fast]')")
+            if not compiled.INSTALLED:             # asked for by name: runs even inside compiled.disabled()
+                raise BadValueError("backend='numba' needs numba (pip install 'bayes_ves[fast]'; "
+                                    "BAYES_VES_NO_NUMBA unset)")
             y = np.ascontiguousarray(resid[:, self.order] / sig[:, None])
             out = np.empty(resid.shape[0])
             _gp_kernel.celerite_loglike(self.t, y, *coef, out)
@@ -215,8 +216,9 @@ class GPNoise:
         logdet = np.empty(nw)
         backend = backend or ("numba" if compiled.enabled() else "celerite2")
         if backend == "numba":
-            if not compiled.enabled():
-                raise BadValueError("backend='numba' needs numba (pip install 'bayes_ves[fast]')")
+            if not compiled.INSTALLED:             # asked for by name: runs even inside compiled.disabled()
+                raise BadValueError("backend='numba' needs numba (pip install 'bayes_ves[fast]'; "
+                                    "BAYES_VES_NO_NUMBA unset)")
             _gp_kernel.celerite_gram(self.t, Y, *coef, gram, logdet)
         elif backend == "celerite2":
             from celerite2 import driver
