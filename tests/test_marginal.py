@@ -246,7 +246,9 @@ def test_unreliable_weights_fall_back_to_sampling(monkeypatch):
     monkeypatch.setattr(marginal, "PARETO_K_MAX", -10.0)       # no weights pass
     c = _curve("gaussian", n=300, rng=2)
     with pytest.warns(ConvergenceWarning, match="importance weights .* are unreliable"):
-        r = fit(c, radius=10e-6, seed=1, method="emcee")
+        # every parameter sampled mixes slowly (tau ~180 steps): 20000 steps met the rule on one set of
+        # library versions and not on the next (R-hat 1.012); the run stops when it converges
+        r = fit(c, radius=10e-6, seed=1, method="emcee", max_steps=60000)
     lin = r.diagnostics["linear"]
     assert lin["method"] == Amplitudes.FELL_BACK and lin["pareto_k"] > -10
     assert "log10_T0" in r.settings["sampled"] and r.settings["integrated_out"] == []
