@@ -140,12 +140,119 @@ def test_two_dimensional_grid_converges_on_a_real_like_curve():
     assert d["evaluations"] < 5000
 
 
+class _Target:
+    """A known posterior in the shape the importance path sees (``evaluate``, ``draw``, a prior box):
+    x0 ~ Beta(2, 5) on [0, 1] (piled towards its lower bound), x1 ~ N(0, 1), x2 | x0 ~ N(4 x0, 0.3²)."""
+
+    names, ndim, exact_k = ["x0", "x1", "x2"], 3, 0
+    lo, hi = np.array([0.0, -np.inf, -np.inf]), np.array([1.0, np.inf, np.inf])
+
+    def evaluate(self, Z):
+        Z = np.atleast_2d(Z)
+        x0, x1, x2 = Z.T
+        with np.errstate(divide="ignore", invalid="ignore"):
+            lp = np.log(x0) + 4.0 * np.log1p(-x0) - 0.5 * x1**2 - 0.5 * ((x2 - 4.0 * x0) / 0.3) ** 2
+        inside = (x0 > 0) & (x0 < 1)
+        return np.where(inside, lp, -np.inf), {}
+
+    def draw(self, Z, aux, rng):
+        return {n: Z[:, k] for k, n in enumerate(self.names)}, np.zeros(Z.shape[0])
+
+    def fd_steps(self, z):
+        return np.full(3, 1e-4)
+
+
+def test_unbounded_coordinates_keep_the_density():
+    """The logit coordinates of a finite prior box: z -> y -> z is the identity, and the density in y (the
+    Jacobian included) integrates to what the density in z does (the Beta(2, 5) normaliser, 1/30)."""
+    u = quadrature._Unbounded(_Target())
+    z = np.array([[1e-6, -3.0, 2.0], [0.3, 0.0, 0.0], [1 - 1e-6, 5.0, -1.0]])
+    assert np.allclose(u.to_z(u.to_y(z)), z, rtol=0, atol=1e-12)
+    assert np.all(np.isinf(u.lo[:1])) and u.lo[1] == -np.inf
+    y = np.linspace(-40.0, 40.0, 40001)
+    Y = np.column_stack([y, np.zeros_like(y), 4.0 * quadrature.expit(y)])
+    lp, _ = u.evaluate(Y)
+    mass = np.trapezoid(np.exp(lp), y)
+    assert mass == pytest.approx(1.0 / 30.0, rel=1e-6)
+    h = u.fd_steps(np.array([8.0, 0.0, 3.9]))
+    assert np.all(np.isfinite(h) & (h > 0) & (h <= 0.1 + 1e-15))
+
+
+class _Ridge(_Target):
+    """x0 ~ Beta(6, 1.3) on [0, 1] (piled against its upper bound), x1 | x0 ~ N(3 x0, 0.02²) (a ridge
+    straight in x, correlated 0.999), x2 ~ N(0, 1)."""
+
+    def evaluate(self, Z):
+        Z = np.atleast_2d(Z)
+        x0, x1, x2 = Z.T
+        with np.errstate(divide="ignore", invalid="ignore"):
+            lp = 5.0 * np.log(x0) + 0.3 * np.log1p(-x0) - 0.5 * ((x1 - 3.0 * x0) / 0.02) ** 2 - 0.5 * x2**2
+        return np.where((x0 > 0) & (x0 < 1), lp, -np.inf), {}
+
+
+def test_a_straight_ridge_stays_straight():
+    """A ridge straight in z (x1 follows x0) against a bound of x0: in plain logit coordinates it bends
+    and the Laplace mixture's weights are poor; sheared against x0 (:func:`_straighten`) the first
+    proposal alone gives reliable weights, and the sheared map inverts exactly."""
+    target = _Ridge()
+    plain = quadrature._Unbounded(target)
+    basins, _, _ = quadrature._basins(plain, [plain.to_y(np.array([0.8, 2.4, 0.0]))])
+    straight, space, _ = quadrature._straighten(target, plain, basins)
+    assert space is not plain and space.shear[1, 0] == pytest.approx(3.0, rel=0.05)
+    z = np.array([[0.9, 2.5, 0.3], [0.2, -1.0, 2.0]])
+    assert np.allclose(space.to_z(space.to_y(z)), z, rtol=0, atol=1e-12)
+
+    def first_round(sp, bs):
+        rec = {"evaluations": 0}
+        saved = quadrature.ADAPT_ROUNDS
+        try:
+            quadrature.ADAPT_ROUNDS = 0
+            quadrature._by_importance(sp, bs, np.random.default_rng(3), 3000, 1000.0, rec)
+        finally:
+            quadrature.ADAPT_ROUNDS = saved
+        return rec["importance_rounds"][-1]
+
+    bent, line = first_round(plain, basins), first_round(space, straight)
+    assert line["pareto_k"] <= quadrature.MAX_K and line["importance_ess"] / line["draws"] > 0.3
+    assert line["importance_ess"] > 2 * bent["importance_ess"]
+
+
+def test_importance_sampler_refits_a_poor_laplace_proposal():
+    """Laplace approximations far too narrow (sd a tenth of the truth's) give unreliable first weights; the
+    refitted proposals recover the known posterior (x0's Beta(2, 5) mean and sd, x2's mean 4 E[x0]) with
+    reliable weights; without the refits the same start is refused - the test can fail."""
+    target = _Target()
+    u = quadrature._Unbounded(target)
+    mode = u.to_y(np.array([0.2, 0.0, 0.8]))
+    narrow = quadrature._Basin(mode=mode, log_post=0.0, cov=np.diag([0.05, 0.1, 0.03]) ** 2)
+
+    rec = {"evaluations": 0, "parameters": target.names}
+    first = quadrature._by_importance(u, [narrow], np.random.default_rng(7), 1000, 1000.0, rec)
+    out = quadrature._finish(first, rec, np.random.default_rng(8), 2000, quadrature.MAX_K, 1000.0)
+    rounds = rec["importance_rounds"]
+    assert rounds[0]["pareto_k"] > quadrature.MAX_K and len(rounds) > 1
+    assert out.ok, out.reason
+    x0, x2 = out.values["x0"], out.values["x2"]
+    mean, sd = 2 / 7, math.sqrt(2 * 5 / (7**2 * 8))
+    assert abs(x0.mean() - mean) < 0.1 * sd and abs(x0.std() - sd) < 0.1 * sd
+    assert abs(x2.mean() - 4 * mean) < 0.15 * np.std(x2)
+    # no refits: the Laplace mixture alone is refused by its own diagnostics
+    saved = quadrature.ADAPT_ROUNDS
+    try:
+        quadrature.ADAPT_ROUNDS = 0
+        rec = {"evaluations": 0, "parameters": target.names}
+        alone = quadrature._by_importance(u, [narrow], np.random.default_rng(7), 1000, 1000.0, rec)
+        assert not quadrature._finish(alone, rec, np.random.default_rng(8), 2000, quadrature.MAX_K, 1000.0).ok
+    finally:
+        quadrature.ADAPT_ROUNDS = saved
+
+
 def test_unknown_method_is_refused():
     with pytest.raises(BadValueError, match="method='mcmc'"):
         SamplerSettings(method="mcmc")
 
 
-# -- the same posterior: long emcee runs of the same target on 12 configurations (slow) ----------------------
+# -- the same posterior: long emcee runs of the same target on 13 configurations (slow) ----------------------
 def _sim(seed, **kw):
     base = {"T0": 0.5e-3, "K_A": 0.05, "radius": 9e-6, "n_points": 1500, "max_depth_m": 4e-6, "noise_sd": 15e-12,
             "d0": -60e-9, "rng": seed}
@@ -166,6 +273,8 @@ EQUIVALENCE = {
     "white, plate": (lambda: _sim(26, indenter=FlatPlate(), max_depth_m=2e-6), {"indenter": FlatPlate()}),
     "AR(1), radius known": (lambda: _sim(27, ar1_rho=0.8), {"noise": "ar1"}),
     "AR(1), radius unknown": (lambda: _sim(28, ar1_rho=0.8), {"noise": "ar1", "radius": None}),
+    # three parameters left (d0, rho, radius): the importance sampler in coordinates without bounds
+    "AR(1), radius with sd": (lambda: _sim(27, ar1_rho=0.8), {"noise": "ar1", "radius_sd": 0.5e-6}),
     "GP, waves": (lambda: _sim(29, waves_sd=30e-12, waves_length=0.4e-6), {"noise": "gp"}),
     "GP, real-like": (lambda: simulate_real_like(3, n_points=3000), {"noise": "gp"}),
     "GP, real-like, radius unknown": (lambda: simulate_real_like(4, n_points=3000), {"noise": "gp", "radius": None}),

@@ -37,7 +37,12 @@ half-angle), has 1-5 dimensions:
 * **3 or more: importance sampling** from a mixture of multivariate-t distributions (4 degrees of
   freedom) at the basins' Laplace approximations, Pareto-smoothed (PSIS; Vehtari, Simpson, Gelman,
   Yao & Gabry 2024, JMLR 25:72); k-hat <= :data:`MAX_K` and importance ESS >= :data:`MIN_ESS`
-  required.
+  required.  Basins, Laplace approximations and proposals live in coordinates without bounds
+  (``logit`` of the position in each finite prior box, the Jacobian in the density): a posterior
+  piled against a bound - the Gaussian process's length at the curve's span - stays a bump there.
+  Where the first weights fail, up to :data:`ADAPT_ROUNDS` proposals refitted to the weighted draws
+  join the mixture (adaptive multiple importance sampling, every draw weighted against the mixture
+  of all rounds).
 
 Draws are resampled to equal weights.  Whatever does not pass is returned with its reason, and the
 caller (:func:`bayes_ves.inference.sampling.fit_spec`, ``method="auto"``) runs emcee instead and says so.
@@ -49,7 +54,7 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.special import gammainc, gammaincc, gammaincinv, gammaln, log_ndtr, logsumexp, ndtr, ndtri
+from scipy.special import expit, gammainc, gammaincc, gammaincinv, gammaln, log_ndtr, logit, logsumexp, ndtr, ndtri
 
 from bayes_ves.errors import BadValueError, BayesVesError
 from bayes_ves.inference._finite_differences import derivatives, stencil
@@ -278,6 +283,12 @@ class ScaleMarginal:
             out[name] = (m / sd[k] if prior.lo >= 0 else math.inf, (m - prior.lo) / sd[k], (prior.hi - m) / sd[k])
         return out
 
+    def fd_steps(self, z: np.ndarray) -> np.ndarray:
+        """Finite-difference steps (P,) at ``z``: each parameter's own, 1e-4 in a log10, 1e-3 in a log ratio."""
+        steps = [1e-4 if self.logged[k] else PARAMETERS[p.name].step(float(z[k]), 1.0)
+                 for k, p in enumerate(self.params)]
+        return np.array(steps + [1e-3] * len(self.ratio_names))
+
     # -- draws ---------------------------------------------------------------------------------
     def draw(self, Z: np.ndarray, aux: dict, rng: np.random.Generator, *, mean: np.ndarray | None = None,
              quad: np.ndarray | None = None) -> tuple[dict, np.ndarray]:
@@ -333,10 +344,7 @@ class ScaleMarginal:
 
 # -- the search for basins ------------------------------------------------------------------
 def _fd_steps(sm, z: np.ndarray) -> np.ndarray:
-    if isinstance(sm, _Section):
-        return sm.fd_steps(z)
-    steps = [1e-4 if sm.logged[k] else PARAMETERS[p.name].step(float(z[k]), 1.0) for k, p in enumerate(sm.params)]
-    return np.array(steps + [1e-3] * len(sm.ratio_names))
+    return sm.fd_steps(z)
 
 
 def _derivatives(sm: ScaleMarginal, z: np.ndarray, h: np.ndarray):
@@ -358,38 +366,135 @@ class _Basin:
         return np.linalg.cholesky(self.cov)
 
 
+class _Unbounded:
+    """The scale-marginal posterior in coordinates without bounds (Stan's unconstrained parametrisation):
+    ``x = logit((z - lo) / (hi - lo))`` in each coordinate of ``logit`` (default: each whose prior box is
+    finite on both sides), the others as they are, the density carrying the Jacobian.  A posterior piled
+    against a bound of its box (the Gaussian process's length at the curve's span) is a skewed bump in
+    these coordinates that a Laplace normal and a multivariate t cover; in ``z`` the normal spills over
+    the bound.  ``shear`` (P, P; nonzero only in the rows of the coordinates without a logit and the
+    columns of those with one) straightens a ridge the logit would bend: ``z = x + shear (x - anchor)``
+    before the logit is undone, so a coordinate correlated with a logit one (the Gaussian process's
+    amplitude with its length, 0.999) is measured from the ridge's line (unit-triangular: no Jacobian).
+    What :func:`_newton` and :func:`_by_importance` need: ``evaluate``, ``draw``, ``fd_steps``,
+    ``lo``/``hi``, ``names``, ``ndim``; the rest is the scale-marginal posterior's."""
+
+    def __init__(self, sm: ScaleMarginal, logit: np.ndarray | None = None, shear: np.ndarray | None = None,
+                 anchor: np.ndarray | None = None) -> None:
+        self.sm = sm
+        self.names, self.ndim = sm.names, sm.ndim
+        self.box = np.isfinite(sm.lo) & np.isfinite(sm.hi)
+        if logit is not None:
+            self.box &= np.asarray(logit, dtype=bool)
+        self.base = np.where(self.box, sm.lo, 0.0)
+        self.width = np.where(self.box, sm.hi - sm.lo, 1.0)
+        self.shear = shear
+        self.anchor = np.zeros(sm.ndim) if anchor is None else np.asarray(anchor, dtype=float)
+        # a sheared coordinate's box is slanted in these coordinates: rows outside it have zero density
+        free_lo, free_hi = (sm.lo, sm.hi) if shear is None else (-np.inf, np.inf)
+        self.lo = np.where(self.box, -np.inf, free_lo)
+        self.hi = np.where(self.box, np.inf, free_hi)
+
+    def __getattr__(self, name):
+        return getattr(self.__dict__["sm"], name)
+
+    def to_z(self, Y: np.ndarray) -> np.ndarray:
+        Y = np.asarray(Y, dtype=float)
+        X = np.where(self.box, self.base + self.width * expit(Y), Y)
+        return X if self.shear is None else X + (X - self.anchor) @ self.shear.T
+
+    def to_y(self, Z: np.ndarray) -> np.ndarray:
+        Z = np.asarray(Z, dtype=float)
+        if self.shear is not None:              # the logit coordinates are not sheared: x = z there
+            Z = Z - (Z - self.anchor) @ self.shear.T
+        p = np.clip((Z - self.base) / self.width, 1e-12, 1.0 - 1e-12)
+        return np.where(self.box, logit(p), Z)
+
+    def dz_dy(self, Y: np.ndarray) -> np.ndarray:
+        Y = np.asarray(Y, dtype=float)
+        return np.where(self.box, self.width * expit(Y) * expit(-Y), 1.0)
+
+    def evaluate(self, Y: np.ndarray) -> tuple[np.ndarray, dict]:
+        Y = np.atleast_2d(np.asarray(Y, dtype=float))
+        lp, aux = self.sm.evaluate(self.to_z(Y))
+        jac = np.where(self.box, np.log(self.width) - np.logaddexp(0.0, Y) - np.logaddexp(0.0, -Y), 0.0)
+        return lp + jac.sum(axis=1), aux
+
+    def draw(self, Y: np.ndarray, aux: dict, rng: np.random.Generator, **kw) -> tuple[dict, np.ndarray]:
+        return self.sm.draw(self.to_z(Y), aux, rng, **kw)
+
+    def fd_steps(self, y: np.ndarray) -> np.ndarray:
+        h = _fd_steps(self.sm, self.to_z(y))
+        return np.where(self.box, np.minimum(h / np.maximum(self.dz_dy(y), 1e-300), 0.1), h)
+
+
+def _derivatives_in_frame(sm, z: np.ndarray, L: np.ndarray, hu: float):
+    """Value, gradient and Hessian in ``z`` from central differences along the columns of the frame ``L``
+    (steps ``hu`` of each column): along a ridge (the Gaussian process's length against its amplitude,
+    correlated 0.98) steps along the coordinate axes leave the ridge and measure nothing of it."""
+    P = z.size
+    u = np.full(P, float(hu))
+    lp, _ = sm.evaluate(z[None, :] + stencil(np.zeros(P), u) @ L.T)
+    if not np.all(np.isfinite(lp)):
+        return lp[0], None, None
+    f0, g_u, H_u = derivatives(lp, u)
+    Linv = np.linalg.inv(L)
+    return f0, Linv.T @ g_u, Linv.T @ H_u @ Linv
+
+
+def _inside_step(sm, z: np.ndarray, L: np.ndarray, hu: float) -> float:
+    """``hu`` shrunk so that every stencil point stays inside the prior box."""
+    reach = np.abs(L)
+    if L.shape[1] > 1:                                   # the pair points reach two columns at once
+        top2 = -np.sort(-reach, axis=1)[:, :2]
+        reach = top2.sum(axis=1)
+    else:
+        reach = reach[:, 0]
+    room = np.minimum(z - sm.lo, sm.hi - z) / 1.01
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = np.where(reach > 0, room / (hu * reach), np.inf)
+    f = float(np.min(ratio))
+    return hu * min(1.0, f) if f > 0 else hu
+
+
 def _newton(sm: ScaleMarginal, z0: np.ndarray, max_iter: int = 40) -> tuple[_Basin | None, str, int]:
     """The mode and Laplace covariance of the basin of ``z0``: damped Newton steps on finite-difference
-    derivatives whose steps grow to half a Laplace sd - the curvature averaged over the posterior's width,
-    not the local one: the log density is rough on small scales in the contact offset (each data point
-    the contact passes), and its local curvature can be a hundred times the width's.  Steps stay inside
-    the prior box.  Returns (basin or None, why not, evaluations)."""
+    derivatives taken in the frame of the current Laplace covariance (its Cholesky columns), steps half a
+    Laplace sd - the curvature averaged over the posterior's width, not the local one: the log density is
+    rough on small scales in the contact offset (each data point the contact passes), and its local
+    curvature can be a hundred times the width's; and along a ridge only steps in its own frame measure
+    it.  Steps stay inside the prior box.  Returns (basin or None, why not, evaluations)."""
     z = np.array(z0, dtype=float)
-    h = _fd_steps(sm, z)
-    h0 = h.copy()
+    h0 = _fd_steps(sm, z)
+    L = np.diag(h0)              # the frame: unit steps along its columns; at first the coordinate steps
+    hu, laplace = 1.0, False
     evals = 0
     why = "no finite posterior density around the start"
     for _ in range(max_iter):
-        room = np.minimum(z - sm.lo, sm.hi - z) / 1.01
-        h = np.minimum(h, np.where(room > 0, room, h))
-        f0, g, H = _derivatives(sm, z, h)
+        step = _inside_step(sm, z, L, hu)
+        f0, g, H = _derivatives_in_frame(sm, z, L, step)
         evals += 1 + 2 * z.size * z.size
         if g is None:
             if not np.isfinite(f0):
                 return None, why, evals
-            h = h * 0.25
-            if np.all(h < 1e-6 * h0):
+            hu *= 0.25
+            if hu < 1e-6:
                 return None, "the posterior density is not finite around its mode", evals
             continue
         try:
             cov = np.linalg.inv(-H)
-            np.linalg.cholesky(cov)
+            L_new = np.linalg.cholesky(cov)
             delta = cov @ g
+            alphas = np.array([1.0, 0.5, 0.25, 0.1, 0.03, 0.0])
         except np.linalg.LinAlgError:
+            # uphill along the gradient's signs in the frame, as far as it climbs (a start on a plateau -
+            # the Gaussian process's length at two point spacings, where it is white noise - is far from
+            # the mode in units of the finite-difference steps)
             cov = None
-            delta = np.sign(g) * 3.0 * h
-            h = 0.5 * h                          # a curvature averaged over less of a skewed posterior
-        alphas = np.array([1.0, 0.5, 0.25, 0.1, 0.03, 0.0])
+            delta = L @ (np.sign(L.T @ g) * 3.0 * step)
+            alphas = np.array([300.0, 100.0, 30.0, 10.0, 3.0, 1.0, 0.3, 0.0])
+            if laplace:
+                hu *= 0.5                        # a curvature averaged over less of a skewed posterior
         cand = z[None, :] + alphas[:, None] * delta[None, :]
         lp, _ = sm.evaluate(cand)
         evals += alphas.size
@@ -397,17 +502,57 @@ def _newton(sm: ScaleMarginal, z0: np.ndarray, max_iter: int = 40) -> tuple[_Bas
         z = cand[best]
         why = "Newton's method found no mode with a negative-definite Hessian"
         if cov is None:
+            if not laplace and alphas[best] == 0.0:
+                hu *= 4.0      # rough at the finite-difference steps (d0 between data points): a wider stencil
             continue
-        sd = np.sqrt(np.diag(cov))
-        h_new = np.clip(0.5 * sd, 1e-4 * h0, 1e6 * h0)
-        settled = np.all(np.abs(h_new - h) <= 0.2 * h)
-        h = h_new
-        if settled and np.all(np.abs(alphas[best] * delta) <= 0.05 * sd):
+        # settled: the new covariance within 20 % in sd of the frame's, and the last step < 0.05 sd
+        if laplace:
+            w = np.linalg.solve(L, np.linalg.solve(L, cov).T)
+            ev = np.linalg.eigvalsh(0.5 * (w + w.T))
+            settled = bool(np.all((ev >= 1 / 1.44) & (ev <= 1.44)))
+        else:
+            settled = False
+        L, hu, laplace = L_new, 0.5, True
+        moved = np.linalg.solve(L, alphas[best] * delta)
+        if settled and np.all(np.abs(moved) <= 0.05):
+            sd = np.sqrt(np.diag(cov))
             at = [sm.names[k] for k in range(z.size) if z[k] - sd[k] < sm.lo[k] or z[k] + sd[k] > sm.hi[k]]
             if at:
                 return None, f"the posterior reaches a prior bound within one sd of its mode ({', '.join(at)})", evals
             return _Basin(z, float(f0), cov), "", evals
     return None, why, evals
+
+
+#: A coordinate whose mode lies within this many (Laplace) sd of a bound of its box is kept in logit
+#: coordinates when the others are straightened against it (:func:`_straighten`).
+NEAR_BOUND_SD = 3.0
+
+
+def _straighten(sm: ScaleMarginal, space: _Unbounded, basins: list[_Basin]) -> tuple[list[_Basin], _Unbounded, int]:
+    """The basins again in coordinates where only what lies near a bound of its box is in logit, and the
+    other coordinates sheared against it (their regression on it at the best basin, from its Laplace
+    covariance carried back to ``z``): a ridge straight in ``z`` stays straight.  Returns the basins, their
+    space and the evaluations; the given ones where nothing lies near a bound or Newton's method finds
+    nothing there."""
+    best = max(basins, key=lambda b: b.log_post)
+    J = space.dz_dy(best.mode)
+    zm = space.to_z(best.mode)
+    cz = best.cov * np.outer(J, J)
+    sd = np.sqrt(np.diag(cz))
+    near = space.box & (np.minimum(zm - sm.lo, sm.hi - zm) < NEAR_BOUND_SD * sd)
+    K, F = np.flatnonzero(near), np.flatnonzero(~near)
+    if K.size == 0 or F.size == 0:
+        return basins, space, 0
+    shear = np.zeros((sm.ndim, sm.ndim))
+    shear[np.ix_(F, K)] = cz[np.ix_(F, K)] @ np.linalg.inv(cz[np.ix_(K, K)])
+    new = _Unbounded(sm, logit=near, shear=shear, anchor=zm)
+    out, evals = [], 0
+    for b in basins:
+        nb, _, n = _newton(new, new.to_y(space.to_z(b.mode)))
+        evals += n
+        if nb is not None:
+            out.append(nb)
+    return (out, new, evals) if out else (basins, space, evals)
 
 
 def _mahalanobis(b: _Basin, x: np.ndarray) -> np.ndarray:
@@ -417,9 +562,13 @@ def _mahalanobis(b: _Basin, x: np.ndarray) -> np.ndarray:
 
 def _basins(sm: ScaleMarginal, starts: list[np.ndarray]) -> tuple[list[_Basin], str, int]:
     out, why, evals = [], "", 0
+    tried: list[np.ndarray] = []
     for z0 in starts:
-        if any(_mahalanobis(b, z0) < 9.0 for b in out):
+        # inside a basin found, or (nearly) the same start again (the scan's best node is the least-squares start)
+        if any(_mahalanobis(b, z0) < 9.0 for b in out) or \
+                any(np.all(np.abs(z0 - t) <= 10.0 * _fd_steps(sm, t)) for t in tried):
             continue
+        tried.append(z0)
         b, reason, n = _newton(sm, z0)
         evals += n
         if b is None:
@@ -719,20 +868,34 @@ def posterior(mpost: MarginalPosterior, starts: list[dict], rng: np.random.Gener
             zs.append(sm.pack(s))
         except (KeyError, ValueError, ZeroDivisionError):
             continue
-    basins, why, evals = ([], "it found no basin before", 0) if "laplace" in _skip else _basins(sm, zs)
+    # three or more parameters (importance sampling): the basins in coordinates without bounds
+    space = _Unbounded(sm) if sm.ndim > GRID_MAX_DIM else sm
+    ys = [space.to_y(z) for z in zs] if space is not sm else zs
+    basins, why, evals = ([], "it found no basin before", 0) if "laplace" in _skip else _basins(space, ys)
     rec["evaluations"] += evals
+    if basins and space is not sm:
+        basins, space, evals = _straighten(sm, space, basins)
+        rec["evaluations"] += evals
+        rec["coordinates"] = {"logit": [n for n, b in zip(sm.names, space.box, strict=True) if b],
+                              "sheared": [] if space.shear is None else
+                              [n for n, row in zip(sm.names, space.shear, strict=True) if np.any(row)]}
     basins.sort(key=lambda b: -b.log_post)
     if basins:
         top = basins[0].log_post
         basins = [b for b in basins if b.log_post > top - 30.0]
-        z_best = basins[0].mode
+        z_best = space.to_z(basins[0].mode) if space is not sm else basins[0].mode
     else:
         lp0, _ = sm.evaluate(np.array(zs))
         if not np.any(np.isfinite(lp0)):
             return Outcome(False, why or "no finite posterior density at the starts", record=rec)
         z_best = zs[int(np.argmax(lp0))]
-    rec["basins"] = [{"mode": dict(zip(sm.names, map(float, b.mode), strict=True)), "log_post": b.log_post,
-                      "sd": dict(zip(sm.names, map(float, np.sqrt(np.diag(b.cov))), strict=True))} for b in basins]
+    rec["basins"] = []
+    for b in basins:
+        mode, sd = b.mode, np.sqrt(np.diag(b.cov))
+        if space is not sm:                             # back in the parameters' own coordinates
+            mode, sd = space.to_z(b.mode), sd * space.dz_dy(b.mode)
+        rec["basins"].append({"mode": dict(zip(sm.names, map(float, mode), strict=True)), "log_post": b.log_post,
+                              "sd": dict(zip(sm.names, map(float, sd), strict=True))})
     _, aux0 = sm.evaluate(z_best[None, :])
     near = [(name, min(zs3)) for name, zs3 in sm.z_scores(aux0, 0).items() if min(zs3) < Z_MIN]
     if near and sm.exact_k is None:
@@ -749,7 +912,7 @@ def posterior(mpost: MarginalPosterior, starts: list[dict], rng: np.random.Gener
     tried = []
     if basins:
         how = _by_grid if sm.ndim <= GRID_MAX_DIM else _by_importance
-        out = _finish(how(sm, basins, rng, n_draws, quantile_tol if how is _by_grid else min_ess, rec), rec, rng,
+        out = _finish(how(space, basins, rng, n_draws, quantile_tol if how is _by_grid else min_ess, rec), rec, rng,
                       n_draws, max_k, min_ess)
         if out.ok:
             rec.pop("near_bound", None)
@@ -827,7 +990,8 @@ class _Section:
 PROFILE_NODES = 241
 
 
-#: Rounds of adaptation of the profile proposal, and proposals per round.
+#: Rounds of adaptation of the profile proposal (and of the importance sampler's), and proposals per round
+#: of the profile sampler.
 ADAPT_ROUNDS, ADAPT_DRAWS = 3, 800
 #: Smallest importance efficiency (ESS per draw) after the adaptation for the final rounds to be drawn.
 MIN_EFFICIENCY = 0.07
@@ -1076,24 +1240,82 @@ def _by_grid(sm, basins, rng, n_draws, tol, rec) -> Outcome:
 _mvt_logpdf = t_logpdf
 
 
+def _t_mixture_draw(comps: list[tuple[float, np.ndarray, np.ndarray]], n: int, rng: np.random.Generator):
+    """``n`` draws (n, P) from a mixture of multivariate t (weight, mean, Cholesky factor of the scale)."""
+    w = np.array([c[0] for c in comps])
+    which = rng.choice(len(comps), size=n, p=w / w.sum())
+    Z = np.empty((n, comps[0][1].size))
+    for j, (_, mu, chol) in enumerate(comps):
+        sel = which == j
+        k = int(sel.sum())
+        g = rng.chisquare(_T_DOF, size=k) / _T_DOF
+        Z[sel] = mu + (rng.standard_normal((k, mu.size)) @ chol.T) / np.sqrt(g)[:, None]
+    return Z
+
+
+def _t_mixture_logpdf(comps: list[tuple[float, np.ndarray, np.ndarray]], Z: np.ndarray) -> np.ndarray:
+    w = np.array([c[0] for c in comps])
+    w = w / w.sum()
+    return logsumexp(np.stack([math.log(wj) + _mvt_logpdf(Z, mu, chol, _T_DOF)
+                               for wj, (_, mu, chol) in zip(w, comps, strict=True)]), axis=0)
+
+
 def _by_importance(sm, basins, rng, n_draws, min_ess, rec) -> Outcome:
+    """Adaptive multiple importance sampling (Cornuet, Marin, Mira & Robert 2012): the first proposal a
+    mixture of multivariate t at the basins' Laplace approximations; while the Pareto-smoothed weights are
+    unreliable or too few, a t refitted to the weighted draws so far (its covariance widened by the
+    weights' own spread) joins it, and every draw is weighted against the mixture of all rounds'
+    proposals.  A direction the Laplace curvature measures too narrow (the contact offset, rough on the
+    scale of the data's spacing and loose on the scale of its prior) is found by the first round's
+    weights and covered by the next."""
     rec["path"] = "importance"
     n_prop = max(3 * n_draws, int(2.5 * min_ess))
     logdet = np.array([np.sum(np.log(np.diag(b.chol))) for b in basins])
     logmix = np.array([b.log_post for b in basins]) + logdet
     mix = np.exp(logmix - logsumexp(logmix))
-    which = rng.choice(len(basins), size=n_prop, p=mix / mix.sum())
     scale = 1.2                                     # a little wider than the Laplace normal
-    Z = np.empty((n_prop, sm.ndim))
-    for j, b in enumerate(basins):
-        sel = which == j
-        k = int(sel.sum())
-        g = rng.chisquare(_T_DOF, size=k) / _T_DOF
-        Z[sel] = b.mode + scale * (rng.standard_normal((k, sm.ndim)) @ b.chol.T) / np.sqrt(g)[:, None]
-    lq = logsumexp(np.stack([np.log(mix[j]) + _mvt_logpdf(Z, b.mode, scale * b.chol, _T_DOF)
-                             for j, b in enumerate(basins)]), axis=0)
-    lp, aux = sm.evaluate(Z)
-    rec["evaluations"] += n_prop
-    rec["near_bound"] = _near_bound(sm, aux, np.isfinite(lp))
-    v, logw_beta = sm.draw(Z, aux, rng)
-    return Outcome(True, values=(v, lp - lq + logw_beta), record=rec)
+    laplace = [(float(m), b.mode, scale * b.chol) for m, b in zip(mix, basins, strict=True)]
+    proposals, sizes, Zs, lps, auxs, history = [laplace], [], [], [], [], []
+    # rounds of a third of the draws wanted: a poor Laplace mixture costs little before its refits
+    size, adapt_left, extended = max(1000, n_prop // 3), ADAPT_ROUNDS, False
+    while True:
+        Z = _t_mixture_draw(proposals[-1], size, rng)
+        lpz, aux = sm.evaluate(Z)
+        rec["evaluations"] += size
+        Zs.append(Z)
+        lps.append(lpz)
+        auxs.append(aux)
+        sizes.append(size)
+        Zall, lpall = np.concatenate(Zs), np.concatenate(lps)
+        n = float(sum(sizes))
+        lq = logsumexp(np.stack([math.log(m / n) + _t_mixture_logpdf(q, Zall)
+                                 for q, m in zip(proposals, sizes, strict=True)]), axis=0)
+        slw, k, ess = _psis(lpall - lq)
+        history.append({"draws": int(Zall.shape[0]), "pareto_k": k, "importance_ess": ess})
+        if k <= MAX_K and ess >= min_ess:
+            break
+        if k <= MAX_K and ess / n >= MIN_EFFICIENCY and not extended:
+            # reliable, too few: once more of the same, as many as the efficiency so far asks for
+            extended = True
+            proposals.append(proposals[-1])
+            size = int(min(4 * n_prop, max(n_prop // 3, math.ceil(1.3 * min_ess * n / max(ess, 1.0) - n))))
+            continue
+        if adapt_left == 0:
+            break          # said by the caller (k-hat or ESS), rather than after thousands more evaluations
+        adapt_left -= 1
+        w = np.exp(slw - logsumexp(slw))
+        mean = w @ Zall
+        d = Zall - mean
+        cov = np.einsum("n,ni,nj->ij", w, d, d) / max(1.0 - float(w @ w), 1e-12)
+        try:
+            chol = np.linalg.cholesky(cov)
+        except np.linalg.LinAlgError:
+            chol = 2.0 * laplace[0][2]
+        # the refitted t, and the first round's mixture at a fifth (a defensive component: Hesterberg 1995)
+        proposals.append([(0.8, mean, 1.5 * chol), *[(0.2 * wj, mu, c) for wj, mu, c in laplace]])
+        size = max(1000, n_prop // 3)
+    aux = {key: np.concatenate([a[key] for a in auxs]) for key in auxs[0]}
+    rec["importance_rounds"] = history
+    rec["near_bound"] = _near_bound(sm, aux, np.isfinite(lpall))
+    v, logw_beta = sm.draw(Zall, aux, rng)
+    return Outcome(True, values=(v, lpall - lq + logw_beta), record=rec)
