@@ -111,7 +111,10 @@ class ScaleMarginal:
                                 f"({', '.join([mpost.exact or '', *mpost.sampled_amplitudes]).strip(', ')})")
         if nm.ratios:
             # against long emcee runs T0's 5 % quantile came out 0.42 sd off on a wavy curve and the
-            # baseline's 0.17 sd on a real-like one (the profile sampler): not yet the same posterior
+            # baseline's 0.17 sd on a real-like one (the profile sampler); with the importance sampler in
+            # coordinates without bounds the Gaussian process's amplitude came out 0.39 sd short at its
+            # 95 % quantile on one real-like curve and T0's 95 % 0.20 sd off on another, a third within
+            # 0.1 sd (2026-12-19): not yet the same posterior
             raise NotApplicable(f"noise={mpost.noise!r}: the deterministic path is not yet verified against emcee "
                                 "for Gaussian-process noise")
         self.mpost, self.nm = mpost, nm
@@ -1311,8 +1314,10 @@ def _by_importance(sm, basins, rng, n_draws, min_ess, rec) -> Outcome:
             chol = np.linalg.cholesky(cov)
         except np.linalg.LinAlgError:
             chol = 2.0 * laplace[0][2]
-        # the refitted t, and the first round's mixture at a fifth (a defensive component: Hesterberg 1995)
-        proposals.append([(0.8, mean, 1.5 * chol), *[(0.2 * wj, mu, c) for wj, mu, c in laplace]])
+        # the refitted t, the same twice as wide (a tail the weights so far could not show) and the first
+        # round's mixture (defensive components: Hesterberg 1995)
+        proposals.append([(0.7, mean, 1.5 * chol), (0.15, mean, 3.0 * chol),
+                          *[(0.15 * wj, mu, c) for wj, mu, c in laplace]])
         size = max(1000, n_prop // 3)
     aux = {key: np.concatenate([a[key] for a in auxs]) for key in auxs[0]}
     rec["importance_rounds"] = history
