@@ -217,6 +217,45 @@ def test_a_straight_ridge_stays_straight():
     assert line["importance_ess"] > 2 * bent["importance_ess"]
 
 
+class _TwoBasins(_Target):
+    """Two basins on [0, 1]² x R: 70 % with x0 ~ Beta(6, 1.3) (piled at 1), x1 ~ N(0.6, 0.05²) and
+    x2 | x0 ~ N(3 x0, 0.02²) (a ridge against x0's bound); 30 % with x0 ~ N(0.3, 0.05²), x1 ~ Beta(0.9, 30)
+    (piled at 0) and x2 ~ N(0, 1)."""
+
+    lo, hi = np.array([0.0, 0.0, -np.inf]), np.array([1.0, 1.0, np.inf])
+
+    def evaluate(self, Z):
+        from scipy.stats import beta, norm
+        Z = np.atleast_2d(Z)
+        x0, x1, x2 = Z.T
+        with np.errstate(divide="ignore", invalid="ignore"):
+            a = (math.log(0.7) + beta.logpdf(x0, 6.0, 1.3) + norm.logpdf(x1, 0.6, 0.05)
+                 + norm.logpdf(x2, 3.0 * x0, 0.02))
+            b = math.log(0.3) + norm.logpdf(x0, 0.3, 0.05) + beta.logpdf(x1, 0.9, 30.0) + norm.logpdf(x2)
+            lp = np.logaddexp(a, b)
+        inside = (x0 > 0) & (x0 < 1) & (x1 > 0) & (x1 < 1)
+        return np.where(inside, lp, -np.inf), {}
+
+
+def test_straightening_keeps_every_basin():
+    """A ridge against a bound in one basin, a coordinate piled at its bound in the other: the shear that
+    straightens the first must not lose the second (a hostile review found 0 % where 30 % belongs, with
+    k-hat and ESS passing); the importance draws give each basin its mass."""
+    target = _TwoBasins()
+    plain = quadrature._Unbounded(target)
+    starts = [plain.to_y(np.array([0.85, 0.6, 2.55])), plain.to_y(np.array([0.3, 0.06, 0.0]))]
+    basins, _, _ = quadrature._basins(plain, starts)
+    assert len(basins) == 2
+    straight, space, _ = quadrature._straighten(target, plain, basins)
+    assert len(straight) == 2
+    rec = {"evaluations": 0}
+    out = quadrature._by_importance(space, straight, np.random.default_rng(5), 1000, 1000.0, rec)
+    out = quadrature._finish(out, rec, np.random.default_rng(6), 4000, quadrature.MAX_K, 1000.0)
+    assert out.ok, out.reason
+    share = float(np.mean(out.values["x1"] < 0.3))
+    assert abs(share - 0.3) < 0.04, share
+
+
 def test_importance_sampler_refits_a_poor_laplace_proposal():
     """Laplace approximations far too narrow (sd a tenth of the truth's) give unreliable first weights; the
     refitted proposals recover the known posterior (x0's Beta(2, 5) mean and sd, x2's mean 4 E[x0]) with

@@ -394,12 +394,21 @@ class _Unbounded:
         self.shear = shear
         self.anchor = np.zeros(sm.ndim) if anchor is None else np.asarray(anchor, dtype=float)
         # a sheared coordinate's box is slanted in these coordinates: rows outside it have zero density
-        free_lo, free_hi = (sm.lo, sm.hi) if shear is None else (-np.inf, np.inf)
-        self.lo = np.where(self.box, -np.inf, free_lo)
-        self.hi = np.where(self.box, np.inf, free_hi)
+        self.sheared = np.zeros(sm.ndim, bool) if shear is None else np.any(shear != 0, axis=1)
+        self.lo = np.where(self.box | self.sheared, -np.inf, sm.lo)
+        self.hi = np.where(self.box | self.sheared, np.inf, sm.hi)
 
     def __getattr__(self, name):
+        if name.startswith("__") or "sm" not in self.__dict__:       # copy and pickle ask before __init__
+            raise AttributeError(name)
         return getattr(self.__dict__["sm"], name)
+
+    def z_covariance(self, y: np.ndarray, cov: np.ndarray) -> np.ndarray:
+        """A covariance (P, P) in these coordinates at ``y`` carried to ``z`` (the delta method)."""
+        J = np.diag(self.dz_dy(y))
+        if self.shear is not None:
+            J = (np.eye(self.ndim) + self.shear) @ J
+        return J @ cov @ J.T
 
     def to_z(self, Y: np.ndarray) -> np.ndarray:
         Y = np.asarray(Y, dtype=float)
@@ -460,6 +469,10 @@ def _inside_step(sm, z: np.ndarray, L: np.ndarray, hu: float) -> float:
     return hu * min(1.0, f) if f > 0 else hu
 
 
+#: Largest widening of the first finite-difference stencil (in its own steps) where the density is rough or flat.
+MAX_STENCIL = 1e4
+
+
 def _newton(sm: ScaleMarginal, z0: np.ndarray, max_iter: int = 40) -> tuple[_Basin | None, str, int]:
     """The mode and Laplace covariance of the basin of ``z0``: damped Newton steps on finite-difference
     derivatives taken in the frame of the current Laplace covariance (its Cholesky columns), steps half a
@@ -505,8 +518,8 @@ def _newton(sm: ScaleMarginal, z0: np.ndarray, max_iter: int = 40) -> tuple[_Bas
         z = cand[best]
         why = "Newton's method found no mode with a negative-definite Hessian"
         if cov is None:
-            if not laplace and alphas[best] == 0.0:
-                hu *= 4.0      # rough at the finite-difference steps (d0 between data points): a wider stencil
+            if not laplace and not lp[best] > f0 and hu < MAX_STENCIL:
+                hu *= 4.0      # rough at the finite-difference steps (d0 between data points), or flat: wider
             continue
         # settled: the new covariance within 20 % in sd of the frame's, and the last step < 0.05 sd
         if laplace:
@@ -529,33 +542,43 @@ def _newton(sm: ScaleMarginal, z0: np.ndarray, max_iter: int = 40) -> tuple[_Bas
 #: A coordinate whose mode lies within this many (Laplace) sd of a bound of its box is kept in logit
 #: coordinates when the others are straightened against it (:func:`_straighten`).
 NEAR_BOUND_SD = 3.0
+#: A coordinate correlated more than this with one near a bound is sheared against it (:func:`_straighten`).
+SHEAR_CORRELATION = 0.5
 
 
 def _straighten(sm: ScaleMarginal, space: _Unbounded, basins: list[_Basin]) -> tuple[list[_Basin], _Unbounded, int]:
-    """The basins again in coordinates where only what lies near a bound of its box is in logit, and the
-    other coordinates sheared against it (their regression on it at the best basin, from its Laplace
-    covariance carried back to ``z``): a ridge straight in ``z`` stays straight.  Returns the basins, their
-    space and the evaluations; the given ones where nothing lies near a bound or Newton's method finds
-    nothing there."""
+    """The basins again in coordinates where a coordinate correlated with one that lies near a bound of its
+    box (at any basin) is sheared against it - its regression on it at the best basin, from its Laplace
+    covariance carried back to ``z`` - instead of taken in logit: a ridge straight in ``z`` stays straight.
+    Returns the basins, their space and the evaluations; the given ones where nothing needs a shear or
+    Newton's method does not find every basin again."""
     best = max(basins, key=lambda b: b.log_post)
-    J = space.dz_dy(best.mode)
+    near = np.zeros(sm.ndim, bool)
+    for b in basins:
+        zb, sd = space.to_z(b.mode), np.sqrt(np.diag(space.z_covariance(b.mode, b.cov)))
+        near |= space.box & (np.minimum(zb - sm.lo, sm.hi - zb) < NEAR_BOUND_SD * sd)
     zm = space.to_z(best.mode)
-    cz = best.cov * np.outer(J, J)
+    cz = space.z_covariance(best.mode, best.cov)
     sd = np.sqrt(np.diag(cz))
-    near = space.box & (np.minimum(zm - sm.lo, sm.hi - zm) < NEAR_BOUND_SD * sd)
-    K, F = np.flatnonzero(near), np.flatnonzero(~near)
-    if K.size == 0 or F.size == 0:
+    K = np.flatnonzero(near)
+    if K.size == 0:
+        return basins, space, 0
+    corr = np.abs(cz[:, K]) / np.outer(sd, sd[K])
+    shear_rows = np.flatnonzero(~near & (np.max(corr, axis=1) > SHEAR_CORRELATION))
+    if shear_rows.size == 0:
         return basins, space, 0
     shear = np.zeros((sm.ndim, sm.ndim))
-    shear[np.ix_(F, K)] = cz[np.ix_(F, K)] @ np.linalg.inv(cz[np.ix_(K, K)])
-    new = _Unbounded(sm, logit=near, shear=shear, anchor=zm)
+    shear[np.ix_(shear_rows, K)] = cz[np.ix_(shear_rows, K)] @ np.linalg.inv(cz[np.ix_(K, K)])
+    logit = np.ones(sm.ndim, bool)
+    logit[shear_rows] = False
+    new = _Unbounded(sm, logit=logit, shear=shear, anchor=zm)
     out, evals = [], 0
     for b in basins:
         nb, _, n = _newton(new, new.to_y(space.to_z(b.mode)))
         evals += n
         if nb is not None:
             out.append(nb)
-    return (out, new, evals) if out else (basins, space, evals)
+    return (out, new, evals) if len(out) == len(basins) else (basins, space, evals)
 
 
 def _mahalanobis(b: _Basin, x: np.ndarray) -> np.ndarray:
@@ -896,7 +919,7 @@ def posterior(mpost: MarginalPosterior, starts: list[dict], rng: np.random.Gener
     for b in basins:
         mode, sd = b.mode, np.sqrt(np.diag(b.cov))
         if space is not sm:                             # back in the parameters' own coordinates
-            mode, sd = space.to_z(b.mode), sd * space.dz_dy(b.mode)
+            mode, sd = space.to_z(b.mode), np.sqrt(np.diag(space.z_covariance(b.mode, b.cov)))
         rec["basins"].append({"mode": dict(zip(sm.names, map(float, mode), strict=True)), "log_post": b.log_post,
                               "sd": dict(zip(sm.names, map(float, sd), strict=True))})
     _, aux0 = sm.evaluate(z_best[None, :])
@@ -914,9 +937,9 @@ def posterior(mpost: MarginalPosterior, starts: list[dict], rng: np.random.Gener
         return out
     tried = []
     if basins:
-        how = _by_grid if sm.ndim <= GRID_MAX_DIM else _by_importance
-        out = _finish(how(space, basins, rng, n_draws, quantile_tol if how is _by_grid else min_ess, rec), rec, rng,
-                      n_draws, max_k, min_ess)
+        found = (_by_grid(space, basins, rng, n_draws, quantile_tol, rec) if sm.ndim <= GRID_MAX_DIM else
+                 _by_importance(space, basins, rng, n_draws, min_ess, rec, max_k=max_k))
+        out = _finish(found, rec, rng, n_draws, max_k, min_ess)
         if out.ok:
             rec.pop("near_bound", None)
             return out
@@ -1263,7 +1286,7 @@ def _t_mixture_logpdf(comps: list[tuple[float, np.ndarray, np.ndarray]], Z: np.n
                                for wj, (_, mu, chol) in zip(w, comps, strict=True)]), axis=0)
 
 
-def _by_importance(sm, basins, rng, n_draws, min_ess, rec) -> Outcome:
+def _by_importance(sm, basins, rng, n_draws, min_ess, rec, max_k: float = MAX_K) -> Outcome:
     """Adaptive multiple importance sampling (Cornuet, Marin, Mira & Robert 2012): the first proposal a
     mixture of multivariate t at the basins' Laplace approximations; while the Pareto-smoothed weights are
     unreliable or too few, a t refitted to the weighted draws so far (its covariance widened by the
@@ -1280,7 +1303,7 @@ def _by_importance(sm, basins, rng, n_draws, min_ess, rec) -> Outcome:
     laplace = [(float(m), b.mode, scale * b.chol) for m, b in zip(mix, basins, strict=True)]
     proposals, sizes, Zs, lps, auxs, history = [laplace], [], [], [], [], []
     # rounds of a third of the draws wanted: a poor Laplace mixture costs little before its refits
-    size, adapt_left, extended = max(1000, n_prop // 3), ADAPT_ROUNDS, False
+    size, adapt_left, extended, refits = max(1000, n_prop // 3), ADAPT_ROUNDS, False, 0
     while True:
         Z = _t_mixture_draw(proposals[-1], size, rng)
         lpz, aux = sm.evaluate(Z)
@@ -1295,9 +1318,9 @@ def _by_importance(sm, basins, rng, n_draws, min_ess, rec) -> Outcome:
                                  for q, m in zip(proposals, sizes, strict=True)]), axis=0)
         slw, k, ess = _psis(lpall - lq)
         history.append({"draws": int(Zall.shape[0]), "pareto_k": k, "importance_ess": ess})
-        if k <= MAX_K and ess >= min_ess:
+        if k <= max_k and ess >= 1.2 * min_ess:       # a margin: the linear variables' weights join later
             break
-        if k <= MAX_K and ess / n >= MIN_EFFICIENCY and not extended:
+        if k <= max_k and ess / n >= MIN_EFFICIENCY and not extended:
             # reliable, too few: once more of the same, as many as the efficiency so far asks for
             extended = True
             proposals.append(proposals[-1])
@@ -1306,6 +1329,7 @@ def _by_importance(sm, basins, rng, n_draws, min_ess, rec) -> Outcome:
         if adapt_left == 0:
             break          # said by the caller (k-hat or ESS), rather than after thousands more evaluations
         adapt_left -= 1
+        refits += 1
         w = np.exp(slw - logsumexp(slw))
         mean = w @ Zall
         d = Zall - mean
@@ -1321,6 +1345,7 @@ def _by_importance(sm, basins, rng, n_draws, min_ess, rec) -> Outcome:
         size = max(1000, n_prop // 3)
     aux = {key: np.concatenate([a[key] for a in auxs]) for key in auxs[0]}
     rec["importance_rounds"] = history
+    rec["importance_refits"] = refits
     rec["near_bound"] = _near_bound(sm, aux, np.isfinite(lpall))
     v, logw_beta = sm.draw(Zall, aux, rng)
     return Outcome(True, values=(v, lpall - lq + logw_beta), record=rec)

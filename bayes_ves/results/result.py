@@ -352,9 +352,10 @@ def method_lines(d: dict) -> list[str]:
             how = (f"deterministic posterior: importance sampling over {where}, d0 from its profile on "
                    f"{prof.get('nodes', '?')} nodes ({drawn} proposals)")
         else:
-            rounds = len(m.get("importance_rounds", [])) or 1
+            refits = int(m.get("importance_refits", 0))
             how = (f"deterministic posterior: importance sampling over {where} ({m['n_proposals']} proposals"
-                   + (f" in {rounds} rounds, the Laplace mixture refitted to the weights" if rounds > 1 else "") + ")")
+                   + (f"; the Laplace mixture refitted to the weights {refits} time{'s' * (refits > 1)}" if refits
+                      else "") + ")")
         return [f"{how}; {', '.join(m['integrated_out'])} integrated out exactly; Pareto k {m['pareto_k']:.2f}, "
                 f"importance ESS {m['importance_ess']:.0f}; {m['evaluations']} evaluations; {d['wall_time_s']:.2f} s"]
     taus = [t for t in d["tau"].values() if t is not None]
