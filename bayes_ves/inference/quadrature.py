@@ -113,8 +113,8 @@ class ScaleMarginal:
             # against long emcee runs T0's 5 % quantile came out 0.42 sd off on a wavy curve and the
             # baseline's 0.17 sd on a real-like one (the profile sampler); with the importance sampler in
             # coordinates without bounds the Gaussian process's amplitude came out 0.39 sd short at its
-            # 95 % quantile on one real-like curve and T0's 95 % 0.20 sd off on another, a third within
-            # 0.1 sd (2026-12-19): not yet the same posterior
+            # 95 % quantile on one of three real-like curves, the other two within 0.1 sd (2026-12-19):
+            # not yet the same posterior
             raise NotApplicable(f"noise={mpost.noise!r}: the deterministic path is not yet verified against emcee "
                                 "for Gaussian-process noise")
         self.mpost, self.nm = mpost, nm
