@@ -56,7 +56,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.special import expit, gammainc, gammaincc, gammaincinv, gammaln, log_ndtr, logit, logsumexp, ndtr, ndtri
 
-from bayes_ves.errors import BadValueError, BayesVesError
+from bayes_ves.errors import BadNameError, BadValueError, BayesVesError
 from bayes_ves.inference._finite_differences import derivatives, stencil
 from bayes_ves.inference.importance import psis_ess, t_logpdf
 from bayes_ves.inference.marginal import NUISANCE, Z_MIN, MarginalPosterior, prior_at_means, solve_block
@@ -400,7 +400,7 @@ class _Unbounded:
 
     def __getattr__(self, name):
         if name.startswith("__") or "sm" not in self.__dict__:       # copy and pickle ask before __init__
-            raise AttributeError(name)
+            raise BadNameError(f"{type(self).__name__} has no attribute {name!r}")
         return getattr(self.__dict__["sm"], name)
 
     def z_covariance(self, y: np.ndarray, cov: np.ndarray) -> np.ndarray:
