@@ -346,10 +346,6 @@ class ScaleMarginal:
 
 
 # -- the search for basins ------------------------------------------------------------------
-def _fd_steps(sm, z: np.ndarray) -> np.ndarray:
-    return sm.fd_steps(z)
-
-
 def _derivatives(sm: ScaleMarginal, z: np.ndarray, h: np.ndarray):
     """Value, gradient and Hessian at ``z`` by central differences (one vectorized evaluation)."""
     lp, _ = sm.evaluate(stencil(z, h))
@@ -436,7 +432,7 @@ class _Unbounded:
         return self.sm.draw(self.to_z(Y), aux, rng, **kw)
 
     def fd_steps(self, y: np.ndarray) -> np.ndarray:
-        h = _fd_steps(self.sm, self.to_z(y))
+        h = self.sm.fd_steps(self.to_z(y))
         return np.where(self.box, np.minimum(h / np.maximum(self.dz_dy(y), 1e-300), 0.1), h)
 
 
@@ -481,7 +477,7 @@ def _newton(sm: ScaleMarginal, z0: np.ndarray, max_iter: int = 40) -> tuple[_Bas
     curvature can be a hundred times the width's; and along a ridge only steps in its own frame measure
     it.  Steps stay inside the prior box.  Returns (basin or None, why not, evaluations)."""
     z = np.array(z0, dtype=float)
-    h0 = _fd_steps(sm, z)
+    h0 = sm.fd_steps(z)
     L = np.diag(h0)              # the frame: unit steps along its columns; at first the coordinate steps
     hu, laplace = 1.0, False
     evals = 0
@@ -592,7 +588,7 @@ def _basins(sm: ScaleMarginal, starts: list[np.ndarray]) -> tuple[list[_Basin], 
     for z0 in starts:
         # inside a basin found, or (nearly) the same start again (the scan's best node is the least-squares start)
         if any(_mahalanobis(b, z0) < 9.0 for b in out) or \
-                any(np.all(np.abs(z0 - t) <= 10.0 * _fd_steps(sm, t)) for t in tried):
+                any(np.all(np.abs(z0 - t) <= 10.0 * sm.fd_steps(t)) for t in tried):
             continue
         tried.append(z0)
         b, reason, n = _newton(sm, z0)
@@ -902,9 +898,8 @@ def posterior(mpost: MarginalPosterior, starts: list[dict], rng: np.random.Gener
     if basins and space is not sm:
         basins, space, evals = _straighten(sm, space, basins)
         rec["evaluations"] += evals
-        rec["coordinates"] = {"logit": [n for n, b in zip(sm.names, space.box, strict=True) if b],
-                              "sheared": [] if space.shear is None else
-                              [n for n, row in zip(sm.names, space.shear, strict=True) if np.any(row)]}
+        rec["coordinates"] = {what: [n for n, b in zip(sm.names, mask, strict=True) if b]
+                              for what, mask in (("logit", space.box), ("sheared", space.sheared))}
     basins.sort(key=lambda b: -b.log_post)
     if basins:
         top = basins[0].log_post
@@ -1009,7 +1004,7 @@ class _Section:
         return self.sm.evaluate(self.full(Z))
 
     def fd_steps(self, z):
-        return _fd_steps(self.sm, self.full(z)[0])[self.keep]
+        return self.sm.fd_steps(self.full(z)[0])[self.keep]
 
 
 #: Nodes of the contact offset's profile (coarse over the prior range, then over where it has mass).
@@ -1021,6 +1016,46 @@ PROFILE_NODES = 241
 ADAPT_ROUNDS, ADAPT_DRAWS = 3, 800
 #: Smallest importance efficiency (ESS per draw) after the adaptation for the final rounds to be drawn.
 MIN_EFFICIENCY = 0.07
+
+
+class _Rounds:
+    """The rounds of adaptive multiple importance sampling (Cornuet, Marin, Mira & Robert 2012): every draw
+    so far (``Z``, ``lp``), weighted against the mixture of all rounds' proposals, each in proportion to its
+    draws (``lq``); the Pareto-smoothed log weights ``slw``, their ``k`` and ``ess``, and the ``history``."""
+
+    def __init__(self, sm, rec: dict) -> None:
+        self.sm, self.rec = sm, rec
+        self.logqs, self.sizes, self.Zs, self.lps, self.auxs, self.history = [], [], [], [], [], []
+
+    @property
+    def n(self) -> float:
+        return float(sum(self.sizes))
+
+    def add(self, Z: np.ndarray, logq) -> tuple[np.ndarray, dict]:
+        """The draws ``Z`` (n, P) of a proposal whose log density is ``logq(Z)``: evaluated, and every
+        draw's weight renewed.  Returns this round's log densities (n,) and what the draws need."""
+        lpz, aux = self.sm.evaluate(Z)
+        self.rec["evaluations"] += Z.shape[0]
+        for store, x in ((self.logqs, logq), (self.sizes, Z.shape[0]), (self.Zs, Z), (self.lps, lpz),
+                         (self.auxs, aux)):
+            store.append(x)
+        self.Z, self.lp = np.concatenate(self.Zs), np.concatenate(self.lps)
+        self.lq = logsumexp(np.stack([math.log(m / self.n) + q(self.Z)
+                                      for q, m in zip(self.logqs, self.sizes, strict=True)]), axis=0)
+        self.slw, self.k, self.ess = _psis(self.lp - self.lq)
+        self.history.append({"draws": int(self.Z.shape[0]), "pareto_k": self.k, "importance_ess": self.ess})
+        return lpz, aux
+
+    def aux(self) -> dict:
+        return {key: np.concatenate([a[key] for a in self.auxs]) for key in self.auxs[0]}
+
+    def finish(self, rng: np.random.Generator) -> Outcome:
+        """Every parameter drawn at the draws, with their log importance weights; the amplitudes'
+        nearness to a bound recorded."""
+        aux = self.aux()
+        self.rec["near_bound"] = _near_bound(self.sm, aux, np.isfinite(self.lp))
+        v, logw_beta = self.sm.draw(self.Z, aux, rng)
+        return Outcome(True, values=(v, self.lp - self.lq + logw_beta), record=self.rec)
 
 
 def _nelder_mead(sec: _Section, x0: np.ndarray, rec: dict) -> np.ndarray:
@@ -1043,7 +1078,7 @@ def _start_covariance(sec: _Section, psi: np.ndarray) -> np.ndarray:
     finite-difference Hessian with its eigenvalues floored (a direction the data hardly determine - the
     Gaussian process's length against its amplitude - gets a wide proposal, not a failure)."""
     cap = np.where(np.isfinite(sec.hi - sec.lo), (sec.hi - sec.lo) / 4.0, 1.0)
-    h = np.minimum(_fd_steps(sec, psi) * 30.0, cap / 10.0)
+    h = np.minimum(sec.fd_steps(psi) * 30.0, cap / 10.0)
     room = np.minimum(psi - sec.lo, sec.hi - psi) / 1.01
     h = np.minimum(h, np.where(room > 0, room, h))
     _, _, H = _derivatives(sec, psi, h)
@@ -1125,31 +1160,15 @@ def _by_profile(sm, z_best, rng, n_draws, min_ess, rec) -> Outcome:
             out = out + _mvt_logpdf(Z[:, keep] - centre + st["mean"], st["mean"], scale * chol, _T_DOF)
         return out
 
-    # adaptive multiple importance sampling (Cornuet, Marin, Mira & Robert 2012): each round's proposal
-    # refitted to the weighted draws so far, every draw weighted against the mixture of all rounds' proposals
-    states, Zs, lps, auxs, sizes, history = [], [], [], [], [], []
-
-    def mixture_logq(Z):
-        n = float(sum(sizes))
-        return logsumexp(np.stack([math.log(m / n) + logq(st, Z) for st, m in zip(states, sizes, strict=True)]),
-                         axis=0)
+    # adaptive multiple importance sampling: each round's proposal refitted to the weighted draws so far
+    rounds = _Rounds(sm, rec)
 
     def run_round(st, n):
-        Z = propose(st, n)
-        lpz, aux = sm.evaluate(Z)
-        rec["evaluations"] += n
-        states.append(st)
-        Zs.append(Z)
-        lps.append(lpz)
-        auxs.append(aux)
-        sizes.append(n)
-        Zall, lpall = np.concatenate(Zs), np.concatenate(lps)
-        slw, kk, ess = _psis(lpall - mixture_logq(Zall))
-        history.append({"draws": int(Zall.shape[0]), "pareto_k": kk, "importance_ess": ess})
-        return Zall, slw, ess, aux, lpz
+        return rounds.add(propose(st, n), lambda Z, st=st: logq(st, Z))
 
     for r in range(ADAPT_ROUNDS):
-        Zall, slw, ess, aux, lpz = run_round(state, ADAPT_DRAWS)
+        lpz, aux = run_round(state, ADAPT_DRAWS)
+        Zall, slw, ess = rounds.Z, rounds.slw, rounds.ess
         if r == 0:
             name, z = _near_bound(sm, aux, np.isfinite(lpz))
             if name is not None and z < Z_MIN:
@@ -1176,23 +1195,19 @@ def _by_profile(sm, z_best, rng, n_draws, min_ess, rec) -> Outcome:
                 state = dict(state, mean=mean, slope=slope, d_ref=d_ref, cov=new)
             except np.linalg.LinAlgError:
                 pass
-    eff = history[-1]["importance_ess"] / history[-1]["draws"]
+    last = rounds.history[-1]
+    eff = last["importance_ess"] / last["draws"]
     if not eff >= MIN_EFFICIENCY:
         # hopeless within the budget: say so now rather than after thousands more evaluations
-        last = history[-1]
         return Outcome(False, f"the adapted proposal's efficiency is {eff:.1%} (ESS {last['importance_ess']:.0f} of "
                               f"{last['draws']} draws), too low for {min_ess:.0f} effective draws", record=rec)
     n_final = max(3 * n_draws, int(2.5 * min_ess), int(1.3 * min_ess / eff))
     for _ in range(2):
-        Zall, slw, ess, _, _ = run_round(state, n_final)
-        if ess >= 1.2 * min_ess:
+        run_round(state, n_final)
+        if rounds.ess >= 1.2 * min_ess:
             break
-    aux = {key: np.concatenate([a[key] for a in auxs]) for key in auxs[0]}
-    lpall = np.concatenate(lps)
-    rec["near_bound"] = _near_bound(sm, aux, np.isfinite(lpall))
-    v, logw_beta = sm.draw(Zall, aux, rng)
-    rec["profile"] = {"nodes": int(d.size), "range": [float(a), float(b)], "rounds": history}
-    return Outcome(True, values=(v, lpall - mixture_logq(Zall) + logw_beta), record=rec)
+    rec["profile"] = {"nodes": int(d.size), "range": [float(a), float(b)], "rounds": rounds.history}
+    return rounds.finish(rng)
 
 
 def _refit(g: _Grid, basins: list[_Basin]) -> list[_Basin]:
@@ -1301,38 +1316,26 @@ def _by_importance(sm, basins, rng, n_draws, min_ess, rec, max_k: float = MAX_K)
     mix = np.exp(logmix - logsumexp(logmix))
     scale = 1.2                                     # a little wider than the Laplace normal
     laplace = [(float(m), b.mode, scale * b.chol) for m, b in zip(mix, basins, strict=True)]
-    proposals, sizes, Zs, lps, auxs, history = [laplace], [], [], [], [], []
+    rounds, proposal = _Rounds(sm, rec), laplace
     # rounds of a third of the draws wanted: a poor Laplace mixture costs little before its refits
     size, adapt_left, extended, refits = max(1000, n_prop // 3), ADAPT_ROUNDS, False, 0
     while True:
-        Z = _t_mixture_draw(proposals[-1], size, rng)
-        lpz, aux = sm.evaluate(Z)
-        rec["evaluations"] += size
-        Zs.append(Z)
-        lps.append(lpz)
-        auxs.append(aux)
-        sizes.append(size)
-        Zall, lpall = np.concatenate(Zs), np.concatenate(lps)
-        n = float(sum(sizes))
-        lq = logsumexp(np.stack([math.log(m / n) + _t_mixture_logpdf(q, Zall)
-                                 for q, m in zip(proposals, sizes, strict=True)]), axis=0)
-        slw, k, ess = _psis(lpall - lq)
-        history.append({"draws": int(Zall.shape[0]), "pareto_k": k, "importance_ess": ess})
+        rounds.add(_t_mixture_draw(proposal, size, rng), lambda Z, q=proposal: _t_mixture_logpdf(q, Z))
+        k, ess, n = rounds.k, rounds.ess, rounds.n
         if k <= max_k and ess >= 1.2 * min_ess:       # a margin: the linear variables' weights join later
             break
         if k <= max_k and ess / n >= MIN_EFFICIENCY and not extended:
             # reliable, too few: once more of the same, as many as the efficiency so far asks for
             extended = True
-            proposals.append(proposals[-1])
             size = int(min(4 * n_prop, max(n_prop // 3, math.ceil(1.3 * min_ess * n / max(ess, 1.0) - n))))
             continue
         if adapt_left == 0:
             break          # said by the caller (k-hat or ESS), rather than after thousands more evaluations
         adapt_left -= 1
         refits += 1
-        w = np.exp(slw - logsumexp(slw))
-        mean = w @ Zall
-        d = Zall - mean
+        w = np.exp(rounds.slw - logsumexp(rounds.slw))
+        mean = w @ rounds.Z
+        d = rounds.Z - mean
         cov = np.einsum("n,ni,nj->ij", w, d, d) / max(1.0 - float(w @ w), 1e-12)
         try:
             chol = np.linalg.cholesky(cov)
@@ -1340,12 +1343,8 @@ def _by_importance(sm, basins, rng, n_draws, min_ess, rec, max_k: float = MAX_K)
             chol = 2.0 * laplace[0][2]
         # the refitted t, the same twice as wide (a tail the weights so far could not show) and the first
         # round's mixture (defensive components: Hesterberg 1995)
-        proposals.append([(0.7, mean, 1.5 * chol), (0.15, mean, 3.0 * chol),
-                          *[(0.15 * wj, mu, c) for wj, mu, c in laplace]])
+        proposal = [(0.7, mean, 1.5 * chol), (0.15, mean, 3.0 * chol), *[(0.15 * wj, mu, c) for wj, mu, c in laplace]]
         size = max(1000, n_prop // 3)
-    aux = {key: np.concatenate([a[key] for a in auxs]) for key in auxs[0]}
-    rec["importance_rounds"] = history
+    rec["importance_rounds"] = rounds.history
     rec["importance_refits"] = refits
-    rec["near_bound"] = _near_bound(sm, aux, np.isfinite(lpall))
-    v, logw_beta = sm.draw(Zall, aux, rng)
-    return Outcome(True, values=(v, lpall - lq + logw_beta), record=rec)
+    return rounds.finish(rng)
