@@ -140,6 +140,28 @@ def test_two_dimensional_grid_converges_on_a_real_like_curve():
     assert d["evaluations"] < 5000
 
 
+def test_a_grid_that_cannot_converge_stops_before_its_last_halving(monkeypatch):
+    """d0 x rho of an AR(1) curve: the quantiles move 0.05-0.10 sd at step 1/2 and still 0.04 at 1/4 (limit
+    0.01), every time.  The step-1/4 grid (four times the cells) is skipped once the change at 1/2 exceeds
+    GRID_GAIN x the limit, the record says why, and the posterior is the one the full grid's failure led to
+    (the grid draws no random numbers)."""
+    c = simulate_curve(T0=0.76e-3, K_A=0.026, radius=11.4e-6, n_points=2000, max_depth_m=6e-6, noise_sd=20e-12,
+                       d0=120e-9, ar1_rho=0.9, rng=300)
+    gain = quadrature.GRID_GAIN
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        short = fit(c, seed=3, noise="ar1", max_draws=1000)
+        monkeypatch.setattr(quadrature, "GRID_GAIN", math.inf)
+        full = fit(c, seed=3, noise="ar1", max_draws=1000)
+    a, b = short.diagnostics["method"], full.diagnostics["method"]
+    assert a["method"] == b["method"] == PosteriorPath.PROFILE_IMPORTANCE, (a["method"], b["method"])
+    assert [h["step"] for h in a["grid"]] == [1.0, 0.5] and [h["step"] for h in b["grid"]] == [1.0, 0.5, 0.25]
+    assert a["grid"][-1]["quantile_change_sd"] > gain * quadrature.QUANTILE_TOL
+    assert "would not converge" in a["tried"][0] and "did not converge" in b["tried"][0]
+    assert b["evaluations"] - a["evaluations"] == b["grid"][-1]["cells"]
+    assert np.allclose(short.samples("T0"), full.samples("T0"), rtol=1e-10)
+
+
 class _Target:
     """A known posterior in the shape the importance path sees (``evaluate``, ``draw``, a prior box):
     x0 ~ Beta(2, 5) on [0, 1] (piled towards its lower bound), x1 ~ N(0, 1), x2 | x0 ~ N(4 x0, 0.3²)."""

@@ -33,7 +33,9 @@ half-angle), has 1-5 dimensions:
   exact for a normal posterior; a node belongs to the basin nearest in that basin's metric.  The
   step is halved (``h`` = 1, 1/2, 1/4, 1/8) until halving it moves every reported quantile (5, 50,
   95 % of every parameter, the amplitudes and the noise scale included) by less than
-  :data:`QUANTILE_TOL` of its sd; that change is recorded as the grid's error estimate.
+  :data:`QUANTILE_TOL` of its sd; that change is recorded as the grid's error estimate.  When only
+  the last halving is left and the change would have to shrink more than :data:`GRID_GAIN`-fold in
+  it, the grid stops (it would fail) and the next path runs.
 * **3 or more: importance sampling** from a mixture of multivariate-t distributions (4 degrees of
   freedom) at the basins' Laplace approximations, Pareto-smoothed (PSIS; Vehtari, Simpson, Gelman,
   Yao & Gabry 2024, JMLR 25:72); k-hat <= :data:`MAX_K` and importance ESS >= :data:`MIN_ESS`
@@ -76,6 +78,12 @@ MIN_ESS = 1000.0
 QUANTILE_TOL = 0.01
 _QUANTILES = (0.05, 0.5, 0.95)
 _STEPS = (1.0, 0.5, 0.25, 0.125)
+#: The largest shrink of the quantile change in one halving of the step that a grid is counted on to show
+#: (grids that converge show 4-8x: d0 x half-angle 0.036 -> 0.005 sd).  When only the last halving is left and
+#: the change would have to shrink more than this, the grid stops there: its last halving, 2^P times the
+#: cells of all the steps before it, would fail (d0 x rho of AR(1) curves: 0.05-0.10 sd at step 1/2 and
+#: 0.04 at 1/4, every time)
+GRID_GAIN = 6.0
 _T_DOF = 4.0
 #: Nodes of the scale's conditional over which an exact amplitude's prior is averaged.
 EXACT_NODES = 8
@@ -731,14 +739,17 @@ def _truncated_moments(u: np.ndarray, step: float) -> tuple[np.ndarray, np.ndarr
 
 
 def _mixture_quantiles(w: np.ndarray, mu: np.ndarray, sd: np.ndarray, q=_QUANTILES) -> np.ndarray:
-    """Quantiles of the normal mixture sum_c w_c N(mu_c, sd_c) by bisection (``w`` normalised)."""
+    """Quantiles of the normal mixtures sum_c w_c N(mu_cr, sd_cr), one per column r, by bisection (``w`` (K,)
+    normalised; ``mu``, ``sd`` (K, R)); returns (R, len(q)).  All columns and quantiles bisect together."""
     sd = np.maximum(sd, 1e-300)
-    lo = np.full(len(q), float(np.min(mu - 10 * sd)))
-    hi = np.full(len(q), float(np.max(mu + 10 * sd)))
-    target = np.asarray(q, dtype=float)
+    nq = len(q)
+    lo = np.repeat(np.min(mu - 10 * sd, axis=0)[:, None], nq, axis=1)
+    hi = np.repeat(np.max(mu + 10 * sd, axis=0)[:, None], nq, axis=1)
+    target = np.asarray(q, dtype=float)[None, :]
+    inv = 1.0 / sd[:, :, None]
     for _ in range(60):
-        mid = 0.5 * (lo + hi)
-        cdf = np.sum(w[None, :] * ndtr((mid[:, None] - mu[None, :]) / sd[None, :]), axis=1)
+        mid = 0.5 * (lo + hi)                                            # (R, Q)
+        cdf = np.einsum("k,krq->rq", w, ndtr((mid[None, :, :] - mu[:, :, None]) * inv))
         below = cdf < target
         lo, hi = np.where(below, mid, lo), np.where(below, hi, mid)
     return 0.5 * (lo + hi)
@@ -790,7 +801,8 @@ def _grid_quantiles(sm: ScaleMarginal, g: _Grid, basins: list[_Basin]) -> tuple[
     mus.append(s_hat[:, None])
     sds.append(np.sqrt(s_hat**2 / (2 * sm.m) + ds)[:, None])
     mu, sd = np.concatenate(mus, axis=1), np.concatenate(sds, axis=1)       # (K, P + M + 1)
-    qs = np.array([_mixture_quantiles(w, mu[:, j], sd[:, j]) for j in range(mu.shape[1])])
+    qs = np.empty((mu.shape[1], len(_QUANTILES)))
+    qs[1:] = _mixture_quantiles(w, mu[:, 1:], sd[:, 1:])
     # the first parameter depends on the first whitened coordinate alone (the frames are lower-triangular
     # Cholesky factors): the cells' exact CDFs there (a normal per cell errs by O(step) in its quantiles,
     # which for d0 - nearly one cell wide along that axis - kept a 2-d grid from converging)
@@ -1248,7 +1260,8 @@ def _by_grid(sm, basins, rng, n_draws, tol, rec) -> Outcome:
         basins = _refit(g, basins)
     prev = None
     history = []
-    for step in _STEPS[:4 if sm.ndim == 1 else 3]:
+    steps = _STEPS[:4 if sm.ndim == 1 else 3]
+    for i, step in enumerate(steps):
         for _ in range(4):
             g = _grid(sm, basins, step, width)
             rec["evaluations"] += int(g.x.shape[0])
@@ -1263,6 +1276,14 @@ def _by_grid(sm, basins, rng, n_draws, tol, rec) -> Outcome:
             history.append({"step": step, "cells": int(g.x.shape[0]), "quantile_change_sd": err})
             if err < tol:
                 break
+            if i == len(steps) - 2 and err > GRID_GAIN * tol:
+                # only the last halving is left, and it costs 2^P times this grid's cells
+                rec.update({"grid": history, "grid_width_sd": width, "edge_mass": g.edge_mass,
+                            "quantile_error_sd": err})
+                return Outcome(False, f"the grid would not converge: halving the step to {step:g} sd moved a "
+                                      f"quantile by {err:.3f} sd, and the last halving would have to shrink that "
+                                      f"{err / tol:.0f}-fold to reach the limit ({tol:g} sd), more than the "
+                                      f"{GRID_GAIN:g}-fold a converging grid shows", record=rec)
         else:
             history.append({"step": step, "cells": int(g.x.shape[0]), "quantile_change_sd": None})
         prev = q
