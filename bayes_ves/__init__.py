@@ -30,6 +30,7 @@ from bayes_ves.errors import (
     IdentifiabilityWarning,
     NoSignalError,
     OutputError,
+    PriorConflictWarning,
     ResultFileError,
 )
 from bayes_ves.inference.config import ModelSpec, SamplerSettings
@@ -83,6 +84,7 @@ __all__ = [
     "OutputError",
     "Preprocessing",
     "Prior",
+    "PriorConflictWarning",
     "Priors",
     "ResultFileError",
     "SamplerSettings",

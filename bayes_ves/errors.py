@@ -22,6 +22,7 @@ __all__ = [
     "NoSignalError",
     "NumericalError",
     "OutputError",
+    "PriorConflictWarning",
     "ResultFileError",
 ]
 
@@ -74,3 +75,8 @@ class ConvergenceWarning(BayesVesWarning):
 
 class IdentifiabilityWarning(BayesVesWarning):
     """A parameter is not determined by the data: piled on a prior bound, or spanning its prior."""
+
+
+class PriorConflictWarning(BayesVesWarning):
+    """The data contradict a measured value given with its uncertainty (the radius with ``radius_sd``, the
+    half-angle with ``half_angle_sd_deg``): the posterior lies far outside the measurement."""

@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 
 import bayes_ves as bv
-from bayes_ves.errors import ConvergenceWarning, IdentifiabilityWarning, NoSignalError
+from bayes_ves.errors import ConvergenceWarning, IdentifiabilityWarning, NoSignalError, PriorConflictWarning
 from bayes_ves.models.likelihood import Param
-from bayes_ves.priors.distributions import LogUniform, Uniform
-from bayes_ves.results.identify import identifiability
+from bayes_ves.priors.distributions import LogUniform, Normal, Uniform
+from bayes_ves.results.identify import CONFLICT_SD, identifiability, prior_conflicts
 
 
 @pytest.fixture(scope="module")
@@ -54,6 +54,43 @@ def test_flags_on_bound_and_not_identified():
     assert "Measure the vesicle radius" in f["radius"]["message"]
     assert f["K_A"]["status"] == "not_identified" and f["K_A"]["interval_fraction"] > 0.8
     assert f["d0"]["status"] == "ok"
+
+
+def test_a_measurement_the_data_contradict_is_said():
+    """A normal prior is a measurement: a posterior median more than CONFLICT_SD prior sd from it is reported,
+    with the numbers and what to check; within it, or under a prior that is not a measurement, nothing."""
+    rng = np.random.default_rng(3)
+    measured = [Param("radius", Normal(10e-6, 1e-6, lo=2e-6, hi=50e-6), False),
+                Param("half_angle_deg", Normal(18.0, 2.0, lo=10.0, hi=40.0), False)]
+    far = {"radius": rng.normal(4.3e-6, 0.5e-6, 4000), "half_angle_deg": rng.normal(22.0, 1.5, 4000)}
+    out = prior_conflicts(far, measured)
+    assert len(out) == 1, out                                    # the half-angle is 2 sd off: no conflict
+    assert "radius" in out[0] and "5.7 prior sd below the measured 10 ± 1 µm" in out[0], out[0]
+    assert "--radius unknown" in out[0]
+    high = prior_conflicts({"half_angle_deg": rng.normal(18.0 + 1.01 * CONFLICT_SD * 2.0, 0.5, 4000)}, measured)
+    assert len(high) == 1 and "above the measured 18 ± 2 deg" in high[0] and "--half-angle" in high[0]
+    assert prior_conflicts({"radius": rng.normal(4.3e-6, 0.5e-6, 4000)},
+                           [Param("radius", LogUniform(2e-6, 50e-6), False)]) == []
+
+
+def test_a_real_curve_that_contradicts_its_measured_radius_warns(tmp_path):
+    """The shipped JPK curve with a radius "measured" as 10 ± 1 µm: the curve puts it near 4 µm (5-6 sd off).
+    The fit says so - a PriorConflictWarning, kept in the result and in its file - instead of printing the
+    compromise as a clean measurement."""
+    pytest.importorskip("afmformats")
+    from pathlib import Path
+
+    from bayes_ves.results.result import load_result
+
+    c = bv.load_curve(Path(bv.__file__).parent / "data" / "fmt-jpk-fd_spot3-0192.jpk-force")
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        r = bv.fit(c, radius=10e-6, radius_sd=1e-6, half_angle_sd_deg=2.0, noise="ar1", seed=2)
+    said = [str(w.message) for w in caught if issubclass(w.category, PriorConflictWarning)]
+    assert len(said) == 1 and "contradict the measured radius" in said[0], said
+    assert float(r.summary.loc["radius", "q95"]) < 7e-6
+    assert said[0] in r.warnings
+    assert said[0] in load_result(r.to_netcdf(tmp_path / "r.nc")).warnings
 
 
 def test_unmeasured_radius_on_a_shallow_curve_is_flagged(curve):

@@ -19,14 +19,14 @@ import numpy as np
 import pandas as pd
 
 from bayes_ves._version import __version__
-from bayes_ves.errors import ConvergenceWarning, IdentifiabilityWarning
+from bayes_ves.errors import ConvergenceWarning, IdentifiabilityWarning, PriorConflictWarning
 from bayes_ves.inference.checks import baseline_checks, model_checks, tilt_gain
 from bayes_ves.inference.config import ModelSpec, SamplerSettings, canonical
 from bayes_ves.inference.engine import Chain
 from bayes_ves.models.likelihood import LogPosterior
 from bayes_ves.physics.indenters import indenter_to_dict
 from bayes_ves.priors.parameters import PARAMETERS, unit
-from bayes_ves.results.identify import identifiability
+from bayes_ves.results.identify import identifiability, prior_conflicts
 from bayes_ves.results.replay import force_group, predictive_arrays, predictive_draw_index
 from bayes_ves.results.result import FitResult, summary_json
 from bayes_ves.results.states import Amplitudes
@@ -139,7 +139,10 @@ def build_result(curve, lpost: LogPosterior, spec: ModelSpec, settings: SamplerS
         warnings.warn(w, ConvergenceWarning, stacklevel=4)
     for w in flagged:
         warnings.warn(w, IdentifiabilityWarning, stacklevel=4)
-    warns += flagged
+    conflicts = prior_conflicts(posterior, lpost.params)
+    for w in conflicts:
+        warnings.warn(w, PriorConflictWarning, stacklevel=4)
+    warns += flagged + conflicts
     result = FitResult(datatree=dt, summary=summary, diagnostics=diag, warnings=warns)
     # the predictive the checks judged; the pointwise log-likelihood (draws x points, for LOO) is computed on
     # first use, by bayes_ves.results.replay as for a loaded file

@@ -1,4 +1,5 @@
-"""What the data identify: posteriors piled on a prior bound, or spanning the prior.
+"""What the data identify: posteriors piled on a prior bound, or spanning the prior; and measured values
+the data contradict.
 
 For every sampled parameter with a bounded prior, in its sampling variable
 (log10 for scale parameters):
@@ -18,6 +19,11 @@ the contact offset and the geometry (radius, half-angle).  Where one of those is
 not identified, the amplitudes' intervals are conditional on a value the data do not fix: they
 are flagged **conditional** too, naming the parameter (``depends=`` of :func:`identifiability`),
 and carry its reason - never printed as clean measurements.
+
+A parameter given as a measurement with its uncertainty (a normal prior: the radius with ``radius_sd``,
+the half-angle with ``half_angle_sd_deg``) whose posterior median lies more than :data:`CONFLICT_SD`
+prior sd from the measured value is a **conflict** (:func:`prior_conflicts`): the posterior is then a
+compromise between a curve and a measurement that disagree, and neither should be trusted as it stands.
 """
 
 from __future__ import annotations
@@ -26,9 +32,11 @@ import math
 
 import numpy as np
 
+from bayes_ves.priors.distributions import Normal
 from bayes_ves.priors.parameters import PARAMETERS
 
-__all__ = ["EDGE_FRACTION", "EDGE_MASS", "SPAN_FRACTION", "flag_text", "identifiability"]
+__all__ = ["CONFLICT_SD", "EDGE_FRACTION", "EDGE_MASS", "SPAN_FRACTION", "flag_text", "identifiability",
+           "prior_conflicts"]
 
 #: Width of the zone at each end of the prior range, as a fraction of the range.
 EDGE_FRACTION = 0.02
@@ -36,6 +44,18 @@ EDGE_FRACTION = 0.02
 EDGE_MASS = 0.05
 #: Fraction of the prior range a 90 % interval must cover to be "not identified".
 SPAN_FRACTION = 0.5
+#: Distance of a posterior median from the mean of its normal prior (a measured value with its
+#: uncertainty), in prior sd, beyond which the data contradict the measurement (a 3-sd discrepancy has
+#: prior probability 0.3 %).
+CONFLICT_SD = 3.0
+
+#: What to check when the data contradict a measured value (CLI words).
+_CONFLICT_ADVICE = {
+    "radius": "check the measured radius and its unit (CLI --radius, --radius-sd) and the indenter's geometry "
+              "(--half-angle, --sphere); fit with --radius unknown to see what the curve alone says",
+    "half_angle_deg": "check the tip's nominal half-angle (CLI --half-angle, --half-angle-sd) and the vesicle's "
+                      "radius; a worn or tilted tip changes the effective half-angle",
+}
 
 
 def _range(prior, log10: bool) -> tuple[float, float] | None:
@@ -135,4 +155,43 @@ def _own_flags(draws: dict[str, np.ndarray], params) -> dict[str, dict]:
         out[p.name] = {"status": status, "bound": bound, "edge_mass": max(low_mass, high_mass),
                        "interval_fraction": frac, "warn": bool(spec.warn_undetermined and status != "ok"),
                        "message": msg}
+    return out
+
+
+def prior_conflicts(draws: dict[str, np.ndarray], params, *, limit: float = CONFLICT_SD) -> list[str]:
+    """Warnings for the parameters whose posterior contradicts the measured value their normal prior encodes.
+
+    Parameters
+    ----------
+    draws : dict
+        Posterior draws by parameter name (physical units, any shape).
+    params : iterable of bayes_ves.models.likelihood.Param
+        The sampled parameters with their priors; those with a :class:`~bayes_ves.priors.distributions.Normal`
+        prior are checked.
+    limit : float
+        The distance of the posterior median from the prior's mean, in prior sd, beyond which a
+        parameter is reported (default :data:`CONFLICT_SD`).
+
+    Returns
+    -------
+    list of str
+        One message per conflicting parameter (empty when none).
+    """
+    out = []
+    for p in params:
+        if not isinstance(p.prior, Normal) or p.name not in draws:
+            continue
+        med = float(np.median(np.asarray(draws[p.name], dtype=float)))
+        if not math.isfinite(med):
+            continue
+        dist = (med - p.prior.mu) / p.prior.sd
+        if abs(dist) <= limit:
+            continue
+        spec = PARAMETERS[p.name]
+        k, u = spec.display_scale, spec.display_unit
+        advice = _CONFLICT_ADVICE.get(p.name, "check the value and its uncertainty")
+        out.append(f"the data contradict the measured {p.name}: its posterior median {med * k:.3g} {u} lies "
+                   f"{abs(dist):.1f} prior sd {'below' if dist < 0 else 'above'} the measured "
+                   f"{p.prior.mu * k:.3g} ± {p.prior.sd * k:.2g} {u} (more than {limit:g} sd), so the fit is a "
+                   f"compromise between a curve and a measurement that disagree - {advice}")
     return out
