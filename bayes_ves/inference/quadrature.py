@@ -76,6 +76,10 @@ MAX_K = 0.7
 MIN_ESS = 1000.0
 #: The grid is refined until halving its step moves every reported quantile by less than this many sd.
 QUANTILE_TOL = 0.01
+#: The largest Monte Carlo error (in the parameter's sd) of a reported quantile (5, 50, 95 %) of the nested
+#: Laplace sampler's weighted draws (:func:`quantile_mcse`): more draws up to it, emcee beyond.  About the
+#: error of the tail quantiles of a default emcee fit (bulk ESS >= 400).
+QUANTILE_MCSE_MAX = 0.15
 _QUANTILES = (0.05, 0.5, 0.95)
 _STEPS = (1.0, 0.5, 0.25, 0.125)
 #: The largest shrink of the quantile change in one halving of the step that a grid is counted on to show
@@ -117,14 +121,13 @@ class ScaleMarginal:
         if mpost.sampled_amplitudes:
             raise NotApplicable("more than one amplitude's conditional posterior reaches a bound of its prior "
                                 f"({', '.join([mpost.exact or '', *mpost.sampled_amplitudes]).strip(', ')})")
-        if nm.ratios:
-            # against long emcee runs T0's 5 % quantile came out 0.42 sd off on a wavy curve and the
-            # baseline's 0.17 sd on a real-like one (the profile sampler); with the importance sampler in
-            # coordinates without bounds the Gaussian process's amplitude came out 0.39 sd short at its
-            # 95 % quantile on one of three real-like curves, the other two within 0.1 sd (2026-12-19):
-            # not yet the same posterior
+        if len(nm.ratios) > 1 or (nm.ratios and nm.profiled is None):
+            # a single Matern term is integrated by nested Laplace over its length (_by_nested); with one
+            # Laplace approximation the process's amplitude came out 0.39 sd short at its 95 % quantile on a
+            # real-like curve while k-hat and ESS passed.  Two covariance terms (the ripple's besides) are not
+            # yet verified against emcee
             raise NotApplicable(f"noise={mpost.noise!r}: the deterministic path is not yet verified against emcee "
-                                "for Gaussian-process noise")
+                                "for more than one Gaussian-process term")
         self.mpost, self.nm = mpost, nm
         byname = {p.name: p for p in mpost.params}
         if "radius" in byname and isinstance(byname["radius"].prior, LogUniform):
@@ -343,7 +346,10 @@ class ScaleMarginal:
                 L = np.linalg.cholesky(ccov * (s * s)[:, None, None])
                 beta[:, rest] += np.einsum("wij,wj->wi", L, rng.standard_normal((mean.shape[0], len(rest))))
             beta[:, q] = aq
-        v = self.nm.scaled(self.unit_rows(Z), s)
+        # rows outside the prior box (a proposal's tails) carry zero weight: their values at the box's edge
+        inside = np.all((Z >= self.lo) & (Z <= self.hi), axis=1)
+        logw[~inside] = -np.inf
+        v = self.nm.scaled(self.unit_rows(np.clip(Z, self.lo, self.hi)), s)
         for k, name in enumerate(self.linear):
             v[name] = beta[:, k]
         with np.errstate(divide="ignore", invalid="ignore"):
@@ -477,7 +483,8 @@ def _inside_step(sm, z: np.ndarray, L: np.ndarray, hu: float) -> float:
 MAX_STENCIL = 1e4
 
 
-def _newton(sm: ScaleMarginal, z0: np.ndarray, max_iter: int = 40) -> tuple[_Basin | None, str, int]:
+def _newton(sm: ScaleMarginal, z0: np.ndarray, max_iter: int = 40,
+            frame: np.ndarray | None = None) -> tuple[_Basin | None, str, int]:
     """The mode and Laplace covariance of the basin of ``z0``: damped Newton steps on finite-difference
     derivatives taken in the frame of the current Laplace covariance (its Cholesky columns), steps half a
     Laplace sd - the curvature averaged over the posterior's width, not the local one: the log density is
@@ -488,6 +495,8 @@ def _newton(sm: ScaleMarginal, z0: np.ndarray, max_iter: int = 40) -> tuple[_Bas
     h0 = sm.fd_steps(z)
     L = np.diag(h0)              # the frame: unit steps along its columns; at first the coordinate steps
     hu, laplace = 1.0, False
+    if frame is not None:        # a Laplace frame known already (a neighbouring section's Cholesky factor)
+        L, hu, laplace = np.array(frame, dtype=float), 0.5, True
     evals = 0
     why = "no finite posterior density around the start"
     for _ in range(max_iter):
@@ -905,7 +914,9 @@ def posterior(mpost: MarginalPosterior, starts: list[dict], rng: np.random.Gener
     # three or more parameters (importance sampling): the basins in coordinates without bounds
     space = _Unbounded(sm) if sm.ndim > GRID_MAX_DIM else sm
     ys = [space.to_y(z) for z in zs] if space is not sm else zs
-    basins, why, evals = ([], "it found no basin before", 0) if "laplace" in _skip else _basins(space, ys)
+    # a noise model with a profiled parameter (the Gaussian process's length): nested Laplace, no basins
+    nested = sm.nm.profiled is not None and f"log10_{sm.nm.profiled}" in sm.names
+    basins, why, evals = ([], "it found no basin before", 0) if "laplace" in _skip or nested else _basins(space, ys)
     rec["evaluations"] += evals
     if basins and space is not sm:
         basins, space, evals = _straighten(sm, space, basins)
@@ -943,7 +954,14 @@ def posterior(mpost: MarginalPosterior, starts: list[dict], rng: np.random.Gener
         out.record["by_quadrature"] = names[0]
         return out
     tried = []
-    if basins:
+    if nested:
+        out = _finish(_by_nested(sm, z_best, rng, n_draws, min_ess, rec, max_k=max_k), rec, rng, n_draws, max_k,
+                      min_ess)
+        if out.ok:
+            rec.pop("near_bound", None)
+            return out
+        tried.append(f"{rec['path']}: {out.reason}")
+    elif basins:
         found = (_by_grid(space, basins, rng, n_draws, quantile_tol, rec) if sm.ndim <= GRID_MAX_DIM else
                  _by_importance(space, basins, rng, n_draws, min_ess, rec, max_k=max_k))
         out = _finish(found, rec, rng, n_draws, max_k, min_ess)
@@ -953,7 +971,7 @@ def posterior(mpost: MarginalPosterior, starts: list[dict], rng: np.random.Gener
         tried.append(f"{rec['path']}: {out.reason}")
     else:
         tried.append(f"Laplace: {why}")
-    if "d0" in sm.names:
+    if "d0" in sm.names and not nested:
         out = _finish(_by_profile(sm, z_best, rng, n_draws, min_ess, rec), rec, rng, n_draws, max_k, min_ess)
         if out.ok:
             rec["tried"] = tried
@@ -972,25 +990,74 @@ def posterior(mpost: MarginalPosterior, starts: list[dict], rng: np.random.Gener
     return Outcome(False, "; ".join(tried), record=rec)
 
 
+def quantile_mcse(values: dict, slw: np.ndarray, q=_QUANTILES) -> dict[str, list[float]]:
+    """The Monte Carlo standard error of each weighted quantile, in the parameter's sd: for self-normalised
+    importance sampling ``sqrt(sum_i w_i^2 (1[x_i <= xi_q] - q)^2) / f(xi_q)`` (the delta method on the
+    weighted CDF; Hesterberg 1995), ``w`` the normalised Pareto-smoothed weights, the density ``f`` from
+    the weighted mass within 0.1 sd of the quantile.  Per parameter: the errors at ``q``."""
+    w = np.exp(slw - logsumexp(slw))
+    out = {}
+    for name, a in values.items():
+        a = np.asarray(a, dtype=float).reshape(-1)
+        o = np.argsort(a)
+        x, ww = a[o], w[o]
+        mean = ww @ x
+        sd = math.sqrt(max(float(ww @ (x - mean) ** 2), 0.0))
+        if not sd > 0:
+            continue
+        cw = np.cumsum(ww)
+        errs = []
+        for p in q:
+            xi = x[min(int(np.searchsorted(cw, p)), x.size - 1)]
+            f = float(ww[np.abs(x - xi) < 0.1 * sd].sum()) / (0.2 * sd)
+            var = float(np.sum(ww**2 * ((x <= xi) - p) ** 2))
+            errs.append(math.sqrt(var) / (f * sd) if f > 0 else math.inf)
+        out[name] = errs
+    return out
+
+
+def _worst_mcse(values: dict, slw: np.ndarray) -> dict:
+    errs = quantile_mcse(values, slw)
+    worst = max(errs, key=lambda n: max(errs[n]))
+    return {"worst": float(max(errs[worst])), "parameter": worst,
+            "quantile": float(_QUANTILES[int(np.argmax(errs[worst]))])}
+
+
 def _finish(out: Outcome, rec: dict, rng, n_draws, max_k, min_ess) -> Outcome:
-    """Pareto-smoothed weights of a path's weighted draws, their checks, equal-weight resampling."""
+    """Pareto-smoothed weights of a path's weighted draws, their checks, equal-weight resampling.  A path
+    that can draw more (``record["_more"]``, the nested sampler) draws up to three times as many again while
+    the weights are reliable but the importance ESS or the quantiles' Monte Carlo error (:func:`quantile_mcse`)
+    miss their limits, and is judged on that error too."""
     if not out.ok:
         return out
     v, logw = out.values
     slw, k, ess = _psis(logw)
     more = out.record.pop("_more", None)
-    if more is not None and k <= max_k and 0 < ess < min_ess:
-        # reliable weights, too few of them: draw more from the same proposal (at most 4x)
-        n_more = int(min(4 * logw.size, math.ceil(logw.size * (1.3 * min_ess / ess - 1.0))))
-        v2, logw2 = more(n_more)
-        v = {name: np.concatenate([v[name], v2[name]]) for name in v}
-        logw = np.concatenate([logw, logw2])
-        slw, k, ess = _psis(logw)
+    mcse = _worst_mcse(v, slw) if np.isfinite(k) else None
+    if more is not None and k <= max_k and mcse is not None:
+        grow = 0.0
+        if 0 < ess < min_ess:
+            grow = 1.3 * min_ess / ess - 1.0
+        if mcse["worst"] > QUANTILE_MCSE_MAX:
+            grow = max(grow, 1.2 * (mcse["worst"] / QUANTILE_MCSE_MAX) ** 2 - 1.0)
+        if grow > 0:
+            n_more = int(min(3 * logw.size, math.ceil(logw.size * grow)))
+            v2, logw2 = more(n_more)
+            v = {name: np.concatenate([v[name], v2[name]]) for name in v}
+            logw = np.concatenate([logw, logw2])
+            slw, k, ess = _psis(logw)
+            mcse = _worst_mcse(v, slw) if np.isfinite(k) else None
     rec.update({"pareto_k": k, "importance_ess": ess, "n_proposals": int(logw.size)})
+    if rec["path"] != "grid" and mcse is not None:
+        rec["quantile_mcse_sd"] = mcse
     if not k <= max_k:
         return Outcome(False, f"the importance weights are unreliable (Pareto k {k:.2f} > {max_k})", record=rec)
     if rec["path"] != "grid" and ess < min_ess:
         return Outcome(False, f"the importance ESS {ess:.0f} < {min_ess:.0f}", record=rec)
+    if more is not None and mcse is not None and mcse["worst"] > QUANTILE_MCSE_MAX:
+        return Outcome(False, f"the Monte Carlo error of the {mcse['quantile']:.0%} quantile of {mcse['parameter']} "
+                              f"is {mcse['worst']:.2f} sd (limit {QUANTILE_MCSE_MAX:g}): the weights leave part of "
+                              "the posterior to a few draws", record=rec)
     idx = _resample(slw, n_draws, rng)
     return Outcome(True, values={name: np.asarray(a)[idx] for name, a in v.items()}, record=rec)
 
@@ -1369,3 +1436,324 @@ def _by_importance(sm, basins, rng, n_draws, min_ess, rec, max_k: float = MAX_K)
     rec["importance_rounds"] = rounds.history
     rec["importance_refits"] = refits
     return rounds.finish(rng)
+
+
+# -- nested Laplace over a covariance length ----------------------------------------------------------
+#: The nested Laplace sampler's nodes: neighbouring nodes' log masses differ by at most this many nats
+#: wherever the mass is within :data:`PROFILE_DROP` nats of the best node's.
+PROFILE_NAT_STEP = 1.0
+#: Where the sweep over the profiled parameter stops: this many nats below the best node.
+PROFILE_DROP = 14.0
+#: The most nodes of the profiled parameter.
+PROFILE_MAX_NODES = 80
+
+
+def _batched_t_logpdf(X: np.ndarray, mean: np.ndarray, chol: np.ndarray, dof: float) -> np.ndarray:
+    """log density (n,) of multivariate t at rows ``X`` (n, P), each with its own ``mean`` (n, P) and
+    Cholesky factor ``chol`` (n, P, P)."""
+    P = X.shape[1]
+    d = np.linalg.solve(chol, (X - mean)[:, :, None])[:, :, 0]
+    m2 = np.sum(d * d, axis=1)
+    logdet = np.sum(np.log(np.diagonal(chol, axis1=1, axis2=2)), axis=1)
+    return (gammaln(0.5 * (dof + P)) - gammaln(0.5 * dof) - 0.5 * P * math.log(dof * math.pi) - logdet
+            - 0.5 * (dof + P) * np.log1p(m2 / dof))
+
+
+class _Nodes:
+    """The profiled parameter's nodes ``v`` (J,) with, at each, the others' conditional mode (J, P-1) and
+    Laplace covariance (J, P-1, P-1), and the Laplace log mass ``lm`` (J,) of the section."""
+
+    def __init__(self, sm, k: int, rec: dict) -> None:
+        self.sm, self.k, self.rec = sm, k, rec
+        self.v, self.mode, self.cov, self.lm = [], [], [], []
+        self.failed, self.simplex = 0, 0
+
+    def solve(self, value: float, psi0: np.ndarray, cov0: np.ndarray | None) -> bool:
+        sec = _Section(self.sm, self.k, value)
+        b, _, ev = _newton(sec, psi0, frame=None if cov0 is None else np.linalg.cholesky(cov0))
+        self.rec["evaluations"] += ev
+        if b is None and cov0 is not None:          # the neighbour's frame misled it: from the coordinate steps
+            b, _, ev = _newton(sec, psi0)
+            self.rec["evaluations"] += ev
+        if b is None:
+            # Newton's method found no negative-definite Hessian (a rough contact offset, a flat direction):
+            # the simplex's mode and a covariance with its eigenvalues floored, as the profile sampler's
+            psi = _nelder_mead(sec, np.asarray(psi0, dtype=float), self.rec)
+            f = float(sec.evaluate(psi[None, :])[0][0])
+            self.rec["evaluations"] += 1 + 2 * psi.size ** 2
+            if not np.isfinite(f):
+                self.failed += 1
+                return False
+            b = _Basin(psi, f, _start_covariance(sec, psi))
+            self.simplex += 1
+        _, logdet = np.linalg.slogdet(b.cov)
+        self.v.append(float(value))
+        self.mode.append(b.mode)
+        self.cov.append(b.cov)
+        self.lm.append(b.log_post + 0.5 * logdet)
+        return True
+
+    def sorted(self):
+        o = np.argsort(self.v)
+        return (np.asarray(self.v)[o], np.asarray(self.mode)[o], np.asarray(self.cov)[o], np.asarray(self.lm)[o])
+
+    def nearest(self, value: float) -> int:
+        return int(np.argmin(np.abs(np.asarray(self.v) - value)))
+
+
+def _start_node(sm, k: int, z_best: np.ndarray, rec: dict) -> np.ndarray:
+    """``z_best`` with coordinate ``k`` and the ratios moved to the best of a coarse grid over their boxes
+    (the others held): the least-squares start puts the Gaussian process's length at two point spacings,
+    where it is white noise and its amplitude trades against the white noise's - a plateau for Newton."""
+    ratios = [i for i, n in enumerate(sm.names) if n.endswith("_ratio")]
+    axes = [np.linspace(sm.lo[k], sm.hi[k], 13)] + [np.linspace(max(sm.lo[i], -4.0), min(sm.hi[i], 4.0), 17)
+                                                    for i in ratios]
+    grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 1 + len(ratios))
+    rows = np.repeat(z_best[None, :], grid.shape[0], axis=0)
+    rows[:, [k, *ratios]] = grid
+    lp = sm.evaluate(rows)[0]
+    rec["evaluations"] += rows.shape[0]
+    lp0 = sm.evaluate(z_best[None, :])[0][0]
+    rec["evaluations"] += 1
+    best = int(np.argmax(np.where(np.isfinite(lp), lp, -np.inf)))
+    return rows[best] if np.isfinite(lp[best]) and lp[best] > lp0 else z_best
+
+
+def _sweep(sm, k: int, z_best: np.ndarray, rec: dict) -> _Nodes | str:
+    """Nodes of coordinate ``k`` from the best start outwards to either bound of its box or until the Laplace
+    log mass has fallen :data:`PROFILE_DROP` nats below the best, then refined (midpoints) until neighbours
+    differ by at most :data:`PROFILE_NAT_STEP` nats where the mass is within the drop.  A node whose
+    conditional mode is not found is stepped over (at most two in a row).  A string: why not."""
+    lo, hi = float(sm.lo[k]), float(sm.hi[k])
+    keep = [i for i in range(sm.ndim) if i != k]
+    nodes = _Nodes(sm, k, rec)
+    z0 = _start_node(sm, k, np.asarray(z_best, dtype=float), rec)
+    c = float(np.clip(z0[k], lo, hi))
+    if not nodes.solve(c, z0[keep], None):
+        return f"no conditional mode at {sm.names[k]} = {c:.3g}"
+    h = (hi - lo) / 24.0
+    for direction in (1.0, -1.0):
+        prev, here, misses = 0, c, 0
+        while len(nodes.v) < PROFILE_MAX_NODES:
+            if here >= hi if direction > 0 else here <= lo:
+                break
+            here = float(np.clip(here + direction * h, lo, hi))
+            if not nodes.solve(here, nodes.mode[prev], nodes.cov[prev]):
+                misses += 1
+                if misses > 2:
+                    break
+                continue
+            prev, misses = len(nodes.v) - 1, 0
+            if nodes.lm[-1] < max(nodes.lm) - PROFILE_DROP:
+                break
+    for _ in range(6):                                     # refine: midpoints where neighbours differ too much
+        v, mode, cov, lm = nodes.sorted()
+        top = float(np.max(lm))
+        live = np.maximum(lm[1:], lm[:-1]) > top - PROFILE_DROP
+        gap = np.flatnonzero(live & (np.abs(np.diff(lm)) > PROFILE_NAT_STEP) & (np.diff(v) > 1e-3 * h))
+        if gap.size == 0 or len(nodes.v) + gap.size > PROFILE_MAX_NODES:
+            break
+        for g in gap:
+            start = g if lm[g] >= lm[g + 1] else g + 1
+            nodes.solve(0.5 * (v[g] + v[g + 1]), 0.5 * (mode[g] + mode[g + 1]), cov[start])
+    return nodes
+
+
+#: Nodes of the contact offset's conditional profile in the nested Laplace sampler (over its prior range),
+#: the most length nodes it is computed at, and the share of the proposal drawn from it.
+D0_PROFILE_NODES, D0_PROFILED_AT, D0_PROFILE_SHARE = 81, 12, 0.2
+#: The share of the nested sampler's conditional drawn three times as wide (a defensive component).
+WIDE_SHARE = 0.2
+#: Offsets of the Gaussian process's log10 amplitude ratio (in its conditional sd at the node) tried at each
+#: d0 of the contact offset's profile, and the gain (nats) an offset must bring to be taken: a contact away
+#: from the peak is explained by a larger process, whose amplitude moves with it.
+RATIO_OFFSETS, RATIO_GAIN = (-1.0, 0.0, 1.0, 2.5, 5.0), 0.5
+
+
+def _by_nested(sm, z_best, rng, n_draws, min_ess, rec, max_k: float = MAX_K) -> Outcome:
+    """Nested Laplace importance sampling over the noise model's profiled parameter (the Gaussian process's
+    length, :attr:`~bayes_ves.noise.base.NoiseModel.profiled`), as INLA integrates over its hyperparameters
+    (Rue, Martino & Chopin 2009).
+
+    Nodes of the length across its prior range, at each the others' conditional mode and Laplace covariance
+    (Newton, warm-started from the neighbour), and at some of them the contact offset's conditional profile
+    over its whole prior range (with a Gaussian process the contact can have a plateau there, several nats
+    below its peak but a hundred times wider, that no Laplace approximation sees).  The proposal draws the
+    length from the nodes' Laplace masses (log-linear between nodes); the others from a multivariate t at the
+    mode interpolated between the nodes, a share of it three times as wide, and a share with d0 from the
+    nearest profile - a ridge that bends, or runs into the length's bound, is followed node by node.
+    Adaptive: the masses mixed with the weighted draws' histogram and the t widened by their spread while
+    the Pareto-smoothed weights are unreliable or too few.  The final weights correct everything."""
+    rec["path"] = "nested-laplace"
+    k = sm.names.index(f"log10_{sm.nm.profiled}")
+    keep = [i for i in range(sm.ndim) if i != k]
+    nodes = _sweep(sm, k, np.asarray(z_best, dtype=float), rec)
+    if isinstance(nodes, str):
+        return Outcome(False, nodes, record=rec)
+    v, mode, cov, lm = nodes.sorted()
+    rec["nested"] = {"parameter": sm.names[k], "nodes": int(v.size), "failed_nodes": nodes.failed,
+                     "simplex_nodes": nodes.simplex,
+                     "range": [float(v[0]), float(v[-1])]}
+    if v.size < 3:
+        return Outcome(False, f"{v.size} nodes of {sm.names[k]} (the others' conditional modes failed)", record=rec)
+    lo, hi = float(sm.lo[k]), float(sm.hi[k])
+    top = float(np.max(lm))
+    if (v[0] > lo and lm[0] > top - PROFILE_DROP) or (v[-1] < hi and lm[-1] > top - PROFILE_DROP):
+        return Outcome(False, f"the nodes of {sm.names[k]} stop with mass left beyond them "
+                              f"({nodes.failed} conditional modes not found)", record=rec)
+    width = np.diff(v)
+    chol = np.linalg.cholesky(cov)
+    n_prop = max(3 * n_draws, int(2.5 * min_ess))
+    P1 = len(keep)
+    # the contact offset's conditional profile at up to D0_PROFILED_AT nodes with mass
+    i0 = keep.index(sm.names.index("d0")) if "d0" in sm.names else None
+    rest = [i for i in range(P1) if i != i0]
+    if i0 is not None:
+        d_lo, d_hi = float(sm.lo[keep[i0]]), float(sm.hi[keep[i0]])
+        d_edges = np.linspace(d_lo, d_hi, D0_PROFILE_NODES + 1)
+        d_mid = 0.5 * (d_edges[1:] + d_edges[:-1])
+        live = np.flatnonzero(lm > top - PROFILE_DROP)
+        at = np.unique(live[np.round(np.linspace(0, live.size - 1, min(D0_PROFILED_AT, live.size))).astype(int)])
+        prof = np.empty((at.size, D0_PROFILE_NODES))
+        roff = np.zeros((at.size, D0_PROFILE_NODES))
+        ir = keep.index(sm.names.index(f"log10_{sm.nm.ratios[0]}_ratio"))
+        offs = np.asarray(RATIO_OFFSETS)
+        for r, j in enumerate(at):
+            rows = np.empty((D0_PROFILE_NODES, sm.ndim))
+            rows[:, k] = v[j]
+            rows[:, keep] = mode[j]
+            rows[:, keep[i0]] = d_mid
+            shift = offs * math.sqrt(cov[j][ir, ir])
+            R = np.repeat(rows[None], offs.size, axis=0)
+            R[:, :, keep[ir]] += shift[:, None]
+            lps = sm.evaluate(R.reshape(-1, sm.ndim))[0].reshape(offs.size, -1)
+            rec["evaluations"] += lps.size
+            lps = np.where(np.isfinite(lps), lps, -np.inf)
+            at0 = lps[int(np.flatnonzero(offs == 0.0)[0])]
+            b = np.argmax(lps, axis=0)
+            lp = lps[b, np.arange(lps.shape[1])]
+            better = lp > at0 + RATIO_GAIN                  # a shift only where it gains: not the roughness
+            lp = np.where(better, lp, at0)
+            roff[r] = np.where(better, shift[b], 0.0)
+            if not np.any(np.isfinite(lp)):
+                return Outcome(False, f"the contact offset's profile at {sm.names[k]} = {v[j]:.3g} has no finite "
+                                      "density", record=rec)
+            t = np.where(np.isfinite(lp), 0.8 * (lp - np.max(lp[np.isfinite(lp)])), -np.inf)
+            p = np.exp(t)
+            prof[r] = 0.95 * p / p.sum() + 0.05 / D0_PROFILE_NODES
+        d_width = d_edges[1] - d_edges[0]
+        rec["nested"]["d0_profiles"] = int(at.size)
+    share = D0_PROFILE_SHARE if i0 is not None else 0.0
+    st = {"lm": 0.85 * (lm - top), "scale": np.full(P1, 1.2), "mix": 0.05}
+
+    def cells(st):
+        a, b = st["lm"][:-1], st["lm"][1:]
+        s = (b - a) / width
+        with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+            pieces = np.where(np.abs(s * width) > 1e-9, np.exp(a) * np.expm1(s * width) / s, np.exp(a) * width)
+        return s, pieces
+
+    def length_logpdf(st, x):
+        s, pieces = cells(st)
+        j = np.clip(np.searchsorted(v, x, side="right") - 1, 0, v.size - 2)
+        dens = (1 - st["mix"]) * np.exp(st["lm"][:-1][j] + s[j] * (x - v[j])) / pieces.sum() + st["mix"] / width.sum()
+        return np.log(dens)
+
+    def frame(st, x):
+        j = np.clip(np.searchsorted(v, x, side="right") - 1, 0, v.size - 2)
+        f = np.clip((x - v[j]) / width[j], 0.0, 1.0)
+        centre = mode[j] + f[:, None] * (mode[j + 1] - mode[j])
+        near = np.where(f < 0.5, j, j + 1)
+        return centre, st["scale"][None, :, None] * chol[near]
+
+    def profile_row(x):
+        return np.abs(v[at][None, :] - x[:, None]).argmin(axis=1)
+
+    def propose(st, n):
+        s, pieces = cells(st)
+        mass = (1 - st["mix"]) * pieces / pieces.sum() + st["mix"] * width / width.sum()
+        j = rng.choice(width.size, size=n, p=mass / mass.sum())
+        u = rng.uniform(size=n)
+        uni = rng.uniform(size=n) < st["mix"] * (width[j] / width.sum()) / mass[j]
+        with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+            t_exp = np.where(np.abs(s[j] * width[j]) > 1e-9, np.log1p(u * np.expm1(s[j] * width[j])) / s[j],
+                             u * width[j])
+        x = v[j] + np.clip(np.where(uni, u * width[j], t_exp), 0.0, width[j])
+        centre, L = frame(st, x)
+        g = rng.chisquare(_T_DOF, size=n) / _T_DOF
+        wide = np.where(rng.uniform(size=n) < WIDE_SHARE, 3.0, 1.0)
+        Z = np.empty((n, sm.ndim))
+        Z[:, k] = x
+        Z[:, keep] = centre + wide[:, None] * np.einsum("nij,nj->ni", L, rng.standard_normal((n, P1))) \
+            / np.sqrt(g)[:, None]
+        if share > 0:
+            from_prof = np.flatnonzero(rng.uniform(size=n) < share)
+            rows = prof[profile_row(x[from_prof])]
+            c = (rows.cumsum(axis=1) < rng.uniform(size=(from_prof.size, 1))).sum(axis=1)
+            c = np.minimum(c, D0_PROFILE_NODES - 1)
+            Z[from_prof, keep[i0]] = d_edges[c] + rng.uniform(size=from_prof.size) * d_width
+            Z[from_prof, keep[ir]] += roff[profile_row(x[from_prof]), c]
+        return Z
+
+    def logq(st, Z):
+        x = Z[:, k]
+        centre, L = frame(st, x)
+        X = Z[:, keep]
+        cond = np.logaddexp(math.log1p(-WIDE_SHARE) + _batched_t_logpdf(X, centre, L, _T_DOF),
+                            math.log(WIDE_SHARE) + _batched_t_logpdf(X, centre, 3.0 * L, _T_DOF))
+        if share > 0:
+            LL = np.einsum("nij,nkj->nik", L, L)[:, rest][:, :, rest]
+            Lr = np.linalg.cholesky(LL)
+            c = np.clip(((X[:, i0] - d_lo) / d_width).astype(int), 0, D0_PROFILE_NODES - 1)
+            cen = centre.copy()
+            cen[:, ir] += roff[profile_row(x), c]
+            marg = np.logaddexp(math.log1p(-WIDE_SHARE) + _batched_t_logpdf(X[:, rest], cen[:, rest], Lr, _T_DOF),
+                                math.log(WIDE_SHARE) + _batched_t_logpdf(X[:, rest], cen[:, rest], 3.0 * Lr, _T_DOF))
+            inside = (X[:, i0] >= d_lo) & (X[:, i0] <= d_hi)
+            with np.errstate(divide="ignore"):
+                pd = np.where(inside, np.log(prof[profile_row(x), c] / d_width), -np.inf)
+            cond = np.logaddexp(math.log1p(-share) + cond, math.log(share) + pd + marg)
+        return length_logpdf(st, x) + cond
+
+    rounds = _Rounds(sm, rec)
+    size, adapt_left, extended, refits = max(1000, n_prop // 3), ADAPT_ROUNDS, False, 0
+    while True:
+        rounds.add(propose(st, size), lambda Z, st=st: logq(st, Z))
+        kk, ess, n = rounds.k, rounds.ess, rounds.n
+        if kk <= max_k and ess >= 1.2 * min_ess:
+            break
+        if kk <= max_k and ess / n >= MIN_EFFICIENCY and not extended:
+            extended = True
+            size = int(min(4 * n_prop, max(n_prop // 3, math.ceil(1.3 * min_ess * n / max(ess, 1.0) - n))))
+            continue
+        if adapt_left == 0:
+            break
+        adapt_left -= 1
+        refits += 1
+        w = np.exp(rounds.slw - logsumexp(rounds.slw))
+        Zall = rounds.Z
+        j = np.clip(np.searchsorted(v, Zall[:, k], side="right") - 1, 0, v.size - 2)
+        hist = np.bincount(j, weights=w, minlength=width.size)
+        base = np.exp(st["lm"] - np.max(st["lm"]))
+        node_mass = 0.5 * (base / base.sum())
+        node_mass[:-1] += 0.25 * hist / max(hist.sum(), 1e-300)
+        node_mass[1:] += 0.25 * hist / max(hist.sum(), 1e-300)
+        centre, L = frame(st, Zall[:, k])
+        r = np.linalg.solve(L, (Zall[:, keep] - centre)[:, :, None])[:, :, 0]
+        spread = np.sqrt(np.maximum(w @ (r * r), 1e-6))
+        st = {"lm": np.log(np.maximum(node_mass, 1e-300)), "scale": st["scale"] * np.clip(1.3 * spread, 0.8, 3.0),
+              "mix": 0.1}
+        size = max(1000, n_prop // 3)
+    rec["importance_rounds"] = rounds.history
+    rec["importance_refits"] = refits
+
+    def more(n):
+        Z = propose(st, n)
+        lpz, aux = sm.evaluate(Z)
+        rec["evaluations"] += n
+        vals, logw_beta = sm.draw(Z, aux, rng)
+        return vals, lpz - logq(st, Z) + logw_beta
+
+    out = rounds.finish(rng)
+    rec["_more"] = more
+    return out

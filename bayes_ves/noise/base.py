@@ -116,6 +116,12 @@ class NoiseModel:
     #: Amplitudes of further covariance terms, written there as ratios to the scale (their log10 is
     #: the variable; the joint prior of the scale and each amplitude is kept exactly).
     ratios: ClassVar[tuple[str, ...]] = ()
+    #: A shape parameter (sampled in log10) that the deterministic path integrates over on nodes, each with
+    #: the others' conditional Laplace approximation (nested Laplace,
+    #: :func:`bayes_ves.inference.quadrature.posterior`), rather than by importance sampling from one
+    #: Laplace approximation: the Gaussian process's length, whose posterior runs along a ridge with the
+    #: amplitude into the curve's span (None: none).
+    profiled: ClassVar[str | None] = None
 
     def unit_scale(self, v: dict, ratios: dict[str, np.ndarray]) -> dict:
         """The rows ``v`` at unit scale: the scale set to 1 and each of :attr:`ratios` to its ratio

@@ -28,7 +28,7 @@ class GPNoiseModel(NoiseModel):
     name = "gp"
     parameters = ("sigma", "gp_sigma", "gp_length")
     description = ("white + Matérn-3/2 Gaussian process along the depth (slow waves): calibrated on real-like "
-                   "curves, about 30 s a curve")
+                   "curves, a few seconds a curve (nested Laplace; emcee where its checks fail)")
     pointwise_note = "conditional terms log p(r_i | r at smaller depths)"
     compare_note = "Gaussian-process fits enter with conditional pointwise terms log p(r_i | r at smaller depths)"
     better = "noise='gp_ripple'"
@@ -38,6 +38,7 @@ class GPNoiseModel(NoiseModel):
     gaussian = True
     scale = "sigma"
     ratios = ("gp_sigma",)
+    profiled = "gp_length"
     default_max_steps = 60000
     extra = "gp"
     ripple = False

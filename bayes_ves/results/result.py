@@ -346,6 +346,10 @@ def method_lines(d: dict) -> list[str]:
             g = m["grid"][-1]
             how = (f"deterministic posterior: grid over {where} ({g['cells']} cells of {g['step']:g} sd; halving the "
                    f"step moved the quantiles by {m['quantile_error_sd']:.3f} sd)")
+        elif path is PosteriorPath.NESTED_LAPLACE:
+            nest = m.get("nested", {})
+            how = (f"deterministic posterior: nested Laplace over {where}, {nest.get('parameter', '?')} on "
+                   f"{nest.get('nodes', '?')} nodes ({m['n_proposals']} proposals)")
         elif path is PosteriorPath.PROFILE_IMPORTANCE:
             prof = m.get("profile", {})
             drawn = m.get("n_proposals", sum(r["draws"] for r in prof.get("rounds", [])))
@@ -356,8 +360,11 @@ def method_lines(d: dict) -> list[str]:
             how = (f"deterministic posterior: importance sampling over {where} ({m['n_proposals']} proposals"
                    + (f"; the Laplace mixture refitted to the weights {refits} time{'s' * (refits > 1)}" if refits
                       else "") + ")")
+        mcse = m.get("quantile_mcse_sd")
+        err = f"; quantiles' Monte Carlo error <= {mcse['worst']:.2f} sd" if mcse else ""
         return [f"{how}; {', '.join(m['integrated_out'])} integrated out exactly; Pareto k {m['pareto_k']:.2f}, "
-                f"importance ESS {m['importance_ess']:.0f}; {m['evaluations']} evaluations; {d['wall_time_s']:.2f} s"]
+                f"importance ESS {m['importance_ess']:.0f}{err}; {m['evaluations']} evaluations; "
+                f"{d['wall_time_s']:.2f} s"]
     taus = [t for t in d["tau"].values() if t is not None]
     tau_text = (f"max autocorrelation time {max(taus):.1f} steps (N/tau = {d['n_steps'] / max(taus):.0f})"
                 if taus else "autocorrelation time not estimated (chain too short)")

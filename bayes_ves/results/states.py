@@ -25,6 +25,7 @@ class PosteriorPath(StrEnum):
     GRID = "grid"
     IMPORTANCE = "importance"
     PROFILE_IMPORTANCE = "profile-importance"
+    NESTED_LAPLACE = "nested-laplace"
 
     @classmethod
     def of(cls, value: str | None) -> PosteriorPath:
@@ -40,7 +41,8 @@ class PosteriorPath(StrEnum):
     def words(self) -> str:
         return {PosteriorPath.EMCEE: "emcee", PosteriorPath.GRID: "grid",
                 PosteriorPath.IMPORTANCE: "importance sampling",
-                PosteriorPath.PROFILE_IMPORTANCE: "importance sampling on a profile of d0"}[self]
+                PosteriorPath.PROFILE_IMPORTANCE: "importance sampling on a profile of d0",
+                PosteriorPath.NESTED_LAPLACE: "nested Laplace importance sampling"}[self]
 
 
 class Amplitudes(StrEnum):
