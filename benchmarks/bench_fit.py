@@ -5,7 +5,8 @@
 pass, emcee otherwise) against ``method="emcee"``, the median over ``--curves`` curves (default 10) of
 each configuration - white 2000 points radius known and unknown, AR(1) 2000 points, GP 5000 points
 (real-like) - printed as times, as ratios to emcee, and as the fraction of curves the deterministic
-path took.
+path took.  ``python benchmarks/bench_fit.py paths 5 GP`` runs only the configurations whose label
+contains "GP".
 
 Also the correlated-noise models: the cost of one likelihood evaluation (32 walkers x
 2000 points) of AR(1) and of the Gaussian processes (celerite2) against white noise, a
@@ -98,7 +99,7 @@ def gp() -> None:
               f"{r.summary.loc['K_A', 'sd']:.2g} N/m (truth 0.026)")
 
 
-def paths(n_curves: int = 10) -> None:
+def paths(n_curves: int = 10, only: str = "") -> None:
     import numpy as np
 
     from bayes_ves.curves.simulate import simulate_real_like
@@ -118,6 +119,8 @@ def paths(n_curves: int = 10) -> None:
     warnings.simplefilter("ignore")
     fit(configs["white, 2000 points, radius known"][1](0), seed=0, max_steps=300)      # warm-up
     for label, (kw, make) in configs.items():
+        if only and only not in label:
+            continue
         t_auto, t_mc, took = [], [], []
         for k in range(n_curves):
             c = make(k)
@@ -137,7 +140,7 @@ if __name__ == "__main__":
     import sys
 
     if sys.argv[1:2] == ["paths"]:
-        paths(int(sys.argv[2]) if len(sys.argv) > 2 else 10)
+        paths(int(sys.argv[2]) if len(sys.argv) > 2 else 10, sys.argv[3] if len(sys.argv) > 3 else "")
     else:
         if sys.argv[1:] != ["noise"]:
             main()

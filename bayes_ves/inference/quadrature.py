@@ -45,6 +45,12 @@ half-angle), has 1-5 dimensions:
   Where the first weights fail, up to :data:`ADAPT_ROUNDS` proposals refitted to the weighted draws
   join the mixture (adaptive multiple importance sampling, every draw weighted against the mixture
   of all rounds).
+* **A noise model with a profiled parameter** (:attr:`~bayes_ves.noise.base.NoiseModel.profiled`: the
+  Gaussian process's length): **nested Laplace** (:func:`_by_nested`; Rue, Martino & Chopin 2009) -
+  nodes of it over its prior range, the others' conditional Laplace approximation at each and the
+  contact offset's profile at some, a proposal that follows the length-amplitude ridge node by node
+  into the length's bound; judged by k-hat, the ESS and the Monte Carlo error of every reported
+  quantile (:func:`quantile_mcse`, at most :data:`QUANTILE_MCSE_MAX` sd).
 
 Draws are resampled to equal weights.  Whatever does not pass is returned with its reason, and the
 caller (:func:`bayes_ves.inference.sampling.fit_spec`, ``method="auto"``) runs emcee instead and says so.
@@ -130,6 +136,10 @@ class ScaleMarginal:
                                 "for more than one Gaussian-process term")
         self.mpost, self.nm = mpost, nm
         byname = {p.name: p for p in mpost.params}
+        if nm.profiled is not None and nm.profiled not in byname:
+            # the nested sampler needs its node parameter; one Laplace approximation is not verified here
+            raise NotApplicable(f"{nm.profiled} is fixed: the deterministic path integrates Gaussian-process "
+                                "noise over its length")
         if "radius" in byname and isinstance(byname["radius"].prior, LogUniform):
             # against long emcee runs the 95 % quantile of K_A came out 0.17-0.21 sd short with an
             # unmeasured radius (its posterior skewed over a decade): not yet the same posterior
@@ -999,8 +1009,11 @@ def quantile_mcse(values: dict, slw: np.ndarray, q=_QUANTILES) -> dict[str, list
     out = {}
     for name, a in values.items():
         a = np.asarray(a, dtype=float).reshape(-1)
-        o = np.argsort(a)
-        x, ww = a[o], w[o]
+        live = w > 0                                 # zero-weight rows (outside the box) may hold anything
+        if not np.all(np.isfinite(a[live])):
+            raise BadValueError(f"non-finite draws of {name} with positive weight: a bug, please report it")
+        o = np.argsort(a[live])
+        x, ww = a[live][o], w[live][o]
         mean = ww @ x
         sd = math.sqrt(max(float(ww @ (x - mean) ** 2), 0.0))
         if not sd > 0:
@@ -1644,7 +1657,8 @@ def _by_nested(sm, z_best, rng, n_draws, min_ess, rec, max_k: float = MAX_K) -> 
         d_width = d_edges[1] - d_edges[0]
         rec["nested"]["d0_profiles"] = int(at.size)
     share = D0_PROFILE_SHARE if i0 is not None else 0.0
-    st = {"lm": 0.85 * (lm - top), "scale": np.full(P1, 1.2), "mix": 0.05}
+    # floored: a node hundreds of nats down beside one near the top would make a cell's mass 0 x inf
+    st = {"lm": np.maximum(0.85 * (lm - top), -600.0), "scale": np.full(P1, 1.2), "mix": 0.05}
 
     def cells(st):
         a, b = st["lm"][:-1], st["lm"][1:]
@@ -1704,7 +1718,7 @@ def _by_nested(sm, z_best, rng, n_draws, min_ess, rec, max_k: float = MAX_K) -> 
         if share > 0:
             LL = np.einsum("nij,nkj->nik", L, L)[:, rest][:, :, rest]
             Lr = np.linalg.cholesky(LL)
-            c = np.clip(((X[:, i0] - d_lo) / d_width).astype(int), 0, D0_PROFILE_NODES - 1)
+            c = np.clip(np.searchsorted(d_edges, X[:, i0], side="right") - 1, 0, D0_PROFILE_NODES - 1)
             cen = centre.copy()
             cen[:, ir] += roff[profile_row(x), c]
             marg = np.logaddexp(math.log1p(-WIDE_SHARE) + _batched_t_logpdf(X[:, rest], cen[:, rest], Lr, _T_DOF),

@@ -120,6 +120,9 @@ def fit_spec(curve: ForceCurve, spec: ModelSpec, settings: SamplerSettings | Non
             if isinstance(det, FitResult):
                 return det
             path["fallback"] = det
+            # the fallback is the emcee fit of this seed (method="emcee" gives the same draws): the random
+            # numbers the deterministic path used are not carried into the chain's start
+            rng = np.random.default_rng(seed)
         # polish from the least-squares start and from the scan's best node; keep the better
         cands = [polish_marginal(mpost, start)] + ([polish_marginal(mpost, scanned)] if scanned is not start else [])
         start = max(cands, key=lambda c: float(mpost(mpost.pack(c)[None, :])[0]))
