@@ -1138,6 +1138,34 @@ class _Rounds:
         self.history.append({"draws": int(self.Z.shape[0]), "pareto_k": self.k, "importance_ess": self.ess})
         return lpz, aux
 
+    def adapt(self, state, draw, logq, refit, n_prop: int, min_ess: float, max_k: float) -> tuple[object, int]:
+        """Rounds from the proposal ``state`` (``draw(state, n)`` its draws, ``logq(state, Z)`` its log
+        density) until the Pareto-smoothed weights are reliable (k-hat <= ``max_k``) and the ESS reaches 1.2 x
+        ``min_ess`` (a margin: the linear variables' weights join later).  Rounds of a third of ``n_prop``:
+        a poor first proposal costs little before its refits.  Reliable but too few: once more of the same,
+        as many as the efficiency so far asks for.  Else ``refit(state)`` - the next proposal from the
+        weighted draws so far - up to :data:`ADAPT_ROUNDS` times; then the caller says why (k-hat or ESS),
+        rather than after thousands more evaluations.  Returns the last state and the number of refits."""
+        size, adapt_left, extended, refits = max(1000, n_prop // 3), ADAPT_ROUNDS, False, 0
+        while True:
+            self.add(draw(state, size), lambda Z, st=state: logq(st, Z))
+            k, ess, n = self.k, self.ess, self.n
+            if k <= max_k and ess >= 1.2 * min_ess:
+                break
+            if k <= max_k and ess / n >= MIN_EFFICIENCY and not extended:
+                extended = True
+                size = int(min(4 * n_prop, max(n_prop // 3, math.ceil(1.3 * min_ess * n / max(ess, 1.0) - n))))
+                continue
+            if adapt_left == 0:
+                break
+            adapt_left -= 1
+            refits += 1
+            state = refit(state)
+            size = max(1000, n_prop // 3)
+        self.rec["importance_rounds"] = self.history
+        self.rec["importance_refits"] = refits
+        return state, refits
+
     def aux(self) -> dict:
         return {key: np.concatenate([a[key] for a in self.auxs]) for key in self.auxs[0]}
 
@@ -1417,23 +1445,9 @@ def _by_importance(sm, basins, rng, n_draws, min_ess, rec, max_k: float = MAX_K)
     mix = np.exp(logmix - logsumexp(logmix))
     scale = 1.2                                     # a little wider than the Laplace normal
     laplace = [(float(m), b.mode, scale * b.chol) for m, b in zip(mix, basins, strict=True)]
-    rounds, proposal = _Rounds(sm, rec), laplace
-    # rounds of a third of the draws wanted: a poor Laplace mixture costs little before its refits
-    size, adapt_left, extended, refits = max(1000, n_prop // 3), ADAPT_ROUNDS, False, 0
-    while True:
-        rounds.add(_t_mixture_draw(proposal, size, rng), lambda Z, q=proposal: _t_mixture_logpdf(q, Z))
-        k, ess, n = rounds.k, rounds.ess, rounds.n
-        if k <= max_k and ess >= 1.2 * min_ess:       # a margin: the linear variables' weights join later
-            break
-        if k <= max_k and ess / n >= MIN_EFFICIENCY and not extended:
-            # reliable, too few: once more of the same, as many as the efficiency so far asks for
-            extended = True
-            size = int(min(4 * n_prop, max(n_prop // 3, math.ceil(1.3 * min_ess * n / max(ess, 1.0) - n))))
-            continue
-        if adapt_left == 0:
-            break          # said by the caller (k-hat or ESS), rather than after thousands more evaluations
-        adapt_left -= 1
-        refits += 1
+    rounds = _Rounds(sm, rec)
+
+    def refit(_):
         w = np.exp(rounds.slw - logsumexp(rounds.slw))
         mean = w @ rounds.Z
         d = rounds.Z - mean
@@ -1444,10 +1458,10 @@ def _by_importance(sm, basins, rng, n_draws, min_ess, rec, max_k: float = MAX_K)
             chol = 2.0 * laplace[0][2]
         # the refitted t, the same twice as wide (a tail the weights so far could not show) and the first
         # round's mixture (defensive components: Hesterberg 1995)
-        proposal = [(0.7, mean, 1.5 * chol), (0.15, mean, 3.0 * chol), *[(0.15 * wj, mu, c) for wj, mu, c in laplace]]
-        size = max(1000, n_prop // 3)
-    rec["importance_rounds"] = rounds.history
-    rec["importance_refits"] = refits
+        return [(0.7, mean, 1.5 * chol), (0.15, mean, 3.0 * chol), *[(0.15 * wj, mu, c) for wj, mu, c in laplace]]
+
+    rounds.adapt(laplace, lambda q, n: _t_mixture_draw(q, n, rng), lambda q, Z: _t_mixture_logpdf(q, Z), refit,
+                 n_prop, min_ess, max_k)
     return rounds.finish(rng)
 
 
@@ -1730,20 +1744,8 @@ def _by_nested(sm, z_best, rng, n_draws, min_ess, rec, max_k: float = MAX_K) -> 
         return length_logpdf(st, x) + cond
 
     rounds = _Rounds(sm, rec)
-    size, adapt_left, extended, refits = max(1000, n_prop // 3), ADAPT_ROUNDS, False, 0
-    while True:
-        rounds.add(propose(st, size), lambda Z, st=st: logq(st, Z))
-        kk, ess, n = rounds.k, rounds.ess, rounds.n
-        if kk <= max_k and ess >= 1.2 * min_ess:
-            break
-        if kk <= max_k and ess / n >= MIN_EFFICIENCY and not extended:
-            extended = True
-            size = int(min(4 * n_prop, max(n_prop // 3, math.ceil(1.3 * min_ess * n / max(ess, 1.0) - n))))
-            continue
-        if adapt_left == 0:
-            break
-        adapt_left -= 1
-        refits += 1
+
+    def refit(st):
         w = np.exp(rounds.slw - logsumexp(rounds.slw))
         Zall = rounds.Z
         j = np.clip(np.searchsorted(v, Zall[:, k], side="right") - 1, 0, v.size - 2)
@@ -1755,11 +1757,10 @@ def _by_nested(sm, z_best, rng, n_draws, min_ess, rec, max_k: float = MAX_K) -> 
         centre, L = frame(st, Zall[:, k])
         r = np.linalg.solve(L, (Zall[:, keep] - centre)[:, :, None])[:, :, 0]
         spread = np.sqrt(np.maximum(w @ (r * r), 1e-6))
-        st = {"lm": np.log(np.maximum(node_mass, 1e-300)), "scale": st["scale"] * np.clip(1.3 * spread, 0.8, 3.0),
+        return {"lm": np.log(np.maximum(node_mass, 1e-300)), "scale": st["scale"] * np.clip(1.3 * spread, 0.8, 3.0),
               "mix": 0.1}
-        size = max(1000, n_prop // 3)
-    rec["importance_rounds"] = rounds.history
-    rec["importance_refits"] = refits
+
+    st, _ = rounds.adapt(st, propose, logq, refit, n_prop, min_ess, max_k)
 
     def more(n):
         Z = propose(st, n)
