@@ -1046,7 +1046,7 @@ def _finish(out: Outcome, rec: dict, rng, n_draws, max_k, min_ess) -> Outcome:
     v, logw = out.values
     slw, k, ess = _psis(logw)
     more = out.record.pop("_more", None)
-    mcse = _worst_mcse(v, slw) if np.isfinite(k) else None
+    mcse = _worst_mcse(v, slw) if np.isfinite(k) and rec["path"] != "grid" else None
     if more is not None and k <= max_k and mcse is not None:
         grow = 0.0
         if 0 < ess < min_ess:
