@@ -1006,10 +1006,10 @@ def quantile_mcse(values: dict, slw: np.ndarray, q=_QUANTILES) -> dict[str, list
     weighted CDF; Hesterberg 1995), ``w`` the normalised Pareto-smoothed weights, the density ``f`` from
     the weighted mass within 0.1 sd of the quantile.  Per parameter: the errors at ``q``."""
     w = np.exp(slw - logsumexp(slw))
+    live = w > 0                                     # zero-weight rows (outside the box) may hold anything
     out = {}
     for name, a in values.items():
         a = np.asarray(a, dtype=float).reshape(-1)
-        live = w > 0                                 # zero-weight rows (outside the box) may hold anything
         if not np.all(np.isfinite(a[live])):
             raise BadValueError(f"non-finite draws of {name} with positive weight: a bug, please report it")
         o = np.argsort(a[live])
@@ -1061,7 +1061,7 @@ def _finish(out: Outcome, rec: dict, rng, n_draws, max_k, min_ess) -> Outcome:
             slw, k, ess = _psis(logw)
             mcse = _worst_mcse(v, slw) if np.isfinite(k) else None
     rec.update({"pareto_k": k, "importance_ess": ess, "n_proposals": int(logw.size)})
-    if rec["path"] != "grid" and mcse is not None:
+    if mcse is not None:                             # weighted paths only (the grid has its own estimate)
         rec["quantile_mcse_sd"] = mcse
     if not k <= max_k:
         return Outcome(False, f"the importance weights are unreliable (Pareto k {k:.2f} > {max_k})", record=rec)
@@ -1366,7 +1366,7 @@ def _by_grid(sm, basins, rng, n_draws, tol, rec) -> Outcome:
         if not np.any(np.isfinite(g.logmass)):
             return Outcome(False, "the grid found no posterior mass", record=rec)
         basins = _refit(g, basins)
-    prev = None
+    prev, stopped = None, ""
     history = []
     steps = _STEPS[:4 if sm.ndim == 1 else 3]
     for i, step in enumerate(steps):
@@ -1386,17 +1386,17 @@ def _by_grid(sm, basins, rng, n_draws, tol, rec) -> Outcome:
                 break
             if i == len(steps) - 2 and err > GRID_GAIN * tol:
                 # only the last halving is left, and it costs 2^P times this grid's cells
-                rec.update({"grid": history, "grid_width_sd": width, "edge_mass": g.edge_mass,
-                            "quantile_error_sd": err})
-                return Outcome(False, f"the grid would not converge: halving the step to {step:g} sd moved a "
-                                      f"quantile by {err:.3f} sd, and the last halving would have to shrink that "
-                                      f"{err / tol:.0f}-fold to reach the limit ({tol:g} sd), more than the "
-                                      f"{GRID_GAIN:g}-fold a converging grid shows", record=rec)
+                stopped = (f"the grid would not converge: halving the step to {step:g} sd moved a quantile by "
+                           f"{err:.3f} sd, and the last halving would have to shrink that {err / tol:.0f}-fold to "
+                           f"reach the limit ({tol:g} sd), more than the {GRID_GAIN:g}-fold a converging grid shows")
+                break
         else:
             history.append({"step": step, "cells": int(g.x.shape[0]), "quantile_change_sd": None})
         prev = q
     rec.update({"grid": history, "grid_width_sd": width, "edge_mass": g.edge_mass,
                 "quantile_error_sd": history[-1]["quantile_change_sd"]})
+    if stopped:
+        return Outcome(False, stopped, record=rec)
     if history[-1]["quantile_change_sd"] is None or history[-1]["quantile_change_sd"] >= tol:
         return Outcome(False, f"the grid did not converge: halving the step to {history[-1]['step']:g} sd moved a "
                               f"quantile by {history[-1]['quantile_change_sd']:.3f} sd (limit {tol:g})", record=rec)
@@ -1523,9 +1523,6 @@ class _Nodes:
     def sorted(self):
         o = np.argsort(self.v)
         return (np.asarray(self.v)[o], np.asarray(self.mode)[o], np.asarray(self.cov)[o], np.asarray(self.lm)[o])
-
-    def nearest(self, value: float) -> int:
-        return int(np.argmin(np.abs(np.asarray(self.v) - value)))
 
 
 def _start_node(sm, k: int, z_best: np.ndarray, rec: dict) -> np.ndarray:
@@ -1716,11 +1713,11 @@ def _by_nested(sm, z_best, rng, n_draws, min_ess, rec, max_k: float = MAX_K) -> 
             / np.sqrt(g)[:, None]
         if share > 0:
             from_prof = np.flatnonzero(rng.uniform(size=n) < share)
-            rows = prof[profile_row(x[from_prof])]
-            c = (rows.cumsum(axis=1) < rng.uniform(size=(from_prof.size, 1))).sum(axis=1)
+            row = profile_row(x[from_prof])
+            c = (prof[row].cumsum(axis=1) < rng.uniform(size=(from_prof.size, 1))).sum(axis=1)
             c = np.minimum(c, D0_PROFILE_NODES - 1)
             Z[from_prof, keep[i0]] = d_edges[c] + rng.uniform(size=from_prof.size) * d_width
-            Z[from_prof, keep[ir]] += roff[profile_row(x[from_prof]), c]
+            Z[from_prof, keep[ir]] += roff[row, c]
         return Z
 
     def logq(st, Z):
@@ -1733,13 +1730,14 @@ def _by_nested(sm, z_best, rng, n_draws, min_ess, rec, max_k: float = MAX_K) -> 
             LL = np.einsum("nij,nkj->nik", L, L)[:, rest][:, :, rest]
             Lr = np.linalg.cholesky(LL)
             c = np.clip(np.searchsorted(d_edges, X[:, i0], side="right") - 1, 0, D0_PROFILE_NODES - 1)
+            row = profile_row(x)
             cen = centre.copy()
-            cen[:, ir] += roff[profile_row(x), c]
+            cen[:, ir] += roff[row, c]
             marg = np.logaddexp(math.log1p(-WIDE_SHARE) + _batched_t_logpdf(X[:, rest], cen[:, rest], Lr, _T_DOF),
                                 math.log(WIDE_SHARE) + _batched_t_logpdf(X[:, rest], cen[:, rest], 3.0 * Lr, _T_DOF))
             inside = (X[:, i0] >= d_lo) & (X[:, i0] <= d_hi)
             with np.errstate(divide="ignore"):
-                pd = np.where(inside, np.log(prof[profile_row(x), c] / d_width), -np.inf)
+                pd = np.where(inside, np.log(prof[row, c] / d_width), -np.inf)
             cond = np.logaddexp(math.log1p(-share) + cond, math.log(share) + pd + marg)
         return length_logpdf(st, x) + cond
 
