@@ -18,7 +18,7 @@ import warnings
 import numpy as np
 import pytest
 
-from bayes_ves import fit, simulate_curve
+from bayes_ves import fit, simulate_curve, simulate_real_like
 from bayes_ves.inference.config import ModelSpec, SamplerSettings
 from bayes_ves.inference.marginal import MarginalPosterior, importance_ess, pareto_k, resample
 from bayes_ves.inference.sampling import fit_spec, posterior_for
@@ -205,8 +205,9 @@ def _exact_reference(prior, m, s):
 
 
 def test_exact_amplitude_quadrature():
-    """The quadrature amplitude: log E[pi(a)] under its conditional normal against scipy's quad, and its
-    draws against the exact conditional's quantiles."""
+    """The quadrature amplitude: log E[pi(a)] under its conditional normal against scipy's quad (the
+    log-posterior's Gauss-Legendre rule and the draws' trapezoid grid), and its draws against the exact
+    conditional's quantiles."""
     _, lp, _, _ = _setup("gaussian")
     mp = MarginalPosterior(lp, exact="T0")
     prior = mp.priors["T0"]
@@ -215,6 +216,7 @@ def test_exact_amplitude_quadrature():
         _, _, logE = mp.exact_grid(np.array([m]), np.array([s]))
         ref, cdf = _exact_reference(prior, m, s)
         assert logE[0] == pytest.approx(ref, abs=2e-4), (m, s)
+        assert mp.exact_log_mean(np.array([m]), np.array([s]))[0] == pytest.approx(ref, abs=2e-5), (m, s)
         draws = mp.draw_exact(np.full(20000, m), np.full(20000, s), np.random.default_rng(0))
         for q in (0.1, 0.5, 0.9):
             assert cdf(np.quantile(draws, q)) == pytest.approx(q, abs=0.015), (m, s, q)
@@ -316,3 +318,25 @@ def test_equal_weights_are_reliable():
     lin = r.diagnostics["linear"]
     assert lin["by_quadrature"] and lin["kept_sampled"], lin
     assert lin["method"] == "integrated" and lin["pareto_k"] == 0.0, lin
+
+
+@pytest.mark.parametrize("spec", [{"noise": "gp"}, {"noise": "gp", "radius": None}, {"noise": "gp", "tilt": False},
+                                  {"noise": "gaussian"}, {"noise": "ar1"}], ids=str)
+def test_full_log_posterior_from_the_gaussian_block(spec):
+    """The full posterior's density at every parameter (what the deterministic path stores as each draw's lp)
+    from the Gram matrix - a Gaussian process's integrated-out offset by Woodbury and the determinant lemma -
+    equals calling the full posterior, which factorises the covariance with the offset's term."""
+    if spec["noise"] == "gp":
+        pytest.importorskip("celerite2")
+    c = simulate_real_like(3, n_points=800)
+    lp = posterior_for(c, ModelSpec(**spec))
+    mp = MarginalPosterior(lp)
+    rng = np.random.default_rng(0)
+    centre = {"T0": 2e-4, "K_A": 0.05, "radius": 1e-5, "sigma": 5e-12, "gp_sigma": 2e-11, "gp_length": 1e-6,
+              "rho": 0.5, "tilt": 1e-6, "baseline": 1e-12}
+    names = [p.name for p in lp.params] + mp.linear
+    v = {n: centre[n] * (1 + 0.05 * rng.standard_normal(6)) for n in centre if n in names}
+    v["d0"] = 1e-8 * rng.standard_normal(6)
+    direct = lp(mp.full_rows(v))
+    assert np.all(np.isfinite(direct))
+    assert np.allclose(mp.full_log_posterior(v), direct, rtol=1e-10, atol=1e-6)

@@ -90,8 +90,13 @@ def test_grid_posterior_agrees_with_emcee(curve):
 
 def test_gp_nested_laplace_agrees_with_emcee():
     """Reduced check for Gaussian-process noise (the slow test runs long chains): on a real-like curve the
-    nested Laplace path and emcee agree on the 5/50/95 % quantiles of every parameter within 0.3 sd, and the
-    summary states the path and its error estimate."""
+    nested Laplace path and emcee agree on the 5/50/95 % quantiles of every parameter within 0.3 sd - or, in
+    a long tail, within 0.025 in probability (emcee's CDF at the deterministic quantile) - and the summary
+    states the path and its error estimate.
+
+    The contact offset's upper tail on this curve is long (a thin tail out to 600 nm sets its sd, 210 nm): two
+    long emcee runs (N >= 200 tau, seeds 2 and 7) put its 95 % quantile 0.47 sd apart, which is 0.006 in
+    probability; the deterministic path's (seed 1) lies at the default emcee fit's 93.4 % and the long run's 94.1 %."""
     pytest.importorskip("celerite2")
     c = simulate_real_like(3, n_points=1000)
     with warnings.catch_warnings():
@@ -104,8 +109,10 @@ def test_gp_nested_laplace_agrees_with_emcee():
     assert "nested Laplace over" in det.format_summary() and "Monte Carlo error" in det.format_summary()
     for name in det.parameters:
         a, b = det.samples(name).ravel(), mc.samples(name).ravel()
-        dq = (np.quantile(a, [0.05, 0.5, 0.95]) - np.quantile(b, [0.05, 0.5, 0.95])) / np.std(b)
-        assert np.all(np.abs(dq) < 0.3), (name, dq)
+        qa = np.quantile(a, [0.05, 0.5, 0.95])
+        dq = (qa - np.quantile(b, [0.05, 0.5, 0.95])) / np.std(b)
+        dp = np.array([np.mean(b <= x) for x in qa]) - [0.05, 0.5, 0.95]
+        assert np.all((np.abs(dq) < 0.3) | (np.abs(dp) < 0.025)), (name, dq, dp)
 
 
 def test_a_fixed_gp_length_is_declined():
@@ -214,7 +221,8 @@ def test_a_grid_that_cannot_converge_stops_before_its_last_halving(monkeypatch):
 
 def test_quantile_mcse_of_equal_weights_is_the_binomial_error():
     """Equal weights: the Monte Carlo error of the q-quantile is sqrt(q (1 - q) / n) / f(xi_q) (standard
-    normal draws); with half the weight on a tenth of the draws it is larger."""
+    normal draws, and exponential ones beside their bound); with half the weight on a tenth of the draws it
+    is larger."""
     rng = np.random.default_rng(8)
     n = 20000
     x = rng.standard_normal(n)
@@ -224,6 +232,12 @@ def test_quantile_mcse_of_equal_weights_is_the_binomial_error():
         assert e == pytest.approx(math.sqrt(q * (1 - q) / n) / stats.norm.pdf(xi), rel=0.15), q
     lumpy = np.where(np.arange(n) < n // 10, math.log(9.0), 0.0)          # 10 % of the draws carry half
     assert quadrature.quantile_mcse({"x": x}, lumpy)["x"][1] > 1.4 * errs[1]
+    # a density piled against a bound (exponential draws, the 5 % quantile 0.05 sd from zero): the density's
+    # window is cut to the draws' range, not halved by it
+    e = rng.exponential(size=n)
+    err5 = quadrature.quantile_mcse({"e": e}, np.zeros(n))["e"][0]
+    xi = stats.expon.ppf(0.05)
+    assert err5 == pytest.approx(math.sqrt(0.05 * 0.95 / n) / stats.expon.pdf(xi), rel=0.15)
 
 
 class _Ridge3:
@@ -543,3 +557,25 @@ def test_states_read_back_from_files_written_before_the_enums():
     assert Amplitudes.of("integrated") is Amplitudes.INTEGRATED and Amplitudes.INTEGRATED == "integrated"
     assert PosteriorPath.of(None) is PosteriorPath.EMCEE and not PosteriorPath.EMCEE.deterministic
     assert {PosteriorPath.of(p.value) for p in PosteriorPath} == set(PosteriorPath)
+
+
+def test_predicted_efficiency_is_the_efficiency_drawn():
+    """``_Rounds.efficiency``, the ESS per draw a refitted proposal would give (what sizes the nested sampler's
+    second round after its mixture weights are refitted), predicted from weighted draws of another proposal,
+    against the efficiency drawing from it gives: a standard normal target, draws from a wide normal, predicted
+    for a narrower and a shifted one."""
+
+    class Normal1:
+        def evaluate(self, Z):
+            return stats.norm.logpdf(Z[:, 0]), {}
+
+    rng = np.random.default_rng(11)
+    rounds = quadrature._Rounds(Normal1(), {"evaluations": 0})
+    rounds.add(rng.normal(0.0, 2.0, size=(20000, 1)), lambda Z: stats.norm.logpdf(Z[:, 0], 0.0, 2.0))
+    for loc, scale in ((0.0, 1.3), (0.7, 1.5)):
+        predicted = rounds.efficiency(lambda Z, m=loc, s=scale: stats.norm.logpdf(Z[:, 0], m, s))
+        z = rng.normal(loc, scale, size=200000)
+        w = np.exp(stats.norm.logpdf(z) - stats.norm.logpdf(z, loc, scale))
+        drawn = w.sum() ** 2 / (w * w).sum() / z.size
+        assert predicted == pytest.approx(drawn, rel=0.05), (loc, scale)
+    assert rounds.efficiency(lambda Z: stats.norm.logpdf(Z[:, 0])) == pytest.approx(1.0, abs=0.01)

@@ -44,6 +44,7 @@ radius exactly.
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -296,15 +297,18 @@ class MarginalPosterior:
         out = np.zeros(mean.shape[0])
         sd = np.sqrt(np.sum(root * root, axis=2))
         if self.exact is not None and exact:
-            out += self.exact_grid(mean[:, self._exact_k], sd[:, self._exact_k])[2]
+            out += self.exact_log_mean(mean[:, self._exact_k], sd[:, self._exact_k])
         return prior_at_means(self._weighted, mean, sd, out)
 
     _N_GRID = 257
+    #: Gauss-Legendre nodes in log(a) of :meth:`exact_log_mean`: within 1e-4 nats of a 20001-point rule on
+    #: 3000 random (mean, sd) pairs (the 257-point trapezoid of :meth:`exact_grid`: within 8e-4), at a fifth
+    #: of its cost - the log-posterior evaluates it at every row and scale node.
+    _N_GAUSS = 48
 
-    def exact_grid(self, m: np.ndarray, s: np.ndarray):
-        """The exact amplitude's conditional under its prior on a grid: nodes a (W, G) in log spacing
-        over the prior range where N(a; m, s) is not negligible, the log density log pi(a) N(a; m, s)
-        in log(a) (W, G), and log E[pi(a)] (W,) by the trapezoid rule in log(a)."""
+    def _exact_range(self, m: np.ndarray, s: np.ndarray):
+        """log(a) limits (W,) (W,) of the exact amplitude's conditional ``pi(a) N(a; m, s)``: the prior range
+        where N is not negligible, and the rows (W,) where it is empty or undefined."""
         prior = self.priors[self.exact]
         lo = np.maximum(prior.lo, m - 9.0 * s)
         hi = np.minimum(prior.hi, m + 9.0 * s)
@@ -318,14 +322,26 @@ class MarginalPosterior:
                                                                          (prior.lo - m)), hi))
         bad = ~(hi > lo) | ~np.isfinite(m) | ~(s > 0)
         lo, hi = np.where(bad, prior.lo, lo), np.where(bad, prior.lo * 1.0001, hi)
-        u = np.linspace(0.0, 1.0, self._N_GRID)[None, :]
-        logs = np.log(lo)[:, None] + u * (np.log(hi) - np.log(lo))[:, None]
+        return np.log(lo), np.log(hi), bad
+
+    def _exact_log_density(self, logs: np.ndarray, m: np.ndarray, s: np.ndarray) -> np.ndarray:
+        """log pi(a) N(a; m, s) in log(a) at nodes ``logs`` (W, G), and its row maximum (W, 1) (0 if none)."""
         a = np.exp(logs)
         with np.errstate(divide="ignore"):
-            ld = prior.logpdf(a) + np.log(a) - 0.5 * ((a - m[:, None]) / s[:, None]) ** 2 \
-                - np.log(s)[:, None] - 0.5 * _LOG2PI                       # density in log(a)
+            ld = self.priors[self.exact].logpdf(a) + logs - 0.5 * ((a - m[:, None]) / s[:, None]) ** 2 \
+                - np.log(s)[:, None] - 0.5 * _LOG2PI
         top = np.max(ld, axis=1, keepdims=True)
-        top = np.where(np.isfinite(top), top, 0.0)
+        return ld, np.where(np.isfinite(top), top, 0.0)
+
+    def exact_grid(self, m: np.ndarray, s: np.ndarray):
+        """The exact amplitude's conditional under its prior on a grid: nodes a (W, G) in log spacing
+        over the prior range where N(a; m, s) is not negligible, the log density log pi(a) N(a; m, s)
+        in log(a) (W, G), and log E[pi(a)] (W,) by the trapezoid rule in log(a) (for the draws; the
+        log-posterior uses the more accurate :meth:`exact_log_mean`)."""
+        llo, lhi, bad = self._exact_range(m, s)
+        u = np.linspace(0.0, 1.0, self._N_GRID)[None, :]
+        logs = llo[:, None] + u * (lhi - llo)[:, None]
+        ld, top = self._exact_log_density(logs, m, s)
         f = np.exp(ld - top)
         du = (logs[:, 1] - logs[:, 0])[:, None]
         cells = 0.5 * (f[:, 1:] + f[:, :-1]) * du
@@ -333,6 +349,18 @@ class MarginalPosterior:
             logE = np.log(np.sum(cells, axis=1)) + top[:, 0]
         logE[bad] = -np.inf
         return logs, cells, logE
+
+    def exact_log_mean(self, m: np.ndarray, s: np.ndarray) -> np.ndarray:
+        """log E[pi(a)] (W,) of the exact amplitude under N(a; m, s): Gauss-Legendre in log(a) over
+        the range of :meth:`exact_grid` (:data:`_N_GAUSS` nodes); -inf where that range is empty."""
+        llo, lhi, bad = self._exact_range(m, s)
+        x, w = _gauss_legendre(self._N_GAUSS)
+        logs = llo[:, None] + x[None, :] * (lhi - llo)[:, None]
+        ld, top = self._exact_log_density(logs, m, s)
+        with np.errstate(divide="ignore"):
+            logE = np.log(np.exp(ld - top) @ w * (lhi - llo)) + top[:, 0]
+        logE[bad] = -np.inf
+        return logE
 
     def draw_exact(self, m, s, rng):
         """Draws of the exact amplitude from pi(a) N(a; m, s) (W,), by inverse CDF on the grid (linear
@@ -393,12 +421,57 @@ class MarginalPosterior:
             logw += prior.logpdf(beta[:, k])
         return v, logw
 
+    def full_log_posterior(self, v: dict[str, np.ndarray]) -> np.ndarray:
+        """The full posterior's log density (W,) at physical values ``v`` (W,) of its parameters and of the
+        integrated-out variables, from the Gaussian block of each row: ``(y - X beta)ᵀ C⁻¹ (y - X beta)`` from
+        the Gram matrix.  A baseline the full posterior integrates out (a Gaussian process's offset term,
+        :attr:`~bayes_ves.models.likelihood.LogPosterior.marginal_baseline`) is integrated here as there,
+        ``b ~ N(mu_b, sd_b²)`` exactly (Woodbury and the determinant lemma).  The same numbers as calling
+        :attr:`full` (tested), without factorising the covariance with that extra term: half the time for a
+        Gaussian process."""
+        full = self.full
+        rows = self.full_rows(v)
+        lp = full.log_prior(rows)
+        ok = np.isfinite(lp)
+        if not np.any(ok):
+            return lp
+        w = int(np.sum(ok))
+        vv = {**{k: np.full(w, float(x)) for k, x in self.fixed.items()},
+              **{k: np.asarray(a)[ok] for k, a in v.items()}}
+        gram, logdet, inside = self.gram(vv)
+        u = np.zeros((w, 1 + len(self.linear)))
+        u[:, 0] = 1.0
+        for m, name in enumerate(self.linear):
+            u[:, 1 + m] = -vv[name]
+        n = self.depth.size
+        if full.marginal_baseline is not None:
+            mu_b, sd_b = full.marginal_baseline
+            j = 1 + self.linear.index("baseline")
+            u[:, j] = -mu_b
+            quad = np.einsum("wi,wij,wj->w", u, gram, u)
+            g1, g11 = np.einsum("wj,wj->w", gram[:, j, :], u), gram[:, j, j]
+            ll = -0.5 * (quad - g1 * g1 / (g11 + 1.0 / sd_b**2)) - 0.5 * np.log1p(sd_b**2 * g11)
+        else:
+            ll = -0.5 * np.einsum("wi,wij,wj->w", u, gram, u)
+        ll = ll - 0.5 * logdet - 0.5 * n * _LOG2PI
+        lp[ok] += np.where(inside & np.isfinite(ll), ll, -np.inf)
+        if np.isnan(lp).any():
+            raise NumericalError("the full log-posterior is NaN at a draw; this is a bug, please report it")
+        return lp
+
     def full_rows(self, v: dict[str, np.ndarray]) -> np.ndarray:
         """Sampling vectors (W, P_full) of the full posterior :attr:`full` at physical values ``v``."""
         with np.errstate(invalid="ignore", divide="ignore"):     # zero-weight rows may be negative
             return np.column_stack([p.sampling(v[p.name]) for p in self.full.params])
 
 
+
+
+@functools.cache
+def _gauss_legendre(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Gauss-Legendre nodes (n,) on [0, 1] and their weights (n,)."""
+    x, w = np.polynomial.legendre.leggauss(n)
+    return 0.5 * (x + 1.0), 0.5 * w
 
 
 def prior_at_means(weighted, mean: np.ndarray, sd: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:

@@ -68,8 +68,13 @@ def _summary_rows(draws: dict[str, np.ndarray], map_v: dict[str, float]) -> pd.D
 
 
 def build_result(curve, lpost: LogPosterior, spec: ModelSpec, settings: SamplerSettings, chain: Chain,
-                 diag: dict, start: dict, seed: int, rng: np.random.Generator) -> FitResult:
-    """The result of a fit (see the module docstring)."""
+                 diag: dict, start: dict, seed: int, rng: np.random.Generator,
+                 baseline: np.ndarray | None = None) -> FitResult:
+    """The result of a fit (see the module docstring).
+
+    ``baseline`` (steps, walkers) [N]: draws of a baseline that ``lpost`` integrates out, one beside each of
+    ``chain.samples`` (the deterministic path drew them with the amplitudes); None draws them here from
+    their conditional posterior given each stored draw."""
     # arviz-base directly: the arviz umbrella also imports matplotlib (1.5 s)
     import arviz_base as azb
 
@@ -95,7 +100,8 @@ def build_result(curve, lpost: LogPosterior, spec: ModelSpec, settings: SamplerS
     flat = stored.transpose(1, 0, 2).reshape(-1, stored.shape[2])          # chain-major
     if lpost.marginal_baseline is not None:
         # the integrated-out baseline: one draw from its conditional posterior per stored draw
-        posterior["baseline"] = lpost.baseline_draws(flat, rng).reshape(nwalk, per_chain)
+        posterior["baseline"] = (lpost.baseline_draws(flat, rng).reshape(nwalk, per_chain) if baseline is None
+                                 else np.ascontiguousarray(np.asarray(baseline, dtype=float)[burn:][idx].T))
         map_v["baseline"] = float(lpost.baseline_draws(x_best, None)[0])
         summary = pd.concat([summary, _summary_rows({"baseline": posterior["baseline"]}, map_v)])
     # posterior predictive: evenly spaced stored draws of every walker, noise from a recorded seed

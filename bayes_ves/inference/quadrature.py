@@ -276,7 +276,7 @@ class ScaleMarginal:
         valid = np.isfinite(m) & np.isfinite(sd) & (sd > 0)
         out = np.full(m.shape, -np.inf)
         if valid.any():
-            out[valid] = self.mpost.exact_grid(m[valid], sd[valid])[2]
+            out[valid] = self.mpost.exact_log_mean(m[valid], sd[valid])
         return out
 
     def _log_exact(self, mean, root, quad, lo, hi):
@@ -962,6 +962,7 @@ def posterior(mpost: MarginalPosterior, starts: list[dict], rng: np.random.Gener
         out = posterior(MarginalPosterior(mpost.full, exact=names[0]), starts, rng, n_draws=n_draws, max_k=max_k,
                         min_ess=min_ess, quantile_tol=quantile_tol, _skip=() if basins else ("laplace",))
         out.record["by_quadrature"] = names[0]
+        out.record["evaluations"] += rec["evaluations"]          # the search for basins before it
         return out
     tried = []
     if nested:
@@ -996,6 +997,7 @@ def posterior(mpost: MarginalPosterior, starts: list[dict], rng: np.random.Gener
                         min_ess=min_ess, quantile_tol=quantile_tol, _skip=() if basins else ("laplace",))
         out.record["by_quadrature"] = name
         out.record["tried_before"] = tried
+        out.record["evaluations"] += rec["evaluations"]          # the attempt before it
         return out
     return Outcome(False, "; ".join(tried), record=rec)
 
@@ -1004,7 +1006,8 @@ def quantile_mcse(values: dict, slw: np.ndarray, q=_QUANTILES) -> dict[str, list
     """The Monte Carlo standard error of each weighted quantile, in the parameter's sd: for self-normalised
     importance sampling ``sqrt(sum_i w_i^2 (1[x_i <= xi_q] - q)^2) / f(xi_q)`` (the delta method on the
     weighted CDF; Hesterberg 1995), ``w`` the normalised Pareto-smoothed weights, the density ``f`` from
-    the weighted mass within 0.1 sd of the quantile.  Per parameter: the errors at ``q``."""
+    the weighted mass within 0.1 sd of the quantile (the window cut to the draws' range).  Per parameter: the
+    errors at ``q``."""
     w = np.exp(slw - logsumexp(slw))
     live = w > 0                                     # zero-weight rows (outside the box) may hold anything
     out = {}
@@ -1022,7 +1025,10 @@ def quantile_mcse(values: dict, slw: np.ndarray, q=_QUANTILES) -> dict[str, list
         errs = []
         for p in q:
             xi = x[min(int(np.searchsorted(cw, p)), x.size - 1)]
-            f = float(ww[np.abs(x - xi) < 0.1 * sd].sum()) / (0.2 * sd)
+            # the window cut to the draws' range (a quantile beside a bound would halve the density), to at least
+            # half its width (a parameter all but constant: its sd lost in the rounding of its values)
+            width = max(min(xi + 0.1 * sd, x[-1]) - max(xi - 0.1 * sd, x[0]), 0.1 * sd)
+            f = float(ww[np.abs(x - xi) < 0.1 * sd].sum()) / width
             var = float(np.sum(ww**2 * ((x <= xi) - p) ** 2))
             errs.append(math.sqrt(var) / (f * sd) if f > 0 else math.inf)
         out[name] = errs
@@ -1138,14 +1144,26 @@ class _Rounds:
         self.history.append({"draws": int(self.Z.shape[0]), "pareto_k": self.k, "importance_ess": self.ess})
         return lpz, aux
 
-    def adapt(self, state, draw, logq, refit, n_prop: int, min_ess: float, max_k: float) -> tuple[object, int]:
+    def efficiency(self, logq) -> float:
+        """The importance efficiency (ESS per draw) a proposal of log density ``logq(Z)`` would have, from the
+        weighted draws so far: ``1 / E_p[p / q]``, p the normalised target."""
+        w = np.exp(self.slw - logsumexp(self.slw))
+        logz = logsumexp(self.lp - self.lq) - math.log(self.lp.size)
+        with np.errstate(invalid="ignore"):
+            lr = np.where(w > 0, self.lp - logz - logq(self.Z), -np.inf)
+        return float(1.0 / max(np.exp(logsumexp(lr, b=w)), 1.0))
+
+    def adapt(self, state, draw, logq, refit, n_prop: int, min_ess: float, max_k: float,
+              tune=None) -> tuple[object, int]:
         """Rounds from the proposal ``state`` (``draw(state, n)`` its draws, ``logq(state, Z)`` its log
         density) until the Pareto-smoothed weights are reliable (k-hat <= ``max_k``) and the ESS reaches 1.2 x
         ``min_ess`` (a margin: the linear variables' weights join later).  Rounds of a third of ``n_prop``:
-        a poor first proposal costs little before its refits.  Reliable but too few: once more of the same,
-        as many as the efficiency so far asks for.  Else ``refit(state)`` - the next proposal from the
-        weighted draws so far - up to :data:`ADAPT_ROUNDS` times; then the caller says why (k-hat or ESS),
-        rather than after thousands more evaluations.  Returns the last state and the number of refits."""
+        a poor first proposal costs little before its refits.  Reliable but too few: once more of the same
+        (its mixture weights refitted by ``tune(state)`` where given), as many as its efficiency - so far, or as
+        predicted from the weighted draws (:meth:`efficiency`) - asks for.  Else ``refit(state)`` - the next
+        proposal from the weighted draws so far - up to :data:`ADAPT_ROUNDS` times; then the caller says why
+        (k-hat or ESS), rather than after thousands more evaluations.  Returns the last state and the number of
+        refits."""
         size, adapt_left, extended, refits = max(1000, n_prop // 3), ADAPT_ROUNDS, False, 0
         while True:
             self.add(draw(state, size), lambda Z, st=state: logq(st, Z))
@@ -1154,7 +1172,12 @@ class _Rounds:
                 break
             if k <= max_k and ess / n >= MIN_EFFICIENCY and not extended:
                 extended = True
-                size = int(min(4 * n_prop, max(n_prop // 3, math.ceil(1.3 * min_ess * n / max(ess, 1.0) - n))))
+                eff = ess / n
+                if tune is not None:            # the same proposal, its mixture weights refitted to the draws
+                    state = tune(state)
+                    eff = min(max(eff, 0.8 * self.efficiency(lambda Z, st=state: logq(st, Z))), 1.0)
+                size = int(min(4 * n_prop, max(n_prop // (3 if tune is None else 6),
+                                               math.ceil((1.3 * min_ess - ess) / eff))))
                 continue
             if adapt_left == 0:
                 break
@@ -1467,7 +1490,9 @@ def _by_importance(sm, basins, rng, n_draws, min_ess, rec, max_k: float = MAX_K)
 
 # -- nested Laplace over a covariance length ----------------------------------------------------------
 #: The nested Laplace sampler's nodes: neighbouring nodes' log masses differ by at most this many nats
-#: wherever the mass is within :data:`PROFILE_DROP` nats of the best node's.
+#: wherever the mass is within :data:`PROFILE_DROP` nats of the best node's.  (2 saves a third of the nodes'
+#: evaluations, but the modes interpolated between coarser nodes left the contact offset's tail of real-like
+#: curve 3 to a few draws: its 95 % quantile's Monte Carlo error 0.22 sd.)
 PROFILE_NAT_STEP = 1.0
 #: Where the sweep over the profiled parameter stops: this many nats below the best node.
 PROFILE_DROP = 14.0
@@ -1525,22 +1550,44 @@ class _Nodes:
         return (np.asarray(self.v)[o], np.asarray(self.mode)[o], np.asarray(self.cov)[o], np.asarray(self.lm)[o])
 
 
+#: Contact offsets of the start's search across the prior range (:func:`_start_node`).
+START_D0_NODES = 41
+
+
 def _start_node(sm, k: int, z_best: np.ndarray, rec: dict) -> np.ndarray:
     """``z_best`` with coordinate ``k`` and the ratios moved to the best of a coarse grid over their boxes
     (the others held): the least-squares start puts the Gaussian process's length at two point spacings,
-    where it is white noise and its amplitude trades against the white noise's - a plateau for Newton."""
+    where it is white noise and its amplitude trades against the white noise's - a plateau for Newton.
+    Then the contact offset across its prior range at that length and ratio, and, where it moved, the grid
+    again there: the start scan, at white noise, may put the contact in a basin the waves make (on real-like
+    curve 404 at its prior bound, 460 nm from the posterior, whose mass the nodes then missed)."""
     ratios = [i for i, n in enumerate(sm.names) if n.endswith("_ratio")]
     axes = [np.linspace(sm.lo[k], sm.hi[k], 13)] + [np.linspace(max(sm.lo[i], -4.0), min(sm.hi[i], 4.0), 17)
                                                     for i in ratios]
     grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 1 + len(ratios))
-    rows = np.repeat(z_best[None, :], grid.shape[0], axis=0)
-    rows[:, [k, *ratios]] = grid
-    lp = sm.evaluate(rows)[0]
-    rec["evaluations"] += rows.shape[0]
-    lp0 = sm.evaluate(z_best[None, :])[0][0]
+
+    def best_of(rows, z, lp0):
+        lp = sm.evaluate(rows)[0]
+        rec["evaluations"] += rows.shape[0]
+        j = int(np.argmax(np.where(np.isfinite(lp), lp, -np.inf)))
+        return (rows[j], float(lp[j])) if np.isfinite(lp[j]) and lp[j] > lp0 else (z, lp0)
+
+    def noise_grid(z, lp0):
+        rows = np.repeat(z[None, :], grid.shape[0], axis=0)
+        rows[:, [k, *ratios]] = grid
+        return best_of(rows, z, lp0)
+
+    lp0 = float(sm.evaluate(z_best[None, :])[0][0])
     rec["evaluations"] += 1
-    best = int(np.argmax(np.where(np.isfinite(lp), lp, -np.inf)))
-    return rows[best] if np.isfinite(lp[best]) and lp[best] > lp0 else z_best
+    z, lp = noise_grid(z_best, lp0)
+    if "d0" in sm.names:
+        i = sm.names.index("d0")
+        rows = np.repeat(z[None, :], START_D0_NODES, axis=0)
+        rows[:, i] = np.linspace(sm.lo[i], sm.hi[i], START_D0_NODES)
+        z1, lp1 = best_of(rows, z, lp)
+        if z1[i] != z[i]:
+            z, lp = noise_grid(z1, lp1)
+    return z
 
 
 def _sweep(sm, k: int, z_best: np.ndarray, rec: dict) -> _Nodes | str:
@@ -1584,14 +1631,20 @@ def _sweep(sm, k: int, z_best: np.ndarray, rec: dict) -> _Nodes | str:
 
 
 #: Nodes of the contact offset's conditional profile in the nested Laplace sampler (over its prior range),
-#: the most length nodes it is computed at, and the share of the proposal drawn from it.
-D0_PROFILE_NODES, D0_PROFILED_AT, D0_PROFILE_SHARE = 81, 12, 0.2
+#: the most length nodes it is computed at, and the share of the proposal drawn from it at first (then refitted
+#: to the draws).  6 nodes, not 12: the same efficiency on real-like curves 400-404, 2400 fewer evaluations.
+D0_PROFILE_NODES, D0_PROFILED_AT, D0_PROFILE_SHARE = 81, 6, 0.2
+#: The smallest share of the contact offset's profile in the proposal once refitted to the draws.
+D0_PROFILE_SHARE_MIN = 0.1
 #: The share of the nested sampler's conditional drawn three times as wide (a defensive component).
 WIDE_SHARE = 0.2
+#: The nodes within this many nats of the best whose amplitudes' distance from their prior bounds decides whether
+#: one enters by quadrature (:data:`~bayes_ves.inference.marginal.Z_MIN`): a hundredth of the peak's mass.
+NODE_BULK_NATS = 4.6
 #: Offsets of the Gaussian process's log10 amplitude ratio (in its conditional sd at the node) tried at each
 #: d0 of the contact offset's profile, and the gain (nats) an offset must bring to be taken: a contact away
 #: from the peak is explained by a larger process, whose amplitude moves with it.
-RATIO_OFFSETS, RATIO_GAIN = (-1.0, 0.0, 1.0, 2.5, 5.0), 0.5
+RATIO_OFFSETS, RATIO_GAIN = (0.0, 1.5, 4.0), 0.5
 
 
 def _by_nested(sm, z_best, rng, n_draws, min_ess, rec, max_k: float = MAX_K) -> Outcome:
@@ -1625,6 +1678,19 @@ def _by_nested(sm, z_best, rng, n_draws, min_ess, rec, max_k: float = MAX_K) -> 
     if (v[0] > lo and lm[0] > top - PROFILE_DROP) or (v[-1] < hi and lm[-1] > top - PROFILE_DROP):
         return Outcome(False, f"the nodes of {sm.names[k]} stop with mass left beyond them "
                               f"({nodes.failed} conditional modes not found)", record=rec)
+    if sm.exact_k is None:
+        # an amplitude near a bound at the nodes that carry the mass: its importance weights would be uneven
+        # (real-like curves 402 and 406: the quantiles' error missed its limit after 12000 draws); its prior
+        # enters exactly instead, before the profiles and the draws are spent (posterior() runs it so)
+        rows = np.empty((v.size, sm.ndim))
+        rows[:, k], rows[:, keep] = v, mode
+        lpn, auxn = sm.evaluate(rows)
+        rec["evaluations"] += v.size
+        name, z = _near_bound(sm, auxn, (lm > top - NODE_BULK_NATS) & np.isfinite(lpn))
+        if name is not None and z < Z_MIN:
+            rec["near_bound"] = (name, z)
+            return Outcome(False, f"the conditional mean of {name} comes within {z:.1f} sd of a bound of its prior "
+                                  f"at the nodes of {sm.names[k]}", record=rec)
     width = np.diff(v)
     chol = np.linalg.cholesky(cov)
     n_prop = max(3 * n_draws, int(2.5 * min_ess))
@@ -1669,7 +1735,7 @@ def _by_nested(sm, z_best, rng, n_draws, min_ess, rec, max_k: float = MAX_K) -> 
         rec["nested"]["d0_profiles"] = int(at.size)
     share = D0_PROFILE_SHARE if i0 is not None else 0.0
     # floored: a node hundreds of nats down beside one near the top would make a cell's mass 0 x inf
-    st = {"lm": np.maximum(0.85 * (lm - top), -600.0), "scale": np.full(P1, 1.2), "mix": 0.05}
+    st = {"lm": np.maximum(0.85 * (lm - top), -600.0), "scale": np.full(P1, 1.2), "mix": 0.05, "share": share}
 
     def cells(st):
         a, b = st["lm"][:-1], st["lm"][1:]
@@ -1711,8 +1777,8 @@ def _by_nested(sm, z_best, rng, n_draws, min_ess, rec, max_k: float = MAX_K) -> 
         Z[:, k] = x
         Z[:, keep] = centre + wide[:, None] * np.einsum("nij,nj->ni", L, rng.standard_normal((n, P1))) \
             / np.sqrt(g)[:, None]
-        if share > 0:
-            from_prof = np.flatnonzero(rng.uniform(size=n) < share)
+        if st["share"] > 0:
+            from_prof = np.flatnonzero(rng.uniform(size=n) < st["share"])
             row = profile_row(x[from_prof])
             c = (prof[row].cumsum(axis=1) < rng.uniform(size=(from_prof.size, 1))).sum(axis=1)
             c = np.minimum(c, D0_PROFILE_NODES - 1)
@@ -1720,26 +1786,33 @@ def _by_nested(sm, z_best, rng, n_draws, min_ess, rec, max_k: float = MAX_K) -> 
             Z[from_prof, keep[ir]] += roff[row, c]
         return Z
 
-    def logq(st, Z):
+    def parts(st, Z):
+        """log q of the length, of the others given it by the t pair, and by the profile (None without)."""
         x = Z[:, k]
         centre, L = frame(st, x)
         X = Z[:, keep]
         cond = np.logaddexp(math.log1p(-WIDE_SHARE) + _batched_t_logpdf(X, centre, L, _T_DOF),
                             math.log(WIDE_SHARE) + _batched_t_logpdf(X, centre, 3.0 * L, _T_DOF))
-        if share > 0:
-            LL = np.einsum("nij,nkj->nik", L, L)[:, rest][:, :, rest]
-            Lr = np.linalg.cholesky(LL)
-            c = np.clip(np.searchsorted(d_edges, X[:, i0], side="right") - 1, 0, D0_PROFILE_NODES - 1)
-            row = profile_row(x)
-            cen = centre.copy()
-            cen[:, ir] += roff[row, c]
-            marg = np.logaddexp(math.log1p(-WIDE_SHARE) + _batched_t_logpdf(X[:, rest], cen[:, rest], Lr, _T_DOF),
-                                math.log(WIDE_SHARE) + _batched_t_logpdf(X[:, rest], cen[:, rest], 3.0 * Lr, _T_DOF))
-            inside = (X[:, i0] >= d_lo) & (X[:, i0] <= d_hi)
-            with np.errstate(divide="ignore"):
-                pd = np.where(inside, np.log(prof[row, c] / d_width), -np.inf)
-            cond = np.logaddexp(math.log1p(-share) + cond, math.log(share) + pd + marg)
-        return length_logpdf(st, x) + cond
+        if st["share"] == 0:
+            return length_logpdf(st, x), cond, None
+        LL = np.einsum("nij,nkj->nik", L, L)[:, rest][:, :, rest]
+        Lr = np.linalg.cholesky(LL)
+        c = np.clip(np.searchsorted(d_edges, X[:, i0], side="right") - 1, 0, D0_PROFILE_NODES - 1)
+        row = profile_row(x)
+        cen = centre.copy()
+        cen[:, ir] += roff[row, c]
+        marg = np.logaddexp(math.log1p(-WIDE_SHARE) + _batched_t_logpdf(X[:, rest], cen[:, rest], Lr, _T_DOF),
+                            math.log(WIDE_SHARE) + _batched_t_logpdf(X[:, rest], cen[:, rest], 3.0 * Lr, _T_DOF))
+        inside = (X[:, i0] >= d_lo) & (X[:, i0] <= d_hi)
+        with np.errstate(divide="ignore"):
+            pd = np.where(inside, np.log(prof[row, c] / d_width), -np.inf)
+        return length_logpdf(st, x), cond, pd + marg
+
+    def logq(st, Z):
+        lx, cond, by_prof = parts(st, Z)
+        if by_prof is not None:
+            cond = np.logaddexp(math.log1p(-st["share"]) + cond, math.log(st["share"]) + by_prof)
+        return lx + cond
 
     rounds = _Rounds(sm, rec)
 
@@ -1755,17 +1828,35 @@ def _by_nested(sm, z_best, rng, n_draws, min_ess, rec, max_k: float = MAX_K) -> 
         centre, L = frame(st, Zall[:, k])
         r = np.linalg.solve(L, (Zall[:, keep] - centre)[:, :, None])[:, :, 0]
         spread = np.sqrt(np.maximum(w @ (r * r), 1e-6))
-        return {"lm": np.log(np.maximum(node_mass, 1e-300)), "scale": st["scale"] * np.clip(1.3 * spread, 0.8, 3.0),
-              "mix": 0.1}
+        return tune({"lm": np.log(np.maximum(node_mass, 1e-300)),
+                     "scale": st["scale"] * np.clip(1.3 * spread, 0.8, 3.0), "mix": 0.1, "share": st["share"]})
 
-    st, _ = rounds.adapt(st, propose, logq, refit, n_prop, min_ess, max_k)
+    def tune(st):
+        """The profile's share refitted to the weighted draws so far (the D-kernel update of population Monte
+        Carlo, Douc, Guillin, Marin & Robert 2007): its responsibility for the posterior mass, within
+        [:data:`D0_PROFILE_SHARE_MIN`, 1 - that]."""
+        if st["share"] == 0:
+            return st
+        _, cond, by_prof = parts(st, rounds.Z)
+        a, b = math.log1p(-st["share"]) + cond, math.log(st["share"]) + by_prof
+        with np.errstate(invalid="ignore"):
+            resp = np.where(np.isfinite(b), np.exp(b - np.logaddexp(a, b)), 0.0)
+        w = np.exp(rounds.slw - logsumexp(rounds.slw))
+        return {**st, "share": float(np.clip(w @ resp, D0_PROFILE_SHARE_MIN, 1.0 - D0_PROFILE_SHARE_MIN))}
+
+    st, _ = rounds.adapt(st, propose, logq, refit, n_prop, min_ess, max_k, tune=tune)
+    rec["nested"]["profile_share"] = st["share"]
 
     def more(n):
-        Z = propose(st, n)
+        # asked for by the quantiles' Monte Carlo error, which sits in the tails: from the proposal refitted to
+        # the weighted draws (widened where they spread beyond it; on real-like curves 3 and 406 a quarter of the
+        # draws the same proposal needed, and a fifth less error against long emcee runs on four curves)
+        wider = refit(st)
+        Z = propose(wider, n)
         lpz, aux = sm.evaluate(Z)
         rec["evaluations"] += n
         vals, logw_beta = sm.draw(Z, aux, rng)
-        return vals, lpz - logq(st, Z) + logw_beta
+        return vals, lpz - logq(wider, Z) + logw_beta
 
     out = rounds.finish(rng)
     rec["_more"] = more

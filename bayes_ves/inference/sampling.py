@@ -192,7 +192,9 @@ def _deterministic(curve, lpost, mpost, spec, settings, start, scanned, scan, se
     n_chains = 4
     D = rows.shape[0] // n_chains
     samples = np.ascontiguousarray(rows[:D * n_chains].reshape(n_chains, D, -1).transpose(1, 0, 2))
-    lp = lpost(samples.reshape(D * n_chains, -1)).reshape(D, n_chains)
+    # the full posterior's density at the draws from their Gaussian blocks (a GP's offset term not refactored)
+    lp = mpost.full_log_posterior({name: np.asarray(a)[:D * n_chains] for name, a in out.values.items()})
+    lp = lp.reshape(n_chains, D).T
     rule = engine.Rule(max_steps=1)
     chain = engine.Chain(samples=samples, log_prob=lp, tau=np.full(samples.shape[2], np.nan), converged=True,
                          burn=0, thin=1, rule=rule)
@@ -208,7 +210,11 @@ def _deterministic(curve, lpost, mpost, spec, settings, start, scanned, scan, se
                        "zero_weight_fraction": 0.0},
             "start_scan": scan, "sampled": list(quadrature.ScaleMarginal(mpost).names),
             "wall_time_s": time.perf_counter() - t_start, "n_walkers": n_chains, "signal": signal}
-    return build_result(curve, lpost, spec, settings, chain, diag, start, seed, rng)
+    # the baseline drawn with the amplitudes (a Gaussian process integrates it out of lpost: drawn again otherwise)
+    base = None
+    if lpost.marginal_baseline is not None and "baseline" in out.values:
+        base = np.asarray(out.values["baseline"])[:D * n_chains].reshape(n_chains, D).T
+    return build_result(curve, lpost, spec, settings, chain, diag, start, seed, rng, baseline=base)
 
 
 def fit(curve: ForceCurve, *, radius=FROM_CURVE, radius_sd: float | None = None,
