@@ -153,20 +153,44 @@ def test_auto_falls_back_to_emcee_and_says_why(curve):
     assert "emcee ran because the deterministic path did not apply" in r.format_summary()
 
 
-def test_a_fallback_is_the_emcee_fit_of_the_seed(curve, monkeypatch):
+@pytest.mark.parametrize("noise", ["gaussian", "gp"])
+def test_a_fallback_is_the_emcee_fit_of_the_seed(curve, monkeypatch, noise):
     """When the deterministic path fails after drawing random numbers, the emcee fit that follows is the one
-    method="emcee" gives for the same seed (the draws it used are not carried into the chain's start)."""
+    method="emcee" gives for the same seed (the draws it used are not carried into the chain's start).  With a
+    Gaussian process the deterministic path sees a start scan over the contact offset only (its own start
+    searches the rest); emcee gets the whole scan, as with method="emcee"."""
+    if noise == "gp":
+        pytest.importorskip("celerite2")
+        curve = simulate_real_like(5, n_points=400)
+    seen = []
+
     def fails(mpost, starts, rng, **kw):
+        seen.append(len(starts))
         rng.standard_normal(1000)
         return quadrature.Outcome(False, "forced to fail")
 
     monkeypatch.setattr(quadrature, "posterior", fails)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        auto = fit(curve, seed=7, max_steps=2000)
-        mc = fit(curve, seed=7, method="emcee", max_steps=2000)
-    assert auto.diagnostics["method"]["fallback"] == "forced to fail"
+        auto = fit(curve, seed=7, max_steps=2000, noise=noise)
+        mc = fit(curve, seed=7, method="emcee", max_steps=2000, noise=noise)
+    assert auto.diagnostics["method"]["fallback"] == "forced to fail" and seen
+    assert auto.diagnostics["start_scan"] == mc.diagnostics["start_scan"]
+    if noise == "gp":
+        assert mc.diagnostics["start_scan"]["nodes"] == [61, 25]      # the radius has a prior: scanned too
     assert np.allclose(auto.samples("T0"), mc.samples("T0"), rtol=1e-12)
+
+
+def test_the_gp_deterministic_path_scans_the_contact_only():
+    """The deterministic Gaussian-process fit's start scan covers the contact offset at the start's radius (61
+    evaluations, not 61 x 25: the scan runs at a white-noise-like process, whose radius and contact basins the
+    waves make; the nested sampler searches its own start)."""
+    pytest.importorskip("celerite2")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        r = fit(simulate_real_like(3, n_points=600), seed=7, noise="gp")
+    assert r.diagnostics["method"]["method"] == PosteriorPath.NESTED_LAPLACE
+    assert r.diagnostics["start_scan"]["nodes"] == [61, 1]
 
 
 def test_quadrature_refuses_what_it_cannot_do(curve):
@@ -498,10 +522,17 @@ def test_auto_is_the_emcee_posterior(case, record_property):
     worst, dqs = _worst_difference(det, mc)
     record_property("worst_quantile_difference_sd", worst)
     if case in CLOSER_THAN_EMCEE:
-        default = fit(c, seed=3, method="emcee", **kw)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            default = fit(c, seed=3, method="emcee", **kw)
+            again = fit(c, seed=3, max_draws=4000, **kw)
         worst_default, _ = _worst_difference(default, mc)
         record_property("worst_default_emcee_sd", worst_default)
-        assert worst <= worst_default + 0.05, (case, worst, worst_default)       # 0.05: Monte Carlo error
+        # the deterministic path's tails scatter by ~0.1 sd between seeds (its own Monte Carlo error, the
+        # summary's): the mean of two seeds' worst differences against one default emcee fit's, + 0.05
+        mean_worst = 0.5 * (worst + _worst_difference(again, mc)[0])
+        record_property("worst_quantile_difference_sd_two_seeds", mean_worst)
+        assert mean_worst <= worst_default + 0.05, (case, worst, mean_worst, worst_default)
         return
     for name, dq in dqs.items():
         assert abs(dq[1]) < 0.1 and abs(dq[0]) < 0.15 and abs(dq[2]) < 0.15, (case, name, dq)
@@ -512,7 +543,9 @@ def test_auto_is_the_emcee_posterior(case, record_property):
 #: The strongly wavy curve: the nested Laplace sampler's T0 5 % and K_A 95 % quantiles come out 0.15-0.4 sd
 #: off the long run, a default emcee fit's 0.5-0.7 sd.  The real-like curve: the baseline's 5 % quantile
 #: 0.23 sd off, and so are two default emcee fits (0.23 and 0.22 sd, the first the baseline's 5 % quantile
-#: in the same direction): the long run's own error there (2026-12-19)
+#: in the same direction): the long run's own error there (2026-12-19).  2026-12-20: the deterministic path's
+#: worst difference on the real-like curve at seeds 1-4: 0.14-0.21 sd (one run of seed 1 under pytest-xdist,
+#: with other BLAS threads: 0.29); on the wavy curve 0.21-0.43 sd
 CLOSER_THAN_EMCEE = {"GP, waves", "GP, real-like"}
 
 

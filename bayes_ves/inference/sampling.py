@@ -113,13 +113,20 @@ def fit_spec(curve: ForceCurve, spec: ModelSpec, settings: SamplerSettings | Non
     path = {"method": PosteriorPath.EMCEE, "requested": settings.method}
     if settings.linear == "integrate" and marginal.integrable(lpost):
         mpost = marginal.MarginalPosterior(lpost)
-        scanned, scan = scan_marginal(mpost, start)
+        # a noise model with a profiled parameter (the Gaussian process) on the deterministic path: the contact
+        # offset only - the scan runs at the least-squares start's noise (a GP at two point spacings: white),
+        # where the waves make basins of their own, and that path searches the contact at its own start; the
+        # whole scan before emcee, as for method="emcee"
+        quick = settings.method != "emcee" and spec.noise_class().profiled is not None
+        scanned, scan = scan_marginal(mpost, start, radii=not quick)
         if settings.method != "emcee":
             det = _deterministic(curve, lpost, mpost, spec, settings, start, scanned, scan, seed, rng, t_start,
                                  signal)
             if isinstance(det, FitResult):
                 return det
             path["fallback"] = det
+            if quick:
+                scanned, scan = scan_marginal(mpost, start)
             # the fallback is the emcee fit of this seed (method="emcee" gives the same draws): the random
             # numbers the deterministic path used are not carried into the chain's start
             rng = np.random.default_rng(seed)

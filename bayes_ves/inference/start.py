@@ -96,10 +96,10 @@ def polish_marginal(mpost, start: dict) -> dict[str, float]:
 SECOND_MODE_NATS = 5.0
 
 
-def scan_marginal(mpost, start: dict) -> tuple[dict, dict]:
+def scan_marginal(mpost, start: dict, *, radii: bool = True) -> tuple[dict, dict]:
     """A global look before the local polish: the marginal posterior on a grid of contact offsets
     (the d0 prior range, 61 nodes) x vesicle radii (25 nodes in log spacing over a sampled radius's
-    prior range, else the start's radius), the other parameters at ``start``.
+    prior range, else - or with ``radii=False`` - the start's radius), the other parameters at ``start``.
 
     Returns the best node as a start (when it beats ``start``) and a record: the nodes, the best
     value, and any other local maximum of the grid within :data:`SECOND_MODE_NATS` of the best and
@@ -114,7 +114,7 @@ def scan_marginal(mpost, start: dict) -> tuple[dict, dict]:
         return start, None
     d0s = d0_grid(pri.d0, 61)
     rp = pri.get("radius")
-    radii = (np.geomspace(rp.lo, rp.hi, 25) if "radius" in sampled and math.isfinite(rp.lo) and rp.lo > 0
+    radii = (np.geomspace(rp.lo, rp.hi, 25) if radii and "radius" in sampled and math.isfinite(rp.lo) and rp.lo > 0
              and math.isfinite(rp.hi) else np.array([start.get("radius", math.nan)]))
     rows = []
     for d in d0s:
