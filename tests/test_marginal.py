@@ -23,7 +23,7 @@ from bayes_ves.inference.config import ModelSpec, SamplerSettings
 from bayes_ves.inference.marginal import MarginalPosterior, importance_ess, pareto_k, resample
 from bayes_ves.inference.sampling import fit_spec, posterior_for
 from bayes_ves.inference.start import initial_estimate
-from bayes_ves.results.states import Amplitudes
+from bayes_ves.results.states import Amplitudes, PosteriorPath
 
 NOISES = ["gaussian", "ar1", "gp"]
 
@@ -212,10 +212,14 @@ def test_exact_amplitude_quadrature():
     mp = MarginalPosterior(lp, exact="T0")
     prior = mp.priors["T0"]
     # the last: the normal's bulk entirely below the prior range (a flat-plate fit of a cone curve)
-    for m, s in ((3e-5, 1e-5), (2e-4, 4e-6), (-1e-5, 1e-5), (2e-6, 1e-5), (-1.2e-4, 1e-5)):
+    # then the normal's bulk just inside 9 sd below the prior's floor and above its ceiling, where the range
+    # shrank to nothing (log E fell by up to 7 nats) before the range followed the tail
+    lo, hi = mp.priors["T0"].lo, mp.priors["T0"].hi
+    for m, s in ((3e-5, 1e-5), (2e-4, 4e-6), (-1e-5, 1e-5), (2e-6, 1e-5), (-1.2e-4, 1e-5),
+                 (lo - 8.99e-6, 1e-6), (lo - 8.9999e-6, 1e-6), (hi + 8.99e-3, 1e-3)):
         _, _, logE = mp.exact_grid(np.array([m]), np.array([s]))
         ref, cdf = _exact_reference(prior, m, s)
-        assert logE[0] == pytest.approx(ref, abs=2e-4), (m, s)
+        assert logE[0] == pytest.approx(ref, abs=3e-3), (m, s)              # the draws' trapezoid grid
         assert mp.exact_log_mean(np.array([m]), np.array([s]))[0] == pytest.approx(ref, abs=2e-5), (m, s)
         draws = mp.draw_exact(np.full(20000, m), np.full(20000, s), np.random.default_rng(0))
         for q in (0.1, 0.5, 0.9):
@@ -340,3 +344,27 @@ def test_full_log_posterior_from_the_gaussian_block(spec):
     direct = lp(mp.full_rows(v))
     assert np.all(np.isfinite(direct))
     assert np.allclose(mp.full_log_posterior(v), direct, rtol=1e-10, atol=1e-6)
+
+
+def test_amplitude_prior_floored_at_zero():
+    """T0 under a flat prior from zero, T0 ~ Uniform(0, 0.1) N/m: an amplitude near its floor cannot enter by
+    quadrature (which is in log T0). With a Gaussian process the deterministic path keeps its importance
+    weights (it sent it to quadrature, which raised); emcee samples it from a start inside the prior (the
+    least-squares start below zero made the start's polish NaN)."""
+    from bayes_ves.priors.distributions import Uniform
+
+    pytest.importorskip("celerite2")
+    c = simulate_real_like(1, n_points=600)
+    priors = posterior_for(c, ModelSpec(noise="gp")).priors.replace(T0=Uniform(0.0, 0.1))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        r = fit(c, noise="gp", priors=priors, seed=1)
+    assert r.diagnostics["method"]["method"] == PosteriorPath.NESTED_LAPLACE
+    assert np.all(r.samples("T0") >= 0)
+    w = simulate_curve(T0=2e-5, K_A=0.08, radius=10e-6, n_points=500, rng=5, noise_sd=200e-12)
+    priors = posterior_for(w, ModelSpec(radius=10e-6)).priors.replace(T0=Uniform(0.0, 0.1))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        r = fit(w, radius=10e-6, priors=priors, seed=1, method="emcee", max_steps=4000)
+    assert r.diagnostics["linear"]["kept_sampled"] == ["T0"] and r.diagnostics["linear"]["by_quadrature"] is None
+    assert np.all(r.samples("T0") >= 0)

@@ -301,34 +301,34 @@ class MarginalPosterior:
         return prior_at_means(self._weighted, mean, sd, out)
 
     _N_GRID = 257
-    #: Gauss-Legendre nodes in log(a) of :meth:`exact_log_mean`: within 1e-4 nats of a 20001-point rule on
-    #: 3000 random (mean, sd) pairs (the 257-point trapezoid of :meth:`exact_grid`: within 8e-4), at a fifth
-    #: of its cost - the log-posterior evaluates it at every row and scale node.
-    _N_GAUSS = 48
+    #: Gauss-Legendre nodes in log(a) of :meth:`exact_log_mean`: within 1e-5 nats of a 20001-point rule on
+    #: 3000 random (mean, sd) pairs and on a scan of sd/mean (48 nodes: 1e-3 where the range spans decades
+    #: below m - 9 s; the 257-point trapezoid of :meth:`exact_grid`: 8e-4), at a quarter of the trapezoid's
+    #: cost - the log-posterior evaluates it at every row and scale node.
+    _N_GAUSS = 64
 
     def _exact_range(self, m: np.ndarray, s: np.ndarray):
         """log(a) limits (W,) (W,) of the exact amplitude's conditional ``pi(a) N(a; m, s)``: the prior range
-        where N is not negligible, and the rows (W,) where it is empty or undefined."""
+        where N is not negligible - m +- 9 s, or, where m lies beyond a bound of the prior, from that bound to
+        where N has fallen 40.5 nats below its value there (``m +- s sqrt(z² + 81)``, z the bound's distance
+        in sd: 9 s at z = 0, 40 s / z far out; before, the range shrank to nothing as z reached 9 from below,
+        and the log mean fell by up to 7 nats) - and the rows (W,) where it is empty or undefined."""
         prior = self.priors[self.exact]
-        lo = np.maximum(prior.lo, m - 9.0 * s)
-        hi = np.minimum(prior.hi, m + 9.0 * s)
-        # the normal's bulk outside the prior range: integrate its tail at the nearer end, over 40
-        # e-folds of the tail (width s²/distance per e-fold)
-        below, above = m + 9.0 * s <= prior.lo, m - 9.0 * s >= prior.hi
-        with np.errstate(divide="ignore", invalid="ignore"):
-            lo = np.where(below, prior.lo, np.where(above, np.maximum(prior.lo, prior.hi - 40 * s * s /
-                                                                        (m - prior.hi)), lo))
-            hi = np.where(above, prior.hi, np.where(below, np.minimum(prior.hi, prior.lo + 40 * s * s /
-                                                                         (prior.lo - m)), hi))
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+            z_lo, z_hi = (prior.lo - m) / s, (m - prior.hi) / s
+            lo = np.where(z_hi > 0, m - s * np.sqrt(z_hi * z_hi + 81.0), m - 9.0 * s)
+            hi = np.where(z_lo > 0, m + s * np.sqrt(z_lo * z_lo + 81.0), m + 9.0 * s)
+        lo, hi = np.maximum(prior.lo, lo), np.minimum(prior.hi, hi)
         bad = ~(hi > lo) | ~np.isfinite(m) | ~(s > 0)
         lo, hi = np.where(bad, prior.lo, lo), np.where(bad, prior.lo * 1.0001, hi)
         return np.log(lo), np.log(hi), bad
 
     def _exact_log_density(self, logs: np.ndarray, m: np.ndarray, s: np.ndarray) -> np.ndarray:
         """log pi(a) N(a; m, s) in log(a) at nodes ``logs`` (W, G), and its row maximum (W, 1) (0 if none)."""
-        a = np.exp(logs)
+        prior = self.priors[self.exact]
+        a = np.clip(np.exp(logs), prior.lo, prior.hi)    # exp(log(hi)) may round above hi, where pi is 0
         with np.errstate(divide="ignore"):
-            ld = self.priors[self.exact].logpdf(a) + logs - 0.5 * ((a - m[:, None]) / s[:, None]) ** 2 \
+            ld = prior.logpdf(a) + logs - 0.5 * ((a - m[:, None]) / s[:, None]) ** 2 \
                 - np.log(s)[:, None] - 0.5 * _LOG2PI
         top = np.max(ld, axis=1, keepdims=True)
         return ld, np.where(np.isfinite(top), top, 0.0)

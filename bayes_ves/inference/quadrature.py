@@ -1687,7 +1687,8 @@ def _by_nested(sm, z_best, rng, n_draws, min_ess, rec, max_k: float = MAX_K) -> 
         lpn, auxn = sm.evaluate(rows)
         rec["evaluations"] += v.size
         name, z = _near_bound(sm, auxn, (lm > top - NODE_BULK_NATS) & np.isfinite(lpn))
-        if name is not None and z < Z_MIN:
+        # only a prior above zero can enter by quadrature (posterior() reruns only those)
+        if name is not None and z < Z_MIN and sm.priors[sm.linear.index(name)].lo > 0:
             rec["near_bound"] = (name, z)
             return Outcome(False, f"the conditional mean of {name} comes within {z:.1f} sd of a bound of its prior "
                                   f"at the nodes of {sm.names[k]}", record=rec)

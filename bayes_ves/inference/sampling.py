@@ -135,8 +135,15 @@ def fit_spec(curve: ForceCurve, spec: ModelSpec, settings: SamplerSettings | Non
         start = max(cands, key=lambda c: float(mpost(mpost.pack(c)[None, :])[0]))
         near_zero = marginal.to_sample(mpost, start)
         if near_zero:
-            # the first enters by quadrature (exact), any other stays sampled
-            mpost = marginal.MarginalPosterior(lpost, exact=near_zero[0], sample=near_zero[1:])
+            # the first with a prior above zero enters by quadrature (exact; the quadrature is in log a), any
+            # other stays sampled (a prior floored at zero, T0 ~ Uniform(0, ...), asked for exact= and raised)
+            exact = next((a for a in near_zero if mpost.priors[a].lo > 0), None)
+            mpost = marginal.MarginalPosterior(lpost, exact=exact, sample=tuple(a for a in near_zero if a != exact))
+            for a in mpost.sampled_amplitudes:          # sampled from a start inside its prior (least squares: < 0)
+                p, eps = mpost.priors[a], 1e-3
+                if not p.lo < start[a] < p.hi:
+                    span = p.hi - p.lo
+                    start = {**start, a: float(np.clip(start[a], p.lo + eps * span, p.hi - eps * span))}
             start = polish_marginal(mpost, start)
     elif settings.method != "emcee":
         path["fallback"] = ("the amplitudes cannot be integrated out (noise={!r}{})".format(
