@@ -323,7 +323,7 @@ class MarginalPosterior:
         lo, hi = np.where(bad, prior.lo, lo), np.where(bad, prior.lo * 1.0001, hi)
         return np.log(lo), np.log(hi), bad
 
-    def _exact_log_density(self, logs: np.ndarray, m: np.ndarray, s: np.ndarray) -> np.ndarray:
+    def _exact_log_density(self, logs: np.ndarray, m: np.ndarray, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """log pi(a) N(a; m, s) in log(a) at nodes ``logs`` (W, G), and its row maximum (W, 1) (0 if none)."""
         prior = self.priors[self.exact]
         a = np.clip(np.exp(logs), prior.lo, prior.hi)    # exp(log(hi)) may round above hi, where pi is 0
@@ -443,17 +443,15 @@ class MarginalPosterior:
         u[:, 0] = 1.0
         for m, name in enumerate(self.linear):
             u[:, 1 + m] = -vv[name]
-        n = self.depth.size
-        if full.marginal_baseline is not None:
+        if full.marginal_baseline is not None:            # the residual relative to the offset's prior mean
             mu_b, sd_b = full.marginal_baseline
             j = 1 + self.linear.index("baseline")
             u[:, j] = -mu_b
-            quad = np.einsum("wi,wij,wj->w", u, gram, u)
+        ll = -0.5 * np.einsum("wi,wij,wj->w", u, gram, u)
+        if full.marginal_baseline is not None:            # the offset integrated out: Woodbury, determinant lemma
             g1, g11 = np.einsum("wj,wj->w", gram[:, j, :], u), gram[:, j, j]
-            ll = -0.5 * (quad - g1 * g1 / (g11 + 1.0 / sd_b**2)) - 0.5 * np.log1p(sd_b**2 * g11)
-        else:
-            ll = -0.5 * np.einsum("wi,wij,wj->w", u, gram, u)
-        ll = ll - 0.5 * logdet - 0.5 * n * _LOG2PI
+            ll += 0.5 * g1 * g1 / (g11 + 1.0 / sd_b**2) - 0.5 * np.log1p(sd_b**2 * g11)
+        ll = ll - 0.5 * logdet - 0.5 * self.depth.size * _LOG2PI
         lp[ok] += np.where(inside & np.isfinite(ll), ll, -np.inf)
         if np.isnan(lp).any():
             raise NumericalError("the full log-posterior is NaN at a draw; this is a bug, please report it")

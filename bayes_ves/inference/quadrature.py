@@ -1850,14 +1850,15 @@ def _by_nested(sm, z_best, rng, n_draws, min_ess, rec, max_k: float = MAX_K) -> 
 
     def more(n):
         # asked for by the quantiles' Monte Carlo error, which sits in the tails: from the proposal refitted to
-        # the weighted draws (widened where they spread beyond it; on real-like curves 3 and 406 a quarter of the
-        # draws the same proposal needed, and a fifth less error against long emcee runs on four curves)
-        wider = refit(st)
-        Z = propose(wider, n)
+        # the weighted draws (its scales set by their spread, widened where it reaches beyond them; on real-like
+        # curves 3 and 406 a quarter of the draws the same proposal needed, and a fifth less error against long
+        # emcee runs on four curves)
+        refitted = refit(st)
+        Z = propose(refitted, n)
         lpz, aux = sm.evaluate(Z)
         rec["evaluations"] += n
         vals, logw_beta = sm.draw(Z, aux, rng)
-        return vals, lpz - logq(wider, Z) + logw_beta
+        return vals, lpz - logq(refitted, Z) + logw_beta
 
     out = rounds.finish(rng)
     rec["_more"] = more

@@ -202,13 +202,16 @@ def _deterministic(curve, lpost, mpost, spec, settings, start, scanned, scan, se
     out = quadrature.posterior(mpost, starts, rng, n_draws=max(1000, settings.max_draws))
     if not out.ok:
         return out.reason
-    rows = mpost.full_rows(out.values)                      # (n, P_full), equal weights
-    n_chains = 4
-    D = rows.shape[0] // n_chains
-    samples = np.ascontiguousarray(rows[:D * n_chains].reshape(n_chains, D, -1).transpose(1, 0, 2))
+    n_chains, n_all = 4, len(next(iter(out.values.values())))
+    D = n_all // n_chains
+    kept = {name: np.asarray(a)[:D * n_chains] for name, a in out.values.items()}      # equal weights
+
+    def as_chains(a):                                       # (n_chains * D, ...) -> (D, n_chains, ...)
+        return np.ascontiguousarray(np.swapaxes(a.reshape(n_chains, D, *a.shape[1:]), 0, 1))
+
+    samples = as_chains(mpost.full_rows(kept))
     # the full posterior's density at the draws from their Gaussian blocks (a GP's offset term not refactored)
-    lp = mpost.full_log_posterior({name: np.asarray(a)[:D * n_chains] for name, a in out.values.items()})
-    lp = lp.reshape(n_chains, D).T
+    lp = as_chains(mpost.full_log_posterior(kept))
     rule = engine.Rule(max_steps=1)
     chain = engine.Chain(samples=samples, log_prob=lp, tau=np.full(samples.shape[2], np.nan), converged=True,
                          burn=0, thin=1, rule=rule)
@@ -220,14 +223,12 @@ def _deterministic(curve, lpost, mpost, spec, settings, start, scanned, scan, se
             "method": {**rec, "method": PosteriorPath(rec["path"]), "requested": settings.method},
             "linear": {"method": Amplitudes.INTEGRATED, "integrated_out": [*mpost.linear, mpost.noise_model.scale],
                        "kept_sampled": [], "by_quadrature": None, "pareto_k": rec["pareto_k"],
-                       "importance_ess": rec["importance_ess"], "n_draws": int(rows.shape[0]),
+                       "importance_ess": rec["importance_ess"], "n_draws": int(n_all),
                        "zero_weight_fraction": 0.0},
             "start_scan": scan, "sampled": list(quadrature.ScaleMarginal(mpost).names),
             "wall_time_s": time.perf_counter() - t_start, "n_walkers": n_chains, "signal": signal}
     # the baseline drawn with the amplitudes (a Gaussian process integrates it out of lpost: drawn again otherwise)
-    base = None
-    if lpost.marginal_baseline is not None and "baseline" in out.values:
-        base = np.asarray(out.values["baseline"])[:D * n_chains].reshape(n_chains, D).T
+    base = as_chains(kept["baseline"]) if lpost.marginal_baseline is not None and "baseline" in kept else None
     return build_result(curve, lpost, spec, settings, chain, diag, start, seed, rng, baseline=base)
 
 
