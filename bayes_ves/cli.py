@@ -43,7 +43,7 @@ from bayes_ves.curves.curve import MAX_POINTS, MIN_POINTS
 from bayes_ves.errors import BadValueError, BayesVesError
 from bayes_ves.inference.config import METHODS
 from bayes_ves.models import DEFAULT_MODEL, FORCE_MODELS
-from bayes_ves.noise import NOISE_MODELS
+from bayes_ves.noise import DEFAULT_NOISE, NOISE_MODELS
 from bayes_ves.population.pooling import SAMPLERS
 from bayes_ves.priors.parameters import HALF_ANGLE_RANGE_TEXT, RADIUS_PRIOR_TEXT
 
@@ -275,8 +275,8 @@ def build_parser() -> argparse.ArgumentParser:
     _add_model_options(f)
     _add_data_options(f)
     g = f.add_argument_group("inference")
-    g.add_argument("--noise", choices=tuple(NOISE_MODELS), default="gaussian",
-                   help="noise model: " + "; ".join(f"{k}: {m.description}" + (
+    g.add_argument("--noise", choices=tuple(NOISE_MODELS), default=DEFAULT_NOISE,
+                   help="noise model (default %(default)s): " + "; ".join(f"{k}: {m.description}" + (
                        f" (needs pip install 'bayes_ves[{m.extra}]')" if m.extra else "")
                        for k, m in NOISE_MODELS.items()))
     g.add_argument("--model", choices=tuple(FORCE_MODELS), default=DEFAULT_MODEL,
@@ -902,7 +902,7 @@ def _cmd_demo(args) -> int:
 
     curve = demo_curve()
     print(demo_text())
-    ns = argparse.Namespace(radius=_FROM_FILE, radius_sd=None, half_angle_sd=None, noise="gaussian",
+    ns = argparse.Namespace(radius=_FROM_FILE, radius_sd=None, half_angle_sd=None, noise=DEFAULT_NOISE,
                             no_baseline=False, no_tilt=False, seed=args.seed, walkers=None, max_steps=20000,
                             progress=args.progress, no_plots=False, method="auto")
     _fit_one(curve, ns, None, args.out, "demo")

@@ -277,7 +277,7 @@ def _fit_options(result) -> tuple[list[str], list[str]]:
     opts, notes = [], []
     if spec.get("model", "tension") != "tension":
         opts += ["--model", str(spec["model"])]
-    if spec.get("noise", "gaussian") != "gaussian":
+    if spec.get("noise") is not None:      # always said: the default noise model has changed before
         opts += ["--noise", str(spec["noise"])]
     radius = spec.get("radius", "from curve")
     if radius is None:

@@ -8,9 +8,9 @@ Part 2 - 100 curves from :func:`bayes_ves.curves.simulate.simulate_real_like` (5
 0.5 % of the peak, drift, the radius measured to 10 %), fitted by ``fit_many(..., jobs=2)`` with
 the library's defaults (noise, method, priors), then pooled into two groups of 50 (two-stage, the
 default sampler).  Printed: the wall time of each stage and in all, which path computed the
-fits (the manifest's ``method`` column) and how many fits carry flags.  The default noise model is
-white noise: on these curves its intervals are too narrow (see ``bench_real_like.py``); this
-benchmark measures what a study costs, not its calibration.
+fits (the manifest's ``method`` column), how many fits carry flags, and how many 90 % intervals of T0 and
+K_A hold the truth (with the binomial 95 % band).  The default noise model is the Gaussian process, the one
+calibrated on such curves (``bench_real_like.py``).
 
     python benchmarks/bench_batch.py              # both parts
     python benchmarks/bench_batch.py --study 20   # a quicker study
@@ -27,6 +27,8 @@ import tempfile  # noqa: E402
 import time  # noqa: E402
 import warnings  # noqa: E402
 from pathlib import Path  # noqa: E402
+
+from scipy.stats import binom  # noqa: E402
 
 from bayes_ves import load_result, pool, simulate_real_like  # noqa: E402
 from bayes_ves.batch.run import fit_many  # noqa: E402
@@ -61,7 +63,16 @@ def study(tmp: Path, n: int) -> None:
     print(f"study: {n} real-like vesicles (5000 points) fitted on 2 processes in {t_fit:.1f} s "
           f"({t_fit / n:.2f} s a curve); status {dict(status)}; paths {dict(methods)}; {flagged} with flags")
     t1 = time.perf_counter()
-    results = [load_result(tmp / "study" / f"{r['name']}.nc") for r in rows if r["status"] == "done"]
+    done = [k for k, r in enumerate(rows) if r["status"] == "done"]
+    results = [load_result(tmp / "study" / f"{rows[k]['name']}.nc") for k in done]
+    t_load = time.perf_counter() - t1
+    cover = {name: sum(int(r.summary.loc[name, "q05"] <= curves[k].truth[name] <= r.summary.loc[name, "q95"])
+                       for k, r in zip(done, results, strict=True)) for name in ("T0", "K_A")}
+    lo, hi = (int(x) for x in binom.interval(0.95, len(done), 0.9))
+    noise = collections.Counter(r.settings["noise"] for r in results)
+    print(f"study: noise {dict(noise)}; 90 % intervals holding the truth: T0 {cover['T0']} and K_A {cover['K_A']} "
+          f"of {len(done)} (binomial 95 % band {lo}-{hi})")
+    t1 = time.perf_counter() - t_load
     labels = ["bare" if k % 2 == 0 else "actin" for k in range(len(results))]
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")

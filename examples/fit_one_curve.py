@@ -49,10 +49,16 @@ ax.set(xlabel="depth from the contact estimate [µm]", ylabel="force [nN]", titl
 # -------
 # :func:`bayes_ves.fit` runs the whole pipeline: the no-signal checks, a
 # deterministic start (the force is linear in T0 and K_A, so a least-squares step per
-# trial contact offset finds it), the MCMC engine until its convergence rule holds,
-# and the model checks. The model is F = b + f(d - d0) with white Gaussian noise;
-# the radius is fixed at the measured value (give ``radius_sd=`` to sample it).
-# The seed makes the run reproducible.
+# trial contact offset finds it), the posterior - deterministic where its own error
+# estimate passes, else MCMC until its convergence rule holds; the summary says which
+# ran - and the model checks. The model is F = b + b' d + f(d - d0) plus noise: by
+# default white noise and a Matérn-3/2 Gaussian process along the depth
+# (``noise="gp"``, the model calibrated on curves with the waves and drift of real
+# ones). This curve's noise is white, so the process' amplitude comes out near zero
+# and its length is not determined (both recorded, not warned of: it nests white
+# noise); ``noise="gaussian"`` fits white noise alone, faster (0.1 s here), for
+# data known to be clean. The radius is fixed at the measured value (give
+# ``radius_sd=`` to sample it). The seed makes the run reproducible.
 result = bv.fit(curve, seed=1)
 print(result.format_summary())
 

@@ -128,12 +128,12 @@ print(f"truth: T0 = {truth['T0'] * 1e3:.3g} mN/m, K_A = {truth['K_A']:.3g} N/m, 
 # %%
 # White noise: the checks flag the residuals
 # ------------------------------------------
-# With white noise the fit is fast and its intervals are narrow - too narrow: the
+# With white noise (``noise="gaussian"``, for clean data) the fit is fast and its intervals are narrow - too narrow: the
 # lag-1 autocorrelation of the residuals is near 1 and the runs test rejects
 # independence, so :mod:`bayes_ves.inference.checks` warns and names the better noise model.
 with warnings.catch_warnings():
     warnings.simplefilter("ignore")          # they are all in result.warnings
-    white = bv.fit(curve, seed=1)
+    white = bv.fit(curve, noise="gaussian", seed=1)
 checks = white.diagnostics["checks"]
 print(f"lag-1 autocorrelation {checks['lag1']:.2f}, runs test z = {checks['runs_z']:.1f} (p = {checks['runs_p']:.2g}), "
       f"structured: {checks['structured']}")
@@ -142,9 +142,9 @@ for w in white.warnings:
 fig_white = plots.plot_fit(white)
 
 # %%
-# Correlated noise: a Gaussian process
-# ------------------------------------
-# ``noise="gp"`` adds a Matérn-3/2 process along the depth (amplitude ``gp_sigma``,
+# Correlated noise: a Gaussian process (the default)
+# --------------------------------------------------
+# ``noise="gp"``, the default, adds a Matérn-3/2 process along the depth (amplitude ``gp_sigma``,
 # length ``gp_length``) to the white noise. (``noise="ar1"``, correlated noise
 # along the curve, is the cheaper choice; waves this smooth push its correlation
 # onto the upper bound of its prior.) The waves are now part of the model, the
@@ -152,7 +152,7 @@ fig_white = plots.plot_fit(white)
 # residual panel shows the inferred waves (the process' conditional mean).
 with warnings.catch_warnings():
     warnings.simplefilter("ignore")
-    gp = bv.fit(curve, noise="gp", seed=1)
+    gp = bv.fit(curve, seed=1)                # noise="gp", the default
 print(gp.format_summary())
 c = gp.diagnostics["checks"]
 print(f"innovations: lag-1 {c['lag1']:.2f}, runs test p = {c['runs_p']:.2g}, coverage {c['coverage']:.2f} "

@@ -29,8 +29,10 @@ AFM_DATA = Path(os.environ.get("BAYES_VES_AFM_DATA", Path(__file__).resolve().pa
 #: Skip a test that needs the real files, saying where they were looked for.
 needs_afm_data = pytest.mark.skipif(not AFM_DATA.is_dir(), reason=f"the real AFM files are absent ({AFM_DATA}: the "
                                     "afmformats test data beside the repository, or set BAYES_VES_AFM_DATA)")
-#: Quick fits from the command line.
-FAST_CLI = ["--max-steps", "300", "--no-plots"]
+#: Quick fits from the command line: white noise, as the test curves are simulated - these tests are about the
+#: command line's mechanics (batches, folders, signals, faults); the default noise model (the Gaussian process) is
+#: run from the command line by test_cli's test_simulate_then_fit, the demo's tests and test_faults.
+FAST_CLI = ["--max-steps", "300", "--no-plots", "--noise", "gaussian"]
 
 
 def quiet_fit(curve, *, ignore: type[Warning] = ConvergenceWarning, **kw):

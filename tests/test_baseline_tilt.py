@@ -45,9 +45,9 @@ def test_tilt_is_a_default_parameter_with_its_prior_in_the_table():
     assert p.unit == "N/m" and p.display_unit == "pN/µm" and not p.log10
     assert "tilt" in prior_names() and "tilt" not in prior_names(tilt=False)
     assert "tilt" not in prior_names(baseline=False)                   # a tilt goes with an offset
-    pri = default_priors(5e-6, radius=10e-6)
+    pri = default_priors(5e-6, radius=10e-6, noise="gaussian")
     assert pri.tilt.sd == pytest.approx(1e-3) and pri.tilt.mu == 0.0
-    assert "tilt" not in default_priors(5e-6, radius=10e-6, tilt=False)
+    assert "tilt" not in default_priors(5e-6, radius=10e-6, tilt=False, noise="gaussian")
 
 
 def test_cli_no_tilt_switches_it_off():
@@ -175,15 +175,15 @@ def test_unknown_radius_flags_t0_and_k_a_in_result_summary_and_manifest_row():
 def test_radius_keyword_disagreeing_with_priors_is_refused():
     c = bv.simulate_curve(T0=5e-4, K_A=0.1, radius=11.4e-6, n_points=200, max_depth_m=2e-6, rng=1)
     span = float(np.ptp(c.depth))
-    pri = default_priors(span, radius=11.4e-6)
+    pri = default_priors(span, radius=11.4e-6, noise="gaussian")
     with pytest.raises(BadValueError, match=r"radius=2e-05 and priors= disagree.*11\.4|1\.14e-05"):
-        bv.fit(c, radius=20e-6, priors=pri, max_steps=200)
+        bv.fit(c, radius=20e-6, priors=pri, max_steps=200, noise="gaussian")
     with pytest.raises(BadValueError, match="tilt=False and priors="):
-        bv.fit(c, tilt=False, priors=pri, max_steps=200)
+        bv.fit(c, tilt=False, priors=pri, max_steps=200, noise="gaussian")
     with pytest.raises(BadValueError, match="half_angle_sd_deg"):
-        bv.fit(c, half_angle_sd_deg=2.0, priors=pri, max_steps=200)
+        bv.fit(c, half_angle_sd_deg=2.0, priors=pri, max_steps=200, noise="gaussian")
     # agreeing keywords are accepted, and so is priors= alone
-    r = _fit(c, radius=11.4e-6, priors=pri, max_steps=300, seed=1)
+    r = _fit(c, radius=11.4e-6, priors=pri, max_steps=300, seed=1, noise="gaussian")
     assert r.priors.radius == Fixed(11.4e-6)
 
 

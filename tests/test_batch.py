@@ -30,10 +30,11 @@ def test_process_pool_batch(tmp_path):
     assert [r["status"] for r in rows] == ["done"] * 4
     manifest = read_manifest(tmp_path / "out" / "manifest.csv")
     assert manifest[0]["name"] == "c0"
-    # which path computed each posterior (white noise, radius from the file: the deterministic grid or
-    # the profile sampler where it passes its checks, else emcee)
-    assert all(row["method"] in ("grid", "profile-importance", "importance", "emcee") for row in manifest)
+    # which path computed each posterior (the default Gaussian-process noise, radius from the file: the nested
+    # Laplace sampler where it passes its checks, else emcee)
+    assert all(row["method"] in ("nested-laplace", "emcee") for row in manifest)
     assert any(row["method"] != "emcee" for row in manifest)
+    assert load_result(tmp_path / "out" / "c0.nc").settings["noise"] == "gp"      # the default noise model
     ka = [load_result(tmp_path / "out" / f"c{k}.nc").summary.loc["K_A", "mean"] for k in range(4)]
     assert np.all(np.diff(ka) > 0)                    # the four curves' stiffness ordering comes back
 

@@ -35,7 +35,7 @@ def _study(n_curves: int, n_points: int, seed: int):
                                d0=truth["d0"], baseline=truth["baseline"], rng=rng)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", ConvergenceWarning)
-            r = fit(curve, priors=pri, seed=1000 + i)
+            r = fit(curve, priors=pri, seed=1000 + i, noise="gaussian")
         for k in PARAMS:
             row = r.summary.loc[k]
             hits[k] += int(row["q05"] <= truth[k] <= row["q95"])

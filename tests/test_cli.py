@@ -46,6 +46,10 @@ def test_simulate_then_fit(tmp_path, capsys):
     assert "K_A" in out and "mN/m" in out
     r = load_result(tmp_path / "out" / "sim.nc")
     assert r.summary.loc["K_A", "q05"] < 0.08 < r.summary.loc["K_A", "q95"] * 1.5
+    # no --noise: the default, white noise plus a Gaussian process, by its deterministic path (said in the summary)
+    assert r.settings["noise"] == "gp" and "gp_length" in r.summary.index
+    assert r.diagnostics["method"]["method"] in ("nested-laplace", "emcee")
+    assert "deterministic posterior: nested Laplace" in out or "emcee" in out
     for name in ("sim_fit.png", "sim_corner.png", "sim_trace.png", "sim_summary.txt"):
         assert (tmp_path / "out" / name).stat().st_size > 0
 
@@ -209,7 +213,8 @@ def test_the_same_seed_gives_the_same_numbers_alone_and_in_a_batch(capsys, tmp_p
     for name in ("T0", "K_A", "d0"):
         np.testing.assert_allclose(alone.samples(name), batch.samples(name), rtol=1e-12)
     assert run_cli(capsys, "fit", curves[0], "--seed", "6", "--out", tmp_path / "alone", *FAST_CLI)[0] == 0   # refitted
-    assert not np.allclose(load_result(tmp_path / "alone" / "c0.nc").samples("T0"), alone.samples("T0"))
+    again = load_result(tmp_path / "alone" / "c0.nc").samples("T0")    # (the number of draws may differ too)
+    assert again.shape != alone.samples("T0").shape or not np.allclose(again, alone.samples("T0"))
 
 
 @pytest.mark.parametrize("mode", [[], ["--jobs", "1"]], ids=["single", "batch"])

@@ -61,4 +61,4 @@ def test_a_bad_value_raises_a_bayes_ves_error():
     with pytest.raises(errors.BayesVesError, match="half_angle_deg"):
         bayes_ves.Cone(half_angle_deg=95.0)
     with pytest.raises(errors.BayesVesError, match="no parameter"):
-        bayes_ves.default_priors(depth_span=2e-6, radius=10e-6).not_a_parameter  # noqa: B018
+        bayes_ves.default_priors(depth_span=2e-6, radius=10e-6, noise="gaussian").not_a_parameter  # noqa: B018

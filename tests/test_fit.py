@@ -8,7 +8,9 @@ import pytest
 
 from bayes_ves import Cone, fit
 from bayes_ves.curves.simulate import simulate_curve
+from bayes_ves.inference.quadrature import QUANTILE_MCSE_MAX
 from bayes_ves.inference.sampling import ConvergenceWarning
+from bayes_ves.noise import DEFAULT_NOISE, NOISE_MODELS
 from bayes_ves.results.result import load_result
 
 # docs/theory.rst / issue 4: the paper's Fig. 4 (bare GUV) and Fig. 5 (actin shell) parameters,
@@ -42,8 +44,10 @@ def test_truth_inside_90_percent_interval(recovered):
     assert r.diagnostics["converged"]
     if r.diagnostics["method"]["method"] == "emcee":
         assert r.diagnostics["n_steps"] >= 50 * max(r.diagnostics["tau"].values())
-    else:       # the deterministic path: its own error estimate within its limit
+    elif r.diagnostics["method"]["method"] == "grid":     # the deterministic paths: their own error estimates
         assert r.diagnostics["method"]["quantile_error_sd"] < 0.01
+    else:
+        assert r.diagnostics["method"]["quantile_mcse_sd"]["worst"] <= QUANTILE_MCSE_MAX
     if name == "fig4":
         assert r.summary.loc["K_A", "sd"] <= 0.1 * 0.026
 
@@ -55,7 +59,9 @@ def test_result_contents(recovered):
                   "constant_data"):
         assert group in dt.children, group
     post = dt["posterior"]
-    assert set(post.data_vars) == {"T0", "K_A", "d0", "sigma", "baseline", "tilt"}
+    # the force model's, the default noise model's (white + Gaussian process) and the baseline's
+    assert set(post.data_vars) == {"T0", "K_A", "d0", "baseline", "tilt", *NOISE_MODELS[DEFAULT_NOISE].parameters}
+    assert r.settings["noise"] == DEFAULT_NOISE == "gp"
     assert post["T0"].dims == ("chain", "draw")
     assert dt["log_likelihood"]["force"].shape[:2] == post["T0"].shape
     np.testing.assert_array_equal(dt["observed_data"]["force"].values, curve.force)

@@ -169,13 +169,13 @@ def test_bad_input_and_priors():
     assert (p.ripple_period.lo, p.ripple_period.hi) == (1e-8, 5e-6)
     c = simulate_curve(T0=5e-4, K_A=0.05, radius=10e-6, n_points=200, rng=0)
     with pytest.raises(ValueError, match="needs priors for"):
-        LogPosterior(c, ForwardModel(Cone(18)), default_priors(5.5e-6, radius=1e-5), noise="gp")
+        LogPosterior(c, ForwardModel(Cone(18)), default_priors(5.5e-6, radius=1e-5, noise="gaussian"), noise="gp")
 
 
 def test_missing_celerite2_says_how_to_install(monkeypatch):
     monkeypatch.setitem(sys.modules, "celerite2", None)          # makes `import celerite2` fail
     c = simulate_curve(T0=5e-4, K_A=0.05, radius=10e-6, n_points=200, rng=0)
-    with pytest.raises(ValueError, match=r"pip install 'bayes_ves\[gp\]'"):
+    with pytest.raises(ValueError, match=r"a requirement of bayes_ves .* pip install celerite2"):
         fit(c, noise="gp")
 
 
@@ -286,3 +286,33 @@ def test_fused_kernel_matches_celerite2(ripple):
     for k in worst:
         ref = stats.multivariate_normal(np.zeros(500), gp.dense_covariance(v, k)).logpdf(r[k])
         assert abs(a[k] - ref) <= 1e-8 * abs(ref) + 1e-6 or abs(a[k] - ref) < abs(b[k] - ref), (k, a[k], b[k], ref)
+
+
+def test_the_gaussian_process_is_the_default_everywhere():
+    """One default noise model (bayes_ves.noise.DEFAULT_NOISE) for the library, its building blocks, the command
+    line and batches - not one place left on white noise."""
+    import inspect
+
+    import bayes_ves as bv
+    from bayes_ves.batch.run import fit_many
+    from bayes_ves.cli import build_parser
+    from bayes_ves.inference.default_priors import prior_names
+    from bayes_ves.noise import DEFAULT_NOISE, NOISE_MODELS
+
+    assert DEFAULT_NOISE == "gp" and DEFAULT_NOISE in NOISE_MODELS
+    assert inspect.signature(fit).parameters["noise"].default == DEFAULT_NOISE
+    assert inspect.signature(LogPosterior).parameters["noise"].default == DEFAULT_NOISE
+    assert bv.ModelSpec().noise == DEFAULT_NOISE
+    assert build_parser().parse_args(["fit", "x.csv"]).noise == DEFAULT_NOISE
+    assert "noise" not in inspect.signature(fit_many).parameters          # passed on to fit: its default
+    assert {"gp_sigma", "gp_length"} <= set(prior_names())
+    c = simulate_curve(T0=5e-4, K_A=0.05, radius=10e-6, n_points=200, rng=0)
+    p = default_priors(float(np.ptp(c.depth)), radius=1e-5, depth_step=float(np.median(np.diff(c.depth))))
+    assert p == bv.ModelSpec(radius=1e-5).priors_for(c)                   # the same priors by both roads
+    # white-noise priors given to a default fit: refused, with the model they fit and both fixes
+    white = default_priors(float(np.ptp(c.depth)), radius=1e-5, noise="gaussian")
+    with pytest.raises(ValueError, match=r"missing \['gp_sigma', 'gp_length'\]: these priors are for "
+                                         r"noise='gaussian' - pass noise='gaussian'.*priors_for\(curve\)"):
+        fit(c, priors=white)
+    with pytest.raises(ValueError, match=r"depth_step=None .* the Gaussian-process noise \(the default\)"):
+        default_priors(float(np.ptp(c.depth)), radius=1e-5)

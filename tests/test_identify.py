@@ -38,7 +38,11 @@ def test_a_clean_converged_fit_carries_no_warning(curve):
         warnings.simplefilter("error")
         r = bv.fit(curve, seed=4)
     assert r.warnings == [] and r.flags == {} and r.diagnostics["converged"]
-    assert all(f["status"] == "ok" for f in r.diagnostics["identifiability"].values())
+    ident = r.diagnostics["identifiability"]
+    assert all(ident[k]["status"] == "ok" for k in ("T0", "K_A", "d0", "sigma"))
+    # the default Gaussian process on white noise: its amplitude near zero and its length free - recorded, and
+    # said in the summary's notes, but not warned of (nuisance parameters of a model that nests white noise)
+    assert ident["gp_sigma"]["status"] != "ok" and not any(f["warn"] for f in ident.values())
     assert r.diagnostics["signal"]["delta_chi2"] > 1000
 
 

@@ -18,6 +18,7 @@ def curve():
 
 
 def _post(curve, **kw):
+    kw.setdefault("noise", "student" if kw.get("student_t") else "gaussian")
     pri = default_priors(float(np.ptp(curve.depth)), radius=curve.radius, **kw)
     return LogPosterior(curve, ForwardModel(Cone(18)), pri, noise="student" if kw.get("student_t") else "gaussian")
 

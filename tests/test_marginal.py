@@ -254,7 +254,7 @@ def test_unreliable_weights_fall_back_to_sampling(monkeypatch):
     with pytest.warns(ConvergenceWarning, match="importance weights .* are unreliable"):
         # every parameter sampled mixes slowly (tau ~180 steps): 20000 steps met the rule on one set of
         # library versions and not on the next (R-hat 1.012); the run stops when it converges
-        r = fit(c, radius=10e-6, seed=1, method="emcee", max_steps=60000)
+        r = fit(c, radius=10e-6, seed=1, method="emcee", max_steps=60000, noise="gaussian")
     lin = r.diagnostics["linear"]
     assert lin["method"] == Amplitudes.FELL_BACK and lin["pareto_k"] > -10
     assert "log10_T0" in r.settings["sampled"] and r.settings["integrated_out"] == []
@@ -283,7 +283,7 @@ def test_amplitude_asked_below_its_prior_floor_enters_by_quadrature():
     c = simulate_curve(T0=3e-4, K_A=5e-4, radius=10e-6, n_points=800, rng=4, noise_sd=1e-12)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        r = fit(c, radius=10e-6, seed=2)
+        r = fit(c, radius=10e-6, seed=2, noise="gaussian")
     lin = r.diagnostics["linear"]
     assert lin["method"] == "integrated" and lin["by_quadrature"] == "K_A", lin
     assert r.diagnostics["converged"]

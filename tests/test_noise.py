@@ -78,7 +78,9 @@ def test_loo_prefers_the_true_force_model(tmp_path, capsys):
     tension = simulate_curve(T0=7e-4, K_A=0.04, radius=10e-6, n_points=600, rng=rng)
     hertz = _hertz_curve(400.0, rng)
     for curve, truth in ((tension, "tension"), (hertz, "hertz")):
-        fits = {m: _fit(curve, seed=1, model=m) for m in ("tension", "hertz")}
+        # white noise, as simulated (with the default Gaussian process the wrong model's misfit is partly taken
+        # up by the process: hertz data fitted by the tension model, elpd_diff 31.8 at 3.8 dse)
+        fits = {m: _fit(curve, seed=1, model=m, noise="gaussian") for m in ("tension", "hertz")}
         table = compare(fits)
         assert table.index[0] == truth, table
         other = next(m for m in fits if m != truth)
@@ -87,7 +89,7 @@ def test_loo_prefers_the_true_force_model(tmp_path, capsys):
     a = _fit(hertz, seed=2, model="hertz").to_netcdf(tmp_path / "h.nc")
     b = _fit(hertz, seed=2).to_netcdf(tmp_path / "t.nc")
     assert main(["compare", str(a), str(b)]) == 0
-    assert "preferred: h (hertz/gaussian)" in capsys.readouterr().out
+    assert "preferred: h (hertz/gp)" in capsys.readouterr().out            # the default noise model
     with pytest.raises(ValueError, match="same curve"):
         compare([load(a), _fit(tension, seed=3, max_steps=600)])
 

@@ -40,10 +40,12 @@ def test_plot_fit(result):
 
 def test_plot_corner_and_trace(result):
     fig = plots.plot_corner(result, truths=result.settings["truth"])
-    n = len(result.summary.index)        # T0, K_A, d0, sigma, baseline, tilt
-    assert n == 6 and len(fig.axes) == n * n
+    names = list(result.summary.index)   # T0, K_A, d0, sigma, tilt, gp_sigma, gp_length, baseline (the default GP)
+    n = len(names)
+    assert n == 8 and len(fig.axes) == n * n
     assert "mN/m" in fig.axes[n * (n - 1)].get_xlabel()
-    assert "pN/µm" in fig.axes[n * n - 1].get_xlabel()            # the tilt, in its display unit
+    assert "pN/µm" in fig.axes[n * (n - 1) + names.index("tilt")].get_xlabel()     # the tilt, in its display unit
+    assert "µm" in fig.axes[n * (n - 1) + names.index("gp_length")].get_xlabel()
     plt.close(fig)
     fig, = [plots.plot_trace(result)]
     assert len(fig.axes) == n            # one trace per parameter

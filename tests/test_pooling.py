@@ -140,7 +140,7 @@ def _fits(n, seed):
                                noise_sd=20e-12, d0=rng.uniform(-1e-7, 1e-7), rng=rng)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", ConvergenceWarning)
-            results.append(fit(curve, priors=pri, seed=k, max_draws=1000))
+            results.append(fit(curve, priors=pri, seed=k, max_draws=1000, noise="gaussian"))
     return results
 
 

@@ -45,10 +45,10 @@ def test_bad_priors():
 
 
 def test_defaults_and_record():
-    p = default_priors(6.5e-6, radius=11.4e-6)
+    p = default_priors(6.5e-6, radius=11.4e-6, noise="gaussian")
     assert p.radius == Fixed(11.4e-6) and p.half_angle_deg == Fixed(18.0)
     assert p.d0 == Uniform(-0.65e-6, 0.65e-6)
-    assert default_priors(1e-6, radius=None).radius == LogUniform(2e-6, 50e-6)
+    assert default_priors(1e-6, radius=None, noise="gaussian").radius == LogUniform(2e-6, 50e-6)
     q = default_priors(1e-6, radius=1e-5, radius_sd=5e-7, half_angle_sd_deg=2.0, student_t=True)
     assert isinstance(q.radius, Normal) and isinstance(q.half_angle_deg, Normal) and q.nu is not None
     assert Priors.from_dict(q.to_dict()) == q

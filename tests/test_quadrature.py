@@ -76,8 +76,8 @@ def test_grid_posterior_agrees_with_emcee(curve):
     Monte Carlo error: ~1000 draws each)."""
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        det = fit(curve, seed=1, method="quadrature")
-        mc = fit(curve, seed=2, method="emcee")
+        det = fit(curve, seed=1, method="quadrature", noise="gaussian")
+        mc = fit(curve, seed=2, method="emcee", noise="gaussian")
     assert det.diagnostics["method"]["method"] == "grid"
     assert det.diagnostics["method"]["quantile_error_sd"] < quadrature.QUANTILE_TOL
     assert mc.diagnostics["method"]["method"] == "emcee"
@@ -131,7 +131,7 @@ def test_a_fixed_gp_length_is_declined():
 def test_result_says_which_path_ran_and_survives_the_file(curve, tmp_path):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        r = fit(curve, seed=4)                     # the default: auto
+        r = fit(curve, seed=4, noise="gaussian")   # the default method: auto
     d = r.diagnostics["method"]
     assert d["requested"] == "auto" and d["method"] == "grid"
     assert d["pareto_k"] <= quadrature.MAX_K
@@ -213,7 +213,7 @@ def test_two_dimensional_grid_converges_on_a_real_like_curve():
     c = simulate_real_like(3001)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        r = fit(c, seed=0, method="quadrature")
+        r = fit(c, seed=0, method="quadrature", noise="gaussian")
     d = r.diagnostics["method"]
     assert d["method"] == "grid" and d["parameters"] == ["d0", "log10_radius"], d
     assert d["quantile_error_sd"] < quadrature.QUANTILE_TOL
@@ -483,12 +483,13 @@ def _two_basin_curve():
 
 
 EQUIVALENCE = {
-    "white, radius known": (lambda: _sim(21), {}),
-    "white, radius unknown": (lambda: _sim(22), {"radius": None}),
-    "white, radius with sd": (lambda: _sim(23), {"radius_sd": 0.5e-6}),
-    "white, half-angle uncertain": (lambda: _sim(24), {"half_angle_sd_deg": 2.0}),
-    "white, sphere": (lambda: _sim(25, indenter=Sphere(2.5e-6)), {"indenter": Sphere(2.5e-6)}),
-    "white, plate": (lambda: _sim(26, indenter=FlatPlate(), max_depth_m=2e-6), {"indenter": FlatPlate()}),
+    "white, radius known": (lambda: _sim(21), {"noise": "gaussian"}),
+    "white, radius unknown": (lambda: _sim(22), {"noise": "gaussian", "radius": None}),
+    "white, radius with sd": (lambda: _sim(23), {"noise": "gaussian", "radius_sd": 0.5e-6}),
+    "white, half-angle uncertain": (lambda: _sim(24), {"noise": "gaussian", "half_angle_sd_deg": 2.0}),
+    "white, sphere": (lambda: _sim(25, indenter=Sphere(2.5e-6)), {"noise": "gaussian", "indenter": Sphere(2.5e-6)}),
+    "white, plate": (lambda: _sim(26, indenter=FlatPlate(), max_depth_m=2e-6), {"noise": "gaussian",
+                                                                            "indenter": FlatPlate()}),
     "AR(1), radius known": (lambda: _sim(27, ar1_rho=0.8), {"noise": "ar1"}),
     "AR(1), radius unknown": (lambda: _sim(28, ar1_rho=0.8), {"noise": "ar1", "radius": None}),
     # three parameters left (d0, rho, radius): the importance sampler in coordinates without bounds
@@ -496,7 +497,7 @@ EQUIVALENCE = {
     "GP, waves": (lambda: _sim(29, waves_sd=30e-12, waves_length=0.4e-6), {"noise": "gp"}),
     "GP, real-like": (lambda: simulate_real_like(3, n_points=3000), {"noise": "gp"}),
     "GP, real-like, radius unknown": (lambda: simulate_real_like(4, n_points=3000), {"noise": "gp", "radius": None}),
-    "two basins": (_two_basin_curve, {}),
+    "two basins": (_two_basin_curve, {"noise": "gaussian"}),
 }
 
 

@@ -79,7 +79,7 @@ def study(tmp_path_factory):
     groups = root / "groups.csv"                 # outside the fit folder: the report takes the pooled groups
     groups.write_text("\n".join(rows) + "\n")
     out = root / "fits"
-    assert _cli("fit", *files, "--out", out, "--no-plots", "--max-steps", "400") == 0
+    assert _cli("fit", *files, "--out", out, "--no-plots", "--max-steps", "400", "--noise", "gaussian") == 0
     pooled, real_pool = [], pooling.pool
 
     def short_pool(*a, **kw):      # importance sampling passes here; a short chain should emcee be needed

@@ -23,7 +23,7 @@ from bayes_ves.curves.text import save_text
 
 pytestmark = pytest.mark.skipif(not hasattr(os, "killpg") or not Path("/proc/self/stat").exists(),
                                 reason="needs POSIX signals and /proc (Linux)")
-FIT = ["--max-steps", "300", "--no-plots"]
+FIT = ["--max-steps", "300", "--no-plots", "--noise", "gaussian"]      # white: the mechanics, quickly
 
 
 def _files(folder, n):

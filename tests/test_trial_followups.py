@@ -20,13 +20,13 @@ def _tiny():
 def test_the_curves_own_radius_disagreeing_with_priors_is_refused():
     """load_curve(..., radius=20e-6) then fit(curve, priors=<radius 11.4 µm>): not silently 11.4 µm."""
     c20 = dataclasses.replace(demo_curve(), radius=20e-6)
-    pri = default_priors(float(np.ptp(c20.depth)), radius=11.4e-6)
+    pri = default_priors(float(np.ptp(c20.depth)), radius=11.4e-6, noise="gaussian")
     with pytest.raises(BadValueError, match=r"the curve's radius 2e-05 m .* and priors= disagree"):
-        bv.fit(c20, priors=pri, max_steps=200)
+        bv.fit(c20, priors=pri, max_steps=200, noise="gaussian")
     # the radius meant, given explicitly and agreeing with priors=, is accepted
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        r = bv.fit(c20, radius=11.4e-6, priors=pri, max_steps=300, seed=1)
+        r = bv.fit(c20, radius=11.4e-6, priors=pri, max_steps=300, seed=1, noise="gaussian")
     assert r.priors.radius.value == pytest.approx(11.4e-6)
 
 
@@ -90,14 +90,14 @@ def test_a_baseline_far_outside_its_prior_is_refused_not_fitted():
 
     c = simulate_curve(T0=5e-4, K_A=0.1, radius=10e-6, n_points=600, rng=1)
     with pytest.raises(BadValueError, match=r"baseline lies at 1e-06 N, 1000 sd of the baseline prior") as exc:
-        fit(dataclasses.replace(c, force=c.force + 1e-6), seed=0)
+        fit(dataclasses.replace(c, force=c.force + 1e-6), seed=0)             # the default noise model
     assert "Subtract the pre-contact force level" in str(exc.value)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        plain = fit(c, seed=0)
-        near = fit(dataclasses.replace(c, force=c.force + 5e-9), seed=0)
-        pri = default_priors(float(np.ptp(c.depth)), radius=10e-6).replace(baseline=Normal(1e-6, 1e-8))
-        held = fit(dataclasses.replace(c, force=c.force + 1e-6), priors=pri, seed=0)
+        plain = fit(c, seed=0, noise="gaussian")
+        near = fit(dataclasses.replace(c, force=c.force + 5e-9), seed=0, noise="gaussian")
+        pri = bv.ModelSpec(radius=10e-6, noise="gaussian").priors_for(c).replace(baseline=Normal(1e-6, 1e-8))
+        held = fit(dataclasses.replace(c, force=c.force + 1e-6), priors=pri, seed=0, noise="gaussian")
     sd = plain.summary.loc["K_A", "sd"]
     for r in (near, held):                      # the same posterior as without the offset
         assert abs(r.summary.loc["K_A", "mean"] - plain.summary.loc["K_A", "mean"]) < 0.05 * sd

@@ -25,7 +25,7 @@ from bayes_ves.errors import BadValueError
 from bayes_ves.inference.default_priors import default_priors, prior_names
 from bayes_ves.inference.engine import Rule
 from bayes_ves.models import DEFAULT_MODEL, FORCE_MODELS, ForceModel, force_model
-from bayes_ves.noise import NoiseModel, noise_model
+from bayes_ves.noise import DEFAULT_NOISE, NoiseModel, noise_model
 from bayes_ves.physics.indenters import Cone, Indenter, indenter_to_dict
 from bayes_ves.priors.collection import Priors
 from bayes_ves.priors.parameters import HALF_ANGLE_RANGE_DEG, HALF_ANGLE_RANGE_TEXT, RADIUS_PRIOR_TEXT
@@ -114,7 +114,7 @@ class ModelSpec:
 
     indenter: Indenter | None = None
     model: str = DEFAULT_MODEL
-    noise: str = "gaussian"
+    noise: str = DEFAULT_NOISE
     radius: float | str | None = FROM_CURVE
     radius_sd: float | None = None
     half_angle_sd_deg: float | None = None

@@ -11,7 +11,7 @@ import math
 
 from bayes_ves.errors import BadValueError
 from bayes_ves.models import FORCE_MODELS
-from bayes_ves.noise import noise_model
+from bayes_ves.noise import DEFAULT_NOISE, noise_model
 from bayes_ves.physics.indenters import Cone
 from bayes_ves.priors.collection import Priors
 from bayes_ves.priors.parameters import PARAMETERS, PriorContext
@@ -19,7 +19,7 @@ from bayes_ves.priors.parameters import PARAMETERS, PriorContext
 __all__ = ["default_priors", "prior_names"]
 
 
-def prior_names(model: str = "tension", indenter=None, noise: str = "gaussian", *, baseline: bool = True,
+def prior_names(model: str = "tension", indenter=None, noise: str = DEFAULT_NOISE, *, baseline: bool = True,
                 tilt: bool = True) -> list[str]:
     """The parameters of a fit, in the table's order: the force model's for ``indenter``
     (default ``Cone(18)``), the noise model's, and the baseline's offset and (with the offset) tilt."""
@@ -78,7 +78,7 @@ def default_priors(depth_span: float, *, radius: float | None, radius_sd: float 
         raise BadValueError(f"depth_span={depth_span!r} must be a positive length in metres")
     if gp not in (None, "gp", "gp_ripple"):
         raise BadValueError(f"gp={gp!r}: expected None, 'gp' or 'gp_ripple'")
-    noise = noise or gp or ("student" if student_t else "ar1" if ar1 else "gaussian")
+    noise = noise or gp or ("student" if student_t else "ar1" if ar1 else DEFAULT_NOISE)
     model = model or ("hertz" if hertz else "tension")
     indenter = Cone(half_angle_deg) if indenter is None else indenter
     names = prior_names(model, indenter, noise, baseline=baseline, tilt=tilt)

@@ -45,6 +45,7 @@ from bayes_ves.inference.posterior import LYSIS_STRAIN, build_result
 from bayes_ves.inference.signal_checks import check_force_range, check_signal
 from bayes_ves.inference.start import initial_estimate, initial_walkers, polish_estimate, polish_marginal, scan_marginal
 from bayes_ves.models.likelihood import LogPosterior
+from bayes_ves.noise import DEFAULT_NOISE
 from bayes_ves.physics.indenters import Indenter
 from bayes_ves.priors.collection import Priors
 from bayes_ves.results.result import FitResult
@@ -234,7 +235,7 @@ def _deterministic(curve, lpost, mpost, spec, settings, start, scanned, scan, se
 
 def fit(curve: ForceCurve, *, radius=FROM_CURVE, radius_sd: float | None = None,
         indenter: Indenter | None = None, half_angle_sd_deg: float | None = None,
-        priors: Priors | None = None, noise: str = "gaussian", baseline: bool = True, tilt: bool = True,
+        priors: Priors | None = None, noise: str = DEFAULT_NOISE, baseline: bool = True, tilt: bool = True,
         model: str = "tension", seed: int | np.random.Generator | None = None, nwalkers: int | None = DEFAULT,
         max_steps: int | None = DEFAULT, check_every: int = DEFAULT,
         tau_factor: float = DEFAULT, tau_rtol: float = DEFAULT, max_rhat: float = DEFAULT, min_ess: float = DEFAULT,
@@ -263,11 +264,15 @@ def fit(curve: ForceCurve, *, radius=FROM_CURVE, radius_sd: float | None = None,
         Replace the defaults (:mod:`bayes_ves.priors.parameters`).  ``radius``, ``radius_sd``,
         ``half_angle_sd_deg``, ``baseline=False`` and ``tilt=False`` given with it must agree with it
         (a disagreement raises BadValueError naming both).
-    noise : {"gaussian", "student", "ar1", "gp", "gp_ripple"}
-        A noise model of :data:`bayes_ves.noise.NOISE_MODELS`: white Gaussian,
-        Student-t (outliers), AR(1) along the curve (slow waves), or white plus a
-        Gaussian process along the depth (celerite2, extra ``gp``): Matérn-3/2
-        (slow waves), with "gp_ripple" plus an SHO term (interference ripple).
+    noise : {"gp", "gaussian", "student", "ar1", "gp_ripple"}
+        A noise model of :data:`bayes_ves.noise.NOISE_MODELS`.  Default "gp"
+        (:data:`~bayes_ves.noise.DEFAULT_NOISE`): white noise plus a Matérn-3/2
+        Gaussian process along the depth (celerite2), the model calibrated on
+        curves with the smooth waves and drift of real ones; it nests white noise
+        as its amplitude goes to zero.  "gaussian": white noise only, for clean
+        data (faster; on wavy curves its intervals are far too
+        narrow).  "student": Student-t (outliers); "ar1": AR(1) along the curve;
+        "gp_ripple": the GP plus an SHO term (interference ripple).
     baseline : bool
         Fit a constant baseline offset b [N].
     tilt : bool

@@ -26,7 +26,7 @@ import numpy as np
 from bayes_ves.curves.curve import ForceCurve
 from bayes_ves.errors import BadValueError, NumericalError
 from bayes_ves.models import ForceModel, TensionModel, is_sharp_cone
-from bayes_ves.noise import NOISE_MODELS, NoiseModel, noise_model
+from bayes_ves.noise import DEFAULT_NOISE, NOISE_MODELS, NoiseModel, noise_model
 from bayes_ves.physics.forward import ForwardModel
 from bayes_ves.priors.collection import Priors
 from bayes_ves.priors.distributions import LogUniform, Normal, Prior, Uniform
@@ -109,7 +109,7 @@ class LogPosterior:
         A name of :data:`bayes_ves.noise.NOISE_MODELS`.
     """
 
-    def __init__(self, curve: ForceCurve, model, priors: Priors, *, noise: str = "gaussian") -> None:
+    def __init__(self, curve: ForceCurve, model, priors: Priors, *, noise: str = DEFAULT_NOISE) -> None:
         if not isinstance(curve, ForceCurve):
             raise BadValueError(f"curve must be a ForceCurve, got {type(curve).__name__}")
         if not isinstance(priors, Priors):
@@ -161,7 +161,8 @@ class LogPosterior:
             what = f"the {fm.name} model on {fm.indenter!r} with noise={noise_cls.name!r}"
             raise BadValueError(f"{what} needs priors for {list(need)} (and optionally baseline, tilt); "
                                 + (f"missing {missing}" if missing else "") + ("; " if missing and extra else "")
-                                + (f"not parameters of this model: {extra}" if extra else ""))
+                                + (f"not parameters of this model: {extra}" if extra else "")
+                + _noise_hint(priors, noise_cls, missing))
         free_angle = "half_angle_deg" in priors and not priors["half_angle_deg"].fixed
         if free_angle != fm.angle_free:
             raise BadValueError("a sampled half-angle needs the force model built with angle_free=True "
@@ -261,3 +262,18 @@ class LogPosterior:
             raise NumericalError(f"log-posterior is NaN at {dict(zip(self.names, bad, strict=True))}; "
                                  "this is a bug, please report it")
         return lp
+
+
+def _noise_hint(priors: Priors, noise_cls, missing: list[str]) -> str:
+    """The fix, when ``priors`` are another noise model's: which model they fit, and how to get this one's."""
+    if not missing:
+        return ""
+    fits = [m for m in NOISE_MODELS.values() if m is not noise_cls and all(n in priors for n in m.parameters)
+            and not any(n in priors for n in set(noise_cls.parameters) - set(m.parameters))]
+    if not fits:
+        return ""
+    best = max(fits, key=lambda m: len(m.parameters))
+    default = " (the default)" if noise_cls.name == DEFAULT_NOISE else ""
+    return (f": these priors are for noise={best.name!r} - pass noise={best.name!r} to fit with them, or take "
+            f"noise={noise_cls.name!r}{default}'s priors from ModelSpec(noise={noise_cls.name!r}, ...).priors_for("
+            "curve) and replace entries there")

@@ -15,8 +15,8 @@ class GaussianNoise(NoiseModel):
 
     name = "gaussian"
     parameters = ("sigma",)
-    description = ("white Gaussian noise, for clean data (the default; fast, but on curves with slow waves or drift "
-                   "its intervals are far too narrow - the residual check then advises gp)")
+    description = ("white Gaussian noise, for clean data (faster than gp; on curves with slow waves or drift its "
+                   "intervals are far too narrow - the residual check then advises gp)")
     better = "noise='ar1' or noise='gp'"
     gaussian = True
     scale = "sigma"

@@ -27,8 +27,9 @@ class GPNoiseModel(NoiseModel):
 
     name = "gp"
     parameters = ("sigma", "gp_sigma", "gp_length")
-    description = ("white + Matérn-3/2 Gaussian process along the depth (slow waves): calibrated on real-like "
-                   "curves, a few seconds a curve (nested Laplace; emcee where its checks fail)")
+    description = ("the default: white + Matérn-3/2 Gaussian process along the depth (slow waves, drift): "
+                   "calibrated on real-like curves, nests white noise, a few seconds a curve (nested Laplace; "
+                   "emcee where its checks fail)")
     pointwise_note = "conditional terms log p(r_i | r at smaller depths)"
     compare_note = "Gaussian-process fits enter with conditional pointwise terms log p(r_i | r at smaller depths)"
     better = "noise='gp_ripple'"
@@ -40,7 +41,6 @@ class GPNoiseModel(NoiseModel):
     ratios = ("gp_sigma",)
     profiled = "gp_length"
     default_max_steps = 60000
-    extra = "gp"
     ripple = False
 
     def __init__(self, depth, *, offset=None):

@@ -60,7 +60,8 @@ def require_celerite2():
         import celerite2.terms
     except ImportError as e:
         raise BadValueError("Gaussian-process noise (noise='gp' or 'gp_ripple') needs celerite2: "
-                            "pip install 'bayes_ves[gp]' (or pip install celerite2)") from e
+                            "a requirement of bayes_ves that is missing from this environment: "
+                            "pip install celerite2 (or reinstall bayes_ves)") from e
     return celerite2
 
 

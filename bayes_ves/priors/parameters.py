@@ -114,7 +114,10 @@ def _step(ctx: PriorContext) -> float:
     h, span = ctx.depth_step, ctx.depth_span
     if h is None or not (math.isfinite(h) and 0 < h < span / 8):
         raise BadValueError(f"depth_step={h!r} must be a point spacing in metres, "
-                            f"0 < depth_step < depth_span / 8 = {span / 8:.3g}")
+                            f"0 < depth_step < depth_span / 8 = {span / 8:.3g}: the Gaussian-process noise "
+                            "(the default) scales its length prior by it - give the median spacing of the sorted "
+                            "depths, or take a curve's priors from ModelSpec(...).priors_for(curve), which computes "
+                            "it (or noise='gaussian' for white noise)")
     return h
 
 
