@@ -6,10 +6,13 @@ stays cheap and works without a display.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from bayes_ves.errors import BadValueError
 from bayes_ves.priors.parameters import PARAMETERS, display
+from bayes_ves.results.states import PosteriorPath
 
 __all__ = ["plot_corner", "plot_fit", "plot_forest", "plot_group_difference", "plot_map", "plot_outline", "plot_trace"]
 
@@ -197,14 +200,33 @@ def plot_corner(result, *, truths: dict | None = None, fig=None, names=None):
     cols, labels, tv = [], [], []
     for n in names:
         label, scale = _display(n)
-        cols.append(draws[n].reshape(-1) * scale)
+        x = draws[n].reshape(-1) * scale
+        t = None if not truths or n not in truths or truths[n] is None else truths[n] * scale
+        if _spans_decades(x):
+            # a positive parameter spread over decades (the Gaussian process's amplitude near zero, its length
+            # free on a clean curve): in log10, where its histogram and contours show something
+            x, label = np.log10(x), f"log$_{{10}}$ {label}"
+            t = None if t is None or t <= 0 else math.log10(t)
+        cols.append(x)
         labels.append(label)
-        tv.append(None if not truths or n not in truths or truths[n] is None else truths[n] * scale)
+        tv.append(t)
     data = np.column_stack(cols)
     fig = corner.corner(data, labels=labels, truths=tv if any(t is not None for t in tv) else None,
                         quantiles=[0.05, 0.5, 0.95], show_titles=True, title_fmt=".3g",
                         title_kwargs={"fontsize": 9}, label_kwargs={"fontsize": 9}, fig=fig)
     return fig
+
+
+#: A positive parameter whose draws' 95 % / 5 % quantiles differ by more than this factor is shown in log10 on
+#: the corner plot.
+LOG_AXIS_RATIO = 30.0
+
+
+def _spans_decades(x: np.ndarray) -> bool:
+    if x.size == 0 or not np.all(x > 0):
+        return False
+    lo, hi = np.quantile(x, [0.05, 0.95])
+    return bool(hi > LOG_AXIS_RATIO * lo)
 
 
 def plot_trace(result, *, fig=None):
@@ -222,7 +244,7 @@ def plot_trace(result, *, fig=None):
         ax.plot(a.T * scale, lw=0.4, alpha=0.5)
         ax.set_ylabel(label, fontsize=8)
     d = result.diagnostics
-    if d.get("method", {}).get("method", "emcee") in ("grid", "importance"):
+    if PosteriorPath.of(d.get("method", {}).get("method", "emcee")).deterministic:
         axes[-1].set_xlabel("stored draw (independent draws of the deterministic path, in 4 blocks)")
     else:
         axes[-1].set_xlabel(f"stored draw (every {max(1, (d['n_steps'] - d['burn']) // a.shape[1])} steps "

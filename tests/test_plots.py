@@ -46,9 +46,18 @@ def test_plot_corner_and_trace(result):
     assert "mN/m" in fig.axes[n * (n - 1)].get_xlabel()
     assert "pN/µm" in fig.axes[n * (n - 1) + names.index("tilt")].get_xlabel()     # the tilt, in its display unit
     assert "µm" in fig.axes[n * (n - 1) + names.index("gp_length")].get_xlabel()
+    # a positive parameter spread over decades is shown in log10 (the process' amplitude on this clean curve)
+    amp = result.samples("gp_sigma").ravel()
+    assert plots._spans_decades(amp) and not plots._spans_decades(result.samples("sigma").ravel())
+    assert fig.axes[n * (n - 1) + names.index("gp_sigma")].get_xlabel().startswith("log$_{10}$")
+    assert not fig.axes[n * (n - 1) + names.index("sigma")].get_xlabel().startswith("log")
+    assert plots._spans_decades(np.geomspace(1.0, 100.0, 50)) and not plots._spans_decades(np.linspace(1, 20, 50))
+    assert not plots._spans_decades(np.linspace(-1.0, 100.0, 50))          # not positive: never in log10
     plt.close(fig)
     fig, = [plots.plot_trace(result)]
     assert len(fig.axes) == n            # one trace per parameter
+    if result.diagnostics["method"]["method"] != "emcee":
+        assert "deterministic path" in fig.axes[-1].get_xlabel()
     plt.close(fig)
 
 
