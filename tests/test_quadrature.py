@@ -193,6 +193,36 @@ def test_the_gp_deterministic_path_scans_the_contact_only():
     assert r.diagnostics["start_scan"]["nodes"] == [61, 1]
 
 
+def test_the_gp_on_a_clean_curve_gives_up_newton_early_where_the_ratio_is_flat(monkeypatch):
+    """The default Gaussian process on a white-noise curve: its amplitude ratio's conditional is flat down to the
+    prior's floor at every length, Newton's method finds no mode at the nodes, and each used to run 40 iterations
+    twice (600-1000 evaluations each) before the simplex - 5 s of a 7 s fit.  After a node without a mode the next
+    gets one short try (SECTION_RETRY_ITER, no frame) and the simplex; the fit stays deterministic and calibrated."""
+    calls = []
+    real = quadrature._newton
+
+    def newton(sm, z0, max_iter=40, frame=None):
+        b, why, ev = real(sm, z0, max_iter=max_iter, frame=frame)
+        if isinstance(sm, quadrature._Section):
+            calls.append((max_iter, frame is not None, b is not None))
+        return b, why, ev
+
+    monkeypatch.setattr(quadrature, "_newton", newton)
+    c = simulate_curve(T0=2e-4, K_A=0.2, radius=10e-6, noise_sd=5e-12, rng=100, n_points=1000)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        r = fit(c, seed=1)                                            # the default noise model
+    d = r.diagnostics["method"]
+    assert d["method"] == PosteriorPath.NESTED_LAPLACE and d["nested"]["simplex_nodes"] >= 3, d["nested"]
+    assert all(it <= quadrature.SECTION_MAX_ITER for it, _, _ in calls)
+    short = [c for c in calls if c[0] == quadrature.SECTION_RETRY_ITER]
+    assert short and not any(framed for _, framed, _ in short)       # the short tries: from the coordinate steps
+    # most nodes without a mode had only the short try (before: two full runs each)
+    assert sum(1 for it, _, ok in calls if it == quadrature.SECTION_MAX_ITER and not ok) < len(short)
+    for name in ("T0", "K_A"):
+        assert r.summary.loc[name, "q05"] <= c.truth[name] <= r.summary.loc[name, "q95"]
+
+
 def test_quadrature_refuses_what_it_cannot_do(curve):
     with pytest.raises(ComputationError, match="method='quadrature' does not apply"):
         fit(curve, seed=5, noise="student", method="quadrature")

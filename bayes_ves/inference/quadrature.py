@@ -1519,14 +1519,23 @@ class _Nodes:
         self.sm, self.k, self.rec = sm, k, rec
         self.v, self.mode, self.cov, self.lm = [], [], [], []
         self.failed, self.simplex = 0, 0
+        self.flat = False            # the last node's Newton found no mode: a flat direction, as on a clean curve
 
     def solve(self, value: float, psi0: np.ndarray, cov0: np.ndarray | None) -> bool:
         sec = _Section(self.sm, self.k, value)
-        b, _, ev = _newton(sec, psi0, frame=None if cov0 is None else np.linalg.cholesky(cov0))
-        self.rec["evaluations"] += ev
-        if b is None and cov0 is not None:          # the neighbour's frame misled it: from the coordinate steps
-            b, _, ev = _newton(sec, psi0)
+        if self.flat:
+            # the neighbour's conditional had no negative-definite Hessian (on a clean curve the process'
+            # amplitude ratio is flat down to its prior's floor at every length): one short try, then the simplex
+            b, _, ev = _newton(sec, psi0, max_iter=SECTION_RETRY_ITER)
             self.rec["evaluations"] += ev
+        else:
+            b, _, ev = _newton(sec, psi0, max_iter=SECTION_MAX_ITER,
+                               frame=None if cov0 is None else np.linalg.cholesky(cov0))
+            self.rec["evaluations"] += ev
+            if b is None and cov0 is not None:      # the neighbour's frame misled it: from the coordinate steps
+                b, _, ev = _newton(sec, psi0, max_iter=SECTION_MAX_ITER)
+                self.rec["evaluations"] += ev
+        self.flat = b is None
         if b is None:
             # Newton's method found no negative-definite Hessian (a rough contact offset, a flat direction):
             # the simplex's mode and a covariance with its eigenvalues floored, as the profile sampler's
@@ -1550,6 +1559,10 @@ class _Nodes:
         return (np.asarray(self.v)[o], np.asarray(self.mode)[o], np.asarray(self.cov)[o], np.asarray(self.lm)[o])
 
 
+#: Newton iterations at a node of the nested sampler, and after a node where Newton found no mode.  On real-like
+#: curves 400-404 a node's Newton settled within 13 iterations (225 evaluations); one that finds no mode ran
+#: all 40 (600-1000 evaluations), twice per node - on a clean curve at every node (5 of a 6.8 s fit).
+SECTION_MAX_ITER, SECTION_RETRY_ITER = 20, 8
 #: Contact offsets of the start's search across the prior range (:func:`_start_node`).
 START_D0_NODES = 41
 
