@@ -4,9 +4,9 @@
 (issue 21): ``method="auto"`` (the deterministic path of bayes_ves.inference.quadrature where its diagnostics
 pass, emcee otherwise) against ``method="emcee"``, the median over ``--curves`` curves (default 10) of
 each configuration - white 2000 points radius known and unknown, AR(1) 2000 points, GP 5000 points
-(real-like) - printed as times, as ratios to emcee, and as the fraction of curves the deterministic
-path took.  ``python benchmarks/bench_fit.py paths 5 GP`` runs only the configurations whose label
-contains "GP".
+(real-like) radius known and unknown, GP on the white configuration's clean curves - printed as times, as
+ratios to emcee, and as the fraction of curves the deterministic path took.
+``python benchmarks/bench_fit.py paths 5 GP`` runs only the configurations whose label contains "GP".
 
 Also the correlated-noise models: the cost of one likelihood evaluation (32 walkers x
 2000 points) of AR(1) and of the Gaussian processes (celerite2) against white noise, a
@@ -37,13 +37,20 @@ def main() -> None:
                            noise_sd=20e-12, d0=120e-9, rng=2015)
     warnings.simplefilter("ignore")
     fit(curve, seed=0, max_steps=300)               # warm-up: imports, JIT, tables
-    for label, kw in (("N >= 50 tau, ESS >= 1000 (the benchmark's criterion)",
+    times = []
+    for seed in (1, 2, 3):
+        t0 = time.perf_counter()
+        r = fit(curve, seed=seed)
+        times.append(time.perf_counter() - t0)
+    print(f"the default fit (noise={r.settings['noise']!r}, path {r.diagnostics['method']['method']}) of this "
+          f"clean curve: {min(times):.2f} s best, {sorted(times)[1]:.2f} s median of 3")
+    for label, kw in (("white noise, N >= 50 tau, ESS >= 1000 (the benchmark's criterion)",
                        {"tau_rtol": 10.0, "max_rhat": 10.0, "min_ess": 1000.0}),
-                      ("default fit (tau no longer growing, R-hat <= 1.01, ESS >= 400)", {})):
+                      ("white noise (tau no longer growing, R-hat <= 1.01, ESS >= 400)", {})):
         times = []
         for seed in (1, 2, 3):
             t0 = time.perf_counter()
-            r = fit(curve, seed=seed, **kw)
+            r = fit(curve, seed=seed, noise="gaussian", **kw)
             times.append(time.perf_counter() - t0)
         d = r.diagnostics
         tau = max(d["tau"].values())
@@ -115,6 +122,12 @@ def paths(n_curves: int = 10, only: str = "") -> None:
             T0=0.76e-3, K_A=0.026, radius=11.4e-6, n_points=2000, max_depth_m=6e-6, noise_sd=20e-12, d0=120e-9,
             ar1_rho=0.9, rng=300 + k)),
         "GP, 5000 points (real-like)": ({"noise": "gp"}, lambda k: simulate_real_like(400 + k)),
+        "GP, 5000 points (real-like), radius unknown": ({"noise": "gp", "radius": None},
+                                                        lambda k: simulate_real_like(400 + k)),
+        # the default noise model on the white configuration's clean curves
+        "GP, 2000 points (clean), radius known": ({"noise": "gp"}, lambda k: simulate_curve(
+            T0=0.76e-3, K_A=0.026, radius=11.4e-6, n_points=2000, max_depth_m=6e-6, noise_sd=20e-12, d0=120e-9,
+            rng=100 + k)),
     }
     warnings.simplefilter("ignore")
     fit(configs["white, 2000 points, radius known"][1](0), seed=0, max_steps=300)      # warm-up

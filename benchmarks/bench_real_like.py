@@ -5,7 +5,7 @@ Curves from :func:`bayes_ves.curves.simulate.simulate_real_like` (5000 points; t
 a linear drift of 0.3 % of the peak; 4 pN white noise; the radius "measured" to 10 %), each fitted
 with the defaults the checks advise:
 
-* ``noise="gaussian"`` (the default), ``noise="gp"`` and ``noise="ar1"`` with the measured radius
+* ``noise="gp"`` (the default), ``noise="gaussian"`` and ``noise="ar1"`` with the measured radius
   (normal prior, sd 10 %);
 * the same with the radius unknown (log-uniform 2-50 µm).
 
@@ -35,8 +35,8 @@ import numpy as np  # noqa: E402
 from bayes_ves import fit, simulate_curve, simulate_real_like  # noqa: E402
 
 CONFIGS = {
-    "gaussian-known": ("gaussian", True),       # the default noise model, for the coverage table
-    "gp-known": ("gp", True),
+    "gp-known": ("gp", True),                   # the default noise model
+    "gaussian-known": ("gaussian", True),       # white noise, for the coverage table
     "ar1-known": ("ar1", True),
     "gp-unknown": ("gp", False),
     "ar1-unknown": ("ar1", False),
@@ -81,7 +81,7 @@ def white_clean() -> tuple[float, float]:
                            noise_sd=20e-12, d0=120e-9, rng=2015)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        fit(curve, seed=0)                                   # warm-up: imports, JIT, tables
+        fit(curve, seed=0, noise="gaussian")                 # warm-up: imports, JIT, tables
         out = []
         for linear in ("integrate", "sample"):
             best = math.inf
@@ -90,7 +90,8 @@ def white_clean() -> tuple[float, float]:
                 from bayes_ves.inference.sampling import fit_spec
 
                 t0 = time.perf_counter()
-                fit_spec(curve, ModelSpec(radius=11.4e-6), SamplerSettings(linear=linear), seed=seed)
+                fit_spec(curve, ModelSpec(radius=11.4e-6, noise="gaussian"), SamplerSettings(linear=linear),
+                         seed=seed)
                 best = min(best, time.perf_counter() - t0)
             out.append(best)
     return out[0], out[1]
@@ -117,7 +118,8 @@ def main() -> None:
     for name, r in results.items():
         print(f"{name:<13} {r['converged'].mean():>9.0%} {np.median(r['times']):>9.1f} {r['times'].max():>7.1f} "
               f"{int(r['cover']['T0'].sum()):>5d}/{args.n:<3d} {int(r['cover']['K_A'].sum()):>6d}/{args.n:<3d}")
-    print("goals: converged >= 95 % (radius known) and >= 90 % (unknown); gp <= 30 s, ar1 <= 10 s per curve")
+    print("goals: every configuration converged (or fallen back to emcee and converged) >= 97 %; the GP's "
+          "coverage in the band")
 
 
 if __name__ == "__main__":

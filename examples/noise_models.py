@@ -43,6 +43,7 @@ truth = curve.truth
 # %%
 # Three fits of the same curve
 # ----------------------------
+# ``gp`` is the default noise model (``bayes_ves.noise.DEFAULT_NOISE``): this curve shows why.
 # Each fit records its checks in ``result.diagnostics["checks"]`` and turns a failed
 # check into a warning in ``result.warnings``. Warnings are also issued as Python
 # warnings (:class:`~bayes_ves.ConvergenceWarning`, :class:`~bayes_ves.IdentifiabilityWarning`);
