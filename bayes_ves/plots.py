@@ -6,6 +6,7 @@ stays cheap and works without a display.
 
 from __future__ import annotations
 
+import logging
 import math
 
 import numpy as np
@@ -211,10 +212,29 @@ def plot_corner(result, *, truths: dict | None = None, fig=None, names=None):
         labels.append(label)
         tv.append(t)
     data = np.column_stack(cols)
-    fig = corner.corner(data, labels=labels, truths=tv if any(t is not None for t in tv) else None,
-                        quantiles=[0.05, 0.5, 0.95], show_titles=True, title_fmt=".3g",
-                        title_kwargs={"fontsize": 9}, label_kwargs={"fontsize": 9}, fig=fig)
+    # corner logs "Too few points to create valid contours" to the root logger for a pair whose draws pile into
+    # a few histogram cells (a parameter near its prior's bound): it draws the points instead, and the
+    # message reached the terminal of every fit on the command line
+    quiet = _DropMessage("Too few points to create valid contours")
+    logging.getLogger().addFilter(quiet)
+    try:
+        fig = corner.corner(data, labels=labels, truths=tv if any(t is not None for t in tv) else None,
+                            quantiles=[0.05, 0.5, 0.95], show_titles=True, title_fmt=".3g",
+                            title_kwargs={"fontsize": 9}, label_kwargs={"fontsize": 9}, fig=fig)
+    finally:
+        logging.getLogger().removeFilter(quiet)
     return fig
+
+
+class _DropMessage(logging.Filter):
+    """Drops the log records whose message starts with ``text``."""
+
+    def __init__(self, text: str) -> None:
+        super().__init__()
+        self.text = text
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        return not str(record.msg).startswith(self.text)
 
 
 #: A positive parameter whose draws' 95 % / 5 % quantiles differ by more than this factor is shown in log10 on

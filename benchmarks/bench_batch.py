@@ -58,7 +58,7 @@ def study(tmp: Path, n: int) -> None:
     rows = fit_many(paths, out_dir=tmp / "study", jobs=2, progress=False)
     t_fit = time.perf_counter() - t0
     status = collections.Counter(r["status"] for r in rows)
-    methods = collections.Counter(r.get("method") or "?" for r in rows)
+    methods = collections.Counter(str(getattr(r.get("method"), "value", r.get("method") or "?")) for r in rows)
     flagged = sum(1 for r in rows if r.get("flags"))
     print(f"study: {n} real-like vesicles (5000 points) fitted on 2 processes in {t_fit:.1f} s "
           f"({t_fit / n:.2f} s a curve); status {dict(status)}; paths {dict(methods)}; {flagged} with flags")

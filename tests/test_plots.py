@@ -68,3 +68,27 @@ def test_plot_outline_takes_ax():
     r, z = ax.lines[0].get_data()
     assert np.min(z) == 0.0 and np.max(np.abs(r)) == pytest.approx(float(s.R_0) * 1e6, rel=1e-3)
     plt.close(fig)
+
+
+def test_plot_corner_keeps_corners_contour_message_off_the_terminal(result, caplog, monkeypatch):
+    """corner logs 'Too few points to create valid contours' to the root logger for a pair piled into a few cells
+    (a parameter at its prior's bound): it reached the terminal of CLI fits.  Dropped while the plot is drawn,
+    and only that message: other records pass, and the root logger's filters are as before afterwards."""
+    import logging
+
+    import corner
+
+    real = corner.corner
+
+    def noisy(*a, **kw):
+        logging.warning("Too few points to create valid contours")
+        logging.warning("another message")
+        return real(*a, **kw)
+
+    monkeypatch.setattr(corner, "corner", noisy)
+    before = list(logging.getLogger().filters)
+    with caplog.at_level(logging.WARNING):
+        fig = plots.plot_corner(result)
+    assert "another message" in caplog.text and "Too few points" not in caplog.text
+    assert logging.getLogger().filters == before
+    plt.close(fig)
