@@ -18,6 +18,8 @@ from bayes_ves.inference.start import initial_estimate
 from bayes_ves.results.result import method_lines
 from bayes_ves.results.states import Amplitudes, PosteriorPath
 
+from support import AFM_DATA, needs_afm_data
+
 
 @pytest.fixture(scope="module")
 def curve():
@@ -221,6 +223,35 @@ def test_the_gp_on_a_clean_curve_gives_up_newton_early_where_the_ratio_is_flat(m
     assert sum(1 for it, _, ok in calls if it == quadrature.SECTION_MAX_ITER and not ok) < len(short)
     for name in ("T0", "K_A"):
         assert r.summary.loc[name, "q05"] <= c.truth[name] <= r.summary.loc[name, "q95"]
+
+
+def test_normal_factor_survives_a_schur_complement_rounded_below_zero():
+    """The others' covariance given the exact amplitude, a Schur complement, can come out with an eigenvalue of
+    -1e-30 by cancellation where T0 is correlated with K_A near 1: Cholesky raised LinAlgError mid-fit (a real
+    force-map curve under the default GP).  The factor then comes from the eigenvalues floored at zero."""
+    good = np.array([[[4.0, 1.0], [1.0, 2.0]]])
+    L = quadrature._normal_factor(good)
+    assert np.allclose(L, np.linalg.cholesky(good))                     # Cholesky where it works: same draws
+    v = np.array([1.0, 1.0]) / np.sqrt(2.0)
+    bad = np.stack([np.outer(v, v) - 1e-30 * np.eye(2), good[0]])       # rank one, rounded below zero
+    with pytest.raises(np.linalg.LinAlgError):
+        np.linalg.cholesky(bad)
+    L = quadrature._normal_factor(bad)
+    assert np.all(np.isfinite(L))
+    assert np.allclose(L @ np.swapaxes(L, 1, 2), bad, atol=1e-12)
+
+
+@needs_afm_data
+def test_a_force_map_curve_whose_conditional_covariance_rounds_below_zero_is_fitted():
+    """The curve and seed on which fit_many's force-map example failed with 'Matrix is not positive definite'."""
+    from bayes_ves import load_curve
+    from bayes_ves.curves.preprocess import Preprocessing
+
+    c = load_curve(AFM_DATA / "fmt-jpk-fd_map2x2_extracted.jpk-force-map", settings=Preprocessing(n_points=400))[1]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        r = fit(c, seed=5, radius=10e-6, max_steps=3000)
+    assert r.flags.get("K_A") == "on_bound" and r.samples("K_A").size >= 500
 
 
 def test_quadrature_refuses_what_it_cannot_do(curve):

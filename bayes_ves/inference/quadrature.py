@@ -352,8 +352,7 @@ class ScaleMarginal:
             rest = [k for k in range(mean.shape[1]) if k != q]
             if rest:
                 ccov = (cov1 - gain[:, :, None] * cov1[:, q, :][:, None, :])[:, rest][:, :, rest]
-                ccov = 0.5 * (ccov + np.swapaxes(ccov, 1, 2)) + 1e-300 * np.eye(len(rest))
-                L = np.linalg.cholesky(ccov * (s * s)[:, None, None])
+                L = _normal_factor(ccov * (s * s)[:, None, None])
                 beta[:, rest] += np.einsum("wij,wj->wi", L, rng.standard_normal((mean.shape[0], len(rest))))
             beta[:, q] = aq
         # rows outside the prior box (a proposal's tails) carry zero weight: their values at the box's edge
@@ -367,6 +366,20 @@ class ScaleMarginal:
                 if k != self.exact_k:
                     logw += prior.logpdf(beta[:, k])
         return v, np.where(np.isfinite(logw), logw, -np.inf)
+
+
+def _normal_factor(cov: np.ndarray) -> np.ndarray:
+    """Factors ``L`` (..., n, n) with ``L L^T = cov`` for normal draws, from the symmetric part's eigenvalues
+    floored at zero.  The others' covariance given the exact amplitude is a Schur complement: where T0 is
+    correlated with K_A and the baseline near 1 it can come out with eigenvalues of -1e-30 by cancellation, and
+    Cholesky raised LinAlgError mid-fit (a force-map curve with K_A on its prior's bound, under the default GP).
+    Cholesky where it succeeds (the draws of a seed unchanged), else the eigenvalues."""
+    sym = 0.5 * (cov + np.swapaxes(cov, -1, -2))
+    try:
+        return np.linalg.cholesky(sym + 1e-300 * np.eye(sym.shape[-1]))
+    except np.linalg.LinAlgError:
+        w, V = np.linalg.eigh(sym)
+        return V * np.sqrt(np.clip(w, 0.0, None))[..., None, :]
 
 
 # -- the search for basins ------------------------------------------------------------------
