@@ -65,20 +65,18 @@ def study(tmp: Path, n: int) -> None:
     t1 = time.perf_counter()
     done = [k for k, r in enumerate(rows) if r["status"] == "done"]
     results = [load_result(tmp / "study" / f"{rows[k]['name']}.nc") for k in done]
-    t_load = time.perf_counter() - t1
-    cover = {name: sum(int(r.summary.loc[name, "q05"] <= curves[k].truth[name] <= r.summary.loc[name, "q95"])
-                       for k, r in zip(done, results, strict=True)) for name in ("T0", "K_A")}
-    lo, hi = (int(x) for x in binom.interval(0.95, len(done), 0.9))
-    noise = collections.Counter(r.settings["noise"] for r in results)
-    print(f"study: noise {dict(noise)}; 90 % intervals holding the truth: T0 {cover['T0']} and K_A {cover['K_A']} "
-          f"of {len(done)} (binomial 95 % band {lo}-{hi})")
-    t1 = time.perf_counter() - t_load
     labels = ["bare" if k % 2 == 0 else "actin" for k in range(len(results))]
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         pooled = pool(results, labels)
     t_pool = time.perf_counter() - t1
     print(f"study: pooled {len(results)} vesicles in {t_pool:.1f} s; {pooled.sampler_text()}")
+    cover = {name: sum(int(r.summary.loc[name, "q05"] <= curves[k].truth[name] <= r.summary.loc[name, "q95"])
+                       for k, r in zip(done, results, strict=True)) for name in ("T0", "K_A")}
+    lo, hi = (int(x) for x in binom.interval(0.95, len(done), 0.9))
+    noise = collections.Counter(r.settings["noise"] for r in results)
+    print(f"study: noise {dict(noise)}; 90 % intervals holding the truth: T0 {cover['T0']} and K_A {cover['K_A']} "
+          f"of {len(done)} (binomial 95 % band {lo}-{hi})")
     total = t_fit + t_pool
     print(f"study: {total:.1f} s end to end = {total / 60:.2f} min (goal <= 5 min)")
 

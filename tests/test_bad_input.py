@@ -68,8 +68,7 @@ def test_bad_arguments(capsys, tmp_path, sim, extra, flag, expected):
 
 
 def test_walkers_too_few_for_the_model(capsys, tmp_path, sim):
-    code, _, err = run_cli(capsys, "fit", sim, "--walkers", "6", "--noise", "gaussian", "--out", tmp_path / "o",
-                             *FAST_CLI)
+    code, _, err = run_cli(capsys, "fit", sim, "--walkers", "6", "--out", tmp_path / "o", *FAST_CLI)
     assert code == 1
     assert "--walkers 6 is too few" in err and "at least 12 walkers" in err
 
