@@ -325,6 +325,117 @@ def test_quantile_mcse_of_equal_weights_is_the_binomial_error():
     assert err5 == pytest.approx(math.sqrt(0.05 * 0.95 / n) / stats.expon.pdf(xi), rel=0.15)
 
 
+class _TruncatedNormal:
+    """x ~ N(0, [[1, r], [r, 1]]) cut to x1 <= c by the prior box (a posterior that reaches its prior's bound, as
+    an unmeasured radius's does at 50 um), in the shape the grid sees."""
+
+    ndim, m, r, c = 2, 10**6, 0.6, 0.8
+    lo, hi = np.array([-np.inf, -np.inf]), np.array([np.inf, 0.8])
+
+    def evaluate(self, Z):
+        Z = np.atleast_2d(Z)
+        x0, x1 = Z.T
+        lp = -0.5 * (x0**2 - 2 * self.r * x0 * x1 + x1**2) / (1 - self.r**2)
+        w = Z.shape[0]
+        aux = {"mean": np.zeros((w, 1)), "root": np.ones((w, 1, 1)), "Q": np.full(w, float(self.m)),
+               "lo": np.ones(w), "hi": np.ones(w), "logh": np.zeros(w)}
+        return np.where(x1 <= self.c, lp, -np.inf), aux
+
+
+def test_grid_cells_cut_by_the_prior_box_follow_the_posterior_to_its_bound():
+    """A cell the box's bound crosses keeps the part inside (evaluated at that part's centre): the grid's mass
+    and quantiles of a normal cut by the bound converge at once.  Cells counted whole or not at all (by their
+    centres) erred by O(step): x1's 95 % quantile 0.20 sd off at step 1, 0.02 at 1/4, 0.01 at 1/8 - an
+    unmeasured radius's grid never met the 1 % rule."""
+    t = _TruncatedNormal()
+    basin = quadrature._Basin(np.zeros(2), 0.0, np.array([[1.0, t.r], [t.r, 1.0]]))
+    pc = stats.norm.cdf(t.c)
+    exact1 = stats.norm.ppf(np.array([0.05, 0.5, 0.95]) * pc)
+    draws = stats.multivariate_normal([0, 0], [[1, t.r], [t.r, 1]]).rvs(400000, random_state=1)
+    exact0 = np.quantile(draws[draws[:, 1] <= t.c, 0], [0.05, 0.5, 0.95])      # x0's: +-0.005
+    for step, tol1 in ((1.0, 0.02), (0.5, 0.003), (0.25, 0.001)):
+        g = quadrature._grid(t, [basin], step, 7.0)
+        qs, _ = quadrature._grid_quantiles(t, g, [basin])
+        # the cells' masses are in the frame's coordinates (dx = |L| dz) of exp(lp), lp unnormalised by 2 pi |L|
+        mass = math.exp(float(np.logaddexp.reduce(g.logmass))) / (2 * math.pi)
+        assert abs(mass - pc) < 0.01 * step**2, (step, mass, pc)
+        assert np.all(np.abs(qs[1] - exact1) < tol1), (step, qs[1] - exact1)
+        assert np.all(np.abs(qs[0] - exact0) < 0.02), (step, qs[0] - exact0)
+    assert np.all(g.x[:, 1] <= t.c) and np.all(g.b[:, 1] <= (t.c - basin.chol[1, 0] * g.z[:, 0]) / basin.chol[1, 1]
+                                                + 1e-12)
+
+
+def _captured_grid(monkeypatch):
+    """The scale-marginal target and basins the grid integrated, once a fit has run."""
+    seen = {}
+    real = quadrature._by_grid
+
+    def spy(sm, basins, *args, **kw):
+        seen["sm"], seen["basins"] = sm, basins
+        return real(sm, basins, *args, **kw)
+
+    monkeypatch.setattr(quadrature, "_by_grid", spy)
+    return seen
+
+
+def test_an_unmeasured_radius_on_the_grid_is_the_brute_force_posterior(monkeypatch):
+    """White noise, the radius not measured: d0 x log10 radius on the grid, K_A skewed over two decades.  The grid
+    converges with a third halving (step 1/8), and every parameter's 5/50/95 % quantiles agree within 0.1 sd with a
+    brute-force rule on the same target: 300 x 300 nodes uniform in (d0, log10 radius) over the grid's support, the
+    linear variables and the scale drawn exactly at each.  (Before, the profile sampler ran here: K_A's and the
+    radius's 95 % quantiles 0.16 and 0.09 sd short of a 700 x 700 rule on another curve, with its own checks
+    passing; it now declines an unmeasured radius.)"""
+    seen = _captured_grid(monkeypatch)
+    c = _sim(40)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        det = fit(c, seed=1, method="quadrature", noise="gaussian", radius=None, max_draws=4000)
+    d = det.diagnostics["method"]
+    assert d["method"] == "grid" and d["parameters"] == ["d0", "log10_radius"], d
+    assert d["quantile_error_sd"] < quadrature.QUANTILE_TOL and d["grid"][-1]["step"] == 0.125, d["grid"]
+    sm, basins = seen["sm"], seen["basins"]
+    assert sm.radius_unmeasured
+    # the brute-force rule over where the grid's posterior lives
+    g = quadrature._grid(sm, basins, 0.25, 7.0)
+    live = np.isfinite(g.logmass) & (g.logmass > np.max(g.logmass) - 30.0)
+    lo, hi = np.maximum(g.x[live].min(0), sm.lo), np.minimum(g.x[live].max(0), sm.hi)
+    n = 300
+    axes = [lo[k] + (np.arange(n) + 0.5) / n * (hi[k] - lo[k]) for k in range(2)]
+    X = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 2)
+    lp, _ = sm.evaluate(X)
+    rng = np.random.default_rng(3)
+    w = np.exp(lp - np.logaddexp.reduce(lp))
+    idx = rng.choice(X.shape[0], size=100000, p=w / w.sum())
+    Z = X[idx] + (rng.uniform(size=(idx.size, 2)) - 0.5) * (hi - lo) / n
+    lpz, aux = sm.evaluate(Z)
+    v, logw = sm.draw(Z, aux, rng)
+    logw = logw + lpz - lp[idx]                           # the jitter within a node's cell
+    wz = np.exp(logw - np.logaddexp.reduce(logw))
+    for name in ("T0", "K_A", "radius", "d0", "sigma", "baseline"):
+        # positive parameters in log10: K_A's sd is set by a tail out to 1 N/m, where its 95 % quantile's density
+        # is 0.03 per sd and 4000 draws leave it +-0.13 sd (in log10: +-0.03)
+        pos = name in ("T0", "K_A", "radius", "sigma")
+        a = np.log10(v[name]) if pos else v[name]
+        o = np.argsort(a)
+        cw = np.cumsum(wz[o])
+        ref = np.array([a[o][np.searchsorted(cw, q)] for q in (0.05, 0.5, 0.95)])
+        sd = math.sqrt(float(wz @ (a - wz @ a) ** 2))
+        mine = np.log10(det.samples(name)) if pos else det.samples(name)
+        dq = (np.quantile(mine, [0.05, 0.5, 0.95]) - ref) / sd
+        assert np.all(np.abs(dq) < 0.1), (name, dq)
+
+
+def test_the_profile_sampler_declines_an_unmeasured_radius():
+    """Where the grid does not converge with the radius unmeasured, the profile sampler is not tried (its tail
+    quantiles were short there, its checks passing): method='quadrature' says so, auto runs emcee."""
+    c = _sim(22)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        with pytest.raises(ComputationError, match="radius is not measured") as e:
+            fit(c, seed=1, method="quadrature", noise="gaussian", radius=None)
+    assert "grid" in str(e.value) and "profile-importance: declined" in str(e.value)
+
+
 class _Ridge3:
     """A posterior in the shape the nested Laplace sampler sees: a length ``x`` on [-8, -5] piled against its
     upper bound (a normal N(-5.3, 0.4) truncated there), an amplitude ratio ``r`` on a bent ridge
@@ -577,8 +688,8 @@ def test_auto_is_the_emcee_posterior(case, record_property):
     path = det.diagnostics["method"]
     record_property("path", str(path["method"]))          # a plain str: xdist cannot send an enum
     if path["method"] == "emcee":
-        # configurations the deterministic path declines until it matches emcee there (issue 21), and
-        # Gaussian-process curves where the nested sampler's own checks send it to emcee
+        # configurations the deterministic path declines until it matches emcee there (issue 21: the profile
+        # and importance samplers with the radius unmeasured), and curves where a path's own checks send it to emcee
         assert "not measured" in path["fallback"] or kw.get("noise") == "gp", path["fallback"]
         return
     worst, dqs = _worst_difference(det, mc)
@@ -608,7 +719,10 @@ def test_auto_is_the_emcee_posterior(case, record_property):
 #: in the same direction): the long run's own error there (2026-12-19).  2026-12-20: the deterministic path's
 #: worst difference on the real-like curve at seeds 1-4: 0.14-0.21 sd (one run of seed 1 under pytest-xdist,
 #: with other BLAS threads: 0.29); on the wavy curve 0.21-0.43 sd
-CLOSER_THAN_EMCEE = {"GP, waves", "GP, real-like"}
+#: 2026-12-20, the radius unmeasured (the nested sampler takes it since then): K_A's 95 % quantile, in a tail out to
+#: 1 N/m, scatters by 0.15-0.22 sd between seeds of the nested sampler and of default emcee fits alike (both 0.15-0.22
+#: off the long run; two long runs 0.04 apart); in log10 all within 0.06 sd
+CLOSER_THAN_EMCEE = {"GP, waves", "GP, real-like", "GP, real-like, radius unknown"}
 
 
 def _worst_difference(a_fit, b_fit) -> tuple[float, dict]:

@@ -140,11 +140,10 @@ class ScaleMarginal:
             # the nested sampler needs its node parameter; one Laplace approximation is not verified here
             raise NotApplicable(f"{nm.profiled} is fixed: the deterministic path integrates Gaussian-process "
                                 "noise over its length")
-        if "radius" in byname and isinstance(byname["radius"].prior, LogUniform):
-            # against long emcee runs the 95 % quantile of K_A came out 0.17-0.21 sd short with an
-            # unmeasured radius (its posterior skewed over a decade): not yet the same posterior
-            raise NotApplicable("the radius is not measured (its posterior and K_A's are skewed over a wide "
-                                "range, where this path is not yet verified against emcee)")
+        #: the radius is not measured (its log-uniform prior over 2-50 um): its posterior and K_A's are skewed over
+        #: a decade or more, out to the prior's bound.  The grid (a third halving in two dimensions) and the nested
+        #: sampler apply; the profile and importance samplers do not (:data:`UNMEASURED_RADIUS_PATHS`)
+        self.radius_unmeasured = "radius" in byname and isinstance(byname["radius"].prior, LogUniform)
         names = [nm.scale, *nm.ratios]
         for name in names:
             p = byname.get(name)
@@ -647,56 +646,91 @@ def _basins(sm: ScaleMarginal, starts: list[np.ndarray]) -> tuple[list[_Basin], 
 class _Grid:
     step: float
     width: float
-    z: np.ndarray            # (K, P) cell centres in the owning basin's whitened coordinates
+    z: np.ndarray            # (K, P) where each cell is evaluated, in the owning basin's whitened coordinates
     x: np.ndarray            # (K, P) the same in phi
     owner: np.ndarray        # (K,)
     logmass: np.ndarray      # (K,)
     aux: dict
+    node: np.ndarray         # (K, P) the cell's place on the mesh (its centre before the prior box cut it)
+    a: np.ndarray            # (K, P) the cell: [a, b] in every whitened coordinate
+    b: np.ndarray
     jac: dict = field(default_factory=dict)    # d mean / d z and d Q / d z per cell
     edge_mass: float = 0.0
 
 
-def _log_cell_mass(u: np.ndarray, step: float) -> np.ndarray:
-    """log of the standard normal's mass in ``[u - step/2, u + step/2]``, from the near tail."""
-    c = -np.abs(u)
-    la, lb = log_ndtr(c - step / 2), log_ndtr(c + step / 2)
-    return lb + np.log1p(-np.exp(la - lb))
+def _tail_side(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Intervals ``[a, b]`` mirrored onto the left tail where they lie mostly right of zero (no cancellation in
+    the normal's CDF far out): ``flip`` and the mirrored ``lo``, ``hi``."""
+    flip = (a + b) > 0
+    return flip, np.where(flip, -b, a), np.where(flip, -a, b)
 
 
-def _truncated_draw(zc: np.ndarray, step: float, uniform: np.ndarray) -> np.ndarray:
-    """Standard normals truncated to the cells ``[zc - step/2, zc + step/2]`` by inverse CDF (from the
-    near tail: no cancellation far out)."""
-    flip = zc > 0
-    c = np.where(flip, -zc, zc)
-    lo, hi = ndtr(c - step / 2), ndtr(c + step / 2)
-    z = np.clip(ndtri(lo + uniform * (hi - lo)), c - step / 2, c + step / 2)
+def _log_cell_mass(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """log of the standard normal's mass in ``[a, b]`` (any shape), from the near tail."""
+    _, lo, hi = _tail_side(a, b)
+    la, lb = log_ndtr(lo), log_ndtr(hi)
+    with np.errstate(divide="ignore"):
+        return lb + np.log1p(-np.exp(la - lb))
+
+
+def _truncated_draw(a: np.ndarray, b: np.ndarray, uniform: np.ndarray) -> np.ndarray:
+    """Standard normals truncated to the cells ``[a, b]`` by inverse CDF (from the near tail: no cancellation
+    far out)."""
+    flip, lo, hi = _tail_side(a, b)
+    pl, ph = ndtr(lo), ndtr(hi)
+    z = np.clip(ndtri(pl + uniform * (ph - pl)), lo, hi)
     return np.where(flip, -z, z)
+
+
+def _box_cut(mode: np.ndarray, L: np.ndarray, lo: np.ndarray, hi: np.ndarray, mesh: np.ndarray, step: float):
+    """The cells ``mesh ± step/2`` of a basin (mode, lower-triangular frame ``L``) cut to the prior box
+    ``[lo, hi]``: in whitened coordinate r the box's bound on phi_r, given the cell's evaluation point in the
+    coordinates before it (phi_r depends on z_0..z_r alone), is a bound on z_r.  A cell the bound crosses keeps
+    the part inside and is evaluated at that part's centre: its mass then follows the posterior up to the bound
+    (a posterior that reaches a bound - an unmeasured radius at 50 um - had its cells there counted whole or not
+    at all, an error of the order of the step in the tail quantiles, which kept the grid from converging).
+    Returns the intervals ``a``, ``b`` and the evaluation points ``e`` (K, P)."""
+    a, b, e = mesh - step / 2, mesh + step / 2, mesh.copy()
+    for r in range(mesh.shape[1]):
+        if not (np.isfinite(lo[r]) or np.isfinite(hi[r])):
+            continue
+        base = mode[r] + e[:, :r] @ L[r, :r]
+        with np.errstate(invalid="ignore"):
+            a[:, r] = np.maximum(a[:, r], (lo[r] - base) / L[r, r])
+            b[:, r] = np.minimum(b[:, r], (hi[r] - base) / L[r, r])
+        cut = (a[:, r] > mesh[:, r] - step / 2) | (b[:, r] < mesh[:, r] + step / 2)
+        e[:, r] = np.where(cut, 0.5 * (a[:, r] + b[:, r]), e[:, r])
+    return a, b, e
 
 
 def _grid(sm: ScaleMarginal, basins: list[_Basin], step: float, width: float) -> _Grid:
     P = sm.ndim
     u = np.arange(-width, width + 1e-9, step)
     mesh = np.stack(np.meshgrid(*([u] * P), indexing="ij"), axis=-1).reshape(-1, P)
-    cell = np.sum(_log_cell_mass(mesh, step), axis=1)
-    log_phi = -0.5 * np.sum(mesh * mesh, axis=1) - 0.5 * P * math.log(2 * math.pi)
-    zs, xs, owners, base = [], [], [], []
+    parts = {key: [] for key in ("z", "x", "owner", "base", "node", "a", "b")}
     for j, b in enumerate(basins):
         x = b.mode + mesh @ b.chol.T
         keep = np.ones(len(x), dtype=bool)
         if len(basins) > 1:
             d = np.stack([_mahalanobis(o, x) for o in basins])
             keep = np.argmin(d, axis=0) == j
-        zs.append(mesh[keep])
-        xs.append(x[keep])
-        owners.append(np.full(int(keep.sum()), j))
-        base.append(cell[keep] - log_phi[keep])
-    z, x, owner, base = np.concatenate(zs), np.concatenate(xs), np.concatenate(owners), np.concatenate(base)
+        lo, hi, e = _box_cut(b.mode, b.chol, sm.lo, sm.hi, mesh[keep], step)
+        # cells wholly outside the box carry nothing, nor a sliver of a cell (rounding would make its mass zero)
+        inside = np.all(hi - lo > 1e-9 * step, axis=1)
+        lo, hi, e = lo[inside], hi[inside], e[inside]
+        log_phi = -0.5 * np.sum(e * e, axis=1) - 0.5 * P * math.log(2 * math.pi)
+        for key, val in (("z", e), ("x", b.mode + e @ b.chol.T), ("owner", np.full(e.shape[0], j)),
+                         ("base", np.sum(_log_cell_mass(lo, hi), axis=1) - log_phi), ("node", mesh[keep][inside]),
+                         ("a", lo), ("b", hi)):
+            parts[key].append(val)
+    z, x, owner, base, node, a, b = (np.concatenate(parts[key]) for key in ("z", "x", "owner", "base", "node",
+                                                                          "a", "b"))
     lp, aux = sm.evaluate(x)
     logmass = lp + base
-    edge = np.any(np.abs(z) >= width - 1e-9, axis=1)
+    edge = np.any(np.abs(node) >= width - 1e-9, axis=1)
     total = logsumexp(logmass) if np.any(np.isfinite(logmass)) else -np.inf
     edge_mass = float(np.exp(logsumexp(logmass[edge]) - total)) if np.any(np.isfinite(logmass[edge])) else 0.0
-    g = _Grid(step, width, z, x, owner, logmass, aux, edge_mass=edge_mass)
+    g = _Grid(step, width, z, x, owner, logmass, aux, node, a, b, edge_mass=edge_mass)
     g.jac = _cell_gradients(g, u, P, len(basins))
     return g
 
@@ -711,7 +745,7 @@ def _cell_gradients(g: _Grid, u: np.ndarray, P: int, n_basins: int) -> dict:
     valid = np.isfinite(g.logmass)
     for j in range(n_basins):
         sel = np.flatnonzero(g.owner == j)
-        idx = np.rint((g.z[sel] + g.width) / g.step).astype(int)
+        idx = np.rint((g.node[sel] + g.width) / g.step).astype(int)
         full = np.full((n,) * P, -1)
         full[tuple(idx.T)] = sel
         full[full >= 0] = np.where(valid[full[full >= 0]], full[full >= 0], -1)
@@ -729,9 +763,14 @@ def _cell_gradients(g: _Grid, u: np.ndarray, P: int, n_basins: int) -> dict:
             for key, out in (("mean", dmean), ("Q", dq)):
                 a = g.aux[key]
                 val = np.zeros((sel.size, *a.shape[1:]))
-                val[both] = (a[up[both]] - a[dn[both]]) / (2 * g.step)
-                val[only_up] = (a[up[only_up]] - a[sel[only_up]]) / g.step
-                val[only_dn] = (a[sel[only_dn]] - a[dn[only_dn]]) / g.step
+                # divided by the distance of the evaluation points (a cell cut by the box is evaluated off
+                # its node)
+                gap = (g.z[up[both], d] - g.z[dn[both], d]).reshape((-1,) + (1,) * (a.ndim - 1))
+                val[both] = (a[up[both]] - a[dn[both]]) / gap
+                gap = (g.z[up[only_up], d] - g.z[sel[only_up], d]).reshape((-1,) + (1,) * (a.ndim - 1))
+                val[only_up] = (a[up[only_up]] - a[sel[only_up]]) / gap
+                gap = (g.z[sel[only_dn], d] - g.z[dn[only_dn], d]).reshape((-1,) + (1,) * (a.ndim - 1))
+                val[only_dn] = (a[sel[only_dn]] - a[dn[only_dn]]) / gap
                 out[sel, d] = val
     return {"mean": dmean, "Q": dq}
 
@@ -743,7 +782,7 @@ def _grid_draws(sm: ScaleMarginal, g: _Grid, basins: list[_Basin], n: int, rng: 
     w = np.exp(g.logmass - logsumexp(g.logmass))
     cells = rng.choice(w.size, size=n, p=w / w.sum())
     zc = g.z[cells]
-    zz = _truncated_draw(zc, g.step, rng.uniform(size=zc.shape))
+    zz = _truncated_draw(g.a[cells], g.b[cells], rng.uniform(size=zc.shape))
     chol = np.stack([b.chol for b in basins])
     modes = np.stack([b.mode for b in basins])
     own = g.owner[cells]
@@ -756,18 +795,22 @@ def _grid_draws(sm: ScaleMarginal, g: _Grid, basins: list[_Basin], n: int, rng: 
     return Z, v, logw
 
 
-def _truncated_moments(u: np.ndarray, step: float) -> tuple[np.ndarray, np.ndarray]:
-    """The offset of the mean from the cell's centre ``u`` and the variance of a standard normal
-    truncated to ``[u - step/2, u + step/2]`` (any shape)."""
-    flip = u > 0
-    c = np.where(flip, -u, u)                    # the cell on the left tail: no cancellation
-    a, b = c - step / 2, c + step / 2
-    Z = ndtr(b) - ndtr(a)
-    pa, pb = np.exp(-0.5 * a * a), np.exp(-0.5 * b * b)
+def _truncated_moments(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The mean and the variance of a standard normal truncated to ``[a, b]`` (any shape)."""
+    flip, lo, hi = _tail_side(a, b)            # the cell on the left tail: no cancellation
+    Z = ndtr(hi) - ndtr(lo)
+    pa, pb = np.exp(-0.5 * lo * lo), np.exp(-0.5 * hi * hi)
     k = 1.0 / math.sqrt(2 * math.pi)
     m = k * (pa - pb) / Z
-    var = 1.0 + k * (a * pa - b * pb) / Z - m * m
-    return np.where(flip, c - m, m - c), np.maximum(var, 0.0)
+    var = 1.0 + k * (lo * pa - hi * pb) / Z - m * m
+    return np.where(flip, -m, m), np.maximum(var, 0.0)
+
+
+def _bisections(span: np.ndarray, sd: np.ndarray | float) -> int:
+    """Halvings of the brackets ``span`` down to 1e-6 of the distributions' sds ``sd`` (at most 60)."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = np.max(np.asarray(span, dtype=float) / np.maximum(np.asarray(sd, dtype=float), 1e-300))
+    return int(min(60, max(1, math.ceil(math.log2(max(ratio, 1.0) / 1e-6))))) if np.isfinite(ratio) else 60
 
 
 def _mixture_quantiles(w: np.ndarray, mu: np.ndarray, sd: np.ndarray, q=_QUANTILES) -> np.ndarray:
@@ -779,7 +822,8 @@ def _mixture_quantiles(w: np.ndarray, mu: np.ndarray, sd: np.ndarray, q=_QUANTIL
     hi = np.repeat(np.max(mu + 10 * sd, axis=0)[:, None], nq, axis=1)
     target = np.asarray(q, dtype=float)[None, :]
     inv = 1.0 / sd[:, :, None]
-    for _ in range(60):
+    m1 = w @ mu
+    for _ in range(_bisections(hi[:, 0] - lo[:, 0], np.sqrt(np.maximum(w @ (sd * sd + mu * mu) - m1 * m1, 0.0)))):
         mid = 0.5 * (lo + hi)                                            # (R, Q)
         cdf = np.einsum("k,krq->rq", w, ndtr((mid[None, :, :] - mu[:, :, None]) * inv))
         below = cdf < target
@@ -787,20 +831,22 @@ def _mixture_quantiles(w: np.ndarray, mu: np.ndarray, sd: np.ndarray, q=_QUANTIL
     return 0.5 * (lo + hi)
 
 
-def _cell_quantiles(w, z, step, mode, scale, q=_QUANTILES) -> np.ndarray:
-    """Quantiles of x = mode + scale z, z a standard normal truncated to each cell
-    ``[z - step/2, z + step/2]`` with mass ``w``, by bisection on the exact CDF."""
-    flip = z > 0                      # cells on the right tail from the left one: no cancellation
-    c = np.where(flip, -z, z)
-    a, b = ndtr(c - step / 2), ndtr(c + step / 2)
-    lo = np.full(len(q), float(np.min(mode + scale * (z - step))))
-    hi = np.full(len(q), float(np.max(mode + scale * (z + step))))
+def _cell_quantiles(w, a, b, mode, scale, q=_QUANTILES) -> np.ndarray:
+    """Quantiles of x = mode + scale z, z a standard normal truncated to each cell ``[a, b]`` with mass ``w``,
+    by bisection on the exact CDF."""
+    flip, lo_z, hi_z = _tail_side(a, b)        # cells on the right tail from the left one: no cancellation
+    pa, pb = ndtr(lo_z), ndtr(hi_z)
+    lo = np.full(len(q), float(np.min(mode + scale * a)))
+    hi = np.full(len(q), float(np.max(mode + scale * b)))
     target = np.asarray(q, dtype=float)
-    for _ in range(60):
+    x = mode + scale * 0.5 * (a + b)
+    m1 = float(w @ x)
+    for _ in range(_bisections(hi[0] - lo[0], math.sqrt(max(float(w @ (x - m1) ** 2), 0.0)) + float(w @ np.abs(scale))
+                               * float(np.mean(b - a)))):
         mid = 0.5 * (lo + hi)
         zc = (mid[:, None] - mode[None, :]) / scale[None, :]
         zc = np.where(flip[None, :], -zc, zc)
-        frac = np.clip((ndtr(zc) - a[None, :]) / np.maximum(b - a, 1e-300)[None, :], 0.0, 1.0)
+        frac = np.clip((ndtr(zc) - pa[None, :]) / np.maximum(pb - pa, 1e-300)[None, :], 0.0, 1.0)
         frac = np.where(flip[None, :], 1.0 - frac, frac)
         below = frac @ w < target
         lo, hi = np.where(below, mid, lo), np.where(below, hi, mid)
@@ -815,7 +861,8 @@ def _grid_quantiles(sm: ScaleMarginal, g: _Grid, basins: list[_Basin]) -> tuple[
     ok = np.isfinite(g.logmass)
     w = np.exp(g.logmass[ok] - logsumexp(g.logmass[ok]))
     z = g.z[ok]
-    m, var = _truncated_moments(z, g.step)
+    m, var = _truncated_moments(g.a[ok], g.b[ok])
+    m = m - z                                      # the offset of the cell's mean from its evaluation point
     chol = np.stack([b.chol for b in basins])[g.owner[ok]]          # (K, P, P)
     modes = np.stack([b.mode for b in basins])[g.owner[ok]]
     mus = [modes + np.einsum("kij,kj->ki", chol, z + m)]
@@ -838,7 +885,7 @@ def _grid_quantiles(sm: ScaleMarginal, g: _Grid, basins: list[_Basin]) -> tuple[
     # the first parameter depends on the first whitened coordinate alone (the frames are lower-triangular
     # Cholesky factors): the cells' exact CDFs there (a normal per cell errs by O(step) in its quantiles,
     # which for d0 - nearly one cell wide along that axis - kept a 2-d grid from converging)
-    qs[0] = _cell_quantiles(w, z[:, 0], g.step, modes[:, 0], chol[:, 0, 0])
+    qs[0] = _cell_quantiles(w, g.a[ok, 0], g.b[ok, 0], modes[:, 0], chol[:, 0, 0])
     mean = w @ mu
     total_sd = np.sqrt(w @ (sd**2 + mu**2) - mean**2)
     return qs, total_sd
@@ -985,7 +1032,7 @@ def posterior(mpost: MarginalPosterior, starts: list[dict], rng: np.random.Gener
             rec.pop("near_bound", None)
             return out
         tried.append(f"{rec['path']}: {out.reason}")
-    elif basins:
+    elif basins and (sm.ndim <= GRID_MAX_DIM or not sm.radius_unmeasured):
         found = (_by_grid(space, basins, rng, n_draws, quantile_tol, rec) if sm.ndim <= GRID_MAX_DIM else
                  _by_importance(space, basins, rng, n_draws, min_ess, rec, max_k=max_k))
         out = _finish(found, rec, rng, n_draws, max_k, min_ess)
@@ -994,8 +1041,10 @@ def posterior(mpost: MarginalPosterior, starts: list[dict], rng: np.random.Gener
             return out
         tried.append(f"{rec['path']}: {out.reason}")
     else:
-        tried.append(f"Laplace: {why}")
-    if "d0" in sm.names and not nested:
+        tried.append(f"Laplace: {why}" if not basins else f"importance: {_UNMEASURED_RADIUS}")
+    if sm.radius_unmeasured and not nested and "d0" in sm.names:
+        tried.append(f"profile-importance: {_UNMEASURED_RADIUS}")
+    elif "d0" in sm.names and not nested:
         out = _finish(_by_profile(sm, z_best, rng, n_draws, min_ess, rec), rec, rng, n_draws, max_k, min_ess)
         if out.ok:
             rec["tried"] = tried
@@ -1013,6 +1062,14 @@ def posterior(mpost: MarginalPosterior, starts: list[dict], rng: np.random.Gener
         out.record["evaluations"] += rec["evaluations"]          # the attempt before it
         return out
     return Outcome(False, "; ".join(tried), record=rec)
+
+
+#: Why the profile and importance samplers decline an unmeasured radius.  Against a brute-force grid (490000
+#: nodes over d0 x radius) of a white-noise curve the profile sampler's 95 % quantiles of K_A and of the radius came
+#: out 0.16 and 0.09 sd short - its proposal thin in the radius's long tail - while k-hat (0.2), the ESS and the
+#: quantiles' Monte Carlo error estimate (0.04 sd) passed; the grid at step 1/8 was within 0.01 sd.
+_UNMEASURED_RADIUS = ("declined: the radius is not measured, and this sampler's tail quantiles were not the "
+                      "posterior's there (its proposal thin in the radius's long tail)")
 
 
 def quantile_mcse(values: dict, slw: np.ndarray, q=_QUANTILES) -> dict[str, list[float]]:
@@ -1370,7 +1427,8 @@ def _refit(g: _Grid, basins: list[_Basin]) -> list[_Basin]:
     """Each basin's frame moved to the mean and covariance of its cells (the grid's own moments): the
     ratio of the posterior to the frame's normal, which the cells evaluate at their centres, is then
     flatter than with the Laplace approximation at the mode."""
-    m, var = _truncated_moments(g.z, g.step)
+    m, var = _truncated_moments(g.a, g.b)
+    m = m - g.z
     out = []
     for j, b in enumerate(basins):
         sel = (g.owner == j) & np.isfinite(g.logmass)
@@ -1404,7 +1462,9 @@ def _by_grid(sm, basins, rng, n_draws, tol, rec) -> Outcome:
         basins = _refit(g, basins)
     prev, stopped = None, ""
     history = []
-    steps = _STEPS[:4 if sm.ndim == 1 else 3]
+    # two dimensions: a third halving where the radius is unmeasured (its tail against its prior's bound: d0 x
+    # radius converged there at step 1/8 on half of ten curves), two elsewhere (d0 x rho of AR(1) curves would not)
+    steps = _STEPS[:4 if sm.ndim == 1 or sm.radius_unmeasured else 3]
     for i, step in enumerate(steps):
         for _ in range(4):
             g = _grid(sm, basins, step, width)
