@@ -117,6 +117,30 @@ def test_gp_nested_laplace_agrees_with_emcee():
         assert np.all((np.abs(dq) < 0.3) | (np.abs(dp) < 0.025)), (name, dq, dp)
 
 
+def test_gp_with_the_radius_unmeasured_is_nested_in_the_radius_logit():
+    """The default GP with the radius not measured: the nested sampler takes the radius in the logit of its box
+    (its conditional piled towards 50 um is a bump there; in log10 every node's Newton mode lay within one sd of
+    the bound and the proposal was thin in the radius's tail), records that, and agrees with an emcee run of
+    N >= 50 tau of the same target as the reduced GP check above does (0.3 sd, or 0.025 in probability in a long
+    tail).  Not a default emcee fit: two of them put d0's 5 % quantile 0.17-0.18 sd off a run of N >= 200 tau, and
+    against it T0's 5 % and the tilt's 95 % quantile 0.52 and 0.39 sd off."""
+    c = simulate_real_like(4, n_points=1000)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        det = fit(c, seed=1, radius=None)
+        mc = fit(c, seed=2, radius=None, method="emcee", tau_factor=50.0, max_draws=8000)
+    d = det.diagnostics["method"]
+    assert d["method"] == PosteriorPath.NESTED_LAPLACE, d.get("fallback")
+    assert "log10_radius" in d["parameters"] and d["coordinates"]["logit"] == ["log10_radius"]
+    assert d["quantile_mcse_sd"]["worst"] <= quadrature.QUANTILE_MCSE_MAX
+    for name in det.parameters:
+        a, b = det.samples(name).ravel(), mc.samples(name).ravel()
+        qa = np.quantile(a, [0.05, 0.5, 0.95])
+        dq = (qa - np.quantile(b, [0.05, 0.5, 0.95])) / np.std(b)
+        dp = np.array([np.mean(b <= x) for x in qa]) - [0.05, 0.5, 0.95]
+        assert np.all((np.abs(dq) < 0.3) | (np.abs(dp) < 0.025)), (name, dq, dp)
+
+
 def test_a_fixed_gp_length_is_declined():
     """The nested sampler integrates over the Gaussian process's length; with the length fixed, the GP
     posterior would go to one Laplace approximation, which is not verified for it: declined, with the reason."""
@@ -684,7 +708,8 @@ def test_auto_is_the_emcee_posterior(case, record_property):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         det = fit(c, seed=1, max_draws=4000, **kw)
-        mc = fit(c, seed=2, method="emcee", tau_factor=200.0, max_draws=4000, max_steps=200000, **kw)
+        mc = fit(c, seed=2, method="emcee", max_steps=400000, **{"tau_factor": 200.0, "max_draws": 4000,
+                                                                    **LONGER_RUN.get(case, {})}, **kw)
     path = det.diagnostics["method"]
     record_property("path", str(path["method"]))          # a plain str: xdist cannot send an enum
     if path["method"] == "emcee":
@@ -719,10 +744,17 @@ def test_auto_is_the_emcee_posterior(case, record_property):
 #: in the same direction): the long run's own error there (2026-12-19).  2026-12-20: the deterministic path's
 #: worst difference on the real-like curve at seeds 1-4: 0.14-0.21 sd (one run of seed 1 under pytest-xdist,
 #: with other BLAS threads: 0.29); on the wavy curve 0.21-0.43 sd
-#: 2026-12-20, the radius unmeasured (the nested sampler takes it since then): K_A's 95 % quantile, in a tail out to
-#: 1 N/m, scatters by 0.15-0.22 sd between seeds of the nested sampler and of default emcee fits alike (both 0.15-0.22
-#: off the long run; two long runs 0.04 apart); in log10 all within 0.06 sd
+#: 2026-12-20, the radius unmeasured (the nested sampler takes it since then, in the radius's logit): K_A's 95 %
+#: quantile, in a tail out to 1 N/m, scatters by 0.15-0.2 sd between seeds of the nested sampler and of default emcee
+#: fits alike - against two runs of N >= 400 tau the nested sampler's worst differences were 0.12-0.19 sd (seeds 1
+#: and 3), a default emcee fit's 0.15-0.19
 CLOSER_THAN_EMCEE = {"GP, waves", "GP, real-like", "GP, real-like, radius unknown"}
+
+
+#: Cases whose long run must be longer to judge within 0.15 sd: with the radius unmeasured K_A's tail reaches 1 N/m,
+#: and two runs of N >= 200 tau (4000 draws) and N >= 400 tau (6000) of the same curve differ by 0.13 sd (the
+#: baseline's 5 % quantile); two of N >= 400 tau by 0.11.
+LONGER_RUN = {"GP, real-like, radius unknown": {"tau_factor": 400.0, "max_draws": 20000}}
 
 
 def _worst_difference(a_fit, b_fit) -> tuple[float, dict]:

@@ -369,7 +369,7 @@ class MarginalPosterior:
         c = np.cumsum(cells, axis=1)
         c /= c[:, -1:]
         q = rng.uniform(size=m.shape)
-        j = np.array([np.searchsorted(c[w], q[w]) for w in range(m.size)])
+        j = np.sum(c < q[:, None], axis=1)              # searchsorted (left) in each row
         j = np.minimum(j, cells.shape[1] - 1)
         prev = np.where(j > 0, c[np.arange(m.size), j - 1], 0.0)
         frac = (q - prev) / np.maximum(c[np.arange(m.size), j] - prev, 1e-300)

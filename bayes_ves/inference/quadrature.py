@@ -270,8 +270,10 @@ class ScaleMarginal:
     def _log_exact_at(self, mean, root, s):
         """log E[pi(a) | s, phi] (W,) of the exact amplitude at scales ``s`` (W,)."""
         q = self.exact_k
-        sd = s * np.sqrt(np.sum(root[:, q, :] ** 2, axis=1))
-        m = mean[:, q]
+        return self._log_exact_of(mean[:, q], s * np.sqrt(np.sum(root[:, q, :] ** 2, axis=1)))
+
+    def _log_exact_of(self, m, sd):
+        """log E[pi(a)] (W,) of the exact amplitude under N(a; m, sd) (-inf where undefined)."""
         valid = np.isfinite(m) & np.isfinite(sd) & (sd > 0)
         out = np.full(m.shape, -np.inf)
         if valid.any():
@@ -283,7 +285,11 @@ class ScaleMarginal:
         conditional, at :data:`EXACT_NODES` equal-probability nodes."""
         p = (np.arange(EXACT_NODES) + 0.5) / EXACT_NODES
         sj = self._scale_nodes(quad, lo, hi, p)
-        logs = np.stack([self._log_exact_at(mean, root, sj[:, j]) for j in range(EXACT_NODES)], axis=1)
+        # every row and node in one call (a call per node cost more than the integrals, on the Newton's single rows)
+        q = self.exact_k
+        unit = np.sqrt(np.sum(root[:, q, :] ** 2, axis=1))
+        logs = self._log_exact_of(np.repeat(mean[:, q], EXACT_NODES),
+                                  (sj * unit[:, None]).reshape(-1)).reshape(mean.shape[0], EXACT_NODES)
         with np.errstate(divide="ignore"):
             return logsumexp(logs, axis=1) - math.log(EXACT_NODES)
 
@@ -1026,7 +1032,17 @@ def posterior(mpost: MarginalPosterior, starts: list[dict], rng: np.random.Gener
         return out
     tried = []
     if nested:
-        out = _finish(_by_nested(sm, z_best, rng, n_draws, min_ess, rec, max_k=max_k), rec, rng, n_draws, max_k,
+        space_n, z_n = sm, z_best
+        if sm.radius_unmeasured:
+            # an unmeasured radius in the logit of its box: its conditional piled towards 50 um is a bump there.
+            # In log10 radius every node's Newton mode lay within one sd of the bound (then a simplex, 130
+            # evaluations a node one at a time), the proposal was thin in the radius's tail (K_A's 95 % quantile
+            # 0.19-0.22 sd short of two long emcee runs at two seeds; in the logit -0.07 and +0.10), and the
+            # first round's efficiency 10 % (63 % in the logit)
+            space_n = _Unbounded(sm, logit=np.array([n == "log10_radius" for n in sm.names]))
+            z_n = space_n.to_y(z_best)
+            rec["coordinates"] = {"logit": ["log10_radius"], "sheared": []}
+        out = _finish(_by_nested(space_n, z_n, rng, n_draws, min_ess, rec, max_k=max_k), rec, rng, n_draws, max_k,
                       min_ess)
         if out.ok:
             rec.pop("near_bound", None)
