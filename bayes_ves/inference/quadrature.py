@@ -35,7 +35,9 @@ half-angle), has 1-5 dimensions:
   95 % of every parameter, the amplitudes and the noise scale included) by less than
   :data:`QUANTILE_TOL` of its sd; that change is recorded as the grid's error estimate.  When only
   the last halving is left and the change would have to shrink more than :data:`GRID_GAIN`-fold in
-  it, the grid stops (it would fail) and the next path runs.
+  it, the grid stops (it would fail) and the next path runs.  A cell that a bound of the prior box crosses
+  keeps the part inside, evaluated at its centre (:func:`_box_cut`): a posterior that reaches its bound - an
+  unmeasured radius at 50 um - is followed up to it.  With the radius unmeasured a 2-d grid halves once more.
 * **3 or more: importance sampling** from a mixture of multivariate-t distributions (4 degrees of
   freedom) at the basins' Laplace approximations, Pareto-smoothed (PSIS; Vehtari, Simpson, Gelman,
   Yao & Gabry 2024, JMLR 25:72); k-hat <= :data:`MAX_K` and importance ESS >= :data:`MIN_ESS`
@@ -50,7 +52,9 @@ half-angle), has 1-5 dimensions:
   nodes of it over its prior range, the others' conditional Laplace approximation at each and the
   contact offset's profile at some, a proposal that follows the length-amplitude ridge node by node
   into the length's bound; judged by k-hat, the ESS and the Monte Carlo error of every reported
-  quantile (:func:`quantile_mcse`, at most :data:`QUANTILE_MCSE_MAX` sd).
+  quantile (:func:`quantile_mcse`, at most :data:`QUANTILE_MCSE_MAX` sd).  An unmeasured radius is taken in
+  the logit of its box there.  The profile and importance samplers decline an unmeasured radius
+  (:data:`_UNMEASURED_RADIUS` says why).
 
 Draws are resampled to equal weights.  Whatever does not pass is returned with its reason, and the
 caller (:func:`bayes_ves.inference.sampling.fit_spec`, ``method="auto"``) runs emcee instead and says so.
