@@ -90,6 +90,17 @@ def test_grid_posterior_agrees_with_emcee(curve):
         assert np.all(np.abs(qa - qb) < 0.3 * sd), (name, (qa - qb) / sd)
 
 
+def _assert_quantiles_agree(det, mc):
+    """The 5/50/95 % quantiles of every parameter of ``det`` within 0.3 sd of ``mc``'s - or, in a long tail,
+    within 0.025 in probability (``mc``'s CDF at ``det``'s quantile)."""
+    for name in det.parameters:
+        a, b = det.samples(name).ravel(), mc.samples(name).ravel()
+        qa = np.quantile(a, [0.05, 0.5, 0.95])
+        dq = (qa - np.quantile(b, [0.05, 0.5, 0.95])) / np.std(b)
+        dp = np.array([np.mean(b <= x) for x in qa]) - [0.05, 0.5, 0.95]
+        assert np.all((np.abs(dq) < 0.3) | (np.abs(dp) < 0.025)), (name, dq, dp)
+
+
 def test_gp_nested_laplace_agrees_with_emcee():
     """Reduced check for Gaussian-process noise (the slow test runs long chains): on a real-like curve the
     nested Laplace path and emcee agree on the 5/50/95 % quantiles of every parameter within 0.3 sd - or, in
@@ -109,12 +120,7 @@ def test_gp_nested_laplace_agrees_with_emcee():
     assert d["method"] == PosteriorPath.NESTED_LAPLACE, d.get("fallback")
     assert d["nested"]["parameter"] == "log10_gp_length" and d["quantile_mcse_sd"]["worst"] <= 0.15
     assert "nested Laplace over" in det.format_summary() and "Monte Carlo error" in det.format_summary()
-    for name in det.parameters:
-        a, b = det.samples(name).ravel(), mc.samples(name).ravel()
-        qa = np.quantile(a, [0.05, 0.5, 0.95])
-        dq = (qa - np.quantile(b, [0.05, 0.5, 0.95])) / np.std(b)
-        dp = np.array([np.mean(b <= x) for x in qa]) - [0.05, 0.5, 0.95]
-        assert np.all((np.abs(dq) < 0.3) | (np.abs(dp) < 0.025)), (name, dq, dp)
+    _assert_quantiles_agree(det, mc)
 
 
 def test_gp_with_the_radius_unmeasured_is_nested_in_the_radius_logit():
@@ -133,12 +139,7 @@ def test_gp_with_the_radius_unmeasured_is_nested_in_the_radius_logit():
     assert d["method"] == PosteriorPath.NESTED_LAPLACE, d.get("fallback")
     assert "log10_radius" in d["parameters"] and d["coordinates"]["logit"] == ["log10_radius"]
     assert d["quantile_mcse_sd"]["worst"] <= quadrature.QUANTILE_MCSE_MAX
-    for name in det.parameters:
-        a, b = det.samples(name).ravel(), mc.samples(name).ravel()
-        qa = np.quantile(a, [0.05, 0.5, 0.95])
-        dq = (qa - np.quantile(b, [0.05, 0.5, 0.95])) / np.std(b)
-        dp = np.array([np.mean(b <= x) for x in qa]) - [0.05, 0.5, 0.95]
-        assert np.all((np.abs(dq) < 0.3) | (np.abs(dp) < 0.025)), (name, dq, dp)
+    _assert_quantiles_agree(det, mc)
 
 
 def test_a_fixed_gp_length_is_declined():

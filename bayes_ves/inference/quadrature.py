@@ -146,7 +146,7 @@ class ScaleMarginal:
                                 "noise over its length")
         #: the radius is not measured (its log-uniform prior over 2-50 um): its posterior and K_A's are skewed over
         #: a decade or more, out to the prior's bound.  The grid (a third halving in two dimensions) and the nested
-        #: sampler apply; the profile and importance samplers do not (:data:`UNMEASURED_RADIUS_PATHS`)
+        #: sampler apply; the profile and importance samplers do not (:data:`_UNMEASURED_RADIUS`)
         self.radius_unmeasured = "radius" in byname and isinstance(byname["radius"].prior, LogUniform)
         names = [nm.scale, *nm.ratios]
         for name in names:
@@ -745,6 +745,13 @@ def _grid(sm: ScaleMarginal, basins: list[_Basin], step: float, width: float) ->
     return g
 
 
+def _slope(a: np.ndarray, z: np.ndarray, i: np.ndarray, j: np.ndarray) -> np.ndarray:
+    """``(a[i] - a[j]) / (z[i] - z[j])`` for cell values ``a`` (K, ...) and evaluation points ``z`` (K,) along
+    one axis: divided by the distance of the evaluation points, not the step (a cell cut by the prior box is
+    evaluated off its node)."""
+    return (a[i] - a[j]) / (z[i] - z[j]).reshape((-1,) + (1,) * (a.ndim - 1))
+
+
 def _cell_gradients(g: _Grid, u: np.ndarray, P: int, n_basins: int) -> dict:
     """Gradients in z of the conditional mean and the residual sum at every cell (central differences
     between neighbouring cells of the same basin; one-sided at the edges): the draws interpolate them
@@ -773,14 +780,9 @@ def _cell_gradients(g: _Grid, u: np.ndarray, P: int, n_basins: int) -> dict:
             for key, out in (("mean", dmean), ("Q", dq)):
                 a = g.aux[key]
                 val = np.zeros((sel.size, *a.shape[1:]))
-                # divided by the distance of the evaluation points (a cell cut by the box is evaluated off
-                # its node)
-                gap = (g.z[up[both], d] - g.z[dn[both], d]).reshape((-1,) + (1,) * (a.ndim - 1))
-                val[both] = (a[up[both]] - a[dn[both]]) / gap
-                gap = (g.z[up[only_up], d] - g.z[sel[only_up], d]).reshape((-1,) + (1,) * (a.ndim - 1))
-                val[only_up] = (a[up[only_up]] - a[sel[only_up]]) / gap
-                gap = (g.z[sel[only_dn], d] - g.z[dn[only_dn], d]).reshape((-1,) + (1,) * (a.ndim - 1))
-                val[only_dn] = (a[sel[only_dn]] - a[dn[only_dn]]) / gap
+                val[both] = _slope(a, g.z[:, d], up[both], dn[both])
+                val[only_up] = _slope(a, g.z[:, d], up[only_up], sel[only_up])
+                val[only_dn] = _slope(a, g.z[:, d], sel[only_dn], dn[only_dn])
                 out[sel, d] = val
     return {"mean": dmean, "Q": dq}
 
