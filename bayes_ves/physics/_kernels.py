@@ -140,6 +140,47 @@ if numba is not None:
         out[w, 4, 4] = s44
 
     @numba.njit(cache=True)
+    def _white_moments(depth, y, tc, shift, invr, rad, coef, e_min, e_max, kk, off, out):  # pragma: no cover
+        """:func:`basis_moments` of mode 0 (``sum_j X_j X_jᵀ``): the sums of (y, 1, tc) alone once for all rows,
+        and per row only the points in contact and the nine sums with G or H in them."""
+        W = out.shape[0]
+        N = y.shape[0]
+        n_b = coef.shape[1]
+        buf = np.empty(1)
+        bi = buf.view(np.int64)
+        s00 = s03 = s04 = s33 = s34 = s44 = 0.0
+        for j in range(N):
+            s00 += y[j] * y[j]
+            s03 += y[j]
+            s04 += y[j] * tc[j]
+            s33 += 1.0
+            s34 += tc[j]
+            s44 += tc[j] * tc[j]
+        for w in range(W):
+            sw, rw, Rw = shift[w], invr[w], rad[w]
+            s01 = s02 = s11 = s12 = s13 = s14 = s22 = s23 = s24 = 0.0
+            for j in range(N):
+                x = (depth[0, j] - sw) * rw
+                if x > 0.0:
+                    buf[0] = x
+                    i, t = _locate(bi[0], e_min, e_max, kk, off, n_b)
+                    g = ((coef[3, i] * t + coef[2, i]) * t + coef[1, i]) * t + coef[0, i]
+                    h = ((coef[7, i] * t + coef[6, i]) * t + coef[5, i]) * t + coef[4, i]
+                    x1 = Rw * x * g
+                    x2 = Rw * x * x * x * h
+                    x0, x4 = y[j], tc[j]
+                    s01 += x0 * x1
+                    s02 += x0 * x2
+                    s11 += x1 * x1
+                    s12 += x1 * x2
+                    s13 += x1
+                    s14 += x1 * x4
+                    s22 += x2 * x2
+                    s23 += x2
+                    s24 += x2 * x4
+            _store5(out, w, s00, s01, s02, s03, s04, s11, s12, s13, s14, s22, s23, s24, s33, s34, s44)
+
+    @numba.njit(cache=True)
     def basis_moments(depth, y, tc, shift, invr, rad, c, mode, coef, e_min, e_max, kk, off,
                       out):  # pragma: no cover - compiled
         """Per row w, the 5 x 5 moments of the columns X_j = (y_j, G_j, H_j, 1, tc_j), G = R x g(x),
@@ -154,6 +195,9 @@ if numba is not None:
         n_b = coef.shape[1]
         buf = np.empty(1)
         bi = buf.view(np.int64)
+        if mode == 0:
+            _white_moments(depth, y, tc, shift, invr, rad, coef, e_min, e_max, kk, off, out)
+            return
         for w in range(W):
             sw, rw, Rw = shift[w], invr[w], rad[w]
             cw = c[w] if mode == 2 else 0.0
