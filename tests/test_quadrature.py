@@ -448,6 +448,15 @@ def test_an_unmeasured_radius_on_the_grid_is_the_brute_force_posterior(monkeypat
         mine = np.log10(det.samples(name)) if pos else det.samples(name)
         dq = (np.quantile(mine, [0.05, 0.5, 0.95]) - ref) / sd
         assert np.all(np.abs(dq) < 0.1), (name, dq)
+    # the halved grid evaluates only the cells beside the coarser grid's mass (PRUNE_NATS): about half of them,
+    # with the same quantiles as every cell, and the mass it left out recorded
+    assert all(h["pruned_mass"] < 1e-9 for h in d["grid"][1:]), d["grid"]
+    coarse = quadrature._grid(sm, basins, 0.25, 9.0)
+    whole = quadrature._grid(sm, basins, 0.125, 9.0)
+    pruned = quadrature._grid(sm, basins, 0.125, 9.0, coarse)
+    assert pruned.x.shape[0] < 0.7 * whole.x.shape[0] and 0 < pruned.pruned_mass < 1e-9
+    (qw, sw), (qp, _) = quadrature._grid_quantiles(sm, whole, basins), quadrature._grid_quantiles(sm, pruned, basins)
+    assert np.max(np.abs(qp - qw) / sw[:, None]) < 1e-5
 
 
 def test_the_profile_sampler_declines_an_unmeasured_radius():
@@ -660,6 +669,77 @@ def test_importance_sampler_refits_a_poor_laplace_proposal():
         assert not quadrature._finish(alone, rec, np.random.default_rng(8), 2000, quadrature.MAX_K, 1000.0).ok
     finally:
         quadrature.ADAPT_ROUNDS = saved
+
+
+def test_mixture_quantiles_are_the_mixtures_cdf_inverted():
+    """The grid's quantiles of normal mixtures (Newton's steps inside a bracket) against the CDF inverted by
+    halving 90 times: a skewed column, two lumps, a Student-t spread of means (K_A's long tail), a column of
+    means 1e-7 with sds 1e-15 (the scale's units) - each within 1e-6 of its sd."""
+    from scipy.special import ndtr
+
+    rng = np.random.default_rng(21)
+    K = 3000
+    w = rng.exponential(size=K)
+    w /= w.sum()
+    mu = np.column_stack([rng.gamma(2.0, size=K), np.where(rng.uniform(size=K) < 0.3, 4.0, 0.0) + rng.normal(size=K),
+                          3.0 * rng.standard_t(2, size=K), 1e-7 + 1e-13 * rng.normal(size=K)])
+    sd = np.column_stack([rng.uniform(0.05, 0.3, size=(K, 3)), np.full(K, 1e-15)])
+    got = quadrature._mixture_quantiles(w, mu, sd)
+    lo, hi = np.min(mu - 10 * sd, axis=0)[:, None] + 0 * got, np.max(mu + 10 * sd, axis=0)[:, None] + 0 * got
+    target = np.array(quadrature._QUANTILES)
+    for _ in range(90):
+        mid = 0.5 * (lo + hi)
+        below = np.einsum("k,krq->rq", w, ndtr((mid[None] - mu[:, :, None]) / sd[:, :, None])) < target
+        lo, hi = np.where(below, mid, lo), np.where(below, hi, mid)
+    total = np.sqrt(w @ (sd**2 + mu**2) - (w @ mu) ** 2)
+    assert np.max(np.abs(got - 0.5 * (lo + hi)) / total[:, None]) < 1e-6
+
+
+def _plateau_draws(rng, n):
+    """Weighted draws of a posterior whose 95 % quantile sits on a wide plateau: 0.85 N(0, 1) + 0.15 U(0, 40),
+    proposed from 0.5 N(0, 1.2²) + 0.5 U(-5, 45)."""
+    pick = rng.uniform(size=n) < 0.5
+    x = np.where(pick, rng.normal(0.0, 1.2, n), rng.uniform(-5.0, 45.0, n))
+    logp = np.logaddexp(math.log(0.85) + stats.norm.logpdf(x), math.log(0.15) + stats.uniform.logpdf(x, 0.0, 40.0))
+    logq = np.logaddexp(math.log(0.5) + stats.norm.logpdf(x, 0.0, 1.2),
+                        math.log(0.5) + stats.uniform.logpdf(x, -5.0, 50.0))
+    return {"x": x}, logp - logq
+
+
+@pytest.mark.parametrize("rounds", ["as many as needed", "one of 3x"])
+def test_more_draws_until_the_quantiles_error_passes(rounds):
+    """The nested sampler's quantile error (:func:`quadrature.quantile_mcse`) misses its limit on a plateau
+    (0.2 sd after 250 draws): more rounds of draws, sized by the error's 1/sqrt(n), bring it under the limit
+    (0.09 after three) within MORE_FACTOR times the first draws, where one round of at most 3x more (the rule
+    before) leaves it above (0.17) - the fallback to emcee on real-like curves 1003 and 1014.  The quantile is
+    the plateau's."""
+    rng = np.random.default_rng(11)
+    first = quadrature.Outcome(True, values=_plateau_draws(rng, 250), record={"path": "nested-laplace"})
+    sizes = []
+
+    def more(n):
+        sizes.append(n)
+        return _plateau_draws(rng, n)
+
+    first.record["_more"] = more
+    rec = first.record
+    saved = quadrature.MORE_ROUNDS, quadrature.MORE_FACTOR
+    try:
+        if rounds == "one of 3x":
+            quadrature.MORE_ROUNDS, quadrature.MORE_FACTOR = 1, 4
+        out = quadrature._finish(first, rec, np.random.default_rng(12), 1000, quadrature.MAX_K, 300.0)
+    finally:
+        quadrature.MORE_ROUNDS, quadrature.MORE_FACTOR = saved
+    assert rec["n_proposals"] == 250 + sum(sizes)
+    if rounds == "one of 3x":
+        assert len(sizes) == 1 and not out.ok and "Monte Carlo error of the 95% quantile of x" in out.reason
+        return
+    assert out.ok, out.reason
+    assert 1 <= len(sizes) <= quadrature.MORE_ROUNDS and rec["n_proposals"] <= quadrature.MORE_FACTOR * 250
+    assert rec["quantile_mcse_sd"]["worst"] <= quadrature.QUANTILE_MCSE_MAX
+    # the draws are the posterior's: its 95 % quantile, F(xi) = 0.95 on the plateau
+    xi = np.quantile(out.values["x"], 0.95)
+    assert abs(0.85 * stats.norm.cdf(xi) + 0.15 * xi / 40.0 - 0.95) < 0.02
 
 
 def test_unknown_method_is_refused():

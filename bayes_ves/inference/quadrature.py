@@ -90,6 +90,13 @@ QUANTILE_TOL = 0.01
 #: Laplace sampler's weighted draws (:func:`quantile_mcse`): more draws up to it, emcee beyond.  About the
 #: error of the tail quantiles of a default emcee fit (bulk ESS >= 400).
 QUANTILE_MCSE_MAX = 0.15
+#: More draws for that error (or for the ESS): up to :data:`MORE_ROUNDS` rounds, each sized by the error's
+#: 1/sqrt(n) from the last estimate (itself noisy), up to :data:`MORE_FACTOR` times the first rounds' draws in
+#: all.  Emcee, the fallback, took 28 and 62 s on the two real-like curves (1003, 1014) that one round of 3x
+#: left at 0.17 and 0.23 sd; two rounds more (8000 and 12600 GP evaluations, 2 and 4 s) brought them to 0.11
+#: and 0.07.  Emcee's own error there would be larger: these 95 % quantiles sit on wide plateaus (0.17-0.23 sd
+#: at an importance ESS of 3000 scales to about 0.5 sd at a bulk ESS of 400).
+MORE_ROUNDS, MORE_FACTOR = 3, 8
 _QUANTILES = (0.05, 0.5, 0.95)
 _STEPS = (1.0, 0.5, 0.25, 0.125)
 #: The largest shrink of the quantile change in one halving of the step that a grid is counted on to show
@@ -98,6 +105,13 @@ _STEPS = (1.0, 0.5, 0.25, 0.125)
 #: cells of all the steps before it, would fail (d0 x rho of AR(1) curves: 0.05-0.10 sd at step 1/2 and
 #: 0.04 at 1/4, every time)
 GRID_GAIN = 6.0
+#: A halved grid evaluates only the cells beside a cell of the grid before it within this many nats of that
+#: grid's largest cell mass (adaptive refinement where the mass is): a parent cell below it holds less than e^-25
+#: (1.4e-11) of the largest cell's mass, so a grid of 20000 cells leaves out less than 3e-7 of the total.  The
+#: share left out is recorded per step (``pruned_mass``, from the parent cells below: about 1e-11 on white curves
+#: with the radius unmeasured, where it halves the cells of the steps 1/4 and 1/8, 21000 to 11000, and left every
+#: quantile change of the halvings the same to the printed digits).
+PRUNE_NATS = 25.0
 _T_DOF = 4.0
 #: Nodes of the scale's conditional over which an exact amplitude's prior is averaged.
 EXACT_NODES = 8
@@ -666,6 +680,8 @@ class _Grid:
     b: np.ndarray
     jac: dict = field(default_factory=dict)    # d mean / d z and d Q / d z per cell
     edge_mass: float = 0.0
+    pruned_mass: float = 0.0  # at most this share of the mass lies in cells left out (``_grid``'s ``parent``)
+    lattice: list = field(default_factory=list)   # per basin (n,) * P: log mass on the mesh (``_parent_log_mass``)
 
 
 def _tail_side(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -713,21 +729,51 @@ def _box_cut(mode: np.ndarray, L: np.ndarray, lo: np.ndarray, hi: np.ndarray, me
     return a, b, e
 
 
-def _grid(sm: ScaleMarginal, basins: list[_Basin], step: float, width: float) -> _Grid:
+def _parent_log_mass(parent: _Grid, j: int, nodes: np.ndarray) -> np.ndarray:
+    """The largest log mass (K,) of basin ``j``'s cells of the coarser grid ``parent`` at the 2^P mesh nodes
+    nearest each of ``nodes`` (K, P) (those within one of its steps in every coordinate): -inf where they were
+    left out or lie outside the prior box, +inf where ``parent`` cannot judge (outside its mesh, or another
+    basin's cells)."""
+    P, h2 = nodes.shape[1], parent.step
+    dense = parent.lattice[j]
+    n2 = dense.shape[0]
+    f = (nodes + parent.width) / h2
+    lo, hi = np.floor(f + 1e-9).astype(int), np.ceil(f - 1e-9).astype(int)
+    best = np.full(nodes.shape[0], -np.inf)
+    for corner in np.ndindex(*([2] * P)):
+        c = np.where(np.array(corner, dtype=bool), hi, lo)
+        ok = np.all((c >= 0) & (c < n2), axis=1)
+        val = np.full(nodes.shape[0], np.inf)
+        val[ok] = dense[tuple(c[ok].T)]
+        best = np.maximum(best, val)
+    return best
+
+
+def _grid(sm: ScaleMarginal, basins: list[_Basin], step: float, width: float, parent: _Grid | None = None) -> _Grid:
+    """The cells of ``step`` (in each basin's whitened sd) over ``± width`` around each basin, cut to the prior
+    box, evaluated.  With ``parent`` (the grid of twice the step) only cells beside a parent cell within
+    :data:`PRUNE_NATS` of its largest mass are evaluated; the mass left out is at most that of the parent's cells
+    below it (``pruned_mass``, of the total)."""
     P = sm.ndim
     u = np.arange(-width, width + 1e-9, step)
     mesh = np.stack(np.meshgrid(*([u] * P), indexing="ij"), axis=-1).reshape(-1, P)
     parts = {key: [] for key in ("z", "x", "owner", "base", "node", "a", "b")}
+    floor = -np.inf if parent is None else float(np.max(parent.logmass)) - PRUNE_NATS
+    owned = []
     for j, b in enumerate(basins):
         x = b.mode + mesh @ b.chol.T
         keep = np.ones(len(x), dtype=bool)
         if len(basins) > 1:
             d = np.stack([_mahalanobis(o, x) for o in basins])
             keep = np.argmin(d, axis=0) == j
+        own = keep.copy()
+        if parent is not None:
+            keep[keep] = _parent_log_mass(parent, j, mesh[keep]) >= floor
         lo, hi, e = _box_cut(b.mode, b.chol, sm.lo, sm.hi, mesh[keep], step)
         # cells wholly outside the box carry nothing, nor a sliver of a cell (rounding would make its mass zero)
         inside = np.all(hi - lo > 1e-9 * step, axis=1)
         lo, hi, e = lo[inside], hi[inside], e[inside]
+        owned.append((own, np.flatnonzero(keep)[inside]))
         log_phi = -0.5 * np.sum(e * e, axis=1) - 0.5 * P * math.log(2 * math.pi)
         for key, val in (("z", e), ("x", b.mode + e @ b.chol.T), ("owner", np.full(e.shape[0], j)),
                          ("base", np.sum(_log_cell_mass(lo, hi), axis=1) - log_phi), ("node", mesh[keep][inside]),
@@ -741,6 +787,20 @@ def _grid(sm: ScaleMarginal, basins: list[_Basin], step: float, width: float) ->
     total = logsumexp(logmass) if np.any(np.isfinite(logmass)) else -np.inf
     edge_mass = float(np.exp(logsumexp(logmass[edge]) - total)) if np.any(np.isfinite(logmass[edge])) else 0.0
     g = _Grid(step, width, z, x, owner, logmass, aux, node, a, b, edge_mass=edge_mass)
+    # per basin its cells' log mass on the mesh: -inf where a cell of its own was left out or lies outside the box,
+    # +inf at another basin's nodes (what a finer grid's pruning judges by)
+    start = 0
+    for own, kept in owned:
+        dense = np.where(own, -np.inf, np.inf)
+        dense[kept] = np.where(np.isfinite(logmass[start:start + kept.size]), logmass[start:start + kept.size],
+                               -np.inf)
+        g.lattice.append(dense.reshape((u.size,) * P))
+        start += kept.size
+    if parent is not None:
+        # at most the parent cells' mass below the floor (the cells beside a parent above it are kept)
+        fin = parent.logmass[np.isfinite(parent.logmass)]
+        lost = fin[fin < floor]
+        g.pruned_mass = float(np.exp(logsumexp(lost) - logsumexp(fin))) if lost.size else 0.0
     g.jac = _cell_gradients(g, u, P, len(basins))
     return g
 
@@ -826,21 +886,51 @@ def _bisections(span: np.ndarray, sd: np.ndarray | float) -> int:
 
 
 def _mixture_quantiles(w: np.ndarray, mu: np.ndarray, sd: np.ndarray, q=_QUANTILES) -> np.ndarray:
-    """Quantiles of the normal mixtures sum_c w_c N(mu_cr, sd_cr), one per column r, by bisection (``w`` (K,)
-    normalised; ``mu``, ``sd`` (K, R)); returns (R, len(q)).  All columns and quantiles bisect together."""
+    """Quantiles of the normal mixtures sum_c w_c N(mu_cr, sd_cr), one per column r (``w`` (K,) normalised;
+    ``mu``, ``sd`` (K, R)); returns (R, len(q)).  Newton's steps on the mixture's CDF from the weighted quantile
+    of the cells' means, inside a bracket that every step narrows (a step leaving it bisects instead), until a
+    step moves less than 1e-6 of the mixture's sd; each quantile stops on its own.  Two to six passes over the
+    cells where halving the bracket took 27 (a grid of 11000 cells spent 100 ms a call on it)."""
     sd = np.maximum(sd, 1e-300)
+    K, R = mu.shape
     nq = len(q)
-    lo = np.repeat(np.min(mu - 10 * sd, axis=0)[:, None], nq, axis=1)
-    hi = np.repeat(np.max(mu + 10 * sd, axis=0)[:, None], nq, axis=1)
-    target = np.asarray(q, dtype=float)[None, :]
-    inv = 1.0 / sd[:, :, None]
+    target = np.tile(np.asarray(q, dtype=float), R)                      # the pairs (r, q), r-major
+    col = np.repeat(np.arange(R), nq)
+    lo = np.repeat(np.min(mu - 10 * sd, axis=0), nq)
+    hi = np.repeat(np.max(mu + 10 * sd, axis=0), nq)
     m1 = w @ mu
-    for _ in range(_bisections(hi[:, 0] - lo[:, 0], np.sqrt(np.maximum(w @ (sd * sd + mu * mu) - m1 * m1, 0.0)))):
-        mid = 0.5 * (lo + hi)                                            # (R, Q)
-        cdf = np.einsum("k,krq->rq", w, ndtr((mid[None, :, :] - mu[:, :, None]) * inv))
-        below = cdf < target
-        lo, hi = np.where(below, mid, lo), np.where(below, hi, mid)
-    return 0.5 * (lo + hi)
+    total = np.sqrt(np.maximum(w @ (sd * sd + mu * mu) - m1 * m1, 0.0))
+    tol = np.maximum(1e-6 * total, 1e-300)[col]
+    # the start: the weighted quantile of the cells' means (near the answer; from the moment-matched normal's
+    # quantile the first step on K_A's long tail overshot to the bracket's end, and halving crawled back: 12 passes)
+    order = np.argsort(mu, axis=0)
+    cw = np.cumsum(w[order], axis=0)
+    x = np.empty(R * nq)
+    for m in range(R * nq):
+        r = col[m]
+        x[m] = mu[order[min(int(np.searchsorted(cw[:, r], target[m])), K - 1), r], r]
+    x = np.clip(x, lo, hi)
+    live = np.arange(R * nq)
+    for _ in range(_bisections(hi[::nq] - lo[::nq], total)):
+        c = col[live]
+        inv = 1.0 / sd[:, c]
+        u = (x[live] - mu[:, c]) * inv                                   # (K, live)
+        cdf = w @ ndtr(u)
+        u *= u
+        u *= -0.5
+        pdf = w @ (np.exp(u) * inv) / math.sqrt(2 * math.pi)
+        below = cdf < target[live]
+        lo[live] = np.where(below, x[live], lo[live])
+        hi[live] = np.where(below, hi[live], x[live])
+        with np.errstate(divide="ignore", invalid="ignore"):
+            new = x[live] - (cdf - target[live]) / pdf
+        new = np.where((new >= lo[live]) & (new <= hi[live]), new, 0.5 * (lo[live] + hi[live]))
+        done = np.abs(new - x[live]) < tol[live]
+        x[live] = np.where(done, x[live], new)
+        live = live[~done]
+        if live.size == 0:
+            break
+    return x.reshape(R, nq)
 
 
 def _cell_quantiles(w, a, b, mode, scale, q=_QUANTILES) -> np.ndarray:
@@ -1136,9 +1226,9 @@ def _worst_mcse(values: dict, slw: np.ndarray) -> dict:
 
 def _finish(out: Outcome, rec: dict, rng, n_draws, max_k, min_ess) -> Outcome:
     """Pareto-smoothed weights of a path's weighted draws, their checks, equal-weight resampling.  A path
-    that can draw more (``record["_more"]``, the nested sampler) draws up to three times as many again while
-    the weights are reliable but the importance ESS or the quantiles' Monte Carlo error (:func:`quantile_mcse`)
-    miss their limits, and is judged on that error too."""
+    that can draw more (``record["_more"]``, the nested sampler) draws more (:data:`MORE_ROUNDS`,
+    :data:`MORE_FACTOR`) while the weights are reliable but the importance ESS or the quantiles' Monte Carlo
+    error (:func:`quantile_mcse`) miss their limits, and is judged on that error too."""
     if not out.ok:
         return out
     v, logw = out.values
@@ -1146,18 +1236,23 @@ def _finish(out: Outcome, rec: dict, rng, n_draws, max_k, min_ess) -> Outcome:
     more = out.record.pop("_more", None)
     mcse = _worst_mcse(v, slw) if np.isfinite(k) and rec["path"] != "grid" else None
     if more is not None and k <= max_k and mcse is not None:
-        grow = 0.0
-        if 0 < ess < min_ess:
-            grow = 1.3 * min_ess / ess - 1.0
-        if mcse["worst"] > QUANTILE_MCSE_MAX:
-            grow = max(grow, 1.2 * (mcse["worst"] / QUANTILE_MCSE_MAX) ** 2 - 1.0)
-        if grow > 0:
-            n_more = int(min(3 * logw.size, math.ceil(logw.size * grow)))
+        cap = MORE_FACTOR * logw.size
+        for _ in range(MORE_ROUNDS):
+            grow = 0.0
+            if 0 < ess < min_ess:
+                grow = 1.3 * min_ess / ess - 1.0
+            if mcse["worst"] > QUANTILE_MCSE_MAX:
+                grow = max(grow, 1.2 * (mcse["worst"] / QUANTILE_MCSE_MAX) ** 2 - 1.0)
+            n_more = int(min(cap - logw.size, math.ceil(logw.size * grow)))
+            if grow <= 0 or n_more <= 0:
+                break
             v2, logw2 = more(n_more)
             v = {name: np.concatenate([v[name], v2[name]]) for name in v}
             logw = np.concatenate([logw, logw2])
             slw, k, ess = _psis(logw)
             mcse = _worst_mcse(v, slw) if np.isfinite(k) else None
+            if mcse is None or not k <= max_k:
+                break
     rec.update({"pareto_k": k, "importance_ess": ess, "n_proposals": int(logw.size)})
     if mcse is not None:                             # weighted paths only (the grid has its own estimate)
         rec["quantile_mcse_sd"] = mcse
@@ -1487,9 +1582,10 @@ def _by_grid(sm, basins, rng, n_draws, tol, rec) -> Outcome:
     # two dimensions: a third halving where the radius is unmeasured (its tail against its prior's bound: d0 x
     # radius converged there at step 1/8 on half of ten curves), two elsewhere (d0 x rho of AR(1) curves would not)
     steps = _STEPS[:4 if sm.ndim == 1 or sm.radius_unmeasured else 3]
+    parent = None
     for i, step in enumerate(steps):
         for _ in range(4):
-            g = _grid(sm, basins, step, width)
+            g = _grid(sm, basins, step, width, parent)
             rec["evaluations"] += int(g.x.shape[0])
             if g.edge_mass < 1e-6 or width > 20:
                 break
@@ -1499,7 +1595,8 @@ def _by_grid(sm, basins, rng, n_draws, tol, rec) -> Outcome:
         q, sd = _grid_quantiles(sm, g, basins)
         if prev is not None:
             err = float(np.max(np.abs(q - prev) / np.maximum(sd, 1e-300)[:, None]))
-            history.append({"step": step, "cells": int(g.x.shape[0]), "quantile_change_sd": err})
+            history.append({"step": step, "cells": int(g.x.shape[0]), "quantile_change_sd": err,
+                            "pruned_mass": g.pruned_mass})
             if err < tol:
                 break
             if i == len(steps) - 2 and err > GRID_GAIN * tol:
@@ -1510,7 +1607,7 @@ def _by_grid(sm, basins, rng, n_draws, tol, rec) -> Outcome:
                 break
         else:
             history.append({"step": step, "cells": int(g.x.shape[0]), "quantile_change_sd": None})
-        prev = q
+        prev, parent = q, g
     rec.update({"grid": history, "grid_width_sd": width, "edge_mass": g.edge_mass,
                 "quantile_error_sd": history[-1]["quantile_change_sd"]})
     if stopped:
