@@ -120,9 +120,13 @@ def test_kernel_paths_agree():
                       (ForwardModel(Cone(18), half_angle_range_deg=(10, 40)),
                        {"half_angle_deg": rng.uniform(10, 40, 8)})):
         fast = fm.force(d, *args, **kw, **extra)
+        fast_basis = fm.basis(d, args[2], **kw, **extra)
         with compiled.disabled():
             slow = fm.force(d, *args, **kw, **extra)
+            slow_basis = fm.basis(d, args[2], **kw, **extra)
         np.testing.assert_allclose(fast, slow, rtol=1e-12, atol=0)
+        for a, b in zip(fast_basis, slow_basis, strict=True):      # G and H (one fused pass with numba)
+            np.testing.assert_allclose(a, b, rtol=1e-12, atol=0)
 
 
 def test_domain_raise_and_mask(kernel_path):

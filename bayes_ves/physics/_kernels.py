@@ -21,10 +21,11 @@ import numpy as np
 
 from bayes_ves.compiled import numba
 
-__all__ = ["basis_moments", "force_angle_rows", "force_rows", "residual_sums", "small_cholesky",
+__all__ = ["basis_moments", "basis_rows", "force_angle_rows", "force_rows", "residual_sums", "small_cholesky",
            "store5"]
 
 force_rows = None
+basis_rows = None
 force_angle_rows = None
 residual_sums = None
 basis_moments = None
@@ -72,6 +73,31 @@ if numba is not None:
                 g = ((coef[3, i] * t + coef[2, i]) * t + coef[1, i]) * t + coef[0, i]
                 h = ((coef[7, i] * t + coef[6, i]) * t + coef[5, i]) * t + coef[4, i]
                 out[w, j] = x * (aw * g + bw * x * x * h)
+
+    @numba.njit(cache=True)
+    def basis_rows(depth, shift, invr, rad, coef, e_min, e_max, kk, off, G, H):  # pragma: no cover - compiled
+        """G[w, j] = R x g(x) and H[w, j] = R x³ h(x) at x = (depth[., j] - shift[w]) invr[w], R = rad[w];
+        0 for x <= 0: both columns in one pass over the table.  ``depth`` has one row, or one per output row."""
+        W, N = G.shape
+        one = depth.shape[0] == 1
+        n_b = coef.shape[1]
+        buf = np.empty(1)
+        bi = buf.view(np.int64)
+        for w in range(W):
+            dw = 0 if one else w
+            sw, rw, Rw = shift[w], invr[w], rad[w]
+            for j in range(N):
+                x = (depth[dw, j] - sw) * rw
+                if x <= 0.0:
+                    G[w, j] = 0.0
+                    H[w, j] = 0.0
+                    continue
+                buf[0] = x
+                i, t = _locate(bi[0], e_min, e_max, kk, off, n_b)
+                g = ((coef[3, i] * t + coef[2, i]) * t + coef[1, i]) * t + coef[0, i]
+                h = ((coef[7, i] * t + coef[6, i]) * t + coef[5, i]) * t + coef[4, i]
+                G[w, j] = x * (Rw * g)
+                H[w, j] = x * (Rw * x * x * h)
 
     @numba.njit(cache=True)
     def residual_sums(depth, y, shift, invr, a, b, base, slope, tc, c, mode, coef, e_min, e_max, kk, off,

@@ -554,6 +554,11 @@ class ForwardModel:
         inside = self._inside(d2, shift_r, radius_r, theta_r)
         if not np.all(inside):
             self._raise_outside(d2, shift_r, radius_r, theta_r, inside)
+        if compiled.enabled() and theta_r is None:      # both columns in one pass (the same numbers)
+            G, H = (np.empty((radius_r.size, d2.shape[1])) for _ in range(2))
+            tab = self._table_for(radius_r)
+            _kernels.basis_rows(d2, shift_r, 1.0 / radius_r, radius_r, tab.coef, *tab.grid.kernel_args(), G, H)
+            return G.reshape(shape), H.reshape(shape)
         zero = np.zeros_like(radius_r)
         G = self._combine(d2, shift_r, radius_r, radius_r, zero, theta_r)
         H = self._combine(d2, shift_r, radius_r, zero, radius_r, theta_r)
