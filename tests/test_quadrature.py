@@ -448,15 +448,16 @@ def test_an_unmeasured_radius_on_the_grid_is_the_brute_force_posterior(monkeypat
         mine = np.log10(det.samples(name)) if pos else det.samples(name)
         dq = (np.quantile(mine, [0.05, 0.5, 0.95]) - ref) / sd
         assert np.all(np.abs(dq) < 0.1), (name, dq)
-    # the halved grid evaluates only the cells beside the coarser grid's mass (PRUNE_NATS): about half of them,
-    # with the same quantiles as every cell, and the mass it left out recorded
-    assert all(h["pruned_mass"] < 1e-9 for h in d["grid"][1:]), d["grid"]
+    # the halved grid evaluates only the cells beside those of the coarser grid that hold all but PRUNE_MASS of its
+    # mass: under half of them (43 % here), with the quantiles of every cell to 1e-4 sd (3e-6 here), and the mass it
+    # left out recorded
+    assert all(0 < h["pruned_mass"] <= quadrature.PRUNE_MASS for h in d["grid"][1:]), d["grid"]
     coarse = quadrature._grid(sm, basins, 0.25, 9.0)
     whole = quadrature._grid(sm, basins, 0.125, 9.0)
     pruned = quadrature._grid(sm, basins, 0.125, 9.0, coarse)
-    assert pruned.x.shape[0] < 0.7 * whole.x.shape[0] and 0 < pruned.pruned_mass < 1e-9
+    assert pruned.x.shape[0] < 0.5 * whole.x.shape[0] and 0 < pruned.pruned_mass <= quadrature.PRUNE_MASS
     (qw, sw), (qp, _) = quadrature._grid_quantiles(sm, whole, basins), quadrature._grid_quantiles(sm, pruned, basins)
-    assert np.max(np.abs(qp - qw) / sw[:, None]) < 1e-5
+    assert np.max(np.abs(qp - qw) / sw[:, None]) < 1e-4, np.max(np.abs(qp - qw) / sw[:, None])
 
 
 def test_the_profile_sampler_declines_an_unmeasured_radius():

@@ -38,6 +38,8 @@ half-angle), has 1-5 dimensions:
   it, the grid stops (it would fail) and the next path runs.  A cell that a bound of the prior box crosses
   keeps the part inside, evaluated at its centre (:func:`_box_cut`): a posterior that reaches its bound - an
   unmeasured radius at 50 um - is followed up to it.  With the radius unmeasured a 2-d grid halves once more.
+  A halved grid evaluates only the cells beside the coarser grid's mass (:data:`PRUNE_MASS`; the mass left out
+  is recorded).
 * **3 or more: importance sampling** from a mixture of multivariate-t distributions (4 degrees of
   freedom) at the basins' Laplace approximations, Pareto-smoothed (PSIS; Vehtari, Simpson, Gelman,
   Yao & Gabry 2024, JMLR 25:72); k-hat <= :data:`MAX_K` and importance ESS >= :data:`MIN_ESS`
@@ -92,7 +94,7 @@ QUANTILE_TOL = 0.01
 QUANTILE_MCSE_MAX = 0.15
 #: More draws for that error (or for the ESS): up to :data:`MORE_ROUNDS` rounds, each sized by the error's
 #: 1/sqrt(n) from the last estimate (itself noisy), up to :data:`MORE_FACTOR` times the first rounds' draws in
-#: all.  Emcee, the fallback, took 28 and 62 s on the two real-like curves (1003, 1014) that one round of 3x
+#: all.  Emcee, the fallback, took 62 and 28 s on the two real-like curves (1003, 1014) that one round of 3x
 #: left at 0.17 and 0.23 sd; two rounds more (8000 and 12600 GP evaluations, 2 and 4 s) brought them to 0.11
 #: and 0.07.  Emcee's own error there would be larger: these 95 % quantiles sit on wide plateaus (0.17-0.23 sd
 #: at an importance ESS of 3000 scales to about 0.5 sd at a bulk ESS of 400).
@@ -105,13 +107,13 @@ _STEPS = (1.0, 0.5, 0.25, 0.125)
 #: cells of all the steps before it, would fail (d0 x rho of AR(1) curves: 0.05-0.10 sd at step 1/2 and
 #: 0.04 at 1/4, every time)
 GRID_GAIN = 6.0
-#: A halved grid evaluates only the cells beside a cell of the grid before it within this many nats of that
-#: grid's largest cell mass (adaptive refinement where the mass is): a parent cell below it holds less than e^-25
-#: (1.4e-11) of the largest cell's mass, so a grid of 20000 cells leaves out less than 3e-7 of the total.  The
-#: share left out is recorded per step (``pruned_mass``, from the parent cells below: about 1e-11 on white curves
-#: with the radius unmeasured, where it halves the cells of the steps 1/4 and 1/8, 21000 to 11000, and left every
-#: quantile change of the halvings the same to the printed digits).
-PRUNE_NATS = 25.0
+#: A halved grid evaluates only the cells beside the fewest cells of the grid before it that hold all but this
+#: share of its mass (adaptive refinement where the mass is).  Mass delta left out moves a quantile by at most
+#: delta / f(quantile): 1e-4 sd even where the density there is 0.01 per sd (a plateau), a hundredth of
+#: QUANTILE_TOL.  The share left out is recorded per step (``pruned_mass``).  On white curves with the radius
+#: unmeasured it cut the cells of the step 1/8 from 21000 to 6000 and left every quantile change of the halvings
+#: the same to 1e-4 sd.
+PRUNE_MASS = 1e-6
 _T_DOF = 4.0
 #: Nodes of the scale's conditional over which an exact amplitude's prior is averaged.
 EXACT_NODES = 8
@@ -749,16 +751,23 @@ def _parent_log_mass(parent: _Grid, j: int, nodes: np.ndarray) -> np.ndarray:
     return best
 
 
+def _prune_floor(logmass: np.ndarray) -> float:
+    """The smallest log mass among the fewest cells of a grid that hold all but :data:`PRUNE_MASS` of its mass."""
+    lm = np.sort(logmass[np.isfinite(logmass)])[::-1]
+    cum = np.exp(np.logaddexp.accumulate(lm) - logsumexp(lm))
+    return float(lm[min(int(np.searchsorted(cum, 1.0 - PRUNE_MASS)), lm.size - 1)])
+
+
 def _grid(sm: ScaleMarginal, basins: list[_Basin], step: float, width: float, parent: _Grid | None = None) -> _Grid:
     """The cells of ``step`` (in each basin's whitened sd) over ``± width`` around each basin, cut to the prior
-    box, evaluated.  With ``parent`` (the grid of twice the step) only cells beside a parent cell within
-    :data:`PRUNE_NATS` of its largest mass are evaluated; the mass left out is at most that of the parent's cells
-    below it (``pruned_mass``, of the total)."""
+    box, evaluated.  With ``parent`` (the grid of twice the step) only the cells beside the parent cells that hold
+    all but :data:`PRUNE_MASS` of its mass are evaluated (:func:`_prune_floor`); the mass left out is at most that of
+    the other parent cells (``pruned_mass``, of the total)."""
     P = sm.ndim
     u = np.arange(-width, width + 1e-9, step)
     mesh = np.stack(np.meshgrid(*([u] * P), indexing="ij"), axis=-1).reshape(-1, P)
     parts = {key: [] for key in ("z", "x", "owner", "base", "node", "a", "b")}
-    floor = -np.inf if parent is None else float(np.max(parent.logmass)) - PRUNE_NATS
+    floor = -np.inf if parent is None else _prune_floor(parent.logmass)
     owned = []
     for j, b in enumerate(basins):
         x = b.mode + mesh @ b.chol.T
