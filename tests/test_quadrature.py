@@ -138,6 +138,7 @@ def test_gp_with_the_radius_unmeasured_is_nested_in_the_radius_logit():
     d = det.diagnostics["method"]
     assert d["method"] == PosteriorPath.NESTED_LAPLACE, d.get("fallback")
     assert "log10_radius" in d["parameters"] and d["coordinates"]["logit"] == ["log10_radius"]
+    assert "log10_radius in the logit of its prior box" in det.format_summary()      # said, not only recorded
     assert d["quantile_mcse_sd"]["worst"] <= quadrature.QUANTILE_MCSE_MAX
     _assert_quantiles_agree(det, mc)
 

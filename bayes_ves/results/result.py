@@ -348,8 +348,10 @@ def method_lines(d: dict) -> list[str]:
                    f"step moved the quantiles by {m['quantile_error_sd']:.3f} sd)")
         elif path is PosteriorPath.NESTED_LAPLACE:
             nest = m.get("nested", {})
+            logit = (m.get("coordinates") or {}).get("logit") or []
             how = (f"deterministic posterior: nested Laplace over {where} ({nest.get('parameter', '?')} on "
-                   f"{nest.get('nodes', '?')} nodes; {m['n_proposals']} proposals)")
+                   f"{nest.get('nodes', '?')} nodes; {m['n_proposals']} proposals"
+                   + (f"; {', '.join(logit)} in the logit of its prior box" if logit else "") + ")")
         elif path is PosteriorPath.PROFILE_IMPORTANCE:
             prof = m.get("profile", {})
             drawn = m.get("n_proposals", sum(r["draws"] for r in prof.get("rounds", [])))
