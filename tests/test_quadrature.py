@@ -404,21 +404,23 @@ def _captured_grid(monkeypatch):
     return seen
 
 
-def test_an_unmeasured_radius_on_the_grid_is_the_brute_force_posterior(monkeypatch):
+@pytest.mark.parametrize(("sim", "last_step"), [(40, 0.125), (22, 0.0625)])
+def test_an_unmeasured_radius_on_the_grid_is_the_brute_force_posterior(monkeypatch, sim, last_step):
     """White noise, the radius not measured: d0 x log10 radius on the grid, K_A skewed over two decades.  The grid
-    converges with a third halving (step 1/8), and every parameter's 5/50/95 % quantiles agree within 0.1 sd with a
+    converges with a third halving (step 1/8; sim 22, whose step 1/8 moved a quantile by 0.015 sd and which ran emcee
+    before, with a fourth), and every parameter's 5/50/95 % quantiles agree within 0.1 sd with a
     brute-force rule on the same target: 300 x 300 nodes uniform in (d0, log10 radius) over the grid's support, the
     linear variables and the scale drawn exactly at each.  (Before, the profile sampler ran here: K_A's and the
     radius's 95 % quantiles 0.16 and 0.09 sd short of a 700 x 700 rule on another curve, with its own checks
     passing; it now declines an unmeasured radius.)"""
     seen = _captured_grid(monkeypatch)
-    c = _sim(40)
+    c = _sim(sim)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         det = fit(c, seed=1, method="quadrature", noise="gaussian", radius=None, max_draws=4000)
     d = det.diagnostics["method"]
     assert d["method"] == "grid" and d["parameters"] == ["d0", "log10_radius"], d
-    assert d["quantile_error_sd"] < quadrature.QUANTILE_TOL and d["grid"][-1]["step"] == 0.125, d["grid"]
+    assert d["quantile_error_sd"] < quadrature.QUANTILE_TOL and d["grid"][-1]["step"] == last_step, d["grid"]
     sm, basins = seen["sm"], seen["basins"]
     assert sm.radius_unmeasured
     # the brute-force rule over where the grid's posterior lives
@@ -461,9 +463,11 @@ def test_an_unmeasured_radius_on_the_grid_is_the_brute_force_posterior(monkeypat
     assert np.max(np.abs(qp - qw) / sw[:, None]) < 1e-4, np.max(np.abs(qp - qw) / sw[:, None])
 
 
-def test_the_profile_sampler_declines_an_unmeasured_radius():
+def test_the_profile_sampler_declines_an_unmeasured_radius(monkeypatch):
     """Where the grid does not converge with the radius unmeasured, the profile sampler is not tried (its tail
-    quantiles were short there, its checks passing): method='quadrature' says so, auto runs emcee."""
+    quantiles were short there, its checks passing): method='quadrature' says so, auto runs emcee.  The grid is
+    held to step 1/8, where sim 22's does not converge (0.015 sd; at 1/16 it does)."""
+    monkeypatch.setattr(quadrature, "_STEPS", quadrature._STEPS[:4])
     c = _sim(22)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")

@@ -31,13 +31,13 @@ half-angle), has 1-5 dimensions:
   ``|z| <= 6`` (widened while the edge cells carry mass).  Each cell's mass is the ratio of the
   posterior to the Laplace normal at its centre times the normal's mass of the cell, so the rule is
   exact for a normal posterior; a node belongs to the basin nearest in that basin's metric.  The
-  step is halved (``h`` = 1, 1/2, 1/4, 1/8) until halving it moves every reported quantile (5, 50,
+  step is halved (``h`` = 1, 1/2, 1/4, 1/8, 1/16) until halving it moves every reported quantile (5, 50,
   95 % of every parameter, the amplitudes and the noise scale included) by less than
   :data:`QUANTILE_TOL` of its sd; that change is recorded as the grid's error estimate.  When only
   the last halving is left and the change would have to shrink more than :data:`GRID_GAIN`-fold in
   it, the grid stops (it would fail) and the next path runs.  A cell that a bound of the prior box crosses
   keeps the part inside, evaluated at its centre (:func:`_box_cut`): a posterior that reaches its bound - an
-  unmeasured radius at 50 um - is followed up to it.  With the radius unmeasured a 2-d grid halves once more.
+  unmeasured radius at 50 um - is followed up to it.  With the radius unmeasured a 2-d grid halves twice more.
   A halved grid evaluates only the cells beside the coarser grid's mass (:data:`PRUNE_MASS`; the mass left out
   is recorded).
 * **3 or more: importance sampling** from a mixture of multivariate-t distributions (4 degrees of
@@ -100,7 +100,7 @@ QUANTILE_MCSE_MAX = 0.15
 #: at an importance ESS of 3000 scales to about 0.5 sd at a bulk ESS of 400).
 MORE_ROUNDS, MORE_FACTOR = 3, 8
 _QUANTILES = (0.05, 0.5, 0.95)
-_STEPS = (1.0, 0.5, 0.25, 0.125)
+_STEPS = (1.0, 0.5, 0.25, 0.125, 0.0625)
 #: The largest shrink of the quantile change in one halving of the step that a grid is counted on to show
 #: (grids that converge show 4-8x: d0 x half-angle 0.036 -> 0.005 sd).  When only the last halving is left and
 #: the change would have to shrink more than this, the grid stops there: its last halving, 2^P times the
@@ -1588,9 +1588,11 @@ def _by_grid(sm, basins, rng, n_draws, tol, rec) -> Outcome:
         basins = _refit(g, basins)
     prev, stopped = None, ""
     history = []
-    # two dimensions: a third halving where the radius is unmeasured (its tail against its prior's bound: d0 x
-    # radius converged there at step 1/8 on half of ten curves), two elsewhere (d0 x rho of AR(1) curves would not)
-    steps = _STEPS[:4 if sm.ndim == 1 or sm.radius_unmeasured else 3]
+    # two dimensions: a third and a fourth halving where the radius is unmeasured (its tail against its prior's
+    # bound: d0 x radius converged there at step 1/8 on half of ten curves; with the cells pruned to the mass, step
+    # 1/16 costs 13000 cells, and on sim 22 - 0.015 sd at 1/8, emcee before - it reached 0.0035 sd, 0.099 sd from a
+    # run of N >= 200 tau, in 1.1 s), two elsewhere (d0 x rho of AR(1) curves would not)
+    steps = _STEPS[:4 if sm.ndim == 1 else 5 if sm.radius_unmeasured else 3]
     parent = None
     for i, step in enumerate(steps):
         for _ in range(4):
