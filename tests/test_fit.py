@@ -71,7 +71,16 @@ def test_result_contents(recovered):
     s = r.summary
     assert list(s.columns) == ["mean", "sd", "q05", "q95", "map", "ess_bulk", "ess_tail", "r_hat", "unit"]
     assert s.loc["T0", "unit"] == "N/m" and s.loc["d0", "unit"] == "m"
-    assert (s["q05"] < s["map"]).all() and (s["map"] < s["q95"]).all()
+    # the MAP inside the 90 % interval where the data determine the parameter; piled on a prior bound (the GP's
+    # amplitude on a clean curve) the mode lies at the bound, below the interval, as the best point found does
+    status = {n: r.diagnostics["identifiability"].get(n, {}).get("status", "ok") for n in s.index}
+    inner = [n for n in s.index if status[n] == "ok"]
+    assert {"T0", "K_A", "d0", "sigma"} <= set(inner)
+    assert (s.loc[inner, "q05"] < s.loc[inner, "map"]).all() and (s.loc[inner, "map"] < s.loc[inner, "q95"]).all()
+    for n in s.index:
+        if status[n] == "on_bound":
+            bound = r.diagnostics["identifiability"][n]["bound"]
+            assert s.loc[n, "map"] < s.loc[n, "q95"] if bound == "lower" else s.loc[n, "map"] > s.loc[n, "q05"]
     assert "T0" in r.format_summary() and "mN/m" in r.format_summary()
 
 

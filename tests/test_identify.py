@@ -40,9 +40,12 @@ def test_a_clean_converged_fit_carries_no_warning(curve):
     assert r.warnings == [] and r.flags == {} and r.diagnostics["converged"]
     ident = r.diagnostics["identifiability"]
     assert all(ident[k]["status"] == "ok" for k in ("T0", "K_A", "d0", "sigma"))
-    # the default Gaussian process on white noise: its amplitude near zero and its length free - recorded, and
-    # said in the summary's notes, but not warned of (nuisance parameters of a model that nests white noise)
-    assert ident["gp_sigma"]["status"] != "ok" and not any(f["warn"] for f in ident.values())
+    # the default Gaussian process on white noise: its amplitude down at its prior's floor and its length free -
+    # recorded, and said in the summary's notes, but not warned of (nuisance parameters of a model that nests white
+    # noise).  Whether the amplitude's mass within 2 % of the floor reaches EDGE_MASS (5 %) is a matter of the
+    # draws: 0.042 on one machine, above 0.05 on another
+    assert np.quantile(r.samples("gp_sigma"), 0.05) < 10 * r.priors["gp_sigma"].lo
+    assert ident["gp_sigma"]["edge_mass"] > 0.01 and not any(f["warn"] for f in ident.values())
     assert r.diagnostics["signal"]["delta_chi2"] > 1000
 
 

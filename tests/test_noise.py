@@ -9,7 +9,7 @@ from scipy import stats
 from bayes_ves import Cone, ForceCurve
 from bayes_ves.cli import main
 from bayes_ves.curves.simulate import simulate_curve
-from bayes_ves.inference.checks import lag1, runs_test
+from bayes_ves.inference.checks import in_band, lag1, runs_test
 from bayes_ves.results.compare import compare
 
 from support import quiet_fit
@@ -108,3 +108,22 @@ def test_check_statistics():
     for i in range(1, 2000):
         ar[i] = 0.9 * ar[i - 1] + rng.standard_normal()
     assert lag1(ar) > 0.8 and runs_test(ar)[1] < 1e-10
+
+
+@pytest.mark.parametrize("n_rep", [2, 7, 200, 201])
+def test_in_band_is_the_quantile_band(n_rep):
+    """The coverage check's counting decides each point as ``quantile(lo) <= y <= quantile(hi)`` does, ties
+    with replicates (rounded values) and points on an interpolated quantile included."""
+    rng = np.random.default_rng(n_rep)
+    for rounded in (False, True):
+        rep, y = rng.standard_normal((n_rep, 3000)), 1.3 * rng.standard_normal(3000)
+        if rounded:
+            rep, y = np.round(rep, 1), np.round(y, 1)
+        lo, hi = np.quantile(rep, [0.5 - 0.45, 0.5 + 0.45], axis=0)
+        assert np.array_equal(in_band(rep, y), (y >= lo) & (y <= hi))
+    lo = np.quantile(rep, 0.05, axis=0)
+    assert in_band(rep, lo).all()                     # a point on its own lower quantile is inside
+    rep[0, :5], y[5], rep[1, 6] = np.nan, np.nan, np.inf          # NaN and inf as np.quantile has them
+    with np.errstate(invalid="ignore"):
+        lo, hi = np.quantile(rep, [0.5 - 0.45, 0.5 + 0.45], axis=0)
+        assert np.array_equal(in_band(rep, y), (y >= lo) & (y <= hi))

@@ -28,8 +28,8 @@ from scipy import special
 
 from bayes_ves._validation import robust_noise
 
-__all__ = ["ADHESION_Z", "DRIFT_T", "TILT_GAIN", "baseline_checks", "lag1", "model_checks", "runs_test",
-           "tilt_gain"]
+__all__ = ["ADHESION_Z", "DRIFT_T", "TILT_GAIN", "baseline_checks", "in_band", "lag1", "model_checks",
+           "runs_test", "tilt_gain"]
 
 #: Absolute t-value of the pre-contact residuals' linear trend above which a drift is reported.
 DRIFT_T = 5.0
@@ -59,8 +59,32 @@ def runs_test(r: np.ndarray) -> tuple[float, float]:
     return float(z), float(special.erfc(abs(z) / math.sqrt(2.0)))
 
 
+def in_band(rep: np.ndarray, y: np.ndarray, band: float = 0.9) -> np.ndarray:
+    """Whether each point of ``y`` (N,) lies in the central ``band`` of its replicates ``rep`` (S, N):
+    ``quantile(lo) <= y <= quantile(hi)`` with numpy's linear quantiles, exactly.
+
+    Counts decide every point whose rank among its replicates lies away from the two order statistics each
+    quantile interpolates between; only the rest (and a point tied with a replicate) go to ``np.quantile``:
+    the comparisons cost a tenth of the partition of every column.  Float64 (float32 data gives the answer for
+    its float64 copy)."""
+    rep, y = np.asarray(rep, dtype=float), np.asarray(y, dtype=float)
+    S = rep.shape[0]
+    below = np.count_nonzero(rep < y, axis=0)
+    ties = np.count_nonzero(rep <= y, axis=0) != below
+    j_lo, j_hi = (math.floor((0.5 + sign * band / 2) * (S - 1)) for sign in (-1, 1))
+    # y >= q_lo, q_lo in [x_(j), x_(j+1)]: sure where more than j + 1 replicates lie below y, sure not where at
+    # most j do (y <= x_(j) <= q_lo, unless tied); y <= q_hi likewise with j_hi
+    out = (below >= j_lo + 2) & (below <= j_hi)
+    unsure = ties | (below == j_lo) | (below == j_lo + 1) | (below == j_hi + 1)
+    unsure |= ~np.isfinite(y) | ~np.all(np.isfinite(rep), axis=0)       # NaN and inf as np.quantile has them
+    if unsure.any():
+        lo, hi = np.quantile(rep[:, unsure], [0.5 - band / 2, 0.5 + band / 2], axis=0)
+        out[unsure] = (y[unsure] >= lo) & (y[unsure] <= hi)
+    return out
+
+
 def model_checks(y: np.ndarray, mean: np.ndarray, yrep: np.ndarray, noise, v: dict, *,
-                 band: float = 0.9) -> dict:
+                 band: float = 0.9, median: np.ndarray | None = None) -> dict:
     """Checks of a fit from posterior draws of the mean curve and of replicated data.
 
     Parameters
@@ -78,16 +102,16 @@ def model_checks(y: np.ndarray, mean: np.ndarray, yrep: np.ndarray, noise, v: di
         Posterior medians of the parameters, arrays of shape (1,).
     band : float
         Central probability of the predictive band.
+    median : ndarray, shape (N,), optional
+        ``np.median`` of ``mean`` over its draws, when the caller has it [N].
 
     Returns
     -------
     dict with coverage, coverage_kind, lag1, runs_z, runs_p, structured, warnings (list of str)
     """
     y = np.asarray(y, dtype=float)
-    m = np.median(np.reshape(mean, (-1, y.size)), axis=0)
-    rep = np.reshape(yrep, (-1, y.size))
-    lo, hi = np.quantile(rep, [0.5 - band / 2, 0.5 + band / 2], axis=0)
-    coverage = float(np.mean((y >= lo) & (y <= hi)))
+    m = np.median(np.reshape(mean, (-1, y.size)), axis=0) if median is None else np.asarray(median, dtype=float)
+    coverage = float(np.mean(in_band(np.reshape(yrep, (-1, y.size)), y, band)))
     kind = "posterior-predictive"
     r = np.asarray(noise.whiten(y - m, v), dtype=float)
     if noise.one_step_coverage:

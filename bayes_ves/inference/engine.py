@@ -126,7 +126,9 @@ class Chain:
     ----------
     samples : ndarray, shape (steps, walkers, ndim)
         The whole chain (burn-in included).
-    log_prob : ndarray, shape (steps, walkers)
+    log_prob : ndarray, shape (steps, walkers), or None
+        None for the draws of the deterministic path's grid and importance samplers, whose density the
+        result computes on first use.
     tau : ndarray, shape (ndim,)
         Integrated autocorrelation times [steps] (NaN: could not be estimated).
     converged : bool
@@ -146,7 +148,7 @@ class Chain:
     """
 
     samples: np.ndarray
-    log_prob: np.ndarray
+    log_prob: np.ndarray | None
     tau: np.ndarray
     converged: bool
     burn: int

@@ -1,13 +1,17 @@
 """Assemble a :class:`~bayes_ves.results.result.FitResult` from a converged (or not) chain.
 
 Summary and diagnostics come from the post-burn-in chain thinned by tau_min / 2
-through arviz (walkers as chains) - the chain the convergence check judged, so
+with arviz's rank-normalised R-hat and ESS (walkers as chains;
+:mod:`bayes_ves.inference.rank_stats`) - the chain the convergence check judged, so
 the R-hat and ESS printed are the ones it passed.  The stored posterior is
 thinned further to at most ``max_draws`` draws; the posterior predictive uses
 the noise model's draws; the checks (:mod:`bayes_ves.inference.checks`) its whitened
-residuals.  The pointwise log-likelihood (draws x points, for LOO and compare) is not computed here: the
-result computes it on first use, as for a loaded file.  The result records the model specification and sampler settings
-(:func:`bayes_ves.inference.config.canonical`) next to the priors.
+residuals.  The pointwise log-likelihood (draws x points, for LOO and compare) is not
+computed here: the result computes it on first use, as for a loaded file; so does the
+``sample_stats`` of a fit by the deterministic path's grid or importance samplers (the full
+posterior's density at its draws), which is then stored.  The result records the model
+specification and sampler settings (:func:`bayes_ves.inference.config.canonical`) next to
+the priors.
 """
 
 from __future__ import annotations
@@ -23,6 +27,7 @@ from bayes_ves.errors import ConvergenceWarning, IdentifiabilityWarning, PriorCo
 from bayes_ves.inference.checks import baseline_checks, model_checks, tilt_gain
 from bayes_ves.inference.config import ModelSpec, SamplerSettings, canonical
 from bayes_ves.inference.engine import Chain
+from bayes_ves.inference.rank_stats import rank_diagnostics
 from bayes_ves.models.likelihood import LogPosterior
 from bayes_ves.physics.indenters import indenter_to_dict
 from bayes_ves.priors.parameters import PARAMETERS, unit
@@ -45,21 +50,18 @@ def _physical_chain(lpost: LogPosterior, chain: np.ndarray) -> dict[str, np.ndar
 
 
 def _summary_rows(draws: dict[str, np.ndarray], map_v: dict[str, float]) -> pd.DataFrame:
-    """The summary table of draws (chain, draw) by name: arviz-stats' array functions, the numbers of
-    ``arviz_stats.summary`` (sd with ddof 1; rank-normalised split R-hat; bulk ESS; tail ESS at arviz's
-    ``stats.ci_prob``), without building an xarray dataset (a tenth of the time)."""
+    """The summary table of draws (chain, draw) by name: the numbers of ``arviz_stats.summary`` (sd with
+    ddof 1; rank-normalised split R-hat; bulk ESS; tail ESS at arviz's ``stats.ci_prob``) from
+    :mod:`bayes_ves.inference.rank_stats`, every parameter in one pass (arviz-stats' array functions loop over
+    the parameters: a tenth of a white-noise fit)."""
     from arviz_base import rcParams
-    from arviz_stats.base import array_stats
 
     names = list(draws)
     a = np.stack([np.asarray(draws[n], dtype=float) for n in names])         # (P, chain, draw)
     flat = a.reshape(len(names), -1)
     q05, q95 = np.quantile(flat, [0.05, 0.95], axis=1)
-    with warnings.catch_warnings(), np.errstate(invalid="ignore", divide="ignore"):
-        warnings.simplefilter("ignore")
-        ess_bulk = array_stats.ess(a, method="bulk")
-        ess_tail = array_stats.ess(a, method="tail", prob=rcParams["stats.ci_prob"])
-        r_hat = array_stats.rhat(a)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        ess_bulk, ess_tail, r_hat = rank_diagnostics(a, rcParams["stats.ci_prob"])
     return pd.DataFrame({
         "mean": flat.mean(axis=1), "sd": flat.std(axis=1, ddof=1), "q05": q05, "q95": q95,
         "map": [map_v[n] for n in names], "ess_bulk": ess_bulk, "ess_tail": ess_tail, "r_hat": r_hat,
@@ -69,25 +71,34 @@ def _summary_rows(draws: dict[str, np.ndarray], map_v: dict[str, float]) -> pd.D
 
 def build_result(curve, lpost: LogPosterior, spec: ModelSpec, settings: SamplerSettings, chain: Chain,
                  diag: dict, start: dict, seed: int, rng: np.random.Generator,
-                 baseline: np.ndarray | None = None) -> FitResult:
+                 baseline: np.ndarray | None = None, *, deferred_lp=None,
+                 peaks: np.ndarray | None = None) -> FitResult:
     """The result of a fit (see the module docstring).
 
     ``baseline`` (steps, walkers) [N]: draws of a baseline that ``lpost`` integrates out, one beside each of
     ``chain.samples`` (the deterministic path drew them with the amplitudes); None draws them here from
-    their conditional posterior given each stored draw."""
+    their conditional posterior given each stored draw.
+
+    ``deferred_lp``: for a chain without ``log_prob`` (the deterministic path), a callable returning it
+    (steps, walkers), called when the result's ``sample_stats`` is first used.  ``peaks`` (K, P): sampling
+    vectors of the deterministic path's own candidates for the mode; the MAP is the best of them, the
+    optimiser's start and the chain's best draw where its density is known."""
     # arviz-base directly: the arviz umbrella also imports matplotlib (1.5 s)
     import arviz_base as azb
 
     samples, lps = chain.samples, chain.log_prob
     burn, thin = chain.burn, chain.thin
     post_chain = samples[burn:]
-    # MAP: the best of the optimiser and the chain
-    flat_lp = lps.reshape(-1)
-    k = int(np.argmax(flat_lp))
-    x_best = samples.reshape(-1, samples.shape[2])[k]
+    # the MAP: the best of the optimiser, the deterministic path's candidates (the amplitudes and the noise scale
+    # at their conditional mode at the marginal posterior's modes; above the best of the draws by 0.1-0.4 nats on
+    # white-noise and AR(1) curves) and, where the chain's density is known, its best draw
     x_opt = lpost.pack(start)
-    if lpost(x_opt[None, :])[0] > flat_lp[k]:
-        x_best = x_opt
+    cands = [x_opt[None, :]] + ([np.atleast_2d(peaks)] if peaks is not None else [])
+    if lps is not None:
+        cands.append(samples.reshape(-1, samples.shape[2])[int(np.argmax(lps.reshape(-1)))][None, :])
+    cands = np.vstack(cands)
+    cands = cands[np.all(np.isfinite(cands), axis=1)]          # an amplitude's mode below zero has no log
+    x_best = cands[int(np.argmax(lpost(cands)))]
     map_v = {name: float(a[0]) for name, a in lpost.unpack(x_best[None, :]).items()}
     summary = _summary_rows(_physical_chain(lpost, post_chain[::thin]), map_v)
 
@@ -108,11 +119,13 @@ def build_result(curve, lpost: LogPosterior, spec: ModelSpec, settings: SamplerS
     # (bayes_ves.results.replay recomputes the same arrays from a file, which does not store them)
     pick = predictive_draw_index(per_chain, nwalk, settings.n_predictive)
     mean, yrep, v = predictive_arrays(lpost, posterior, pick, seed)
-    lp_stored = lps[burn:][idx].T
     with warnings.catch_warnings():
         # 32 walkers x fewer stored draws makes arviz suspect swapped dims: they are not
         warnings.filterwarnings("ignore", message="Found chain dimension to be longer")
-        dt = _datatree(azb, posterior, lp_stored, curve)
+        dt = _datatree(azb, posterior, None if lps is None else lps[burn:][idx].T, curve)
+    # the deterministic path's density at the draws: computed when the result's datatree is first used
+    pending = None if lps is not None else {
+        "sample_stats": lambda: _lp_group(azb, np.asarray(deferred_lp())[burn:][idx].T)}
     fm = lpost.force_model
     record = {
         "indenter": indenter_to_dict(fm.indenter), "noise": lpost.noise, "baseline": lpost.priors.baseline is not None,
@@ -131,8 +144,9 @@ def build_result(curve, lpost: LogPosterior, spec: ModelSpec, settings: SamplerS
     dt.attrs["priors"] = json.dumps(lpost.priors.to_dict())
     dt.attrs["settings"] = json.dumps(record, default=float)
     med = {k: np.array([np.median(a)]) for k, a in v.items()}
-    diag["checks"] = model_checks(curve.force, mean, yrep, lpost.noise_model, med)
-    base = baseline_checks(curve.depth, curve.force, np.median(np.reshape(mean, (-1, curve.n_points)), axis=0),
+    median = np.median(np.reshape(mean, (-1, curve.n_points)), axis=0)
+    diag["checks"] = model_checks(curve.force, mean, yrep, lpost.noise_model, med, median=median)
+    base = baseline_checks(curve.depth, curve.force, median,
                            float(med["d0"][0]), tilt_fitted="tilt" in lpost.priors and not lpost.priors["tilt"].fixed,
                            tilt_gain=tilt_gain(lpost))
     diag["checks"]["warnings"] += base.pop("warnings")
@@ -149,7 +163,7 @@ def build_result(curve, lpost: LogPosterior, spec: ModelSpec, settings: SamplerS
     for w in conflicts:
         warnings.warn(w, PriorConflictWarning, stacklevel=4)
     warns += flagged + conflicts
-    result = FitResult(datatree=dt, summary=summary, diagnostics=diag, warnings=warns)
+    result = FitResult(datatree=dt, summary=summary, diagnostics=diag, warnings=warns, pending=pending)
     # the predictive the checks judged; the pointwise log-likelihood (draws x points, for LOO) is computed on
     # first use, by bayes_ves.results.replay as for a loaded file
     dt["posterior_predictive"] = force_group(yrep.astype(np.float32), draw=pick)
@@ -160,17 +174,25 @@ def build_result(curve, lpost: LogPosterior, spec: ModelSpec, settings: SamplerS
 
 
 def _datatree(azb, posterior, lp, curve):
-    """The stored groups of a fit's arviz DataTree (see bayes_ves.results.result)."""
+    """The stored groups of a fit's arviz DataTree (see bayes_ves.results.result); ``lp`` (chains, draws)
+    None leaves ``sample_stats`` out (:func:`_lp_group` makes it later)."""
     return azb.from_dict(
         {
             "posterior": posterior,
-            "sample_stats": {"lp": lp},
+            **({} if lp is None else {"sample_stats": {"lp": lp}}),
             "observed_data": {"force": np.asarray(curve.force)},
             "constant_data": {"depth": np.asarray(curve.depth)},
         },
         dims={"force": ["obs"], "depth": ["obs"]},
         coords={"obs": np.arange(curve.n_points)},
     )
+
+
+def _lp_group(azb, lp: np.ndarray):
+    """The ``sample_stats`` group (chains, draws) of :func:`_datatree`, on its own."""
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message="Found chain dimension to be longer")
+        return azb.from_dict({"sample_stats": {"lp": lp}})["sample_stats"]
 
 
 def _mode_warnings(summary: pd.DataFrame, scan: dict | None) -> list[str]:

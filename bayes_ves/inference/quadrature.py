@@ -234,7 +234,8 @@ class ScaleMarginal:
     # -- density -----------------------------------------------------------------------------
     def evaluate(self, Z: np.ndarray) -> tuple[np.ndarray, dict]:
         """log p(phi | y) + log h(phi) (W,) up to a constant, and what the draws need per row:
-        ``mean`` (W, M), ``root`` (W, M, M) at unit scale, ``Q``, ``lo``, ``hi``, ``logh`` (W,)."""
+        ``mean`` (W, M), ``root`` (W, M, M) at unit scale, ``Q``, ``lo``, ``hi``, ``logh``, and ``logdet1``
+        (log|C₁|) and ``log_prior`` (of phi) for :meth:`profile` (W,)."""
         Z = np.atleast_2d(np.asarray(Z, dtype=float))
         W, M = Z.shape[0], self.k
         lp = np.zeros(W)
@@ -249,7 +250,7 @@ class ScaleMarginal:
         inside = np.all((Z >= self.lo) & (Z <= self.hi), axis=1)
         lp[~inside] = -np.inf
         aux = {"mean": np.zeros((W, M)), "root": np.zeros((W, M, M)), "Q": np.ones(W), "lo": np.ones(W),
-               "hi": np.ones(W), "logh": np.zeros(W)}
+               "hi": np.ones(W), "logh": np.zeros(W), "logdet1": np.zeros(W), "log_prior": lp.copy()}
         ok = np.isfinite(lp)
         if not ok.any():
             return lp, aux
@@ -274,7 +275,8 @@ class ScaleMarginal:
             logh = logh + self._log_exact(mean, root, quad, lo, hi)
         val = np.where(good, logml + logh, -np.inf)
         lp[ok] += val
-        for key, a in (("mean", mean), ("root", root), ("Q", quad), ("lo", lo), ("hi", hi), ("logh", logh)):
+        for key, a in (("mean", mean), ("root", root), ("Q", quad), ("lo", lo), ("hi", hi), ("logh", logh),
+                       ("logdet1", logdet1)):
             aux[key][ok] = a
         if np.isnan(lp).any():
             raise BadValueError(f"the scale-marginal posterior is NaN at {Z[np.isnan(lp)][0]}: a bug, please report it")
@@ -339,6 +341,55 @@ class ScaleMarginal:
         return np.array(steps + [1e-3] * len(self.ratio_names))
 
     # -- draws ---------------------------------------------------------------------------------
+    def _held(self, aux: dict) -> tuple[np.ndarray, np.ndarray]:
+        """The linear variables' conditional mode under their priors' bounds (W, M) and the residual sum there
+        (W,), from :meth:`evaluate`'s ``aux``: an amplitude whose least-squares value lies outside its prior (K_A
+        beyond its upper bound on a curve that does not reach the stretching regime) at that bound, the others
+        at their conditional mode given it, one bound at a time; the residual sum
+        ``Q + (b - b_hat)ᵀ A (b - b_hat)`` with ``A⁻¹ = root rootᵀ``."""
+        mean = np.array(aux["mean"], dtype=float)
+        cov = np.einsum("wik,wjk->wij", aux["root"], aux["root"])
+        for k, prior in enumerate(self.priors):
+            lo, hi = getattr(prior, "lo", -math.inf), getattr(prior, "hi", math.inf)
+            out = ((mean[:, k] < lo) | (mean[:, k] > hi)) & (cov[:, k, k] > 0)
+            if not out.any():
+                continue
+            gain, cov[out] = _given(cov[out], k)
+            mean[out] += gain * (np.clip(mean[out, k], lo, hi) - mean[out, k])[:, None]
+            mean[out, k] = np.clip(mean[out, k], lo, hi)
+        quad = np.array(aux["Q"], dtype=float)
+        moved = np.any(mean != aux["mean"], axis=1)
+        if moved.any():
+            with np.errstate(all="ignore"):
+                x = np.linalg.solve(aux["root"][moved], (mean - aux["mean"])[moved][:, :, None])[:, :, 0]
+            quad[moved] += np.sum(x * x, axis=1)
+        return mean, quad
+
+    def profile(self, aux: dict) -> np.ndarray:
+        """The full posterior's log density (W,) at :meth:`conditional_mode`, up to a constant and the linear
+        variables' priors: ``log pi(phi) - N/2 log Q - 1/2 log|C₁|`` from the rows' ``aux`` of :meth:`evaluate`,
+        Q at the amplitudes held to their priors' bounds (a ranking of rows for the full posterior's mode)."""
+        _, quad = self._held(aux)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            out = aux["log_prior"] - 0.5 * self.n * np.log(quad) - 0.5 * aux["logdet1"]
+        return np.where(np.isfinite(out) & np.isfinite(aux["logh"]), out, -np.inf)
+
+    def conditional_mode(self, Z: np.ndarray, aux: dict | None = None) -> dict:
+        """Physical values (W,) of every parameter at rows ``Z`` (W, P), the linear variables and the scale at
+        the mode of their conditional posterior given the rows: the generalised least-squares amplitudes held to
+        their priors' bounds (:meth:`_held`), and the scale ``s² = Q / N`` that maximises ``s^-N exp(-Q / 2 s²)``
+        (flat in log s, the coordinate it is sampled in), inside its prior interval.  ``aux``:
+        :meth:`evaluate`'s at ``Z``, when the caller has it."""
+        Z = np.atleast_2d(np.asarray(Z, dtype=float))
+        if aux is None:
+            _, aux = self.evaluate(Z)
+        mean, quad = self._held(aux)
+        s = np.clip(np.sqrt(quad / self.n), aux["lo"], aux["hi"])
+        v = self.nm.scaled(self.unit_rows(np.clip(Z, self.lo, self.hi)), s)
+        for k, name in enumerate(self.linear):
+            v[name] = mean[:, k]
+        return v
+
     def draw(self, Z: np.ndarray, aux: dict, rng: np.random.Generator, *, mean: np.ndarray | None = None,
              quad: np.ndarray | None = None) -> tuple[dict, np.ndarray]:
         """One draw of the scale and the linear variables per row of ``Z`` (W, P) from their exact
@@ -372,11 +423,11 @@ class ScaleMarginal:
             cov1[~valid] = np.eye(cov1.shape[1])
             sd1 = np.where(valid, sd1, 1.0)
             logw += self._log_exact_at(mean, root, s)
-            gain = cov1[:, :, q] / cov1[:, q, q][:, None]
+            gain, ccov = _given(cov1, q)
             beta = np.where(valid[:, None], mean, 0.0) + gain * (aq - np.where(valid, mean[:, q], aq))[:, None]
             rest = [k for k in range(mean.shape[1]) if k != q]
             if rest:
-                ccov = (cov1 - gain[:, :, None] * cov1[:, q, :][:, None, :])[:, rest][:, :, rest]
+                ccov = ccov[:, rest][:, :, rest]
                 L = _normal_factor(ccov * (s * s)[:, None, None])
                 beta[:, rest] += np.einsum("wij,wj->wi", L, rng.standard_normal((mean.shape[0], len(rest))))
             beta[:, q] = aq
@@ -391,6 +442,13 @@ class ScaleMarginal:
                 if k != self.exact_k:
                     logw += prior.logpdf(beta[:, k])
         return v, np.where(np.isfinite(logw), logw, -np.inf)
+
+
+def _given(cov: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
+    """Of normal rows with covariances ``cov`` (W, M, M): the regression of every variable on variable ``k``
+    (W, M) - the gain of its conditional mean per unit of ``k`` - and their covariances given ``k`` (W, M, M)."""
+    gain = cov[:, :, k] / cov[:, k, k][:, None]
+    return gain, cov - gain[:, :, None] * cov[:, k, :][:, None, :]
 
 
 def _normal_factor(cov: np.ndarray) -> np.ndarray:
@@ -492,6 +550,9 @@ class _Unbounded:
 
     def draw(self, Y: np.ndarray, aux: dict, rng: np.random.Generator, **kw) -> tuple[dict, np.ndarray]:
         return self.sm.draw(self.to_z(Y), aux, rng, **kw)
+
+    def conditional_mode(self, Y: np.ndarray, aux: dict | None = None) -> dict:
+        return self.sm.conditional_mode(self.to_z(Y), aux)
 
     def fd_steps(self, y: np.ndarray) -> np.ndarray:
         h = self.sm.fd_steps(self.to_z(y))
@@ -1018,12 +1079,23 @@ class Outcome:
     record : dict
         Path ("grid" or "importance"), grid steps and error estimate or k-hat and ESS, basins,
         evaluations (JSON-able).
+    peaks : dict of ndarray, shape (k,)
+        Physical values of every parameter at k candidates for the full posterior's mode: the linear
+        variables and the scale at their conditional mode (:meth:`ScaleMarginal.conditional_mode`) at the best
+        point the path found, at its basins' modes and a stencil of :data:`PEAK_STENCIL` about each, and at an
+        importance path's proposals of :attr:`best`.
+    best : tuple, optional
+        An importance path's coordinates (the posterior object it drew in), its proposals (K, P) and their
+        ``aux``: :attr:`peaks` takes the conditional modes of the :data:`PEAK_PROPOSALS` of highest
+        :meth:`ScaleMarginal.profile` too.
     """
 
     ok: bool
     reason: str = ""
     values: dict | None = None
     record: dict = field(default_factory=dict)
+    peaks: dict | None = None
+    best: tuple | None = None
 
 
 def _near_bound(sm: ScaleMarginal, aux: dict, ok: np.ndarray) -> tuple[str | None, float]:
@@ -1136,6 +1208,26 @@ def posterior(mpost: MarginalPosterior, starts: list[dict], rng: np.random.Gener
         out.record["evaluations"] += rec["evaluations"]          # the search for basins before it
         return out
     tried = []
+
+    def done(out: Outcome) -> Outcome:
+        rec.pop("near_bound", None)
+        modes = [z_best]
+        steps = np.asarray(PEAK_STENCIL)[:, None, None] * np.eye(sm.ndim)          # (offsets, P, P)
+        for b in basins:
+            # each basin's mode and a stencil along each coordinate: an amplitude held at a prior bound moves the
+            # full posterior's mode off the marginal one (0.34 nats on a real curve with K_A at its bound)
+            mode = b.mode if space is sm else space.to_z(b.mode)
+            sd = np.sqrt(np.diag(b.cov if space is sm else space.z_covariance(b.mode, b.cov)))
+            modes += [mode, *(mode + (steps * sd).reshape(-1, sm.ndim))]
+        peaks = sm.conditional_mode(np.clip(np.array(modes), sm.lo, sm.hi))
+        if out.best is not None:                      # an importance path's best proposals, in its coordinates
+            space_b, rows, aux_b = out.best
+            top = np.argsort(-space_b.profile(aux_b))[:PEAK_PROPOSALS]
+            more = space_b.conditional_mode(rows[top], {key: a[top] for key, a in aux_b.items()})
+            peaks = {name: np.concatenate([a, more[name]]) for name, a in peaks.items()}
+        out.peaks = peaks
+        return out
+
     if nested:
         space_n, z_n = sm, z_best
         if sm.radius_unmeasured:
@@ -1150,16 +1242,17 @@ def posterior(mpost: MarginalPosterior, starts: list[dict], rng: np.random.Gener
         out = _finish(_by_nested(space_n, z_n, rng, n_draws, min_ess, rec, max_k=max_k), rec, rng, n_draws, max_k,
                       min_ess)
         if out.ok:
-            rec.pop("near_bound", None)
-            return out
+            return done(out)
         tried.append(f"{rec['path']}: {out.reason}")
+    elif basins and sm.ndim <= GRID_MAX_DIM and sm.nm.rough_contact:
+        tried.append(f"grid: not tried: under noise={sm.mpost.noise!r} the contact offset's posterior is rough at a "
+                     "fraction of its sd, where the grid's halvings do not converge")
     elif basins and (sm.ndim <= GRID_MAX_DIM or not sm.radius_unmeasured):
         found = (_by_grid(space, basins, rng, n_draws, quantile_tol, rec) if sm.ndim <= GRID_MAX_DIM else
                  _by_importance(space, basins, rng, n_draws, min_ess, rec, max_k=max_k))
         out = _finish(found, rec, rng, n_draws, max_k, min_ess)
         if out.ok:
-            rec.pop("near_bound", None)
-            return out
+            return done(out)
         tried.append(f"{rec['path']}: {out.reason}")
     else:
         tried.append(f"Laplace: {why}" if not basins else f"importance: {_UNMEASURED_RADIUS}")
@@ -1169,8 +1262,7 @@ def posterior(mpost: MarginalPosterior, starts: list[dict], rng: np.random.Gener
         out = _finish(_by_profile(sm, z_best, rng, n_draws, min_ess, rec), rec, rng, n_draws, max_k, min_ess)
         if out.ok:
             rec["tried"] = tried
-            rec.pop("near_bound", None)
-            return out
+            return done(out)
         tried.append(f"{rec['path']}: {out.reason}")
     rec["tried"] = tried
     name, z = rec.pop("near_bound", (None, math.inf))
@@ -1274,7 +1366,7 @@ def _finish(out: Outcome, rec: dict, rng, n_draws, max_k, min_ess) -> Outcome:
                               f"is {mcse['worst']:.2f} sd (limit {QUANTILE_MCSE_MAX:g}): the weights leave part of "
                               "the posterior to a few draws", record=rec)
     idx = _resample(slw, n_draws, rng)
-    return Outcome(True, values={name: np.asarray(a)[idx] for name, a in v.items()}, record=rec)
+    return Outcome(True, values={name: np.asarray(a)[idx] for name, a in v.items()}, record=rec, best=out.best)
 
 
 class _Section:
@@ -1310,6 +1402,14 @@ PROFILE_NODES = 241
 ADAPT_ROUNDS, ADAPT_DRAWS = 3, 800
 #: Smallest importance efficiency (ESS per draw) after the adaptation for the final rounds to be drawn.
 MIN_EFFICIENCY = 0.07
+
+
+#: Proposals of the highest profile density (:meth:`ScaleMarginal.profile`) whose conditional modes are
+#: candidates for the full posterior's mode.
+PEAK_PROPOSALS = 20
+#: Offsets (in the basin's Laplace sd) along each coordinate from a basin's mode, where the conditional modes are
+#: candidates too.
+PEAK_STENCIL = (-1.0, -0.5, -0.25, 0.25, 0.5, 1.0)
 
 
 class _Rounds:
@@ -1394,7 +1494,7 @@ class _Rounds:
         aux = self.aux()
         self.rec["near_bound"] = _near_bound(self.sm, aux, np.isfinite(self.lp))
         v, logw_beta = self.sm.draw(self.Z, aux, rng)
-        return Outcome(True, values=(v, self.lp - self.lq + logw_beta), record=self.rec)
+        return Outcome(True, values=(v, self.lp - self.lq + logw_beta), record=self.rec, best=(self.sm, self.Z, aux))
 
 
 def _nelder_mead(sec: _Section, x0: np.ndarray, rec: dict) -> np.ndarray:

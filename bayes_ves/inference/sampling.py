@@ -211,9 +211,14 @@ def _deterministic(curve, lpost, mpost, spec, settings, start, scanned, scan, se
         return np.ascontiguousarray(np.swapaxes(a.reshape(n_chains, D, *a.shape[1:]), 0, 1))
 
     samples = as_chains(mpost.full_rows(kept))
-    # the full posterior's density at the draws from their Gaussian blocks (a GP's offset term not refactored)
-    lp = as_chains(mpost.full_log_posterior(kept))
     rule = engine.Rule(max_steps=1)
+    # the full posterior's density at the draws (sample_stats.lp), from the draws' Gaussian blocks (a GP's offset
+    # term not refactored): on first use of the result's datatree or a file write (1000 Gram rows, 15-20 ms of a
+    # 100 ms white-noise fit), where the path's own candidates for the MAP beat the best draw - the grid and the
+    # importance samplers (every curve tried).  The nested sampler's did not on 6 of 15 GP curves (by up to 3.8
+    # nats: the process's amplitude at its floor, a shifted contact): its MAP takes the best draw too (0.2 s)
+    deferred = out.record["path"] != PosteriorPath.NESTED_LAPLACE
+    lp = None if deferred else as_chains(mpost.full_log_posterior(kept))
     chain = engine.Chain(samples=samples, log_prob=lp, tau=np.full(samples.shape[2], np.nan), converged=True,
                          burn=0, thin=1, rule=rule)
     rec = out.record
@@ -230,7 +235,9 @@ def _deterministic(curve, lpost, mpost, spec, settings, start, scanned, scan, se
             "wall_time_s": time.perf_counter() - t_start, "n_walkers": n_chains, "signal": signal}
     # the baseline drawn with the amplitudes (a Gaussian process integrates it out of lpost: drawn again otherwise)
     base = as_chains(kept["baseline"]) if lpost.marginal_baseline is not None and "baseline" in kept else None
-    return build_result(curve, lpost, spec, settings, chain, diag, start, seed, rng, baseline=base)
+    return build_result(curve, lpost, spec, settings, chain, diag, start, seed, rng, baseline=base,
+                        deferred_lp=(lambda: as_chains(mpost.full_log_posterior(kept))) if deferred else None,
+                        peaks=mpost.full_rows(out.peaks) if out.peaks is not None else None)
 
 
 def fit(curve: ForceCurve, *, radius=FROM_CURVE, radius_sd: float | None = None,

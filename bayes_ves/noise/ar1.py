@@ -32,6 +32,11 @@ class AR1Noise(NoiseModel):
     whitens = True
     gaussian = True
     scale = "sigma"
+    #: the innovations difference neighbours, and every point that crosses the contact steps their sum: the
+    #: d0 x rho grid's halvings moved a quantile by 0.05-0.10 sd at step 1/2 and 0.04 at 1/4 (limit 0.01) on every
+    #: AR(1) curve of bench_fit (10 of 10) and bench_real_like (40 of 40), a third of the fit spent before the
+    #: profile sampler ran
+    rough_contact = True
 
     def reduction(self, v):
         return AR1Innovations(np.asarray(v["rho"], dtype=float))

@@ -122,6 +122,9 @@ class NoiseModel:
     #: Laplace approximation: the Gaussian process's length, whose posterior runs along a ridge with the
     #: amplitude into the curve's span (None: none).
     profiled: ClassVar[str | None] = None
+    #: The contact offset's posterior is rough at a fraction of its sd, so the deterministic path's grid cannot
+    #: converge and is not tried (the profile sampler, whose weights correct the roughness, runs instead).
+    rough_contact: ClassVar[bool] = False
 
     def unit_scale(self, v: dict, ratios: dict[str, np.ndarray]) -> dict:
         """The rows ``v`` at unit scale: the scale set to 1 and each of :attr:`ratios` to its ratio

@@ -73,16 +73,34 @@ class FitResult:
         Convergence and physics warnings.
     """
 
-    def __init__(self, datatree, summary: pd.DataFrame, diagnostics: dict, warnings: list) -> None:
+    def __init__(self, datatree, summary: pd.DataFrame, diagnostics: dict, warnings: list, *,
+                 pending: dict | None = None) -> None:
         self._tree = datatree
         self.summary = summary
         self.diagnostics = diagnostics
         self.warnings = warnings
+        #: stored groups computed on first use of :attr:`datatree` or of a file write, by name: a callable
+        #: returning the group's DataTree (the ``sample_stats`` of the deterministic path's grid and importance
+        #: samplers, the full posterior's density at the draws: a fifth of a white-noise fit that most uses never
+        #: read)
+        self._pending = dict(pending or {})
+
+    def __getstate__(self) -> dict:
+        self._complete()                   # a pickled result (a batch worker's) carries every stored group
+        return self.__dict__
+
+    def _complete(self):
+        for group in list(self._pending):
+            self._tree[group] = self._pending[group]()
+            del self._pending[group]              # only once computed: an interrupted first use leaves it pending
+        return self._tree
 
     @property
     def datatree(self):
         """The arviz DataTree, with the derived groups (computed on first use: ``log_likelihood`` always,
-        ``posterior_predictive`` after loading)."""
+        ``posterior_predictive`` after loading) and the stored groups a fit defers (``sample_stats`` of the
+        deterministic path's grid and importance samplers)."""
+        self._complete()
         for group in DERIVED_GROUPS:
             if group not in self._tree.children:
                 self._attach(group)
@@ -185,7 +203,7 @@ class FitResult:
     # -- io --------------------------------------------------------------------
     def stored_tree(self):
         """The DataTree as written to a file: without the derived groups, with a checksum."""
-        tree = self._tree
+        tree = self._complete()
         tree.attrs["summary"] = summary_json(self.summary)
         tree.attrs["diagnostics"] = json.dumps(self.diagnostics)
         tree.attrs["warnings"] = json.dumps(self.warnings)
@@ -355,8 +373,8 @@ def method_lines(d: dict) -> list[str]:
         elif path is PosteriorPath.PROFILE_IMPORTANCE:
             prof = m.get("profile", {})
             drawn = m.get("n_proposals", sum(r["draws"] for r in prof.get("rounds", [])))
-            how = (f"deterministic posterior: importance sampling over {where}, d0 from its profile on "
-                   f"{prof.get('nodes', '?')} nodes ({drawn} proposals)")
+            how = (f"deterministic posterior: importance sampling over {where} (d0 from its profile on "
+                   f"{prof.get('nodes', '?')} nodes; {drawn} proposals)")
         else:
             refits = int(m.get("importance_refits", 0))
             how = (f"deterministic posterior: importance sampling over {where} ({m['n_proposals']} proposals"
