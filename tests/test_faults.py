@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from bayes_ves.batch.folder import read_manifest
+from bayes_ves.batch.folder import _TMP_PATTERN, read_manifest
 from bayes_ves.batch.run import fit_many
 from bayes_ves.curves.curve import ForceCurve
 from bayes_ves.curves.simulate import simulate_curve
@@ -120,25 +120,40 @@ def test_two_batches_into_one_folder_keep_both(tmp_path):
     assert not _tmp_files(out)
 
 
+def _ours(folder):
+    """The temporaries of our protocol in ``folder`` (atomic writes' files, run markers)."""
+    return sorted(p.name for p in Path(folder).iterdir()
+                  if p.name.startswith(".") and (_TMP_PATTERN.match(p.name) or p.name.endswith(".running")))
+
+
 def test_sigkill_midway_then_rerun_completes(tmp_path):
     paths = _files(tmp_path / "in", 4)
     out = tmp_path / "out"
     out.mkdir()
-    stale = out / ".c3.nc.k1ll3d0x.tmp"           # what a run killed while writing leaves
-    stale.write_bytes(b"half a file")
+    past = time.time() - 60
+
+    def stale(name):                              # what a run killed while writing leaves
+        f = out / name
+        f.write_bytes(b"half a file")
+        os.utime(f, (past, past))
+
+    stale(".c3.nc.k1ll3d0x.tmp")
     mine = out / ".notes.tmp"                     # not our pattern: kept
     mine.write_text("user file")
-    past = time.time() - 60
-    os.utime(stale, (past, past))
     p = _cli("fit", *paths, "--jobs", "1", "--out", out, "--max-steps", "2000", "--no-plots")
     try:
         _wait_for(lambda: any(out.glob("c*.nc")), what="the first result")
     finally:
         os.killpg(p.pid, signal.SIGKILL)
-        p.communicate()
+        _, err_first = p.communicate()
     assert p.returncode == -signal.SIGKILL
+    assert "removed 1 temporary file(s) left by an interrupted run" in err_first
     done_before = {q.stem for q in out.glob("c*.nc")}
     assert 1 <= len(done_before) < 4
+    # what the kill left depends on where it struck (a run marker, a half-written file, or nothing between two
+    # curves): one more half-written file, aged, makes the rerun's count known
+    left = _ours(out)
+    stale(".c2.nc.s3c0ndk1.tmp")
     code, _, err = _run("fit", *paths, "--jobs", "1", "--out", out, "--max-steps", "2000", "--no-plots")
     assert code == 0, err
     rows = {r["name"]: r for r in read_manifest(out / "manifest.csv")}
@@ -147,7 +162,7 @@ def test_sigkill_midway_then_rerun_completes(tmp_path):
     assert all(r["status"].startswith("done") for r in rows.values())
     assert _tmp_files(out) == [".notes.tmp"] and mine.read_text() == "user file"
     assert not list(out.glob(".*.running"))
-    assert "removed 1 temporary file(s) left by an interrupted run" in err
+    assert f"removed {len(left) + 1} temporary file(s) left by an interrupted run" in err, (left, err)
 
 
 def _workers(pid: int) -> list[int]:

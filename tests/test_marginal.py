@@ -99,7 +99,8 @@ def test_moment_kernel_matches_the_columns(noise, monkeypatch):
 def test_fused_matern_gram_matches_the_columns(radius, monkeypatch):
     """The fused Matérn kernel (basis computed inside the celerite recursion) and the column path
     give the same Gram matrices and log-determinants, over rows of different contact offsets, radii
-    and GP parameters."""
+    and GP parameters - and over runs of rows at one length (the kernel keeps their decay and phase from
+    the row before) whose contact offsets span the prior range (more or fewer points before the contact)."""
     pytest.importorskip("celerite2")
     from bayes_ves import compiled
     if not compiled.INSTALLED:
@@ -107,6 +108,11 @@ def test_fused_matern_gram_matches_the_columns(radius, monkeypatch):
     _, _, mp, v = _setup("gp", radius=radius)
     x = mp.pack({k: float(a[0]) for k, a in v.items()})
     rows = x * (1.0 + 0.02 * np.random.default_rng(5).standard_normal((6, x.size)))
+    same = np.repeat(rows[2:3], 4, axis=0)                 # one length, the contact moved
+    i = mp.names.index("d0")
+    lo, hi = mp.priors["d0"].lo, mp.priors["d0"].hi
+    same[:, i] = [lo, 0.5 * (lo + hi), hi, same[0, i]]
+    rows = np.vstack([rows[:3], same, rows[3:]])
     v = mp.unpack(rows)
     fast = mp.gram(v)
     monkeypatch.setattr(type(mp.noise_model), "gram_from_table", lambda self, *a, **k: None)

@@ -517,6 +517,9 @@ class _Ridge3:
     def fd_steps(self, z):
         return np.array([1e-10, 1e-3, 1e-3])
 
+    def full_log_density(self, v, aux):
+        return None                               # no posterior beyond this one: none at the draws
+
     def draw(self, Z, aux, rng):
         return {n: Z[:, k] for k, n in enumerate(self.names)}, np.zeros(Z.shape[0])
 
@@ -562,6 +565,9 @@ class _Target:
 
     def draw(self, Z, aux, rng):
         return {n: Z[:, k] for k, n in enumerate(self.names)}, np.zeros(Z.shape[0])
+
+    def full_log_density(self, v, aux):
+        return None                               # no posterior beyond this one: none at the draws
 
     def fd_steps(self, z):
         return np.full(3, 1e-4)
@@ -932,22 +938,26 @@ def _map_and_draws_lp(result):
     return float(lpost(x[None, :])[0]), result.datatree["sample_stats"]["lp"].values
 
 
-@pytest.mark.parametrize("noise", ["gaussian", "ar1"])
-def test_deferred_lp_is_the_full_posterior_at_the_draws(curve, noise, tmp_path):
-    """The deterministic path defers ``sample_stats.lp`` (1000 Gram rows, a fifth of a white-noise fit): on
-    first use it is the full log-posterior at the stored draws; a file write and a pickle carry it; the
-    MAP, the best of the path's conditional modes and the optimiser, lies above every draw.  The nested sampler
-    (GP) computes it with the fit: its candidates fell short of the best draw on 6 of 15 GP curves."""
+@pytest.mark.parametrize("noise", ["gaussian", "ar1", "gp"])
+def test_sample_stats_lp_is_the_full_posterior_at_the_draws(curve, noise, tmp_path):
+    """``sample_stats.lp`` is the full log-posterior at the stored draws, on every deterministic path: the
+    importance paths (AR(1)'s profile sampler, the GP's nested one) know it with the fit, from the Gaussian
+    blocks they drew the amplitudes from (a GP's integrated-out offset included); the grid defers it (1000 Gram
+    rows, a fifth of a white-noise fit) to first use.  A file write and a pickle carry it; the MAP, the best of
+    the path's conditional modes, the optimiser and (where known) the best draw, lies above every draw."""
     import pickle
 
     from bayes_ves.results.replay import _theta, posterior_of
 
-    c = curve if noise == "gaussian" else simulate_curve(T0=0.76e-3, K_A=0.026, radius=11.4e-6, n_points=800,
-                                                         max_depth_m=6e-6, noise_sd=20e-12, ar1_rho=0.9, rng=7)
+    c = curve if noise != "ar1" else simulate_curve(T0=0.76e-3, K_A=0.026, radius=11.4e-6, n_points=800,
+                                                    max_depth_m=6e-6, noise_sd=20e-12, ar1_rho=0.9, rng=7)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         r = fit(c, seed=1, method="quadrature", noise=noise)
-    assert "sample_stats" not in r._tree.children                  # not computed by the fit
+    path = r.diagnostics["method"]["method"]
+    assert path == {"gaussian": "grid", "ar1": "profile-importance", "gp": "nested-laplace"}[noise]
+    deferred = noise == "gaussian"
+    assert ("sample_stats" not in r._tree.children) is deferred          # computed by the fit, or not
     pickled = pickle.loads(pickle.dumps(r))
     lpost = posterior_of(r)
     draws = r.draws()
@@ -958,6 +968,8 @@ def test_deferred_lp_is_the_full_posterior_at_the_draws(curve, noise, tmp_path):
     np.testing.assert_allclose(pickled._tree["sample_stats"]["lp"].values, lp, rtol=1e-12)
     loaded = load_result(r.to_netcdf(tmp_path / "r.nc"))
     np.testing.assert_allclose(loaded.datatree["sample_stats"]["lp"].values, lp, rtol=1e-12)
+    if not deferred:
+        return
     # a first use that is interrupted (Ctrl-C, an error) leaves the group pending, not lost
     again = pickle.loads(pickle.dumps(r))
     again._pending = {"sample_stats": lambda: (_ for _ in ()).throw(KeyboardInterrupt())}

@@ -444,6 +444,45 @@ class ScaleMarginal:
         return v, np.where(np.isfinite(logw), logw, -np.inf)
 
 
+    def full_log_density(self, v: dict, aux: dict) -> np.ndarray:
+        """The full posterior's log density (W,) at draws ``v`` of :meth:`draw` made with the rows' own ``aux``
+        (not an interpolated mean or residual sum), from the Gaussian block at unit scale and ``C = s² C₁``:
+        ``(y - X beta)ᵀ C⁻¹ (y - X beta) = (Q + |R⁻¹ (beta - mean)|²) / s²``, no Gram matrix again.  A baseline
+        the full posterior integrates out (a Gaussian process's offset term) enters as there, at its prior mean,
+        with ``Xᵀ C⁻¹ (y - X beta) = R⁻ᵀ R⁻¹ (mean - beta) / s²``.  The numbers of
+        :meth:`~bayes_ves.inference.marginal.MarginalPosterior.full_log_posterior` (tested), in a hundredth of
+        the time for a Gaussian process."""
+        mp = self.mpost
+        lp = mp.full.log_prior(mp.full_rows(v))
+        s = np.asarray(v[self.nm.scale], dtype=float)
+        beta = np.column_stack([np.asarray(v[name], dtype=float) for name in self.linear])
+        root = aux["root"]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            sign, _ = np.linalg.slogdet(root)
+        ok = np.isfinite(lp) & (sign != 0) & np.isfinite(aux["logdet1"]) & (aux["Q"] > 0) & (s > 0)
+        ok &= np.all(np.isfinite(beta), axis=1)
+        lp = np.where(ok, lp, -np.inf)
+        if not ok.any():
+            return lp
+        base = mp.full.marginal_baseline
+        b = beta[ok]
+        if base is not None:                               # the residual relative to the offset's prior mean
+            jb = self.linear.index("baseline")
+            b[:, jb] = base[0]
+        rinv = np.linalg.inv(root[ok])
+        r = np.einsum("wij,wj->wi", rinv, b - aux["mean"][ok])
+        n, s2 = mp.depth.size, s[ok] ** 2
+        ll = (-0.5 * (aux["Q"][ok] + np.sum(r * r, axis=1)) / s2 - 0.5 * aux["logdet1"][ok]
+              - 0.5 * n * np.log(s2) - 0.5 * n * _LOG2PI)
+        if base is not None:                               # the offset integrated out: Woodbury, determinant lemma
+            sd_b = base[1]
+            g1 = np.einsum("wk,wk->w", rinv[:, :, jb], r) / s2
+            g11 = np.sum(rinv[:, :, jb] ** 2, axis=1) / s2
+            ll += 0.5 * g1 * g1 / (g11 + 1.0 / sd_b**2) - 0.5 * np.log1p(sd_b**2 * g11)
+        lp[ok] += np.where(np.isfinite(ll), ll, -np.inf)
+        return lp
+
+
 def _given(cov: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
     """Of normal rows with covariances ``cov`` (W, M, M): the regression of every variable on variable ``k``
     (W, M) - the gain of its conditional mean per unit of ``k`` - and their covariances given ``k`` (W, M, M)."""
@@ -1084,6 +1123,9 @@ class Outcome:
         variables and the scale at their conditional mode (:meth:`ScaleMarginal.conditional_mode`) at the best
         point the path found, at its basins' modes and a stencil of :data:`PEAK_STENCIL` about each, and at an
         importance path's proposals of :attr:`best`.
+    lp : ndarray, shape (n,), optional
+        The full posterior's log density at ``values`` where the path knows it without a Gram matrix more
+        (:meth:`ScaleMarginal.full_log_density`: the importance paths, not the grid's cell-interpolated draws).
     best : tuple, optional
         An importance path's coordinates (the posterior object it drew in), its proposals (K, P) and their
         ``aux``: :attr:`peaks` takes the conditional modes of the :data:`PEAK_PROPOSALS` of highest
@@ -1095,6 +1137,7 @@ class Outcome:
     values: dict | None = None
     record: dict = field(default_factory=dict)
     peaks: dict | None = None
+    lp: np.ndarray | None = None
     best: tuple | None = None
 
 
@@ -1120,6 +1163,7 @@ def _near_bound(sm: ScaleMarginal, aux: dict, ok: np.ndarray) -> tuple[str | Non
 
 
 _psis = psis_ess
+_LOG2PI = math.log(2.0 * math.pi)
 
 
 def _resample(slw: np.ndarray, n: int, rng: np.random.Generator) -> np.ndarray:
@@ -1332,7 +1376,8 @@ def _finish(out: Outcome, rec: dict, rng, n_draws, max_k, min_ess) -> Outcome:
     error (:func:`quantile_mcse`) miss their limits, and is judged on that error too."""
     if not out.ok:
         return out
-    v, logw = out.values
+    v, logw, *known = out.values                    # (values, log weights[, full log density at them])
+    lp = known[0] if known else None
     slw, k, ess = _psis(logw)
     more = out.record.pop("_more", None)
     mcse = _worst_mcse(v, slw) if np.isfinite(k) and rec["path"] != "grid" else None
@@ -1347,9 +1392,11 @@ def _finish(out: Outcome, rec: dict, rng, n_draws, max_k, min_ess) -> Outcome:
             n_more = int(min(cap - logw.size, math.ceil(logw.size * grow)))
             if grow <= 0 or n_more <= 0:
                 break
-            v2, logw2 = more(n_more)
+            v2, logw2, *known = more(n_more)
+            lp2 = known[0] if known else None
             v = {name: np.concatenate([v[name], v2[name]]) for name in v}
             logw = np.concatenate([logw, logw2])
+            lp = None if lp is None or lp2 is None else np.concatenate([lp, lp2])
             slw, k, ess = _psis(logw)
             mcse = _worst_mcse(v, slw) if np.isfinite(k) else None
             if mcse is None or not k <= max_k:
@@ -1366,7 +1413,8 @@ def _finish(out: Outcome, rec: dict, rng, n_draws, max_k, min_ess) -> Outcome:
                               f"is {mcse['worst']:.2f} sd (limit {QUANTILE_MCSE_MAX:g}): the weights leave part of "
                               "the posterior to a few draws", record=rec)
     idx = _resample(slw, n_draws, rng)
-    return Outcome(True, values={name: np.asarray(a)[idx] for name, a in v.items()}, record=rec, best=out.best)
+    return Outcome(True, values={name: np.asarray(a)[idx] for name, a in v.items()}, record=rec, best=out.best,
+                   lp=None if lp is None else lp[idx])
 
 
 class _Section:
@@ -1494,7 +1542,8 @@ class _Rounds:
         aux = self.aux()
         self.rec["near_bound"] = _near_bound(self.sm, aux, np.isfinite(self.lp))
         v, logw_beta = self.sm.draw(self.Z, aux, rng)
-        return Outcome(True, values=(v, self.lp - self.lq + logw_beta), record=self.rec, best=(self.sm, self.Z, aux))
+        return Outcome(True, values=(v, self.lp - self.lq + logw_beta, self.sm.full_log_density(v, aux)),
+                       record=self.rec, best=(self.sm, self.Z, aux))
 
 
 def _nelder_mead(sec: _Section, x0: np.ndarray, rec: dict) -> np.ndarray:
@@ -2174,7 +2223,7 @@ def _by_nested(sm, z_best, rng, n_draws, min_ess, rec, max_k: float = MAX_K) -> 
         lpz, aux = sm.evaluate(Z)
         rec["evaluations"] += n
         vals, logw_beta = sm.draw(Z, aux, rng)
-        return vals, lpz - logq(refitted, Z) + logw_beta
+        return vals, lpz - logq(refitted, Z) + logw_beta, sm.full_log_density(vals, aux)
 
     out = rounds.finish(rng)
     rec["_more"] = more

@@ -212,13 +212,14 @@ def _deterministic(curve, lpost, mpost, spec, settings, start, scanned, scan, se
 
     samples = as_chains(mpost.full_rows(kept))
     rule = engine.Rule(max_steps=1)
-    # the full posterior's density at the draws (sample_stats.lp), from the draws' Gaussian blocks (a GP's offset
-    # term not refactored): on first use of the result's datatree or a file write (1000 Gram rows, 15-20 ms of a
-    # 100 ms white-noise fit), where the path's own candidates for the MAP beat the best draw - the grid and the
-    # importance samplers (every curve tried).  The nested sampler's did not on 6 of 15 GP curves (by up to 3.8
-    # nats: the process's amplitude at its floor, a shifted contact): its MAP takes the best draw too (0.2 s)
-    deferred = out.record["path"] != PosteriorPath.NESTED_LAPLACE
-    lp = None if deferred else as_chains(mpost.full_log_posterior(kept))
+    # the full posterior's density at the draws (sample_stats.lp): the importance paths know it from the Gaussian
+    # blocks they drew the amplitudes from (no Gram matrix more: 0.2 s of a 2 s GP fit); with it the best draw
+    # joins the MAP's candidates (the nested sampler's own candidates missed it on 6 of 15 GP curves, by up to
+    # 3.8 nats).  The grid's draws come from cells (their blocks interpolated): there from the draws' Gram
+    # matrices, on first use of the result's datatree or a file write (1000 Gram rows, 15-20 ms of a 100 ms
+    # white-noise fit; the grid's own candidates for the MAP beat the best draw on every curve tried)
+    deferred = out.lp is None
+    lp = None if deferred else as_chains(np.asarray(out.lp)[:D * n_chains])
     chain = engine.Chain(samples=samples, log_prob=lp, tau=np.full(samples.shape[2], np.nan), converged=True,
                          burn=0, thin=1, rule=rule)
     rec = out.record

@@ -282,7 +282,10 @@ if numba is not None:
         coefficients ac..dc (W, 1); coef and the grid arguments
         are the forward model's table (:func:`bayes_ves.physics._kernels.basis_moments`).  The basis is
         G = R x g(x), H = R x³ h(x) at x = (ds - shift) / R (zero for x <= 0).  Everything of the
-        recursion lives in scalars; log|C| is accumulated as products of 16 factors.
+        recursion lives in scalars; log|C| is accumulated as products of 16 factors.  A row at the (c, d) of the
+        last row that finished reads that row's decay and phase at each point instead of computing them, and
+        the points before the contact (G = H = 0 there, and so their part of the state) carry (y, 1, tc) alone:
+        the same operations on the same numbers, so the same results bit for bit.
         """
         nw = shift.shape[0]
         n = t.shape[0]
@@ -292,6 +295,12 @@ if numba is not None:
             dtmax = max(dtmax, t[i] - t[i - 1])
         buf = np.empty(1)
         bi = buf.view(np.int64)
+        # the decay and the phase at each point depend on the process's length alone (c, d): kept from the last
+        # row with the same (c, d) - every row of a section at one length, of a contact offset's profile
+        ek = np.empty(n)
+        ck = np.empty(n)
+        sk = np.empty(n)
+        c_kept = d_kept = np.nan
         for w in range(nw):
             a, b, c, d = ac[w, 0], bc[w, 0], cc[w, 0], dc[w, 0]
             asum = 1.0 + a
@@ -302,6 +311,18 @@ if numba is not None:
                 gram[w, :, :] = 0.0
                 logdet[w] = -np.inf
                 continue
+            kept = c == c_kept and d == d_kept
+            c_kept, d_kept = np.nan, np.nan           # until this row has filled the arrays
+            # the points before contact (depth <= shift, sorted): the basis columns G, H and their state are zero
+            # there, and only (y, 1, tc) are carried
+            lo_i, hi_i = 0, n
+            while lo_i < hi_i:
+                mid = (lo_i + hi_i) // 2
+                if ds[mid] <= sw:
+                    lo_i = mid + 1
+                else:
+                    hi_i = mid
+            ic = lo_i
             # the state before point 0: zero (point 0 is then the loop's first step, with dt = 0)
             cs = math.cos(d * t[0])
             sn = math.sin(d * t[0])
@@ -317,28 +338,32 @@ if numba is not None:
             f10 = f11 = f12 = f13 = f14 = 0.0
             ok = True
             for i in range(n):
-                dt = t[i] - t[i - 1] if i else 0.0
-                e = math.exp(-c * dt)
-                if rot:
-                    xx = d * dt
-                    x2 = xx * xx
-                    cd = 1.0 - x2 * (0.5 - x2 / 24.0)
-                    sd = xx * (1.0 - x2 * (1.0 / 6.0 - x2 / 120.0))
-                    cs, sn = cs * cd - sn * sd, sn * cd + cs * sd
+                if kept:
+                    e = ek[i]
+                    cs = ck[i]
+                    sn = sk[i]
                 else:
-                    cs = math.cos(d * t[i])
-                    sn = math.sin(d * t[i])
+                    dt = t[i] - t[i - 1] if i else 0.0
+                    e = math.exp(-c * dt)
+                    if rot:
+                        xx = d * dt
+                        x2 = xx * xx
+                        cd = 1.0 - x2 * (0.5 - x2 / 24.0)
+                        sd = xx * (1.0 - x2 * (1.0 / 6.0 - x2 / 120.0))
+                        cs, sn = cs * cd - sn * sd, sn * cd + cs * sd
+                    else:
+                        cs = math.cos(d * t[i])
+                        sn = math.sin(d * t[i])
+                    ek[i] = e
+                    ck[i] = cs
+                    sk[i] = sn
                 U0 = a * cs + b * sn
                 U1 = a * sn - b * cs
                 # f <- P (f + W z_prev);  S <- P (S + d W Wᵀ) P
                 f00 = e * (f00 + w0 * z0)
-                f01 = e * (f01 + w0 * z1)
-                f02 = e * (f02 + w0 * z2)
                 f03 = e * (f03 + w0 * z3)
                 f04 = e * (f04 + w0 * z4)
                 f10 = e * (f10 + w1 * z0)
-                f11 = e * (f11 + w1 * z1)
-                f12 = e * (f12 + w1 * z2)
                 f13 = e * (f13 + w1 * z3)
                 f14 = e * (f14 + w1 * z4)
                 e2 = e * e
@@ -351,37 +376,43 @@ if numba is not None:
                 if not dn > 0.0:
                     ok = False
                     break
-                x = (ds[i] - sw) * rw
-                c1 = 0.0
-                c2 = 0.0
-                if x > 0.0:
-                    buf[0] = x
-                    k, u = _locate(bi[0], e_min, e_max, kk, off, n_b)
-                    g = ((coef[3, k] * u + coef[2, k]) * u + coef[1, k]) * u + coef[0, k]
-                    h = ((coef[7, k] * u + coef[6, k]) * u + coef[5, k]) * u + coef[4, k]
-                    c1 = Rw * x * g * iv
-                    c2 = Rw * x * x * x * h * iv
                 z0 = y[i] * iv - U0 * f00 - U1 * f10
-                z1 = c1 - U0 * f01 - U1 * f11
-                z2 = c2 - U0 * f02 - U1 * f12
                 z3 = iv - U0 * f03 - U1 * f13
                 z4 = tc[i] * iv - U0 * f04 - U1 * f14
                 inv = 1.0 / dn
+                q0, q3 = z0 * inv, z3 * inv
+                if i >= ic:
+                    f01 = e * (f01 + w0 * z1)
+                    f02 = e * (f02 + w0 * z2)
+                    f11 = e * (f11 + w1 * z1)
+                    f12 = e * (f12 + w1 * z2)
+                    x = (ds[i] - sw) * rw
+                    c1 = 0.0
+                    c2 = 0.0
+                    if x > 0.0:
+                        buf[0] = x
+                        k, u = _locate(bi[0], e_min, e_max, kk, off, n_b)
+                        g = ((coef[3, k] * u + coef[2, k]) * u + coef[1, k]) * u + coef[0, k]
+                        h = ((coef[7, k] * u + coef[6, k]) * u + coef[5, k]) * u + coef[4, k]
+                        c1 = Rw * x * g * iv
+                        c2 = Rw * x * x * x * h * iv
+                    z1 = c1 - U0 * f01 - U1 * f11
+                    z2 = c2 - U0 * f02 - U1 * f12
+                    q1, q2 = z1 * inv, z2 * inv
+                    g01 += q0 * z1
+                    g02 += q0 * z2
+                    g11 += q1 * z1
+                    g12 += q1 * z2
+                    g13 += q1 * z3
+                    g14 += q1 * z4
+                    g22 += q2 * z2
+                    g23 += q2 * z3
+                    g24 += q2 * z4
                 w0 = (cs - t0) * inv
                 w1 = (sn - t1) * inv
-                q0, q1, q2, q3 = z0 * inv, z1 * inv, z2 * inv, z3 * inv
                 g00 += q0 * z0
-                g01 += q0 * z1
-                g02 += q0 * z2
                 g03 += q0 * z3
                 g04 += q0 * z4
-                g11 += q1 * z1
-                g12 += q1 * z2
-                g13 += q1 * z3
-                g14 += q1 * z4
-                g22 += q2 * z2
-                g23 += q2 * z3
-                g24 += q2 * z4
                 g33 += q3 * z3
                 g34 += q3 * z4
                 g44 += z4 * z4 * inv
@@ -393,6 +424,7 @@ if numba is not None:
                     cnt = 0
                 dprev = dn
             if ok:
+                c_kept, d_kept = c, d
                 ld += math.log(prod)
                 _store5(gram, w, g00, g01, g02, g03, g04, g11, g12, g13, g14, g22, g23, g24, g33, g34, g44)
                 logdet[w] = ld
