@@ -31,7 +31,7 @@ import numpy as np
 from bayes_ves.compiled import numba
 
 if numba is not None:
-    from bayes_ves.physics._kernels import _locate, _store5
+    from bayes_ves.physics._kernels import _basis_row, _bucket_scales, _store5
 
 __all__ = ["celerite_gram", "celerite_loglike", "matern_basis_gram"]
 
@@ -274,33 +274,50 @@ if numba is not None:
     def matern_basis_gram(t, ds, y, tc, shift, invr, rad, invsig, ac, bc, cc, dc, coef, e_min, e_max, kk, off,
                           gram, logdet):  # pragma: no cover - compiled
         """:func:`celerite_gram` for one complex term (the Matérn-3/2 process) and the columns
-        X = (y, G, H, 1, tc) / sigma, the basis computed on the fly and never stored.
+        X = (y, G, H, 1, tc) / sigma, the basis never stored beyond the row.
 
         t (N,) the scaled sorted depths; ds (N,) the same depths [m], y (N,) the forces [N] and
         tc (N,) the baseline tilt's column (the depth axis [m]) in that order; per row w: the contact
         offset shift, 1 / radius (invr), the radius (rad), 1 / sigma (invsig) and the term
         coefficients ac..dc (W, 1); coef and the grid arguments
         are the forward model's table (:func:`bayes_ves.physics._kernels.basis_moments`).  The basis is
-        G = R x g(x), H = R x³ h(x) at x = (ds - shift) / R (zero for x <= 0).  Everything of the
-        recursion lives in scalars; log|C| is accumulated as products of 16 factors.  A row at the (c, d) of the
-        last row that finished reads that row's decay and phase at each point instead of computing them, and
-        the points before the contact (G = H = 0 there, and so their part of the state) carry (y, 1, tc) alone:
-        the same operations on the same numbers, so the same results bit for bit.
+        G = R x g(x), H = R x³ h(x) at x = (ds - shift) / R (zero for x <= 0), built per row in scratch
+        columns from the contact on (:func:`bayes_ves.physics._kernels._basis_row`, the same numbers as in the
+        recursion's loop).  Everything of the recursion lives in scalars; log|C| is accumulated as products of
+        16 factors.  What does not depend on the row's contact offset and radius is kept from the last row
+        that finished: at its (c, d) - the length - the decay and the phase at each point; at its whole
+        (a, b, c, d, 1 / sigma) - every row of a contact offset's profile - the factorization itself and the
+        columns (y, 1, tc), so that such a row runs only the recursions of G and H, from its contact on.  The
+        points before the contact (G = H = 0 there, and so their part of the state) carry (y, 1, tc) alone.
+        The same operations on the same numbers throughout, so the same results bit for bit.
         """
         nw = shift.shape[0]
         n = t.shape[0]
-        n_b = coef.shape[1]
         dtmax = 0.0
         for i in range(1, n):
             dtmax = max(dtmax, t[i] - t[i - 1])
-        buf = np.empty(1)
-        bi = buf.view(np.int64)
+        scale = _bucket_scales(kk)
+        xs = np.empty(n)
+        gcol = np.empty(n)
+        hcol = np.empty(n)
         # the decay and the phase at each point depend on the process's length alone (c, d): kept from the last
         # row with the same (c, d) - every row of a section at one length, of a contact offset's profile
         ek = np.empty(n)
         ck = np.empty(n)
         sk = np.empty(n)
         c_kept = d_kept = np.nan
+        # the factorization and the fixed columns' solve at each point, kept from the last row with the same
+        # (a, b, c, d, 1 / sigma): U, 1 / d_n, W after the point, z0 / d_n, z3, z4; and the fixed columns' sums
+        u0k = np.empty(n)
+        u1k = np.empty(n)
+        invk = np.empty(n)
+        w0k = np.empty(n)
+        w1k = np.empty(n)
+        q0k = np.empty(n)
+        z3k = np.empty(n)
+        z4k = np.empty(n)
+        a_kept = b_kept = iv_kept = np.nan
+        k00 = k03 = k04 = k33 = k34 = k44 = k_ld = 0.0
         for w in range(nw):
             a, b, c, d = ac[w, 0], bc[w, 0], cc[w, 0], dc[w, 0]
             asum = 1.0 + a
@@ -312,30 +329,61 @@ if numba is not None:
                 logdet[w] = -np.inf
                 continue
             kept = c == c_kept and d == d_kept
+            whole = kept and a == a_kept and b == b_kept and iv == iv_kept
             c_kept, d_kept = np.nan, np.nan           # until this row has filled the arrays
             # the points before contact (depth <= shift, sorted): the basis columns G, H and their state are zero
             # there, and only (y, 1, tc) are carried
-            lo_i, hi_i = 0, n
-            while lo_i < hi_i:
-                mid = (lo_i + hi_i) // 2
-                if ds[mid] <= sw:
-                    lo_i = mid + 1
-                else:
-                    hi_i = mid
-            ic = lo_i
+            ic = np.searchsorted(ds, sw, side="right")
+            _basis_row(ds[ic:], sw, rw, Rw, coef, e_min, e_max, kk, off, scale, xs[ic:], gcol[ic:], hcol[ic:])
+            z1 = z2 = 0.0
+            g01 = g02 = g11 = g12 = g13 = g14 = g22 = g23 = g24 = 0.0
+            f01 = f02 = f11 = f12 = 0.0
+            if whole:
+                # the factorization and the fixed columns are the kept row's: G and H from the contact on
+                w0 = w0k[ic - 1] if ic > 0 else 0.0
+                w1 = w1k[ic - 1] if ic > 0 else 0.0
+                for i in range(ic, n):
+                    e = ek[i]
+                    f01 = e * (f01 + w0 * z1)
+                    f02 = e * (f02 + w0 * z2)
+                    f11 = e * (f11 + w1 * z1)
+                    f12 = e * (f12 + w1 * z2)
+                    U0 = u0k[i]
+                    U1 = u1k[i]
+                    z1 = gcol[i] * iv - U0 * f01 - U1 * f11
+                    z2 = hcol[i] * iv - U0 * f02 - U1 * f12
+                    inv = invk[i]
+                    q0, z3, z4 = q0k[i], z3k[i], z4k[i]
+                    q1, q2 = z1 * inv, z2 * inv
+                    g01 += q0 * z1
+                    g02 += q0 * z2
+                    g11 += q1 * z1
+                    g12 += q1 * z2
+                    g13 += q1 * z3
+                    g14 += q1 * z4
+                    g22 += q2 * z2
+                    g23 += q2 * z3
+                    g24 += q2 * z4
+                    w0 = w0k[i]
+                    w1 = w1k[i]
+                c_kept, d_kept = c, d
+                _store5(gram, w, k00, g01, g02, k03, k04, g11, g12, g13, g14, g22, g23, g24, k33, k34, k44)
+                logdet[w] = k_ld
+                continue
+            a_kept = b_kept = iv_kept = np.nan
             # the state before point 0: zero (point 0 is then the loop's first step, with dt = 0)
             cs = math.cos(d * t[0])
             sn = math.sin(d * t[0])
             dprev = 0.0
             w0 = w1 = 0.0
-            z0 = z1 = z2 = z3 = z4 = 0.0
-            g00 = g01 = g02 = g03 = g04 = g11 = g12 = g13 = g14 = g22 = g23 = g24 = g33 = g34 = g44 = 0.0
+            z0 = z3 = z4 = 0.0
+            g00 = g03 = g04 = g33 = g34 = g44 = 0.0
             ld = 0.0
             prod = 1.0
             cnt = 0
             s00 = s01 = s11 = 0.0
-            f00 = f01 = f02 = f03 = f04 = 0.0
-            f10 = f11 = f12 = f13 = f14 = 0.0
+            f00 = f03 = f04 = 0.0
+            f10 = f13 = f14 = 0.0
             ok = True
             for i in range(n):
                 if kept:
@@ -386,18 +434,8 @@ if numba is not None:
                     f02 = e * (f02 + w0 * z2)
                     f11 = e * (f11 + w1 * z1)
                     f12 = e * (f12 + w1 * z2)
-                    x = (ds[i] - sw) * rw
-                    c1 = 0.0
-                    c2 = 0.0
-                    if x > 0.0:
-                        buf[0] = x
-                        k, u = _locate(bi[0], e_min, e_max, kk, off, n_b)
-                        g = ((coef[3, k] * u + coef[2, k]) * u + coef[1, k]) * u + coef[0, k]
-                        h = ((coef[7, k] * u + coef[6, k]) * u + coef[5, k]) * u + coef[4, k]
-                        c1 = Rw * x * g * iv
-                        c2 = Rw * x * x * x * h * iv
-                    z1 = c1 - U0 * f01 - U1 * f11
-                    z2 = c2 - U0 * f02 - U1 * f12
+                    z1 = gcol[i] * iv - U0 * f01 - U1 * f11
+                    z2 = hcol[i] * iv - U0 * f02 - U1 * f12
                     q1, q2 = z1 * inv, z2 * inv
                     g01 += q0 * z1
                     g02 += q0 * z2
@@ -410,6 +448,14 @@ if numba is not None:
                     g24 += q2 * z4
                 w0 = (cs - t0) * inv
                 w1 = (sn - t1) * inv
+                u0k[i] = U0
+                u1k[i] = U1
+                invk[i] = inv
+                w0k[i] = w0
+                w1k[i] = w1
+                q0k[i] = q0
+                z3k[i] = z3
+                z4k[i] = z4
                 g00 += q0 * z0
                 g03 += q0 * z3
                 g04 += q0 * z4
@@ -426,6 +472,8 @@ if numba is not None:
             if ok:
                 c_kept, d_kept = c, d
                 ld += math.log(prod)
+                a_kept, b_kept, iv_kept = a, b, iv
+                k00, k03, k04, k33, k34, k44, k_ld = g00, g03, g04, g33, g34, g44, ld
                 _store5(gram, w, g00, g01, g02, g03, g04, g11, g12, g13, g14, g22, g23, g24, g33, g34, g44)
                 logdet[w] = ld
             else:

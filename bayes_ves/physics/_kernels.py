@@ -6,8 +6,11 @@ passes per call and is memory-bound.  With numba installed
 bucket from the float's exponent and mantissa bits, eight gathers, two cubic
 polynomials - runs in one fused loop.  A point is located without a logarithm
 (a scalar ``log`` costs ~4 ns in a numba loop; the bit arithmetic ~0.5 ns).
-The loops are written out in each kernel: a shared inlined helper made them
-six times slower.
+The per-point loops of the force kernels are written out in each kernel: a shared
+inlined helper made them six times slower.  The moments kernels instead build a
+row's basis in scratch columns with one non-inlined helper (:func:`_basis_row`,
+called once per row, without jumps in its loop) and sum over the columns as
+vectors.
 
 Both paths are tested against each other; which one runs is decided in
 :mod:`bayes_ves.compiled` (``BAYES_VES_NO_NUMBA=1``, :func:`bayes_ves.compiled.disabled`).
@@ -75,29 +78,52 @@ if numba is not None:
                 out[w, j] = x * (aw * g + bw * x * x * h)
 
     @numba.njit(cache=True)
+    def _basis_row(depth, sw, rw, Rw, coef, e_min, e_max, kk, off, scale, xs, G, H):  # pragma: no cover
+        """G[j] = R x g(x) and H[j] = R x³ h(x) at x = (depth[j] - sw) rw, R = Rw; 0 for x <= 0.  The point is
+        located as :func:`_locate` does - the same bucket and t bit for bit, ``scale[o]`` = 2^-(52 - kk[o]) -
+        with selects in place of its early returns, so the loop has no jumps; ``xs`` (N,) is scratch."""
+        N = G.shape[0]
+        n_b = coef.shape[1]
+        top = e_max - e_min
+        bits = xs.view(np.int64)
+        for j in range(N):
+            xs[j] = (depth[j] - sw) * rw
+        for j in range(N):
+            x = xs[j]
+            b = bits[j]
+            e = (b >> 52) - 1023
+            o = min(max(e - e_min, 0), top)
+            s = 52 - kk[o]
+            m = b & _MANT
+            i = off[o] + (m >> s)
+            t = (m & ((1 << s) - 1)) * scale[o]
+            i = 0 if e < e_min else (n_b - 1 if e > e_max else i)
+            t = 0.0 if e < e_min else (1.0 if e > e_max else t)
+            g = ((coef[3, i] * t + coef[2, i]) * t + coef[1, i]) * t + coef[0, i]
+            h = ((coef[7, i] * t + coef[6, i]) * t + coef[5, i]) * t + coef[4, i]
+            inside = x > 0.0
+            G[j] = Rw * x * g if inside else 0.0
+            H[j] = Rw * x * x * x * h if inside else 0.0
+
+    @numba.njit(cache=True)
+    def _bucket_scales(kk):  # pragma: no cover - compiled
+        """2^-(52 - kk[o]) per binade o: the t of :func:`_locate` is the mantissa's low bits times it."""
+        scale = np.empty(kk.shape[0])
+        for o in range(kk.shape[0]):
+            scale[o] = 1.0 / (1 << (52 - kk[o]))
+        return scale
+
+    @numba.njit(cache=True)
     def basis_rows(depth, shift, invr, rad, coef, e_min, e_max, kk, off, G, H):  # pragma: no cover - compiled
         """G[w, j] = R x g(x) and H[w, j] = R x³ h(x) at x = (depth[., j] - shift[w]) invr[w], R = rad[w];
         0 for x <= 0: both columns in one pass over the table.  ``depth`` has one row, or one per output row."""
         W, N = G.shape
         one = depth.shape[0] == 1
-        n_b = coef.shape[1]
-        buf = np.empty(1)
-        bi = buf.view(np.int64)
+        scale = _bucket_scales(kk)
+        xs = np.empty(N)
         for w in range(W):
-            dw = 0 if one else w
-            sw, rw, Rw = shift[w], invr[w], rad[w]
-            for j in range(N):
-                x = (depth[dw, j] - sw) * rw
-                if x <= 0.0:
-                    G[w, j] = 0.0
-                    H[w, j] = 0.0
-                    continue
-                buf[0] = x
-                i, t = _locate(bi[0], e_min, e_max, kk, off, n_b)
-                g = ((coef[3, i] * t + coef[2, i]) * t + coef[1, i]) * t + coef[0, i]
-                h = ((coef[7, i] * t + coef[6, i]) * t + coef[5, i]) * t + coef[4, i]
-                G[w, j] = x * (Rw * g)
-                H[w, j] = x * (Rw * x * x * h)
+            _basis_row(depth[0 if one else w], shift[w], invr[w], rad[w], coef, e_min, e_max, kk, off, scale, xs,
+                       G[w], H[w])
 
     @numba.njit(cache=True)
     def residual_sums(depth, y, shift, invr, a, b, base, slope, tc, c, mode, coef, e_min, e_max, kk, off,
@@ -165,46 +191,54 @@ if numba is not None:
         out[w, 3, 4] = out[w, 4, 3] = s34
         out[w, 4, 4] = s44
 
-    @numba.njit(cache=True)
-    def _white_moments(depth, y, tc, shift, invr, rad, coef, e_min, e_max, kk, off, out):  # pragma: no cover
-        """:func:`basis_moments` of mode 0 (``sum_j X_j X_jᵀ``): the sums of (y, 1, tc) alone once for all rows,
-        and per row only the points in contact and the nine sums with G or H in them."""
-        W = out.shape[0]
-        N = y.shape[0]
-        n_b = coef.shape[1]
-        buf = np.empty(1)
-        bi = buf.view(np.int64)
-        s00 = s03 = s04 = s33 = s34 = s44 = 0.0
-        for j in range(N):
-            s00 += y[j] * y[j]
-            s03 += y[j]
-            s04 += y[j] * tc[j]
-            s33 += 1.0
-            s34 += tc[j]
-            s44 += tc[j] * tc[j]
-        for w in range(W):
-            sw, rw, Rw = shift[w], invr[w], rad[w]
-            s01 = s02 = s11 = s12 = s13 = s14 = s22 = s23 = s24 = 0.0
-            for j in range(N):
-                x = (depth[0, j] - sw) * rw
-                if x > 0.0:
-                    buf[0] = x
-                    i, t = _locate(bi[0], e_min, e_max, kk, off, n_b)
-                    g = ((coef[3, i] * t + coef[2, i]) * t + coef[1, i]) * t + coef[0, i]
-                    h = ((coef[7, i] * t + coef[6, i]) * t + coef[5, i]) * t + coef[4, i]
-                    x1 = Rw * x * g
-                    x2 = Rw * x * x * x * h
-                    x0, x4 = y[j], tc[j]
-                    s01 += x0 * x1
-                    s02 += x0 * x2
-                    s11 += x1 * x1
-                    s12 += x1 * x2
-                    s13 += x1
-                    s14 += x1 * x4
-                    s22 += x2 * x2
-                    s23 += x2
-                    s24 += x2 * x4
-            _store5(out, w, s00, s01, s02, s03, s04, s11, s12, s13, s14, s22, s23, s24, s33, s34, s44)
+    @numba.njit(cache=True, fastmath={"reassoc"})
+    def _white_sums(y, tc, G, H):  # pragma: no cover - compiled
+        """The nine sums of sum_j X_j X_jᵀ, X = (y, G, H, 1, tc), with G or H in them (in any order: vectorised)."""
+        s01 = s02 = s11 = s12 = s13 = s14 = s22 = s23 = s24 = 0.0
+        for j in range(y.shape[0]):
+            x0, x1, x2, x4 = y[j], G[j], H[j], tc[j]
+            s01 += x0 * x1
+            s02 += x0 * x2
+            s11 += x1 * x1
+            s12 += x1 * x2
+            s13 += x1
+            s14 += x1 * x4
+            s22 += x2 * x2
+            s23 += x2
+            s24 += x2 * x4
+        return s01, s02, s11, s12, s13, s14, s22, s23, s24
+
+    @numba.njit(cache=True, fastmath={"reassoc"})
+    def _ar1_sums(y, tc, G, H, c):  # pragma: no cover - compiled
+        """The 15 sums of (1 - c²) X_0 X_0ᵀ + sum_{j>0} e_j e_jᵀ, e_j = X_j - c X_{j-1}, X = (y, G, H, 1, tc)."""
+        q = math.sqrt(1.0 - c * c)
+        e0, e1, e2, e3, e4 = q * y[0], q * G[0], q * H[0], q, q * tc[0]
+        s00, s01, s02, s03, s04 = e0 * e0, e0 * e1, e0 * e2, e0 * e3, e0 * e4
+        s11, s12, s13, s14 = e1 * e1, e1 * e2, e1 * e3, e1 * e4
+        s22, s23, s24 = e2 * e2, e2 * e3, e2 * e4
+        s33, s34, s44 = e3 * e3, e3 * e4, e4 * e4
+        e3 = 1.0 - c
+        for j in range(1, y.shape[0]):
+            e0 = y[j] - c * y[j - 1]
+            e1 = G[j] - c * G[j - 1]
+            e2 = H[j] - c * H[j - 1]
+            e4 = tc[j] - c * tc[j - 1]
+            s00 += e0 * e0
+            s01 += e0 * e1
+            s02 += e0 * e2
+            s03 += e0 * e3
+            s04 += e0 * e4
+            s11 += e1 * e1
+            s12 += e1 * e2
+            s13 += e1 * e3
+            s14 += e1 * e4
+            s22 += e2 * e2
+            s23 += e2 * e3
+            s24 += e2 * e4
+            s33 += e3 * e3
+            s34 += e3 * e4
+            s44 += e4 * e4
+        return s00, s01, s02, s03, s04, s11, s12, s13, s14, s22, s23, s24, s33, s34, s44
 
     @numba.njit(cache=True)
     def basis_moments(depth, y, tc, shift, invr, rad, c, mode, coef, e_min, e_max, kk, off,
@@ -214,56 +248,33 @@ if numba is not None:
         (the depth axis [m]): sum_j X_j X_jᵀ (mode 0) or the AR(1) form
         (1 - c²) X_0 X_0ᵀ + sum_j e_j e_jᵀ, e_j = X_j - c X_{j-1} (mode 2).
 
-        The basis is never stored: one pass over the data per row, scalar accumulators.
+        Per row the basis is built in two scratch columns (:func:`_basis_row`, a loop without jumps) and the
+        sums run over them as vectors (:func:`_white_sums`, :func:`_ar1_sums`; their order of addition is
+        free, so the last bits differ from a sequential sum); in mode 0 the sums of (y, 1, tc) alone are taken
+        once for all rows.  0.66x the time of one fused scalar loop per point.
         """
         W = out.shape[0]
         N = y.shape[0]
-        n_b = coef.shape[1]
-        buf = np.empty(1)
-        bi = buf.view(np.int64)
+        scale = _bucket_scales(kk)
+        xs = np.empty(N)
+        G = np.empty(N)
+        H = np.empty(N)
+        s00 = s03 = s04 = s33 = s34 = s44 = 0.0
         if mode == 0:
-            _white_moments(depth, y, tc, shift, invr, rad, coef, e_min, e_max, kk, off, out)
-            return
-        for w in range(W):
-            sw, rw, Rw = shift[w], invr[w], rad[w]
-            cw = c[w] if mode == 2 else 0.0
-            s00 = s01 = s02 = s03 = s04 = s11 = s12 = s13 = s14 = s22 = s23 = s24 = s33 = s34 = s44 = 0.0
-            p0 = p1 = p2 = p3 = p4 = 0.0
             for j in range(N):
-                x = (depth[0, j] - sw) * rw
-                x0 = y[j]
-                x1 = 0.0
-                x2 = 0.0
-                x4 = tc[j]
-                if x > 0.0:
-                    buf[0] = x
-                    i, t = _locate(bi[0], e_min, e_max, kk, off, n_b)
-                    g = ((coef[3, i] * t + coef[2, i]) * t + coef[1, i]) * t + coef[0, i]
-                    h = ((coef[7, i] * t + coef[6, i]) * t + coef[5, i]) * t + coef[4, i]
-                    x1 = Rw * x * g
-                    x2 = Rw * x * x * x * h
-                if j == 0 and mode == 2:
-                    q = math.sqrt(1.0 - cw * cw)
-                    e0, e1, e2, e3, e4 = q * x0, q * x1, q * x2, q, q * x4
-                else:
-                    e0, e1, e2 = x0 - cw * p0, x1 - cw * p1, x2 - cw * p2
-                    e3, e4 = 1.0 - cw * p3, x4 - cw * p4
-                p0, p1, p2, p3, p4 = x0, x1, x2, 1.0, x4
-                s00 += e0 * e0
-                s01 += e0 * e1
-                s02 += e0 * e2
-                s03 += e0 * e3
-                s04 += e0 * e4
-                s11 += e1 * e1
-                s12 += e1 * e2
-                s13 += e1 * e3
-                s14 += e1 * e4
-                s22 += e2 * e2
-                s23 += e2 * e3
-                s24 += e2 * e4
-                s33 += e3 * e3
-                s34 += e3 * e4
-                s44 += e4 * e4
+                s00 += y[j] * y[j]
+                s03 += y[j]
+                s04 += y[j] * tc[j]
+                s33 += 1.0
+                s34 += tc[j]
+                s44 += tc[j] * tc[j]
+        for w in range(W):
+            _basis_row(depth[0], shift[w], invr[w], rad[w], coef, e_min, e_max, kk, off, scale, xs, G, H)
+            if mode == 0:
+                s01, s02, s11, s12, s13, s14, s22, s23, s24 = _white_sums(y, tc, G, H)
+            else:
+                s00, s01, s02, s03, s04, s11, s12, s13, s14, s22, s23, s24, s33, s34, s44 = _ar1_sums(
+                    y, tc, G, H, c[w] if mode == 2 else 0.0)
             _store5(out, w, s00, s01, s02, s03, s04, s11, s12, s13, s14, s22, s23, s24, s33, s34, s44)
 
     store5 = _store5
