@@ -340,7 +340,7 @@ def test_a_grid_that_cannot_converge_stops_before_its_last_halving(monkeypatch):
     assert [h["step"] for h in a["grid"]] == [1.0, 0.5] and [h["step"] for h in b["grid"]] == [1.0, 0.5, 0.25]
     assert a["grid"][-1]["quantile_change_sd"] > gain * quadrature.QUANTILE_TOL
     assert "would not converge" in a["tried"][0] and "did not converge" in b["tried"][0]
-    assert b["evaluations"] - a["evaluations"] == b["grid"][-1]["cells"]
+    assert b["evaluations"] - a["evaluations"] == b["grid"][-1]["cells"] - b["grid"][-1]["reused"]
     assert np.allclose(short.samples("T0"), full.samples("T0"), rtol=1e-10)
 
 
@@ -475,6 +475,14 @@ def test_an_unmeasured_radius_on_the_grid_is_the_brute_force_posterior(monkeypat
     assert pruned.x.shape[0] < 0.5 * whole.x.shape[0] and 0 < pruned.pruned_mass <= quadrature.PRUNE_MASS
     (qw, sw), (qp, _) = quadrature._grid_quantiles(sm, whole, basins), quadrature._grid_quantiles(sm, pruned, basins)
     assert np.max(np.abs(qp - qw) / sw[:, None]) < 1e-4, np.max(np.abs(qp - qw) / sw[:, None])
+    # the halved grid takes the evaluations at the coarser grid's nodes from it (a quarter of its cells in two
+    # dimensions; none where the prior box cut a cell to another centre): what a fresh evaluation gives there
+    assert 0.2 < pruned.reused / pruned.x.shape[0] < 0.3, (pruned.reused, pruned.x.shape)
+    assert whole.reused == 0 and coarse.reused == 0
+    lp_f, aux_f = sm.evaluate(pruned.x)
+    np.testing.assert_allclose(pruned.lp, lp_f, rtol=1e-12, atol=0)
+    for key, val in aux_f.items():
+        np.testing.assert_allclose(pruned.aux[key], val, rtol=1e-12, atol=0, err_msg=key)
 
 
 def test_the_profile_sampler_declines_an_unmeasured_radius(monkeypatch):

@@ -57,8 +57,8 @@ from bayes_ves.noise import noise_model
 from bayes_ves.physics import _kernels
 from bayes_ves.priors.distributions import Normal
 
-__all__ = ["NUISANCE", "PARETO_K_MAX", "Z_MIN", "MarginalPosterior", "importance_ess", "integrable", "pareto_k",
-           "prior_at_means", "psis", "resample", "solve_block", "to_sample"]
+__all__ = ["NUISANCE", "PARETO_K_MAX", "Z_MIN", "MarginalPosterior", "importance_ess", "integrable",
+           "integrated_offset", "pareto_k", "prior_at_means", "psis", "resample", "solve_block", "to_sample"]
 
 _LOG2PI = math.log(2.0 * math.pi)
 #: The baseline's linear terms (offset [N], tilt [N/m]), integrated out with the amplitudes.
@@ -449,8 +449,7 @@ class MarginalPosterior:
             u[:, j] = -mu_b
         ll = -0.5 * np.einsum("wi,wij,wj->w", u, gram, u)
         if full.marginal_baseline is not None:            # the offset integrated out: Woodbury, determinant lemma
-            g1, g11 = np.einsum("wj,wj->w", gram[:, j, :], u), gram[:, j, j]
-            ll += 0.5 * g1 * g1 / (g11 + 1.0 / sd_b**2) - 0.5 * np.log1p(sd_b**2 * g11)
+            ll += integrated_offset(np.einsum("wj,wj->w", gram[:, j, :], u), gram[:, j, j], sd_b)
         ll = ll - 0.5 * logdet - 0.5 * self.depth.size * _LOG2PI
         lp[ok] += np.where(inside & np.isfinite(ll), ll, -np.inf)
         if np.isnan(lp).any():
@@ -470,6 +469,14 @@ def _gauss_legendre(n: int) -> tuple[np.ndarray, np.ndarray]:
     """Gauss-Legendre nodes (n,) on [0, 1] and their weights (n,)."""
     x, w = np.polynomial.legendre.leggauss(n)
     return 0.5 * (x + 1.0), 0.5 * w
+
+
+def integrated_offset(g1: np.ndarray, g11: np.ndarray, sd_b: float) -> np.ndarray:
+    """What integrating an offset ``b ~ N(mu_b, sd_b²)`` out of a Gaussian log-likelihood adds to it (W,):
+    with ``r`` the residual at ``b = mu_b``, ``g1 = 1ᵀ C⁻¹ r`` (W,) and ``g11 = 1ᵀ C⁻¹ 1`` (W,), the
+    covariance ``C + sd_b² 1 1ᵀ`` by Woodbury and the determinant lemma:
+    ``g1² / (2 (g11 + 1/sd_b²)) - log(1 + sd_b² g11) / 2``.  ``sd_b`` in the force's unit [N]."""
+    return 0.5 * g1 * g1 / (g11 + 1.0 / sd_b**2) - 0.5 * np.log1p(sd_b**2 * g11)
 
 
 def prior_at_means(weighted, mean: np.ndarray, sd: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:

@@ -73,7 +73,14 @@ from scipy.special import expit, gammainc, gammaincc, gammaincinv, gammaln, log_
 from bayes_ves.errors import BadNameError, BadValueError, BayesVesError
 from bayes_ves.inference._finite_differences import derivatives, stencil
 from bayes_ves.inference.importance import psis_ess, t_logpdf
-from bayes_ves.inference.marginal import NUISANCE, Z_MIN, MarginalPosterior, prior_at_means, solve_block
+from bayes_ves.inference.marginal import (
+    NUISANCE,
+    Z_MIN,
+    MarginalPosterior,
+    integrated_offset,
+    prior_at_means,
+    solve_block,
+)
 from bayes_ves.models.likelihood import physical_values
 from bayes_ves.priors.distributions import LogUniform
 from bayes_ves.priors.parameters import PARAMETERS
@@ -475,10 +482,8 @@ class ScaleMarginal:
         ll = (-0.5 * (aux["Q"][ok] + np.sum(r * r, axis=1)) / s2 - 0.5 * aux["logdet1"][ok]
               - 0.5 * n * np.log(s2) - 0.5 * n * _LOG2PI)
         if base is not None:                               # the offset integrated out: Woodbury, determinant lemma
-            sd_b = base[1]
-            g1 = np.einsum("wk,wk->w", rinv[:, :, jb], r) / s2
-            g11 = np.sum(rinv[:, :, jb] ** 2, axis=1) / s2
-            ll += 0.5 * g1 * g1 / (g11 + 1.0 / sd_b**2) - 0.5 * np.log1p(sd_b**2 * g11)
+            ll += integrated_offset(np.einsum("wk,wk->w", rinv[:, :, jb], r) / s2,
+                                    np.sum(rinv[:, :, jb] ** 2, axis=1) / s2, base[1])
         lp[ok] += np.where(np.isfinite(ll), ll, -np.inf)
         return lp
 
@@ -784,6 +789,8 @@ class _Grid:
     edge_mass: float = 0.0
     pruned_mass: float = 0.0  # at most this share of the mass lies in cells left out (``_grid``'s ``parent``)
     lattice: list = field(default_factory=list)   # per basin (n,) * P: log mass on the mesh (``_parent_log_mass``)
+    lp: np.ndarray | None = None   # (K,) the scale-marginal log density at ``x`` (what a halved grid reuses)
+    reused: int = 0                # cells whose evaluation was taken from the grid of twice the step
 
 
 def _tail_side(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -858,6 +865,47 @@ def _prune_floor(logmass: np.ndarray) -> float:
     return float(lm[min(int(np.searchsorted(cum, 1.0 - PRUNE_MASS)), lm.size - 1)])
 
 
+def _lattice_keys(owner: np.ndarray, node: np.ndarray, step: float) -> np.ndarray:
+    """One integer (K,) per cell: its basin and its mesh node counted in ``step`` (what a finer grid shares)."""
+    idx = np.rint(node / step).astype(np.int64)
+    key = owner.astype(np.int64)
+    for k in range(node.shape[1]):
+        key = key * (1 << 24) + (idx[:, k] + (1 << 23))
+    return key
+
+
+def _evaluate_reusing(sm: ScaleMarginal, z: np.ndarray, x: np.ndarray, owner: np.ndarray, node: np.ndarray,
+                      step: float, parent: _Grid | None) -> tuple[np.ndarray, dict, int]:
+    """:meth:`ScaleMarginal.evaluate` at the cells' points ``x`` (K, P), taking from ``parent`` (the grid of twice
+    the step, the same basins and frames) the rows evaluated at the very same point: the halved mesh holds the
+    coarser one's nodes, so 1/2^P of its cells lie where the parent's did (a cell the prior box cuts is
+    evaluated at its own cut centre, and is taken only where that centre is the parent's, bit for bit).
+    ``x`` of the taken rows is set to the parent's (the same point, the same bits).  Returns the log density
+    (K,), the rows' ``aux`` and the number of rows taken."""
+    if parent is None or parent.lp is None or x.shape[0] == 0:
+        return (*sm.evaluate(x), 0)
+    mine = _lattice_keys(owner, node, step)
+    theirs = _lattice_keys(parent.owner, parent.node, step)
+    order = np.argsort(theirs, kind="stable")
+    pos = np.minimum(np.searchsorted(theirs[order], mine), order.size - 1)
+    src = order[pos]
+    same = (theirs[src] == mine) & np.all(parent.z[src] == z, axis=1)
+    if not same.any():
+        return (*sm.evaluate(x), 0)
+    fresh = np.flatnonzero(~same)
+    lp_new, aux_new = sm.evaluate(x[fresh])
+    taken = src[same]
+    lp = np.empty(x.shape[0])
+    lp[fresh], lp[same] = lp_new, parent.lp[taken]
+    aux = {}
+    for key, val in aux_new.items():
+        full = np.empty((x.shape[0], *val.shape[1:]), dtype=val.dtype)
+        full[fresh], full[same] = val, parent.aux[key][taken]
+        aux[key] = full
+    x[same] = parent.x[taken]
+    return lp, aux, int(taken.size)
+
+
 def _grid(sm: ScaleMarginal, basins: list[_Basin], step: float, width: float, parent: _Grid | None = None) -> _Grid:
     """The cells of ``step`` (in each basin's whitened sd) over ``± width`` around each basin, cut to the prior
     box, evaluated.  With ``parent`` (the grid of twice the step) only the cells beside the parent cells that hold
@@ -890,12 +938,12 @@ def _grid(sm: ScaleMarginal, basins: list[_Basin], step: float, width: float, pa
             parts[key].append(val)
     z, x, owner, base, node, a, b = (np.concatenate(parts[key]) for key in ("z", "x", "owner", "base", "node",
                                                                           "a", "b"))
-    lp, aux = sm.evaluate(x)
+    lp, aux, reused = _evaluate_reusing(sm, z, x, owner, node, step, parent)
     logmass = lp + base
     edge = np.any(np.abs(node) >= width - 1e-9, axis=1)
     total = logsumexp(logmass) if np.any(np.isfinite(logmass)) else -np.inf
     edge_mass = float(np.exp(logsumexp(logmass[edge]) - total)) if np.any(np.isfinite(logmass[edge])) else 0.0
-    g = _Grid(step, width, z, x, owner, logmass, aux, node, a, b, edge_mass=edge_mass)
+    g = _Grid(step, width, z, x, owner, logmass, aux, node, a, b, edge_mass=edge_mass, lp=lp, reused=reused)
     # per basin its cells' log mass on the mesh: -inf where a cell of its own was left out or lies outside the box,
     # +inf at another basin's nodes (what a finer grid's pruning judges by)
     start = 0
@@ -1746,7 +1794,7 @@ def _by_grid(sm, basins, rng, n_draws, tol, rec) -> Outcome:
     for i, step in enumerate(steps):
         for _ in range(4):
             g = _grid(sm, basins, step, width, parent)
-            rec["evaluations"] += int(g.x.shape[0])
+            rec["evaluations"] += int(g.x.shape[0]) - g.reused
             if g.edge_mass < 1e-6 or width > 20:
                 break
             width *= 1.5
@@ -1755,7 +1803,7 @@ def _by_grid(sm, basins, rng, n_draws, tol, rec) -> Outcome:
         q, sd = _grid_quantiles(sm, g, basins)
         if prev is not None:
             err = float(np.max(np.abs(q - prev) / np.maximum(sd, 1e-300)[:, None]))
-            history.append({"step": step, "cells": int(g.x.shape[0]), "quantile_change_sd": err,
+            history.append({"step": step, "cells": int(g.x.shape[0]), "reused": g.reused, "quantile_change_sd": err,
                             "pruned_mass": g.pruned_mass})
             if err < tol:
                 break
@@ -1766,7 +1814,7 @@ def _by_grid(sm, basins, rng, n_draws, tol, rec) -> Outcome:
                            f"reach the limit ({tol:g} sd), more than the {GRID_GAIN:g}-fold a converging grid shows")
                 break
         else:
-            history.append({"step": step, "cells": int(g.x.shape[0]), "quantile_change_sd": None})
+            history.append({"step": step, "cells": int(g.x.shape[0]), "reused": g.reused, "quantile_change_sd": None})
         prev, parent = q, g
     rec.update({"grid": history, "grid_width_sd": width, "edge_mass": g.edge_mass,
                 "quantile_error_sd": history[-1]["quantile_change_sd"]})
