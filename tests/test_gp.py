@@ -11,6 +11,7 @@ pytest.importorskip("celerite2", reason="the Gaussian-process noise model needs 
 
 from bayes_ves import Cone, fit
 from bayes_ves.curves.simulate import simulate_curve
+from bayes_ves.errors import BadValueError
 from bayes_ves.inference.checks import lag1
 from bayes_ves.inference.default_priors import default_priors
 from bayes_ves.models.likelihood import LogPosterior
@@ -96,6 +97,26 @@ def test_sample_has_the_model_covariance():
         C = draws.T @ draws / draws.shape[0]
         # standard error of a covariance entry: sqrt((K_ii K_jj + K_ij²) / n) <= sqrt(2/n) K_00 = 0.7 %
         assert np.max(np.abs(C - K)) < 6 * math.sqrt(2 / 40000) * np.max(np.diag(K))
+
+
+@pytest.mark.parametrize("ripple", [False, True])
+def test_compiled_sample_is_celerite2s(ripple):
+    """The fused draw (factorization and L z in one numba pass) gives celerite2's draws from the same normals,
+    over rows of different parameters; a covariance that does not factor is an error naming its row."""
+    from bayes_ves import compiled
+    if not compiled.INSTALLED:
+        pytest.skip("numba not installed: celerite2 only")
+    gp = GPNoise(_depth(300, seed=5), ripple=ripple)
+    rng = np.random.default_rng(8)
+    v = {k: a[:1] * np.exp(0.3 * rng.standard_normal(6)) for k, a in PARAMS.items()}
+    fast = gp.sample(v, np.random.default_rng(2))
+    with compiled.disabled():
+        slow = gp.sample(v, np.random.default_rng(2))
+    scale = np.sqrt(np.mean(slow**2, axis=1, keepdims=True))
+    np.testing.assert_allclose(fast / scale, slow / scale, rtol=0, atol=1e-9)
+    bad = {**v, "gp_sigma": np.where(np.arange(6) == 4, np.nan, v["gp_sigma"])}
+    with pytest.raises(BadValueError, match="row 4"):
+        gp.sample(bad, np.random.default_rng(2))
 
 
 def test_offset_is_integrated_out_exactly():

@@ -33,7 +33,7 @@ from bayes_ves.compiled import numba
 if numba is not None:
     from bayes_ves.physics._kernels import _basis_row, _bucket_scales, _store5
 
-__all__ = ["celerite_gram", "celerite_loglike", "matern_basis_gram"]
+__all__ = ["celerite_gram", "celerite_loglike", "celerite_sample", "matern_basis_gram"]
 
 celerite_loglike = None
 
@@ -141,6 +141,105 @@ if numba is not None:              # the one numba switch of the package: bayes_
                 dprev = dn
                 zprev = z
             out[w] = -0.5 * (quad + logdet + n * log2pi) if ok else -np.inf
+
+
+celerite_sample = None
+
+if numba is not None:
+    @numba.njit(cache=True, error_model="numpy")
+    def celerite_sample(t, ac, bc, cc, dc, eps, out):  # pragma: no cover - compiled
+        """out[w] = L D^(1/2) eps[w], a draw of N(0, I + K_w) for rows w: the factorization of
+        :func:`celerite_loglike` (K = L D Lᵀ, L unit lower triangular) and celerite2's ``matmul_lower``,
+        ``y_n = z_n + U_n f_n``, ``f_n = P_n (f_{n-1} + W_{n-1} z_{n-1})``, ``z = D^(1/2) eps``, in one pass.
+
+        t (N,) sorted; ac, bc, cc, dc (W, Jc) complex-term coefficients; eps (W, N) standard normals.
+        Returns the first row whose factorization failed (d_n <= 0), or -1.
+        """
+        nw, n = eps.shape
+        jc = ac.shape[1]
+        J = 2 * jc
+        dtmax = 0.0
+        for i in range(1, n):
+            dtmax = max(dtmax, t[i] - t[i - 1])
+        cs_ = np.empty(jc)
+        sn_ = np.empty(jc)
+        rot = np.empty(jc, dtype=np.bool_)
+        S = np.empty((J, J))
+        U = np.empty(J)
+        V = np.empty(J)
+        Wp = np.empty(J)
+        f = np.empty(J)
+        tmp = np.empty(J)
+        p = np.empty(J)
+        c = np.empty(J)
+        for w in range(nw):
+            asum = 1.0
+            for j in range(jc):
+                asum += ac[w, j]
+                c[2 * j] = cc[w, j]
+                c[2 * j + 1] = cc[w, j]
+            S[:, :] = 0.0
+            f[:] = 0.0
+            for j in range(jc):
+                cs = math.cos(dc[w, j] * t[0])
+                sn = math.sin(dc[w, j] * t[0])
+                V[2 * j] = cs
+                V[2 * j + 1] = sn
+                cs_[j] = cs
+                sn_[j] = sn
+                rot[j] = abs(dc[w, j]) * dtmax < 1e-3
+            dprev = asum
+            if not dprev > 0.0:
+                return w
+            for k in range(J):
+                Wp[k] = V[k] / dprev
+            zprev = math.sqrt(dprev) * eps[w, 0]
+            out[w, 0] = zprev
+            for i in range(1, n):
+                dt = t[i] - t[i - 1]
+                for j in range(jc):
+                    e = math.exp(-c[2 * j] * dt)
+                    p[2 * j] = e
+                    p[2 * j + 1] = e
+                    if rot[j]:
+                        x = dc[w, j] * dt
+                        x2 = x * x
+                        cd = 1.0 - x2 * (0.5 - x2 / 24.0)
+                        sd = x * (1.0 - x2 * (1.0 / 6.0 - x2 / 120.0))
+                        cs = cs_[j] * cd - sn_[j] * sd
+                        sn = sn_[j] * cd + cs_[j] * sd
+                    else:
+                        arg = dc[w, j] * t[i]
+                        cs = math.cos(arg)
+                        sn = math.sin(arg)
+                    cs_[j] = cs
+                    sn_[j] = sn
+                    U[2 * j] = ac[w, j] * cs + bc[w, j] * sn
+                    U[2 * j + 1] = ac[w, j] * sn - bc[w, j] * cs
+                    V[2 * j] = cs
+                    V[2 * j + 1] = sn
+                for k in range(J):
+                    f[k] = p[k] * (f[k] + Wp[k] * zprev)
+                    for m in range(J):
+                        S[k, m] = p[k] * p[m] * (S[k, m] + dprev * Wp[k] * Wp[m])
+                dn = asum
+                for k in range(J):
+                    s = 0.0
+                    for m in range(J):
+                        s += S[k, m] * U[m]
+                    tmp[k] = s
+                    dn -= U[k] * s
+                if not dn > 0.0:
+                    return w
+                z = math.sqrt(dn) * eps[w, i]
+                y = z
+                for k in range(J):
+                    y += U[k] * f[k]
+                    Wp[k] = (V[k] - tmp[k]) / dn
+                out[w, i] = y
+                dprev = dn
+                zprev = z
+        return -1
 
 
 celerite_gram = None

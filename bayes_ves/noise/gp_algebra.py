@@ -302,12 +302,25 @@ class GPNoise:
         return out
 
     def sample(self, v: dict, rng: np.random.Generator) -> np.ndarray:
-        """Noise draws (white plus GP, no offset) [N] for each parameter row, shape (W, N), curve order."""
+        """Noise draws (white plus GP, no offset) [N] for each parameter row, shape (W, N), curve order: with numba
+        in one fused pass per row (:func:`bayes_ves.noise._gp_kernel.celerite_sample`), else by celerite2's
+        factor and ``matmul_lower``; the same normals either way (row by row)."""
         from celerite2 import driver
 
         sig = np.asarray(v["sigma"], dtype=float)
         out = np.empty((sig.size, self.n))
         coef = self._coefficients(v, offset=False)
+        if compiled.enabled():
+            from bayes_ves.noise import _gp_kernel
+
+            # the same normals in the same order as the loop below (row by row), the same algebra in one pass
+            eps = rng.standard_normal((sig.size, self.n))
+            bad = _gp_kernel.celerite_sample(self.t, *coef, eps, out)
+            if bad >= 0:
+                self.n_failed += 1
+                raise BadValueError(f"the GP covariance of row {bad} is numerically not positive definite")
+            out *= sig[:, None]
+            return out[:, self.inverse]
         for k in range(sig.size):
             fac = self._factor(coef, k)
             if fac is None:
