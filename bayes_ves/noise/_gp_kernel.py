@@ -18,8 +18,10 @@ without numba (which path runs is decided in :mod:`bayes_ves.compiled`).
 For the integrated-out amplitudes (:mod:`bayes_ves.inference.marginal`), :func:`celerite_gram` carries
 the recursion for M columns, and :func:`matern_basis_gram` is its form for the one Matérn term
 of ``noise="gp"`` with the columns (y, G, H, 1): the basis is evaluated from the forward
-model's table inside the loop and the whole state lives in scalars (3.2x faster than building
-the columns and calling :func:`celerite_gram`; 47 ns per point and row).
+model's table row by row and the whole state lives in scalars (3.2x faster than building
+the columns and calling :func:`celerite_gram`; 47 ns per point and row when written, 32 ns over
+the 7800 rows of a real-like fit since it keeps what rows at one length, and at one length and
+amplitude, share).  :func:`celerite_sample` draws the noise the same way (the predictive's data).
 """
 
 from __future__ import annotations
