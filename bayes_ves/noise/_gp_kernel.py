@@ -38,19 +38,25 @@ if numba is not None:
 __all__ = ["celerite_gram", "celerite_loglike", "celerite_sample", "matern_basis_gram"]
 
 celerite_loglike = None
+celerite_sample = None
 
 if numba is not None:              # the one numba switch of the package: bayes_ves.compiled
 
-    @numba.njit(cache=True)
-    def celerite_loglike(t, y, ac, bc, cc, dc, out):  # pragma: no cover - compiled
-        """out[w] = log N(y[w] | 0, I + K_w) for rows w; -inf where the factorization fails.
+    @numba.njit(cache=True, error_model="numpy")
+    def _celerite_pass(t, x, ac, bc, cc, dc, solve, ll, out):  # pragma: no cover - compiled
+        """The celerite factorization of I + K_w (K = L D Lᵀ, L unit lower triangular) streamed row by row,
+        with one of two products along it, both through ``f_n = P_n (f_{n-1} + W_{n-1} z_{n-1})``:
 
-        t (N,) sorted; y (W, N); ac, bc, cc, dc (W, Jc) complex-term coefficients.
-        A term whose phase step d Δt stays below 1e-3 (the Matérn term always) advances
-        cos/sin by rotation with Taylor-series step factors
-        instead of two trigonometric calls per point (error < 1e-20 per step).
+        * ``solve``: z = L⁻¹ x[w] (celerite2's ``solve_lower``, ``z_n = x_n - U_n f_n``) and
+          ll[w] = log N(x[w] | 0, I + K_w); -inf where the factorization fails;
+        * else: out[w] = L D^(1/2) x[w] (``z = D^(1/2) x``, celerite2's ``matmul_lower``,
+          ``out_n = z_n + U_n f_n``), a draw of N(0, I + K_w) from standard normals x; the first row whose
+          factorization fails is returned (-1 if none).
+
+        A term whose phase step d Δt stays below 1e-3 (the Matérn term always) advances cos/sin by rotation
+        with Taylor-series step factors instead of two trigonometric calls per point (error < 1e-20 per step).
         """
-        nw, n = y.shape
+        nw, n = x.shape
         jc = ac.shape[1]
         J = 2 * jc
         dtmax = 0.0
@@ -87,13 +93,20 @@ if numba is not None:              # the one numba switch of the package: bayes_
                 rot[j] = abs(dc[w, j]) * dtmax < 1e-3
             dprev = asum
             if not dprev > 0.0:
-                out[w] = -np.inf
+                if not solve:
+                    return w
+                ll[w] = -np.inf
                 continue
             for k in range(J):
                 Wp[k] = V[k] / dprev
-            zprev = y[w, 0]
-            quad = zprev * zprev / dprev
-            logdet = math.log(dprev)
+            if solve:
+                zprev = x[w, 0]
+                quad = zprev * zprev / dprev
+                logdet = math.log(dprev)
+            else:
+                zprev = math.sqrt(dprev) * x[w, 0]
+                out[w, 0] = zprev
+                quad = logdet = 0.0
             ok = True
             for i in range(1, n):
                 dt = t[i] - t[i - 1]
@@ -102,10 +115,10 @@ if numba is not None:              # the one numba switch of the package: bayes_
                     p[2 * j] = e
                     p[2 * j + 1] = e
                     if rot[j]:
-                        x = dc[w, j] * dt
-                        x2 = x * x
+                        xx = dc[w, j] * dt
+                        x2 = xx * xx
                         cd = 1.0 - x2 * (0.5 - x2 / 24.0)
-                        sd = x * (1.0 - x2 * (1.0 / 6.0 - x2 / 120.0))
+                        sd = xx * (1.0 - x2 * (1.0 / 6.0 - x2 / 120.0))
                         cs = cs_[j] * cd - sn_[j] * sd
                         sn = sn_[j] * cd + cs_[j] * sd
                     else:
@@ -134,114 +147,46 @@ if numba is not None:              # the one numba switch of the package: bayes_
                 if not dn > 0.0:
                     ok = False
                     break
-                z = y[w, i]
-                for k in range(J):
-                    z -= U[k] * f[k]
-                    Wp[k] = (V[k] - tmp[k]) / dn
-                quad += z * z / dn
-                logdet += math.log(dn)
+                if solve:
+                    z = x[w, i]
+                    for k in range(J):
+                        z -= U[k] * f[k]
+                        Wp[k] = (V[k] - tmp[k]) / dn
+                    quad += z * z / dn
+                    logdet += math.log(dn)
+                else:
+                    z = math.sqrt(dn) * x[w, i]
+                    yv = z
+                    for k in range(J):
+                        yv += U[k] * f[k]
+                        Wp[k] = (V[k] - tmp[k]) / dn
+                    out[w, i] = yv
                 dprev = dn
                 zprev = z
-            out[w] = -0.5 * (quad + logdet + n * log2pi) if ok else -np.inf
+            if not solve:
+                if not ok:
+                    return w
+                continue
+            ll[w] = -0.5 * (quad + logdet + n * log2pi) if ok else -np.inf
+        return -1
 
+    @numba.njit(cache=True)
+    def celerite_loglike(t, y, ac, bc, cc, dc, out):  # pragma: no cover - compiled
+        """out[w] = log N(y[w] | 0, I + K_w) for rows w; -inf where the factorization fails.
 
-celerite_sample = None
+        t (N,) sorted; y (W, N); ac, bc, cc, dc (W, Jc) complex-term coefficients (:func:`_celerite_pass`).
+        """
+        _celerite_pass(t, y, ac, bc, cc, dc, True, out, np.empty((0, 0)))
 
-if numba is not None:
-    @numba.njit(cache=True, error_model="numpy")
+    @numba.njit(cache=True)
     def celerite_sample(t, ac, bc, cc, dc, eps, out):  # pragma: no cover - compiled
-        """out[w] = L D^(1/2) eps[w], a draw of N(0, I + K_w) for rows w: the factorization of
-        :func:`celerite_loglike` (K = L D Lᵀ, L unit lower triangular) and celerite2's ``matmul_lower``,
-        ``y_n = z_n + U_n f_n``, ``f_n = P_n (f_{n-1} + W_{n-1} z_{n-1})``, ``z = D^(1/2) eps``, in one pass.
+        """out[w] = L D^(1/2) eps[w], a draw of N(0, I + K_w) for rows w (K = L D Lᵀ; :func:`_celerite_pass`:
+        the factorization of :func:`celerite_loglike` and celerite2's ``matmul_lower`` in one pass).
 
         t (N,) sorted; ac, bc, cc, dc (W, Jc) complex-term coefficients; eps (W, N) standard normals.
         Returns the first row whose factorization failed (d_n <= 0), or -1.
         """
-        nw, n = eps.shape
-        jc = ac.shape[1]
-        J = 2 * jc
-        dtmax = 0.0
-        for i in range(1, n):
-            dtmax = max(dtmax, t[i] - t[i - 1])
-        cs_ = np.empty(jc)
-        sn_ = np.empty(jc)
-        rot = np.empty(jc, dtype=np.bool_)
-        S = np.empty((J, J))
-        U = np.empty(J)
-        V = np.empty(J)
-        Wp = np.empty(J)
-        f = np.empty(J)
-        tmp = np.empty(J)
-        p = np.empty(J)
-        c = np.empty(J)
-        for w in range(nw):
-            asum = 1.0
-            for j in range(jc):
-                asum += ac[w, j]
-                c[2 * j] = cc[w, j]
-                c[2 * j + 1] = cc[w, j]
-            S[:, :] = 0.0
-            f[:] = 0.0
-            for j in range(jc):
-                cs = math.cos(dc[w, j] * t[0])
-                sn = math.sin(dc[w, j] * t[0])
-                V[2 * j] = cs
-                V[2 * j + 1] = sn
-                cs_[j] = cs
-                sn_[j] = sn
-                rot[j] = abs(dc[w, j]) * dtmax < 1e-3
-            dprev = asum
-            if not dprev > 0.0:
-                return w
-            for k in range(J):
-                Wp[k] = V[k] / dprev
-            zprev = math.sqrt(dprev) * eps[w, 0]
-            out[w, 0] = zprev
-            for i in range(1, n):
-                dt = t[i] - t[i - 1]
-                for j in range(jc):
-                    e = math.exp(-c[2 * j] * dt)
-                    p[2 * j] = e
-                    p[2 * j + 1] = e
-                    if rot[j]:
-                        x = dc[w, j] * dt
-                        x2 = x * x
-                        cd = 1.0 - x2 * (0.5 - x2 / 24.0)
-                        sd = x * (1.0 - x2 * (1.0 / 6.0 - x2 / 120.0))
-                        cs = cs_[j] * cd - sn_[j] * sd
-                        sn = sn_[j] * cd + cs_[j] * sd
-                    else:
-                        arg = dc[w, j] * t[i]
-                        cs = math.cos(arg)
-                        sn = math.sin(arg)
-                    cs_[j] = cs
-                    sn_[j] = sn
-                    U[2 * j] = ac[w, j] * cs + bc[w, j] * sn
-                    U[2 * j + 1] = ac[w, j] * sn - bc[w, j] * cs
-                    V[2 * j] = cs
-                    V[2 * j + 1] = sn
-                for k in range(J):
-                    f[k] = p[k] * (f[k] + Wp[k] * zprev)
-                    for m in range(J):
-                        S[k, m] = p[k] * p[m] * (S[k, m] + dprev * Wp[k] * Wp[m])
-                dn = asum
-                for k in range(J):
-                    s = 0.0
-                    for m in range(J):
-                        s += S[k, m] * U[m]
-                    tmp[k] = s
-                    dn -= U[k] * s
-                if not dn > 0.0:
-                    return w
-                z = math.sqrt(dn) * eps[w, i]
-                y = z
-                for k in range(J):
-                    y += U[k] * f[k]
-                    Wp[k] = (V[k] - tmp[k]) / dn
-                out[w, i] = y
-                dprev = dn
-                zprev = z
-        return -1
+        return _celerite_pass(t, eps, ac, bc, cc, dc, False, np.empty(0), out)
 
 
 celerite_gram = None
