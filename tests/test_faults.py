@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from bayes_ves.batch.folder import _TMP_PATTERN, read_manifest
+from bayes_ves.batch.folder import is_our_temporary, read_manifest
 from bayes_ves.batch.run import fit_many
 from bayes_ves.curves.curve import ForceCurve
 from bayes_ves.curves.simulate import simulate_curve
@@ -122,8 +122,7 @@ def test_two_batches_into_one_folder_keep_both(tmp_path):
 
 def _ours(folder):
     """The temporaries of our protocol in ``folder`` (atomic writes' files, run markers)."""
-    return sorted(p.name for p in Path(folder).iterdir()
-                  if p.name.startswith(".") and (_TMP_PATTERN.match(p.name) or p.name.endswith(".running")))
+    return sorted(p.name for p in Path(folder).iterdir() if is_our_temporary(p.name))
 
 
 def test_sigkill_midway_then_rerun_completes(tmp_path):

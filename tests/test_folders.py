@@ -6,11 +6,12 @@ temporary-looking name; ``inspect`` writes into --out, ``simulate`` does not ove
 """
 
 import os
+import time
 
 import numpy as np
 import pytest
 
-from bayes_ves.batch.folder import assign_names, read_manifest, stored_input
+from bayes_ves.batch.folder import assign_names, clean_stale_temporaries, is_our_temporary, read_manifest, stored_input
 from bayes_ves.batch.run import INLINE, fit_many
 from bayes_ves.cli import main
 from bayes_ves.curves.text import save_text
@@ -187,3 +188,18 @@ def test_an_interrupt_records_the_results_written(tmp_path, two, monkeypatch):
     assert np.isfinite(float(rows["c0"]["K_A_sd"]))
     assert not list((tmp_path / "o").glob(".*.running"))
     assert os.path.exists(tmp_path / "o" / "c0.nc")
+
+
+def test_only_our_temporaries_are_cleaned(tmp_path):
+    """The stale-file sweep takes atomic writes' temporaries and run markers, never a user's own hidden
+    files or results."""
+    ours = [".c0.nc.ab3_k9Zq.tmp", ".c1.running"]
+    theirs = [".notes.tmp", ".c0.nc.short.tmp", "c0.running", ".hidden", "c0.nc", "tmp.nc.ab3_k9Zq.tmp"]
+    for name in ours + theirs:
+        (tmp_path / name).write_text("x")
+    assert [n for n in ours + theirs if is_our_temporary(n)] == ours
+    removed = clean_stale_temporaries(tmp_path, before=time.time() + 60)
+    assert sorted(p.name for p in removed) == sorted(ours)
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(theirs)
+    (tmp_path / ours[0]).write_text("fresh")            # younger than the cut-off: kept
+    assert clean_stale_temporaries(tmp_path, before=time.time() - 60) == []

@@ -82,6 +82,7 @@ __all__ = [
     "clean_stale_temporaries",
     "folder_lock",
     "input_parents",
+    "is_our_temporary",
     "manifest_numbers",
     "map_name",
     "read_manifest",
@@ -394,6 +395,12 @@ def folder_lock(out_dir: str | Path, *, clean: bool = True):
         fh.close()
 
 
+def is_our_temporary(name: str) -> bool:
+    """Whether a file name in an output folder is one of our temporaries: an atomic write's
+    ``.<name>.<random>.tmp`` or a run marker ``.<name>.running`` (a user's own hidden files are not)."""
+    return name.startswith(".") and bool(_TMP_PATTERN.match(name) or name.endswith(".running"))
+
+
 def clean_stale_temporaries(out_dir: str | Path, *, before: float) -> list[Path]:
     """Remove our temporary files (``.<name>.<random>.tmp``, run markers) older than ``before`` (epoch s).
 
@@ -401,10 +408,8 @@ def clean_stale_temporaries(out_dir: str | Path, *, before: float) -> list[Path]
     """
     removed = []
     for p in Path(out_dir).iterdir():
-        name = p.name
-        ours = (_TMP_PATTERN.match(name) or name.endswith(".running")) and name.startswith(".")
         try:
-            if ours and p.is_file() and p.stat().st_mtime < before:
+            if is_our_temporary(p.name) and p.is_file() and p.stat().st_mtime < before:
                 p.unlink()
                 removed.append(p)
         except OSError:
