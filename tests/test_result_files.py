@@ -188,3 +188,38 @@ def test_a_file_written_before_the_subpackages_reads_back(tmp_path):
     plt.close(fig)
     again = bv.load_result(r.to_netcdf(tmp_path / "again.nc"))
     np.testing.assert_array_equal(again.summary.values, r.summary.values)
+
+
+@pytest.mark.parametrize("with_lp", [True, False])
+def test_the_fits_groups_are_the_ones_arviz_makes(with_lp):
+    """The stored groups, built with xarray directly, are what ``arviz_base.from_dict`` makes of the same arrays
+    (values, dims, coordinates, dtypes, attributes but the creation time), with 32 chains of fewer draws too."""
+    import arviz_base as azb
+    import xarray as xr
+
+    from bayes_ves.inference.posterior import _datatree, _lp_group
+
+    from support import small_curve
+
+    curve = small_curve(3)
+    rng = np.random.default_rng(0)
+    post = {name: rng.standard_normal((32, 5)) for name in ("T0", "K_A", "d0", "sigma")}
+    lp = rng.standard_normal((32, 5))
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message="Found chain dimension to be longer")
+        ref = azb.from_dict({"posterior": post, **({"sample_stats": {"lp": lp}} if with_lp else {}),
+                             "observed_data": {"force": curve.force}, "constant_data": {"depth": curve.depth}},
+                            dims={"force": ["obs"], "depth": ["obs"]}, coords={"obs": np.arange(curve.n_points)})
+    ours = _datatree(post, lp if with_lp else None, curve)
+    if not with_lp:
+        ours["sample_stats"] = _lp_group(lp)
+        with warnings.catch_warnings():
+            warnings.filterwarnings("ignore", message="Found chain dimension to be longer")
+            ref["sample_stats"] = azb.from_dict({"sample_stats": {"lp": lp}})["sample_stats"]
+    assert sorted(ours.children) == sorted(ref.children)
+    for group in ref.children:
+        a, b = ours[group].to_dataset(), ref[group].to_dataset()
+        assert a.attrs.pop("created_at") and b.attrs.pop("created_at")
+        xr.testing.assert_identical(a, b)
+        for name in b.variables:
+            assert a[name].dtype == b[name].dtype and a[name].dims == b[name].dims

@@ -9,15 +9,15 @@ least-squares baseline of residuals, and :func:`d0_grid` the offsets to scan.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from bayes_ves.errors import BadValueError
 from bayes_ves.priors.distributions import Normal, Uniform
 
-__all__ = ["ContactBasis", "ContactScan", "baseline_columns", "baseline_fit", "contact_basis", "d0_grid", "nnls2",
-           "scan_contact"]
+__all__ = ["ContactBasis", "ContactScan", "NnlsMoments", "baseline_columns", "baseline_fit", "contact_basis", "d0_grid",
+           "nnls2", "nnls2_moments", "nnls2_solve", "scan_contact"]
 
 
 def baseline_columns(priors, depth: np.ndarray) -> np.ndarray | None:
@@ -40,22 +40,37 @@ def baseline_fit(resid: np.ndarray, priors, depth: np.ndarray) -> dict[str, floa
     return {n: float(c) for n, c in zip(names, coef, strict=True)}
 
 
-def nnls2(G, H, y, baseline):
-    """Row-wise min ||y - X beta - a G - c H||² over a, c >= 0 and free beta; (K, N) inputs.
+@dataclass(frozen=True)
+class NnlsMoments:
+    """What :func:`nnls2` needs of its columns whatever the data: the inner products of G and H (K,) with the
+    baseline profiled out, and an orthonormal basis Q (N, m) of the baseline's columns (None for none)."""
 
-    ``baseline``: the baseline's columns X (N, m) (:func:`baseline_columns`), None for none; True is
-    the offset alone (a column of ones), False none.  The baseline is profiled out with the projection
-    P = I - QQᵀ (Q an orthonormal basis of its columns): the data are projected, and the columns' inner
-    products corrected (u·Pv = u·v - (Qᵀu)·(Qᵀv)) without forming the projected (K, N) arrays."""
+    Sgg: np.ndarray
+    Shh: np.ndarray
+    Sgh: np.ndarray
+    Q: np.ndarray | None
+
+
+def nnls2_moments(G, H, baseline) -> NnlsMoments:
+    """The data-free part of :func:`nnls2` (same arguments but ``y``): computed once, it serves every
+    data vector fitted with the same columns (the signal checks fit a curve, its negation and the start)."""
     if baseline is True:
-        baseline = np.ones((y.size, 1))
+        baseline = np.ones((G.shape[1], 1))
     Sgg, Shh, Sgh = np.einsum("kn,kn->k", G, G), np.einsum("kn,kn->k", H, H), np.einsum("kn,kn->k", G, H)
+    Q = None
     if baseline is not None and baseline is not False:
         Q, _ = np.linalg.qr(np.asarray(baseline, dtype=float))
-        y = y - Q @ (Q.T @ y)                                  # the data projected (G·Py = PG·Py: exact)
         gq, hq = G @ Q, H @ Q                                  # (K, m)
         Sgg, Shh, Sgh = Sgg - np.einsum("km,km->k", gq, gq), Shh - np.einsum("km,km->k", hq, hq), \
             Sgh - np.einsum("km,km->k", gq, hq)
+    return NnlsMoments(Sgg, Shh, Sgh, Q)
+
+
+def nnls2_solve(m: NnlsMoments, G, H, y):
+    """:func:`nnls2` of ``y`` (N,) from the columns' moments ``m`` (:func:`nnls2_moments` of G, H)."""
+    Sgg, Shh, Sgh = m.Sgg, m.Shh, m.Sgh
+    if m.Q is not None:
+        y = y - m.Q @ (m.Q.T @ y)                              # the data projected (G·Py = PG·Py: exact)
     Sgy, Shy, Syy = G @ y, H @ y, float(y @ y)
     det = Sgg * Shh - Sgh**2
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -72,6 +87,17 @@ def nnls2(G, H, y, baseline):
     C = np.choose(choice, [np.where(both, c, 0), np.zeros_like(c1), c1])
     sse = np.choose(choice, [sse_both, sse_a, sse_c])
     return A, C, np.maximum(sse, 0.0)
+
+
+def nnls2(G, H, y, baseline):
+    """Row-wise min ||y - X beta - a G - c H||² over a, c >= 0 and free beta; (K, N) inputs.
+
+    ``baseline``: the baseline's columns X (N, m) (:func:`baseline_columns`), None for none; True is
+    the offset alone (a column of ones), False none.  The baseline is profiled out with the projection
+    P = I - QQᵀ (Q an orthonormal basis of its columns): the data are projected, and the columns' inner
+    products corrected (u·Pv = u·v - (Qᵀu)·(Qᵀv)) without forming the projected (K, N) arrays.
+    :func:`nnls2_moments` and :func:`nnls2_solve` are its two halves, for many ``y`` on the same columns."""
+    return nnls2_solve(nnls2_moments(G, H, baseline), G, H, y)
 
 
 def d0_grid(prior, n: int = 241) -> np.ndarray:
@@ -115,6 +141,15 @@ class ContactBasis:
     G: np.ndarray
     H: np.ndarray
     n_amplitudes: int
+    _moments: dict = field(default_factory=dict, compare=False, repr=False)
+
+    def moments(self, baseline: np.ndarray | None) -> NnlsMoments:
+        """:func:`nnls2_moments` of the columns with the baseline's columns ``baseline`` (N, m) or None,
+        computed once per baseline."""
+        key = None if baseline is None else (baseline.shape, np.ascontiguousarray(baseline).tobytes())
+        if key not in self._moments:
+            self._moments[key] = nnls2_moments(self.G, self.H, baseline)
+        return self._moments[key]
 
 
 def contact_basis(force_model, priors, depth: np.ndarray) -> ContactBasis:
@@ -145,5 +180,5 @@ def scan_contact(force_model, priors, depth: np.ndarray, force: np.ndarray, *,
     Raises BadValueError when every offset puts the curve beyond the model's domain.
     """
     b = contact_basis(force_model, priors, depth) if basis is None else basis
-    a, c, sse = nnls2(b.G, b.H, force, baseline_columns(priors, depth))
+    a, c, sse = nnls2_solve(b.moments(baseline_columns(priors, depth)), b.G, b.H, force)
     return ContactScan(d0=b.d0, geometry=b.geometry, G=b.G, H=b.H, a=a, c=c, sse=sse, n_amplitudes=b.n_amplitudes)

@@ -83,9 +83,6 @@ def build_result(curve, lpost: LogPosterior, spec: ModelSpec, settings: SamplerS
     (steps, walkers), called when the result's ``sample_stats`` is first used.  ``peaks`` (K, P): sampling
     vectors of the deterministic path's own candidates for the mode; the MAP is the best of them, the
     optimiser's start and the chain's best draw where its density is known."""
-    # arviz-base directly: the arviz umbrella also imports matplotlib (1.5 s)
-    import arviz_base as azb
-
     samples, lps = chain.samples, chain.log_prob
     burn, thin = chain.burn, chain.thin
     post_chain = samples[burn:]
@@ -119,13 +116,10 @@ def build_result(curve, lpost: LogPosterior, spec: ModelSpec, settings: SamplerS
     # (bayes_ves.results.replay recomputes the same arrays from a file, which does not store them)
     pick = predictive_draw_index(per_chain, nwalk, settings.n_predictive)
     mean, yrep, v = predictive_arrays(lpost, posterior, pick, seed)
-    with warnings.catch_warnings():
-        # 32 walkers x fewer stored draws makes arviz suspect swapped dims: they are not
-        warnings.filterwarnings("ignore", message="Found chain dimension to be longer")
-        dt = _datatree(azb, posterior, None if lps is None else lps[burn:][idx].T, curve)
+    dt = _datatree(posterior, None if lps is None else lps[burn:][idx].T, curve)
     # the deterministic path's density at the draws: computed when the result's datatree is first used
     pending = None if lps is not None else {
-        "sample_stats": lambda: _lp_group(azb, np.asarray(deferred_lp())[burn:][idx].T)}
+        "sample_stats": lambda: _lp_group(np.asarray(deferred_lp())[burn:][idx].T)}
     fm = lpost.force_model
     record = {
         "indenter": indenter_to_dict(fm.indenter), "noise": lpost.noise, "baseline": lpost.priors.baseline is not None,
@@ -173,26 +167,39 @@ def build_result(curve, lpost: LogPosterior, spec: ModelSpec, settings: SamplerS
     return result
 
 
-def _datatree(azb, posterior, lp, curve):
-    """The stored groups of a fit's arviz DataTree (see bayes_ves.results.result); ``lp`` (chains, draws)
-    None leaves ``sample_stats`` out (:func:`_lp_group` makes it later)."""
-    return azb.from_dict(
-        {
-            "posterior": posterior,
-            **({} if lp is None else {"sample_stats": {"lp": lp}}),
-            "observed_data": {"force": np.asarray(curve.force)},
-            "constant_data": {"depth": np.asarray(curve.depth)},
-        },
-        dims={"force": ["obs"], "depth": ["obs"]},
-        coords={"obs": np.arange(curve.n_points)},
-    )
+def _sample_group(xr, attrs: dict, values: dict[str, np.ndarray]):
+    """A (chain, draw) group of arrays (chains, draws) by name, as ``arviz_base.from_dict`` makes it (integer
+    chain and draw coordinates from 0, arviz's attributes) without its per-variable conventions pass (a tenth of
+    a white-noise fit)."""
+    n_chain, n_draw = next(iter(values.values())).shape
+    return xr.Dataset({k: (("chain", "draw"), a) for k, a in values.items()},
+                      coords={"chain": np.arange(n_chain), "draw": np.arange(n_draw)},
+                      attrs={**attrs, "sample_dims": ["chain", "draw"]})
 
 
-def _lp_group(azb, lp: np.ndarray):
+def _datatree(posterior, lp, curve):
+    """The stored groups of a fit's arviz DataTree (see bayes_ves.results.result), as ``arviz_base.from_dict``
+    makes them; ``lp`` (chains, draws) None leaves ``sample_stats`` out (:func:`_lp_group` makes it later)."""
+    import xarray as xr
+    from arviz_base import make_attrs
+
+    attrs = make_attrs()
+    obs = {"obs": np.arange(curve.n_points)}
+    groups = {"posterior": _sample_group(xr, attrs, posterior),
+              **({} if lp is None else {"sample_stats": _sample_group(xr, attrs, {"lp": lp})}),
+              "observed_data": xr.Dataset({"force": (("obs",), np.asarray(curve.force))}, coords=obs,
+                                          attrs={**attrs, "sample_dims": []}),
+              "constant_data": xr.Dataset({"depth": (("obs",), np.asarray(curve.depth))}, coords=obs,
+                                          attrs={**attrs, "sample_dims": []})}
+    return xr.DataTree.from_dict(groups)
+
+
+def _lp_group(lp: np.ndarray):
     """The ``sample_stats`` group (chains, draws) of :func:`_datatree`, on its own."""
-    with warnings.catch_warnings():
-        warnings.filterwarnings("ignore", message="Found chain dimension to be longer")
-        return azb.from_dict({"sample_stats": {"lp": lp}})["sample_stats"]
+    import xarray as xr
+    from arviz_base import make_attrs
+
+    return xr.DataTree(_sample_group(xr, make_attrs(), {"lp": lp}))
 
 
 def _mode_warnings(summary: pd.DataFrame, scan: dict | None) -> list[str]:

@@ -118,7 +118,7 @@ def check_signal(lpost, *, min_delta_chi2: float = MIN_DELTA_CHI2, basis: Contac
     delta = (sse0 - sse1) / sd**2
     out = {"force_range": span, "noise_sd": sd, "delta_chi2": delta}
     flat = lpost.priors.replace(tilt=None) if lpost.priors.get("tilt") is not None else lpost.priors
-    as_given = _best_sse(fm, flat, y, d, basis)
+    as_given = sse1 if flat is lpost.priors else _best_sse(fm, flat, y, d, basis)
     flipped = (as_given - _best_sse(fm, flat, -y, d, basis)) / sd**2
     try:
         reversed_ = (as_given - _best_sse(fm, flat, y, -d)) / sd**2

@@ -1,0 +1,54 @@
+"""The closed-form least squares of the start and the signal checks (bayes_ves.inference.linear) against a
+general bounded least-squares solver."""
+
+import numpy as np
+import pytest
+from scipy.optimize import lsq_linear
+
+from bayes_ves.inference.linear import nnls2, nnls2_moments, nnls2_solve
+
+
+def _reference_sse(g, h, y, X):
+    """min ||y - X beta - a g - c h||^2 over a, c >= 0, beta free, by scipy's bounded least squares."""
+    A = np.column_stack([g, h] + ([] if X is None else [X]))
+    m = 0 if X is None else X.shape[1]
+    res = lsq_linear(A, y, bounds=(np.r_[0.0, 0.0, np.full(m, -np.inf)], np.full(2 + m, np.inf)),
+                     method="bvls", tol=1e-14)
+    return float(np.sum((y - A @ res.x) ** 2))
+
+
+@pytest.mark.parametrize("baseline", ["none", "offset", "offset and tilt"])
+def test_nnls2_is_the_bounded_least_squares(baseline):
+    rng = np.random.default_rng(4)
+    N, K = 60, 12
+    x = np.linspace(0.0, 1.0, N)
+    X = {"none": None, "offset": np.ones((N, 1)), "offset and tilt": np.column_stack([np.ones(N), x])}[baseline]
+    G = rng.standard_normal((K, N)) + x
+    H = rng.standard_normal((K, N)) + x**2
+    # data whose best fit has both amplitudes positive, one negative (held at 0), or both negative
+    for y in (1.5 * G[0] + 0.7 * H[0] + 0.1 * rng.standard_normal(N), 1.5 * G[1] - 2.0 * H[1],
+              -G[2] - H[2] + 0.3):
+        A, C, sse = nnls2(G, H, y, X)
+        assert np.all(A >= 0) and np.all(C >= 0)
+        ref = np.array([_reference_sse(G[k], H[k], y, X) for k in range(K)])
+        np.testing.assert_allclose(sse, ref, rtol=1e-9, atol=1e-12 * float(y @ y))
+        # the residual of the returned amplitudes is the returned sse (beta refitted)
+        for k in range(K):
+            r = y - A[k] * G[k] - C[k] * H[k]
+            if X is not None:
+                r = r - X @ np.linalg.lstsq(X, r, rcond=None)[0]
+            assert float(r @ r) == pytest.approx(sse[k], rel=1e-9, abs=1e-12 * float(y @ y))
+
+
+def test_moments_serve_every_data_vector_exactly():
+    """One nnls2_moments for many y (a curve and its negation): the same numbers as nnls2 each time."""
+    rng = np.random.default_rng(5)
+    G, H = rng.random((30, 80)), rng.random((30, 80)) ** 2
+    X = np.column_stack([np.ones(80), np.linspace(0, 1, 80)])
+    m = nnls2_moments(G, H, X)
+    for y in (rng.standard_normal(80), -rng.standard_normal(80), G[3] + H[5]):
+        for got, want in zip(nnls2_solve(m, G, H, y), nnls2(G, H, y, X), strict=True):
+            np.testing.assert_array_equal(got, want)
+    for got, want in zip(nnls2_solve(nnls2_moments(G, H, True), G, H, G[0]), nnls2(G, H, G[0], np.ones((80, 1))),
+                         strict=True):
+        np.testing.assert_array_equal(got, want)
