@@ -127,3 +127,25 @@ def test_in_band_is_the_quantile_band(n_rep):
     with np.errstate(invalid="ignore"):
         lo, hi = np.quantile(rep, [0.5 - 0.45, 0.5 + 0.45], axis=0)
         assert np.array_equal(in_band(rep, y), (y >= lo) & (y <= hi))
+
+
+def test_ar1_noise_draws_are_the_process_and_compiled_equals_numpy():
+    """AR(1) replicated noise: the compiled filter gives the numpy recursion's numbers exactly, and the draws
+    have the process's marginal sd and lag-one correlation (one rho per row)."""
+    from bayes_ves import compiled
+    from bayes_ves.noise.ar1 import AR1Noise
+
+    depth = np.linspace(-1e-6, 3e-6, 4000)
+    nm = AR1Noise(depth)
+    v = {"sigma": np.array([2e-11, 5e-11, 1e-11]), "rho": np.array([0.0, 0.6, 0.95])}
+    a = nm.draw(v, 3, np.random.default_rng(3))
+    with compiled.disabled():
+        b = nm.draw(v, 3, np.random.default_rng(3))
+    np.testing.assert_array_equal(a, b)
+    big = {k: np.repeat(x, 40) for k, x in v.items()}
+    e = nm.draw(big, 120, np.random.default_rng(4)).reshape(3, 40, -1)
+    for w in range(3):
+        sd = e[w].std(axis=1).mean()
+        assert sd == pytest.approx(v["sigma"][w], rel=0.05 if w < 2 else 0.15)
+        r1 = np.mean([lag1(x) for x in e[w]])
+        assert r1 == pytest.approx(v["rho"][w], abs=0.02 if w < 2 else 0.03)

@@ -14,10 +14,29 @@ from __future__ import annotations
 
 import numpy as np
 
+from bayes_ves import compiled
 from bayes_ves.noise.base import LOG_SQRT_2PI, NoiseModel
 from bayes_ves.physics.reductions import AR1Innovations
 
 __all__ = ["AR1Noise"]
+
+
+def _filter_numpy(eps: np.ndarray, rho: np.ndarray, scale: np.ndarray) -> None:
+    """In place, row by row: ``e_i = rho e_(i-1) + scale eps_i`` (W, N), one rho and scale per row."""
+    for i in range(1, eps.shape[1]):
+        eps[:, i] = rho * eps[:, i - 1] + scale * eps[:, i]
+
+
+_filter_compiled = None
+if compiled.numba is not None:            # the one numba switch of the package: bayes_ves.compiled
+
+    @compiled.numba.njit(cache=True)
+    def _filter_compiled(eps, rho, scale):  # pragma: no cover - compiled
+        """:func:`_filter_numpy`, the same operations in the same order (no fused multiply-add)."""
+        for w in range(eps.shape[0]):
+            r, s = rho[w], scale[w]
+            for i in range(1, eps.shape[1]):
+                eps[w, i] = r * eps[w, i - 1] + s * eps[w, i]
 
 
 class AR1Noise(NoiseModel):
@@ -82,10 +101,9 @@ class AR1Noise(NoiseModel):
 
     def draw(self, v, n_rows, rng):
         eps = rng.standard_normal((n_rows, self.n))
-        rho = v["rho"]
+        rho = np.ascontiguousarray(np.broadcast_to(np.asarray(v["rho"], dtype=float), (n_rows,)))
         scale = np.sqrt(1.0 - rho**2)
-        for i in range(1, self.n):
-            eps[:, i] = rho * eps[:, i - 1] + scale * eps[:, i]
+        (_filter_compiled if compiled.enabled() else _filter_numpy)(eps, rho, scale)
         return v["sigma"][:, None] * eps
 
     def start(self, resid, priors):
