@@ -104,7 +104,8 @@ class AR1Noise(NoiseModel):
         rho = np.ascontiguousarray(np.broadcast_to(np.asarray(v["rho"], dtype=float), (n_rows,)))
         scale = np.sqrt(1.0 - rho**2)
         (_filter_compiled if compiled.enabled() else _filter_numpy)(eps, rho, scale)
-        return v["sigma"][:, None] * eps
+        eps *= v["sigma"][:, None]
+        return eps
 
     def start(self, resid, priors):
         r = resid - resid.mean()

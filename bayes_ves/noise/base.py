@@ -101,7 +101,8 @@ class NoiseModel:
         return np.asarray(resid, dtype=float)
 
     def draw(self, v: dict, n_rows: int, rng: np.random.Generator) -> np.ndarray:
-        """Predictive noise draws (W, N) [N], one row per parameter row."""
+        """Predictive noise draws (W, N) [N], one row per parameter row: a new array, which the caller may
+        change in place."""
         raise NotImplementedError
 
     def gram(self, X: np.ndarray, v: dict) -> tuple[np.ndarray, np.ndarray]:

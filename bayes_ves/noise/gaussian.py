@@ -40,7 +40,9 @@ class GaussianNoise(NoiseModel):
         return -0.5 * (resid / sigma) ** 2 - np.log(sigma) - LOG_SQRT_2PI
 
     def draw(self, v, n_rows, rng):
-        return v["sigma"][:, None] * rng.standard_normal((n_rows, self.n))
+        e = rng.standard_normal((n_rows, self.n))
+        e *= v["sigma"][:, None]                   # in place: one (W, N) array, not two
+        return e
 
     def gram(self, X, v):
         sigma = np.asarray(v["sigma"], dtype=float)

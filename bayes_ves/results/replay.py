@@ -87,7 +87,8 @@ def predictive_arrays(lpost: LogPosterior, draws: dict, pick: np.ndarray, seed: 
         v["baseline"] = sub["baseline"]
     mean, _ = lpost.mean_force(v)
     rng = np.random.default_rng([int(seed), PREDICTIVE_SEED_STREAM])
-    yrep = mean + lpost.noise_model.draw(v, mean.shape[0], rng)
+    yrep = lpost.noise_model.draw(v, mean.shape[0], rng)
+    yrep += mean                                   # in place (the same sums): one (W, N) array fewer
     return mean.reshape(n_chains, pick.size, -1), yrep.reshape(n_chains, pick.size, -1), v
 
 
