@@ -52,3 +52,40 @@ def test_moments_serve_every_data_vector_exactly():
     for got, want in zip(nnls2_solve(nnls2_moments(G, H, True), G, H, G[0]), nnls2(G, H, G[0], np.ones((80, 1))),
                          strict=True):
         np.testing.assert_array_equal(got, want)
+
+
+@pytest.mark.parametrize("tilt", [True, False])
+def test_the_scan_on_moments_is_the_scan_on_columns(tilt):
+    """The contact scan of the data (and of its negation, the sign check) on the compiled moments of
+    (y, G, H, 1, depth) gives the columns' numbers to rounding; other data, and a run without numba, take the
+    columns; the best offset's columns are that row of the full basis exactly."""
+    from bayes_ves import compiled
+    from bayes_ves.inference.config import ModelSpec
+    from bayes_ves.inference.linear import contact_basis, scan_contact
+    from bayes_ves.inference.sampling import posterior_for
+
+    from support import small_curve
+
+    if not compiled.INSTALLED:
+        pytest.skip("numba is not installed: the scan has only its columns path")
+    curve = small_curve(7, n_points=600, noise_sd=5e-12)
+    lp = posterior_for(curve, ModelSpec(radius=10e-6, noise="gaussian"))
+    pri = lp.priors if tilt else lp.priors.replace(tilt=None)
+    fm, d, y = lp.force_model, curve.depth, curve.force
+    fast = contact_basis(fm, pri, d, y)
+    assert fast.M is not None
+    with compiled.disabled():
+        slow = contact_basis(fm, pri, d, y)
+    assert slow.M is None
+    for data in (y, -y, 0.5 * y):
+        a = scan_contact(fm, pri, d, data, basis=fast)
+        with compiled.disabled():
+            b = scan_contact(fm, pri, d, data, basis=slow)
+        assert a.best == b.best
+        np.testing.assert_allclose(a.sse, b.sse, rtol=1e-8)
+        np.testing.assert_allclose(a.a[a.best], b.a[b.best], rtol=1e-8)
+        np.testing.assert_allclose(a.c[a.best], b.c[b.best], rtol=1e-8, atol=1e-12 * abs(b.a[b.best]))
+    assert fast._columns is not None                   # 0.5 y is not the basis's data: the columns were built
+    g, h = contact_basis(fm, pri, d, y).columns(a.best)
+    np.testing.assert_array_equal(g, fast.G[a.best])
+    np.testing.assert_array_equal(h, fast.H[a.best])

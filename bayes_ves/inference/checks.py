@@ -162,7 +162,7 @@ def tilt_gain(lpost) -> float:
     contact-offset scan with a tilt over the one without.  An unmodelled drift can hide from the
     residuals before contact by moving the fitted contact into the indentation; it cannot hide from
     this."""
-    from bayes_ves.inference.linear import scan_contact
+    from bayes_ves.inference.linear import contact_basis, scan_contact
     from bayes_ves.priors.distributions import Normal
     from bayes_ves.priors.parameters import TILT_PRIOR_SD
 
@@ -174,8 +174,9 @@ def tilt_gain(lpost) -> float:
     if not sd > 0:
         return 0.0
     fm = lpost.force_model
-    without = float(np.min(scan_contact(fm, pri, d, y).sse))
-    with_tilt = float(np.min(scan_contact(fm, pri.replace(tilt=Normal(0.0, TILT_PRIOR_SD)), d, y).sse))
+    basis = contact_basis(fm, pri, d, y)                   # one set of moments for both scans
+    without = float(np.min(scan_contact(fm, pri, d, y, basis=basis).sse))
+    with_tilt = float(np.min(scan_contact(fm, pri.replace(tilt=Normal(0.0, TILT_PRIOR_SD)), d, y, basis=basis).sse))
     return max(0.0, (without - with_tilt) / sd**2)
 
 

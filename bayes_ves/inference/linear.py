@@ -9,7 +9,7 @@ least-squares baseline of residuals, and :func:`d0_grid` the offsets to scan.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -17,7 +17,7 @@ from bayes_ves.errors import BadValueError
 from bayes_ves.priors.distributions import Normal, Uniform
 
 __all__ = ["ContactBasis", "ContactScan", "NnlsMoments", "baseline_columns", "baseline_fit", "contact_basis", "d0_grid",
-           "nnls2", "nnls2_moments", "nnls2_solve", "scan_contact"]
+           "nnls2", "nnls2_moments", "nnls2_of_moments", "nnls2_solve", "scan_contact"]
 
 
 def baseline_columns(priors, depth: np.ndarray) -> np.ndarray | None:
@@ -71,7 +71,12 @@ def nnls2_solve(m: NnlsMoments, G, H, y):
     Sgg, Shh, Sgh = m.Sgg, m.Shh, m.Sgh
     if m.Q is not None:
         y = y - m.Q @ (m.Q.T @ y)                              # the data projected (G·Py = PG·Py: exact)
-    Sgy, Shy, Syy = G @ y, H @ y, float(y @ y)
+    return _nnls_choice(Sgg, Shh, Sgh, G @ y, H @ y, float(y @ y))
+
+
+def _nnls_choice(Sgg, Shh, Sgh, Sgy, Shy, Syy):
+    """The two-amplitude non-negative least squares from the (baseline-profiled) inner products: both
+    amplitudes free where both come out >= 0, else the better of one alone (the other at 0); (K,) each."""
     det = Sgg * Shh - Sgh**2
     with np.errstate(divide="ignore", invalid="ignore"):
         a = (Shh * Sgy - Sgh * Shy) / det
@@ -100,6 +105,23 @@ def nnls2(G, H, y, baseline):
     return nnls2_solve(nnls2_moments(G, H, baseline), G, H, y)
 
 
+def nnls2_of_moments(M: np.ndarray, baseline: tuple[int, ...] = (), sign: float = 1.0):
+    """:func:`nnls2` from the moments M (K, 5, 5) of the columns (y, G, H, 1, depth) of each row (a force
+    model's :meth:`~bayes_ves.models.base.ForceModel.moments`), the columns ``baseline`` (of 3 and 4: the
+    offset, the tilt) profiled out by their Schur complement; ``sign=-1`` fits -y.  The same minimum as
+    :func:`nnls2` to rounding, without the (K, N) columns."""
+    M = np.asarray(M, dtype=float)
+    if sign < 0:
+        flip = np.array([-1.0, 1.0, 1.0, 1.0, 1.0])
+        M = M * flip[:, None] * flip[None, :]
+    S = M[:, :3, :3]
+    if baseline:
+        b = list(baseline)
+        MuB = M[:, :3][:, :, b]                                 # (K, 3, m)
+        S = S - MuB @ np.linalg.solve(M[:, b][:, :, b], np.swapaxes(MuB, 1, 2))
+    return _nnls_choice(S[:, 1, 1], S[:, 2, 2], S[:, 1, 2], S[:, 0, 1], S[:, 0, 2], S[:, 0, 0])
+
+
 def d0_grid(prior, n: int = 241) -> np.ndarray:
     """Contact offsets [m] to scan over the prior of d0: its range, or +-4 sd of a normal prior."""
     if isinstance(prior, Uniform):
@@ -112,48 +134,100 @@ def d0_grid(prior, n: int = 241) -> np.ndarray:
 
 @dataclass
 class ContactScan:
-    """The best linear fit over contact offsets: the offsets scanned (K,), the geometry used,
-    the two amplitude columns (K, N) (the second zero for one-amplitude models), and per offset
-    the non-negative amplitudes and residual sum of squares (K,)."""
+    """The best linear fit over contact offsets: the offsets scanned (K,), the geometry used, per offset the
+    non-negative amplitudes and residual sum of squares (K,), and the scan's columns (``basis``;
+    :meth:`columns` of one offset)."""
 
     d0: np.ndarray
     geometry: dict
-    G: np.ndarray
-    H: np.ndarray
     a: np.ndarray
     c: np.ndarray
     sse: np.ndarray
     n_amplitudes: int
+    basis: ContactBasis
 
     @property
     def best(self) -> int:
         return int(np.argmin(self.sse))
 
+    def columns(self, k: int) -> tuple[np.ndarray, np.ndarray]:
+        """The two amplitude columns (N,) at offset ``k`` (the second zero for one-amplitude models)."""
+        return self.basis.columns(k)
 
-@dataclass(frozen=True)
+
 class ContactBasis:
     """The amplitude columns of a force model over contact offsets: the offsets (K,), the geometry (the
-    priors' medians), the columns G, H (K, N) (H zero for one-amplitude models) and the number of
-    amplitudes.  One basis serves every scan of the same depths, geometry and offsets."""
+    priors' medians) and the number of amplitudes.  One basis serves every scan of the same depths,
+    geometry and offsets.
 
-    d0: np.ndarray
-    geometry: dict
-    G: np.ndarray
-    H: np.ndarray
-    n_amplitudes: int
-    _moments: dict = field(default_factory=dict, compare=False, repr=False)
+    Where the force model has moments (:meth:`~bayes_ves.models.base.ForceModel.moments`: the tension
+    model with numba), a scan of the data ``force`` given here - or of its negation - runs on the moments of
+    (y, G, H, 1, depth) per offset, computed once without storing the columns (K x N x 2 floats: 7.7 MB for
+    a 2000-point curve); other scans build the columns ``G``, ``H`` (K, N) on first use."""
+
+    def __init__(self, force_model, depth: np.ndarray, d0: np.ndarray, geometry: dict,
+                 force: np.ndarray | None = None) -> None:
+        self.force_model, self.depth, self.d0, self.geometry = force_model, np.asarray(depth, dtype=float), d0, \
+            geometry
+        self.n_amplitudes = len(force_model.amplitudes)
+        self._nnls: dict = {}
+        self._columns = None
+        self.force, self.M = None, None
+        if force is not None and self.n_amplitudes == 2:
+            v = {**{k: np.full(d0.size, float(x)) for k, x in geometry.items()}, "d0": np.asarray(d0, dtype=float)}
+            got = force_model.moments(self.depth, np.ascontiguousarray(force, dtype=float), v)
+            if got is not None:
+                self.force, self.M = np.asarray(force, dtype=float), got[0]
+
+    def _built(self) -> tuple[np.ndarray, np.ndarray]:
+        if self._columns is None:
+            basis = self.force_model.basis(self.depth, self.geometry, self.d0)
+            self._columns = (basis[0], basis[1]) if len(basis) == 2 else (basis[0], np.zeros_like(basis[0]))
+        return self._columns
+
+    @property
+    def G(self) -> np.ndarray:
+        return self._built()[0]
+
+    @property
+    def H(self) -> np.ndarray:
+        return self._built()[1]
+
+    def columns(self, k: int) -> tuple[np.ndarray, np.ndarray]:
+        """The two amplitude columns (N,) at offset ``k`` (the second zero for one-amplitude models): the
+        numbers of row k of :attr:`G` and :attr:`H`."""
+        if self._columns is not None:
+            return self._columns[0][k], self._columns[1][k]
+        basis = self.force_model.basis(self.depth, self.geometry, self.d0[k:k + 1])
+        return basis[0][0], (basis[1][0] if len(basis) == 2 else np.zeros(self.depth.size))
 
     def moments(self, baseline: np.ndarray | None) -> NnlsMoments:
         """:func:`nnls2_moments` of the columns with the baseline's columns ``baseline`` (N, m) or None,
         computed once per baseline."""
         key = None if baseline is None else (baseline.shape, np.ascontiguousarray(baseline).tobytes())
-        if key not in self._moments:
-            self._moments[key] = nnls2_moments(self.G, self.H, baseline)
-        return self._moments[key]
+        if key not in self._nnls:
+            self._nnls[key] = nnls2_moments(self.G, self.H, baseline)
+        return self._nnls[key]
+
+    def fit(self, force: np.ndarray, priors):
+        """:func:`nnls2` of ``force`` at every offset, with the baseline of ``priors`` profiled out: on the
+        moments where ``force`` is this basis's data or its negation (and the baseline is the offset and, or,
+        the tilt along this basis's depths), on the columns otherwise."""
+        X = baseline_columns(priors, self.depth)
+        if self.M is not None:
+            sign = 1.0 if np.array_equal(force, self.force) else (-1.0 if np.array_equal(force, -self.force)
+                                                                   else 0.0)
+            if sign:
+                cols = () if X is None else tuple(i for i, n in ((3, "baseline"), (4, "tilt"))
+                                                  if priors.get(n) is not None and not priors[n].fixed)
+                return nnls2_of_moments(self.M, cols, sign)
+        return nnls2_solve(self.moments(X), self.G, self.H, force)
 
 
-def contact_basis(force_model, priors, depth: np.ndarray) -> ContactBasis:
+def contact_basis(force_model, priors, depth: np.ndarray, force: np.ndarray | None = None) -> ContactBasis:
     """The columns :func:`scan_contact` fits: offsets over the prior of d0, at the geometry's prior medians.
+    ``force`` (N,): the data the scans will fit (and its negation), which then run on the columns' moments
+    (see :class:`ContactBasis`).
 
     Raises BadValueError when every offset puts the curve beyond the model's domain.
     """
@@ -164,9 +238,7 @@ def contact_basis(force_model, priors, depth: np.ndarray) -> ContactBasis:
     if d0s.size == 0:
         raise BadValueError(f"the curve's depths ({np.max(depth):.4g} m) exceed the model's domain "
                             f"({dmax:.4g} m) for every contact offset in the prior; crop the curve")
-    basis = force_model.basis(depth, geo, d0s)
-    G, H = (basis[0], basis[1]) if len(basis) == 2 else (basis[0], np.zeros_like(basis[0]))
-    return ContactBasis(d0=d0s, geometry=geo, G=G, H=H, n_amplitudes=len(basis))
+    return ContactBasis(force_model, depth, d0s, geo, force)
 
 
 def scan_contact(force_model, priors, depth: np.ndarray, force: np.ndarray, *,
@@ -179,6 +251,6 @@ def scan_contact(force_model, priors, depth: np.ndarray, force: np.ndarray, *,
 
     Raises BadValueError when every offset puts the curve beyond the model's domain.
     """
-    b = contact_basis(force_model, priors, depth) if basis is None else basis
-    a, c, sse = nnls2_solve(b.moments(baseline_columns(priors, depth)), b.G, b.H, force)
-    return ContactScan(d0=b.d0, geometry=b.geometry, G=b.G, H=b.H, a=a, c=c, sse=sse, n_amplitudes=b.n_amplitudes)
+    b = contact_basis(force_model, priors, depth, force) if basis is None else basis
+    a, c, sse = b.fit(force, priors)
+    return ContactScan(d0=b.d0, geometry=b.geometry, a=a, c=c, sse=sse, n_amplitudes=b.n_amplitudes, basis=b)

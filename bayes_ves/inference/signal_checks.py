@@ -55,7 +55,8 @@ def _check_baseline_level(lpost, scan, where: str) -> None:
     if prior is None or prior.fixed or not isinstance(prior, Normal):
         return
     k = scan.best
-    resid = lpost.curve.force - scan.a[k] * scan.G[k] - scan.c[k] * scan.H[k]
+    g, h = scan.columns(k)
+    resid = lpost.curve.force - scan.a[k] * g - scan.c[k] * h
     level = baseline_fit(resid, lpost.priors, lpost.curve.depth).get("baseline", 0.0)
     z = abs(level - prior.mu) / prior.sd
     if z > MAX_BASELINE_Z:
@@ -112,7 +113,7 @@ def check_signal(lpost, *, min_delta_chi2: float = MIN_DELTA_CHI2, basis: Contac
     sd = sd if sd > 0 else span * 1e-6
     X = baseline_columns(lpost.priors, d)                 # the baseline-only model: offset (and tilt)
     sse0 = float(np.sum((y - (0.0 if X is None else X @ np.linalg.lstsq(X, y, rcond=None)[0])) ** 2))
-    basis = contact_basis(fm, lpost.priors, d) if basis is None else basis      # one basis: the tilt, the
+    basis = contact_basis(fm, lpost.priors, d, y) if basis is None else basis   # one basis: the tilt, the
     scan = scan_contact(fm, lpost.priors, d, y, basis=basis)                     # sign change keep it
     sse1 = float(np.min(scan.sse))
     delta = (sse0 - sse1) / sd**2
