@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 from scipy.optimize import lsq_linear
 
+import bayes_ves as bv
 from bayes_ves.inference.linear import nnls2, nnls2_moments, nnls2_solve
 
 
@@ -89,3 +90,65 @@ def test_the_scan_on_moments_is_the_scan_on_columns(tilt):
     g, h = contact_basis(fm, pri, d, y).columns(a.best)
     np.testing.assert_array_equal(g, fast.G[a.best])
     np.testing.assert_array_equal(h, fast.H[a.best])
+
+
+@pytest.mark.parametrize("signal", [True, False])
+@pytest.mark.parametrize("tilt", [True, False])
+def test_the_scan_on_moments_keeps_its_digits_under_a_large_offset(signal, tilt):
+    """A baseline 10 µN above zero under 5 pN of noise, with a baseline prior that holds it (what the baseline
+    check's message advises): the signal check on the moments gives the columns' numbers (before centring,
+    the sums of squares lost their digits: a pure-noise curve showed an indentation, 94 chi-square)."""
+    import dataclasses
+
+    from bayes_ves import compiled
+    from bayes_ves.curves.simulate import simulate_curve
+    from bayes_ves.inference.config import ModelSpec
+    from bayes_ves.inference.sampling import posterior_for
+    from bayes_ves.inference.signal_checks import check_signal
+    from bayes_ves.priors.distributions import Normal
+
+    if not compiled.INSTALLED:
+        pytest.skip("numba is not installed: the scan has only its columns path")
+    n, off = 8000, 1e-5
+    rng = np.random.default_rng(11)
+    c = simulate_curve(T0=5e-4, K_A=0.1, radius=10e-6, n_points=n, max_depth_m=2e-6, rng=1, noise_sd=5e-12)
+    force = off + 5e-12 * rng.standard_normal(n) + (c.force - np.median(c.force[c.depth < 0]) if signal else 0.0)
+    c = dataclasses.replace(c, force=force)
+    spec = ModelSpec(radius=10e-6, noise="gaussian", tilt=tilt)
+    lp = posterior_for(c, spec)
+    lp = posterior_for(c, dataclasses.replace(spec, priors=lp.priors.replace(baseline=Normal(off, off / 10))))
+
+    def run():
+        try:
+            return check_signal(lp)["delta_chi2"]
+        except bv.NoSignalError:
+            return None
+
+    fast = run()
+    with compiled.disabled():
+        slow = run()
+    if signal:
+        assert fast is not None and slow is not None
+        assert fast == pytest.approx(slow, rel=1e-6)
+    else:
+        assert fast is None and slow is None
+
+
+def test_a_basis_keeps_its_own_copy_of_the_data():
+    """Data changed in place after the basis was made are fitted as they are now, not as they were."""
+    from bayes_ves.inference.config import ModelSpec
+    from bayes_ves.inference.linear import contact_basis, scan_contact
+    from bayes_ves.inference.sampling import posterior_for
+
+    from support import small_curve
+
+    curve = small_curve(2, n_points=400)
+    lp = posterior_for(curve, ModelSpec(radius=10e-6, noise="gaussian"))
+    fm, pri, d = lp.force_model, lp.priors, curve.depth
+    y = np.array(curve.force)
+    basis = contact_basis(fm, pri, d, y)
+    y *= 2.0
+    got = scan_contact(fm, pri, d, y, basis=basis)
+    want = scan_contact(fm, pri, d, y, basis=contact_basis(fm, pri, d, y))
+    assert got.best == want.best
+    np.testing.assert_allclose(got.a[got.best], want.a[want.best], rtol=1e-8)

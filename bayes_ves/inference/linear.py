@@ -105,15 +105,20 @@ def nnls2(G, H, y, baseline):
     return nnls2_solve(nnls2_moments(G, H, baseline), G, H, y)
 
 
-def nnls2_of_moments(M: np.ndarray, baseline: tuple[int, ...] = (), sign: float = 1.0):
+def nnls2_of_moments(M: np.ndarray, baseline: tuple[int, ...] = (), sign: float = 1.0, level: float = 0.0):
     """:func:`nnls2` from the moments M (K, 5, 5) of the columns (y, G, H, 1, depth) of each row (a force
     model's :meth:`~bayes_ves.models.base.ForceModel.moments`), the columns ``baseline`` (of 3 and 4: the
-    offset, the tilt) profiled out by their Schur complement; ``sign=-1`` fits -y.  The same minimum as
+    offset, the tilt) profiled out by their Schur complement; ``sign=-1`` fits -y, and ``level`` [N] is added
+    to the data after the sign (moments taken of centred data: y = y_c + level).  The same minimum as
     :func:`nnls2` to rounding, without the (K, N) columns."""
     M = np.asarray(M, dtype=float)
     if sign < 0:
         flip = np.array([-1.0, 1.0, 1.0, 1.0, 1.0])
         M = M * flip[:, None] * flip[None, :]
+    if level != 0.0:                                          # (y + level 1): T M Tᵀ, T = I + level e0 e3ᵀ
+        M = M.copy()
+        M[:, 0, :] += level * M[:, 3, :]
+        M[:, :, 0] += level * M[:, :, 3]
     S = M[:, :3, :3]
     if baseline:
         b = list(baseline)
@@ -163,7 +168,10 @@ class ContactBasis:
     Where the force model has moments (:meth:`~bayes_ves.models.base.ForceModel.moments`: the tension
     model with numba), a scan of the data ``force`` given here - or of its negation - runs on the moments of
     (y, G, H, 1, depth) per offset, computed once without storing the columns (K x N x 2 floats: 7.7 MB for
-    a 2000-point curve); other scans build the columns ``G``, ``H`` (K, N) on first use."""
+    a 2000-point curve); other scans build the columns ``G``, ``H`` (K, N) on first use.  The moments are
+    those of the data less their mean: a baseline offset far above the noise (a 1 µN offset under 5 pN of
+    noise) would otherwise leave the sums of squares too few digits for the fit's residual; a free offset
+    absorbs the shift exactly, and a fit without one adds it back (:func:`nnls2_of_moments`'s ``level``)."""
 
     def __init__(self, force_model, depth: np.ndarray, d0: np.ndarray, geometry: dict,
                  force: np.ndarray | None = None) -> None:
@@ -172,12 +180,14 @@ class ContactBasis:
         self.n_amplitudes = len(force_model.amplitudes)
         self._nnls: dict = {}
         self._columns = None
-        self.force, self.M = None, None
+        self.force, self.M, self.level = None, None, 0.0
         if force is not None and self.n_amplitudes == 2:
+            y = np.array(force, dtype=float)                # a copy: later scans are compared with it
+            level = float(np.mean(y))
             v = {**{k: np.full(d0.size, float(x)) for k, x in geometry.items()}, "d0": np.asarray(d0, dtype=float)}
-            got = force_model.moments(self.depth, np.ascontiguousarray(force, dtype=float), v)
+            got = force_model.moments(self.depth, np.ascontiguousarray(y - level), v)
             if got is not None:
-                self.force, self.M = np.asarray(force, dtype=float), got[0]
+                self.force, self.M, self.level = y, got[0], level
 
     def _built(self) -> tuple[np.ndarray, np.ndarray]:
         if self._columns is None:
@@ -220,7 +230,7 @@ class ContactBasis:
             if sign:
                 cols = () if X is None else tuple(i for i, n in ((3, "baseline"), (4, "tilt"))
                                                   if priors.get(n) is not None and not priors[n].fixed)
-                return nnls2_of_moments(self.M, cols, sign)
+                return nnls2_of_moments(self.M, cols, sign, 0.0 if 3 in cols else sign * self.level)
         return nnls2_solve(self.moments(X), self.G, self.H, force)
 
 
