@@ -20,12 +20,15 @@ __all__ = ["ContactBasis", "ContactScan", "NnlsMoments", "baseline_columns", "ba
            "nnls2", "nnls2_moments", "nnls2_of_moments", "nnls2_solve", "scan_contact"]
 
 
+def _baseline_terms(priors) -> list[str]:
+    """The baseline's free terms of a fit with ``priors``, in column order: "baseline" (the offset), "tilt"."""
+    return [n for n in ("baseline", "tilt") if priors.get(n) is not None and not priors[n].fixed]
+
+
 def baseline_columns(priors, depth: np.ndarray) -> np.ndarray | None:
     """The baseline's columns (N, m) of a fit with ``priors``: 1 for a free offset, the depth [m] for
     a free tilt (in that order); None when the baseline has neither."""
-    cols = [np.ones(depth.size)] if priors.get("baseline") is not None and not priors["baseline"].fixed else []
-    if priors.get("tilt") is not None and not priors["tilt"].fixed:
-        cols.append(np.asarray(depth, dtype=float))
+    cols = [np.ones(depth.size) if n == "baseline" else np.asarray(depth, dtype=float) for n in _baseline_terms(priors)]
     return np.column_stack(cols) if cols else None
 
 
@@ -36,8 +39,7 @@ def baseline_fit(resid: np.ndarray, priors, depth: np.ndarray) -> dict[str, floa
     if X is None:
         return {}
     coef = np.linalg.lstsq(X, resid, rcond=None)[0]
-    names = [n for n in ("baseline", "tilt") if priors.get(n) is not None and not priors[n].fixed]
-    return {n: float(c) for n, c in zip(names, coef, strict=True)}
+    return {n: float(c) for n, c in zip(_baseline_terms(priors), coef, strict=True)}
 
 
 @dataclass(frozen=True)
@@ -143,13 +145,22 @@ class ContactScan:
     non-negative amplitudes and residual sum of squares (K,), and the scan's columns (``basis``;
     :meth:`columns` of one offset)."""
 
-    d0: np.ndarray
-    geometry: dict
     a: np.ndarray
     c: np.ndarray
     sse: np.ndarray
-    n_amplitudes: int
     basis: ContactBasis
+
+    @property
+    def d0(self) -> np.ndarray:
+        return self.basis.d0
+
+    @property
+    def geometry(self) -> dict:
+        return self.basis.geometry
+
+    @property
+    def n_amplitudes(self) -> int:
+        return self.basis.n_amplitudes
 
     @property
     def best(self) -> int:
@@ -223,15 +234,13 @@ class ContactBasis:
         """:func:`nnls2` of ``force`` at every offset, with the baseline of ``priors`` profiled out: on the
         moments where ``force`` is this basis's data or its negation (and the baseline is the offset and, or,
         the tilt along this basis's depths), on the columns otherwise."""
-        X = baseline_columns(priors, self.depth)
         if self.M is not None:
             sign = 1.0 if np.array_equal(force, self.force) else (-1.0 if np.array_equal(force, -self.force)
                                                                    else 0.0)
             if sign:
-                cols = () if X is None else tuple(i for i, n in ((3, "baseline"), (4, "tilt"))
-                                                  if priors.get(n) is not None and not priors[n].fixed)
+                cols = tuple({"baseline": 3, "tilt": 4}[n] for n in _baseline_terms(priors))
                 return nnls2_of_moments(self.M, cols, sign, 0.0 if 3 in cols else sign * self.level)
-        return nnls2_solve(self.moments(X), self.G, self.H, force)
+        return nnls2_solve(self.moments(baseline_columns(priors, self.depth)), self.G, self.H, force)
 
 
 def contact_basis(force_model, priors, depth: np.ndarray, force: np.ndarray | None = None) -> ContactBasis:
@@ -263,4 +272,4 @@ def scan_contact(force_model, priors, depth: np.ndarray, force: np.ndarray, *,
     """
     b = contact_basis(force_model, priors, depth, force) if basis is None else basis
     a, c, sse = b.fit(force, priors)
-    return ContactScan(d0=b.d0, geometry=b.geometry, a=a, c=c, sse=sse, n_amplitudes=b.n_amplitudes, basis=b)
+    return ContactScan(a=a, c=c, sse=sse, basis=b)
