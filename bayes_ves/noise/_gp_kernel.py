@@ -431,14 +431,12 @@ if numba is not None:
             f00 = f03 = f04 = 0.0
             f10 = f13 = f14 = 0.0
             ok = True
-            for i in range(n):
-                if kept:
-                    e = ek[i]
-                    cs = ck[i]
-                    sn = sk[i]
-                else:
+            if not kept:
+                # the decay and the phase first, in a loop of their own: off the factorization's chain of
+                # dependent operations, which bounds the loop below (the same operations, so the same numbers)
+                for i in range(n):
                     dt = t[i] - t[i - 1] if i else 0.0
-                    e = math.exp(-c * dt)
+                    ek[i] = math.exp(-c * dt)
                     if rot:
                         xx = d * dt
                         x2 = xx * xx
@@ -448,9 +446,12 @@ if numba is not None:
                     else:
                         cs = math.cos(d * t[i])
                         sn = math.sin(d * t[i])
-                    ek[i] = e
                     ck[i] = cs
                     sk[i] = sn
+            for i in range(n):
+                e = ek[i]
+                cs = ck[i]
+                sn = sk[i]
                 U0 = a * cs + b * sn
                 U1 = a * sn - b * cs
                 # f <- P (f + W z_prev);  S <- P (S + d W Wᵀ) P
