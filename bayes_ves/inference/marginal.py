@@ -350,9 +350,16 @@ class MarginalPosterior:
         logE[bad] = -np.inf
         return logs, cells, logE
 
+    #: Rows of :meth:`exact_log_mean` per block: its (rows x nodes) temporaries stay in the cache (a block of
+    #: 13600 rows took 42 ms, blocks of 512 26 ms; the same numbers).
+    _ROWS_PER_BLOCK = 512
+
     def exact_log_mean(self, m: np.ndarray, s: np.ndarray) -> np.ndarray:
         """log E[pi(a)] (W,) of the exact amplitude under N(a; m, s): Gauss-Legendre in log(a) over
         the range of :meth:`exact_grid` (:data:`_N_GAUSS` nodes); -inf where that range is empty."""
+        b = self._ROWS_PER_BLOCK
+        if m.shape[0] > b:
+            return np.concatenate([self.exact_log_mean(m[i:i + b], s[i:i + b]) for i in range(0, m.shape[0], b)])
         llo, lhi, bad = self._exact_range(m, s)
         x, w = _gauss_legendre(self._N_GAUSS)
         logs = llo[:, None] + x[None, :] * (lhi - llo)[:, None]
