@@ -42,6 +42,29 @@ celerite_sample = None
 
 if numba is not None:              # the one numba switch of the package: bayes_ves.compiled
 
+    @numba.njit(cache=True)
+    def _term_decay(t, c, d, rot, E, C, S):  # pragma: no cover - compiled
+        """For one complex term (c, d) at the sorted points t (N,): E[i] = exp(-c (t_i - t_(i-1))) (E[0] = 1) and
+        the phase (C[i], S[i]) = (cos, sin)(d t_i), advanced by rotation with Taylor-series step factors where
+        ``rot`` (d Δt < 1e-3: error < 1e-20 per step), else by two trigonometric calls per point.  A loop of its
+        own, before the recursion: off the factorization's chain of dependent operations."""
+        cs = math.cos(d * t[0])
+        sn = math.sin(d * t[0])
+        for i in range(t.shape[0]):
+            dt = t[i] - t[i - 1] if i else 0.0
+            E[i] = math.exp(-c * dt)
+            if rot:
+                xx = d * dt
+                x2 = xx * xx
+                cd = 1.0 - x2 * (0.5 - x2 / 24.0)
+                sd = xx * (1.0 - x2 * (1.0 / 6.0 - x2 / 120.0))
+                cs, sn = cs * cd - sn * sd, sn * cd + cs * sd
+            else:
+                cs = math.cos(d * t[i])
+                sn = math.sin(d * t[i])
+            C[i] = cs
+            S[i] = sn
+
     @numba.njit(cache=True, error_model="numpy")
     def _celerite_pass(t, x, ac, bc, cc, dc, solve, ll, out):  # pragma: no cover - compiled
         """The celerite factorization of I + K_w (K = L D Lᵀ, L unit lower triangular) streamed row by row,
@@ -53,8 +76,7 @@ if numba is not None:              # the one numba switch of the package: bayes_
           ``out_n = z_n + U_n f_n``), a draw of N(0, I + K_w) from standard normals x; the first row whose
           factorization fails is returned (-1 if none).
 
-        A term whose phase step d Δt stays below 1e-3 (the Matérn term always) advances cos/sin by rotation
-        with Taylor-series step factors instead of two trigonometric calls per point (error < 1e-20 per step).
+        Each term's decay and phase at every point come first, in a loop of their own (:func:`_term_decay`).
         """
         nw, n = x.shape
         jc = ac.shape[1]
@@ -62,9 +84,9 @@ if numba is not None:              # the one numba switch of the package: bayes_
         dtmax = 0.0
         for i in range(1, n):
             dtmax = max(dtmax, t[i] - t[i - 1])
-        cs_ = np.empty(jc)
-        sn_ = np.empty(jc)
-        rot = np.empty(jc, dtype=np.bool_)
+        Ed = np.empty((jc, n))
+        Cd = np.empty((jc, n))
+        Sd = np.empty((jc, n))
         S = np.empty((J, J))
         U = np.empty(J)
         V = np.empty(J)
@@ -72,25 +94,18 @@ if numba is not None:              # the one numba switch of the package: bayes_
         f = np.empty(J)
         tmp = np.empty(J)
         p = np.empty(J)
-        c = np.empty(J)
         log2pi = math.log(2.0 * math.pi)
         for w in range(nw):
             asum = 1.0
             for j in range(jc):
                 asum += ac[w, j]
-                c[2 * j] = cc[w, j]
-                c[2 * j + 1] = cc[w, j]
             S[:, :] = 0.0
             f[:] = 0.0
             # n = 0
             for j in range(jc):
-                cs = math.cos(dc[w, j] * t[0])
-                sn = math.sin(dc[w, j] * t[0])
-                V[2 * j] = cs
-                V[2 * j + 1] = sn
-                cs_[j] = cs
-                sn_[j] = sn
-                rot[j] = abs(dc[w, j]) * dtmax < 1e-3
+                _term_decay(t, cc[w, j], dc[w, j], abs(dc[w, j]) * dtmax < 1e-3, Ed[j], Cd[j], Sd[j])
+                V[2 * j] = Cd[j, 0]
+                V[2 * j + 1] = Sd[j, 0]
             dprev = asum
             if not dprev > 0.0:
                 if not solve:
@@ -109,24 +124,12 @@ if numba is not None:              # the one numba switch of the package: bayes_
                 quad = logdet = 0.0
             ok = True
             for i in range(1, n):
-                dt = t[i] - t[i - 1]
                 for j in range(jc):
-                    e = math.exp(-c[2 * j] * dt)
+                    e = Ed[j, i]
+                    cs = Cd[j, i]
+                    sn = Sd[j, i]
                     p[2 * j] = e
                     p[2 * j + 1] = e
-                    if rot[j]:
-                        xx = dc[w, j] * dt
-                        x2 = xx * xx
-                        cd = 1.0 - x2 * (0.5 - x2 / 24.0)
-                        sd = xx * (1.0 - x2 * (1.0 / 6.0 - x2 / 120.0))
-                        cs = cs_[j] * cd - sn_[j] * sd
-                        sn = sn_[j] * cd + cs_[j] * sd
-                    else:
-                        arg = dc[w, j] * t[i]
-                        cs = math.cos(arg)
-                        sn = math.sin(arg)
-                    cs_[j] = cs
-                    sn_[j] = sn
                     U[2 * j] = ac[w, j] * cs + bc[w, j] * sn
                     U[2 * j + 1] = ac[w, j] * sn - bc[w, j] * cs
                     V[2 * j] = cs
@@ -205,9 +208,9 @@ if numba is not None:
         dtmax = 0.0
         for i in range(1, n):
             dtmax = max(dtmax, t[i] - t[i - 1])
-        cs_ = np.empty(jc)
-        sn_ = np.empty(jc)
-        rot = np.empty(jc, dtype=np.bool_)
+        Ed = np.empty((jc, n))
+        Cd = np.empty((jc, n))
+        Sd = np.empty((jc, n))
         S = np.empty((J, J))
         U = np.empty(J)
         V = np.empty(J)
@@ -215,7 +218,6 @@ if numba is not None:
         f = np.empty((J, M))
         tmp = np.empty(J)
         p = np.empty(J)
-        c = np.empty(J)
         zprev = np.empty(M)
         z = np.empty(M)
         G = np.empty((M, M))
@@ -223,19 +225,13 @@ if numba is not None:
             asum = 1.0
             for j in range(jc):
                 asum += ac[w, j]
-                c[2 * j] = cc[w, j]
-                c[2 * j + 1] = cc[w, j]
             S[:, :] = 0.0
             f[:, :] = 0.0
             G[:, :] = 0.0
             for j in range(jc):
-                cs = math.cos(dc[w, j] * t[0])
-                sn = math.sin(dc[w, j] * t[0])
-                V[2 * j] = cs
-                V[2 * j + 1] = sn
-                cs_[j] = cs
-                sn_[j] = sn
-                rot[j] = abs(dc[w, j]) * dtmax < 1e-3
+                _term_decay(t, cc[w, j], dc[w, j], abs(dc[w, j]) * dtmax < 1e-3, Ed[j], Cd[j], Sd[j])
+                V[2 * j] = Cd[j, 0]
+                V[2 * j + 1] = Sd[j, 0]
             dprev = asum
             if not dprev > 0.0:
                 gram[w, :, :] = 0.0
@@ -251,24 +247,12 @@ if numba is not None:
             ld = math.log(dprev)
             ok = True
             for i in range(1, n):
-                dt = t[i] - t[i - 1]
                 for j in range(jc):
-                    e = math.exp(-c[2 * j] * dt)
+                    e = Ed[j, i]
+                    cs = Cd[j, i]
+                    sn = Sd[j, i]
                     p[2 * j] = e
                     p[2 * j + 1] = e
-                    if rot[j]:
-                        x = dc[w, j] * dt
-                        x2 = x * x
-                        cd = 1.0 - x2 * (0.5 - x2 / 24.0)
-                        sd = x * (1.0 - x2 * (1.0 / 6.0 - x2 / 120.0))
-                        cs = cs_[j] * cd - sn_[j] * sd
-                        sn = sn_[j] * cd + cs_[j] * sd
-                    else:
-                        arg = dc[w, j] * t[i]
-                        cs = math.cos(arg)
-                        sn = math.sin(arg)
-                    cs_[j] = cs
-                    sn_[j] = sn
                     U[2 * j] = ac[w, j] * cs + bc[w, j] * sn
                     U[2 * j + 1] = ac[w, j] * sn - bc[w, j] * cs
                     V[2 * j] = cs
@@ -433,7 +417,9 @@ if numba is not None:
             ok = True
             if not kept:
                 # the decay and the phase first, in a loop of their own: off the factorization's chain of
-                # dependent operations, which bounds the loop below (the same operations, so the same numbers)
+                # dependent operations, which bounds the loop below (the same operations, so the same numbers).
+                # :func:`_term_decay` written out: called here, it was no faster and in three of four A/B runs
+                # 10-15 % slower (this VM's noise is about as large)
                 for i in range(n):
                     dt = t[i] - t[i - 1] if i else 0.0
                     ek[i] = math.exp(-c * dt)
