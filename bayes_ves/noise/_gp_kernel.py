@@ -21,7 +21,11 @@ of ``noise="gp"`` with the columns (y, G, H, 1): the basis is evaluated from the
 model's table row by row and the whole state lives in scalars (3.2x faster than building
 the columns and calling :func:`celerite_gram`; 47 ns per point and row when written, 32 ns over
 the 7800 rows of a real-like fit since it keeps what rows at one length, and at one length and
-amplitude, share).  :func:`celerite_sample` draws the noise the same way (the predictive's data).
+amplitude, share; with the decay and phase computed before the recursion, 33 ns at a new length and
+24 ns at a kept one, 5000 points).  :func:`celerite_sample` draws the noise the same way (the
+predictive's data).  Every kernel computes a row's decay and phase in a loop of its own before the
+recursion (20-30 % faster than inside its loop; running two rows side by side in one loop, to overlap
+their chains of dependent operations, was not faster: the loop is bound by its operations' throughput).
 """
 
 from __future__ import annotations
@@ -47,7 +51,7 @@ if numba is not None:              # the one numba switch of the package: bayes_
         """For one complex term (c, d) at the sorted points t (N,): E[i] = exp(-c (t_i - t_(i-1))) (E[0] = 1) and
         the phase (C[i], S[i]) = (cos, sin)(d t_i), advanced by rotation with Taylor-series step factors where
         ``rot`` (d Δt < 1e-3: error < 1e-20 per step), else by two trigonometric calls per point.  A loop of its
-        own, before the recursion: off the factorization's chain of dependent operations."""
+        own, before the recursion's (20-30 % faster than inside it)."""
         cs = math.cos(d * t[0])
         sn = math.sin(d * t[0])
         for i in range(t.shape[0]):
@@ -416,8 +420,8 @@ if numba is not None:
             f10 = f13 = f14 = 0.0
             ok = True
             if not kept:
-                # the decay and the phase first, in a loop of their own: off the factorization's chain of
-                # dependent operations, which bounds the loop below (the same operations, so the same numbers).
+                # the decay and the phase first, in a loop of their own (the same operations, so the same
+                # numbers; the loop below then runs at 24 rather than 30 ns a point).
                 # :func:`_term_decay` written out: called here, it was no faster and in three of four A/B runs
                 # 10-15 % slower (this VM's noise is about as large)
                 for i in range(n):
