@@ -422,8 +422,9 @@ if numba is not None:
             if not kept:
                 # the decay and the phase first, in a loop of their own (the same operations, so the same
                 # numbers; the loop below then runs at 24 rather than 30 ns a point).
-                # :func:`_term_decay` written out: called here, it was no faster and in three of four A/B runs
-                # 10-15 % slower (this VM's noise is about as large)
+                # :func:`_term_decay` written out: called here, the kernel ran 5-20 % slower in each of four
+                # alternating runs, even at a kept length, where the call does not run (it changes how the
+                # whole loop compiles)
                 for i in range(n):
                     dt = t[i] - t[i - 1] if i else 0.0
                     ek[i] = math.exp(-c * dt)
