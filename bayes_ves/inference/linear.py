@@ -170,6 +170,12 @@ class ContactScan:
         """The two amplitude columns (N,) at offset ``k`` (the second zero for one-amplitude models)."""
         return self.basis.columns(k)
 
+    def residual(self, force: np.ndarray) -> np.ndarray:
+        """``force`` (N,) [N] less the amplitudes' fit at the best offset (the baseline not removed)."""
+        k = self.best
+        g, h = self.columns(k)
+        return force - self.a[k] * g - self.c[k] * h
+
 
 class ContactBasis:
     """The amplitude columns of a force model over contact offsets: the offsets (K,), the geometry (the

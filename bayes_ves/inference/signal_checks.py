@@ -54,9 +54,7 @@ def _check_baseline_level(lpost, scan, where: str) -> None:
     prior = lpost.priors.get("baseline")
     if prior is None or prior.fixed or not isinstance(prior, Normal):
         return
-    k = scan.best
-    g, h = scan.columns(k)
-    resid = lpost.curve.force - scan.a[k] * g - scan.c[k] * h
+    resid = scan.residual(lpost.curve.force)
     level = baseline_fit(resid, lpost.priors, lpost.curve.depth).get("baseline", 0.0)
     z = abs(level - prior.mu) / prior.sd
     if z > MAX_BASELINE_Z:

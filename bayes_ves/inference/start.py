@@ -38,8 +38,7 @@ def initial_estimate(lpost: LogPosterior, *, polish: bool = True,
     k = scan.best
     amps = (scan.a[k], scan.c[k])[:scan.n_amplitudes]
     start = {"d0": scan.d0[k], **scan.geometry, **dict(zip(fm.amplitudes, amps, strict=True))}
-    g, h = scan.columns(k)
-    resid = curve.force - scan.a[k] * g - scan.c[k] * h
+    resid = scan.residual(curve.force)
     base = baseline_fit(resid, pri, curve.depth)
     start.update(base)
     resid = resid - base.get("baseline", 0.0) - base.get("tilt", 0.0) * curve.depth
