@@ -128,7 +128,12 @@ _FROM_FILE = type("FromFile", (), {"__repr__": lambda self: "<from the file>"})(
 def _radius(text):
     if text.strip().lower() in ("unknown", "none", "unmeasured"):
         return None
-    return _positive(_length, "a radius", "11.4um")(text)
+    value = _positive(_length, "a radius", "11.4um")(text)
+    if value > 1e-3:
+        raise argparse.ArgumentTypeError(f"{text!r} is {value:.3g} m, more than a millimetre: not a vesicle radius; "
+                                         "give the unit, e.g. --radius 11.4um (a plain number is in metres), or "
+                                         "--radius unknown to sample it")
+    return value
 
 
 #: The fit command's folder protocol and naming rule, as its help's epilog says them.
@@ -525,6 +530,10 @@ def _check_fit_args(args) -> None:
         raise BadValueError(f"--radius-sd {args.radius_sd * 1e6:.3g}um needs a measured radius: with --radius "
                             f"unknown the radius is sampled ({RADIUS_PRIOR_TEXT}) and has no sd; give --radius "
                             "11.4um --radius-sd 0.5um, or drop --radius-sd")
+    if isinstance(args.radius, float) and args.radius_sd is not None and args.radius_sd > args.radius:
+        raise BadValueError(f"--radius-sd {args.radius_sd:.3g} m is larger than --radius {args.radius * 1e6:.3g}um: "
+                            "give both with their unit, e.g. --radius 11.4um --radius-sd 0.5um (a plain number is "
+                            "in metres), or --radius unknown if the radius was not measured")
     missing = list(dict.fromkeys(str(p) for p in args.files if not p.exists()))
     if missing:
         shown = ", ".join(missing[:5]) + (f" and {len(missing) - 5} more" if len(missing) > 5 else "")

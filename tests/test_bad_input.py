@@ -5,12 +5,14 @@ none may show a traceback.  Curves are tiny and fits short, so the file runs in 
 under a minute.
 """
 
+import dataclasses
 import warnings
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+import bayes_ves as bv
 from bayes_ves.cli import main
 from bayes_ves.curves.curve import MAX_POINTS
 from bayes_ves.curves.text import load_text, save_text
@@ -52,6 +54,8 @@ ARG_CASES = [
     (["--max-steps", "1"], "--max-steps", ">= 100"),
     (["--walkers", "2"], "--walkers", ">= 4"),
     (["--radius", "0um"], "--radius", "> 0"),
+    (["--radius", "10"], "--radius", "give the unit, e.g. --radius 11.4um"),
+    (["--radius", "2mm"], "--radius", "more than a millimetre"),
     (["--radius-sd", "0"], "--radius-sd", "> 0"),
     (["--half-angle", "95"], "--half-angle", "between 0 and 90"),
     (["--max-force", "0"], "--max-force", "> 0"),
@@ -77,6 +81,23 @@ def test_radius_sd_without_a_measured_radius(capsys, tmp_path, sim):
     code, _, err = run_cli(capsys, "fit", sim, "--radius", "unknown", "--radius-sd", "1um", "--out", tmp_path / "o")
     assert code == 2
     assert "--radius-sd 1um needs a measured radius" in err and "--radius 11.4um --radius-sd" in err
+
+
+def test_radius_sd_larger_than_the_radius(capsys, tmp_path, sim):
+    # a plain --radius-sd 0.5 is 0.5 m: refused in CLI words before any work, not a silently flat prior
+    code, _, err = run_cli(capsys, "fit", sim, "--radius", "10um", "--radius-sd", "0.5", "--out", tmp_path / "o")
+    assert code == 2
+    assert "--radius-sd 0.5 m is larger than --radius 10um" in err and "--radius-sd 0.5um" in err
+    assert not (tmp_path / "o").exists()
+
+
+def test_radius_sd_larger_than_the_radius_in_the_library(tmp_path):
+    c = small_curve()
+    with pytest.raises(BadValueError, match=r"radius_sd=0\.5 m is larger than the radius 1e-05 m"):
+        bv.fit(c, radius=10e-6, radius_sd=0.5)
+    c = dataclasses.replace(c, radius=10e-6, radius_sd=20e-6)   # the curve's own metadata: the same rule
+    with pytest.raises(BadValueError, match="radius_sd=2e-05 m is larger than the radius"):
+        bv.fit(c)
 
 
 def test_missing_radius_in_cli_words(capsys, tmp_path, um_nn):

@@ -151,13 +151,27 @@ class ModelSpec:
         return noise_model(self.noise)
 
     def radius_for(self, curve: ForceCurve) -> tuple[float | None, float | None]:
-        """(radius, radius_sd) [m] for ``curve``."""
+        """(radius, radius_sd) [m] for ``curve``.
+
+        Raises
+        ------
+        BadValueError
+            The curve holds no radius and none was given, or the radius's sd exceeds the radius (a measurement
+            that says nothing, most often micrometres passed as metres).
+        """
         if self.radius == FROM_CURVE:
             if curve.radius is None:
                 raise BadValueError("the curve has no vesicle radius: pass radius=<metres> (measured) or "
                                     f"radius=None (not measured: {RADIUS_PRIOR_TEXT} prior)")
-            return curve.radius, self.radius_sd if self.radius_sd is not None else curve.radius_sd
-        return self.radius, self.radius_sd
+            radius, sd = curve.radius, self.radius_sd if self.radius_sd is not None else curve.radius_sd
+        else:
+            radius, sd = self.radius, self.radius_sd
+        if radius is not None and sd is not None and sd > radius:
+            raise BadValueError(f"radius_sd={sd!r} m is larger than the radius {radius!r} m: its normal prior "
+                                "would be flat between 0.2x and 5x the radius, not a measurement; pass both in "
+                                "metres (e.g. radius=11.4e-6, radius_sd=0.5e-6), or radius=None if the radius was "
+                                "not measured")
+        return radius, sd
 
     def priors_for(self, curve: ForceCurve) -> Priors:
         """The priors of a fit of ``curve``: ``priors`` if given, else the documented defaults
