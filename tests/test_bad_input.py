@@ -275,6 +275,19 @@ def test_library_bad_values():
         bin_points(small_curve(), 5)
 
 
+@pytest.mark.parametrize(("kw", "expected"), [
+    ({"ar1_rho": None}, "ar1_rho=None must be a finite number"),
+    ({"noise_sd": "20pN"}, r"noise_sd='20pN' must be a finite number \[N\]"),
+    ({"d0": float("nan")}, r"d0=nan must be a finite number \[m\]"),
+    ({"n_points": 200.5}, "n_points=200.5 must be a whole number"),
+    ({"ar1_rho": 1.0}, r"ar1_rho=1.0 must lie in \[0, 1\)"),
+])
+def test_simulate_bad_values(kw, expected):
+    # no comparison of None or a string with a number reaches the user as a TypeError
+    with pytest.raises(BadValueError, match=expected):
+        bv.simulate_curve(T0=5e-4, K_A=0.05, radius=10e-6, **kw)
+
+
 # -- 1. no traceback reaches a CLI user -----------------------------------------------------------------------
 
 def test_internal_errors_are_one_line(monkeypatch, capsys, tmp_path, sim):

@@ -74,6 +74,16 @@ def simulate_curve(*, T0: float, K_A: float, radius: float, indenter: Indenter |
     """
     indenter = Cone(18.0) if indenter is None else indenter
     rng = np.random.default_rng(rng)
+    numbers = {"max_depth_m": (max_depth_m, "m"), "pre_contact_m": (pre_contact_m, "m"), "noise_sd": (noise_sd, "N"),
+               "d0": (d0, "m"), "baseline": (baseline, "N"), "ar1_rho": (ar1_rho, ""), "waves_sd": (waves_sd, "N"),
+               "waves_length": (waves_length, "m"), "ripple_amplitude": (ripple_amplitude, "N"),
+               "ripple_period": (ripple_period, "m")}
+    for name, (val, unit) in numbers.items():
+        if isinstance(val, bool) or not isinstance(val, int | float | np.integer | np.floating) \
+                or not np.isfinite(val):
+            raise BadValueError(f"{name}={val!r} must be a finite number{f' [{unit}]' if unit else ''}")
+    if isinstance(n_points, bool) or not isinstance(n_points, int | np.integer):
+        raise BadValueError(f"n_points={n_points!r} must be a whole number of points (e.g. 2000)")
     if n_points < 20:
         raise BadValueError(f"n_points={n_points} is too few; a curve needs at least 20 points")
     if not 0.0 <= ar1_rho < 1.0:
