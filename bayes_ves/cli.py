@@ -953,6 +953,45 @@ def _safe_streams() -> None:
                 stream.reconfigure(errors="backslashreplace")
 
 
+class _ClosedPipeGuard:
+    """stdout that stops printing, and nothing else, when its reader goes away (``| head``, quitting ``| less``):
+    the first write or flush that meets a closed pipe points the stream at os.devnull and every later one
+    goes there, so the fits go on and are recorded; the exit status is what the fits make it."""
+
+    def __init__(self, stream) -> None:
+        self._stream = stream
+        self.closed_pipe = False
+
+    def _gone(self) -> None:
+        import os
+
+        self.closed_pipe = True
+        with contextlib.suppress(AttributeError, ValueError, OSError):
+            devnull = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(devnull, self._stream.fileno())      # the interpreter's own flush at exit meets no pipe
+            os.close(devnull)
+
+    def write(self, text):
+        if self.closed_pipe:
+            return len(text)
+        try:
+            return self._stream.write(text)
+        except BrokenPipeError:
+            self._gone()
+            return len(text)
+
+    def flush(self):
+        if self.closed_pipe:
+            return
+        try:
+            self._stream.flush()
+        except BrokenPipeError:
+            self._gone()
+
+    def __getattr__(self, name):
+        return getattr(self._stream, name)
+
+
 def _raise_interrupted(signum, frame):
     """SIGTERM and SIGINT handler: an Interrupted (a KeyboardInterrupt) in the main thread, so that a batch
     ends its workers and records what finished."""
@@ -1012,6 +1051,7 @@ def main(argv: list[str] | None = None) -> int:
     old = warnings.showwarning
     warnings.showwarning = _show_warning
     handlers = _catch_signals()
+    stdout, sys.stdout = sys.stdout, _ClosedPipeGuard(sys.stdout)
     try:
         status = args.func(args)
         _exit_if_a_write_failed(status, argv)
@@ -1042,6 +1082,7 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         warnings.showwarning = old
         _restore_signals(handlers)
+        sys.stdout = stdout
 
 
 if __name__ == "__main__":

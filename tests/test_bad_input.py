@@ -321,6 +321,35 @@ def test_interrupt_exits_130(monkeypatch, capsys, sim):
     assert code == 130 and "error: interrupted" in err
 
 
+class _ReaderGone:
+    """A stdout whose reader left after the first line (``bayes-ves fit ... | head -1``)."""
+
+    def __init__(self):
+        self.lines = 0
+
+    def write(self, text):
+        self.lines += text.count("\n")
+        if self.lines > 1:
+            raise BrokenPipeError(32, "Broken pipe")
+        return len(text)
+
+    def flush(self):
+        if self.lines > 1:
+            raise BrokenPipeError(32, "Broken pipe")
+
+
+@pytest.mark.parametrize("jobs", [[], ["--jobs", "1"]], ids=["inline", "batch"])
+def test_a_closed_pipe_stops_the_printing_not_the_fits(monkeypatch, capsys, tmp_path, jobs):
+    files = [save_text(small_curve(s), tmp_path / f"c{s}.csv") for s in (1, 2)]
+    monkeypatch.setattr("sys.stdout", _ReaderGone())
+    code = main(["fit", *map(str, files), "--out", str(tmp_path / "o"), *FAST_CLI, *jobs])
+    err = capsys.readouterr().err
+    assert code == 0 and "Broken pipe" not in err and "error" not in err
+    rows = (tmp_path / "o" / "manifest.csv").read_text().splitlines()[1:]
+    assert len(rows) == 2 and all(",done," in r for r in rows)
+    assert all((tmp_path / "o" / f"c{s}.nc").stat().st_size > 0 for s in (1, 2))
+
+
 def test_unwritable_output_folder_is_refused_before_any_fit(capsys, tmp_path, sim):
     blocker = tmp_path / "file.txt"
     blocker.write_text("x")
