@@ -414,6 +414,27 @@ def test_single_mode_never_overwrites_another_inputs_result(capsys, tmp_path, sa
     assert code == 0 and "replacing" in out_text and "an earlier fit of the same input" in out_text
 
 
+@pytest.mark.parametrize("jobs", [[], ["--jobs", "1"]], ids=["inline", "batch"])
+def test_a_failed_refit_keeps_the_earlier_result_and_its_row(capsys, tmp_path, sim, jobs):
+    from bayes_ves.batch.folder import read_manifest
+
+    out = tmp_path / "o"
+    assert run_cli(capsys, "fit", sim, "--out", out, *FAST_CLI, *jobs)[0] == 0
+    before = (out / "sim.nc").read_bytes()
+    # refused when read (a unit that contradicts the header), and when fitted (a path that does not apply)
+    code, text, err = run_cli(capsys, "fit", sim, "--out", out, "--depth-unit", "nm", *FAST_CLI, *jobs)
+    assert code != 0 and "the earlier result sim.nc is kept" in text + err
+    code, text, err = run_cli(capsys, "fit", sim, "--out", out, *FAST_CLI, "--noise", "gp_ripple", "--method",
+                              "quadrature", *jobs)
+    assert code != 0 and "does not apply" in text + err and "the earlier result sim.nc is kept" in text + err
+    assert "replaced when the new fit succeeds, kept if it fails" in text + err
+    (row,) = read_manifest(out / "manifest.csv")
+    assert row["status"].startswith("done") and (out / "sim.nc").read_bytes() == before
+    assert run_cli(capsys, "fit", sim, "--out", out, *FAST_CLI, *jobs)[0] == 0     # and it is up to date
+    assert "up to date" in "".join(capsys.readouterr()) or read_manifest(out / "manifest.csv")[0]["status"] \
+        .startswith("done")
+
+
 def test_file_given_twice_is_fitted_once(capsys, tmp_path, sim):
     code, out, _ = run_cli(capsys, "fit", sim, sim, "--out", tmp_path / "o", *FAST_CLI)
     assert code == 0 and "given twice; fitted once" in out and out.count("sim.csv: 150 points") == 1

@@ -459,7 +459,8 @@ def fit_many(curves_or_paths, *, out_dir, executor: cf.Executor | str | None = N
             if row is None:
                 todo.append(t)
                 if (out_dir / f"{t.name}.nc").exists() and not t.error:
-                    notes.append(f"replacing {out_dir / (t.name + '.nc')} (an earlier fit of the same input)")
+                    notes.append(f"refitting {out_dir / (t.name + '.nc')} (an earlier fit of the same input): "
+                                 "replaced when the new fit succeeds, kept if it fails")
             else:
                 rows[t.name] = row
         order = [t.name for t in tasks]
@@ -477,8 +478,15 @@ def fit_many(curves_or_paths, *, out_dir, executor: cf.Executor | str | None = N
         bar = _progress_bar(len(todo), progress)
 
         def record(t, row):
+            kept = previous.get(t.name)
+            if (row["status"] == "failed" and kept is not None and str(kept.get("status", "")).startswith("done")
+                    and (out_dir / f"{t.name}.nc").exists()):
+                # a failed refit leaves the earlier result (writes are atomic), and its row stays with it
+                row = {**row, "error": f"{row['error']}; the earlier result {t.name}.nc is kept"}
+                _merge_manifest(manifest, [kept], order)
+            else:
+                _merge_manifest(manifest, [row], order)
             rows[t.name] = row
-            _merge_manifest(manifest, [row], order)
             if bar is not None:
                 bar.update(1)
                 bar.set_postfix(last=f"{t.name}: {row['status']}")
