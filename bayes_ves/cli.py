@@ -40,7 +40,7 @@ from pathlib import Path
 from bayes_ves._version import __version__
 from bayes_ves.curves.binning import binning_steps
 from bayes_ves.curves.curve import MAX_POINTS, MIN_POINTS
-from bayes_ves.errors import BadValueError, BayesVesError
+from bayes_ves.errors import BadValueError, BayesVesError, OutputError
 from bayes_ves.inference.config import METHODS
 from bayes_ves.models import DEFAULT_MODEL, FORCE_MODELS
 from bayes_ves.noise import DEFAULT_NOISE, NOISE_MODELS
@@ -424,14 +424,20 @@ def _indenter(args):
 
 
 def _write_report(result, out: Path, stem: str, plots: bool, netcdf: bool = True) -> list[Path]:
+    """Write the result (``netcdf``), its summary and its plots; returns the paths written.
+
+    Raises
+    ------
+    OutputError
+        A companion (the summary or a plot) could not be written, naming it and the reason; what was
+        written before it (the result first) stays.
+    """
     from bayes_ves.batch.folder import write_result
 
     written = [write_result(result, out / f"{stem}.nc")] if netcdf else []
     summary = out / f"{stem}_summary.txt"
-    from bayes_ves.fileio import atomic_write
-
     text = result.format_summary() + "\n"
-    written.append(atomic_write(summary, lambda tmp: Path(tmp).write_text(text, encoding="utf-8")))
+    written.append(_write_companion(summary, lambda tmp: Path(tmp).write_text(text, encoding="utf-8")))
     if plots:
         import matplotlib
 
@@ -441,13 +447,28 @@ def _write_report(result, out: Path, stem: str, plots: bool, netcdf: bool = True
         from bayes_ves import plots as pl
 
         truth = result.settings.get("truth")
-        for name, fig in (("fit", pl.plot_fit(result)), ("corner", pl.plot_corner(result, truths=truth)),
-                          ("trace", pl.plot_trace(result))):
-            path = out / f"{stem}_{name}.png"
-            atomic_write(path, lambda tmp, fig=fig: fig.savefig(tmp, dpi=110, format="png"))
-            plt.close(fig)
-            written.append(path)
+        for name, draw in (("fit", lambda: pl.plot_fit(result)),
+                           ("corner", lambda: pl.plot_corner(result, truths=truth)),
+                           ("trace", lambda: pl.plot_trace(result))):
+            fig = draw()
+            try:
+                written.append(_write_companion(out / f"{stem}_{name}.png",
+                                                lambda tmp, fig=fig: fig.savefig(tmp, dpi=110, format="png")))
+            finally:
+                plt.close(fig)
     return written
+
+
+def _write_companion(path: Path, write) -> Path:
+    """``atomic_write(path, write)``; an OSError (no space left, a read-only folder) as an OutputError naming
+    ``path`` (not the temporary file) and the reason."""
+    from bayes_ves.fileio import atomic_write
+
+    try:
+        return atomic_write(path, write)
+    except OSError as exc:
+        reason = "no space left on the device" if exc.errno == 28 else (exc.strerror or str(exc))
+        raise OutputError(f"writing {path} failed: {reason}; no partial file is left") from None
 
 
 def _progress_ok(wanted: bool) -> bool:
@@ -562,6 +583,7 @@ class _FitReport:
 
     def __init__(self, args, indenter):
         self.args, self.indenter, self.inline = args, indenter, args.jobs is None
+        self.companions_failed = 0          # curves whose result was written but not its summary or a plot
 
     def plan(self, plan: dict) -> None:
         args = self.args
@@ -586,8 +608,15 @@ class _FitReport:
 
     def after(self, task, result, path: Path) -> None:
         print(result.format_summary())
-        for p in [path, *_write_report(result, path.parent, task.name, not self.args.no_plots, netcdf=False)]:
-            print(f"  wrote {p}")
+        print(f"  wrote {path}")
+        try:
+            for p in _write_report(result, path.parent, task.name, not self.args.no_plots, netcdf=False):
+                print(f"  wrote {p}")
+        except OutputError as exc:
+            # the result is written and recorded: the curve is done; what is missing is said, and the status is 1
+            self.companions_failed += 1
+            print(f"error: {exc}; the result {path} is written and recorded: free space, then fit that file again "
+                  "with --no-resume to write its summary and plots", file=sys.stderr)
 
     def row(self, task, row: dict) -> None:
         if not self.inline:
@@ -642,7 +671,7 @@ def _cmd_fit(args) -> int:
             plt.close(ax.figure)
             print(f"  wrote {path}")
     if all(str(r["status"]).startswith("done") for r in rows):
-        status = 0
+        status = 1 if report.companions_failed else 0
     else:
         status = 2 if all(r.get("unreadable") for r in rows) else 1      # 2: no input could be read, nothing fitted
     return _report_after_fit(args, status) if args.report else status
@@ -884,7 +913,6 @@ def _cmd_compare(args) -> int:
 def _cmd_simulate(args) -> int:
     from bayes_ves.curves.simulate import simulate_curve
     from bayes_ves.curves.text import save_text
-    from bayes_ves.errors import OutputError
     from bayes_ves.physics.indenters import Cone
 
     if args.out.exists() and not args.force:

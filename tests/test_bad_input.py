@@ -414,6 +414,27 @@ def test_single_mode_never_overwrites_another_inputs_result(capsys, tmp_path, sa
     assert code == 0 and "replacing" in out_text and "an earlier fit of the same input" in out_text
 
 
+def test_a_disk_full_while_plotting_keeps_the_result_done(monkeypatch, capsys, tmp_path, sim):
+    # the result is written first; a plot that cannot be written is an error line naming it, not a failed curve
+    import errno
+
+    from matplotlib.figure import Figure
+
+    from bayes_ves.batch.folder import read_manifest
+
+    def full(self, *a, **k):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(Figure, "savefig", full)
+    out = tmp_path / "o"
+    code, _, err = run_cli(capsys, "fit", sim, "--out", out, "--max-steps", "300", "--noise", "gaussian")
+    assert code == 1
+    assert f"writing {out / 'sim_fit.png'} failed: no space left on the device" in err
+    assert "the result" in err and "is written and recorded" in err and "OSError" not in err
+    (row,) = read_manifest(out / "manifest.csv")
+    assert row["status"] == "done" and (out / "sim.nc").exists() and (out / "sim_summary.txt").exists()
+
+
 @pytest.mark.parametrize("jobs", [[], ["--jobs", "1"]], ids=["inline", "batch"])
 def test_a_failed_refit_keeps_the_earlier_result_and_its_row(capsys, tmp_path, sim, jobs):
     from bayes_ves.batch.folder import read_manifest
