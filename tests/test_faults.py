@@ -93,6 +93,20 @@ def test_corrupt_member_in_a_jpk_zip_is_a_recorded_failure(tmp_path, mode):
         assert "error: broken.jpk-force could not be read: it looks corrupt" in stderr
 
 
+@needs_afm_data
+@pytest.mark.parametrize("command", ["inspect", "fit"])
+def test_truncated_igor_file_is_one_error_line(tmp_path, command):
+    # igor2, afmformats' Igor reader, logs the raw bytes of a truncated wave (9 kB of binary): silenced
+    pytest.importorskip("afmformats")
+    bad = tmp_path / "trunc.ibw"
+    bad.write_bytes((AFM_DATA / "fmt-igor-fd_U3_3_p10004.ibw").read_bytes()[:3000])
+    extra = ["--radius", "10um", "--out", tmp_path / "out", *FAST_CLI] if command == "fit" else []
+    code, _, stderr = _run(command, bad, *extra)
+    assert code == 2
+    (line,) = stderr.strip().splitlines()
+    assert line.startswith("error: trunc.ibw could not be read: it looks corrupt (") and len(line) < 300
+
+
 def test_manifest_is_merged_and_up_to_date_rows_keep_their_numbers(tmp_path):
     paths = _files(tmp_path / "in", 3)
     out = tmp_path / "out"

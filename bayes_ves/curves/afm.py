@@ -41,14 +41,21 @@ def _afmformats():
 
 @contextlib.contextmanager
 def _quiet():
-    """afmformats logs a full traceback for every loader failure; we raise our own error."""
-    logger = logging.getLogger("afmformats")
-    old = logger.level
-    logger.setLevel(logging.CRITICAL)
+    """afmformats logs a full traceback for every loader failure, and igor2 (its Igor reader) the raw bytes of
+    a truncated wave (kilobytes of binary on the terminal); we raise our own error."""
+    loggers = [logging.getLogger(name) for name in _READER_LOGGERS]
+    old = [lg.level for lg in loggers]
+    for lg in loggers:
+        lg.setLevel(logging.CRITICAL)
     try:
         yield
     finally:
-        logger.setLevel(old)
+        for lg, level in zip(loggers, old, strict=True):
+            lg.setLevel(level)
+
+
+#: The loggers of afmformats and the readers it uses, silenced while a file is read.
+_READER_LOGGERS = ("afmformats", "igor2")
 
 
 def is_afm_text(path: Path) -> bool:
