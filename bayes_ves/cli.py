@@ -81,6 +81,21 @@ def _positive(parse, what: str, example: str):
     return check
 
 
+def _at_most(parse, hi: float, unit: str, what: str, example: str):
+    """An argparse type: ``parse``'d value that must be <= ``hi`` [``unit``]: a plain number is in SI units, so
+    one far above what the option can mean is most often a unit left out (``--max-force 2``: 2 N)."""
+
+    def check(text):
+        value = parse(text)
+        if value > hi:
+            raise argparse.ArgumentTypeError(f"{text!r} is {value:.3g} {unit}, more than {what}: give the unit, "
+                                             f"e.g. {example} (a plain number is in {unit})")
+        return value
+
+    check.__name__ = getattr(parse, "__name__", "value")
+    return check
+
+
 def _number(text):
     try:
         return float(text)
@@ -218,7 +233,8 @@ def _add_data_options(p: argparse.ArgumentParser) -> None:
     g.add_argument("--segment", choices=("approach", "retract"), default="approach", help="segment to use")
     g.add_argument("--index", type=_whole(0, "a curve index of the force map, counting from 0", 0), default=None,
                    help="only this curve of a force map (0, 1, ...)")
-    g.add_argument("--max-force", type=_positive(_force, "a force", "20nN"), default=None,
+    g.add_argument("--max-force", type=_at_most(_positive(_force, "a force", "20nN"), 1e-6, "N", "an AFM force "
+                                                "(1 µN)", "--max-force 20nN"), default=None,
                    help="crop at this force, e.g. 20nN (text/CSV and instrument files)")
     g.add_argument("--points", type=_whole(MIN_POINTS, "a number of points", 2000), default=None,
                    help=f"bin down to about this many points (text/CSV files longer than {MAX_POINTS} points "
@@ -321,19 +337,25 @@ def build_parser() -> argparse.ArgumentParser:
                        description="Simulate a force curve with the exact solver and Gaussian noise.")
     s.add_argument("out", type=Path, help="CSV file to write")
     s.add_argument("--force", action="store_true", help="overwrite the file if it exists")
-    s.add_argument("--T0", type=_tension, required=True, help="pre-stress, e.g. 0.76mN/m")
-    s.add_argument("--K-A", dest="K_A", type=_tension, required=True, help="area compressibility modulus, e.g. 0.026")
-    s.add_argument("--radius", type=_positive(_length, "a radius", "11.4um"), required=True,
+    s.add_argument("--T0", type=_at_most(_tension, 0.1, "N/m", "the fit's prior of T0 allows (0.1 N/m)",
+                                         "--T0 0.76mN/m"), required=True, help="pre-stress, e.g. 0.76mN/m")
+    s.add_argument("--K-A", dest="K_A", type=_at_most(_tension, 10.0, "N/m", "the fit's prior of K_A allows (10 N/m)",
+                                                      "--K-A 26mN/m"), required=True,
+                   help="area compressibility modulus, e.g. 0.026 (N/m) or 26mN/m")
+    s.add_argument("--radius", type=_at_most(_positive(_length, "a radius", "11.4um"), 1e-3, "m",
+                                             "a millimetre: not a vesicle radius", "--radius 11.4um"), required=True,
                    help="vesicle radius, e.g. 11.4um")
     s.add_argument("--radius-sd", type=_positive(_length, "an uncertainty", "0.5um"), default=None,
                    help="recorded radius uncertainty")
     s.add_argument("--half-angle", type=_half_angle, default=18.0, help="cone half-angle [deg] (default 18)")
-    s.add_argument("--noise", type=_force, default=20e-12, help="noise sd (default 20pN)")
+    s.add_argument("--noise", type=_at_most(_force, 1e-6, "N", "an AFM force (1 µN)", "--noise 20pN"),
+                   default=20e-12, help="noise sd (default 20pN)")
     s.add_argument("--ar1", type=float, default=0.0, help="lag-one correlation of the noise (default 0)")
-    s.add_argument("--waves", type=_force, default=0.0,
+    s.add_argument("--waves", type=_at_most(_force, 1e-6, "N", "an AFM force (1 µN)", "--waves 30pN"), default=0.0,
                    help="sd of slow waves along the depth, squared-exponential (default 0)")
     s.add_argument("--waves-length", type=_length, default=0.5e-6, help="their length scale (default 0.5um)")
-    s.add_argument("--ripple", type=_force, default=0.0, help="amplitude of a sinusoidal ripple (default 0)")
+    s.add_argument("--ripple", type=_at_most(_force, 1e-6, "N", "an AFM force (1 µN)", "--ripple 10pN"), default=0.0,
+                   help="amplitude of a sinusoidal ripple (default 0)")
     s.add_argument("--ripple-period", type=_length, default=2e-6, help="its period (default 2um)")
     s.add_argument("--d0", "--contact-offset", dest="d0", type=_length, default=0.0,
                    help="contact offset d0: the true contact on the depth axis (default 0)")
@@ -914,9 +936,22 @@ def _cmd_simulate(args) -> int:
     from bayes_ves.curves.simulate import simulate_curve
     from bayes_ves.curves.text import save_text
     from bayes_ves.physics.indenters import Cone
+    from bayes_ves.physics.solver import max_depth
 
+    if args.out.is_dir():
+        raise OutputError(f"{args.out} is a folder: give the name of the CSV file to write, e.g. "
+                          f"{args.out / 'curve.csv'}")
     if args.out.exists() and not args.force:
         raise OutputError(f"{args.out} exists: give --force to overwrite it, or another file name")
+    if args.radius_sd is not None and args.radius_sd > args.radius:
+        raise BadValueError(f"--radius-sd {args.radius_sd:.3g} m is larger than --radius {args.radius * 1e6:.3g}um: "
+                            "give both with their unit, e.g. --radius 11.4um --radius-sd 0.5um (a plain number is "
+                            "in metres)")
+    deepest = max_depth(radius=args.radius, indenter=Cone(args.half_angle))
+    if args.max_depth - args.d0 > deepest:
+        raise BadValueError(f"--max-depth {args.max_depth * 1e6:.3g}um (less --d0 {args.d0 * 1e6:.3g}um) reaches "
+                            f"beyond the model's domain for a vesicle of --radius {args.radius * 1e6:.3g}um "
+                            f"({deepest * 1e6:.3g}um deep): give a smaller --max-depth or a larger --radius")
     curve = simulate_curve(T0=args.T0, K_A=args.K_A, radius=args.radius, indenter=Cone(args.half_angle),
                            n_points=args.points, max_depth_m=args.max_depth, pre_contact_m=args.pre_contact,
                            noise_sd=args.noise, d0=args.d0, ar1_rho=args.ar1,

@@ -59,6 +59,7 @@ ARG_CASES = [
     (["--radius-sd", "0"], "--radius-sd", "> 0"),
     (["--half-angle", "95"], "--half-angle", "between 0 and 90"),
     (["--max-force", "0"], "--max-force", "> 0"),
+    (["--max-force", "2"], "--max-force", "give the unit, e.g. --max-force 20nN"),
     (["--index", "-1"], "--index", ">= 0"),
 ]
 
@@ -273,6 +274,33 @@ def test_library_bad_values():
         from bayes_ves.curves.binning import bin_points
 
         bin_points(small_curve(), 5)
+
+
+SIMULATE = ["--T0", "0.76mN/m", "--K-A", "0.026", "--radius", "11.4um", "--points", "100"]
+
+
+@pytest.mark.parametrize(("extra", "code", "expected"), [
+    (["--T0", "0.76"], 2, "argument --T0: '0.76' is 0.76 N/m, more than the fit's prior of T0 allows"),
+    (["--K-A", "26"], 2, "give the unit, e.g. --K-A 26mN/m"),
+    (["--radius", "11.4"], 2, "argument --radius: '11.4' is 11.4 m, more than a millimetre"),
+    (["--noise", "20"], 2, "argument --noise: '20' is 20 N, more than an AFM force"),
+    (["--waves", "3"], 2, "argument --waves"),
+    (["--ripple", "3"], 2, "argument --ripple"),
+    (["--radius-sd", "0.5"], 2, "--radius-sd 0.5 m is larger than --radius 11.4um"),
+    (["--max-depth", "60um"], 2, "--max-depth 60um (less --d0 0um) reaches beyond the model's domain"),
+])
+def test_simulate_arguments_in_cli_words(capsys, tmp_path, extra, code, expected):
+    # a plain number is SI: a unit left out is refused naming the option, not written into a curve file
+    out = tmp_path / "x.csv"
+    got, _, err = run_cli(capsys, "simulate", out, *SIMULATE, *extra)
+    assert got == code and expected in err and "max_depth_m" not in err and "Traceback" not in err
+    assert not out.exists()
+
+
+def test_simulate_into_a_folder(capsys, tmp_path):
+    (tmp_path / "adir").mkdir()
+    code, _, err = run_cli(capsys, "simulate", tmp_path / "adir", "--force", *SIMULATE)
+    assert code == 2 and "adir is a folder: give the name of the CSV file to write" in err and ".tmp" not in err
 
 
 @pytest.mark.parametrize(("kw", "expected"), [

@@ -261,8 +261,12 @@ def contact_basis(force_model, priors, depth: np.ndarray, force: np.ndarray | No
     dmax = force_model.max_depth(geo)
     d0s = d0s[np.max(depth) - d0s <= dmax]
     if d0s.size == 0:
+        shape = (f"a vesicle of radius {geo['radius']:.4g} m" if "radius" in geo else "this vesicle") + \
+            (f" under {force_model.indenter!r}" if getattr(force_model, "indenter", None) is not None else "")
         raise BadValueError(f"the curve's depths ({np.max(depth):.4g} m) exceed the model's domain "
-                            f"({dmax:.4g} m) for every contact offset in the prior; crop the curve")
+                            f"({dmax:.4g} m, for {shape}) for every contact offset in the prior: check the radii "
+                            "and their units (the vesicle's: radius=, CLI --radius 11.4um; a spherical probe's: "
+                            "CLI --sphere 2.5um), or crop the curve (max_force=, CLI --max-force 20nN)")
     return ContactBasis(force_model, depth, d0s, geo, force)
 
 
