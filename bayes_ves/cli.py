@@ -896,12 +896,12 @@ def _cmd_pool(args) -> int:
         atomic_write(path, lambda tmp, fig=fig: fig.savefig(tmp, dpi=110, format="png"))
         plt.close(fig)
         written.append(path)
-    if len(pooled.groups) > 1:
+    for par in ("K_A", "T0") if len(pooled.groups) > 1 else ():
         fig, ax = plt.subplots(figsize=(6.5, 4))
-        pl.plot_group_difference(pooled, ax=ax)
+        pl.plot_group_difference(pooled, parameter=par, ax=ax)
         fig.tight_layout()
-        path = out / "difference_K_A.png"
-        atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=110, format="png"))
+        path = out / f"difference_{par}.png"
+        atomic_write(path, lambda tmp, fig=fig: fig.savefig(tmp, dpi=110, format="png"))
         plt.close(fig)
         written.append(path)
     for p in written:

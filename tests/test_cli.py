@@ -112,7 +112,8 @@ def test_pool_command(tmp_path, capsys, monkeypatch):
     assert main(["pool", *files, "--groups", str(tmp_path / "groups.csv"), "--out", str(tmp_path / "pool")]) == 0
     out = capsys.readouterr().out
     assert "pooling 4 vesicles: bare 2, actin 2" in out and "actin - bare" in out and "P(> 0)" in out
-    for name in ("pooled.nc", "pooled_summary.txt", "forest_K_A.png", "forest_T0.png", "difference_K_A.png"):
+    for name in ("pooled.nc", "pooled_summary.txt", "forest_K_A.png", "forest_T0.png", "difference_K_A.png",
+                 "difference_T0.png"):
         assert (tmp_path / "pool" / name).exists(), name
     # the summary says which sampler judged the hyperposterior
     assert "hyperposterior: " in (tmp_path / "pool" / "pooled_summary.txt").read_text()
