@@ -786,10 +786,10 @@ def _cmd_inspect(args) -> int:
     import matplotlib.pyplot as plt
 
     from bayes_ves.curves.afm import read_raw
-    from bayes_ves.curves.loading import is_text_file
+    from bayes_ves.curves.loading import check_input, is_text_file
     from bayes_ves.fileio import atomic_write
 
-    path = args.file
+    path = check_input(args.file)
     raws = None
     if not is_text_file(path):
         raws = read_raw(path, spring_constant=args.spring_constant, sensitivity=args.sensitivity)

@@ -263,6 +263,17 @@ def test_hostile_text_files(capsys, tmp_path, what, make, expected):
     assert code == 2 and expected in err
 
 
+@pytest.mark.parametrize("kind", ["folder", "result", "markdown"])
+def test_inspect_names_what_it_cannot_read(capsys, tmp_path, kind):
+    # the same words as fit, not "it looks corrupt"
+    path = {"folder": tmp_path / "adir", "result": tmp_path / "v1.nc", "markdown": tmp_path / "README.md"}[kind]
+    path.mkdir() if kind == "folder" else path.write_text("# x\n")
+    code, _, err = run_cli(capsys, "inspect", path)
+    assert code == 2 and "corrupt" not in err
+    assert {"folder": "is a folder, not a file", "result": "a .nc file is a fit result",
+            "markdown": "unsupported file type '.md'"}[kind] in err
+
+
 def test_a_folder_instead_of_a_file(capsys, tmp_path):
     (tmp_path / "dir.csv").mkdir()
     code, _, err = run_cli(capsys, "fit", tmp_path / "dir.csv", "--radius", "10um", "--out", tmp_path / "o")

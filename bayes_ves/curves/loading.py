@@ -12,13 +12,34 @@ from bayes_ves.curves import afm
 from bayes_ves.curves.text import TEXT_SUFFIXES, load_text
 from bayes_ves.errors import BadValueError, DataFormatError
 
-__all__ = ["is_text_file", "load_curve"]
+__all__ = ["check_input", "is_text_file", "load_curve"]
 
 
 def is_text_file(path: str | Path) -> bool:
     """True for a text/CSV table of depth and force (not an instrument's text export, e.g. JPK's)."""
     path = Path(path)
     return path.suffix.lower() in TEXT_SUFFIXES and not afm.is_afm_text(path)
+
+
+def check_input(path: str | Path) -> Path:
+    """``path`` as a Path if it names a file of a kind :func:`load_curve` reads.
+
+    Raises
+    ------
+    DataFormatError
+        It does not exist, is a folder, or its suffix is none of the text or instrument formats (naming them).
+    """
+    path = Path(path)
+    if not path.exists():
+        raise DataFormatError(f"{path} does not exist")
+    if path.is_dir():
+        raise DataFormatError(f"{path} is a folder, not a file: give the curve files in it (e.g. {path}/*.csv)")
+    suffix = path.suffix.lower()
+    if suffix not in afm.AFM_SUFFIXES and suffix not in TEXT_SUFFIXES:
+        raise DataFormatError(f"{path}: unsupported file type {suffix!r}; expected text/CSV or one of "
+                              f"{sorted(afm.AFM_SUFFIXES)}" + (" (a .nc file is a fit result: bayes-ves compare, "
+                                                               "pool or report read it)" if suffix == ".nc" else ""))
+    return path
 
 
 def load_curve(path: str | Path, **kwargs):
@@ -36,17 +57,10 @@ def load_curve(path: str | Path, **kwargs):
     -------
     ForceCurve, or a list of ForceCurve for a force map.
     """
-    path = Path(path)
-    if not path.exists():
-        raise DataFormatError(f"{path} does not exist")
-    if path.is_dir():
-        raise DataFormatError(f"{path} is a folder, not a file: give the curve files in it (e.g. {path}/*.csv)")
+    path = check_input(path)
     suffix = path.suffix.lower()
     if suffix in TEXT_SUFFIXES and not afm.is_afm_text(path):
         return load_text(path, **kwargs)
-    if suffix not in afm.AFM_SUFFIXES and suffix not in TEXT_SUFFIXES:
-        raise DataFormatError(f"{path}: unsupported file type {suffix!r}; expected text/CSV or one of "
-                              f"{sorted(afm.AFM_SUFFIXES)}")
     units = {k: kwargs.pop(k) for k in ("depth_unit", "force_unit") if kwargs.get(k) is not None}
     try:
         curves = afm.load_afm(path, **kwargs)

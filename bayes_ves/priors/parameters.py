@@ -194,14 +194,15 @@ PARAMETERS: dict[str, Parameter] = {p.name: p for p in (
                       "pin T0 down.")),
     Parameter("K_A", "N/m", "N/m", 1.0, "$K_A$", True, _const(LogUniform(1e-3, 10.0)),
               description="area compressibility modulus",
-              advice=("Indent deeper (K_A shows in the stretching regime), measure the vesicle radius (radius=, CLI "
-                      "--radius), or crop less of the curve.")),
+              advice=("Indent deeper (K_A shows in the stretching regime) or crop less of the curve; where the "
+                      "radius was not measured (radius=None, CLI --radius unknown), measure it.")),
     Parameter("E", "Pa", "kPa", 1e-3, "$E$", True, _const(LogUniform(1.0, 1e7)),
               description="Young's modulus (Hertz/Sneddon comparison model)"),
     Parameter("d0", "m", "nm", 1e9, "$d_0$", False, _d0, fd_step=1e-10,
               description="contact offset: the true contact on the depth axis",
-              advice=("The contact lies outside the prior range: check the contact estimate, record a longer baseline "
-                      "before contact, or widen the d0 prior.")),
+              advice=("The data do not pin the contact down: record a longer baseline before contact and check the "
+                      "contact estimate (a curve that starts in contact, a drifting baseline); a contact beyond the "
+                      "prior's range about that estimate piles on its bound (library: priors=).")),
     Parameter("sigma", "N", "pN", 1e12, r"$\sigma$", True, _const(_AMPLITUDE), description="white-noise sd",
               advice="The noise model does not describe the residuals: try noise='ar1' or 'gp', or crop the curve."),
     Parameter("baseline", "N", "pN", 1e12, "$b$", False, _const(Normal(0.0, 1e-9)), fd_step=1e-3,
