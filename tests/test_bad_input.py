@@ -287,6 +287,18 @@ def test_library_bad_values():
         bin_points(small_curve(), 5)
 
 
+def test_curve_radius_with_a_unit_and_a_short_repr(tmp_path):
+    path = save_text(small_curve(), tmp_path / "c.csv")
+    c = bv.load_curve(path, radius="11.4um", radius_sd="0.5 um")          # as fit(radius="11.4um") takes it
+    assert c.radius == pytest.approx(11.4e-6) and c.radius_sd == pytest.approx(0.5e-6)
+    text = repr(c)
+    assert "\n" not in text and len(text) < 200 and "150 points" in text and "radius 11.4 µm ± 0.5" in text
+    with pytest.raises(DataFormatError, match=r"radius=\[1\] must be a number in SI units or a length"):
+        bv.load_curve(path, radius=[1])
+    with pytest.raises(BadValueError, match="spring_constant='soft' must be a number in SI units"):
+        dataclasses.replace(c, spring_constant="soft")
+
+
 SIMULATE = ["--T0", "0.76mN/m", "--K-A", "0.026", "--radius", "11.4um", "--points", "100"]
 
 
@@ -498,6 +510,9 @@ def test_a_failed_refit_keeps_the_earlier_result_and_its_row(capsys, tmp_path, s
 def test_file_given_twice_is_fitted_once(capsys, tmp_path, sim):
     code, out, _ = run_cli(capsys, "fit", sim, sim, "--out", tmp_path / "o", *FAST_CLI)
     assert code == 0 and "given twice; fitted once" in out and out.count("sim.csv: 150 points") == 1
+    # three times, one of them by another spelling of the path: one note that says so
+    code, out, _ = run_cli(capsys, "fit", sim, sim, sim.parent / "." / sim.name, "--out", tmp_path / "o2", *FAST_CLI)
+    assert code == 0 and out.count("fitted once") == 1 and "given 3 times; fitted once" in out
 
 
 @pytest.mark.skipif(not AFM_DATA.is_dir(), reason=f"real AFM files not found at {AFM_DATA}")

@@ -149,11 +149,16 @@ def _tasks(items, load_kwargs, out_dir: Path) -> tuple[list[Task], list[str]]:
     loader = load_kwargs if callable(load_kwargs) else (lambda _path, kw=dict(load_kwargs or {}): kw)
     _, recorded = _records(out_dir)
     tasks, seen, notes = [], set(), []
+    repeats: dict = {}                        # key -> [how it is named, times given]
+
+    def again(key, label):
+        repeats.setdefault(key, [label, 1])[1] += 1
+
     for item in items:
         if isinstance(item, ForceCurve):
             digest = _hash_curve(item)
             if f"curve:{digest}" in seen:
-                notes.append(f"{item.source or 'an in-memory curve'} is given twice; fitted once")
+                again(f"curve:{digest}", item.source or "an in-memory curve")
                 continue
             seen.add(f"curve:{digest}")
             stem = _safe(Path(item.source).stem) if item.source else "curve"
@@ -161,13 +166,15 @@ def _tasks(items, load_kwargs, out_dir: Path) -> tuple[list[Task], list[str]]:
             continue
         key = Path(item).resolve()
         if key in seen:
-            notes.append(f"{item} is given twice; fitted once")
+            again(key, str(item))
             continue
         seen.add(key)
         if _own_output(key, out_dir, set(recorded) | {_safe(key.stem)}):
             notes.append(f"{item} is an output of bayes-ves in the output folder, not a curve: skipped")
             continue
         tasks.extend(file_tasks(Path(item), _safe(Path(item).stem), dict(loader(Path(item)))))
+    for label, times in repeats.values():
+        notes.append(f"{label} is given {'twice' if times == 2 else f'{times} times'}; fitted once")
     return tasks, notes
 
 

@@ -13,6 +13,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from bayes_ves.curves.units import parse_length
 from bayes_ves.errors import BadValueError
 from bayes_ves.physics.indenters import Indenter
 
@@ -110,8 +111,17 @@ class ForceCurve:
         if np.count_nonzero(depth > 0) < 5:
             raise BadValueError(f"fewer than 5 points lie past the contact estimate (depth > 0){where}: "
                                 "is the sign of the depth axis right (positive into the vesicle)?")
+        for name in ("radius", "radius_sd"):              # '11.4um' as fit(radius=...) takes it
+            if isinstance(getattr(self, name), str):
+                object.__setattr__(self, name, parse_length(getattr(self, name), name=name))
         for name in ("radius", "radius_sd", "spring_constant"):
             v = getattr(self, name)
+            try:
+                v = None if v is None else float(v)
+            except (TypeError, ValueError):
+                raise BadValueError(f"{name}={v!r} must be a number in SI units"
+                                    + (" or a length with its unit, e.g. '11.4um'" if name != "spring_constant"
+                                       else " (N/m)")) from None
             if v is not None and (not math.isfinite(float(v)) or float(v) <= 0):
                 raise BadValueError(f"{name}={v!r} must be a finite number > 0 (SI units)")
         if self.radius is not None and float(self.radius) > 1e-3:
@@ -125,6 +135,14 @@ class ForceCurve:
     @property
     def n_points(self) -> int:
         return int(self.depth.size)
+
+    def __repr__(self) -> str:
+        """One line: the source, the points, the depth and force ranges and the radius (not the arrays)."""
+        radius = "radius not measured" if self.radius is None else f"radius {self.radius * 1e6:.4g} µm" + (
+            f" ± {self.radius_sd * 1e6:.3g}" if self.radius_sd else "")
+        return (f"ForceCurve({self.source or 'in memory'!r}: {self.n_points} points, depth "
+                f"{self.depth.min() * 1e6:.4g} to {self.depth.max() * 1e6:.4g} µm, force up to "
+                f"{self.force.max() * 1e9:.4g} nN; {radius})")
 
     def with_step(self, step: str, **changes) -> ForceCurve:
         """A copy with ``changes`` applied and ``step`` appended to the record."""
