@@ -214,7 +214,8 @@ def _add_model_options(p: argparse.ArgumentParser) -> None:
     g.add_argument("--half-angle", type=_half_angle, default=None, help="cone half-angle in degrees (default 18)")
     g.add_argument("--half-angle-sd", type=_positive(_number, "an uncertainty in degrees", "3"), default=None,
                    help=f"uncertainty of the half-angle [deg]: sample it (prior truncated to {HALF_ANGLE_RANGE_TEXT})")
-    g.add_argument("--sphere", type=_positive(_length, "a probe radius", "2.5um"), default=None,
+    g.add_argument("--sphere", type=_at_most(_positive(_length, "a probe radius", "2.5um"), 1e-3, "m",
+                                             "a millimetre: not a colloidal probe", "--sphere 2.5um"), default=None,
                    help="spherical probe of this radius instead of a cone")
     g.add_argument("--plate", action="store_true", help="flat plate (parallel-plate compression)")
 
@@ -970,8 +971,10 @@ def _cmd_simulate(args) -> int:
 
 
 def _cmd_demo(args) -> int:
+    from bayes_ves.batch.folder import check_output_folder
     from bayes_ves.curves.demo import demo_curve, demo_text
 
+    check_output_folder(args.out)              # before the fit: a folder that cannot be written loses no work
     curve = demo_curve()
     print(demo_text())
     ns = argparse.Namespace(radius=_FROM_FILE, radius_sd=None, half_angle_sd=None, noise=DEFAULT_NOISE,

@@ -56,6 +56,7 @@ ARG_CASES = [
     (["--radius", "0um"], "--radius", "> 0"),
     (["--radius", "10"], "--radius", "give the unit, e.g. --radius 11.4um"),
     (["--radius", "2mm"], "--radius", "more than a millimetre"),
+    (["--sphere", "5"], "--sphere", "give the unit, e.g. --sphere 2.5um"),
     (["--radius-sd", "0"], "--radius-sd", "> 0"),
     (["--half-angle", "95"], "--half-angle", "between 0 and 90"),
     (["--max-force", "0"], "--max-force", "> 0"),
@@ -318,6 +319,13 @@ def test_simulate_arguments_in_cli_words(capsys, tmp_path, extra, code, expected
     got, _, err = run_cli(capsys, "simulate", out, *SIMULATE, *extra)
     assert got == code and expected in err and "max_depth_m" not in err and "Traceback" not in err
     assert not out.exists()
+
+
+def test_demo_into_a_file_is_refused_before_the_fit(capsys, tmp_path):
+    blocker = tmp_path / "afile.txt"
+    blocker.write_text("x")
+    code, out, err = run_cli(capsys, "demo", "--out", blocker)
+    assert code == 2 and "exists as a file, not a folder" in err and "--out" in err and out == ""
 
 
 def test_simulate_into_a_folder(capsys, tmp_path):
