@@ -294,3 +294,55 @@ def test_nested_rhat():
     assert nested_rhat(chain) > 1.05
     with pytest.raises(ValueError, match="superchains"):
         nested_rhat(chain[:, :3])
+
+
+def _quantiles_on_grid(obs, err, q=(0.05, 0.5, 0.95)):
+    """The two-stage hyperposterior of one group and parameter in expectation over the vesicles' normal draws
+    (each term N(obs_j; mu, tau² + err²)), uniform mu, half-normal tau (1 dex) in log10 tau on [-3, 1], by
+    quadrature: the quantiles of mu and of log10 tau."""
+    mu = obs.mean() + 0.02 * np.sinh(np.linspace(-7.0, 7.0, 4001))     # fine at the core, out to +-11 dex
+    lt = np.linspace(-3.0, 1.0, 2001)
+    tau = 10.0 ** lt
+    var = tau[:, None, None] ** 2 + err**2                                   # (tau, 1, 1)
+    ll = (-0.5 * (obs[None, None, :] - mu[None, :, None]) ** 2 / var - 0.5 * np.log(var)).sum(axis=2)
+    lp = ll + np.log(tau)[:, None] - 0.5 * tau[:, None] ** 2
+    p = np.exp(lp - lp.max()) * np.gradient(mu)[None, :]                    # mass per node (tau, mu)
+
+    def quant(marg, x):
+        c = np.cumsum(marg) / marg.sum()
+        return np.interp(q, c, x)
+
+    return quant(p.sum(axis=0), mu), quant(p.sum(axis=1), lt)
+
+
+def test_small_groups_below_their_errors_are_no_funnel():
+    """Three vesicles a group, every one at the group's value (spread 0), measured to 0.01 dex: the spread's
+    posterior runs from 10^-3 dex to the errors, and the group mean's width follows it (a funnel).  The
+    importance sampler, in coordinates that centre the mean on its conditional given the spread, takes it
+    (it fell back to 70 s of an unconverged emcee) and agrees with quadrature of the same model."""
+    rng = np.random.default_rng(5)
+    err = 0.01
+    truth = {"a": np.array([-3.3, -1.5]), "b": np.array([-3.0, -1.5])}
+    members, labels, obs = [], [], {}
+    for g, mu in truth.items():
+        obs[g] = mu + err * rng.standard_normal((3, 2))
+        for j in range(3):
+            members.append(VesiclePosterior(f"{g}{j}", obs[g][j] + err * rng.standard_normal((1000, 2)), INTERIM))
+            labels.append(g)
+    r = pool(members, labels, seed=3)
+    d = r.diagnostics
+    assert d["method"] == "importance" and d["fallback_reason"] is None
+    assert d["pareto_k"] <= 0.7 and d["importance_ess"] >= 1000
+    post = r.datatree["posterior"]
+    for g in truth:
+        for i, par in enumerate(("T0", "K_A")):
+            q_mu, q_tau = _quantiles_on_grid(obs[g][:, i], err)
+            x = np.asarray(post[f"mu_log10_{par}__{g}"]).ravel()
+            got = np.quantile(x, (0.05, 0.5, 0.95))
+            # in its sd, were it normal: the median within 0.1, the 5 and 95 % within 0.5 (its tails are long: at
+            # an importance ESS of 1300 the 5 % quantile moves by 0.35 between seeds; 64000 draws agree to 0.1)
+            scale = (q_mu[2] - q_mu[0]) / 3.29
+            assert np.all(np.abs(got - q_mu) < np.array([0.5, 0.1, 0.5]) * scale), (g, par, got, q_mu)
+            t = np.asarray(post[f"log10_tau_{par}__{g}"]).ravel()
+            got_t = np.quantile(t, (0.05, 0.5, 0.95))
+            assert np.all(np.abs(got_t - q_tau) < np.array([0.3, 0.15, 0.3]) * t.std()), (g, par, got_t, q_tau)

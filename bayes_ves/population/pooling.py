@@ -41,7 +41,9 @@ and parameter, rho with ``correlated=True``) is sampled, and which rule judges i
 * **importance sampling** (deterministic given the seed): the mode (L-BFGS-B), the
   Laplace covariance there (central-difference Hessian), and rounds of n/2, n, 2n,
   4n draws (``importance_draws`` n, 8000 by default) from a multivariate t (3
-  degrees of freedom; each rho as atanh(rho)), the first at the Laplace
+  degrees of freedom; each rho as atanh(rho), each group mean non-centred on its
+  conditional normal approximation given the spread, so that a small group whose
+  spread is below its vesicles' errors is no funnel), the first at the Laplace
   approximation with its scale x 1.5, each next at the previous round's weighted
   mean and covariance (scale x 1.2).  The weights are Pareto-smoothed (PSIS,
   ``arviz_stats``).  **The rule**: the first round whose Pareto k-hat is <= 0.7
@@ -130,6 +132,9 @@ _ROUNDS = 4
 _INFLATE = (1.5, 1.2)
 #: log10 tau and atanh(rho) limits of the optimizer (inside the hyperprior's support).
 _Z_MAX = 5.0
+#: Limits of the optimizer for a group mean in its non-centred coordinate (sd of its conditional normal
+#: approximation from the vesicles' means; the hyperprior's own range applies in the density).
+_Z_MU_MAX = 50.0
 
 
 class PoolingWarning(BayesVesWarning):
@@ -681,33 +686,58 @@ class ImportanceError(ComputationError):
 
 class _Unconstrained:
     """The two-stage hyperposterior in coordinates u where a multivariate t fits: alpha, with each
-    rho replaced by atanh(rho) (Jacobian 1 - rho^2)."""
+    rho replaced by atanh(rho) (Jacobian 1 - rho^2) and each group mean mu taken relative to its
+    conditional normal approximation given the spread (non-centred): ``mu = m(tau) + sqrt(v(tau)) z``
+    with ``v(tau) = 1 / sum_j 1 / (tau² + s_j²)`` and ``m(tau) = v(tau) sum_j m_j / (tau² + s_j²)`` from the
+    group's vesicles' posterior means ``m_j`` and variances ``s_j²`` (Jacobian ``sqrt(v)``).  A small group
+    whose spread is below its vesicles' errors makes a funnel in (mu, log10 tau) - mu's width set by tau
+    above the errors and by the errors below them - that a t in alpha fits badly (6 clean vesicles of two
+    groups: importance ESS 632 of 32000 draws, then 70 s of emcee); in (z, log10 tau) it is near
+    rectangular.  The weights correct whatever the transform leaves."""
 
-    def __init__(self, layout, log_prob, bounds, n_draws_total):
+    def __init__(self, layout, log_prob, bounds, n_draws_total, members, gidx):
         self.layout, self.log_prob = layout, log_prob
         P = len(layout.names)
         self.rho_cols = ([gi * layout.per_group + 4 for gi in range(len(layout.groups))]
                          if layout.correlated else [])
         lo, hi = np.full(P, -_Z_MAX), np.full(P, _Z_MAX)
+        self.centred = []                      # (mu column, log10 tau column, m_j (M,), s_j² (M,))
         for gi in range(len(layout.groups)):
             o = gi * layout.per_group
-            lo[o:o + 2], hi[o:o + 2] = bounds[:, 0], bounds[:, 1]
             lo[o + 2:o + 4], hi[o + 2:o + 4] = LOG10_TAU_BOUNDS
+            own = [m.samples for m, g in zip(members, gidx, strict=True) if g == gi]
+            means = np.array([s.mean(axis=0) for s in own])
+            variances = np.array([s.var(axis=0, ddof=1) for s in own])
+            for i in range(2):
+                self.centred.append((o + i, o + 2 + i, means[:, i], variances[:, i]))
+                lo[o + i], hi[o + i] = -_Z_MU_MAX, _Z_MU_MAX
         self.lo, self.hi = lo, hi
         # rows per call: keeps the numpy path's (rows x draws) matrices near 32 MB
         self.chunk = max(8, int(4e6 // max(1, n_draws_total)))
         self.n_eval = 0
 
+    def _conditional(self, log10_tau, means, variances):
+        """m(tau), v(tau) (W,) of one group mean at log10 tau (W,)."""
+        w = 1.0 / (10.0 ** (2.0 * log10_tau)[:, None] + variances[None, :])
+        v = 1.0 / w.sum(axis=1)
+        return v * (w @ means), v
+
     def to_alpha(self, u):
         a = np.array(u, dtype=float, copy=True)
         if self.rho_cols:
             a[:, self.rho_cols] = np.tanh(a[:, self.rho_cols])
+        for cm, ct, means, variances in self.centred:
+            m, v = self._conditional(a[:, ct], means, variances)
+            a[:, cm] = m + np.sqrt(v) * a[:, cm]
         return a
 
     def to_u(self, alpha):
         u = np.array(alpha, dtype=float, copy=True)
         if self.rho_cols:
             u[:, self.rho_cols] = np.arctanh(np.clip(u[:, self.rho_cols], -0.999, 0.999))
+        for cm, ct, means, variances in self.centred:
+            m, v = self._conditional(u[:, ct], means, variances)
+            u[:, cm] = (u[:, cm] - m) / np.sqrt(v)
         return u
 
     def __call__(self, u):
@@ -719,6 +749,8 @@ class _Unconstrained:
         if self.rho_cols:
             with np.errstate(divide="ignore"):             # |rho| rounded to 1: outside the support
                 out += np.sum(np.log1p(-a[:, self.rho_cols] ** 2), axis=1)
+        for _, ct, means, variances in self.centred:
+            out += 0.5 * np.log(self._conditional(u[:, ct], means, variances)[1])
         self.n_eval += u.shape[0]
         return out
 
@@ -769,6 +801,14 @@ def _laplace(f, x):
         cov = np.linalg.inv(-H)
         h = np.clip(0.1 * np.sqrt(np.diag(cov)), 1e-5, 0.05)
     return 0.5 * (cov + cov.T)
+
+
+def _in_alpha(f: _Unconstrained, u: np.ndarray, cov: np.ndarray, h: float = 1e-6) -> np.ndarray:
+    """A covariance ``cov`` of the coordinates u at ``u`` carried to alpha (J cov Jᵀ, J = d alpha / d u by
+    central differences)."""
+    E = h * np.eye(u.size)
+    J = (f.to_alpha(u + E) - f.to_alpha(u - E)).T / (2 * h)
+    return J @ cov @ J.T
 
 
 def _t_draws(rng, mean, chol, n):
@@ -822,7 +862,7 @@ def _importance(layout, log_prob, members, gidx, bounds, seed, n_draws):
         When there is no interior mode with a negative-definite Hessian.
     """
     rng = np.random.default_rng(None if seed is None else [int(seed) % 2**32, 11])
-    f = _Unconstrained(layout, log_prob, bounds, int(sum(m.samples.shape[0] for m in members)))
+    f = _Unconstrained(layout, log_prob, bounds, int(sum(m.samples.shape[0] for m in members)), members, gidx)
     x0 = f.to_u(_start(layout, members, gidx, bounds)[None, :])[0]
     mode, lp_mode = _mode(f, x0)
     cov = _laplace(f, mode)
@@ -860,11 +900,12 @@ def _importance(layout, log_prob, members, gidx, bounds, seed, n_draws):
             "n_outside_support": int(np.sum(~np.isfinite(lp))), "log_prob_evaluations": int(f.n_eval),
             "proposal": (f"multivariate t (df {_T_DF:g}) at the Laplace approximation (scale x {_INFLATE[0]:g}), "
                          f"then at the previous round's weighted moments (scale x {_INFLATE[1]:g}); rho as "
-                         "atanh(rho)"),
+                         "atanh(rho), each group mean non-centred on its conditional normal approximation given "
+                         "the spread"),
             "rounds": rounds,
             "mode": dict(zip(names, f.to_alpha(mode[None, :])[0].tolist(), strict=True)),
             "log_prob_mode": lp_mode,
-            "laplace_sd": dict(zip(names, np.sqrt(np.diag(cov)).tolist(), strict=True)),
+            "laplace_sd": dict(zip(names, np.sqrt(np.diag(_in_alpha(f, mode, cov))).tolist(), strict=True)),
             "pareto_k_max": PARETO_K_MAX, "min_importance_ess": MIN_IMPORTANCE_ESS, "n_steps": 0}
     return draws.reshape(n_out // 4, 4, -1), diag
 
