@@ -178,6 +178,22 @@ def test_unit_mismatch_advice_fits_the_file(tmp_path, um_nn, header, flags, expe
     assert expected in str(exc.value)
 
 
+@pytest.mark.parametrize(("scale", "expected"), [
+    ([1, 1], "micrometres passed as metres; the header gives no unit, so m was assumed: name the unit in the header, "
+             "e.g. 'depth [um]', or pass depth_unit='um' (CLI --depth-unit um)"),
+    ([1e3, 1], "nanometres passed as metres; the header gives no unit, so m was assumed: name the unit in the header, "
+               "e.g. 'depth [nm]', or pass depth_unit='nm' (CLI --depth-unit nm)"),
+])
+def test_unit_advice_follows_the_guess(tmp_path, um_nn, scale, expected):
+    # the unit the advice names is the one guessed (was: "look like nanometres ... --depth-unit um")
+    f = _table(tmp_path / "c.csv", None, um_nn * scale)
+    with pytest.raises(DataFormatError) as exc:
+        load_text(f)
+    assert expected in str(exc.value)
+    with pytest.raises(DataFormatError, match=r"piconewtons passed as newtons.*--force-unit pN\)"):
+        load_text(_table(tmp_path / "p.csv", None, um_nn * [1, 1e3]), depth_unit="um")
+
+
 def test_decimal_commas(tmp_path, um_nn):
     lines = ["depth [um];force [nN]"] + [f"{a:.8f};{b:.8f}".replace(".", ",") for a, b in um_nn]
     (tmp_path / "semi.csv").write_text("\n".join(lines) + "\n")

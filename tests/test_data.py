@@ -28,6 +28,7 @@ def _curve(**kw):
         ({"depth": np.linspace(-0.5, 5, 100)}, "micrometres passed as metres"),
         ({"depth": np.linspace(-500, 5000, 100)}, "nanometres passed as metres"),
         ({"force": np.linspace(0, 20, 100)}, "nanonewtons passed as newtons"),
+        ({"force": np.linspace(0, 4000, 100)}, "piconewtons passed as newtons"),
         ({"depth": np.linspace(-5e-6, 0, 100)}, "past the contact"),
         ({"force": np.zeros(50)}, "equal length"),
         ({"radius": -1e-6}, "radius"),

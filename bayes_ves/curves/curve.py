@@ -98,13 +98,13 @@ class ForceCurve:
             raise BadValueError(f"a force curve needs at least {MIN_POINTS} points, got {depth.size}{where}")
         span = float(np.max(np.abs(depth)))
         if span > 1e-3:
-            guess = "micrometres" if span < 1e3 else "nanometres"
+            guess = "micrometres" if span <= 60 else "nanometres"            # as curves.text._unit_guess
             raise BadValueError(
                 f"depths reach {span:.4g} m{where}: indentations of giant vesicles are micrometres; "
                 f"these look like {guess} passed as metres (pass depth in m, e.g. 6e-6 for 6 µm)")
         fmax = float(np.max(np.abs(force)))
         if fmax > 1e-3:
-            guess = "nanonewtons" if fmax < 1e6 else "piconewtons"
+            guess = "nanonewtons" if fmax <= 200 else "piconewtons"
             raise BadValueError(
                 f"forces reach {fmax:.4g} N{where}: vesicle indentation forces are nN; these look like "
                 f"{guess} passed as newtons (pass force in N, e.g. 2e-8 for 20 nN)")
