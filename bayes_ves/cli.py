@@ -1087,7 +1087,7 @@ def _restore_signals(old: dict) -> None:
             signal.signal(sig, handler)
 
 
-def _interrupted_text(exc: BaseException) -> str:
+def _interrupted_text(exc: BaseException, args=None) -> str:
     """The one line for an interrupted command: the signal, what is done and recorded, how to resume."""
     signum = int(getattr(exc, "signum", signal.SIGINT))
     name = signal.Signals(signum).name
@@ -1095,9 +1095,10 @@ def _interrupted_text(exc: BaseException) -> str:
     if not total:
         return f"error: interrupted ({name}; results written so far are complete; rerun to resume a batch)"
     done = exc.done
+    again = ("rerun the command without --no-resume to resume (with it every curve is fitted again)"
+             if getattr(args, "no_resume", False) else "rerun the same command to resume")
     return (f"error: interrupted ({name}): {done} of {_plural(total, 'curve')} done, recorded in {exc.manifest}; "
-            f"results written so far are complete; rerun the same command to resume"
-            + (" (the curves done are skipped)" if done else ""))
+            f"results written so far are complete; {again}" + (" (the curves done are skipped)" if done else ""))
 
 
 def _show_warning(message, category, filename, lineno, file=None, line=None):
@@ -1124,7 +1125,7 @@ def main(argv: list[str] | None = None) -> int:
         return status
     except KeyboardInterrupt as exc:
         _restore_signals(handlers)
-        print(_interrupted_text(exc), file=sys.stderr)
+        print(_interrupted_text(exc, args), file=sys.stderr)
         return 128 + int(getattr(exc, "signum", signal.SIGINT))
     except (BayesVesError, ValueError) as exc:
         print(f"error: {_cli_words(str(exc), args)}", file=sys.stderr)

@@ -425,6 +425,23 @@ def test_a_closed_pipe_stops_the_printing_not_the_fits(monkeypatch, capsys, tmp_
     assert all((tmp_path / "o" / f"c{s}.nc").stat().st_size > 0 for s in (1, 2))
 
 
+@pytest.mark.parametrize("no_resume", [False, True])
+def test_interrupted_batch_says_how_to_resume(monkeypatch, capsys, sim, no_resume):
+    import signal
+
+    import bayes_ves.cli as cli
+    from bayes_ves.batch.run import Interrupted
+
+    def stop(args):
+        raise Interrupted(signal.SIGINT, done=1, total=2, manifest=Path("o/manifest.csv"))
+
+    monkeypatch.setattr(cli, "_cmd_fit", stop)
+    code, _, err = run_cli(capsys, "fit", sim, *(["--no-resume"] if no_resume else []))
+    assert code == 130 and "1 of 2 curves done" in err
+    assert ("rerun the command without --no-resume to resume" in err) == no_resume
+    assert ("rerun the same command to resume" in err) == (not no_resume)
+
+
 def test_unwritable_output_folder_is_refused_before_any_fit(capsys, tmp_path, sim):
     blocker = tmp_path / "file.txt"
     blocker.write_text("x")
