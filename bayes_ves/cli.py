@@ -162,6 +162,19 @@ FIT_FOLDER_TEXT = ("results: every fit (one file or many, with or without --jobs
                    "--out that are its own outputs are not taken as inputs.")
 
 
+def _column_pair(text):
+    """--columns: two different column indices, counting from 0 ("0,2")."""
+    parts = text.replace(";", ",").split(",")
+    try:
+        pair = tuple(int(p) for p in parts)
+    except ValueError:
+        pair = ()
+    if len(pair) != 2 or pair[0] == pair[1] or min(pair) < 0:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected two different column numbers, depth then force, "
+                                         "counting from 0, e.g. --columns 0,2")
+    return pair
+
+
 def _spring_constant(text):
     """--spring-constant: N/m (plain numbers), mN/m, or the AFM's pN/nm and nN/nm."""
     import re
@@ -224,6 +237,9 @@ def _add_data_options(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("data (text/CSV)")
     g.add_argument("--depth-unit", default=None, help="unit of the depth column if the header has none (um, nm, m)")
     g.add_argument("--force-unit", default=None, help="unit of the force column if the header has none (nN, pN, N)")
+    g.add_argument("--columns", type=_column_pair, default=None, metavar="DEPTH,FORCE",
+                   help="the depth and force columns, counting from 0, e.g. 0,2 (default: by the header's names, "
+                        "else the first two)")
     g = p.add_argument_group("instrument files (via afmformats)")
     g.add_argument("--spring-constant", type=_spring_constant, default=None,
                    help="cantilever spring constant, e.g. 30mN/m, 30pN/nm or 0.03 (plain numbers: N/m), overriding "
@@ -255,13 +271,15 @@ def _load_kwargs(path: Path, args) -> dict:
                                                 ("--index", args.index is not None),
                                                 ("--no-tip-correction", args.no_tip_correction)) if given]
     text_only = [flag for flag, given in (("--depth-unit", args.depth_unit is not None),
-                                          ("--force-unit", args.force_unit is not None)) if given]
+                                          ("--force-unit", args.force_unit is not None),
+                                          ("--columns", getattr(args, "columns", None) is not None)) if given]
     if is_text_file(path):
         if instrument_only:
             raise BadValueError(f"{', '.join(instrument_only)} apply to instrument files (afmformats), not to the "
                                 f"text/CSV file {path}: drop them (a text file already holds depth and force)")
         return {k: v for k, v in (("depth_unit", args.depth_unit), ("force_unit", args.force_unit),
-                                  ("max_force", args.max_force), ("n_points", args.points)) if v is not None}
+                                  ("columns", getattr(args, "columns", None)), ("max_force", args.max_force),
+                                  ("n_points", args.points)) if v is not None}
     if text_only and path.suffix.lower() not in TEXT_SUFFIXES:
         raise BadValueError(f"{', '.join(text_only)} apply to text/CSV files, not to the instrument file {path} "
                             "(it carries its own units): drop them")
@@ -772,6 +790,9 @@ def _cli_words(message: str, args=None) -> str:
         hinted = re.sub(r"pass load_curve\(path, (.*)\)", lambda h: "give " + h.group(1).replace("), --", ") and --"),
                         hinted)
         return hinted.replace("pass --", "give --")
+    message = re.sub(r"pass load_text\(path, columns=\((?:i, j|depth index, force index)\)\)(?:, counting from 0)?",
+                     "give --columns DEPTH,FORCE (counting from 0, e.g. --columns 0,2)", message)
+    message = re.sub(r"columns=\((\d+), (\d+)\)", r"--columns \1,\2", message)
     m = re.search(r"at least 2 x (\d+) parameters", message)
     if m and args is not None and getattr(args, "walkers", None) is not None:
         need = 2 * int(m.group(1))

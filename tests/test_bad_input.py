@@ -118,6 +118,7 @@ def test_missing_radius_in_batch_mode(capsys, tmp_path, um_nn):
 
 @pytest.mark.parametrize(("extra", "expected"), [
     (["--depth-unit", "nm"], "--depth-unit apply to text/CSV files"),
+    (["--columns", "0,1"], "--columns apply to text/CSV files"),
     (["--spring-constant", "0.03"], "--spring-constant apply to instrument files"),
 ])
 def test_options_for_the_other_kind_of_file_are_refused(capsys, tmp_path, sim, extra, expected):
@@ -192,6 +193,29 @@ def test_unit_advice_follows_the_guess(tmp_path, um_nn, scale, expected):
     assert expected in str(exc.value)
     with pytest.raises(DataFormatError, match=r"piconewtons passed as newtons.*--force-unit pN\)"):
         load_text(_table(tmp_path / "p.csv", None, um_nn * [1, 1e3]), depth_unit="um")
+
+
+def test_columns_from_the_command_line(capsys, tmp_path, um_nn):
+    # a headerless file of three columns: --columns picks depth and force (the library's columns=)
+    rows = np.column_stack([um_nn[:, 0], np.full(len(um_nn), 7.0), um_nn[:, 1]])
+    f = tmp_path / "three.csv"
+    f.write_text("\n".join(",".join(f"{v:.8g}" for v in r) for r in rows) + "\n")
+    units = ["--depth-unit", "um", "--force-unit", "nN"]
+    code, _, _ = run_cli(capsys, "fit", f, "--columns", "0,2", *units, "--radius", "10um", "--out", tmp_path / "o",
+                           *FAST_CLI)
+    assert code == 0
+    c = load_text(f, columns=(0, 2), depth_unit="um", force_unit="nN")
+    assert bv.load_result(tmp_path / "o" / "three.nc").summary.loc["T0", "mean"] > 0
+    np.testing.assert_allclose(c.force, um_nn[:, 1] * 1e-9)
+    code, _, err = run_cli(capsys, "fit", f, "--columns", "0,9", *units, "--radius", "10um", "--out", tmp_path / "o2")
+    assert code != 0 and "--columns 0,9: expected two different column indices" in err and "columns=(" not in err
+    code, _, err = run_cli(capsys, "fit", f, "--columns", "1,1", "--radius", "10um")
+    assert code == 2 and "argument --columns" in err
+    # two columns that both name the force: the advice is the option, not load_text
+    two = tmp_path / "two.csv"
+    two.write_text("depth [um],force [nN],force [nN]\n" + "\n".join(f"{a:.8g},{b:.8g},{b:.8g}" for a, b in um_nn))
+    code, _, err = run_cli(capsys, "fit", two, "--radius", "10um", "--out", tmp_path / "o3", *FAST_CLI)
+    assert code != 0 and "give --columns DEPTH,FORCE" in err and "load_text" not in err
 
 
 def test_decimal_commas(tmp_path, um_nn):
