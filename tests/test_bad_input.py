@@ -218,6 +218,18 @@ def test_columns_from_the_command_line(capsys, tmp_path, um_nn):
     assert code != 0 and "give --columns DEPTH,FORCE" in err and "load_text" not in err
 
 
+def test_compare_names_what_it_was_given(capsys, tmp_path):
+    a = save_text(small_curve(1), tmp_path / "a.csv")
+    b = save_text(small_curve(2, n_points=120), tmp_path / "b.csv")
+    assert run_cli(capsys, "fit", a, b, "--out", tmp_path / "o", *FAST_CLI)[0] == 0
+    code, _, err = run_cli(capsys, "compare", tmp_path / "o" / "a.nc", tmp_path / "o" / "b.nc")
+    assert code == 2 and "hold different data (150 against 120 points" in err and "a.csv" in err and "b.csv" in err
+    code, _, err = run_cli(capsys, "compare", tmp_path / "o", tmp_path / "o" / "a.nc")
+    assert code == 2 and "is a folder, not a result file" in err and "Errno" not in err
+    code, _, err = run_cli(capsys, "compare", a, tmp_path / "o" / "a.nc")
+    assert code == 2 and "a.csv is a curve, not a fit result (.nc): fit it first" in err and "signature" not in err
+
+
 def test_decimal_commas(tmp_path, um_nn):
     lines = ["depth [um];force [nN]"] + [f"{a:.8f};{b:.8f}".replace(".", ",") for a, b in um_nn]
     (tmp_path / "semi.csv").write_text("\n".join(lines) + "\n")

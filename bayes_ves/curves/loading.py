@@ -12,13 +12,19 @@ from bayes_ves.curves import afm
 from bayes_ves.curves.text import TEXT_SUFFIXES, load_text
 from bayes_ves.errors import BadValueError, DataFormatError
 
-__all__ = ["check_input", "is_text_file", "load_curve"]
+__all__ = ["check_input", "is_curve_suffix", "is_text_file", "load_curve"]
 
 
 def is_text_file(path: str | Path) -> bool:
     """True for a text/CSV table of depth and force (not an instrument's text export, e.g. JPK's)."""
     path = Path(path)
     return path.suffix.lower() in TEXT_SUFFIXES and not afm.is_afm_text(path)
+
+
+def is_curve_suffix(path: str | Path) -> bool:
+    """Does ``path``'s suffix name a curve format that :func:`load_curve` reads (text or instrument)?"""
+    suffix = Path(path).suffix.lower()
+    return suffix in afm.AFM_SUFFIXES or suffix in TEXT_SUFFIXES
 
 
 def check_input(path: str | Path) -> Path:
@@ -35,7 +41,7 @@ def check_input(path: str | Path) -> Path:
     if path.is_dir():
         raise DataFormatError(f"{path} is a folder, not a file: give the curve files in it (e.g. {path}/*.csv)")
     suffix = path.suffix.lower()
-    if suffix not in afm.AFM_SUFFIXES and suffix not in TEXT_SUFFIXES:
+    if not is_curve_suffix(path):
         raise DataFormatError(f"{path}: unsupported file type {suffix!r}; expected text/CSV or one of "
                               f"{sorted(afm.AFM_SUFFIXES)}" + (" (a .nc file is a fit result: bayes-ves compare, "
                                                                "pool or report read it)" if suffix == ".nc" else ""))

@@ -33,6 +33,11 @@ def _label(result) -> str:
     return f"{s.get('model', DEFAULT_MODEL)}/{s['noise']}"
 
 
+def _source(result) -> str:
+    """The input a result was fitted to, for messages."""
+    return repr(result.settings.get("source") or result.datatree.attrs.get("input_path") or "an unnamed curve")
+
+
 def compare(results, names: list[str] | None = None) -> pd.DataFrame:
     """Rank fits of one curve by PSIS-LOO.
 
@@ -75,10 +80,13 @@ def compare(results, names: list[str] | None = None) -> pd.DataFrame:
                                 "(its Pareto tail is fitted to the largest 20 %): refit with more stored draws "
                                 "(max_draws=1000, the default)")
     y0 = np.asarray(results[0].datatree["observed_data"]["force"].values)
-    for r in results[1:]:
+    for name, r in zip(names[1:], results[1:], strict=True):
         y = np.asarray(r.datatree["observed_data"]["force"].values)
         if y.shape != y0.shape or not np.array_equal(y, y0):
-            raise BadValueError("compare weighs fits of the same curve: these results hold different data")
+            how = f"{y0.size} against {y.size} points" if y.shape != y0.shape else "the same points, other forces"
+            raise BadValueError(f"compare weighs fits of the same curve: {names[0]} and {name} hold different data "
+                                f"({how}; from {_source(results[0])} and {_source(r)}): compare fits of one curve "
+                                "(e.g. one noise model against another)")
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         table = azs.compare(dict(zip(names, (r.datatree for r in results), strict=True)), round_to="none")

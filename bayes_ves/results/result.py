@@ -300,6 +300,15 @@ def load_result(path: str | Path) -> FitResult:
     path = Path(path)
     if not path.exists():
         raise ResultFileError(f"{path} does not exist")
+    if path.is_dir():
+        raise ResultFileError(f"{path} is a folder, not a result file: give the result files in it "
+                              f"(e.g. {path}/*.nc)")
+    if path.suffix.lower() != ".nc":
+        from bayes_ves.curves.loading import is_curve_suffix
+
+        if is_curve_suffix(path):
+            raise ResultFileError(f"{path} is a curve, not a fit result (.nc): fit it first (bayes_ves.fit, CLI "
+                                  "bayes-ves fit), then give its .nc")
     try:
         dt = xr.open_datatree(path, engine="h5netcdf")
         dt.load()
