@@ -439,7 +439,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--no-figures", action="store_true", help="tables and text only, without the figures (faster)")
     r.set_defaults(func=_cmd_report)
 
-    d = sub.add_parser("demo", help="fit the bundled example curve and write a report",
+    d = sub.add_parser("demo", help="fit the bundled example curve and write its summary, result file and plots",
                        description="Fit a curve resembling Schäfer et al. 2015, Fig. 4 (bare GUV, "
                                    "R_v = 11.4 µm) and write summary, netCDF and plots.")
     d.add_argument("--out", type=Path, default=Path("demo-output"), help="output folder (default demo-output)")

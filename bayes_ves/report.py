@@ -258,14 +258,27 @@ def _match(member: str, curves: list[_Curve]) -> _Curve | None:
 
 
 def _groups_from_csv(path, curves: list[_Curve]) -> None:
+    """Each curve's group from the groups CSV at ``path``; a curve the file leaves out keeps the group of a
+    pooled result, said in a warning (two sources of groups in one table)."""
+    import warnings
+
+    from bayes_ves.errors import BayesVesWarning
     from bayes_ves.population.groups import read_groups
 
     mapping = read_groups(path)
+    kept = []
     for c in curves:
         for key in (f"{c.name}.nc", c.name, Path(str(c.row.get("input", ""))).name):
             if key in mapping:
                 c.group = mapping[key]
                 break
+        else:
+            if c.group:
+                kept.append(f"{c.name} ({c.group})")
+    if kept:
+        warnings.warn(f"{path} names no group for {', '.join(kept[:5])}{' and more' if len(kept) > 5 else ''}: "
+                      "the group shown is the pooled result's; add them to the file to group them yourself",
+                      BayesVesWarning, stacklevel=3)
 
 
 # -- the command lines -----------------------------------------------------------------------------

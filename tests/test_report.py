@@ -25,7 +25,7 @@ import bayes_ves as bv
 from bayes_ves.batch.folder import read_manifest
 from bayes_ves.cli import build_parser, main
 from bayes_ves.curves.text import save_text
-from bayes_ves.errors import BadValueError, ResultFileError
+from bayes_ves.errors import BadValueError, BayesVesWarning, ResultFileError
 
 from support import AFM_DATA, needs_afm_data, run_cli
 
@@ -292,3 +292,13 @@ def test_notebook_displays(study):
         before = plt.get_fignums()
         good._repr_html_()
         assert plt.get_fignums() == before
+
+
+def test_a_groups_file_that_leaves_curves_out_says_whose_groups_show(study, tmp_path):
+    # the table would mix two sources of groups: the file's and the pooled result's for the rest
+    rows = study["groups"].read_text().splitlines()
+    partial = tmp_path / "partial.csv"
+    partial.write_text("\n".join([rows[0], *rows[2:]]) + "\n")
+    left_out = rows[1].split(",")[0].removesuffix(".nc")
+    with pytest.warns(BayesVesWarning, match=rf"partial.csv names no group for {left_out} \("):
+        bv.report(study["out"], groups=partial, out=tmp_path / "r.html", figures=False)
