@@ -338,7 +338,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "integrated out, a grid or importance sampling, each with its error estimate) where it "
                         "applies and its checks pass, emcee otherwise, said in the summary; quadrature - the "
                         "deterministic path or an error; emcee - always MCMC")
-    g.add_argument("--progress", action="store_true", help="show a progress bar")
+    g.add_argument("--progress", action="store_true",
+                   help="show a progress bar: of the curves with --jobs, else of emcee's steps (the deterministic "
+                        "path, which most fits take, runs without one)")
     f.add_argument("--out", type=Path, default=Path("bayes-ves-out"),
                    help="output folder (default bayes-ves-out): <name>.nc per curve and manifest.csv")
     f.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
@@ -444,7 +446,8 @@ def build_parser() -> argparse.ArgumentParser:
                                    "R_v = 11.4 µm) and write summary, netCDF and plots.")
     d.add_argument("--out", type=Path, default=Path("demo-output"), help="output folder (default demo-output)")
     d.add_argument("--seed", type=int, default=1, help="sampler seed (default 1)")
-    d.add_argument("--progress", action="store_true", help="show a progress bar")
+    d.add_argument("--progress", action="store_true",
+                   help="show a progress bar of emcee's steps, should the fit fall back to emcee")
     d.set_defaults(func=_cmd_demo)
     return p
 
