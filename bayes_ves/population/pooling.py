@@ -717,8 +717,10 @@ class _Unconstrained:
         self.n_eval = 0
 
     def _conditional(self, log10_tau, means, variances):
-        """m(tau), v(tau) (W,) of one group mean at log10 tau (W,)."""
-        w = 1.0 / (10.0 ** (2.0 * log10_tau)[:, None] + variances[None, :])
+        """m(tau), v(tau) (W,) of one group mean at log10 tau (W,).  A t draw far outside the spread's box
+        (its density is zero there) is taken at a bound of a wider one, so that the transform stays finite."""
+        lt = np.clip(log10_tau, LOG10_TAU_BOUNDS[0] - 10.0, LOG10_TAU_BOUNDS[1] + 10.0)
+        w = 1.0 / (10.0 ** (2.0 * lt)[:, None] + variances[None, :])
         v = 1.0 / w.sum(axis=1)
         return v * (w @ means), v
 
@@ -743,9 +745,13 @@ class _Unconstrained:
     def __call__(self, u):
         u = np.atleast_2d(u)
         a = self.to_alpha(u)
-        out = np.empty(u.shape[0])
-        for i in range(0, u.shape[0], self.chunk):
-            out[i:i + self.chunk] = self.log_prob(a[i:i + self.chunk])
+        # a spread outside its box has no density: not evaluated (a t draw far out would overflow 10^log10 tau)
+        tau_cols = [ct for _, ct, _, _ in self.centred]
+        inside = np.all((u[:, tau_cols] >= LOG10_TAU_BOUNDS[0]) & (u[:, tau_cols] <= LOG10_TAU_BOUNDS[1]), axis=1)
+        out = np.full(u.shape[0], -np.inf)
+        rows = np.flatnonzero(inside)
+        for i in range(0, rows.size, self.chunk):
+            out[rows[i:i + self.chunk]] = self.log_prob(a[rows[i:i + self.chunk]])
         if self.rho_cols:
             with np.errstate(divide="ignore"):             # |rho| rounded to 1: outside the support
                 out += np.sum(np.log1p(-a[:, self.rho_cols] ** 2), axis=1)
