@@ -122,9 +122,11 @@ def test_missing_radius_in_batch_mode(capsys, tmp_path, um_nn):
     (["--spring-constant", "0.03"], "--spring-constant apply to instrument files"),
 ])
 def test_options_for_the_other_kind_of_file_are_refused(capsys, tmp_path, sim, extra, expected):
-    target = sim if "--spring-constant" in extra else AFM_DATA / "fmt-jpk-fd_spot3-0192.jpk-force"
-    if not Path(target).exists():
-        pytest.skip(f"real AFM files not found at {AFM_DATA}")
+    from importlib import resources
+
+    pytest.importorskip("afmformats")
+    shipped = Path(str(resources.files("bayes_ves") / "data" / "fmt-jpk-fd_spot3-0192.jpk-force"))
+    target = sim if "--spring-constant" in extra else shipped          # the JPK file the package ships
     code, _, err = run_cli(capsys, "fit", target, "--radius", "10um", "--out", tmp_path / "o", *extra, *FAST_CLI)
     assert code == 2 and expected in err
 

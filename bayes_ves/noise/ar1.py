@@ -47,7 +47,7 @@ class AR1Noise(NoiseModel):
     description = "AR(1) noise along the curve (short-range correlation; on slow waves it saturates and misses: use gp)"
     pointwise_note = "conditional terms log p(r_i | r_i-1)"
     compare_note = "AR(1) fits enter with conditional pointwise terms log p(r_i | r_i-1)"
-    better = "noise='gp' (or 'gp_ripple' for a periodic ripple)"
+    better = "noise='gp' (or 'gp_ripple' for a periodic ripple; CLI --noise gp)"
     whitens = True
     gaussian = True
     scale = "sigma"

@@ -17,7 +17,7 @@ class GaussianNoise(NoiseModel):
     parameters = ("sigma",)
     description = ("white Gaussian noise, for clean data (faster than gp; on curves with slow waves or drift its "
                    "intervals are far too narrow - the residual check then advises gp)")
-    better = "noise='ar1' or noise='gp'"
+    better = "noise='gp' or noise='ar1' (CLI --noise gp or --noise ar1)"
     gaussian = True
     scale = "sigma"
 

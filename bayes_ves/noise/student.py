@@ -19,7 +19,7 @@ class StudentNoise(NoiseModel):
     name = "student"
     parameters = ("sigma", "nu")
     description = "Student-t noise (outliers)"
-    better = "noise='ar1' or noise='gp'"
+    better = "noise='gp' or noise='ar1' (CLI --noise gp or --noise ar1)"
 
     @staticmethod
     def _const(nu, sigma):

@@ -204,7 +204,8 @@ PARAMETERS: dict[str, Parameter] = {p.name: p for p in (
                       "contact estimate (a curve that starts in contact, a drifting baseline); a contact beyond the "
                       "prior's range about that estimate piles on its bound (library: priors=).")),
     Parameter("sigma", "N", "pN", 1e12, r"$\sigma$", True, _const(_AMPLITUDE), description="white-noise sd",
-              advice="The noise model does not describe the residuals: try noise='ar1' or 'gp', or crop the curve."),
+              advice=("The noise model does not describe the residuals: try noise='gp' or 'ar1' (CLI --noise gp), or "
+                      "crop the curve.")),
     Parameter("baseline", "N", "pN", 1e12, "$b$", False, _const(Normal(0.0, 1e-9)), fd_step=1e-3,
               fd_scale="sigma", description="baseline force offset"),
     Parameter("tilt", "N/m", "pN/µm", 1e6, "$b'$", False, _const(Normal(0.0, TILT_PRIOR_SD)), fd_step=1e3,
