@@ -506,13 +506,13 @@ def _write_report(result, out: Path, stem: str, plots: bool, netcdf: bool = True
 def _write_companion(path: Path, write) -> Path:
     """``atomic_write(path, write)``; an OSError (no space left, a read-only folder) as an OutputError naming
     ``path`` (not the temporary file) and the reason."""
+    from bayes_ves.batch.folder import write_failure_reason
     from bayes_ves.fileio import atomic_write
 
     try:
         return atomic_write(path, write)
     except OSError as exc:
-        reason = "no space left on the device" if exc.errno == 28 else (exc.strerror or str(exc))
-        raise OutputError(f"writing {path} failed: {reason}; no partial file is left") from None
+        raise OutputError(f"writing {path} failed: {write_failure_reason(exc)}; no partial file is left") from None
 
 
 def _progress_ok(wanted: bool) -> bool:

@@ -88,6 +88,7 @@ __all__ = [
     "read_manifest",
     "stored_input",
     "task_seed",
+    "write_failure_reason",
     "write_result",
 ]
 
@@ -442,13 +443,18 @@ def write_result(result, path: Path) -> Path:
         raise
     except (OSError, RuntimeError) as exc:   # h5py raises RuntimeError for some failed HDF5 writes
         FAILED_WRITES.append(exc)
-        reason = getattr(exc, "strerror", None) or " ".join(str(exc).split())[:160]
-        if "errno = 27" in str(exc) or getattr(exc, "errno", None) == 27:
-            reason = "file too large (a file-size limit)"
-        elif "errno = 28" in str(exc) or getattr(exc, "errno", None) == 28:
-            reason = "no space left on the device"
-        raise OutputError(f"writing {path} failed: {reason}; no partial file is left: free space, or choose another "
-                          "--out") from None
+        raise OutputError(f"writing {path} failed: {write_failure_reason(exc)}; no partial file is left: free "
+                          "space, or choose another --out") from None
+
+
+def write_failure_reason(exc: BaseException) -> str:
+    """Why a write failed, in words: no space left, a file-size limit, else the error's own message (h5py's
+    RuntimeErrors carry the errno in their text)."""
+    if "errno = 27" in str(exc) or getattr(exc, "errno", None) == 27:
+        return "file too large (a file-size limit)"
+    if "errno = 28" in str(exc) or getattr(exc, "errno", None) == 28:
+        return "no space left on the device"
+    return getattr(exc, "strerror", None) or " ".join(str(exc).split())[:160]
 
 
 def manifest_numbers(result) -> dict:
