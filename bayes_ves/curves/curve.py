@@ -17,7 +17,7 @@ from bayes_ves.curves.units import parse_length
 from bayes_ves.errors import BadValueError
 from bayes_ves.physics.indenters import Indenter
 
-__all__ = ['MAX_POINTS', 'MIN_POINTS', 'UNITS', 'ForceCurve']
+__all__ = ['MAX_POINTS', 'MIN_POINTS', 'UNITS', 'ForceCurve', 'unit_guess']
 
 
 _META_PREFIX = "# bayes_ves:"
@@ -32,6 +32,15 @@ UNITS = {
     "m": 1.0, "mm": 1e-3, "um": 1e-6, "µm": 1e-6, "μm": 1e-6, "micron": 1e-6, "nm": 1e-9, "pm": 1e-12,
     "n": 1.0, "mn": 1e-3, "un": 1e-6, "µn": 1e-6, "μn": 1e-6, "nn": 1e-9, "pn": 1e-12,
 }
+
+
+def unit_guess(label: str, top: float) -> tuple[str, str]:
+    """The unit (its name and symbol) that puts the largest value ``top`` of a depth or force given without one
+    into a vesicle indentation's range: depths up to tens of µm (60 or less: µm, else nm), forces of 0.05-200 nN
+    (200 or less: nN, else pN)."""
+    if label == "depth":
+        return ("micrometres", "um") if top <= 60 else ("nanometres", "nm")
+    return ("nanonewtons", "nN") if top <= 200 else ("piconewtons", "pN")
 
 
 @dataclass(frozen=True)
@@ -98,13 +107,13 @@ class ForceCurve:
             raise BadValueError(f"a force curve needs at least {MIN_POINTS} points, got {depth.size}{where}")
         span = float(np.max(np.abs(depth)))
         if span > 1e-3:
-            guess = "micrometres" if span <= 60 else "nanometres"            # as curves.text._unit_guess
+            guess = unit_guess("depth", span)[0]
             raise BadValueError(
                 f"depths reach {span:.4g} m{where}: indentations of giant vesicles are micrometres; "
                 f"these look like {guess} passed as metres (pass depth in m, e.g. 6e-6 for 6 µm)")
         fmax = float(np.max(np.abs(force)))
         if fmax > 1e-3:
-            guess = "nanonewtons" if fmax <= 200 else "piconewtons"
+            guess = unit_guess("force", fmax)[0]
             raise BadValueError(
                 f"forces reach {fmax:.4g} N{where}: vesicle indentation forces are nN; these look like "
                 f"{guess} passed as newtons (pass force in N, e.g. 2e-8 for 20 nN)")

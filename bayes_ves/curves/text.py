@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from bayes_ves.curves.binning import _warn, reduce_points
-from bayes_ves.curves.curve import _META_PREFIX, MIN_POINTS, UNITS, ForceCurve
+from bayes_ves.curves.curve import _META_PREFIX, MIN_POINTS, UNITS, ForceCurve, unit_guess
 from bayes_ves.errors import BadValueError
 from bayes_ves.fileio import atomic_write
 from bayes_ves.physics.indenters import indenter_from_dict, indenter_to_dict
@@ -422,15 +422,6 @@ def _read_numbers(path: Path, encoding: str, delim: str | None, columns, decimal
         raise DataFormatError(f"{path} is not {encoding} text ({exc.reason}): save it as UTF-8") from None
 
 
-def _unit_guess(label: str, top: float) -> tuple[str, str]:
-    """The unit (its name and symbol) that puts the largest value ``top`` of a depth or force column written
-    without one into a vesicle indentation's range: depths up to tens of µm (60 or less: µm, else nm), forces of
-    0.05-200 nN (200 or less: nN, else pN)."""
-    if label == "depth":
-        return ("micrometres", "um") if top <= 60 else ("nanometres", "nm")
-    return ("nanonewtons", "nN") if top <= 200 else ("piconewtons", "pN")
-
-
 def _check_scale(path: Path, data: np.ndarray, notes: list[str], flags: tuple) -> None:
     """Refuse values that cannot be a vesicle indentation in the units used, with advice for this file."""
     from bayes_ves.errors import DataFormatError
@@ -441,7 +432,7 @@ def _check_scale(path: Path, data: np.ndarray, notes: list[str], flags: tuple) -
         if not math.isfinite(top) or lo <= top <= hi:
             continue
         if top > hi:
-            guess, unit = _unit_guess(label, top)
+            guess, unit = unit_guess(label, top)
             example = f"{label} [{unit}]"
             as_si = "metres" if si == "m" else "newtons"
             what = f"{label}s reach {top:.4g} {si}: these look like {guess} passed as {as_si}"
