@@ -72,6 +72,21 @@ def test_scale_draws_follow_the_truncated_inverse_gamma(curve):
     assert np.std(v["sigma"]) == pytest.approx(sd, rel=0.05)
 
 
+@pytest.mark.parametrize(("shape", "a", "b"), [(997.5, 0.0, np.inf),           # the prior far from the mass
+                                              (997.5, 1000.0, 1040.0),          # cut on both sides
+                                              (997.5, 1200.0, 1300.0),          # in the far tail: inverse CDF
+                                              (3.0, 0.1, 0.5)])
+def test_truncated_gamma_draws_are_the_truncated_distribution(shape, a, b):
+    """The scale's draws (rejection, then the inverse CDF for the rows left) follow Gamma(shape) cut to [a, b]:
+    a Kolmogorov-Smirnov test against its CDF, and no draw outside."""
+    n = 20000
+    u = quadrature._truncated_gamma(shape, np.full(n, a), np.full(n, b), np.random.default_rng(5))
+    assert np.all((u >= a) & (u <= b))
+    g = stats.gamma(shape)
+    lo, hi = g.cdf(a), g.cdf(b)
+    assert stats.kstest(u, lambda x: (g.cdf(x) - lo) / (hi - lo)).pvalue > 1e-3
+
+
 def test_grid_posterior_agrees_with_emcee(curve):
     """Reduced check (the slow test below runs long chains on more curves): the 5/50/95 % quantiles of
     every parameter from the grid agree with an emcee run of the same target within 0.3 sd (both carry

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from arviz_stats.base import array_stats
 
-from bayes_ves.inference.rank_stats import ess_bulk, ess_tail, rhat
+from bayes_ves.inference.rank_stats import ess_bulk, ess_tail, rank_diagnostics, rhat
 
 
 def _ar1(rng, shape, rho):
@@ -49,8 +49,10 @@ def test_rank_stats_are_arviz(label, a):
         want = (array_stats.ess(a, method="bulk"), array_stats.ess(a, method="tail", prob=0.94),
                 array_stats.rhat(a))
         got = (ess_bulk(a), ess_tail(a, 0.94), rhat(a))
-    for g, w in zip(got, want, strict=True):
+        fused = rank_diagnostics(a, 0.94)                 # the fit's one pass: the same numbers
+    for g, f, w in zip(got, fused, want, strict=True):
         np.testing.assert_allclose(g, w, rtol=1e-9, atol=0, equal_nan=True)
+        np.testing.assert_allclose(f, w, rtol=1e-9, atol=0, equal_nan=True)
     if label in ("unmixed", "stuck apart", "stuck halves"):
         assert np.all(got[2] > 1.1)                       # a NaN would pass the convergence check silently
     if label == "iid":

@@ -1,11 +1,14 @@
 """Model checks attached to every fit: is the noise model adequate?
 
-* coverage: the fraction of data points inside the 90 % posterior-predictive
-  band (near 0.9 when the model and noise model are adequate).  For Gaussian-process
-  fits the marginal band says little (the fitted process absorbs the waves, so the data
-  sit well inside it): there it is the one-step-ahead band, the fraction of standardized
-  innovations within the central 90 % of N(0, 1);
-* lag-one autocorrelation of the residuals from the posterior-median model
+* coverage: the fraction of data points inside the 90 % one-step-ahead predictive band at the
+  posterior medians of the noise parameters - the fraction of standardized prediction errors
+  (:meth:`~bayes_ves.noise.base.NoiseModel.standardize`: r / sigma for white noise, the AR(1)
+  innovations over their sd, the Gaussian process's standardized innovations) within the
+  central 90 % of N(0, 1); near 0.9 when the model and noise model are adequate.  For a
+  correlated-noise fit the marginal band says little (the fitted process absorbs the waves, so
+  the data sit well inside it).  A noise model without a normal one-step predictive (Student-t)
+  takes the 90 % band of the posterior-predictive replicates instead;
+* lag-one autocorrelation of the residuals from the MAP model
   (for AR(1) fits: of the innovations r_i - rho r_{i-1}; for Gaussian-process fits:
   of the standardized innovations (L D^1/2)^-1 r in depth order);
 * a Wald-Wolfowitz runs test on the residual signs (too few runs: structure);
@@ -22,11 +25,13 @@ an adhesion dip with what to do.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import numpy as np
 from scipy import special
 
 from bayes_ves._validation import robust_noise
+from bayes_ves.errors import BadValueError
 
 __all__ = ["ADHESION_Z", "DRIFT_T", "TILT_GAIN", "baseline_checks", "in_band", "lag1", "model_checks",
            "runs_test", "tilt_gain"]
@@ -83,40 +88,44 @@ def in_band(rep: np.ndarray, y: np.ndarray, band: float = 0.9) -> np.ndarray:
     return out
 
 
-def model_checks(y: np.ndarray, mean: np.ndarray, yrep: np.ndarray, noise, v: dict, *,
-                 band: float = 0.9, median: np.ndarray | None = None) -> dict:
-    """Checks of a fit from posterior draws of the mean curve and of replicated data.
+def model_checks(y: np.ndarray, model: np.ndarray, noise, v: dict, *, band: float = 0.9,
+                 replicates: Callable[[], np.ndarray] | None = None) -> dict:
+    """Checks of a fit's residuals from one model curve (see the module docstring).
 
     Parameters
     ----------
     y : ndarray, shape (N,)
         The data [N].
-    mean : ndarray, shape (..., N)
-        Model mean curves of posterior draws [N].
-    yrep : ndarray, shape (..., N)
-        Posterior-predictive replicates [N].
+    model : ndarray, shape (N,)
+        The model curve the residuals are taken from (the MAP's) [N].
     noise : NoiseModel
-        The fit's noise model (bound to the curve): it whitens the residuals
-        (:meth:`~bayes_ves.noise.base.NoiseModel.whiten`) and names the better model.
+        The fit's noise model (bound to the curve): it whitens and standardizes the residuals
+        (:meth:`~bayes_ves.noise.base.NoiseModel.whiten`, ``standardize``) and names the better model.
     v : dict
         Posterior medians of the parameters, arrays of shape (1,).
     band : float
         Central probability of the predictive band.
-    median : ndarray, shape (N,), optional
-        ``np.median`` of ``mean`` over its draws, when the caller has it [N].
+    replicates : callable, optional
+        Returns the posterior-predictive replicates (..., N) [N]: called only for a noise model whose
+        ``standardize`` returns None (Student-t).
 
     Returns
     -------
     dict with coverage, coverage_kind, lag1, runs_z, runs_p, structured, warnings (list of str)
     """
     y = np.asarray(y, dtype=float)
-    m = np.median(np.reshape(mean, (-1, y.size)), axis=0) if median is None else np.asarray(median, dtype=float)
-    coverage = float(np.mean(in_band(np.reshape(yrep, (-1, y.size)), y, band)))
-    kind = "posterior-predictive"
-    r = np.asarray(noise.whiten(y - m, v), dtype=float)
-    if noise.one_step_coverage:
-        coverage = float(np.mean(np.abs(r) <= special.ndtri(0.5 + band / 2)))
+    resid = y - np.asarray(model, dtype=float)
+    std = noise.standardize(resid, v)
+    if std is not None:
+        coverage = float(np.mean(np.abs(std) <= special.ndtri(0.5 + band / 2)))
         kind = "one-step-ahead predictive"
+    elif replicates is None:
+        raise BadValueError(f"noise={noise.name!r} has no normal one-step predictive: model_checks needs the "
+                            "posterior-predictive replicates (replicates=)")
+    else:
+        coverage = float(np.mean(in_band(np.reshape(replicates(), (-1, y.size)), y, band)))
+        kind = "posterior-predictive"
+    r = np.asarray(noise.whiten(resid, v), dtype=float)
     a1 = lag1(r)
     z, p = runs_test(r)
     warns = []
@@ -194,9 +203,9 @@ def baseline_checks(depth: np.ndarray, y: np.ndarray, mean: np.ndarray, d0: floa
     depth, y : ndarray, shape (N,)
         The curve's depth axis [m] and force [N].
     mean : ndarray, shape (N,)
-        The posterior-median model force, baseline included [N].
+        The model force the residuals are taken from (the MAP's), baseline included [N].
     d0 : float
-        The posterior-median contact offset [m]: points at smaller depth are before contact.
+        That model's contact offset [m]: points at smaller depth are before contact.
     tilt_fitted : bool
         The fit had a baseline tilt: a trend left before contact is then waves or a curved
         baseline, recorded but not warned about (the noise model's to take up).

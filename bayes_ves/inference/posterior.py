@@ -4,12 +4,13 @@ Summary and diagnostics come from the post-burn-in chain thinned by tau_min / 2
 with arviz's rank-normalised R-hat and ESS (walkers as chains;
 :mod:`bayes_ves.inference.rank_stats`) - the chain the convergence check judged, so
 the R-hat and ESS printed are the ones it passed.  The stored posterior is
-thinned further to at most ``max_draws`` draws; the posterior predictive uses
-the noise model's draws; the checks (:mod:`bayes_ves.inference.checks`) its whitened
-residuals.  The pointwise log-likelihood (draws x points, for LOO and compare) is not
-computed here: the result computes it on first use, as for a loaded file; so does the
+thinned further to at most ``max_draws`` draws; the checks (:mod:`bayes_ves.inference.checks`) take the
+residuals from the MAP's curve.  Neither the posterior predictive (the noise model's draws) nor the pointwise
+log-likelihood (draws x points, for LOO and compare) is computed here: the result computes them on first use,
+as for a loaded file (a Student-t fit's checks need the predictive, which it then keeps); so does the
 ``sample_stats`` of a fit by the deterministic path's grid or importance samplers (the full
-posterior's density at its draws), which is then stored.  The result records the model
+posterior's density at its draws), which is then stored, and the arviz DataTree itself is built on the result's
+first use of it.  The result records the model
 specification and sampler settings (:func:`bayes_ves.inference.config.canonical`) next to
 the priors.
 """
@@ -112,11 +113,7 @@ def build_result(curve, lpost: LogPosterior, spec: ModelSpec, settings: SamplerS
                                  else np.ascontiguousarray(np.asarray(baseline, dtype=float)[burn:][idx].T))
         map_v["baseline"] = float(lpost.baseline_draws(x_best, None)[0])
         summary = pd.concat([summary, _summary_rows({"baseline": posterior["baseline"]}, map_v)])
-    # posterior predictive: evenly spaced stored draws of every walker, noise from a recorded seed
-    # (bayes_ves.results.replay recomputes the same arrays from a file, which does not store them)
-    pick = predictive_draw_index(per_chain, nwalk, settings.n_predictive)
-    mean, yrep, v = predictive_arrays(lpost, posterior, pick, seed)
-    dt = _datatree(posterior, None if lps is None else lps[burn:][idx].T, curve)
+    lp_stored = None if lps is None else lps[burn:][idx].T
     # the deterministic path's density at the draws: computed when the result's datatree is first used
     pending = None if lps is not None else {
         "sample_stats": lambda: _lp_group(np.asarray(deferred_lp())[burn:][idx].T)}
@@ -135,13 +132,26 @@ def build_result(curve, lpost: LogPosterior, spec: ModelSpec, settings: SamplerS
         "predictive": {"seed": int(seed), "n_predictive": int(settings.n_predictive)},
         "units": {n: PARAMETERS[n].unit for n in posterior},
     }
-    dt.attrs["priors"] = json.dumps(lpost.priors.to_dict())
-    dt.attrs["settings"] = json.dumps(record, default=float)
-    med = {k: np.array([np.median(a)]) for k, a in v.items()}
-    median = np.median(np.reshape(mean, (-1, curve.n_points)), axis=0)
-    diag["checks"] = model_checks(curve.force, mean, yrep, lpost.noise_model, med, median=median)
-    base = baseline_checks(curve.depth, curve.force, median,
-                           float(med["d0"][0]), tilt_fitted="tilt" in lpost.priors and not lpost.priors["tilt"].fixed,
+    attrs = {"priors": json.dumps(lpost.priors.to_dict()), "settings": json.dumps(record, default=float)}
+    # the checks: residuals from the MAP's curve, whitened at the posterior medians of the noise parameters
+    med = {k: np.array([np.median(a)]) for k, a in posterior.items()}
+    v_map = lpost.unpack(x_best[None, :])
+    if lpost.marginal_baseline is not None:
+        v_map["baseline"] = np.array([map_v["baseline"]])
+    model_curve = lpost.mean_force(v_map)[0][0]
+    # the posterior predictive (evenly spaced stored draws of every walker, noise from a recorded seed) is derived
+    # on first use by bayes_ves.results.replay, as for a loaded file; only a noise model without a normal one-step
+    # predictive needs its replicates for the checks, which then keep them
+    drawn = {}
+
+    def replicates() -> np.ndarray:
+        drawn["pick"] = predictive_draw_index(per_chain, nwalk, settings.n_predictive)
+        drawn["yrep"] = predictive_arrays(lpost, posterior, drawn["pick"], seed)[1]
+        return drawn["yrep"]
+
+    diag["checks"] = model_checks(curve.force, model_curve, lpost.noise_model, med, replicates=replicates)
+    base = baseline_checks(curve.depth, curve.force, model_curve,
+                           map_v["d0"], tilt_fitted="tilt" in lpost.priors and not lpost.priors["tilt"].fixed,
                            tilt_gain=tilt_gain(lpost))
     diag["checks"]["warnings"] += base.pop("warnings")
     diag["checks"]["baseline"] = base
@@ -157,13 +167,21 @@ def build_result(curve, lpost: LogPosterior, spec: ModelSpec, settings: SamplerS
     for w in conflicts:
         warnings.warn(w, PriorConflictWarning, stacklevel=4)
     warns += flagged + conflicts
-    result = FitResult(datatree=dt, summary=summary, diagnostics=diag, warnings=warns, pending=pending)
-    # the predictive the checks judged; the pointwise log-likelihood (draws x points, for LOO) is computed on
-    # first use, by bayes_ves.results.replay as for a loaded file
-    dt["posterior_predictive"] = force_group(yrep.astype(np.float32), draw=pick)
-    dt.attrs["summary"] = summary_json(summary)
-    dt.attrs["diagnostics"] = json.dumps(diag)
-    dt.attrs["warnings"] = json.dumps(warns)
+
+    def tree():
+        # the arviz DataTree, built on the result's first use of it (see FitResult): the predictive the checks
+        # judged, where they needed one (the same arrays replay derives); the pointwise log-likelihood (draws x
+        # points, for LOO) is computed on first use, by bayes_ves.results.replay as for a loaded file
+        dt = _datatree(posterior, lp_stored, curve)
+        if drawn:
+            dt["posterior_predictive"] = force_group(drawn["yrep"].astype(np.float32), draw=drawn["pick"])
+        dt.attrs["summary"] = summary_json(result.summary)
+        dt.attrs["diagnostics"] = json.dumps(result.diagnostics)
+        dt.attrs["warnings"] = json.dumps(result.warnings)
+        return dt
+
+    result = FitResult(datatree=tree, summary=summary, diagnostics=diag, warnings=warns, pending=pending,
+                       attrs=attrs)
     return result
 
 

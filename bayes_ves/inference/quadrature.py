@@ -132,6 +132,31 @@ class NotApplicable(BayesVesError):
     """The deterministic path does not apply to this posterior (the reason is the message)."""
 
 
+#: Rounds of rejection of :func:`_truncated_gamma` before the inverse CDF takes the rows left.
+_GAMMA_ROUNDS = 3
+
+
+def _truncated_gamma(shape: float, a: np.ndarray, b: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """One draw (W,) of Gamma(shape) truncated to [a, b] per row (a, b (W,)): untruncated draws kept where
+    they fall inside (the scale's prior interval lies far beyond the mass on most curves: the inverse CDF,
+    ``gammaincinv``, cost a tenth of a white-noise fit), :data:`_GAMMA_ROUNDS` rounds, then the inverse CDF
+    for the rows left.  Exact either way: a row's draw is accepted or left on its own round's outcome."""
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    out = np.full(a.shape, np.nan)
+    left = np.arange(a.size)
+    for _ in range(_GAMMA_ROUNDS):
+        if not left.size:
+            return out
+        g = rng.standard_gamma(shape, size=left.size)
+        hit = (g >= a[left]) & (g <= b[left])
+        out[left[hit]] = g[hit]
+        left = left[~hit]
+    if left.size:
+        c_lo, c_hi = gammainc(shape, a[left]), gammainc(shape, b[left])
+        out[left] = gammaincinv(shape, c_lo + rng.uniform(size=left.size) * (c_hi - c_lo))
+    return out
+
+
 class ScaleMarginal:
     """log p(phi | y) with the amplitudes, the baseline and the noise scale integrated out.
 
@@ -405,10 +430,8 @@ class ScaleMarginal:
         values of every parameter and the log importance weights ``log pi(beta) - log h(phi)`` (W,)."""
         mean = aux["mean"] if mean is None else mean
         quad = aux["Q"] if quad is None else np.maximum(quad, 1e-300)
-        half = 0.5 * self.m
         lo, hi = aux["lo"], aux["hi"]
-        c_lo, c_hi = gammainc(half, quad / (2.0 * hi * hi)), gammainc(half, quad / (2.0 * lo * lo))
-        u = gammaincinv(half, c_lo + rng.uniform(size=quad.shape) * (c_hi - c_lo))
+        u = _truncated_gamma(0.5 * self.m, quad / (2.0 * hi * hi), quad / (2.0 * lo * lo), rng)
         s = np.sqrt(quad / (2.0 * np.maximum(u, 1e-300)))
         s = np.clip(s, lo, hi)
         root = aux["root"]

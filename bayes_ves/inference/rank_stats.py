@@ -156,5 +156,23 @@ def rhat(a: np.ndarray) -> np.ndarray:
 
 
 def rank_diagnostics(a: np.ndarray, prob: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Bulk ESS, tail ESS at ``prob`` and R-hat, each (P,), of draws ``a`` (P, chain, draw)."""
-    return ess_bulk(a), ess_tail(a, prob), rhat(a)
+    """Bulk ESS, tail ESS at ``prob`` and R-hat, each (P,), of draws ``a`` (P, chain, draw): the numbers of
+    :func:`ess_bulk`, :func:`ess_tail` and :func:`rhat`, the z-scores of the split chains ranked once for the bulk
+    ESS and the bulk R-hat."""
+    a = np.asarray(a, dtype=float)
+    out = np.full((3, a.shape[0]), np.nan)
+    if a.size == 0:
+        return out[0], out[1], out[2]
+    ok = _valid(a, 1)
+    if ok.any():
+        x = a[ok]
+        s = _split(x)
+        z = _z_scale(s)
+        out[0, ok] = _ess(z)
+        q = np.quantile(x.reshape(x.shape[0], -1), sorted((prob, 1.0 - prob)), axis=1)     # (2, P)
+        out[1, ok] = np.minimum(*(_ess(_split((x <= qk[:, None, None]).astype(float))) for qk in q))
+        if a.shape[1] >= 2:
+            med = np.median(s.reshape(s.shape[0], -1), axis=1)
+            bulk, tail = _rhat(z), _rhat(_z_scale(np.abs(s - med[:, None, None])))
+            out[2, ok] = np.where(tail > bulk, tail, bulk)
+    return out[0], out[1], out[2]

@@ -99,6 +99,11 @@ class AR1Noise(NoiseModel):
         rho = float(np.median(v["rho"]))
         return resid[1:] - rho * resid[:-1]
 
+    def standardize(self, resid, v):
+        rho, sigma = float(np.median(v["rho"])), float(np.median(v["sigma"]))
+        resid = np.asarray(resid, dtype=float)
+        return (resid[1:] - rho * resid[:-1]) / (sigma * np.sqrt(1.0 - rho**2))
+
     def draw(self, v, n_rows, rng):
         eps = rng.standard_normal((n_rows, self.n))
         rho = np.ascontiguousarray(np.broadcast_to(np.asarray(v["rho"], dtype=float), (n_rows,)))

@@ -63,8 +63,6 @@ class NoiseModel:
     better: ClassVar[str | None] = None
     #: The whitened residuals are innovations (one-step-ahead), not plain residuals.
     whitens: ClassVar[bool] = False
-    #: Coverage check on the innovations (one-step-ahead band) rather than the marginal band.
-    one_step_coverage: ClassVar[bool] = False
     #: A normal-prior baseline can be integrated out of the likelihood exactly.
     integrates_baseline: ClassVar[bool] = False
     #: Default cap on sampler steps (slow-mixing models get more).
@@ -99,6 +97,13 @@ class NoiseModel:
     def whiten(self, resid: np.ndarray, v: dict) -> np.ndarray:
         """The residuals (N,) -> what the model says is white noise (for the checks); ``v`` one row."""
         return np.asarray(resid, dtype=float)
+
+    def standardize(self, resid: np.ndarray, v: dict) -> np.ndarray | None:
+        """The residuals (N,) [N] -> the standardized one-step-ahead prediction errors at the parameter row
+        ``v``: iid N(0, 1) where the model holds (the coverage check's band, :mod:`bayes_ves.inference.checks`).
+        None where the model's one-step predictive is not normal: the check then takes the band of the posterior
+        predictive's replicated data."""
+        return None
 
     def draw(self, v: dict, n_rows: int, rng: np.random.Generator) -> np.ndarray:
         """Predictive noise draws (W, N) [N], one row per parameter row: a new array, which the caller may

@@ -34,7 +34,6 @@ class GPNoiseModel(NoiseModel):
     compare_note = "Gaussian-process fits enter with conditional pointwise terms log p(r_i | r at smaller depths)"
     better = "noise='gp_ripple'"
     whitens = True
-    one_step_coverage = True
     integrates_baseline = True
     gaussian = True
     scale = "sigma"
@@ -83,6 +82,9 @@ class GPNoiseModel(NoiseModel):
     def whiten(self, resid, v):
         med = {k: np.array([np.median(a)]) for k, a in v.items()}
         return self.gp.innovations(np.asarray(resid)[None, :], med)[0]
+
+    def standardize(self, resid, v):
+        return self.whiten(resid, v)
 
     def draw(self, v, n_rows, rng):
         return self.gp.sample(v, rng)

@@ -74,8 +74,12 @@ class FitResult:
     """
 
     def __init__(self, datatree, summary: pd.DataFrame, diagnostics: dict, warnings: list, *,
-                 pending: dict | None = None) -> None:
-        self._tree = datatree
+                 pending: dict | None = None, attrs: dict | None = None) -> None:
+        #: the DataTree, or a callable building it on first use (a fit's: its arviz conversion, a tenth of a
+        #: white-noise fit, is paid by the uses that read it - files, plots, LOO - not by every fit); ``attrs``
+        #: are then its root attributes until it is built (the records ``settings`` and ``priors`` read)
+        self._source = datatree
+        self._early_attrs = attrs
         self.summary = summary
         self.diagnostics = diagnostics
         self.warnings = warnings
@@ -84,6 +88,14 @@ class FitResult:
         #: samplers, the full posterior's density at the draws: a fifth of a white-noise fit that most uses never
         #: read)
         self._pending = dict(pending or {})
+
+    @property
+    def _tree(self):
+        if callable(self._source):
+            tree = self._source()
+            tree.attrs.update(self._early_attrs or {})
+            self._source, self._early_attrs = tree, None
+        return self._source
 
     def __getstate__(self) -> dict:
         self._complete()                   # a pickled result (a batch worker's) carries every stored group
@@ -115,7 +127,8 @@ class FitResult:
     # -- accessors -------------------------------------------------------------
     @property
     def attrs(self) -> dict:
-        return self._tree.attrs
+        """The DataTree's root attributes (the records as JSON: ``priors``, ``settings``, ...)."""
+        return self._early_attrs if callable(self._source) else self._tree.attrs
 
     @property
     def priors(self) -> Priors:
