@@ -744,6 +744,45 @@ def test_mixture_quantiles_are_the_mixtures_cdf_inverted():
     assert np.max(np.abs(got - 0.5 * (lo + hi)) / total[:, None]) < 1e-6
 
 
+def test_cell_quantiles_are_the_cells_cdf_inverted():
+    """The first parameter's quantiles from the cells' truncated normals (Newton's steps inside a bracket) against
+    their exact CDF inverted by halving 90 times: adjacent cells of two basins on a 1-d lattice (the second
+    far out on the right tail, where the CDF is taken from the mirrored side), with a gap between them - within
+    1e-6 of the spread."""
+    from scipy.special import ndtr
+
+    rng = np.random.default_rng(4)
+    edges = np.arange(-6.0, 6.01, 0.25)
+    a1, b1 = edges[:-1], edges[1:]
+    a = np.concatenate([a1, a1 + 30.0])                    # the second basin's cells in whitened units, far right
+    b = np.concatenate([b1, b1 + 30.0])
+    mode = np.concatenate([np.full(a1.size, 1e-7), np.full(a1.size, 1e-7 - 28.0 * 2e-8)])
+    scale = np.concatenate([np.full(a1.size, 1e-8), np.full(a1.size, 2e-8)])
+    w = np.exp(-0.5 * (0.5 * (a + b) - np.where(np.arange(a.size) < a1.size, 0.0, 30.0)) ** 2)
+    w *= np.where(np.arange(a.size) < a1.size, 0.7, 0.3) * rng.uniform(0.8, 1.2, size=a.size)
+    w /= w.sum()
+    got = quadrature._cell_quantiles(w, a, b, mode, scale)
+
+    right = a > 0                                          # its CDF from the upper tail, without cancellation
+
+    def cdf(x):
+        z = (x - mode) / scale
+        with np.errstate(invalid="ignore", divide="ignore"):
+            left_part = (ndtr(z) - ndtr(a)) / (ndtr(b) - ndtr(a))
+            right_part = (ndtr(-a) - ndtr(-z)) / (ndtr(-a) - ndtr(-b))
+        return w @ np.clip(np.where(right, right_part, left_part), 0.0, 1.0)
+
+    lo, hi = np.full(3, np.min(mode + scale * a)), np.full(3, np.max(mode + scale * b))
+    target = np.array(quadrature._QUANTILES)
+    for _ in range(90):
+        mid = 0.5 * (lo + hi)
+        below = np.array([cdf(m) for m in mid]) < target
+        lo, hi = np.where(below, mid, lo), np.where(below, hi, mid)
+    x_c = mode + scale * 0.5 * (a + b)
+    spread = math.sqrt(w @ (x_c - w @ x_c) ** 2) + (w @ scale) * np.mean(b - a)      # the centres' sd and a cell
+    assert np.max(np.abs(got - 0.5 * (lo + hi))) / spread < 1e-6
+
+
 def _plateau_draws(rng, n):
     """Weighted draws of a posterior whose 95 % quantile sits on a wide plateau: 0.85 N(0, 1) + 0.15 U(0, 40),
     proposed from 0.5 N(0, 1.2²) + 0.5 U(-5, 45)."""

@@ -1114,25 +1114,43 @@ def _mixture_quantiles(w: np.ndarray, mu: np.ndarray, sd: np.ndarray, q=_QUANTIL
 
 
 def _cell_quantiles(w, a, b, mode, scale, q=_QUANTILES) -> np.ndarray:
-    """Quantiles of x = mode + scale z, z a standard normal truncated to each cell ``[a, b]`` with mass ``w``,
-    by bisection on the exact CDF."""
+    """Quantiles of x = mode + scale z, z a standard normal truncated to each cell ``[a, b]`` with mass ``w``:
+    Newton's steps on the exact CDF from the weighted quantile of the cells' centres, inside a bracket that every
+    step narrows (a step leaving it bisects instead), until a step moves less than 1e-6 of the spread; each
+    quantile stops on its own (bisection to that resolution took 40 passes over the cells: a fifth of a
+    two-dimensional grid's fit)."""
     flip, lo_z, hi_z = _tail_side(a, b)        # cells on the right tail from the left one: no cancellation
     pa, pb = ndtr(lo_z), ndtr(hi_z)
-    lo = np.full(len(q), float(np.min(mode + scale * a)))
-    hi = np.full(len(q), float(np.max(mode + scale * b)))
+    mass = np.maximum(pb - pa, 1e-300)
     target = np.asarray(q, dtype=float)
-    x = mode + scale * 0.5 * (a + b)
-    m1 = float(w @ x)
-    for _ in range(_bisections(hi[0] - lo[0], math.sqrt(max(float(w @ (x - m1) ** 2), 0.0)) + float(w @ np.abs(scale))
-                               * float(np.mean(b - a)))):
-        mid = 0.5 * (lo + hi)
-        zc = (mid[:, None] - mode[None, :]) / scale[None, :]
-        zc = np.where(flip[None, :], -zc, zc)
-        frac = np.clip((ndtr(zc) - pa[None, :]) / np.maximum(pb - pa, 1e-300)[None, :], 0.0, 1.0)
-        frac = np.where(flip[None, :], 1.0 - frac, frac)
-        below = frac @ w < target
-        lo, hi = np.where(below, mid, lo), np.where(below, hi, mid)
-    return 0.5 * (lo + hi)
+    lo = np.full(target.size, float(np.min(mode + scale * a)))
+    hi = np.full(target.size, float(np.max(mode + scale * b)))
+    x_c = mode + scale * 0.5 * (a + b)
+    m1 = float(w @ x_c)
+    spread = math.sqrt(max(float(w @ (x_c - m1) ** 2), 0.0)) + float(w @ np.abs(scale)) * float(np.mean(b - a))
+    tol = max(1e-6 * spread, 1e-300)
+    order = np.argsort(x_c)
+    cw = np.cumsum(w[order])
+    x = np.clip(x_c[order[np.minimum(np.searchsorted(cw, target), x_c.size - 1)]], lo, hi)
+    live = np.arange(target.size)
+    for _ in range(_bisections(hi[0] - lo[0], spread)):
+        zc = (x[live][:, None] - mode[None, :]) / scale[None, :]          # (live, K)
+        frac = np.clip((ndtr(np.where(flip, -zc, zc)) - pa) / mass, 0.0, 1.0)
+        cdf = np.where(flip, 1.0 - frac, frac) @ w
+        dens = np.where((zc >= a) & (zc <= b), np.exp(-0.5 * zc * zc), 0.0) / (scale * mass)
+        pdf = dens @ w / math.sqrt(2 * math.pi)
+        below = cdf < target[live]
+        lo[live] = np.where(below, x[live], lo[live])
+        hi[live] = np.where(below, hi[live], x[live])
+        with np.errstate(divide="ignore", invalid="ignore"):
+            new = x[live] - (cdf - target[live]) / pdf
+        new = np.where((new >= lo[live]) & (new <= hi[live]), new, 0.5 * (lo[live] + hi[live]))
+        done = np.abs(new - x[live]) < tol
+        x[live] = np.where(done, x[live], new)
+        live = live[~done]
+        if live.size == 0:
+            break
+    return x
 
 
 def _grid_quantiles(sm: ScaleMarginal, g: _Grid, basins: list[_Basin]) -> tuple[np.ndarray, np.ndarray]:
