@@ -299,3 +299,35 @@ def test_joint_method_from_vesicle_posteriors_of_fits(fits):
     bare = [VesiclePosterior(m.name, m.samples, m.interim) for m in members]
     with pytest.raises(BadValueError, match=r"method='joint' rebuilds .* bare draws"):
         pool(bare, ["a", "a", "b", "b"], method="joint")
+
+
+# -- 5. labels a tired user gives (trial 2) -------------------------------------------------------------------
+
+@pytest.mark.parametrize("missing", [float("nan"), None, "", "  "], ids=["nan", "None", "empty", "blank"])
+def test_a_missing_group_label_is_refused_naming_the_vesicle(missing):
+    """A vesicle without a group (NaN from a spreadsheet, None) was pooled as a group called 'nan'."""
+    rng = np.random.default_rng(2)
+    members = _others(rng, n=6)
+    labels = ["a", "a", missing, "b", "b", "b"]
+    with pytest.raises(BadValueError, match=r"the group of 'v3' \(result 2\) is missing"):
+        pool(members, labels)
+
+
+def test_groups_differing_only_in_case_are_pooled_apart_with_a_warning():
+    rng = np.random.default_rng(3)
+    members = _others(rng, n=8)
+    with pytest.warns(PoolingWarning, match=r"groups 'bare' and 'Bare' differ only in case"):
+        r = pool(members, ["bare", "bare", "Bare", "Bare", "actin", "actin", "actin", "actin"], seed=1)
+    assert any("differ only in case" in w for w in r.warnings)
+    with pytest.raises(BadValueError, match="single vesicle.*differ only in case"):
+        pool(members[:5], ["bare", "bare", "Bare", "actin", "actin"])
+
+
+def test_pool_takes_result_files_and_any_iterable(fits):
+    """Result files (Path or str) are read; a generator is taken as a list (both raised a raw Python error)."""
+    paths = list(fits)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", PoolingWarning)
+        a = pool((p for p in paths), ["x", "x", "y", "y"], seed=2)
+        b = pool([str(p) for p in paths], ["x", "x", "y", "y"], seed=2)
+    np.testing.assert_allclose(a.table.to_numpy(dtype=float), b.table.to_numpy(dtype=float))

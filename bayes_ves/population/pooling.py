@@ -455,6 +455,11 @@ def _group_key(r):
 
 
 def _members_from(results, groups):
+    from pathlib import Path
+
+    from bayes_ves.results.result import load_result
+
+    results = [load_result(r) if isinstance(r, str | Path) else r for r in results]
     if isinstance(groups, dict):
         keys = [_group_key(r) for r in results]
         missing = [k for k in keys if k not in groups]
@@ -466,6 +471,12 @@ def _members_from(results, groups):
         labels = list(groups)
     if len(labels) != len(results):
         raise BadValueError(f"{len(results)} results but {len(labels)} group labels: give one group per result")
+    for k, g in enumerate(labels):
+        if g is None or (isinstance(g, float) and math.isnan(g)) or not str(g).strip():
+            who = results[k].name if isinstance(results[k], VesiclePosterior) else \
+                results[k].settings.get("source", "") or f"result {k}"
+            raise BadValueError(f"the group of {who!r} (result {k}) is missing ({g!r}): give every vesicle a "
+                                "group, or leave the vesicle out")
     members = []
     for k, r in enumerate(results):
         if isinstance(r, VesiclePosterior):
@@ -487,7 +498,7 @@ def pool(results, groups, *, method: str = "two-stage", correlated: bool = False
 
     Parameters
     ----------
-    results : list of FitResult or VesiclePosterior
+    results : iterable of FitResult, VesiclePosterior or result file (str or Path, read by ``load_result``)
         The vesicles' fits; each may have been made under priors of its own (an informative
         K_A prior for some, the defaults for others): the reweighting divides by each one's.
     groups : list of str (one per result), or dict name -> group
@@ -537,10 +548,18 @@ def pool(results, groups, *, method: str = "two-stage", correlated: bool = False
         raise BadValueError(f"importance_draws={importance_draws!r}: expected an integer >= 16")
     if duplicates not in DUPLICATES:
         raise BadValueError(f"duplicates={duplicates!r}: expected one of {', '.join(map(repr, DUPLICATES))}")
+    results = list(results)
     if not results:
         raise BadValueError("pool needs at least two vesicles per group; got no results")
     members, labels = _members_from(results, groups)
+    spellings: dict[str, list[str]] = {}
+    for g in dict.fromkeys(labels):
+        spellings.setdefault(g.strip().casefold(), []).append(g)
+    case_notes = [f"groups {' and '.join(map(repr, names))} differ only in case or spaces: they are pooled as "
+                  "different groups; give them one spelling if they are one group"
+                  for names in spellings.values() if len(names) > 1]
     members, labels, notes = _deduplicate(members, labels, duplicates)
+    notes = case_notes + notes
     members, labels, screened = _screen(members, labels, exclude_unreliable)
     notes += screened
     order = list(dict.fromkeys(labels))
