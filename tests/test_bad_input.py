@@ -276,6 +276,23 @@ def test_points_and_max_force_apply_to_text_files(capsys, tmp_path, sim):
     assert code == 2 and "--max-force" in err and "raise it" in err
 
 
+@pytest.mark.parametrize(("kw", "match"), [({"max_force": 2}, r"max_force=2 is 2 N, above 1 µN.*'2nN'"),
+                                         ({"max_depth": 3}, r"max_depth=3 is 3 m, above 1 mm.*'3um'"),
+                                         ({"max_force": -1e-9}, "expected a positive force"),
+                                         ({"max_force": [1e-9]}, "expected a number in SI units")])
+def test_crop_limits_a_library_user_gets_wrong_are_refused(sim, kw, match):
+    """The library took max_force=2 (meaning nN) as 2 N and cropped nothing, quietly (the CLI refused it)."""
+    with pytest.raises(BadValueError, match=match):
+        load_text(sim, **kw)
+
+
+def test_crop_limits_take_strings_with_units(sim):
+    """max_force='0.5nN' raised a numpy UFuncTypeError; radius='11.4um' worked."""
+    a, b = load_text(sim, max_force="0.5nN", max_depth="3um"), load_text(sim, max_force=0.5e-9, max_depth=3e-6)
+    np.testing.assert_array_equal(a.force, b.force)
+    assert a.n_points < load_text(sim).n_points
+
+
 def test_long_text_curves_are_binned_to_the_cap(tmp_path):
     n = MAX_POINTS + 5000
     d = np.linspace(-0.5e-6, 2e-6, n)

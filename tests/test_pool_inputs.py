@@ -319,7 +319,7 @@ def test_groups_differing_only_in_case_are_pooled_apart_with_a_warning():
     with pytest.warns(PoolingWarning, match=r"groups 'bare' and 'Bare' differ only in case"):
         r = pool(members, ["bare", "bare", "Bare", "Bare", "actin", "actin", "actin", "actin"], seed=1)
     assert any("differ only in case" in w for w in r.warnings)
-    with pytest.raises(BadValueError, match="single vesicle.*differ only in case"):
+    with pytest.raises(BadValueError, match=r"single vesicle.*differ only in case"):
         pool(members[:5], ["bare", "bare", "Bare", "actin", "actin"])
 
 

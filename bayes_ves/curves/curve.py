@@ -13,7 +13,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from bayes_ves.curves.units import parse_length
+from bayes_ves.curves.units import parse_length, parse_quantity
 from bayes_ves.errors import BadValueError
 from bayes_ves.physics.indenters import Indenter
 
@@ -158,7 +158,10 @@ class ForceCurve:
         return replace(self, steps=(*self.steps, step), **changes)
 
     def crop(self, *, max_force: float | None = None, max_depth: float | None = None) -> ForceCurve:
-        """Keep points up to the first that exceeds ``max_force`` [N] or ``max_depth`` [m]."""
+        """Keep points up to the first that exceeds ``max_force`` [N] or ``max_depth`` [m] (numbers in SI units,
+        or strings with a unit: ``"2nN"``, ``"3um"``); a plain number far above what it can mean (``max_force=2``:
+        2 N) is refused as a unit left out."""
+        max_force, max_depth = crop_limits(max_force, max_depth)
         keep = np.ones(self.n_points, dtype=bool)
         notes = []
         if max_force is not None:
@@ -170,6 +173,30 @@ class ForceCurve:
         stop = self.n_points if keep.all() else int(np.argmin(keep))
         return self.with_step(f"crop to {', '.join(notes)} ({stop} of {self.n_points} points)",
                               depth=self.depth[:stop], force=self.force[:stop])
+
+
+def _crop_limit(value, kind: str, name: str, hi: float, what: str, example: str) -> float | None:
+    """A crop limit in SI units from a number or a string with a unit; refused when not a positive number, or
+    above ``hi`` (``what`` says why: most often a unit left out)."""
+    if value is None:
+        return None
+    if isinstance(value, bool) or not isinstance(value, str | int | float | np.integer | np.floating):
+        raise BadValueError(f"{name}={value!r}: expected a number in SI units or a string with a unit, e.g. {example}")
+    x = parse_quantity(value, kind, name=name)
+    if not (math.isfinite(x) and x > 0):
+        raise BadValueError(f"{name}={value!r}: expected a positive {kind}, e.g. {example}")
+    unit = {"force": "N", "length": "m"}[kind]
+    if x > hi:
+        raise BadValueError(f"{name}={value!r} is {x:.3g} {unit}, above {what}: a plain number is in {unit} - give "
+                            f"e.g. {example}")
+    return x
+
+
+def crop_limits(max_force, max_depth) -> tuple[float | None, float | None]:
+    """``max_force`` [N] and ``max_depth`` [m] of a crop (numbers in SI units or strings with a unit), checked
+    (:func:`_crop_limit`); None stays None."""
+    return (_crop_limit(max_force, "force", "max_force", 1e-6, "1 µN, more than an AFM force", "2e-9 or '2nN'"),
+            _crop_limit(max_depth, "length", "max_depth", 1e-3, "1 mm, more than an indentation", "3e-6 or '3um'"))
 
 
 #: Default cap on the points of a text/CSV curve: longer curves are binned down to this many

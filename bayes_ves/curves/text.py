@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from bayes_ves.curves.binning import _warn, reduce_points
-from bayes_ves.curves.curve import _META_PREFIX, MIN_POINTS, UNITS, ForceCurve, unit_guess
+from bayes_ves.curves.curve import _META_PREFIX, MIN_POINTS, UNITS, ForceCurve, crop_limits, unit_guess
 from bayes_ves.errors import BadValueError
 from bayes_ves.fileio import atomic_write
 from bayes_ves.physics.indenters import indenter_from_dict, indenter_to_dict
@@ -480,7 +480,7 @@ def _deduplicate(path: Path, data: np.ndarray) -> tuple[np.ndarray, str | None]:
 
 def _finish(curve: ForceCurve, *, max_force, max_depth, n_points) -> ForceCurve:
     """Crop, then bin to ``n_points`` (or to MAX_POINTS above it), each recorded in ``steps``."""
-
+    max_force, max_depth = crop_limits(max_force, max_depth)
     if max_force is not None or max_depth is not None:
         keep = np.ones(curve.n_points, dtype=bool)
         if max_force is not None:
