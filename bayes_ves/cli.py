@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import math
 import signal
 import sys
 import warnings
@@ -121,7 +122,13 @@ def _whole(minimum: int, why: str, example: int):
 
 
 def _half_angle(text):
+    from bayes_ves.physics.indenters import MIN_HALF_ANGLE_DEG
+
     value = _number(text)
+    if 0 < value < MIN_HALF_ANGLE_DEG:
+        raise argparse.ArgumentTypeError(f"{text!r}: below {MIN_HALF_ANGLE_DEG:g}°, sharper than any AFM tip - is it "
+                                         f"in radians ({value:g} rad is {math.degrees(value):.3g}°)? a cone "
+                                         "half-angle is in degrees (e.g. 18)")
     if not 0 < value < 90:
         raise argparse.ArgumentTypeError(f"{text!r}: a cone half-angle is in degrees, between 0 and 90 (e.g. 18)")
     return value

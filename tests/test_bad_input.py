@@ -383,6 +383,8 @@ SIMULATE = ["--T0", "0.76mN/m", "--K-A", "0.026", "--radius", "11.4um", "--point
     (["--ripple", "3"], 2, "argument --ripple"),
     (["--radius-sd", "0.5"], 2, "--radius-sd 0.5 m is larger than --radius 11.4um"),
     (["--max-depth", "60um"], 2, "--max-depth 60um (less --d0 0um) reaches beyond the model's domain"),
+    (["--half-angle", "0.31"], 2, "argument --half-angle: '0.31': below 2°, sharper than any AFM tip - is it in "
+                                  "radians (0.31 rad is 17.8°)?"),
 ])
 def test_simulate_arguments_in_cli_words(capsys, tmp_path, extra, code, expected):
     # a plain number is SI: a unit left out is refused naming the option, not written into a curve file

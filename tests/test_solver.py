@@ -280,6 +280,14 @@ def test_bad_cone(angle):
         Cone(angle)
 
 
+@pytest.mark.parametrize("angle", [0.31, 1.5])
+def test_a_cone_angle_in_radians_is_refused_saying_so(angle):
+    """Cone(0.31) (17.8° in radians) was taken as a 0.31° needle: T0 = 20 mN/m, with flags."""
+    with pytest.raises(ValueError, match=rf"half_angle_deg={angle} is below 2°.*in radians\? {angle:g} rad is"):
+        Cone(angle)
+    assert Cone(5).half_angle_deg == 5.0
+
+
 @pytest.mark.parametrize("radius", [0.0, -1e-6, np.inf, np.nan])
 def test_bad_sphere(radius):
     with pytest.raises(ValueError, match="> 0"):

@@ -78,6 +78,11 @@ class Indenter:
         return math.inf
 
 
+#: Smallest half-angle of a cone [deg]: the sharpest AFM tips are about 5°; a value below this is most often an
+#: angle in radians (0.31 rad = 17.8°).
+MIN_HALF_ANGLE_DEG = 2.0
+
+
 def _check_angle(half_angle_deg: float) -> float:
     try:
         value = float(half_angle_deg)
@@ -86,6 +91,12 @@ def _check_angle(half_angle_deg: float) -> float:
             f"half_angle_deg={half_angle_deg!r} is not a number; expected a "
             "half-opening angle in degrees in (0, 90]"
         ) from None
+    if math.isfinite(value) and 0.0 < value < MIN_HALF_ANGLE_DEG:
+        raise BadValueError(
+            f"half_angle_deg={half_angle_deg!r} is below {MIN_HALF_ANGLE_DEG:g}°, sharper than any AFM tip: is it in "
+            f"radians? {value:g} rad is {math.degrees(value):.3g}° - give the cone's half-opening angle in degrees "
+            "(MLCT pyramids: about 18)"
+        )
     if not math.isfinite(value) or not 0.0 < value <= 90.0:
         raise BadValueError(
             f"half_angle_deg={half_angle_deg!r} is outside (0, 90]; expected the "
