@@ -30,6 +30,7 @@ import matplotlib.pyplot as plt
 import bayes_ves as bv
 from bayes_ves import plots
 from bayes_ves.curves.demo import demo_curve
+from bayes_ves.results.result import method_lines
 
 parser = argparse.ArgumentParser(description="Fit the bundled Fig. 4-like curve.")
 parser.add_argument("--out", type=Path, default=Path("fit_one_curve_output"), help="folder for the result")
@@ -87,7 +88,7 @@ for name in ("T0", "K_A"):
 # times, the largest of them no longer growing, R-hat <= 1.01 and the bulk ESS >= 400
 # (:mod:`bayes_ves.inference.engine`), and the summary says why.
 d = result.diagnostics
-print(f"converged: {d['converged']}; " + result.format_summary().splitlines()[-2 - len(result.warnings)])
+print(f"converged: {d['converged']}; " + "; ".join(method_lines(d)))
 lin = d["linear"]
 print(f"amplitudes: {lin['method']} ({', '.join(lin['integrated_out'])}); Pareto k = {lin['pareto_k']:.2f}, "
       f"importance ESS = {lin['importance_ess']:.0f}")

@@ -97,10 +97,9 @@ fig_files = fig
 # --------------------------------------
 # Fitting one of them as if it were a vesicle of radius 10 µm shows what the
 # package says about data the model cannot explain: the pre-stress comes out at
-# tens of mN/m (bilayers: 0.01-1 mN/m) and K_A piles on the upper bound of its
-# prior - the IdentifiabilityWarning says its interval is set by the prior, not the
-# data. (With the amplitudes against a prior bound, the exact integration of T0
-# and K_A also falls back to sampling them, with a ConvergenceWarning.)
+# tens of mN/m with a tight interval (bilayers: 0.01-1 mN/m; they lyse at about
+# 5-10 mN/m), which a warning says no intact vesicle holds, and K_A is flagged as
+# not identified - the IdentifiabilityWarning says the data do not determine it.
 real = bv.load_curve(BUNDLED, settings=Preprocessing(n_points=args.points),
                      radius=10e-6)
 with warnings.catch_warnings(record=True) as caught:
@@ -192,7 +191,7 @@ fig_intervals = fig
 # ``flags`` column in a batch manifest); noise-shape parameters are only recorded.
 # Here the contact offset is not identified once the waves are modelled: a wave
 # near the contact looks like the start of the indentation.
-for label, r in (("real JPK curve, white", fit_real), ("simulated, white", white), ("simulated, gp", gp)):
+for label, r in (("real JPK curve, gp", fit_real), ("simulated, white", white), ("simulated, gp", gp)):
     print(f"{label}: flags {r.flags}")
     for name, rep in r.diagnostics["identifiability"].items():
         print(f"    {name:10s} {rep['status']:15s} edge mass {rep['edge_mass']:.2f}, "

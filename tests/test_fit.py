@@ -141,6 +141,22 @@ def test_lysis_warning():
         fit(curve, seed=2, max_steps=2000)
 
 
+def test_a_pre_stress_above_lysis_tension_is_warned():
+    """A curve as stiff as a cell's (T0 = 30 mN/m, a tight interval) was reported without a word (trial 2); a
+    vesicle's pre-stress is not."""
+    stiff = simulate_curve(T0=30e-3, K_A=0.1, radius=10e-6, n_points=300, max_depth_m=1.5e-6, noise_sd=50e-12,
+                           rng=3)
+    with pytest.warns(ConvergenceWarning, match=r"T0's 90 % interval \[\d.*mN/m lies above the tension at which "
+                                                r"lipid bilayers lyse"):
+        r = fit(stiff, seed=1, noise="gaussian")
+    assert r.summary.loc["T0", "q05"] > 10e-3
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        soft = fit(simulate_curve(T0=0.76e-3, K_A=0.026, radius=11.4e-6, n_points=300, rng=3), seed=1,
+                   noise="gaussian")
+    assert not any("lyse" in w for w in soft.warnings)
+
+
 def test_unmeasured_radius_and_half_angle_prior():
     curve = simulate_curve(T0=5e-4, K_A=0.1, radius=8e-6, n_points=400, rng=8)
     with warnings.catch_warnings():

@@ -37,10 +37,13 @@ from bayes_ves.results.replay import force_group, predictive_arrays, predictive_
 from bayes_ves.results.result import FitResult, summary_json
 from bayes_ves.results.states import Amplitudes
 
-__all__ = ["LYSIS_STRAIN", "build_result"]
+__all__ = ["LYSIS_STRAIN", "LYSIS_TENSION", "build_result"]
 
 #: Area strain above which lipid bilayers typically lyse (2-5 %): a warning, not a limit.
 LYSIS_STRAIN = 0.03
+#: Membrane tension [N/m] above which lipid bilayers lyse (about 5-10 mN/m): a pre-stress whose whole 90 % interval
+#: lies above it is no intact vesicle's - a warning, not a limit.
+LYSIS_TENSION = 10e-3
 
 
 def _physical_chain(lpost: LogPosterior, chain: np.ndarray) -> dict[str, np.ndarray]:
@@ -269,6 +272,12 @@ def _warnings(summary: pd.DataFrame, diag: dict, lpost: LogPosterior, map_v: dic
                    f"(radius {ves * 1e6:.3g} µm): check the two radii and their units (CLI --sphere is the probe's "
                    "radius, --radius the vesicle's; colloidal probes are usually 1-10 µm); the tension model holds "
                    "for any size ratio, but such a pairing is usually a mistake")
+    # physics: a pre-stress no intact bilayer holds (a cell, the substrate, a wrong radius or indenter)
+    if "T0" in summary.index and summary.loc["T0", "q05"] > LYSIS_TENSION:
+        out.append(f"T0's 90 % interval [{summary.loc['T0', 'q05'] * 1e3:.3g}, {summary.loc['T0', 'q95'] * 1e3:.3g}] "
+                   f"mN/m lies above the tension at which lipid bilayers lyse (about 5-10 mN/m): no intact vesicle "
+                   "holds it - the curve is probably not of a vesicle (a cell, the substrate), or the radius or the "
+                   "indenter is wrong (check their units)")
     # physics: the strain at the deepest point for the MAP parameters
     deepest = float(np.max(lpost.curve.depth) - map_v["d0"])
     if deepest > 0:
