@@ -79,7 +79,41 @@ def _figure(fig, **kw):
         import matplotlib.pyplot as plt
 
         fig = plt.figure(**kw)
+    elif not hasattr(fig, "add_gridspec"):
+        raise BadValueError(f"fig={type(fig).__name__}: expected a matplotlib Figure (an Axes' is ax.figure), or "
+                            "None for a new one")
     return fig
+
+
+#: Keys of a simulated curve's ``truth`` that are not posterior parameters (bayes_ves.curves.simulate).
+_TRUTH_KEYS = ("ar1_rho", "waves_rms", "drift", "peak_force")
+
+
+def _band(band) -> float:
+    if isinstance(band, bool) or not isinstance(band, int | float | np.integer | np.floating) or not 0 < band < 1:
+        raise BadValueError(f"band={band!r}: expected the central probability of the bands, between 0 and 1 "
+                            "(0.9 for 90 %)")
+    return float(band)
+
+
+def _count(n, name: str) -> int:
+    if isinstance(n, bool) or not isinstance(n, int | np.integer) or n < 1:
+        raise BadValueError(f"{name}={n!r}: expected a whole number >= 1 (e.g. 300)")
+    return int(n)
+
+
+def _names(names, available, what: str) -> list[str]:
+    """``names`` (a list, or one name) checked against ``available``."""
+    import difflib
+
+    names = [names] if isinstance(names, str) else list(names)
+    for n in names:
+        if n not in available:
+            close = difflib.get_close_matches(str(n), list(available), n=1)
+            raise BadValueError(f"{what} {n!r} is not a parameter of this result"
+                                + (f" - did you mean {close[0]!r}?" if close else "")
+                                + f"; it has {', '.join(available)}")
+    return names
 
 
 def plot_fit(result, *, fig=None, band: float = 0.9, n_draws: int = 300, inset: bool = True):
@@ -109,6 +143,7 @@ def plot_fit(result, *, fig=None, band: float = 0.9, n_draws: int = 300, inset: 
     from bayes_ves.results.replay import force_model_of, posterior_of
     from bayes_ves.results.result import posterior_median, predict
 
+    band, n_draws = _band(band), _count(n_draws, "n_draws")
     fig = _figure(fig, figsize=(7.5, 6.0))
     gs = fig.add_gridspec(2, 1, height_ratios=(3, 1), hspace=0.05)
     ax = fig.add_subplot(gs[0])
@@ -197,7 +232,16 @@ def plot_corner(result, *, truths: dict | None = None, fig=None, names=None):
     import corner
 
     draws = result.draws()
-    names = list(draws) if names is None else list(names)
+    names = list(draws) if names is None else _names(names, draws, "names:")
+    if truths:
+        # a simulated curve's truth holds more than the posterior (ar1_rho, waves_rms, ...): only a key that is no
+        # name of either and looks like one of the result's parameters is a typo
+        import difflib
+
+        for k in truths:
+            close = difflib.get_close_matches(str(k), list(draws), n=1)
+            if k not in draws and k not in PARAMETERS and k not in _TRUTH_KEYS and close:
+                raise BadValueError(f"truths key {k!r} is not a parameter of this result - did you mean {close[0]!r}?")
     cols, labels, tv = [], [], []
     for n in names:
         label, scale = _display(n)
@@ -218,9 +262,13 @@ def plot_corner(result, *, truths: dict | None = None, fig=None, names=None):
     quiet = _DropMessage("Too few points to create valid contours")
     logging.getLogger().addFilter(quiet)
     try:
-        fig = corner.corner(data, labels=labels, truths=tv if any(t is not None for t in tv) else None,
+        # one parameter: corner draws its truth on an array of axes it did not make (a TypeError); drawn here
+        one = data.shape[1] == 1
+        fig = corner.corner(data, labels=labels, truths=tv if any(t is not None for t in tv) and not one else None,
                             quantiles=[0.05, 0.5, 0.95], show_titles=True, title_fmt=".3g",
                             title_kwargs={"fontsize": 9}, label_kwargs={"fontsize": 9}, fig=fig)
+        if one and tv[0] is not None:
+            fig.axes[0].axvline(tv[0], color="#4682b4")
     finally:
         logging.getLogger().removeFilter(quiet)
     return fig
@@ -357,6 +405,10 @@ def plot_map(rows: list[dict], *, parameter: str = "K_A", ax=None):
     -------
     ax : matplotlib Axes
     """
+    rows = list(rows)
+    if not all(isinstance(r, dict) for r in rows):
+        raise BadValueError("plot_map takes the rows of a batch's manifest (dicts: bayes_ves.batch.read_manifest or "
+                            f"fit_many's), got {', '.join(sorted({type(r).__name__ for r in rows}))}")
     if ax is None:
         import matplotlib.pyplot as plt
 

@@ -92,3 +92,29 @@ def test_plot_corner_keeps_corners_contour_message_off_the_terminal(result, capl
     assert "another message" in caplog.text and "Too few points" not in caplog.text
     assert logging.getLogger().filters == before
     plt.close(fig)
+
+
+@pytest.mark.parametrize(("call", "match"), [
+    (lambda r: plots.plot_fit(r, band=90), r"band=90: expected the central probability .* between 0 and 1"),
+    (lambda r: plots.plot_fit(r, n_draws=0), r"n_draws=0: expected a whole number >= 1"),
+    (lambda r: plots.plot_fit(r, n_draws=50.5), r"n_draws=50.5: expected a whole number"),
+    (lambda r: plots.plot_fit(r, fig=plt.subplots()[1]), r"fig=Axes: expected a matplotlib Figure"),
+    (lambda r: plots.plot_corner(r, names=["K_a"]), r"names: 'K_a' is not a parameter of this result - did you "
+                                                    r"mean 'K_A'\?"),
+    (lambda r: plots.plot_corner(r, truths={"KA": 0.05}), r"truths key 'KA' is not a parameter .* 'K_A'"),
+    (lambda r: plots.plot_map([r]), r"plot_map takes the rows of a batch's manifest"),
+], ids=["band-percent", "no-draws", "fractional-draws", "axes-as-fig", "name-typo", "truth-typo", "map-of-results"])
+def test_plot_arguments_a_tired_user_gets_wrong(result, call, match):
+    """Each was a raw numpy/matplotlib/corner error or, for truths, silently ignored (trial 2)."""
+    from bayes_ves.errors import BadValueError
+
+    with pytest.raises(BadValueError, match=match):
+        call(result)
+    plt.close("all")
+
+
+def test_plot_corner_takes_one_name_and_a_simulated_truth(result):
+    """names='T0' drew a corner of 'T' and '0' (KeyError); a simulated curve's truth keeps its extra keys."""
+    fig = plots.plot_corner(result, names="T0", truths={"T0": 5e-4, "ar1_rho": 0.0, "waves_rms": 1e-11})
+    assert len(fig.axes) == 1
+    plt.close(fig)

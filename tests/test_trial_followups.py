@@ -49,6 +49,8 @@ def test_user_errors_from_python_are_bayes_ves_errors(tmp_path):
     # result files by path are loaded
     a, b = r.to_netcdf(tmp_path / "a.nc"), r.to_netcdf(tmp_path / "b.nc")
     assert len(bv.compare([str(a), b])) == 2
+    with pytest.raises(BayesVesError, match=r"names=\['a'\]: expected one label per fit \(2\)"):
+        bv.compare([a, b], names=["a"])                 # was a ValueError from zip()
     with pytest.raises(BayesVesError, match="list of curves or paths"):
         bv.fit_many("g1.csv", out_dir=tmp_path / "fm")
     with pytest.raises(BayesVesError, match="expected a file name"):

@@ -70,7 +70,10 @@ def compare(results, names: list[str] | None = None) -> pd.DataFrame:
         raise BadValueError(f"compare takes FitResults or result file paths; got {', '.join(sorted(set(bad)))}")
     if len(results) < 2:
         raise BadValueError("compare needs at least two fits")
-    names = names or [_label(r) for r in results]
+    if names is not None and (isinstance(names, str) or len(names) != len(results)):
+        raise BadValueError(f"names={names!r}: expected one label per fit ({len(results)}), e.g. "
+                            f"names={[f'fit{k}' for k in range(len(results))]!r}")
+    names = list(names) if names else [_label(r) for r in results]
     if len(set(names)) != len(names):
         names = [f"{n}#{k}" for k, n in enumerate(names)]
     for name, r in zip(names, results, strict=True):
