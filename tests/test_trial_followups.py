@@ -121,3 +121,14 @@ def test_compare_refuses_fits_with_too_few_draws_in_its_own_words():
                                             rf"least {MIN_LOO_DRAWS}"):
         compare({"few": few, "full": full})
     assert len(compare({"a": full, "b": fit(c, seed=1)})) == 2
+
+
+def test_a_fallback_for_too_few_draws_does_not_blame_a_prior_bound():
+    """min_ess above what a short chain gives: the integration falls back, and the warning says why (it said
+    "their posterior presses on a prior bound" for every cause, trial 2)."""
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        r = bv.fit(_tiny(), method="emcee", max_steps=200, min_ess=1e6, seed=2, noise="gaussian")
+    text = " ".join(str(w.message) for w in caught)
+    assert "too few effective draws (a chain cut short by max_steps" in text and "presses on a prior" not in text
+    assert r.diagnostics["linear"]["method"] == "fell-back"

@@ -165,11 +165,15 @@ def fit_spec(curve: ForceCurve, spec: ModelSpec, settings: SamplerSettings | Non
         else:
             draws, linear = draw_linear(mpost, chain.posterior(), rng, chain.posterior_blobs())
         if draws is None or linear["importance_ess"] < settings.min_ess:
+            bound = draws is None or not linear["pareto_k"] <= marginal.PARETO_K_MAX
+            cause = ("their posterior presses on a prior bound" if bound else
+                     "too few effective draws (a chain cut short by max_steps, or a min_ess above the draws a "
+                     "chain this long gives)")
             linear["warning"] = (
                 f"the importance weights of the integrated-out {', '.join(mpost.linear)} are unreliable "
                 f"(Pareto k = {linear['pareto_k']:.2f}, limit {marginal.PARETO_K_MAX}; importance ESS "
-                f"{linear['importance_ess']:.0f}, need {settings.min_ess:.0f}): their posterior presses on a prior "
-                "bound; sampled them directly instead")
+                f"{linear['importance_ess']:.0f}, need {settings.min_ess:.0f}): {cause}; sampled them directly "
+                "instead")
             linear["method"] = Amplitudes.FELL_BACK
         else:
             D, W, _ = draws.shape
