@@ -132,3 +132,11 @@ def test_a_fallback_for_too_few_draws_does_not_blame_a_prior_bound():
     text = " ".join(str(w.message) for w in caught)
     assert "too few effective draws (a chain cut short by max_steps" in text and "presses on a prior" not in text
     assert r.diagnostics["linear"]["method"] == "fell-back"
+
+
+def test_settings_that_can_never_be_met_and_negative_batch_seeds_are_refused(tmp_path):
+    """max_rhat=0.9 ran to max_steps and warned; fit_many(seed=-3) ran where fit(seed=-1) is refused (trial 2)."""
+    with pytest.raises(BayesVesError, match=r"max_rhat=0\.9 can never be met"):
+        bv.fit(_tiny(), max_rhat=0.9)
+    with pytest.raises(BayesVesError, match=r"seed=-3: expected the base seed, a non-negative integer"):
+        bv.fit_many([_tiny()], out_dir=tmp_path / "fm", seed=-3)

@@ -439,6 +439,8 @@ def fit_many(curves_or_paths, *, out_dir, executor: cf.Executor | str | None = N
         raise BadValueError(f"executor={executor!r}: expected a concurrent.futures.Executor, None (a process "
                             f"pool) or {INLINE!r}")
     out_dir = check_output_folder(out_dir)
+    if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0):
+        raise BadValueError(f"seed={seed!r}: expected the base seed, a non-negative integer (as fit takes)")
     seed = 0 if seed is None else int(seed)
     if fit_progress:
         fit_kwargs = {**fit_kwargs, "progress": True}

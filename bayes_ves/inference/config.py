@@ -326,6 +326,9 @@ class SamplerSettings:
             v = getattr(self, name)
             if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
                 raise BadValueError(f"{name}={v!r} must be a positive number")
+        if self.max_rhat < 1.0:
+            raise BadValueError(f"max_rhat={self.max_rhat!r} can never be met (R-hat is at least about 1): give a "
+                                "limit >= 1, e.g. 1.01 (the default)")
 
 
 def canonical(obj):
