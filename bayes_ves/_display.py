@@ -132,8 +132,19 @@ def _whole(value) -> str:
     return f"{v:.0f}" if math.isfinite(v) else "–"
 
 
+def centre(row) -> float:
+    """A summary row's point value: its median (inside its 90 % interval however long a tail is), the mean for a
+    result written before the summary had a median."""
+    med = row.get("median") if hasattr(row, "get") else None
+    try:
+        return float(med) if med is not None and math.isfinite(float(med)) else float(row["mean"])
+    except (TypeError, ValueError):
+        return float(row["mean"])
+
+
 def interval_text(mean, q05, q95, scale: float = 1.0, digits: int = 3) -> str:
-    """``mean [q05, q95]`` scaled to display units, e.g. ``0.601 [0.566, 0.637]``."""
+    """``centre [q05, q95]`` scaled to display units, e.g. ``0.601 [0.566, 0.637]`` (callers give the median:
+    :func:`centre`)."""
     try:
         m, lo, hi = (float(x) * scale for x in (mean, q05, q95))
     except (TypeError, ValueError):
@@ -357,10 +368,11 @@ def fit_summary_table(result) -> str:
             chip = ""
         rows.append(f'<tr{" class=bv-flagged" if flag else ""}><td class="l">{name_html(name)}</td>'
                     f'<td class="l">{esc(unit)}</td>'
-                    + "".join(f"<td>{_num(r[k] * scale)}</td>" for k in ("mean", "sd", "q05", "q95", "map"))
+                    + "".join(f"<td>{_num(v * scale)}</td>" for v in (r["mean"], r["sd"], centre(r), r["q05"],
+                                                                        r["q95"], r["map"]))
                     + f"<td>{_whole(r['ess_bulk'])}</td><td>{_num(r['r_hat'], 4)}</td>"
                     f'<td class="l">{chip}</td></tr>')
-    head = ("<tr><th class=l>parameter</th><th class=l>unit</th><th>mean</th><th>sd</th><th>5 %</th>"
+    head = ("<tr><th class=l>parameter</th><th class=l>unit</th><th>mean</th><th>sd</th><th>median</th><th>5 %</th>"
             "<th>95 %</th><th>MAP</th><th>ESS bulk</th><th>R-hat</th><th class=l>flag</th></tr>")
     return f'<table class="bv-table bv-summary"><thead>{head}</thead><tbody>{"".join(rows)}</tbody></table>'
 
@@ -421,7 +433,7 @@ def fit_repr(result) -> str:
     for name in amplitudes_of(s.index):
         unit, scale = _display(name)
         r = s.loc[name]
-        parts.append(f"{name}={interval_text(r['mean'], r['q05'], r['q95'], scale)} {unit}")
+        parts.append(f"{name}={interval_text(centre(r), r['q05'], r['q95'], scale)} {unit}")
     conv = "converged" if result.diagnostics.get("converged", True) else "NOT converged"
     flags = ", ".join(f"{k} {v}" for k, v in result.flags.items())
     return (f"FitResult({source!r}: " + ", ".join(parts) + f"; {conv}" + (f"; flags: {flags}" if flags else "")

@@ -505,8 +505,8 @@ def _amp_cell(c: _Curve, name: str) -> str:
     scale = D._display(name)[1]
     flagged = name in c.result.flags and not c.result.flags[name].startswith("conditional")
     cls = ' class="prior" title="set by the prior, not the data: not a measurement"' if flagged else ""
-    text = D.interval_text(r["mean"], r["q05"], r["q95"], scale)
-    return f'<td data-v="{float(r["mean"]) * scale:.6g}"{cls}>{text}</td>'
+    text = D.interval_text(D.centre(r), r["q05"], r["q95"], scale)
+    return f'<td data-v="{D.centre(r) * scale:.6g}"{cls}>{text}</td>'
 
 
 def _convergence(c: _Curve) -> tuple[str, str, str]:
@@ -564,8 +564,8 @@ def _card(c: _Curve, folder: Path, out_dir: Path) -> str:
         for a in D.amplitudes_of(c.result.summary.index):
             r = c.result.summary.loc[a]
             unit, scale = D._display(a)
-            items.append((D.name_html(a), f"{D.interval_text(r['mean'], r['q05'], r['q95'], scale)} {D.esc(unit)} "
-                                          "<span class=bv-muted>(mean [90 % interval])</span>"))
+            items.append((D.name_html(a), f"{D.interval_text(D.centre(r), r['q05'], r['q95'], scale)} {D.esc(unit)} "
+                                          "<span class=bv-muted>(median [90 % interval])</span>"))
         _, conv, rhat = _convergence(c)
         items.append(("converged", f"{conv}, R-hat max {rhat}"))
         items.append(("model", D._describe_fit(c.result)))

@@ -69,7 +69,7 @@ def test_result_contents(recovered):
     priors = json.loads(dt.attrs["priors"])
     assert priors["T0"] == {"kind": "LogUniform", "lo": 1e-6, "hi": 0.1}
     s = r.summary
-    assert list(s.columns) == ["mean", "sd", "q05", "q95", "map", "ess_bulk", "ess_tail", "r_hat", "unit"]
+    assert list(s.columns) == ["mean", "sd", "median", "q05", "q95", "map", "ess_bulk", "ess_tail", "r_hat", "unit"]
     assert s.loc["T0", "unit"] == "N/m" and s.loc["d0", "unit"] == "m"
     # the MAP inside the 90 % interval where the data determine the parameter; piled on a prior bound (the GP's
     # amplitude on a clean curve) the mode lies at the bound, below the interval, as the best point found does

@@ -63,11 +63,11 @@ def _summary_rows(draws: dict[str, np.ndarray], map_v: dict[str, float]) -> pd.D
     names = list(draws)
     a = np.stack([np.asarray(draws[n], dtype=float) for n in names])         # (P, chain, draw)
     flat = a.reshape(len(names), -1)
-    q05, q95 = np.quantile(flat, [0.05, 0.95], axis=1)
+    q05, q50, q95 = np.quantile(flat, [0.05, 0.5, 0.95], axis=1)
     with np.errstate(invalid="ignore", divide="ignore"):
         ess_bulk, ess_tail, r_hat = rank_diagnostics(a, rcParams["stats.ci_prob"])
     return pd.DataFrame({
-        "mean": flat.mean(axis=1), "sd": flat.std(axis=1, ddof=1), "q05": q05, "q95": q95,
+        "mean": flat.mean(axis=1), "sd": flat.std(axis=1, ddof=1), "median": q50, "q05": q05, "q95": q95,
         "map": [map_v[n] for n in names], "ess_bulk": ess_bulk, "ess_tail": ess_tail, "r_hat": r_hat,
         "unit": [unit(n) for n in names],
     }, index=pd.Index(names))

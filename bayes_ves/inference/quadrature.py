@@ -1065,12 +1065,14 @@ def _bisections(span: np.ndarray, sd: np.ndarray | float) -> int:
     return int(min(60, max(1, math.ceil(math.log2(max(ratio, 1.0) / 1e-6))))) if np.isfinite(ratio) else 60
 
 
-def _mixture_quantiles(w: np.ndarray, mu: np.ndarray, sd: np.ndarray, q=_QUANTILES) -> np.ndarray:
+def _mixture_quantiles(w: np.ndarray, mu: np.ndarray, sd: np.ndarray, q=_QUANTILES,
+                       start: np.ndarray | None = None) -> np.ndarray:
     """Quantiles of the normal mixtures sum_c w_c N(mu_cr, sd_cr), one per column r (``w`` (K,) normalised;
     ``mu``, ``sd`` (K, R)); returns (R, len(q)).  Newton's steps on the mixture's CDF from the weighted quantile
     of the cells' means, inside a bracket that every step narrows (a step leaving it bisects instead), until a
     step moves less than 1e-6 of the mixture's sd; each quantile stops on its own.  Two to six passes over the
-    cells where halving the bracket took 27 (a grid of 11000 cells spent 100 ms a call on it)."""
+    cells where halving the bracket took 27 (a grid of 11000 cells spent 100 ms a call on it).  ``start`` (R,
+    len(q)): the quantiles of a grid of twice the step, where the caller has them (a pass or two fewer)."""
     sd = np.maximum(sd, 1e-300)
     K, R = mu.shape
     nq = len(q)
@@ -1089,6 +1091,8 @@ def _mixture_quantiles(w: np.ndarray, mu: np.ndarray, sd: np.ndarray, q=_QUANTIL
     for m in range(R * nq):
         r = col[m]
         x[m] = mu[order[min(int(np.searchsorted(cw[:, r], target[m])), K - 1), r], r]
+    if start is not None and np.all(np.isfinite(start)):
+        x = np.asarray(start, dtype=float).reshape(-1).copy()
     x = np.clip(x, lo, hi)
     live = np.arange(R * nq)
     for _ in range(_bisections(hi[::nq] - lo[::nq], total)):
@@ -1113,12 +1117,13 @@ def _mixture_quantiles(w: np.ndarray, mu: np.ndarray, sd: np.ndarray, q=_QUANTIL
     return x.reshape(R, nq)
 
 
-def _cell_quantiles(w, a, b, mode, scale, q=_QUANTILES) -> np.ndarray:
+def _cell_quantiles(w, a, b, mode, scale, q=_QUANTILES, start: np.ndarray | None = None) -> np.ndarray:
     """Quantiles of x = mode + scale z, z a standard normal truncated to each cell ``[a, b]`` with mass ``w``:
     Newton's steps on the exact CDF from the weighted quantile of the cells' centres, inside a bracket that every
     step narrows (a step leaving it bisects instead), until a step moves less than 1e-6 of the spread; each
     quantile stops on its own (bisection to that resolution took 40 passes over the cells: a fifth of a
-    two-dimensional grid's fit)."""
+    two-dimensional grid's fit).  ``start`` (len(q),): a grid of twice the step's quantiles, where the caller has
+    them."""
     flip, lo_z, hi_z = _tail_side(a, b)        # cells on the right tail from the left one: no cancellation
     pa, pb = ndtr(lo_z), ndtr(hi_z)
     mass = np.maximum(pb - pa, 1e-300)
@@ -1131,7 +1136,10 @@ def _cell_quantiles(w, a, b, mode, scale, q=_QUANTILES) -> np.ndarray:
     tol = max(1e-6 * spread, 1e-300)
     order = np.argsort(x_c)
     cw = np.cumsum(w[order])
-    x = np.clip(x_c[order[np.minimum(np.searchsorted(cw, target), x_c.size - 1)]], lo, hi)
+    x = x_c[order[np.minimum(np.searchsorted(cw, target), x_c.size - 1)]]
+    if start is not None and np.all(np.isfinite(start)):
+        x = np.asarray(start, dtype=float).copy()
+    x = np.clip(x, lo, hi)
     live = np.arange(target.size)
     for _ in range(_bisections(hi[0] - lo[0], spread)):
         zc = (x[live][:, None] - mode[None, :]) / scale[None, :]          # (live, K)
@@ -1153,11 +1161,13 @@ def _cell_quantiles(w, a, b, mode, scale, q=_QUANTILES) -> np.ndarray:
     return x
 
 
-def _grid_quantiles(sm: ScaleMarginal, g: _Grid, basins: list[_Basin]) -> tuple[np.ndarray, np.ndarray]:
+def _grid_quantiles(sm: ScaleMarginal, g: _Grid, basins: list[_Basin],
+                    start: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """The reported quantiles (5, 50, 95 %) of every parameter of the grid's distribution: rows of
     (P + M + 1, 3) for phi, the linear variables and the scale, and their sds.  Computed, not drawn:
     each cell is the normal with the cell's exact first two moments (the basin's normal truncated to
-    the cell; the linear variables' conditional interpolated within it)."""
+    the cell; the linear variables' conditional interpolated within it).  ``start`` (P + M + 1, 3): the grid of
+    twice the step's quantiles, where Newton's steps start."""
     ok = np.isfinite(g.logmass)
     w = np.exp(g.logmass[ok] - logsumexp(g.logmass[ok]))
     z = g.z[ok]
@@ -1181,11 +1191,12 @@ def _grid_quantiles(sm: ScaleMarginal, g: _Grid, basins: list[_Basin]) -> tuple[
     sds.append(np.sqrt(s_hat**2 / (2 * sm.m) + ds)[:, None])
     mu, sd = np.concatenate(mus, axis=1), np.concatenate(sds, axis=1)       # (K, P + M + 1)
     qs = np.empty((mu.shape[1], len(_QUANTILES)))
-    qs[1:] = _mixture_quantiles(w, mu[:, 1:], sd[:, 1:])
+    qs[1:] = _mixture_quantiles(w, mu[:, 1:], sd[:, 1:], start=None if start is None else start[1:])
     # the first parameter depends on the first whitened coordinate alone (the frames are lower-triangular
     # Cholesky factors): the cells' exact CDFs there (a normal per cell errs by O(step) in its quantiles,
     # which for d0 - nearly one cell wide along that axis - kept a 2-d grid from converging)
-    qs[0] = _cell_quantiles(w, g.a[ok, 0], g.b[ok, 0], modes[:, 0], chol[:, 0, 0])
+    qs[0] = _cell_quantiles(w, g.a[ok, 0], g.b[ok, 0], modes[:, 0], chol[:, 0, 0],
+                            start=None if start is None else start[0])
     mean = w @ mu
     total_sd = np.sqrt(w @ (sd**2 + mu**2) - mean**2)
     return qs, total_sd
@@ -1841,7 +1852,7 @@ def _by_grid(sm, basins, rng, n_draws, tol, rec) -> Outcome:
             width *= 1.5
         if not np.any(np.isfinite(g.logmass)):
             return Outcome(False, "the grid found no posterior mass", record=rec)
-        q, sd = _grid_quantiles(sm, g, basins)
+        q, sd = _grid_quantiles(sm, g, basins, start=prev)         # from the coarser grid's: fewer Newton passes
         if prev is not None:
             err = float(np.max(np.abs(q - prev) / np.maximum(sd, 1e-300)[:, None]))
             history.append({"step": step, "cells": int(g.x.shape[0]), "reused": g.reused, "quantile_change_sd": err,

@@ -65,7 +65,7 @@ class FitResult:
     datatree : xarray.DataTree
         arviz data (see the module docstring).
     summary : pandas.DataFrame
-        One row per parameter, SI units: mean, sd, q05, q95 (90 % equal-tailed
+        One row per parameter, SI units: mean, sd, median, q05, q95 (90 % equal-tailed
         interval), map, ess_bulk, ess_tail, r_hat, unit.
     diagnostics : dict
         Autocorrelation times, steps, burn-in, thinning, acceptance, timing.
@@ -80,6 +80,8 @@ class FitResult:
         #: are then its root attributes until it is built (the records ``settings`` and ``priors`` read)
         self._source = datatree
         self._early_attrs = attrs
+        #: The file the result was read from or last written to (None: in memory only).
+        self.path: Path | None = None
         self.summary = summary
         self.diagnostics = diagnostics
         self.warnings = warnings
@@ -170,15 +172,17 @@ class FitResult:
 
     def format_summary(self) -> str:
         """The summary table in display units (mN/m, N/m, nm, pN, µm)."""
+        from bayes_ves._display import centre
+
         rows = []
-        head = f"{'parameter':16s} {'unit':5s} {'mean':>10s} {'sd':>10s} {'5%':>10s} {'95%':>10s} " \
+        head = f"{'parameter':16s} {'unit':5s} {'mean':>10s} {'sd':>10s} {'median':>10s} {'5%':>10s} {'95%':>10s} " \
                f"{'MAP':>10s} {'ess_bulk':>9s} {'ess_tail':>9s} {'r_hat':>6s}"
         rows.append(head)
         rows.append("-" * len(head))
         flags = self.flags
         for name, r in self.summary.iterrows():
             unit, scale, _ = display(name)
-            vals = [r["mean"], r["sd"], r["q05"], r["q95"], r["map"]]
+            vals = [r["mean"], r["sd"], centre(r), r["q05"], r["q95"], r["map"]]
             rows.append(f"{name:16s} {unit:5s} " + " ".join(f"{v * scale:10.4g}" for v in vals)
                         + f" {r['ess_bulk']:9.0f} {r['ess_tail']:9.0f} {r['r_hat']:6.3f}"
                         + (f"  {_flag_words(flags[name])}" if name in flags else ""))
@@ -268,7 +272,9 @@ class FitResult:
         # (disk full, a file-size limit) is a plain OSError from Python and leaves no partial file
         data = _netcdf_bytes(self.stored_tree())
         try:
-            return atomic_write(path, lambda tmp: Path(tmp).write_bytes(data))
+            written = atomic_write(path, lambda tmp: Path(tmp).write_bytes(data))
+            self.path = Path(written)
+            return written
         except OutputError:
             raise
         except OSError as exc:
@@ -336,8 +342,10 @@ def load_result(path: str | Path) -> FitResult:
             raise ResultFileError(f"{path} is not a bayes_ves fit result (no {key!r} attribute)")
     verify(dt, path)
     summary = pd.DataFrame(**json.loads(dt.attrs["summary"]))
-    return FitResult(datatree=dt, summary=summary, diagnostics=json.loads(dt.attrs["diagnostics"]),
-                     warnings=json.loads(dt.attrs["warnings"]))
+    result = FitResult(datatree=dt, summary=summary, diagnostics=json.loads(dt.attrs["diagnostics"]),
+                       warnings=json.loads(dt.attrs["warnings"]))
+    result.path = path
+    return result
 
 
 def predict(result: FitResult, depth: np.ndarray | None = None, *, n_draws: int = 200,
