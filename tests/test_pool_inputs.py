@@ -331,3 +331,20 @@ def test_pool_takes_result_files_and_any_iterable(fits):
         a = pool((p for p in paths), ["x", "x", "y", "y"], seed=2)
         b = pool([str(p) for p in paths], ["x", "x", "y", "y"], seed=2)
     np.testing.assert_allclose(a.table.to_numpy(dtype=float), b.table.to_numpy(dtype=float))
+
+
+def test_pool_looks_a_groups_file_up_by_result_names_for_results_in_memory(fits, tmp_path):
+    """pool(results, read_groups('groups.csv')) with the groups file naming the .nc files failed for results
+    fitted in memory: 'no group given for ha_000.csv' (trial 2).  A loaded result knows its file too."""
+    loaded = [bv.load_result(p) for p in fits]
+    assert loaded[0].path == fits[0]
+    in_memory = [bv.load_result(p) for p in fits]
+    for r in in_memory:
+        r.path = None                                  # as fitted: the input name (ha_000.csv) only
+    table = tmp_path / "groups.csv"
+    table.write_text("file,group\nha_000.nc,x\nha_001,x\nha_002.nc,y\nha_003.nc,y\n")
+    groups = read_groups(table)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", PoolingWarning)
+        a, b = pool(loaded, groups, seed=2), pool(in_memory, groups, seed=2)
+    assert list(a.table.index) == list(b.table.index) == ["x", "y"]

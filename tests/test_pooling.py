@@ -116,6 +116,8 @@ def test_bad_input():
     with pytest.raises(ValueError, match="single vesicle"):
         pool(members[:8], labels[:8])
     with pytest.raises(ValueError, match="no group given"):
+        pool(members[:2], {"b.nc": "x"})
+    with pytest.raises(ValueError, match=r"a\.nc does not exist"):       # a string is a result file
         pool(["a.nc"], {"b.nc": "x"})
     with pytest.raises(ValueError, match="group labels"):
         pool(members, labels[:-1])

@@ -154,8 +154,8 @@ def result_names(result) -> dict[str, str]:
     Parameters
     ----------
     result : str, Path, FitResult, or (path, FitResult)
-        A result file (its input name is read from the file's records), a loaded result
-        (input name only), or both.
+        A result file (its input name is read from the file's records), a result (its input name, and its
+        file's names where it was read from or written to a file: ``FitResult.path``), or both.
 
     Returns
     -------
@@ -165,7 +165,7 @@ def result_names(result) -> dict[str, str]:
         was not a file, e.g. a simulated curve, still has a ``source`` such as "simulated").
     """
     path, fit = (result if isinstance(result, tuple) else
-                 (result, None) if isinstance(result, str | Path) else (None, result))
+                 (result, None) if isinstance(result, str | Path) else (getattr(result, "path", None), result))
     out = {}
     if path is not None:
         path = Path(path)

@@ -444,14 +444,23 @@ class PoolResult:
         return atomic_write(path, lambda tmp: self.datatree.to_netcdf(tmp, engine="h5netcdf"))
 
 
-def _group_key(r):
-    """The name a dict of groups knows a result by: a string itself, a VesiclePosterior's name, a
-    FitResult's input file name."""
+def _group_keys(r) -> list[str]:
+    """The names a dict of groups may know a result by, in the order they are looked up: a string itself, a
+    VesiclePosterior's name; a FitResult's file name and stem (where it was read from or written to a file),
+    its input file name, that name's stem and the stem's ``.nc`` (a groups file of result names for results
+    fitted in memory, bayes_ves.read_groups')."""
     if isinstance(r, str | VesiclePosterior):
-        return r if isinstance(r, str) else r.name
+        return [r if isinstance(r, str) else r.name]
+    from pathlib import Path
+
     from bayes_ves.population.groups import result_names
 
-    return result_names(r).get("input")
+    names = result_names(r)
+    keys = [names.get("file"), names.get("stem"), names.get("input")]
+    if names.get("input"):
+        stem = Path(names["input"]).stem
+        keys += [stem, stem + ".nc"]
+    return list(dict.fromkeys(k for k in keys if k))
 
 
 def _members_from(results, groups):
@@ -461,12 +470,13 @@ def _members_from(results, groups):
 
     results = [load_result(r) if isinstance(r, str | Path) else r for r in results]
     if isinstance(groups, dict):
-        keys = [_group_key(r) for r in results]
-        missing = [k for k in keys if k not in groups]
+        keys = [_group_keys(r) for r in results]
+        found = [next((k for k in ks if k in groups), None) for ks in keys]
+        missing = [ks[0] if ks else "?" for ks, k in zip(keys, found, strict=True) if k is None]
         if missing:
             raise BadValueError(f"no group given for {short_list(repr(k) for k in missing)} (groups has "
                                 f"{short_list(repr(k) for k in groups)}): give a group per result")
-        labels = [groups[k] for k in keys]
+        labels = [groups[k] for k in found]
     else:
         labels = list(groups)
     if len(labels) != len(results):
@@ -502,8 +512,10 @@ def pool(results, groups, *, method: str = "two-stage", correlated: bool = False
         The vesicles' fits; each may have been made under priors of its own (an informative
         K_A prior for some, the defaults for others): the reweighting divides by each one's.
     groups : list of str (one per result), or dict name -> group
-        A dict is looked up by a VesiclePosterior's name or a FitResult's input file name
-        (for result files and a groups CSV see :func:`bayes_ves.population.groups.match_groups`).
+        A dict (e.g. :func:`bayes_ves.read_groups`') is looked up by a VesiclePosterior's name, or by a
+        FitResult's file name or stem (where it was read from or written to a file), its input file name, that
+        name's stem or the stem's ``.nc`` (for the command line's stricter matching see
+        :func:`bayes_ves.population.groups.match_groups`).
     method : {"two-stage", "joint"}
     correlated : bool
         Sample a correlation between log10 T0 and log10 K_A per group.
