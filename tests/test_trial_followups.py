@@ -140,3 +140,16 @@ def test_settings_that_can_never_be_met_and_negative_batch_seeds_are_refused(tmp
         bv.fit(_tiny(), max_rhat=0.9)
     with pytest.raises(BayesVesError, match=r"seed=-3: expected the base seed, a non-negative integer"):
         bv.fit_many([_tiny()], out_dir=tmp_path / "fm", seed=-3)
+
+
+def test_depths_a_thousand_times_too_small_fit_without_nan_warnings_and_are_flagged():
+    """A curve whose depths were divided by 1000 by mistake (a 6 nm indentation) leaked ~280 numpy RuntimeWarnings
+    ('invalid value encountered in subtract': rows of the exact amplitude's integral with an undefined mean) and
+    its T0 sat on the prior bound (trial 2): no NaN arises now, and the result says what it is."""
+    c = bv.simulate_curve(T0=0.76e-3, K_A=0.026, radius=11.4e-6, n_points=300, noise_sd=20e-12, rng=2)
+    small = bv.ForceCurve(c.depth * 1e-3, c.force, radius=11.4e-6)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        r = bv.fit(small, seed=1, noise="gaussian")
+    assert not [w for w in caught if issubclass(w.category, RuntimeWarning)]
+    assert r.flags.get("T0") == "on_bound" and any("lyse" in w for w in r.warnings)

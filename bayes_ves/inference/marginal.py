@@ -323,6 +323,11 @@ class MarginalPosterior:
         lo, hi = np.where(bad, prior.lo, lo), np.where(bad, prior.lo * 1.0001, hi)
         return np.log(lo), np.log(hi), bad
 
+    def _defined(self, m: np.ndarray, s: np.ndarray, bad: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``m``, ``s`` with the rows :meth:`_exact_range` found undefined (a mean not finite, a zero sd: their
+        result is set to -inf) at the prior's lower bound and unit sd, so that no NaN arises on the way."""
+        return np.where(bad, self.priors[self.exact].lo, m), np.where(bad, 1.0, s)
+
     def _exact_log_density(self, logs: np.ndarray, m: np.ndarray, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """log pi(a) N(a; m, s) in log(a) at nodes ``logs`` (W, G), and its row maximum (W, 1) (0 if none)."""
         prior = self.priors[self.exact]
@@ -341,7 +346,7 @@ class MarginalPosterior:
         llo, lhi, bad = self._exact_range(m, s)
         u = np.linspace(0.0, 1.0, self._N_GRID)[None, :]
         logs = llo[:, None] + u * (lhi - llo)[:, None]
-        ld, top = self._exact_log_density(logs, m, s)
+        ld, top = self._exact_log_density(logs, *self._defined(m, s, bad))
         f = np.exp(ld - top)
         du = (logs[:, 1] - logs[:, 0])[:, None]
         cells = 0.5 * (f[:, 1:] + f[:, :-1]) * du
@@ -363,7 +368,7 @@ class MarginalPosterior:
         llo, lhi, bad = self._exact_range(m, s)
         x, w = _gauss_legendre(self._N_GAUSS)
         logs = llo[:, None] + x[None, :] * (lhi - llo)[:, None]
-        ld, top = self._exact_log_density(logs, m, s)
+        ld, top = self._exact_log_density(logs, *self._defined(m, s, bad))
         with np.errstate(divide="ignore"):
             logE = np.log(np.exp(ld - top) @ w * (lhi - llo)) + top[:, 0]
         logE[bad] = -np.inf
