@@ -153,3 +153,17 @@ def test_depths_a_thousand_times_too_small_fit_without_nan_warnings_and_are_flag
         r = bv.fit(small, seed=1, noise="gaussian")
     assert not [w for w in caught if issubclass(w.category, RuntimeWarning)]
     assert r.flags.get("T0") == "on_bound" and any("lyse" in w for w in r.warnings)
+
+
+def test_a_curve_joined_to_a_copy_of_itself_is_warned():
+    """ForceCurve(np.r_[d, d], np.r_[f, f]) narrowed the intervals quietly (trial 2); the text loader removed such
+    rows, the arrays' path did not."""
+    c = bv.simulate_curve(T0=0.76e-3, K_A=0.026, radius=11.4e-6, n_points=300, noise_sd=20e-12, rng=2)
+    o = np.argsort(np.r_[c.depth, c.depth], kind="stable")
+    twice = bv.ForceCurve(np.r_[c.depth, c.depth][o], np.r_[c.force, c.force][o], radius=11.4e-6)
+    with pytest.warns(bv.ConvergenceWarning, match="300 of 600 points repeat another point exactly"):
+        bv.fit(twice, seed=1, noise="gaussian")
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        bv.fit(c, seed=1, noise="gaussian")
+    assert not any("repeat another point" in str(w.message) for w in caught)

@@ -272,6 +272,15 @@ def _warnings(summary: pd.DataFrame, diag: dict, lpost: LogPosterior, map_v: dic
                    f"(radius {ves * 1e6:.3g} µm): check the two radii and their units (CLI --sphere is the probe's "
                    "radius, --radius the vesicle's; colloidal probes are usually 1-10 µm); the tension model holds "
                    "for any size ratio, but such a pairing is usually a mistake")
+    # data: points that repeat others exactly (a curve concatenated with itself) count twice and narrow the intervals
+    # (the text loader removes them; an array given to ForceCurve is taken as it is)
+    curve = lpost.curve
+    pairs = np.column_stack([curve.depth, curve.force])
+    repeated = curve.n_points - np.unique(pairs, axis=0).shape[0]
+    if repeated > max(5, 0.01 * curve.n_points):
+        out.append(f"{repeated} of {curve.n_points} points repeat another point exactly (the same depth and force): "
+                   "each counts as a measurement of its own, which narrows the intervals - a curve joined to a copy "
+                   "of itself? Fit one copy (the text loader removes such rows; np.unique(..., axis=0) does)")
     # physics: a pre-stress no intact bilayer holds (a cell, the substrate, a wrong radius or indenter)
     if "T0" in summary.index and summary.loc["T0", "q05"] > LYSIS_TENSION:
         out.append(f"T0's 90 % interval [{summary.loc['T0', 'q05'] * 1e3:.3g}, {summary.loc['T0', 'q95'] * 1e3:.3g}] "
