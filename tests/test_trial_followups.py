@@ -167,3 +167,21 @@ def test_a_curve_joined_to_a_copy_of_itself_is_warned():
         warnings.simplefilter("always")
         bv.fit(c, seed=1, noise="gaussian")
     assert not any("repeat another point" in str(w.message) for w in caught)
+
+
+def test_the_second_mode_warning_says_what_ran_and_names_the_radius_only_when_sampled():
+    """With the radius measured it said "radius = 1.14e-05 m ... measure the radius (CLI --radius)", and on the
+    grid path "the walkers explored one mode" (trial 2)."""
+    import pandas as pd
+
+    from bayes_ves.inference.posterior import _mode_warnings
+
+    scan = {"best": {"d0": 1e-7, "radius": 11.4e-6, "log_post": 0.0},
+            "other_modes": [{"d0": 5e-7, "radius": 11.4e-6, "log_post": -2.0}]}
+    fixed = pd.DataFrame({"q05": [0.8e-7], "q95": [1.2e-7]}, index=["d0"])
+    (w,) = _mode_warnings(fixed, scan, deterministic=True)
+    assert "second mode at d0 = 5e-07 m (" in w and "radius" not in w and "walkers" not in w
+    assert "weighed both basins" in w
+    free = pd.DataFrame({"q05": [0.8e-7, 5e-6], "q95": [1.2e-7, 8e-6]}, index=["d0", "radius"])
+    (w,) = _mode_warnings(free, scan)
+    assert "radius = 1.14e-05 m" in w and "the walkers explored one mode" in w and "measure the radius" in w

@@ -223,20 +223,25 @@ def _lp_group(lp: np.ndarray):
     return xr.DataTree(_sample_group(xr, make_attrs(), {"lp": lp}))
 
 
-def _mode_warnings(summary: pd.DataFrame, scan: dict | None) -> list[str]:
+def _mode_warnings(summary: pd.DataFrame, scan: dict | None, *, deterministic: bool = False) -> list[str]:
     """A second basin of the start scan (:func:`bayes_ves.inference.start.scan_marginal`) that the posterior's
-    90 % intervals leave out: the walkers explored one mode of a posterior that may have two."""
+    90 % intervals leave out: the walkers explored one mode of a posterior that may have two (the deterministic
+    path weighed both basins: the other holds too little mass for the intervals)."""
     out = []
+    radius_free = "radius" in summary.index
     for m in (scan or {}).get("other_modes", []):
         outside = [name for name in ("d0", "radius") if name in summary.index
                    and not summary.loc[name, "q05"] <= m[name] <= summary.loc[name, "q95"]]
         if outside:
             gap = scan["best"]["log_post"] - m["log_post"]
-            out.append(f"the posterior may have a second mode at d0 = {m['d0']:.3g} m, radius = {m['radius']:.3g} m "
-                       f"(log posterior {gap:.1f} below the best in the start scan, outside the 90 % interval of "
-                       f"{' and '.join(outside)}): the walkers explored one mode; the data do not pin the contact "
-                       "and the radius down - measure the radius (CLI --radius), record a longer baseline, or "
-                       "narrow the d0 prior")
+            where = f"d0 = {m['d0']:.3g} m" + (f", radius = {m['radius']:.3g} m" if radius_free else "")
+            what = ("the deterministic path weighed both basins, this one below the intervals' mass" if deterministic
+                    else "the walkers explored one mode")
+            fix = ("measure the radius (CLI --radius), record a longer baseline, or narrow the d0 prior" if radius_free
+                   else "record a longer baseline before contact, or narrow the d0 prior")
+            out.append(f"the posterior may have a second mode at {where} (log posterior {gap:.1f} below the best in "
+                       f"the start scan, outside the 90 % interval of {' and '.join(outside)}): {what}; the data do "
+                       f"not pin the contact{' and the radius' if radius_free else ''} down - {fix}")
             break
     return out
 
@@ -261,7 +266,8 @@ def _warnings(summary: pd.DataFrame, diag: dict, lpost: LogPosterior, map_v: dic
             if r["ess_bulk"] < diag["min_ess"] or r["ess_tail"] < diag["min_ess"]:
                 out.append(f"effective sample size of {name} is low (bulk {r['ess_bulk']:.0f}, "
                            f"tail {r['ess_tail']:.0f} < {diag['min_ess']:.0f})")
-    out += _mode_warnings(summary, diag.get("start_scan"))
+    out += _mode_warnings(summary, diag.get("start_scan"),
+                          deterministic=diag.get("method", {}).get("method", "emcee") != "emcee")
     if diag.get("method", {}).get("method", "emcee") == "emcee" and not 0.15 <= diag["acceptance"] <= 0.7:
         out.append(f"mean acceptance fraction {diag['acceptance']:.2f} is outside [0.15, 0.7]")
     # geometry: a spherical probe as large as the vesicle is more likely swapped or mistyped radii
