@@ -51,7 +51,7 @@ from bayes_ves.physics.solver import (
     universal_curves,
 )
 from bayes_ves.population.groups import match_groups, read_groups
-from bayes_ves.population.pooling import pool
+from bayes_ves.population.pooling import load_pool, pool
 from bayes_ves.priors.collection import Priors
 from bayes_ves.priors.distributions import Fixed, LogUniform, Normal, Prior, Uniform
 from bayes_ves.priors.parameters import PARAMETERS
@@ -101,6 +101,7 @@ __all__ = [
     "fit_spec",
     "force_curve",
     "load_curve",
+    "load_pool",
     "load_result",
     "match_groups",
     "max_depth",

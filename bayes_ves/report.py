@@ -140,29 +140,6 @@ def _anchor(name: str, used: set[str]) -> str:
 
 
 # -- pooled results --------------------------------------------------------------------------------
-def _read_pooled(path: Path):
-    """A PoolResult from ``pooled.nc`` (written by ``PoolResult.to_netcdf``)."""
-    import pandas as pd
-    import xarray as xr
-
-    from bayes_ves.population.pooling import PoolResult
-
-    try:
-        dt = xr.open_datatree(path, engine="h5netcdf")
-        dt.load()
-        dt.close()
-        attrs = dt.attrs
-        frames = {k: pd.DataFrame(**json.loads(attrs[k])) for k in ("table", "comparison", "vesicles", "predictive")}
-        settings = json.loads(attrs["settings"])
-    except Exception as exc:  # h5py/xarray/json raise many kinds for a foreign or damaged file
-        raise ResultFileError(f"{path} is not a pooled result bayes-ves pool wrote ({type(exc).__name__}: "
-                              f"{str(exc)[:160]}); give the pooled.nc of 'bayes-ves pool ... --out FOLDER'") from None
-    return PoolResult(datatree=dt, groups=list(settings.get("groups", frames["table"].index)), table=frames["table"],
-                      comparison=frames["comparison"], vesicles=frames["vesicles"], predictive=frames["predictive"],
-                      warnings=json.loads(attrs.get("warnings", "[]")),
-                      diagnostics=json.loads(attrs.get("diagnostics", "{}")))
-
-
 def _pooled_paths(folder: Path, pooled) -> list[Path]:
     if pooled is None:
         found = [folder / "pooled.nc"] if (folder / "pooled.nc").is_file() else []
@@ -209,7 +186,9 @@ class _Pooled:
 
     def __init__(self, path: Path, curves: list[_Curve]):
         self.path, self.curves = path, curves
-        self.result = _read_pooled(path)
+        from bayes_ves.population.pooling import load_pool
+
+        self.result = load_pool(path)
         settings = json.loads(self.result.datatree.attrs.get("settings", "{}"))
         self.settings = settings
         members = [str(m) for m in settings.get("members", list(self.result.vesicles.index))]

@@ -348,3 +348,22 @@ def test_pool_looks_a_groups_file_up_by_result_names_for_results_in_memory(fits,
         warnings.simplefilter("ignore", PoolingWarning)
         a, b = pool(loaded, groups, seed=2), pool(in_memory, groups, seed=2)
     assert list(a.table.index) == list(b.table.index) == ["x", "y"]
+
+
+def test_a_pooled_result_reads_back_with_load_pool(fits, tmp_path):
+    """There was no public reader of pooled.nc, and load_result said "no 'summary' attribute" (trial 2)."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", PoolingWarning)
+        r = pool(fits, ["x", "x", "y", "y"], seed=2)
+    path = r.to_netcdf(tmp_path / "out" / "pooled.nc")
+    for where in (path, path.parent):
+        back = bv.load_pool(where)
+        np.testing.assert_allclose(back.table.to_numpy(dtype=float), r.table.to_numpy(dtype=float))
+        assert back.groups == r.groups
+    with pytest.raises(bv.ResultFileError, match=r"is a pooled result .* read it with bayes_ves\.load_pool"):
+        bv.load_result(path)
+    with pytest.raises(bv.ResultFileError, match=r"is a fit result, not a pooled one: read it with "
+                                                 r"bayes_ves\.load_result"):
+        bv.load_pool(fits[0])
+    with pytest.raises(bv.ResultFileError, match=r"folder without a pooled\.nc"):
+        bv.load_pool(tmp_path)

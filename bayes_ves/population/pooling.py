@@ -101,7 +101,7 @@ from bayes_ves.priors.collection import Prior
 from bayes_ves.priors.parameters import PARAMETERS, PriorContext
 
 __all__ = ["DUPLICATES", "IMPORTANCE_DRAWS", "MIN_IMPORTANCE_ESS", "PARETO_K_MAX", "SAMPLERS", "TAU_SCALE_DEX",
-           "ImportanceError", "PoolResult", "PoolingWarning", "VesiclePosterior", "issue_text", "pool"]
+           "ImportanceError", "PoolResult", "PoolingWarning", "VesiclePosterior", "issue_text", "load_pool", "pool"]
 
 _PARS = ("T0", "K_A")
 
@@ -436,12 +436,67 @@ class PoolResult:
         return pool_html(self)
 
     def to_netcdf(self, path):
+        """Write the pooled result to ``path`` (netCDF, atomically); :func:`load_pool` reads it back."""
         from bayes_ves.fileio import atomic_write
 
         for key in ("table", "comparison", "vesicles", "predictive"):
             self.datatree.attrs[key] = json.dumps(getattr(self, key).to_dict(orient="split"), default=str)
         self.datatree.attrs["warnings"] = json.dumps(self.warnings)
         return atomic_write(path, lambda tmp: self.datatree.to_netcdf(tmp, engine="h5netcdf"))
+
+
+def load_pool(path) -> PoolResult:
+    """Read a pooled result written by :meth:`PoolResult.to_netcdf` (``bayes-ves pool``'s ``pooled.nc``).
+
+    Parameters
+    ----------
+    path : str or Path
+        The file, or the folder ``bayes-ves pool --out`` wrote it to.
+
+    Returns
+    -------
+    PoolResult
+
+    Raises
+    ------
+    ResultFileError
+        No such file, a fit result (read by ``load_result``), or a file that is not a pooled result.
+    """
+    from pathlib import Path
+
+    import pandas as pd
+    import xarray as xr
+
+    from bayes_ves.errors import ResultFileError
+
+    path = Path(path)
+    if path.is_dir():
+        if not (path / "pooled.nc").is_file():
+            raise ResultFileError(f"{path} is a folder without a pooled.nc: give the pooled.nc that bayes-ves pool "
+                                  "wrote (its --out folder)")
+        path = path / "pooled.nc"
+    if not path.is_file():
+        raise ResultFileError(f"{path} does not exist: give the pooled.nc of 'bayes-ves pool ... --out FOLDER'")
+    try:
+        dt = xr.open_datatree(path, engine="h5netcdf")
+        dt.load()
+        dt.close()
+    except Exception as exc:  # h5py/xarray raise many kinds for a foreign or damaged file
+        raise ResultFileError(f"{path} is not a pooled result bayes-ves pool wrote ({type(exc).__name__}: "
+                              f"{str(exc)[:160]}); give the pooled.nc of 'bayes-ves pool ... --out FOLDER'") from None
+    attrs = dt.attrs
+    if "summary" in attrs and "table" not in attrs:
+        raise ResultFileError(f"{path} is a fit result, not a pooled one: read it with bayes_ves.load_result")
+    try:
+        frames = {k: pd.DataFrame(**json.loads(attrs[k])) for k in ("table", "comparison", "vesicles", "predictive")}
+        settings = json.loads(attrs["settings"])
+    except Exception as exc:  # a missing record or one that is not JSON
+        raise ResultFileError(f"{path} is not a pooled result bayes-ves pool wrote ({type(exc).__name__}: "
+                              f"{str(exc)[:160]}); give the pooled.nc of 'bayes-ves pool ... --out FOLDER'") from None
+    return PoolResult(datatree=dt, groups=list(settings.get("groups", frames["table"].index)), table=frames["table"],
+                      comparison=frames["comparison"], vesicles=frames["vesicles"], predictive=frames["predictive"],
+                      warnings=json.loads(attrs.get("warnings", "[]")),
+                      diagnostics=json.loads(attrs.get("diagnostics", "{}")))
 
 
 def _group_keys(r) -> list[str]:

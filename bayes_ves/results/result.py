@@ -337,6 +337,9 @@ def load_result(path: str | Path) -> FitResult:
     finally:
         if "dt" in locals():
             dt.close()           # release the file (and xarray's cache entry for its name)
+    if "summary" not in dt.attrs and "table" in dt.attrs and "comparison" in dt.attrs:
+        raise ResultFileError(f"{path} is a pooled result (bayes_ves.pool, bayes-ves pool), not a fit result: read "
+                              "it with bayes_ves.load_pool")
     for key in ("summary", "diagnostics", "settings", "priors"):
         if key not in dt.attrs:
             raise ResultFileError(f"{path} is not a bayes_ves fit result (no {key!r} attribute)")
