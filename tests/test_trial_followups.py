@@ -55,6 +55,9 @@ def test_user_errors_from_python_are_bayes_ves_errors(tmp_path):
         bv.fit_many("g1.csv", out_dir=tmp_path / "fm")
     with pytest.raises(BayesVesError, match="expected a file name"):
         r.to_netcdf(5)
+    with pytest.raises(BayesVesError, match=r"a result file ends in \.nc .* give e\.g\. '.*x\.nc'"):
+        r.to_netcdf(tmp_path / "x.h5")                  # written, then load_result said "x.h5 is a curve"
+    assert not (tmp_path / "x.h5").exists()
 
 
 def test_groups_rows_with_folders_tell_apart_results_of_one_name(tmp_path):

@@ -243,7 +243,8 @@ class FitResult:
         Parameters
         ----------
         path : str or Path
-            The file to write, e.g. ``results/curve.nc``; missing folders are created.  An existing
+            The file to write, e.g. ``results/curve.nc`` (a name ending in another suffix is refused:
+            :func:`load_result` reads .nc files); missing folders are created.  An existing
             folder is refused rather than given a file name bayes_ves would have to guess.
 
         Returns
@@ -264,6 +265,9 @@ class FitResult:
         if not isinstance(path, str | Path):
             raise BadValueError(f"to_netcdf(path={path!r}): expected a file name (str or Path), e.g. 'curve.nc'")
         path = Path(path)
+        if path.suffix.lower() != ".nc" and not path.is_dir():
+            raise BadValueError(f"to_netcdf({str(path)!r}): a result file ends in .nc (load_result and the command "
+                                f"line read .nc files): give e.g. {str(path.with_suffix('.nc'))!r}")
         if path.is_dir():
             stem = Path(str(self.settings.get("source") or "result").split("#")[0]).stem or "result"
             raise OutputError(f"{path} is a folder, not a file: to_netcdf needs the file to write, e.g. "
