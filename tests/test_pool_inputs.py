@@ -186,6 +186,20 @@ def test_read_groups_formats(tmp_path):
         read_groups(g)
 
 
+@pytest.mark.parametrize("encoding", ["utf-16", "utf-16-le-bom", "utf-8-sig"])
+def test_read_groups_reads_excels_unicode_text_and_its_separator_rows(tmp_path, encoding):
+    """A UTF-16 groups file ('utf-8' codec can't decode byte 0xff) and Excel's ';;' rows below the table
+    ('line 8: empty file or group') were refused (trial 2)."""
+    text = "file;group\r\nv1.nc;bare\r\nv2.nc;actin\r\n;\r\n;;\r\n"
+    g = tmp_path / "g.csv"
+    data = ("\ufeff" + text).encode("utf-16-le") if encoding == "utf-16-le-bom" else text.encode(encoding)
+    g.write_bytes(data)
+    assert read_groups(g) == {"v1.nc": "bare", "v2.nc": "actin"}
+    g.write_bytes(b"file,group\nv1.nc,b\xe4re\n")          # Latin-1
+    with pytest.raises(BadValueError, match=r"neither UTF-8 nor UTF-16 text .* save it as CSV UTF-8"):
+        read_groups(g)
+
+
 def test_match_groups_by_file_stem_or_input_name():
     res = _results(["data/ha_001.jpk-force", "data/ha_002.jpk-force", "data/ha_003.jpk-force"])
     names = result_names(res[0])

@@ -97,9 +97,16 @@ def read_groups(path: str | Path, *, cli: bool = False) -> dict[str, str]:
     path = Path(path)
     where = f"--groups {path}" if cli else f"groups file {path}"
     try:
-        text = path.read_text(encoding="utf-8-sig")
-    except (OSError, UnicodeDecodeError) as exc:
+        raw = path.read_bytes()
+    except OSError as exc:
         raise BadValueError(f"cannot read {where}: {exc}") from None
+    # UTF-8 (with or without Excel's BOM), or UTF-16 with its BOM ("Unicode text" from Excel and Windows tools)
+    encoding = "utf-16" if raw[:2] in (b"\xff\xfe", b"\xfe\xff") else "utf-8-sig"
+    try:
+        text = raw.decode(encoding)
+    except UnicodeDecodeError as exc:
+        raise BadValueError(f"cannot read {where}: it is neither UTF-8 nor UTF-16 text ({exc.reason} at byte "
+                            f"{exc.start}): save it as CSV UTF-8") from None
     numbered = [(k, ln) for k, ln in enumerate(text.splitlines(), start=1)
                 if ln.strip() and not ln.lstrip().startswith("#")]     # blank lines and # comments skipped
     lines = [ln for _, ln in numbered]
@@ -125,6 +132,8 @@ def read_groups(path: str | Path, *, cli: bool = False) -> dict[str, str]:
         numbered = list(enumerate(lines, start=1))
     for (k, _), row in zip(numbered[1:], rows[1:], strict=True):
         cells = [c.strip() for c in row] + [""] * (len(header) - len(row))
+        if not any(cells):                        # a row of separators only (Excel's ';;' below the table)
+            continue
         name, group = cells[i_file].replace("\\", "/"), cells[i_group]
         if not name or not group:
             raise BadValueError(f"{where}, line {k}: empty file or group ({cells[i_file]!r}, {group!r}): give both, "
