@@ -111,3 +111,13 @@ def test_corrupt_input_is_recorded_and_others_finish(tmp_path, capsys):
                  str(tmp_path / "cli"), "--no-plots"]) == 1
     out = capsys.readouterr().out
     assert "1 of 2 curves done, 1 failed" in out and "error:" in out
+
+
+def test_long_curve_names_keep_their_ends_in_the_summary_table():
+    """The four curves of a force map read 'fmt-jpk-fd_map2x2_extracted_' alike: cut at 28 characters (trial 2)."""
+    from bayes_ves.batch.run import _cut
+
+    names = [f"fmt-jpk-fd_map2x2_extracted.jpk-force-map#{k}" for k in range(4)]
+    cut = [_cut(n, 28) for n in names]
+    assert len(set(cut)) == 4 and all(len(c) == 28 and c.endswith(f"#{k}") for k, c in enumerate(cut))
+    assert _cut("short.csv", 28) == "short.csv"

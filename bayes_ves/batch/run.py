@@ -534,6 +534,16 @@ def _record_finished(todo: list[Task], rows: dict, out_dir: Path, manifest: Path
     _merge_manifest(manifest, list(rows.values()), order)
 
 
+
+def _cut(name: str, width: int) -> str:
+    """``name`` in at most ``width`` characters: its start and its end (a force map's curves differ in their end,
+    ``..._map2x2#3``), an ellipsis between."""
+    if len(name) <= width:
+        return name
+    tail = max(6, width // 3)
+    return name[:width - tail - 1] + "…" + name[-tail:]
+
+
 def summary_table(rows: list[dict]) -> str:
     """A printable table of a batch's manifest rows (the amplitudes in display units)."""
     amps = amplitudes_present(rows) or ["T0", "K_A"]      # no fit done yet: the tension model's
@@ -554,7 +564,8 @@ def summary_table(rows: list[dict]) -> str:
         for a in amps:
             scale = display(a)[1]
             vals.append(f"{num(r, f'{a}_mean', scale)} ± {num(r, f'{a}_sd', scale, '.2g')}")
-        lines.append(f"{str(r['name'])[:28]:28s} {str(r['status'])[:18]:18s} " + " ".join(f"{v:>18s}" for v in vals)
+        lines.append(f"{_cut(str(r['name']), 28):28s} {str(r['status'])[:18]:18s} "
+                     + " ".join(f"{v:>18s}" for v in vals)
                      + f" {num(r, 'r_hat_max', 1.0, '.3f'):>6s} {num(r, 'seconds', 1.0, '.1f'):>6s}"
                      + (f"  {r['flags']}" if r.get("flags") else ""))
         if str(r.get("status", "")).startswith("failed"):
