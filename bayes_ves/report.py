@@ -330,7 +330,9 @@ def _recorded_command(out: Path, hashes: set[str]) -> str | None:
         text = out.read_text(encoding="utf-8")[:20000]
     except (OSError, UnicodeDecodeError):
         return None
-    m = re.search(rf'<meta name="{_META_COMMAND}" content="([^"]*)" data-hashes="([^"]*)">', text)
+    # only a command fit --report recorded: a reconstruction an earlier report wrote stays a reconstruction
+    m = re.search(rf'<meta name="{_META_COMMAND}" content="([^"]*)" data-hashes="([^"]*)" data-kind="recorded">',
+                  text)
     if not m or set(m.group(2).split()) != hashes:
         return None
     import html
@@ -504,7 +506,7 @@ def _study_table(curves: list[_Curve], amps: list[str], has_groups: bool) -> str
     heads += ['<th class="l">status</th>']
     for a in amps:
         unit, _ = D._display(a)
-        heads.append(f"<th>{D.name_html(a)} [{D.esc(unit)}]<br><span class=bv-muted>mean [5 %, 95 %]</span></th>")
+        heads.append(f"<th>{D.name_html(a)} [{D.esc(unit)}]<br><span class=bv-muted>median [5 %, 95 %]</span></th>")
     heads += ['<th class="l">converged · method</th>', "<th>R-hat max</th>", '<th class="l">flags</th>']
     body = []
     for c in curves:
@@ -781,7 +783,8 @@ def report(folder, *, pooled=None, groups=None, out=None, command: str | None = 
         "<!DOCTYPE html>", '<html lang="en"><head><meta charset="utf-8">',
         '<meta name="viewport" content="width=device-width, initial-scale=1">',
         '<meta name="generator" content="bayes_ves report">',
-        f'<meta name="{_META_COMMAND}" content="{D.esc(command)}" data-hashes="{D.esc(" ".join(sorted(hashes)))}">',
+        f'<meta name="{_META_COMMAND}" content="{D.esc(command)}" data-hashes="{D.esc(" ".join(sorted(hashes)))}" '
+        f'data-kind="{"recorded" if recorded else "reconstructed"}">',
         f"<title>{D.esc(title)}</title><style>{D.CSS}{_PAGE_CSS}</style></head>",
         "<body>", f"<script>{_ONERROR}</script>",
         f"<header><h1>{D.esc(title)}</h1>{meta}{nav}</header><main>",

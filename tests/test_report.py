@@ -159,7 +159,7 @@ def test_fit_report_of_a_real_file_batch(real_batch):
     assert text.count("fit failed") >= 2 and "lacks spring constant" in text           # the failures, in words
     assert "K_A on prior bound" in text and "not a measurement" in text                # cell curves flagged
     assert 'href="fmt-jpk-fd_spot3-0192.nc"' in text                                   # link to the result
-    assert "mN/m" in text and "N/m" in text and "mean [5 %, 95 %]" in text
+    assert "mN/m" in text and "N/m" in text and "median [5 %, 95 %]" in text
     # how to reproduce: the exact fit command, which the parser reads back to the same options
     m = re.search(r"# the fit \(exact command \(recorded by fit --report\)\)\n(bayes-ves fit [^\n]+)", text)
     assert m, "no recorded fit command"
@@ -168,6 +168,21 @@ def test_fit_report_of_a_real_file_batch(real_batch):
     args = build_parser().parse_args(shlex.split(html.unescape(m.group(1)))[1:])
     assert args.radius == pytest.approx(1e-5) and args.points == 200 and args.max_steps == 300 and args.report
     assert [p.name for p in args.files] == REAL
+
+
+def test_a_reconstructed_command_stays_reconstructed_in_a_second_report(tmp_path):
+    """A report written twice labelled its own reconstruction "exact command (recorded by fit --report)" the second
+    time (trial 2)."""
+    from bayes_ves.report import _recorded_command
+
+    page = tmp_path / "report.html"
+    page.write_text('<meta name="bayes-ves-fit-command" content="bayes-ves fit a.csv" data-hashes="h1" '
+                    'data-kind="reconstructed">', encoding="utf-8")
+    assert _recorded_command(page, {"h1"}) is None
+    page.write_text('<meta name="bayes-ves-fit-command" content="bayes-ves fit a.csv" data-hashes="h1" '
+                    'data-kind="recorded">', encoding="utf-8")
+    assert _recorded_command(page, {"h1"}) == "bayes-ves fit a.csv"
+    assert _recorded_command(page, {"h2"}) is None                   # other settings: not this study's command
 
 
 @needs_afm_data
