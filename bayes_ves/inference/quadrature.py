@@ -1241,6 +1241,11 @@ class Outcome:
     best: tuple | None = None
 
 
+def _bound_distance(z: float) -> str:
+    """Words for an amplitude's conditional mean ``z`` conditional sds inside (or, negative, beyond) a bound."""
+    return (f"its mean {-z:.1f} sd beyond the bound" if z < 0 else f"its mean only {z:.1f} sd inside the bound")
+
+
 def _near_bound(sm: ScaleMarginal, aux: dict, ok: np.ndarray) -> tuple[str | None, float]:
     """The amplitude whose conditional mean comes nearest (1 % quantile over the rows ``ok``, in
     conditional sds) to zero or a bound of its prior, and that distance."""
@@ -1343,7 +1348,8 @@ def posterior(mpost: MarginalPosterior, starts: list[dict], rng: np.random.Gener
         names = [n for n, _ in near]
         if len(near) > 1 or not mpost.priors[names[0]].lo > 0:
             return Outcome(False, f"the conditional posteriors of {', '.join(names)} reach bounds of their priors "
-                                  f"(within {min(z for _, z in near):.1f} sd < {Z_MIN:g})", record=rec)
+                                  f"({_bound_distance(min(z for _, z in near))}; this path needs {Z_MIN:g} sd)",
+                           record=rec)
         # its prior enters exactly (by quadrature); the search for basins again, on that target
         rec["by_quadrature"] = names[0]
         out = posterior(MarginalPosterior(mpost.full, exact=names[0]), starts, rng, n_draws=n_draws, max_k=max_k,
@@ -1761,8 +1767,8 @@ def _by_profile(sm, z_best, rng, n_draws, min_ess, rec) -> Outcome:
             name, z = _near_bound(sm, aux, np.isfinite(lpz))
             if name is not None and z < Z_MIN:
                 rec["near_bound"] = (name, z)
-                return Outcome(False, f"the conditional posterior of {name} reaches within {z:.1f} sd of a bound of "
-                                      "its prior", record=rec)
+                return Outcome(False, f"the conditional posterior of {name} reaches a bound of its prior "
+                                      f"({_bound_distance(z)}; this path needs {Z_MIN:g} sd)", record=rec)
         if not ess >= 30:
             continue
         w = np.exp(slw)
