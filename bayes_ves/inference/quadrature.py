@@ -1243,7 +1243,8 @@ class Outcome:
 
 def _bound_distance(z: float) -> str:
     """Words for an amplitude's conditional mean ``z`` conditional sds inside (or, negative, beyond) a bound."""
-    return (f"its mean {-z:.1f} sd beyond the bound" if z < 0 else f"its mean only {z:.1f} sd inside the bound")
+    return (f"the nearest mean {-z:.1f} sd beyond the bound" if z < 0 else
+            f"the nearest mean only {z:.1f} sd inside the bound")
 
 
 def _near_bound(sm: ScaleMarginal, aux: dict, ok: np.ndarray) -> tuple[str | None, float]:
