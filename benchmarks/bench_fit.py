@@ -5,7 +5,8 @@
 pass, emcee otherwise) against ``method="emcee"``, the median over ``--curves`` curves (default 10) of
 each configuration - white 2000 points radius known and unknown, AR(1) 2000 points, GP 5000 points
 (real-like) radius known and unknown, GP on the white configuration's clean curves - printed as times, as
-ratios to emcee, and as the fraction of curves the deterministic path took.
+ratios to emcee, and as the fraction of curves the deterministic path took; and the time of the first use of a
+result's DataTree, which a fit leaves until it is asked for (arviz groups, predictive, pointwise log-likelihood).
 ``python benchmarks/bench_fit.py paths 5 GP`` runs only the configurations whose label contains "GP".
 
 Also the correlated-noise models: the cost of one likelihood evaluation (32 walkers x
@@ -134,7 +135,7 @@ def paths(n_curves: int = 10, only: str = "") -> None:
     for label, (kw, make) in configs.items():
         if only and only not in label:
             continue
-        t_auto, t_mc, took = [], [], []
+        t_auto, t_mc, took, t_tree = [], [], [], []
         for k in range(n_curves):
             c = make(k)
             t0 = time.perf_counter()
@@ -142,11 +143,16 @@ def paths(n_curves: int = 10, only: str = "") -> None:
             t_auto.append(time.perf_counter() - t0)
             took.append(r.diagnostics["method"]["method"] != "emcee")
             t0 = time.perf_counter()
+            _ = r.datatree                  # what a fit leaves to first use: arviz groups, predictive, pointwise LL
+            t_tree.append(time.perf_counter() - t0)
+            t0 = time.perf_counter()
             fit(c, seed=k, method="emcee", **kw)
             t_mc.append(time.perf_counter() - t0)
         a, m = float(np.median(t_auto)), float(np.median(t_mc))
         print(f"{label}: auto {a * 1e3:.0f} ms, emcee {m * 1e3:.0f} ms (median of {n_curves}); auto/emcee "
-              f"{a / m:.2f}; deterministic path taken on {sum(took)}/{n_curves}", flush=True)
+              f"{a / m:.2f}; deterministic path taken on {sum(took)}/{n_curves}; the result's first use of its "
+              f"DataTree (arviz groups, posterior predictive, pointwise log-likelihood) {np.median(t_tree) * 1e3:.0f} "
+              "ms more", flush=True)
 
 
 if __name__ == "__main__":
