@@ -45,6 +45,8 @@ def _study(n_curves: int, n_points: int, seed: int):
 
 def _check(hits, pit, n):
     lo, hi = stats.binom.interval(0.99, n, 0.9)
+    print(f"white calibration: {dict(hits)} of {n} covered (99 % band {lo:.0f}-{hi:.0f}); rank KS p "
+          f"{ {k: round(float(stats.kstest(pit[k], 'uniform').pvalue), 3) for k in PARAMS} }")
     for k in PARAMS:
         assert lo <= hits[k] <= hi, f"{k}: {hits[k]} of {n} 90 % intervals cover the truth; expected {lo}-{hi}"
         # and the posterior ranks of the truth look uniform (Kolmogorov-Smirnov, 1 % level)

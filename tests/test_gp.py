@@ -231,6 +231,7 @@ def _coverage(n, seed):
                 assert any("noise='gp'" in w for w in r.warnings)
     # both parameters inside: nominal rate >= 0.8 (0.9 each, positively dependent)
     lo, _ = stats.binom.interval(0.99, n, 0.8)
+    print(f"GP coverage: {hits} of {n} (99 % bound >= {lo:.0f})")
     assert hits["gp"] >= lo, hits
     assert hits["gaussian"] <= hits["gp"] - max(2, n // 4), hits
     return hits

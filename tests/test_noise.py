@@ -41,6 +41,7 @@ def _ar1_coverage(n, n_points, seed):
                 assert r.diagnostics["checks"]["structured"]          # the white fit's checks flag it
                 assert any("noise='ar1'" in w for w in r.warnings)
     lo, hi = stats.binom.interval(0.99, n, 0.9)
+    print(f"AR(1) coverage of K_A: {hits} of {n} (99 % band {lo:.0f}-{hi:.0f})")
     assert lo <= hits["ar1"] <= hi, hits
     assert hits["gaussian"] <= hits["ar1"] - 3, hits
     assert np.mean(rhos) == pytest.approx(0.9, abs=0.05)

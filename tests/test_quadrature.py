@@ -888,6 +888,7 @@ def test_auto_is_the_emcee_posterior(case, record_property):
         return
     worst, dqs = _worst_difference(det, mc)
     record_property("worst_quantile_difference_sd", worst)
+    print(f"{case}: path {path['method']}, worst quantile difference {worst:.3f} sd")
     if case in CLOSER_THAN_EMCEE:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
