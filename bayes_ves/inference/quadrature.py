@@ -1065,6 +1065,22 @@ def _bisections(span: np.ndarray, sd: np.ndarray | float) -> int:
     return int(min(60, max(1, math.ceil(math.log2(max(ratio, 1.0) / 1e-6))))) if np.isfinite(ratio) else 60
 
 
+def _safe_newton(x: np.ndarray, lo: np.ndarray, hi: np.ndarray, live: np.ndarray, excess: np.ndarray,
+                 pdf: np.ndarray, tol) -> np.ndarray:
+    """One safeguarded Newton step of the roots ``x[live]`` of CDF - target (``excess`` at them, the density
+    ``pdf``), in place: each bracket ``[lo, hi]`` narrowed to the side of its root, a step leaving it a bisection
+    instead; returns the roots still moving by ``tol`` or more."""
+    below = excess < 0
+    lo[live] = np.where(below, x[live], lo[live])
+    hi[live] = np.where(below, hi[live], x[live])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        new = x[live] - excess / pdf
+    new = np.where((new >= lo[live]) & (new <= hi[live]), new, 0.5 * (lo[live] + hi[live]))
+    done = np.abs(new - x[live]) < tol
+    x[live] = np.where(done, x[live], new)
+    return live[~done]
+
+
 def _mixture_quantiles(w: np.ndarray, mu: np.ndarray, sd: np.ndarray, q=_QUANTILES,
                        start: np.ndarray | None = None) -> np.ndarray:
     """Quantiles of the normal mixtures sum_c w_c N(mu_cr, sd_cr), one per column r (``w`` (K,) normalised;
@@ -1103,15 +1119,7 @@ def _mixture_quantiles(w: np.ndarray, mu: np.ndarray, sd: np.ndarray, q=_QUANTIL
         u *= u
         u *= -0.5
         pdf = w @ (np.exp(u) * inv) / math.sqrt(2 * math.pi)
-        below = cdf < target[live]
-        lo[live] = np.where(below, x[live], lo[live])
-        hi[live] = np.where(below, hi[live], x[live])
-        with np.errstate(divide="ignore", invalid="ignore"):
-            new = x[live] - (cdf - target[live]) / pdf
-        new = np.where((new >= lo[live]) & (new <= hi[live]), new, 0.5 * (lo[live] + hi[live]))
-        done = np.abs(new - x[live]) < tol[live]
-        x[live] = np.where(done, x[live], new)
-        live = live[~done]
+        live = _safe_newton(x, lo, hi, live, cdf - target[live], pdf, tol[live])
         if live.size == 0:
             break
     return x.reshape(R, nq)
@@ -1147,15 +1155,7 @@ def _cell_quantiles(w, a, b, mode, scale, q=_QUANTILES, start: np.ndarray | None
         cdf = np.where(flip, 1.0 - frac, frac) @ w
         dens = np.where((zc >= a) & (zc <= b), np.exp(-0.5 * zc * zc), 0.0) / (scale * mass)
         pdf = dens @ w / math.sqrt(2 * math.pi)
-        below = cdf < target[live]
-        lo[live] = np.where(below, x[live], lo[live])
-        hi[live] = np.where(below, hi[live], x[live])
-        with np.errstate(divide="ignore", invalid="ignore"):
-            new = x[live] - (cdf - target[live]) / pdf
-        new = np.where((new >= lo[live]) & (new <= hi[live]), new, 0.5 * (lo[live] + hi[live]))
-        done = np.abs(new - x[live]) < tol
-        x[live] = np.where(done, x[live], new)
-        live = live[~done]
+        live = _safe_newton(x, lo, hi, live, cdf - target[live], pdf, tol)
         if live.size == 0:
             break
     return x
