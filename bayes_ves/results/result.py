@@ -130,7 +130,7 @@ class FitResult:
     @property
     def attrs(self) -> dict:
         """The DataTree's root attributes (the records as JSON: ``priors``, ``settings``, ...)."""
-        return self._early_attrs if callable(self._source) else self._tree.attrs
+        return self._early_attrs if callable(self._source) and self._early_attrs is not None else self._tree.attrs
 
     @property
     def priors(self) -> Priors:
