@@ -165,6 +165,9 @@ _CONVERGENCE = re.compile(r"^(not converged|r_hat of |effective sample size of )
 #: The per-parameter lines of a convergence failure (shown folded: the first line says it).
 CONVERGENCE_DETAIL = re.compile(r"^(r_hat of |effective sample size of )")
 _STRUCTURED = re.compile(r"\b(residuals|innovations) are structured\b")
+#: The warning that a pre-stress lies above the lysis tension (bayes_ves.inference.posterior.LYSIS_TENSION): no
+#: vesicle's measurement.
+_LYSIS_TENSION = re.compile(r"^T0's 90 % interval .* lies above the tension at which lipid bilayers lyse")
 
 
 def curve_flags(result=None, *, status: str = "done", error: str = "") -> list[Flag]:
@@ -207,6 +210,10 @@ def curve_flags(result=None, *, status: str = "done", error: str = "") -> list[F
         else:
             words = "on prior bound" if kind == "on_bound" else "not identified"
             flags.append(Flag("bad" if name in amplitudes else "warn", f"{name} {words}", message))
+    lysis = [w for w in result.warnings if _LYSIS_TENSION.match(w)]
+    if lysis:
+        flags.append(Flag("bad", "T0 above lysis tension", lysis[0]))
+        covered |= set(lysis)
     checks = d.get("checks") or {}
     if checks.get("structured"):
         said = [w for w in result.warnings if _STRUCTURED.search(w)]

@@ -150,6 +150,11 @@ def test_a_pre_stress_above_lysis_tension_is_warned():
                                                 r"lipid bilayers lyse"):
         r = fit(stiff, seed=1, noise="gaussian")
     assert r.summary.loc["T0", "q05"] > 10e-3
+    from bayes_ves._display import curve_flags
+
+    flags = curve_flags(r)                    # the report's and the notebook's: a bad flag, not a note
+    assert flags[0].severity == "bad" and any(f.label == "T0 above lysis tension" for f in flags)
+    assert not any(f.severity == "note" and "lyse" in f.detail for f in flags)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         soft = fit(simulate_curve(T0=0.76e-3, K_A=0.026, radius=11.4e-6, n_points=300, rng=3), seed=1,
