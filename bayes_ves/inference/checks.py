@@ -2,8 +2,9 @@
 
 * coverage: the fraction of data points inside the 90 % one-step-ahead predictive band at the
   posterior medians of the noise parameters - the fraction of standardized prediction errors
-  (:meth:`~bayes_ves.noise.base.NoiseModel.standardize`: r / sigma for white noise, the AR(1)
-  innovations over their sd, the Gaussian process's standardized innovations) within the
+  (the whitened residuals over :meth:`~bayes_ves.noise.base.NoiseModel.innovation_sd`: r / sigma for
+  white noise, the AR(1) innovations over sigma sqrt(1 - rho²), the Gaussian process's standardized
+  innovations) within the
   central 90 % of N(0, 1); near 0.9 when the model and noise model are adequate.  For a
   correlated-noise fit the marginal band says little (the fitted process absorbs the waves, so
   the data sit well inside it).  A noise model without a normal one-step predictive (Student-t)
@@ -100,24 +101,24 @@ def model_checks(y: np.ndarray, model: np.ndarray, noise, v: dict, *, band: floa
         The model curve the residuals are taken from (the MAP's) [N].
     noise : NoiseModel
         The fit's noise model (bound to the curve): it whitens and standardizes the residuals
-        (:meth:`~bayes_ves.noise.base.NoiseModel.whiten`, ``standardize``) and names the better model.
+        (:meth:`~bayes_ves.noise.base.NoiseModel.whiten`, ``innovation_sd``) and names the better model.
     v : dict
         Posterior medians of the parameters, arrays of shape (1,).
     band : float
         Central probability of the predictive band.
     replicates : callable, optional
         Returns the posterior-predictive replicates (..., N) [N]: called only for a noise model whose
-        ``standardize`` returns None (Student-t).
+        ``innovation_sd`` is None (Student-t).
 
     Returns
     -------
     dict with coverage, coverage_kind, lag1, runs_z, runs_p, structured, warnings (list of str)
     """
     y = np.asarray(y, dtype=float)
-    resid = y - np.asarray(model, dtype=float)
-    std = noise.standardize(resid, v)
-    if std is not None:
-        coverage = float(np.mean(np.abs(std) <= special.ndtri(0.5 + band / 2)))
+    r = np.asarray(noise.whiten(y - np.asarray(model, dtype=float), v), dtype=float)
+    sd = noise.innovation_sd(v)
+    if sd is not None:
+        coverage = float(np.mean(np.abs(r) <= sd * special.ndtri(0.5 + band / 2)))
         kind = "one-step-ahead predictive"
     elif replicates is None:
         raise BadValueError(f"noise={noise.name!r} has no normal one-step predictive: model_checks needs the "
@@ -125,7 +126,6 @@ def model_checks(y: np.ndarray, model: np.ndarray, noise, v: dict, *, band: floa
     else:
         coverage = float(np.mean(in_band(np.reshape(replicates(), (-1, y.size)), y, band)))
         kind = "posterior-predictive"
-    r = np.asarray(noise.whiten(resid, v), dtype=float)
     a1 = lag1(r)
     z, p = runs_test(r)
     warns = []

@@ -12,6 +12,8 @@ conditionals log p(r_i | r_{i-1}), which sum to the likelihood.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from bayes_ves import compiled
@@ -99,10 +101,9 @@ class AR1Noise(NoiseModel):
         rho = float(np.median(v["rho"]))
         return resid[1:] - rho * resid[:-1]
 
-    def standardize(self, resid, v):
-        rho, sigma = float(np.median(v["rho"])), float(np.median(v["sigma"]))
-        resid = np.asarray(resid, dtype=float)
-        return (resid[1:] - rho * resid[:-1]) / (sigma * np.sqrt(1.0 - rho**2))
+    def innovation_sd(self, v):
+        rho = float(np.median(v["rho"]))
+        return float(np.median(v["sigma"])) * math.sqrt(1.0 - rho**2)
 
     def draw(self, v, n_rows, rng):
         eps = rng.standard_normal((n_rows, self.n))

@@ -98,11 +98,11 @@ class NoiseModel:
         """The residuals (N,) -> what the model says is white noise (for the checks); ``v`` one row."""
         return np.asarray(resid, dtype=float)
 
-    def standardize(self, resid: np.ndarray, v: dict) -> np.ndarray | None:
-        """The residuals (N,) [N] -> the standardized one-step-ahead prediction errors at the parameter row
-        ``v``: iid N(0, 1) where the model holds (the coverage check's band, :mod:`bayes_ves.inference.checks`).
-        None where the model's one-step predictive is not normal: the check then takes the band of the posterior
-        predictive's replicated data."""
+    def innovation_sd(self, v: dict) -> float | None:
+        """The sd [N] of :meth:`whiten`'s output at the parameter row ``v`` (one row): divided by it, the
+        one-step-ahead prediction errors are iid N(0, 1) where the model holds (the coverage check's band,
+        :mod:`bayes_ves.inference.checks`).  None where the model's one-step predictive is not normal: the check
+        then takes the band of the posterior predictive's replicated data."""
         return None
 
     def draw(self, v: dict, n_rows: int, rng: np.random.Generator) -> np.ndarray:

@@ -39,8 +39,8 @@ class GaussianNoise(NoiseModel):
         sigma = v["sigma"][:, None]
         return -0.5 * (resid / sigma) ** 2 - np.log(sigma) - LOG_SQRT_2PI
 
-    def standardize(self, resid, v):
-        return np.asarray(resid, dtype=float) / float(np.median(v["sigma"]))
+    def innovation_sd(self, v):
+        return float(np.median(v["sigma"]))
 
     def draw(self, v, n_rows, rng):
         e = rng.standard_normal((n_rows, self.n))

@@ -83,8 +83,8 @@ class GPNoiseModel(NoiseModel):
         med = {k: np.array([np.median(a)]) for k, a in v.items()}
         return self.gp.innovations(np.asarray(resid)[None, :], med)[0]
 
-    def standardize(self, resid, v):
-        return self.whiten(resid, v)
+    def innovation_sd(self, v):
+        return 1.0                                 # whiten's innovations are standardized already
 
     def draw(self, v, n_rows, rng):
         return self.gp.sample(v, rng)
