@@ -1099,16 +1099,18 @@ def _mixture_quantiles(w: np.ndarray, mu: np.ndarray, sd: np.ndarray, q=_QUANTIL
     m1 = w @ mu
     total = np.sqrt(np.maximum(w @ (sd * sd + mu * mu) - m1 * m1, 0.0))
     tol = np.maximum(1e-6 * total, 1e-300)[col]
-    # the start: the weighted quantile of the cells' means (near the answer; from the moment-matched normal's
-    # quantile the first step on K_A's long tail overshot to the bracket's end, and halving crawled back: 12 passes)
-    order = np.argsort(mu, axis=0)
-    cw = np.cumsum(w[order], axis=0)
-    x = np.empty(R * nq)
-    for m in range(R * nq):
-        r = col[m]
-        x[m] = mu[order[min(int(np.searchsorted(cw[:, r], target[m])), K - 1), r], r]
     if start is not None and np.all(np.isfinite(start)):
         x = np.asarray(start, dtype=float).reshape(-1).copy()
+    else:
+        # the start: the weighted quantile of the cells' means (near the answer; from the moment-matched normal's
+        # quantile the first step on K_A's long tail overshot to the bracket's end, and halving crawled back: 12
+        # passes)
+        order = np.argsort(mu, axis=0)
+        cw = np.cumsum(w[order], axis=0)
+        x = np.empty(R * nq)
+        for m in range(R * nq):
+            r = col[m]
+            x[m] = mu[order[min(int(np.searchsorted(cw[:, r], target[m])), K - 1), r], r]
     x = np.clip(x, lo, hi)
     live = np.arange(R * nq)
     for _ in range(_bisections(hi[::nq] - lo[::nq], total)):
@@ -1142,11 +1144,11 @@ def _cell_quantiles(w, a, b, mode, scale, q=_QUANTILES, start: np.ndarray | None
     m1 = float(w @ x_c)
     spread = math.sqrt(max(float(w @ (x_c - m1) ** 2), 0.0)) + float(w @ np.abs(scale)) * float(np.mean(b - a))
     tol = max(1e-6 * spread, 1e-300)
-    order = np.argsort(x_c)
-    cw = np.cumsum(w[order])
-    x = x_c[order[np.minimum(np.searchsorted(cw, target), x_c.size - 1)]]
     if start is not None and np.all(np.isfinite(start)):
         x = np.asarray(start, dtype=float).copy()
+    else:                                       # the weighted quantile of the cells' centres
+        order = np.argsort(x_c)
+        x = x_c[order[np.minimum(np.searchsorted(np.cumsum(w[order]), target), x_c.size - 1)]]
     x = np.clip(x, lo, hi)
     live = np.arange(target.size)
     for _ in range(_bisections(hi[0] - lo[0], spread)):
