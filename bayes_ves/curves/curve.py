@@ -17,7 +17,7 @@ from bayes_ves.curves.units import parse_length, parse_quantity
 from bayes_ves.errors import BadValueError
 from bayes_ves.physics.indenters import Indenter
 
-__all__ = ['MAX_POINTS', 'MIN_POINTS', 'UNITS', 'ForceCurve', 'unit_guess']
+__all__ = ['MAX_POINTS', 'MIN_POINTS', 'UNITS', 'ForceCurve', 'repeated_points', 'unit_guess']
 
 
 _META_PREFIX = "# bayes_ves:"
@@ -32,6 +32,15 @@ UNITS = {
     "m": 1.0, "mm": 1e-3, "um": 1e-6, "µm": 1e-6, "μm": 1e-6, "micron": 1e-6, "nm": 1e-9, "pm": 1e-12,
     "n": 1.0, "mn": 1e-3, "un": 1e-6, "µn": 1e-6, "μn": 1e-6, "nn": 1e-9, "pn": 1e-12,
 }
+
+
+def repeated_points(depth: np.ndarray, force: np.ndarray) -> int:
+    """How many points (depth, force) repeat another point exactly when that is too many to be chance - more
+    than 5 and more than 1 % of them (a curve joined to a copy of itself; each copy would count as a measurement
+    and narrow the intervals) - else 0."""
+    n = np.size(depth)
+    repeated = n - np.unique(np.column_stack([depth, force]), axis=0).shape[0]
+    return repeated if repeated > max(5, 0.01 * n) else 0
 
 
 def unit_guess(label: str, top: float) -> tuple[str, str]:

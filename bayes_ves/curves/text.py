@@ -13,7 +13,15 @@ from pathlib import Path
 import numpy as np
 
 from bayes_ves.curves.binning import _warn, reduce_points
-from bayes_ves.curves.curve import _META_PREFIX, MIN_POINTS, UNITS, ForceCurve, crop_limits, unit_guess
+from bayes_ves.curves.curve import (
+    _META_PREFIX,
+    MIN_POINTS,
+    UNITS,
+    ForceCurve,
+    crop_limits,
+    repeated_points,
+    unit_guess,
+)
 from bayes_ves.errors import BadValueError
 from bayes_ves.fileio import atomic_write
 from bayes_ves.physics.indenters import indenter_from_dict, indenter_to_dict
@@ -465,9 +473,8 @@ def _deduplicate(path: Path, data: np.ndarray) -> tuple[np.ndarray, str | None]:
         note.append(f"removed {int(same.sum())} rows identical to the row before (duplicated depth and force)")
         data = data[np.r_[True, ~same]]
     if data.shape[0] > 10:
-        uniq = np.unique(data, axis=0).shape[0]
-        dup = data.shape[0] - uniq
-        if dup > max(5, 0.01 * data.shape[0]):
+        dup = repeated_points(data[:, 0], data[:, 1])
+        if dup:
             raise DataFormatError(f"{path}: {dup} rows repeat earlier (depth, force) pairs exactly: is it "
                                   "several files concatenated? Counting them twice would fake precision; "
                                   "remove the repeated rows")

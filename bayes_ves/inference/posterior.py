@@ -24,6 +24,7 @@ import numpy as np
 import pandas as pd
 
 from bayes_ves._version import __version__
+from bayes_ves.curves.curve import repeated_points
 from bayes_ves.errors import ConvergenceWarning, IdentifiabilityWarning, PriorConflictWarning
 from bayes_ves.inference.checks import baseline_checks, model_checks, tilt_gain
 from bayes_ves.inference.config import ModelSpec, SamplerSettings, canonical
@@ -266,9 +267,9 @@ def _warnings(summary: pd.DataFrame, diag: dict, lpost: LogPosterior, map_v: dic
             if r["ess_bulk"] < diag["min_ess"] or r["ess_tail"] < diag["min_ess"]:
                 out.append(f"effective sample size of {name} is low (bulk {r['ess_bulk']:.0f}, "
                            f"tail {r['ess_tail']:.0f} < {diag['min_ess']:.0f})")
-    out += _mode_warnings(summary, diag.get("start_scan"),
-                          deterministic=diag.get("method", {}).get("method", "emcee") != "emcee")
-    if diag.get("method", {}).get("method", "emcee") == "emcee" and not 0.15 <= diag["acceptance"] <= 0.7:
+    by_emcee = diag.get("method", {}).get("method", "emcee") == "emcee"
+    out += _mode_warnings(summary, diag.get("start_scan"), deterministic=not by_emcee)
+    if by_emcee and not 0.15 <= diag["acceptance"] <= 0.7:
         out.append(f"mean acceptance fraction {diag['acceptance']:.2f} is outside [0.15, 0.7]")
     # geometry: a spherical probe as large as the vesicle is more likely swapped or mistyped radii
     probe = getattr(lpost.force_model.indenter, "radius", None)
@@ -279,14 +280,14 @@ def _warnings(summary: pd.DataFrame, diag: dict, lpost: LogPosterior, map_v: dic
                    "radius, --radius the vesicle's; colloidal probes are usually 1-10 µm); the tension model holds "
                    "for any size ratio, but such a pairing is usually a mistake")
     # data: points that repeat others exactly (a curve concatenated with itself) count twice and narrow the intervals
-    # (the text loader removes them; an array given to ForceCurve is taken as it is)
+    # (the text loader refuses such a file; an array given to ForceCurve is taken as it is)
     curve = lpost.curve
-    pairs = np.column_stack([curve.depth, curve.force])
-    repeated = curve.n_points - np.unique(pairs, axis=0).shape[0]
-    if repeated > max(5, 0.01 * curve.n_points):
+    repeated = repeated_points(curve.depth, curve.force)
+    if repeated:
         out.append(f"{repeated} of {curve.n_points} points repeat another point exactly (the same depth and force): "
                    "each counts as a measurement of its own, which narrows the intervals - a curve joined to a copy "
-                   "of itself? Fit one copy (the text loader removes such rows; np.unique(..., axis=0) does)")
+                   "of itself? Fit one copy (the text loader refuses such a file; np.unique(..., axis=0) removes "
+                   "the copies)")
     # physics: a pre-stress no intact bilayer holds (a cell, the substrate, a wrong radius or indenter)
     if "T0" in summary.index and summary.loc["T0", "q05"] > LYSIS_TENSION:
         out.append(f"T0's 90 % interval [{summary.loc['T0', 'q05'] * 1e3:.3g}, {summary.loc['T0', 'q95'] * 1e3:.3g}] "
