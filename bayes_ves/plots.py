@@ -102,16 +102,22 @@ def _count(n, name: str) -> int:
     return int(n)
 
 
-def _names(names, available, what: str) -> list[str]:
-    """``names`` (a list, or one name) checked against ``available``."""
+def _closest(name, available) -> str | None:
+    """The name among ``available`` that ``name`` most likely misspells (difflib's), or None."""
     import difflib
 
+    close = difflib.get_close_matches(str(name), list(available), n=1)
+    return close[0] if close else None
+
+
+def _names(names, available, what: str) -> list[str]:
+    """``names`` (a list, or one name) checked against ``available``."""
     names = [names] if isinstance(names, str) else list(names)
     for n in names:
         if n not in available:
-            close = difflib.get_close_matches(str(n), list(available), n=1)
+            close = _closest(n, available)
             raise BadValueError(f"{what} {n!r} is not a parameter of this result"
-                                + (f" - did you mean {close[0]!r}?" if close else "")
+                                + (f" - did you mean {close!r}?" if close else "")
                                 + f"; it has {', '.join(available)}")
     return names
 
@@ -236,12 +242,10 @@ def plot_corner(result, *, truths: dict | None = None, fig=None, names=None):
     if truths:
         # a simulated curve's truth holds more than the posterior (ar1_rho, waves_rms, ...): only a key that is no
         # name of either and looks like one of the result's parameters is a typo
-        import difflib
-
         for k in truths:
-            close = difflib.get_close_matches(str(k), list(draws), n=1)
+            close = _closest(k, draws)
             if k not in draws and k not in PARAMETERS and k not in _TRUTH_KEYS and close:
-                raise BadValueError(f"truths key {k!r} is not a parameter of this result - did you mean {close[0]!r}?")
+                raise BadValueError(f"truths key {k!r} is not a parameter of this result - did you mean {close!r}?")
     cols, labels, tv = [], [], []
     for n in names:
         label, scale = _display(n)
