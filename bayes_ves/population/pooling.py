@@ -469,6 +469,10 @@ def load_pool(path) -> PoolResult:
 
     from bayes_ves.errors import ResultFileError
 
+    def not_pooled(exc: Exception) -> ResultFileError:
+        return ResultFileError(f"{path} is not a pooled result bayes-ves pool wrote ({type(exc).__name__}: "
+                               f"{str(exc)[:160]}); give the pooled.nc of 'bayes-ves pool ... --out FOLDER'")
+
     path = Path(path)
     if path.is_dir():
         if not (path / "pooled.nc").is_file():
@@ -482,8 +486,7 @@ def load_pool(path) -> PoolResult:
         dt.load()
         dt.close()
     except Exception as exc:  # h5py/xarray raise many kinds for a foreign or damaged file
-        raise ResultFileError(f"{path} is not a pooled result bayes-ves pool wrote ({type(exc).__name__}: "
-                              f"{str(exc)[:160]}); give the pooled.nc of 'bayes-ves pool ... --out FOLDER'") from None
+        raise not_pooled(exc) from None
     attrs = dt.attrs
     if "summary" in attrs and "table" not in attrs:
         raise ResultFileError(f"{path} is a fit result, not a pooled one: read it with bayes_ves.load_result")
@@ -491,8 +494,7 @@ def load_pool(path) -> PoolResult:
         frames = {k: pd.DataFrame(**json.loads(attrs[k])) for k in ("table", "comparison", "vesicles", "predictive")}
         settings = json.loads(attrs["settings"])
     except Exception as exc:  # a missing record or one that is not JSON
-        raise ResultFileError(f"{path} is not a pooled result bayes-ves pool wrote ({type(exc).__name__}: "
-                              f"{str(exc)[:160]}); give the pooled.nc of 'bayes-ves pool ... --out FOLDER'") from None
+        raise not_pooled(exc) from None
     return PoolResult(datatree=dt, groups=list(settings.get("groups", frames["table"].index)), table=frames["table"],
                       comparison=frames["comparison"], vesicles=frames["vesicles"], predictive=frames["predictive"],
                       warnings=json.loads(attrs.get("warnings", "[]")),
