@@ -11,7 +11,7 @@ from scipy import stats
 from bayes_ves import FlatPlate, Sphere, fit, load_result
 from bayes_ves.curves.simulate import simulate_curve, simulate_real_like
 from bayes_ves.errors import BadValueError, ComputationError
-from bayes_ves.inference import marginal, quadrature
+from bayes_ves.inference import cells, marginal, quadrature
 from bayes_ves.inference.config import ModelSpec, SamplerSettings
 from bayes_ves.inference.sampling import posterior_for
 from bayes_ves.inference.start import initial_estimate
@@ -733,9 +733,9 @@ def test_mixture_quantiles_are_the_mixtures_cdf_inverted():
     mu = np.column_stack([rng.gamma(2.0, size=K), np.where(rng.uniform(size=K) < 0.3, 4.0, 0.0) + rng.normal(size=K),
                           3.0 * rng.standard_t(2, size=K), 1e-7 + 1e-13 * rng.normal(size=K)])
     sd = np.column_stack([rng.uniform(0.05, 0.3, size=(K, 3)), np.full(K, 1e-15)])
-    got = quadrature._mixture_quantiles(w, mu, sd)
+    got = cells.mixture_quantiles(w, mu, sd)
     lo, hi = np.min(mu - 10 * sd, axis=0)[:, None] + 0 * got, np.max(mu + 10 * sd, axis=0)[:, None] + 0 * got
-    target = np.array(quadrature._QUANTILES)
+    target = np.array(cells.QUANTILES)
     for _ in range(90):
         mid = 0.5 * (lo + hi)
         below = np.einsum("k,krq->rq", w, ndtr((mid[None] - mu[:, :, None]) / sd[:, :, None])) < target
@@ -761,7 +761,7 @@ def test_cell_quantiles_are_the_cells_cdf_inverted():
     w = np.exp(-0.5 * (0.5 * (a + b) - np.where(np.arange(a.size) < a1.size, 0.0, 30.0)) ** 2)
     w *= np.where(np.arange(a.size) < a1.size, 0.7, 0.3) * rng.uniform(0.8, 1.2, size=a.size)
     w /= w.sum()
-    got = quadrature._cell_quantiles(w, a, b, mode, scale)
+    got = cells.cell_quantiles(w, a, b, mode, scale)
 
     right = a > 0                                          # its CDF from the upper tail, without cancellation
 
@@ -773,7 +773,7 @@ def test_cell_quantiles_are_the_cells_cdf_inverted():
         return w @ np.clip(np.where(right, right_part, left_part), 0.0, 1.0)
 
     lo, hi = np.full(3, np.min(mode + scale * a)), np.full(3, np.max(mode + scale * b))
-    target = np.array(quadrature._QUANTILES)
+    target = np.array(cells.QUANTILES)
     for _ in range(90):
         mid = 0.5 * (lo + hi)
         below = np.array([cdf(m) for m in mid]) < target

@@ -68,10 +68,18 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.special import expit, gammainc, gammaincc, gammaincinv, gammaln, log_ndtr, logit, logsumexp, ndtr, ndtri
+from scipy.special import expit, gammainc, gammaincc, gammaincinv, gammaln, logit, logsumexp
 
 from bayes_ves.errors import BadNameError, BadValueError, BayesVesError
 from bayes_ves.inference._finite_differences import derivatives, stencil
+from bayes_ves.inference.cells import (
+    QUANTILES,
+    cell_quantiles,
+    log_cell_mass,
+    mixture_quantiles,
+    truncated_draw,
+    truncated_moments,
+)
 from bayes_ves.inference.importance import psis_ess, t_logpdf
 from bayes_ves.inference.marginal import (
     NUISANCE,
@@ -106,7 +114,6 @@ QUANTILE_MCSE_MAX = 0.15
 #: and 0.07.  Emcee's own error there would be larger: these 95 % quantiles sit on wide plateaus (0.17-0.23 sd
 #: at an importance ESS of 3000 scales to about 0.5 sd at a bulk ESS of 400).
 MORE_ROUNDS, MORE_FACTOR = 3, 8
-_QUANTILES = (0.05, 0.5, 0.95)
 _STEPS = (1.0, 0.5, 0.25, 0.125, 0.0625)
 #: The largest shrink of the quantile change in one halving of the step that a grid is counted on to show
 #: (grids that converge show 4-8x: d0 x half-angle 0.036 -> 0.005 sd).  When only the last halving is left and
@@ -816,30 +823,6 @@ class _Grid:
     reused: int = 0                # cells whose evaluation was taken from the grid of twice the step
 
 
-def _tail_side(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Intervals ``[a, b]`` mirrored onto the left tail where they lie mostly right of zero (no cancellation in
-    the normal's CDF far out): ``flip`` and the mirrored ``lo``, ``hi``."""
-    flip = (a + b) > 0
-    return flip, np.where(flip, -b, a), np.where(flip, -a, b)
-
-
-def _log_cell_mass(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """log of the standard normal's mass in ``[a, b]`` (any shape), from the near tail."""
-    _, lo, hi = _tail_side(a, b)
-    la, lb = log_ndtr(lo), log_ndtr(hi)
-    with np.errstate(divide="ignore"):
-        return lb + np.log1p(-np.exp(la - lb))
-
-
-def _truncated_draw(a: np.ndarray, b: np.ndarray, uniform: np.ndarray) -> np.ndarray:
-    """Standard normals truncated to the cells ``[a, b]`` by inverse CDF (from the near tail: no cancellation
-    far out)."""
-    flip, lo, hi = _tail_side(a, b)
-    pl, ph = ndtr(lo), ndtr(hi)
-    z = np.clip(ndtri(pl + uniform * (ph - pl)), lo, hi)
-    return np.where(flip, -z, z)
-
-
 def _box_cut(mode: np.ndarray, L: np.ndarray, lo: np.ndarray, hi: np.ndarray, mesh: np.ndarray, step: float):
     """The cells ``mesh ± step/2`` of a basin (mode, lower-triangular frame ``L``) cut to the prior box
     ``[lo, hi]``: in whitened coordinate r the box's bound on phi_r, given the cell's evaluation point in the
@@ -956,7 +939,7 @@ def _grid(sm: ScaleMarginal, basins: list[_Basin], step: float, width: float, pa
         owned.append((own, np.flatnonzero(keep)[inside]))
         log_phi = -0.5 * np.sum(e * e, axis=1) - 0.5 * P * math.log(2 * math.pi)
         for key, val in (("z", e), ("x", b.mode + e @ b.chol.T), ("owner", np.full(e.shape[0], j)),
-                         ("base", np.sum(_log_cell_mass(lo, hi), axis=1) - log_phi), ("node", mesh[keep][inside]),
+                         ("base", np.sum(log_cell_mass(lo, hi), axis=1) - log_phi), ("node", mesh[keep][inside]),
                          ("a", lo), ("b", hi)):
             parts[key].append(val)
     z, x, owner, base, node, a, b = (np.concatenate(parts[key]) for key in ("z", "x", "owner", "base", "node",
@@ -1034,7 +1017,7 @@ def _grid_draws(sm: ScaleMarginal, g: _Grid, basins: list[_Basin], n: int, rng: 
     w = np.exp(g.logmass - logsumexp(g.logmass))
     cells = rng.choice(w.size, size=n, p=w / w.sum())
     zc = g.z[cells]
-    zz = _truncated_draw(g.a[cells], g.b[cells], rng.uniform(size=zc.shape))
+    zz = truncated_draw(g.a[cells], g.b[cells], rng.uniform(size=zc.shape))
     chol = np.stack([b.chol for b in basins])
     modes = np.stack([b.mode for b in basins])
     own = g.owner[cells]
@@ -1047,122 +1030,6 @@ def _grid_draws(sm: ScaleMarginal, g: _Grid, basins: list[_Basin], n: int, rng: 
     return Z, v, logw
 
 
-def _truncated_moments(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The mean and the variance of a standard normal truncated to ``[a, b]`` (any shape)."""
-    flip, lo, hi = _tail_side(a, b)            # the cell on the left tail: no cancellation
-    Z = ndtr(hi) - ndtr(lo)
-    pa, pb = np.exp(-0.5 * lo * lo), np.exp(-0.5 * hi * hi)
-    k = 1.0 / math.sqrt(2 * math.pi)
-    m = k * (pa - pb) / Z
-    var = 1.0 + k * (lo * pa - hi * pb) / Z - m * m
-    return np.where(flip, -m, m), np.maximum(var, 0.0)
-
-
-def _bisections(span: np.ndarray, sd: np.ndarray | float) -> int:
-    """Halvings of the brackets ``span`` down to 1e-6 of the distributions' sds ``sd`` (at most 60)."""
-    with np.errstate(divide="ignore", invalid="ignore"):
-        ratio = np.max(np.asarray(span, dtype=float) / np.maximum(np.asarray(sd, dtype=float), 1e-300))
-    return int(min(60, max(1, math.ceil(math.log2(max(ratio, 1.0) / 1e-6))))) if np.isfinite(ratio) else 60
-
-
-def _safe_newton(x: np.ndarray, lo: np.ndarray, hi: np.ndarray, live: np.ndarray, excess: np.ndarray,
-                 pdf: np.ndarray, tol) -> np.ndarray:
-    """One safeguarded Newton step of the roots ``x[live]`` of CDF - target (``excess`` at them, the density
-    ``pdf``), in place: each bracket ``[lo, hi]`` narrowed to the side of its root, a step leaving it a bisection
-    instead; returns the roots still moving by ``tol`` or more."""
-    below = excess < 0
-    lo[live] = np.where(below, x[live], lo[live])
-    hi[live] = np.where(below, hi[live], x[live])
-    with np.errstate(divide="ignore", invalid="ignore"):
-        new = x[live] - excess / pdf
-    new = np.where((new >= lo[live]) & (new <= hi[live]), new, 0.5 * (lo[live] + hi[live]))
-    done = np.abs(new - x[live]) < tol
-    x[live] = np.where(done, x[live], new)
-    return live[~done]
-
-
-def _mixture_quantiles(w: np.ndarray, mu: np.ndarray, sd: np.ndarray, q=_QUANTILES,
-                       start: np.ndarray | None = None) -> np.ndarray:
-    """Quantiles of the normal mixtures sum_c w_c N(mu_cr, sd_cr), one per column r (``w`` (K,) normalised;
-    ``mu``, ``sd`` (K, R)); returns (R, len(q)).  Newton's steps on the mixture's CDF from the weighted quantile
-    of the cells' means, inside a bracket that every step narrows (a step leaving it bisects instead), until a
-    step moves less than 1e-6 of the mixture's sd; each quantile stops on its own.  Two to six passes over the
-    cells where halving the bracket took 27 (a grid of 11000 cells spent 100 ms a call on it).  ``start`` (R,
-    len(q)): the quantiles of a grid of twice the step, where the caller has them (a pass or two fewer)."""
-    sd = np.maximum(sd, 1e-300)
-    K, R = mu.shape
-    nq = len(q)
-    target = np.tile(np.asarray(q, dtype=float), R)                      # the pairs (r, q), r-major
-    col = np.repeat(np.arange(R), nq)
-    lo = np.repeat(np.min(mu - 10 * sd, axis=0), nq)
-    hi = np.repeat(np.max(mu + 10 * sd, axis=0), nq)
-    m1 = w @ mu
-    total = np.sqrt(np.maximum(w @ (sd * sd + mu * mu) - m1 * m1, 0.0))
-    tol = np.maximum(1e-6 * total, 1e-300)[col]
-    if start is not None and np.all(np.isfinite(start)):
-        x = np.asarray(start, dtype=float).reshape(-1).copy()
-    else:
-        # the start: the weighted quantile of the cells' means (near the answer; from the moment-matched normal's
-        # quantile the first step on K_A's long tail overshot to the bracket's end, and halving crawled back: 12
-        # passes)
-        order = np.argsort(mu, axis=0)
-        cw = np.cumsum(w[order], axis=0)
-        x = np.empty(R * nq)
-        for m in range(R * nq):
-            r = col[m]
-            x[m] = mu[order[min(int(np.searchsorted(cw[:, r], target[m])), K - 1), r], r]
-    x = np.clip(x, lo, hi)
-    live = np.arange(R * nq)
-    for _ in range(_bisections(hi[::nq] - lo[::nq], total)):
-        c = col[live]
-        inv = 1.0 / sd[:, c]
-        u = (x[live] - mu[:, c]) * inv                                   # (K, live)
-        cdf = w @ ndtr(u)
-        u *= u
-        u *= -0.5
-        pdf = w @ (np.exp(u) * inv) / math.sqrt(2 * math.pi)
-        live = _safe_newton(x, lo, hi, live, cdf - target[live], pdf, tol[live])
-        if live.size == 0:
-            break
-    return x.reshape(R, nq)
-
-
-def _cell_quantiles(w, a, b, mode, scale, q=_QUANTILES, start: np.ndarray | None = None) -> np.ndarray:
-    """Quantiles of x = mode + scale z, z a standard normal truncated to each cell ``[a, b]`` with mass ``w``:
-    Newton's steps on the exact CDF from the weighted quantile of the cells' centres, inside a bracket that every
-    step narrows (a step leaving it bisects instead), until a step moves less than 1e-6 of the spread; each
-    quantile stops on its own (bisection to that resolution took 40 passes over the cells: a fifth of a
-    two-dimensional grid's fit).  ``start`` (len(q),): a grid of twice the step's quantiles, where the caller has
-    them."""
-    flip, lo_z, hi_z = _tail_side(a, b)        # cells on the right tail from the left one: no cancellation
-    pa, pb = ndtr(lo_z), ndtr(hi_z)
-    mass = np.maximum(pb - pa, 1e-300)
-    target = np.asarray(q, dtype=float)
-    lo = np.full(target.size, float(np.min(mode + scale * a)))
-    hi = np.full(target.size, float(np.max(mode + scale * b)))
-    x_c = mode + scale * 0.5 * (a + b)
-    m1 = float(w @ x_c)
-    spread = math.sqrt(max(float(w @ (x_c - m1) ** 2), 0.0)) + float(w @ np.abs(scale)) * float(np.mean(b - a))
-    tol = max(1e-6 * spread, 1e-300)
-    if start is not None and np.all(np.isfinite(start)):
-        x = np.asarray(start, dtype=float).copy()
-    else:                                       # the weighted quantile of the cells' centres
-        order = np.argsort(x_c)
-        x = x_c[order[np.minimum(np.searchsorted(np.cumsum(w[order]), target), x_c.size - 1)]]
-    x = np.clip(x, lo, hi)
-    live = np.arange(target.size)
-    for _ in range(_bisections(hi[0] - lo[0], spread)):
-        zc = (x[live][:, None] - mode[None, :]) / scale[None, :]          # (live, K)
-        frac = np.clip((ndtr(np.where(flip, -zc, zc)) - pa) / mass, 0.0, 1.0)
-        cdf = np.where(flip, 1.0 - frac, frac) @ w
-        dens = np.where((zc >= a) & (zc <= b), np.exp(-0.5 * zc * zc), 0.0) / (scale * mass)
-        pdf = dens @ w / math.sqrt(2 * math.pi)
-        live = _safe_newton(x, lo, hi, live, cdf - target[live], pdf, tol)
-        if live.size == 0:
-            break
-    return x
-
-
 def _grid_quantiles(sm: ScaleMarginal, g: _Grid, basins: list[_Basin],
                     start: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """The reported quantiles (5, 50, 95 %) of every parameter of the grid's distribution: rows of
@@ -1173,7 +1040,7 @@ def _grid_quantiles(sm: ScaleMarginal, g: _Grid, basins: list[_Basin],
     ok = np.isfinite(g.logmass)
     w = np.exp(g.logmass[ok] - logsumexp(g.logmass[ok]))
     z = g.z[ok]
-    m, var = _truncated_moments(g.a[ok], g.b[ok])
+    m, var = truncated_moments(g.a[ok], g.b[ok])
     m = m - z                                      # the offset of the cell's mean from its evaluation point
     chol = np.stack([b.chol for b in basins])[g.owner[ok]]          # (K, P, P)
     modes = np.stack([b.mode for b in basins])[g.owner[ok]]
@@ -1192,12 +1059,12 @@ def _grid_quantiles(sm: ScaleMarginal, g: _Grid, basins: list[_Basin],
     mus.append(s_hat[:, None])
     sds.append(np.sqrt(s_hat**2 / (2 * sm.m) + ds)[:, None])
     mu, sd = np.concatenate(mus, axis=1), np.concatenate(sds, axis=1)       # (K, P + M + 1)
-    qs = np.empty((mu.shape[1], len(_QUANTILES)))
-    qs[1:] = _mixture_quantiles(w, mu[:, 1:], sd[:, 1:], start=None if start is None else start[1:])
+    qs = np.empty((mu.shape[1], len(QUANTILES)))
+    qs[1:] = mixture_quantiles(w, mu[:, 1:], sd[:, 1:], start=None if start is None else start[1:])
     # the first parameter depends on the first whitened coordinate alone (the frames are lower-triangular
     # Cholesky factors): the cells' exact CDFs there (a normal per cell errs by O(step) in its quantiles,
     # which for d0 - nearly one cell wide along that axis - kept a 2-d grid from converging)
-    qs[0] = _cell_quantiles(w, g.a[ok, 0], g.b[ok, 0], modes[:, 0], chol[:, 0, 0],
+    qs[0] = cell_quantiles(w, g.a[ok, 0], g.b[ok, 0], modes[:, 0], chol[:, 0, 0],
                             start=None if start is None else start[0])
     mean = w @ mu
     total_sd = np.sqrt(w @ (sd**2 + mu**2) - mean**2)
@@ -1438,7 +1305,7 @@ _UNMEASURED_RADIUS = ("declined: the radius is not measured, and this sampler's 
                       "posterior's there (its proposal thin in the radius's long tail)")
 
 
-def quantile_mcse(values: dict, slw: np.ndarray, q=_QUANTILES) -> dict[str, list[float]]:
+def quantile_mcse(values: dict, slw: np.ndarray, q=QUANTILES) -> dict[str, list[float]]:
     """The Monte Carlo standard error of each weighted quantile, in the parameter's sd: for self-normalised
     importance sampling ``sqrt(sum_i w_i^2 (1[x_i <= xi_q] - q)^2) / f(xi_q)`` (the delta method on the
     weighted CDF; Hesterberg 1995), ``w`` the normalised Pareto-smoothed weights, the density ``f`` from
@@ -1475,7 +1342,7 @@ def _worst_mcse(values: dict, slw: np.ndarray) -> dict:
     errs = quantile_mcse(values, slw)
     worst = max(errs, key=lambda n: max(errs[n]))
     return {"worst": float(max(errs[worst])), "parameter": worst,
-            "quantile": float(_QUANTILES[int(np.argmax(errs[worst]))])}
+            "quantile": float(QUANTILES[int(np.argmax(errs[worst]))])}
 
 
 def _finish(out: Outcome, rec: dict, rng, n_draws, max_k, min_ess) -> Outcome:
@@ -1811,7 +1678,7 @@ def _refit(g: _Grid, basins: list[_Basin]) -> list[_Basin]:
     """Each basin's frame moved to the mean and covariance of its cells (the grid's own moments): the
     ratio of the posterior to the frame's normal, which the cells evaluate at their centres, is then
     flatter than with the Laplace approximation at the mode."""
-    m, var = _truncated_moments(g.a, g.b)
+    m, var = truncated_moments(g.a, g.b)
     m = m - g.z
     out = []
     for j, b in enumerate(basins):
