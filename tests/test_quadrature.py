@@ -329,7 +329,8 @@ def test_two_dimensional_grid_converges_on_a_real_like_curve():
 
 
 def test_a_grid_that_cannot_converge_stops_before_its_last_halving(monkeypatch):
-    """d0 x rho of an AR(1) curve (the grid tried, as AR(1) does not by default): the quantiles move 0.05-0.10 sd
+    """d0 x rho of an AR(1) curve (the whitened grid tried, as AR(1) does not by default: it takes the contact
+    grid, bayes_ves.inference.contact_grid): the quantiles move 0.05-0.10 sd
     at step 1/2 and still 0.04 at 1/4 (limit 0.01), every time.  The step-1/4 grid (four times the cells) is
     skipped once the change at 1/2 exceeds GRID_GAIN x the limit, the record says why, and the posterior is the
     one the full grid's failure led to (the grid draws no random numbers)."""
@@ -341,9 +342,9 @@ def test_a_grid_that_cannot_converge_stops_before_its_last_halving(monkeypatch):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         default = fit(c, seed=3, noise="ar1", max_draws=1000)
-    # why AR(1) skips the grid (AR1Noise.rough_contact): said, and the grid's failure below is why
+    # why AR(1) skips this grid (AR1Noise.rough_contact) for the one on the sample depths: the failure below
     assert "grid" not in default.diagnostics["method"]
-    assert default.diagnostics["method"]["tried"][0].startswith("grid: not tried")
+    assert default.diagnostics["method"]["method"] == PosteriorPath.CONTACT_GRID
     monkeypatch.setattr(AR1Noise, "rough_contact", False)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
@@ -945,6 +946,8 @@ def _worst_difference(a_fit, b_fit) -> tuple[float, dict]:
 _RECORDS = {
     PosteriorPath.GRID: {"grid": [{"step": 0.25, "cells": 2401, "quantile_change_sd": 0.004}],
                          "quantile_error_sd": 0.004},
+    PosteriorPath.CONTACT_GRID: {"contact_grid": [{"rho_step_sd": 0.5, "d0_nodes": 300, "cells": 6000,
+                                                   "quantile_change_sd": 0.006}], "quantile_error_sd": 0.006},
     PosteriorPath.IMPORTANCE: {"n_proposals": 3000},
     PosteriorPath.PROFILE_IMPORTANCE: {"profile": {"nodes": 241, "rounds": [{"draws": 800}, {"draws": 1600}]}},
     PosteriorPath.NESTED_LAPLACE: {"n_proposals": 3000, "nested": {"parameter": "log10_gp_length", "nodes": 30},
@@ -1004,9 +1007,10 @@ def _map_and_draws_lp(result):
 @pytest.mark.parametrize("noise", ["gaussian", "ar1", "gp"])
 def test_sample_stats_lp_is_the_full_posterior_at_the_draws(curve, noise, tmp_path):
     """``sample_stats.lp`` is the full log-posterior at the stored draws, on every deterministic path: the
-    importance paths (AR(1)'s profile sampler, the GP's nested one) know it with the fit, from the Gaussian
-    blocks they drew the amplitudes from (a GP's integrated-out offset included); the grid defers it (1000 Gram
-    rows, a fifth of a white-noise fit) to first use.  A file write and a pickle carry it; the MAP, the best of
+    importance paths (the GP's nested sampler, AR(1)'s profile sampler where it runs) know it with the fit, from the
+    Gaussian blocks they drew the amplitudes from (a GP's integrated-out offset included); the grids (white noise's,
+    AR(1)'s contact grid, whose draws' Gram rows are interpolated) defer it (1000 Gram rows, a fifth of a white-noise
+    fit) to first use.  A file write and a pickle carry it; the MAP, the best of
     the path's conditional modes, the optimiser and (where known) the best draw, lies above every draw."""
     import pickle
 
@@ -1018,8 +1022,8 @@ def test_sample_stats_lp_is_the_full_posterior_at_the_draws(curve, noise, tmp_pa
         warnings.simplefilter("ignore")
         r = fit(c, seed=1, method="quadrature", noise=noise)
     path = r.diagnostics["method"]["method"]
-    assert path == {"gaussian": "grid", "ar1": "profile-importance", "gp": "nested-laplace"}[noise]
-    deferred = noise == "gaussian"
+    assert path == {"gaussian": "grid", "ar1": "contact-grid", "gp": "nested-laplace"}[noise]
+    deferred = noise in ("gaussian", "ar1")           # the grids' draws: their Gram rows interpolated
     assert ("sample_stats" not in r._tree.children) is deferred          # computed by the fit, or not
     pickled = pickle.loads(pickle.dumps(r))
     lpost = posterior_of(r)

@@ -207,12 +207,17 @@ class MarginalPosterior:
             T[:, 1 + m, self._column(name)] = 1.0
         return T
 
-    def gram(self, v: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Xᵀ C⁻¹ X (W, 1 + M, 1 + M) of [y - known part, integrated columns], log|C| (W,), in-domain (W,)."""
+    def gram(self, v: dict, moments: tuple[np.ndarray, np.ndarray] | None = None
+             ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Xᵀ C⁻¹ X (W, 1 + M, 1 + M) of [y - known part, integrated columns], log|C| (W,), in-domain (W,).
+
+        ``moments``: the force model's moments (W, 5, 5) of the rows in the noise model's form
+        (:meth:`~bayes_ves.noise.base.NoiseModel.moments_reduction`) and their in-domain flag (W,), where the
+        caller has them (:mod:`bayes_ves.inference.contact_grid` builds them from three passes a geometry)."""
         nm = self.noise_model
-        got = None
+        got = moments
         # fast paths the force model offers for the form the noise model declares (None where it has none)
-        if (form := nm.moments_reduction(v)) is not None:
+        if got is None and (form := nm.moments_reduction(v)) is not None:
             got = self.force_model.moments(self.depth, self.force, v, reduction=form)
         if got is not None:
             M, inside = got
@@ -223,7 +228,8 @@ class MarginalPosterior:
         else:
             X, inside = self.columns(v)
             gram, logdet = nm.gram(X, v)
-        T = self._projection(v)
+        # the projection is the same for every row unless an amplitude is sampled (its value enters it)
+        T = self._projection(v if self.sampled_amplitudes else {k: np.atleast_1d(a)[:1] for k, a in v.items()})
         return T @ gram @ np.swapaxes(T, 1, 2), logdet, inside
 
     def conditional(self, v: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

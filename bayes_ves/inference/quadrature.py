@@ -80,6 +80,7 @@ from bayes_ves.inference.cells import (
     truncated_draw,
     truncated_moments,
 )
+from bayes_ves.inference.contact_grid import contact_grid
 from bayes_ves.inference.importance import psis_ess, t_logpdf
 from bayes_ves.inference.marginal import (
     NUISANCE,
@@ -271,10 +272,11 @@ class ScaleMarginal:
         return lo, hi
 
     # -- density -----------------------------------------------------------------------------
-    def evaluate(self, Z: np.ndarray) -> tuple[np.ndarray, dict]:
+    def evaluate(self, Z: np.ndarray, moments: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[np.ndarray, dict]:
         """log p(phi | y) + log h(phi) (W,) up to a constant, and what the draws need per row:
         ``mean`` (W, M), ``root`` (W, M, M) at unit scale, ``Q``, ``lo``, ``hi``, ``logh``, and ``logdet1``
-        (log|C₁|) and ``log_prior`` (of phi) for :meth:`profile` (W,)."""
+        (log|C₁|) and ``log_prior`` (of phi) for :meth:`profile` (W,).  ``moments``: the rows' moments and
+        in-domain flag where the caller has them (:meth:`~bayes_ves.inference.marginal.MarginalPosterior.gram`)."""
         Z = np.atleast_2d(np.asarray(Z, dtype=float))
         W, M = Z.shape[0], self.k
         lp = np.zeros(W)
@@ -294,7 +296,7 @@ class ScaleMarginal:
         if not ok.any():
             return lp, aux
         v = self.unit_rows(Z[ok])
-        gram, logdet1, domain = self.mpost.gram(v)
+        gram, logdet1, domain = self.mpost.gram(v, None if moments is None else (moments[0][ok], moments[1][ok]))
         mean, root, quad, logdet_a, good = solve_block(gram[:, 1:, 1:], gram[:, 1:, 0], gram[:, 0, 0],
                                                        domain & np.isfinite(logdet1))
         lo, hi = self.scale_interval(v)
@@ -1265,8 +1267,17 @@ def posterior(mpost: MarginalPosterior, starts: list[dict], rng: np.random.Gener
             return done(out)
         tried.append(f"{rec['path']}: {out.reason}")
     elif basins and sm.ndim <= GRID_MAX_DIM and sm.nm.rough_contact:
-        tried.append(f"grid: not tried: under noise={sm.mpost.noise!r} the contact offset's posterior is rough at a "
-                     "fraction of its sd, where the grid's halvings do not converge")
+        if sm.ndim == 2 and "d0" in sm.names and sm.nm.quadratic in sm.names:
+            # the grid on the sample depths, where the kinks are (bayes_ves.inference.contact_grid)
+            found, why_not = contact_grid(sm, basins, rng, n_draws, quantile_tol, rec)
+            out = _finish(Outcome(True, values=found, record=rec) if found is not None else
+                          Outcome(False, why_not, record=rec), rec, rng, n_draws, max_k, min_ess)
+            if out.ok:
+                return done(out)
+            tried.append(f"contact-grid: {out.reason}")
+        else:
+            tried.append(f"grid: not tried: under noise={sm.mpost.noise!r} the contact offset's posterior is rough at "
+                         "a fraction of its sd, where the grid's halvings do not converge")
     elif basins and (sm.ndim <= GRID_MAX_DIM or not sm.radius_unmeasured):
         found = (_by_grid(space, basins, rng, n_draws, quantile_tol, rec) if sm.ndim <= GRID_MAX_DIM else
                  _by_importance(space, basins, rng, n_draws, min_ess, rec, max_k=max_k))
@@ -1345,6 +1356,10 @@ def _worst_mcse(values: dict, slw: np.ndarray) -> dict:
             "quantile": float(QUANTILES[int(np.argmax(errs[worst]))])}
 
 
+#: The paths that judge themselves by their halvings (no ESS or Monte Carlo error limit on their weights).
+_GRIDS = ("grid", "contact-grid")
+
+
 def _finish(out: Outcome, rec: dict, rng, n_draws, max_k, min_ess) -> Outcome:
     """Pareto-smoothed weights of a path's weighted draws, their checks, equal-weight resampling.  A path
     that can draw more (``record["_more"]``, the nested sampler) draws more (:data:`MORE_ROUNDS`,
@@ -1356,7 +1371,8 @@ def _finish(out: Outcome, rec: dict, rng, n_draws, max_k, min_ess) -> Outcome:
     lp = known[0] if known else None
     slw, k, ess = _psis(logw)
     more = out.record.pop("_more", None)
-    mcse = _worst_mcse(v, slw) if np.isfinite(k) and rec["path"] != "grid" else None
+    grid = rec["path"] in _GRIDS                    # a grid has its own error estimate (its halvings)
+    mcse = _worst_mcse(v, slw) if np.isfinite(k) and not grid else None
     if more is not None and k <= max_k and mcse is not None:
         cap = MORE_FACTOR * logw.size
         for _ in range(MORE_ROUNDS):
@@ -1382,7 +1398,7 @@ def _finish(out: Outcome, rec: dict, rng, n_draws, max_k, min_ess) -> Outcome:
         rec["quantile_mcse_sd"] = mcse
     if not k <= max_k:
         return Outcome(False, f"the importance weights are unreliable (Pareto k {k:.2f} > {max_k})", record=rec)
-    if rec["path"] != "grid" and ess < min_ess:
+    if not grid and ess < min_ess:
         return Outcome(False, f"the importance ESS {ess:.0f} < {min_ess:.0f}", record=rec)
     if more is not None and mcse is not None and mcse["worst"] > QUANTILE_MCSE_MAX:
         return Outcome(False, f"the Monte Carlo error of the {mcse['quantile']:.0%} quantile of {mcse['parameter']} "

@@ -58,6 +58,8 @@ class AR1Noise(NoiseModel):
     #: AR(1) curve of bench_fit (10 of 10) and bench_real_like (40 of 40), a third of the fit spent before the
     #: profile sampler ran
     rough_contact = True
+    #: (1 - rho²) X_0 X_0ᵀ + sum (X_j - rho X_{j-1})(...)ᵀ is a quadratic in rho
+    quadratic = "rho"
 
     def reduction(self, v):
         return AR1Innovations(np.asarray(v["rho"], dtype=float))

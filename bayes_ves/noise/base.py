@@ -131,6 +131,10 @@ class NoiseModel:
     #: The contact offset's posterior is rough at a fraction of its sd, so the deterministic path's grid cannot
     #: converge and is not tried (the profile sampler, whose weights correct the roughness, runs instead).
     rough_contact: ClassVar[bool] = False
+    #: A parameter in which the columns' moments (:meth:`moments_reduction`) are a quadratic at a fixed geometry
+    #: (AR(1)'s rho): three passes over the curve give them at any value, and a grid over the contact offset and
+    #: it (:mod:`bayes_ves.inference.contact_grid`) costs a pass per contact offset, not per node (None: none).
+    quadratic: ClassVar[str | None] = None
 
     def unit_scale(self, v: dict, ratios: dict[str, np.ndarray]) -> dict:
         """The rows ``v`` at unit scale: the scale set to 1 and each of :attr:`ratios` to its ratio

@@ -401,6 +401,11 @@ def method_lines(d: dict) -> list[str]:
             g = m["grid"][-1]
             how = (f"deterministic posterior: grid over {where} ({g['cells']} cells of {g['step']:g} sd; halving the "
                    f"step moved the quantiles by {m['quantile_error_sd']:.3f} sd)")
+        elif path is PosteriorPath.CONTACT_GRID:
+            g = m["contact_grid"][-1]
+            how = (f"deterministic posterior: grid over {where} (d0 on {g['d0_nodes']} nodes at and between the sample "
+                   f"depths, {g['cells']} cells in all; halving both steps moved the quantiles by "
+                   f"{m['quantile_error_sd']:.3f} sd)")
         elif path is PosteriorPath.NESTED_LAPLACE:
             nest = m.get("nested", {})
             logit = (m.get("coordinates") or {}).get("logit") or []

@@ -23,6 +23,7 @@ class PosteriorPath(StrEnum):
 
     EMCEE = "emcee"
     GRID = "grid"
+    CONTACT_GRID = "contact-grid"
     IMPORTANCE = "importance"
     PROFILE_IMPORTANCE = "profile-importance"
     NESTED_LAPLACE = "nested-laplace"
@@ -40,6 +41,7 @@ class PosteriorPath(StrEnum):
     @property
     def words(self) -> str:
         return {PosteriorPath.EMCEE: "emcee", PosteriorPath.GRID: "grid",
+                PosteriorPath.CONTACT_GRID: "grid over d0 at the sample depths",
                 PosteriorPath.IMPORTANCE: "importance sampling",
                 PosteriorPath.PROFILE_IMPORTANCE: "importance sampling on a profile of d0",
                 PosteriorPath.NESTED_LAPLACE: "nested Laplace importance sampling"}[self]
