@@ -10,27 +10,32 @@ in a basin's whitened coordinates (:mod:`bayes_ves.inference.quadrature`) put it
 halvings did not converge (0.05-0.10 sd at step 1/2 and 0.04 at 1/4 on every AR(1) curve).  Here:
 
 * **d0 on the samples.**  The nodes of ``d0`` are the sample depths in its range (where the kinks are) and the
-  range's ends, each interval between them split into ``2^L`` equal cells at level ``L``; across a cell the log of
-  d0's marginal is interpolated linearly (exact for an exponential piece).  Between kinks the density is smooth,
-  so the rule converges as the square of the cell.  The range grows until its ends lie :data:`EDGE_NATS` below the
-  marginal's peak.
+  range's ends, no interval wider than 1/:data:`CELLS_PER_SD` of d0's sd (beyond the first sample, where every
+  point is in contact, and between sparse samples the density is smooth but not straight in its log).  Across a
+  cell the log of d0's marginal is interpolated linearly (exact for an exponential piece); between kinks the
+  density is smooth, so the rule converges as the square of the cell.  The range grows until its ends lie
+  :data:`EDGE_NATS` below the marginal's peak.
 * **rho from three passes.**  At a fixed geometry the moments are a quadratic in rho: three passes over the curve
   per ``d0`` node give them at any rho, and rho is integrated at each node over a lattice of its conditional
-  (mode and sd from Newton's steps on that quadratic; cells of ``h`` sd over +-:data:`RHO_WIDTH` sd, cut to the
-  prior box; each cell's mass the density's ratio to the conditional's normal at its centre times the normal's
-  mass of the cell, exact for a normal).
-* **Refinement.**  Each level halves both steps (``d0``'s cells and rho's ``h``, :data:`RHO_STEPS`) where the
-  mass is (all but :data:`PRUNE_MASS`), until the 5/50/95 % quantiles of every parameter - the linear variables
-  and the scale included, computed from the cells, not drawn - move by less than the tolerance in sd; that change
-  is recorded as the error estimate.
-* **Draws** from the grid: ``d0`` by inverse CDF of its interpolated marginal, rho from the lattices of the cell's
-  two nodes mixed linearly, both weighted to the density at the point drawn - its moments interpolated linearly
-  between the cell's two nodes, which lie between the same two kinks - and the scale and the linear variables from
-  their exact conditionals there (:meth:`~bayes_ves.inference.quadrature.ScaleMarginal.draw`).  The weights are
-  Pareto-smoothed and checked as every deterministic path's.
+  (its frame, mode and sd, from Newton's steps on three-point parabolas at every other node, the mean of its
+  neighbours' between; cells of ``h`` sd over +-:data:`RHO_WIDTH` sd, cut to the prior box; each cell's mass the
+  density's ratio to the frame's normal at its centre times the normal's mass of the cell, exact for a normal).
+* **Levels.**  The first takes every other node (its d0 cells span two sample spacings, a kink inside each) and
+  rho in cells of 1 sd; the second every node and 0.5 sd; a third halves both where the mass is (all but
+  :data:`PRUNE_MASS`), :data:`RHO_STEPS`.  The grid has converged when the 5/50/95 % quantiles of every parameter -
+  the linear variables and the scale included, computed from the cells (:meth:`_Level.quantiles`), not drawn -
+  move by less than the tolerance in sd between the last two levels; that change is recorded as the error
+  estimate.
+* **Draws** from the last level's cells: ``d0`` by inverse CDF of its interpolated marginal, rho from the lattice
+  of the cell's left or right node (as likely as the point is near it), then the scale and the linear variables
+  from their exact conditionals (:meth:`~bayes_ves.inference.quadrature.ScaleMarginal.draw`) with the conditional
+  mean and residual sum interpolated between the two nodes at that rho.  Their weights are the linear variables'
+  priors (Pareto-smoothed and checked as every deterministic path's).
 
-Bench_fit's AR(1) curves: about 200 ``d0`` nodes a level, 600-1100 passes in all against the profile sampler's
-6000.
+It declines - and the caller runs the profile sampler - where the range spans more than :data:`MAX_NODES` sample
+spacings, where a third level would take more than :data:`MAX_CELLS` cells, or where rho's conditional reaches
+beyond its lattice.  Bench_fit's AR(1) curves (2000 points): 150-170 nodes at the first level, 300-330 at the second,
+900-1300 passes over the curve in all against the profile sampler's 6000.
 """
 
 from __future__ import annotations
