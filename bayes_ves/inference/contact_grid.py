@@ -117,17 +117,17 @@ class _Nodes:
 
     def _quadratic(self, d0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(n, 3, 5, 5) coefficients of M(q) = C0 + t C1 + t² C2, t = (q - q0) / dq, and the in-domain flag."""
-        sm, got = self.sm, []
-        for q in (self.q0 - self.dq, self.q0, self.q0 + self.dq):
-            v = sm.unit_rows(self.rows(d0, np.full(d0.size, q)))
-            out = sm.mpost.force_model.moments(sm.mpost.depth, sm.mpost.force, v,
-                                               reduction=sm.nm.moments_reduction(v))
-            if out is None:
-                raise _Decline("the force model has no moments kernel here (numba is not installed)")
-            got.append(out)
+        sm = self.sm
+        # the three values at each contact offset in consecutive rows: the kernel builds its basis once for them
+        q = np.tile(self.q0 + self.dq * np.array([-1.0, 0.0, 1.0]), d0.size)
+        v = sm.unit_rows(self.rows(np.repeat(d0, 3), q))
+        out = sm.mpost.force_model.moments(sm.mpost.depth, sm.mpost.force, v, reduction=sm.nm.moments_reduction(v))
+        if out is None:
+            raise _Decline("the force model has no moments kernel here (numba is not installed)")
         self.rec["evaluations"] += 3 * d0.size
-        (Mm, _), (M0, inside), (Mp, _) = got
-        return np.stack([M0, 0.5 * (Mp - Mm), 0.5 * (Mp - 2.0 * M0 + Mm)], axis=1), inside
+        M = out[0].reshape(d0.size, 3, 5, 5)
+        Mm, M0, Mp = M[:, 0], M[:, 1], M[:, 2]
+        return np.stack([M0, 0.5 * (Mp - Mm), 0.5 * (Mp - 2.0 * M0 + Mm)], axis=1), out[1][1::3]
 
     def moments(self, C: np.ndarray, inside: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The moments (W, 5, 5) at ``q`` (W,) from rows' coefficients ``C`` (W, 3, 5, 5)."""

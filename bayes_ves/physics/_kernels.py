@@ -248,10 +248,11 @@ if numba is not None:
         (the depth axis [m]): sum_j X_j X_jᵀ (mode 0) or the AR(1) form
         (1 - c²) X_0 X_0ᵀ + sum_j e_j e_jᵀ, e_j = X_j - c X_{j-1} (mode 2).
 
-        Per row the basis is built in two scratch columns (:func:`_basis_row`, a loop without jumps) and the
-        sums run over them as vectors (:func:`_white_sums`, :func:`_ar1_sums`; their order of addition is
-        free, so the last bits differ from a sequential sum); in mode 0 the sums of (y, 1, tc) alone are taken
-        once for all rows.  0.66x the time of one fused scalar loop per point.
+        Per row the basis is built in two scratch columns (:func:`_basis_row`, a loop without jumps; kept for the
+        next row where its geometry is the same) and the sums run over them as vectors (:func:`_white_sums`,
+        :func:`_ar1_sums`; their order of addition is free, so the last bits differ from a sequential sum); in
+        mode 0 the sums of (y, 1, tc) alone are taken once for all rows.  0.66x the time of one fused scalar loop
+        per point.
         """
         W = out.shape[0]
         N = y.shape[0]
@@ -269,7 +270,10 @@ if numba is not None:
                 s34 += tc[j]
                 s44 += tc[j] * tc[j]
         for w in range(W):
-            _basis_row(depth[0], shift[w], invr[w], rad[w], coef, e_min, e_max, kk, off, scale, xs, G, H)
+            # a row of the same geometry as the one before (the contact grid's rho at one contact offset) reuses
+            # its basis
+            if w == 0 or shift[w] != shift[w - 1] or invr[w] != invr[w - 1] or rad[w] != rad[w - 1]:
+                _basis_row(depth[0], shift[w], invr[w], rad[w], coef, e_min, e_max, kk, off, scale, xs, G, H)
             if mode == 0:
                 s01, s02, s11, s12, s13, s14, s22, s23, s24 = _white_sums(y, tc, G, H)
             else:
