@@ -85,8 +85,8 @@ LATTICE_EDGE = 10.0
 NEWTON_STEPS = 3
 #: The scale's quantiles take each cell of rho as this many sub-cells: the scale's conditional given (d0, rho) is
 #: narrow (1/sqrt(2m) of it) against its spread along rho, and one normal a cell made the mixture ripple (0.014 sd
-#: between rho's steps 1 and 1/2 on bench_fit's curves, 0.0016 between 1/2 and 1/4).
-SCALE_SPLIT = 4
+#: between rho's steps 1 and 1/2 on bench_fit's curves; 2 sub-cells and log Q quadratic across them: 0.0012).
+SCALE_SPLIT = 2
 #: The quantiles leave out the lightest cells holding together this share of the mass (a 5 % quantile moves by
 #: less than 1e-5 sd).
 QUANTILE_DROP = 1e-6

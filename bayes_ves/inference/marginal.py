@@ -228,8 +228,11 @@ class MarginalPosterior:
         else:
             X, inside = self.columns(v)
             gram, logdet = nm.gram(X, v)
-        # the projection is the same for every row unless an amplitude is sampled (its value enters it)
+        # the projection is the same for every row unless an amplitude is sampled (its value enters it); with every
+        # linear variable free and in the columns' order it is the identity
         T = self._projection(v if self.sampled_amplitudes else {k: np.atleast_1d(a)[:1] for k, a in v.items()})
+        if T.shape[0] == 1 and T.shape[1] == T.shape[2] and np.array_equal(T[0], np.eye(T.shape[1])):
+            return gram, logdet, inside
         return T @ gram @ np.swapaxes(T, 1, 2), logdet, inside
 
     def conditional(self, v: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
