@@ -166,3 +166,34 @@ def test_a_grid_too_large_declines_to_the_profile_sampler_and_says_why(monkeypat
     assert m["method"] == PosteriorPath.PROFILE_IMPORTANCE
     assert any(t.startswith("contact-grid: the contact offset's range spans") and "(more than 20)" in t
                for t in m["tried"]), m["tried"]
+
+
+def test_rho_against_its_bound_declines_cleanly():
+    """A correlation against rho's upper bound (0.995): the grid - whose cells the bound cuts - either converges or
+    declines to the profile sampler, saying why; no numpy warning either way."""
+    c = _curve(rng=11, n_points=2000, ar1_rho=0.995)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        warnings.simplefilter("error", RuntimeWarning)
+        r = fit(c, noise="ar1", seed=1)
+    m = r.diagnostics["method"]
+    assert m["method"] in (PosteriorPath.CONTACT_GRID, PosteriorPath.PROFILE_IMPORTANCE), m
+    if m["method"] is PosteriorPath.PROFILE_IMPORTANCE:
+        assert any(t.startswith("contact-grid: ") for t in m["tried"]), m["tried"]
+    else:
+        assert m["quantile_error_sd"] < quadrature.QUANTILE_TOL
+    assert r.summary.loc["rho", "q95"] <= 0.995
+
+
+def test_the_three_values_of_rho_stay_inside_its_prior_box():
+    """The quadratic is taken from rho at the basin's mode and 3 sd either side, moved inside the prior box: a
+    basin at 0.994 with sd 0.01 put one at 1.024, where the AR(1) moments are NaN (rho = 1 has no stationary form):
+    every node's density came out -inf, and the grid declined for want of mass."""
+    c = _curve(rng=11, n_points=600, ar1_rho=0.99)
+    sm = _scale_marginal(c)
+    basin = quadrature._Basin(np.array([120e-9, 0.994]), 0.0, np.diag([30e-9, 0.01]) ** 2)
+    rec = {"evaluations": 0}
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RuntimeWarning)
+        found, why = contact_grid.contact_grid(sm, [basin], np.random.default_rng(1), 1000, 0.01, rec)
+    assert found is not None or "no posterior mass" not in why, why

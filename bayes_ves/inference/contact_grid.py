@@ -451,8 +451,9 @@ def _run(sm, basins, rng, n_draws, tol, rec):
     i_d, i_q = names.index("d0"), names.index(sm.nm.quadratic)
     top = basins[0]
     sd = np.sqrt(np.diag(top.cov))
-    q0 = float(top.mode[i_q])
+    # the three values the quadratic is taken from: inside the prior box (AR(1): rho = 1 has no stationary form)
     dq = float(min(3.0 * sd[i_q], 0.25 * (sm.hi[i_q] - sm.lo[i_q])))
+    q0 = float(np.clip(top.mode[i_q], sm.lo[i_q] + dq, sm.hi[i_q] - dq))
     nodes = _Nodes(sm, i_d, i_q, top.mode.copy(), q0, dq, rec)
     d_lo, d_hi = float(sm.lo[i_d]), float(sm.hi[i_d])
     lo = max(min(float(b.mode[i_d]) - 8.0 * math.sqrt(b.cov[i_d, i_d]) for b in basins), d_lo)
@@ -473,8 +474,8 @@ def _run(sm, basins, rng, n_draws, tol, rec):
             split += 1
         new = np.setdiff1d(_split(base, split), nodes.d)
         # Newton's steps for the frames at every other new node, the mean of its neighbours' between them
-        nodes.add(new[::2], q0, float(sd[i_q]))
-        nodes.add(new[1::2], q0, float(sd[i_q]), newton=False)
+        nodes.add(new[::2], float(top.mode[i_q]), float(sd[i_q]))
+        nodes.add(new[1::2], float(top.mode[i_q]), float(sd[i_q]), newton=False)
         # nodes of an earlier, narrower range stay; the first level is every other node so far (its cells span two
         # sample spacings, a kink inside each: the next level, every node, is the finer one)
         level = _Level(nodes, h0, (-RHO_WIDTH, RHO_WIDTH), sel=_every_other(nodes.d.size))
@@ -517,7 +518,7 @@ def _run(sm, basins, rng, n_draws, tol, rec):
                 raise _Decline(f"the grid did not converge by its second level (a quantile moved by "
                                f"{history[-1]['quantile_change_sd']:.3f} sd; limit {tol:g}), and the next would take "
                                f"{cells} cells (more than {MAX_CELLS})")
-            nodes.add(np.setdiff1d(mids, nodes.d), q0, float(sd[i_q]), newton=False)
+            nodes.add(np.setdiff1d(mids, nodes.d), float(top.mode[i_q]), float(sd[i_q]), newton=False)
             level = _Level(nodes, h, prev.u_range())
         if level.lattice_edge() > LATTICE_EDGE:
             raise _Decline(f"the conditional of {names[i_q]} reaches beyond {RHO_WIDTH:g} of its sds at some "
