@@ -39,7 +39,10 @@ def repeated_points(depth: np.ndarray, force: np.ndarray) -> int:
     than 5 and more than 1 % of them (a curve joined to a copy of itself; each copy would count as a measurement
     and narrow the intervals) - else 0."""
     n = np.size(depth)
-    repeated = n - np.unique(np.column_stack([depth, force]), axis=0).shape[0]
+    # one complex number a point: its two floats exactly, and a 1-d unique (np.unique over rows sorted them as
+    # structured records, 0.8 ms a fit)
+    pairs = np.asarray(depth, dtype=float).ravel() + 1j * np.asarray(force, dtype=float).ravel()
+    repeated = n - np.unique(pairs).size
     return repeated if repeated > max(5, 0.01 * n) else 0
 
 
