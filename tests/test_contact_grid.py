@@ -164,8 +164,11 @@ def test_a_grid_too_large_declines_to_the_profile_sampler_and_says_why(monkeypat
     r = _fit(_curve(), seed=1)
     m = r.diagnostics["method"]
     assert m["method"] == PosteriorPath.PROFILE_IMPORTANCE
-    assert any(t.startswith("contact-grid: the contact offset's range spans") and "(more than 20)" in t
+    assert any(t.startswith("contact-grid: the contact offset's range spans") and "(more than 20;" in t
                for t in m["tried"]), m["tried"]
+    lines = method_lines(r.diagnostics)                 # the summary says why, not only the diagnostics
+    assert len(lines) == 2 and lines[1].startswith("before it: contact-grid: the contact offset's range spans")
+    assert "quantile_error_sd" not in m                 # the declined grid's error is not this result's
 
 
 def test_rho_against_its_bound_declines_cleanly():
@@ -197,3 +200,42 @@ def test_the_three_values_of_rho_stay_inside_its_prior_box():
         warnings.simplefilter("error", RuntimeWarning)
         found, why = contact_grid.contact_grid(sm, [basin], np.random.default_rng(1), 1000, 0.01, rec)
     assert found is not None or "no posterior mass" not in why, why
+
+
+def test_a_fixed_rho_or_contact_offset():
+    """rho fixed (its prior Fixed(0.9)): the fit runs (the checks whitened the residuals at a rho the draws do not
+    carry: KeyError) on the profile sampler over d0; d0 fixed: nothing rough is left, and the grid over rho runs
+    (it fell back to emcee)."""
+    from bayes_ves.inference.default_priors import default_priors
+    from bayes_ves.priors.distributions import Fixed
+
+    c = _curve(n_points=800)
+    for fixed, path in (({"rho": Fixed(0.9)}, PosteriorPath.PROFILE_IMPORTANCE), ({"d0": Fixed(120e-9)},
+                                                                                 PosteriorPath.GRID)):
+        priors = default_priors(float(np.ptp(c.depth)), radius=c.radius, ar1=True).replace(**fixed)
+        r = _fit(c, seed=1, priors=priors)
+        assert r.diagnostics["method"]["method"] == path, r.diagnostics["method"]
+        assert not set(fixed) & set(r.parameters)
+        assert r.diagnostics["checks"]["coverage"] is not None
+
+
+@pytest.mark.parametrize("order", ["shuffled", "descending", "jittered"])
+def test_points_out_of_depth_order_are_warned_of_under_ar1(order):
+    """AR(1) correlates neighbours in the stored order: a shuffled curve came out rho 0.02 and T0's interval five
+    times too narrow without a word.  Now a warning; a curve stored by decreasing depth, or with a depth readout
+    jittering by a sample spacing, is in order."""
+    from bayes_ves import ForceCurve
+    from bayes_ves.curves.curve import depth_order
+
+    c = _curve(n_points=600)
+    rng = np.random.default_rng(0)
+    idx = {"shuffled": rng.permutation(c.n_points), "descending": np.arange(c.n_points)[::-1],
+           "jittered": np.arange(c.n_points)}[order]
+    depth = c.depth[idx] + (rng.normal(0.0, 1.0, c.n_points) * np.median(np.diff(c.depth)) if order == "jittered"
+                            else 0.0)
+    moved = ForceCurve(depth=depth, force=c.force[idx], radius=c.radius)
+    r = _fit(moved, seed=1, max_draws=1000)
+    said = [w for w in r.warnings if "not stored in depth order" in w]
+    assert bool(said) is (order == "shuffled"), (order, depth_order(depth), r.warnings)
+    if said:
+        assert "np.argsort" in said[0] and "noise='gp'" in said[0]

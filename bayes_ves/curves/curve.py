@@ -17,7 +17,7 @@ from bayes_ves.curves.units import parse_length, parse_quantity
 from bayes_ves.errors import BadValueError
 from bayes_ves.physics.indenters import Indenter
 
-__all__ = ['MAX_POINTS', 'MIN_POINTS', 'UNITS', 'ForceCurve', 'repeated_points', 'unit_guess']
+__all__ = ['MAX_POINTS', 'MIN_POINTS', 'UNITS', 'ForceCurve', 'depth_order', 'repeated_points', 'unit_guess']
 
 
 _META_PREFIX = "# bayes_ves:"
@@ -44,6 +44,19 @@ def repeated_points(depth: np.ndarray, force: np.ndarray) -> int:
     pairs = np.asarray(depth, dtype=float).ravel() + 1j * np.asarray(force, dtype=float).ravel()
     repeated = n - np.unique(pairs).size
     return repeated if repeated > max(5, 0.01 * n) else 0
+
+
+def depth_order(depth: np.ndarray) -> float:
+    """The rank correlation (Spearman's) of the depths with their stored position: 1 for an approach curve stored
+    by increasing depth, -1 by decreasing depth, about 0 for points stored in no order."""
+    d = np.asarray(depth, dtype=float).ravel()
+    if d.size < 3:
+        return 1.0
+    rank = np.empty(d.size)
+    rank[np.argsort(d, kind="stable")] = np.arange(d.size)
+    pos = np.arange(d.size) - 0.5 * (d.size - 1)
+    rank -= 0.5 * (d.size - 1)
+    return float(pos @ rank / math.sqrt((pos @ pos) * (rank @ rank)))
 
 
 def unit_guess(label: str, top: float) -> tuple[str, str]:

@@ -461,18 +461,21 @@ def _run(sm, basins, rng, n_draws, tol, rec):
     depth = np.unique(sm.mpost.depth)
     # the first level: the sample depths in the range, the range growing until its ends carry no mass
     h0 = RHO_STEPS[0]
-    split = 0
     level = None
     cap = math.inf                  # the widest interval between nodes: none before the marginal is seen
     for _ in range(8):
         inner = depth[(depth > lo) & (depth < hi)]
         base = _capped(np.unique(np.concatenate([[lo], inner, [hi]])), cap)
-        if base.size - 1 > MAX_NODES:
-            raise _Decline(f"the contact offset's range spans {base.size - 1} sample spacings (more than "
-                           f"{MAX_NODES})")
+        # a range with few sample depths in it: its intervals split until the first level has MIN_NODES (each time
+        # from the range as it is now: a split kept from a narrow first range made 4500 nodes of a grown one)
+        split = 0
         while (base.size - 1) * 2**split < MIN_NODES:
             split += 1
-        new = np.setdiff1d(_split(base, split), nodes.d)
+        want = _split(base, split)
+        if want.size - 1 > MAX_NODES:
+            raise _Decline(f"the contact offset's range spans {want.size - 1} intervals between nodes (more than "
+                           f"{MAX_NODES}; sample spacings and a cap of an eighth of its sd)")
+        new = np.setdiff1d(want, nodes.d)
         # Newton's steps for the frames at every other new node, the mean of its neighbours' between them
         nodes.add(new[::2], float(top.mode[i_q]), float(sd[i_q]))
         nodes.add(new[1::2], float(top.mode[i_q]), float(sd[i_q]), newton=False)

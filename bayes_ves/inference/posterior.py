@@ -24,7 +24,7 @@ import numpy as np
 import pandas as pd
 
 from bayes_ves._version import __version__
-from bayes_ves.curves.curve import repeated_points
+from bayes_ves.curves.curve import depth_order, repeated_points
 from bayes_ves.errors import ConvergenceWarning, IdentifiabilityWarning, PriorConflictWarning
 from bayes_ves.inference.checks import baseline_checks, model_checks, tilt_gain
 from bayes_ves.inference.config import ModelSpec, SamplerSettings, canonical
@@ -138,7 +138,9 @@ def build_result(curve, lpost: LogPosterior, spec: ModelSpec, settings: SamplerS
     }
     attrs = {"priors": json.dumps(lpost.priors.to_dict()), "settings": json.dumps(record, default=float)}
     # the checks: residuals from the MAP's curve, whitened at the posterior medians of the noise parameters
-    med = {k: np.array([np.median(a)]) for k, a in posterior.items()}
+    # (a fixed noise parameter - rho = Fixed(0.9) - at its value: the draws do not carry it)
+    med = {**{k: np.array([float(val)]) for k, val in lpost.fixed.items()},
+           **{k: np.array([np.median(a)]) for k, a in posterior.items()}}
     v_map = lpost.unpack(x_best[None, :])
     if lpost.marginal_baseline is not None:
         v_map["baseline"] = np.array([map_v["baseline"]])
@@ -247,6 +249,12 @@ def _mode_warnings(summary: pd.DataFrame, scan: dict | None, *, deterministic: b
     return out
 
 
+#: The smallest |rank correlation| of depth with stored position at which an order-following noise model (AR(1))
+#: is not warned of: an approach curve is 1 (or -1), one with a depth readout jittering by a sample spacing 0.99+,
+#: a shuffled one about 0.
+ORDER_MIN = 0.9
+
+
 def _warnings(summary: pd.DataFrame, diag: dict, lpost: LogPosterior, map_v: dict) -> list[str]:
     """Convergence warnings consistent with the engine's rule, and the physics of the deepest point."""
     out = [diag["linear"]["warning"]] if diag.get("linear", {}).get("warning") else []
@@ -288,6 +296,13 @@ def _warnings(summary: pd.DataFrame, diag: dict, lpost: LogPosterior, map_v: dic
                    "each counts as a measurement of its own, which narrows the intervals - a curve joined to a copy "
                    "of itself? Fit one copy (the text loader refuses such a file; np.unique(..., axis=0) removes "
                    "the copies)")
+    # data: a noise model whose correlation follows the stored order, on points stored out of depth order
+    order = depth_order(curve.depth) if lpost.noise_model.ordered else 1.0
+    if abs(order) < ORDER_MIN:
+        out.append(f"the points are not stored in depth order (the rank correlation of depth with position is "
+                   f"{order:.2f}): noise={lpost.noise!r} correlates neighbours in the stored order, so its correlation "
+                   "and the intervals describe that order, not the curve - sort the points by depth "
+                   "(order = np.argsort(depth)) or fit noise='gp', whose correlation follows the depth")
     # physics: a pre-stress no intact bilayer holds (a cell, the substrate, a wrong radius or indenter)
     if "T0" in summary.index and summary.loc["T0", "q05"] > LYSIS_TENSION:
         out.append(f"T0's 90 % interval [{summary.loc['T0', 'q05'] * 1e3:.3g}, {summary.loc['T0', 'q95'] * 1e3:.3g}] "

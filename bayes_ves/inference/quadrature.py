@@ -1266,7 +1266,8 @@ def posterior(mpost: MarginalPosterior, starts: list[dict], rng: np.random.Gener
         if out.ok:
             return done(out)
         tried.append(f"{rec['path']}: {out.reason}")
-    elif basins and sm.ndim <= GRID_MAX_DIM and sm.nm.rough_contact:
+    elif basins and sm.ndim <= GRID_MAX_DIM and sm.nm.rough_contact and "d0" in sm.names:
+        # (a fixed contact offset leaves no roughness: the grid below)
         if sm.ndim == 2 and "d0" in sm.names and sm.nm.quadratic in sm.names:
             # the grid on the sample depths, where the kinks are (bayes_ves.inference.contact_grid)
             found, why_not = contact_grid(sm, basins, rng, n_draws, quantile_tol, rec)
@@ -1275,6 +1276,7 @@ def posterior(mpost: MarginalPosterior, starts: list[dict], rng: np.random.Gener
             if out.ok:
                 return done(out)
             tried.append(f"contact-grid: {out.reason}")
+            rec.pop("quantile_error_sd", None)       # its levels stay in the record; the error is not the result's
         else:
             tried.append(f"grid: not tried: under noise={sm.mpost.noise!r} the contact offset's posterior is rough at "
                          "a fraction of its sd, where the grid's halvings do not converge")

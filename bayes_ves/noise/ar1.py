@@ -60,6 +60,7 @@ class AR1Noise(NoiseModel):
     rough_contact = True
     #: (1 - rho²) X_0 X_0ᵀ + sum (X_j - rho X_{j-1})(...)ᵀ is a quadratic in rho
     quadratic = "rho"
+    ordered = True
 
     def reduction(self, v):
         return AR1Innovations(np.asarray(v["rho"], dtype=float))

@@ -135,6 +135,9 @@ class NoiseModel:
     #: (AR(1)'s rho): three passes over the curve give them at any value, and a grid over the contact offset and
     #: it (:mod:`bayes_ves.inference.contact_grid`) costs a pass per contact offset, not per node (None: none).
     quadratic: ClassVar[str | None] = None
+    #: Its correlation follows the points' stored order, not their depths (AR(1): neighbours in the array); a fit
+    #: warns of a curve whose stored order is far from its depth order.
+    ordered: ClassVar[bool] = False
 
     def unit_scale(self, v: dict, ratios: dict[str, np.ndarray]) -> dict:
         """The rows ``v`` at unit scale: the scale set to 1 and each of :attr:`ratios` to its ratio

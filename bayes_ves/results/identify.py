@@ -139,19 +139,20 @@ def _own_flags(draws: dict[str, np.ndarray], params) -> dict[str, dict]:
         q05, q95 = np.quantile(z, [0.05, 0.95])
         frac = float((q95 - q05) / width)
         spec = PARAMETERS[p.name]
+        unit_text = "" if spec.unit in ("", "1") else f" {spec.unit}"        # a dimensionless one: no unit "1"
         bound, status, msg = None, "ok", ""
         if max(low_mass, high_mass) >= EDGE_MASS:
             bound = "lower" if low_mass >= high_mass else "upper"
             value = p.prior.lo if bound == "lower" else p.prior.hi
             mass = max(low_mass, high_mass)
             status = "on_bound"
-            msg = (f"{p.name} piles on the {bound} bound of its prior ({value:.3g} {spec.unit}; {mass:.0%} of the "
+            msg = (f"{p.name} piles on the {bound} bound of its prior ({value:.3g}{unit_text}; {mass:.0%} of the "
                    f"posterior within {EDGE_FRACTION:.0%} of the prior range from it): its interval is set by the "
                    f"prior, not the data. {spec.advice}")
         elif frac >= SPAN_FRACTION:
             status = "not_identified"
             msg = (f"{p.name} is not identified: its 90 % interval spans {frac:.0%} of the prior range "
-                   f"[{p.prior.lo:.3g}, {p.prior.hi:.3g}] {spec.unit}. {spec.advice}")
+                   f"[{p.prior.lo:.3g}, {p.prior.hi:.3g}]{unit_text}. {spec.advice}")
         out[p.name] = {"status": status, "bound": bound, "edge_mass": max(low_mass, high_mass),
                        "interval_fraction": frac, "warn": bool(spec.warn_undetermined and status != "ok"),
                        "message": msg}

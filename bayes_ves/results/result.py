@@ -424,9 +424,12 @@ def method_lines(d: dict) -> list[str]:
                       else "") + ")")
         mcse = m.get("quantile_mcse_sd")
         err = f"; quantiles' Monte Carlo error <= {mcse['worst']:.2f} sd" if mcse else ""
-        return [f"{how}; {', '.join(m['integrated_out'])} integrated out exactly; Pareto k {m['pareto_k']:.2f}, "
-                f"importance ESS {m['importance_ess']:.0f}{err}; {m['evaluations']} evaluations; "
-                f"{d['wall_time_s']:.2f} s"]
+        out = [f"{how}; {', '.join(m['integrated_out'])} integrated out exactly; Pareto k {m['pareto_k']:.2f}, "
+               f"importance ESS {m['importance_ess']:.0f}{err}; {m['evaluations']} evaluations; "
+               f"{d['wall_time_s']:.2f} s"]
+        if m.get("tried"):                            # the paths that declined before this one, and why
+            out.append(f"before it: {'; '.join(m['tried'])}")
+        return out
     taus = [t for t in d["tau"].values() if t is not None]
     tau_text = (f"max autocorrelation time {max(taus):.1f} steps (N/tau = {d['n_steps'] / max(taus):.0f})"
                 if taus else "autocorrelation time not estimated (chain too short)")
