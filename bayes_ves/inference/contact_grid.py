@@ -61,8 +61,8 @@ __all__ = ["EDGE_NATS", "MAX_NODES", "PRUNE_MASS", "RHO_STEPS", "RHO_WIDTH", "co
 EDGE_NATS = 18.0
 #: ... to this many of the marginal's sds as far as the range seen so far shows it.
 RANGE_SD = 7.0
-#: More d0 nodes than this at the first level (sample depths in the range): the path declines (the profile
-#: sampler runs); a contact offset that wide is many sample spacings per sd, where the kinks average out.
+#: More intervals than this between the range's nodes (sample depths, split where too few or too far apart): the
+#: path declines (the profile sampler runs); a contact offset that wide is many sample spacings per sd.
 MAX_NODES = 1200
 #: The most cells a level may take (the third level of a wide contact offset's grid, 43000 cells, took 1.3 s; the
 #: profile sampler 0.4 s).
@@ -90,7 +90,7 @@ SCALE_SPLIT = 2
 #: The quantiles leave out the lightest cells holding together this share of the mass (a 5 % quantile moves by
 #: less than 1e-5 sd).
 QUANTILE_DROP = 1e-6
-#: Weighted draws per equal-weight draw returned (the weights are the density's ratio to the grid's, near 1).
+#: Weighted draws per equal-weight draw returned (the weights are the linear variables' priors, near even).
 DRAW_FACTOR = 2
 
 
@@ -163,9 +163,9 @@ class _Nodes:
 
     def add(self, d_new: np.ndarray, m0: float, h0: float, *, newton: bool = True) -> None:
         """Nodes at ``d_new`` (sorted, none already here), kept sorted.  Their lattices' frames (the other
-        parameter's conditional mode and sd) by Newton's steps from the nearest node's (or ``m0``, ``h0``), or
-        without ``newton`` the mean of their neighbours' (a frame need not be the conditional's exactly: each cell's
-        mass is the density's ratio to it; the halvings judge the rule)."""
+        parameter's conditional mode and sd) by Newton's steps from the mean of their neighbours' (or ``m0``,
+        ``h0``: the first nodes), or without ``newton`` that mean itself (a frame need not be the conditional's
+        exactly: each cell's mass is the density's ratio to it; the halvings judge the rule)."""
         if d_new.size == 0:
             return
         C, inside = self._quadratic(d_new)
@@ -225,6 +225,9 @@ class _Level:
         self.logmass = np.where(np.isfinite(logmass), logmass, -np.inf)
         with np.errstate(divide="ignore"):
             self.lm = logsumexp(self.logmass, axis=1)                          # log of d0's marginal at the nodes
+        # each cell's log share of its node's mass (-inf at a node without any)
+        self.share = np.full_like(self.logmass, -np.inf)
+        np.subtract(self.logmass, self.lm[:, None], out=self.share, where=np.isfinite(self.lm)[:, None])
         # the d0 cells: log-linear between consecutive nodes
         self.w = np.diff(self.d)
         la, lb = self.lm[:-1], self.lm[1:]
@@ -246,7 +249,7 @@ class _Level:
         """The largest share of a node's mass in the outermost cells of its lattice, as a multiple of the share a
         normal would have there (over nodes with mass; the cells a prior bound cuts off are not an edge)."""
         with np.errstate(invalid="ignore", divide="ignore"):
-            excess = self.logmass - self.lm[:, None] - log_cell_mass(self.a, self.b)
+            excess = self.share - log_cell_mass(self.a, self.b)
         J = self.valid.shape[1]
         first = np.argmax(self.valid, axis=1)
         last = J - 1 - np.argmax(self.valid[:, ::-1], axis=1)
@@ -269,36 +272,42 @@ class _Level:
 
     def u_range(self) -> tuple[float, float]:
         """The lattice's cells (in conditional sds) that carry mass, for the next level's lattice."""
-        with np.errstate(invalid="ignore"):
-            rel = self.logmass - self.lm[:, None]
         weight = self.node_weights()
-        use = (rel > math.log(1e-12)) & (weight[:, None] > 1e-12)
+        use = (self.share > math.log(1e-12)) & (weight[:, None] > 1e-12)
         if not use.any():
             return -RHO_WIDTH, RHO_WIDTH
         return float(np.min(self.a[use])), float(np.max(self.b[use]))
 
     # -- quantiles -------------------------------------------------------------------------------
+    def place(self, c: np.ndarray, f: np.ndarray) -> np.ndarray:
+        """Where (0-1 across the cell) d0's marginal holds the fractions ``f`` of cells ``c`` (arrays): the inverse
+        of the cell's CDF, its log density straight across it."""
+        d = self.slope[c]
+        small = np.abs(d) <= 1e-8
+        with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+            s = np.where(small, f, np.log1p(f * np.expm1(d)) / np.where(small, 1.0, d))
+        return np.clip(s, 0.0, 1.0)
+
     def d0_quantiles(self, q=QUANTILES) -> np.ndarray:
         cum = np.cumsum(self.cell_mass)
-        out = np.empty(len(q))
-        for k, target in enumerate(q):
-            c = int(min(np.searchsorted(cum, target), cum.size - 1))
-            before = cum[c - 1] if c else 0.0
-            f = min(max((target - before) / max(self.cell_mass[c], 1e-300), 0.0), 1.0)
-            d = self.slope[c]
-            s = math.log1p(f * math.expm1(d)) / d if abs(d) > 1e-8 else f
-            out[k] = self.d[c] + s * self.w[c]
-        return out
+        target = np.asarray(q, dtype=float)
+        c = np.minimum(np.searchsorted(cum, target), cum.size - 1)
+        before = np.where(c > 0, cum[c - 1], 0.0)
+        s = self.place(c, np.clip((target - before) / np.maximum(self.cell_mass[c], 1e-300), 0.0, 1.0))
+        return self.d[c] + s * self.w[c]
+
+    def d0_spread(self) -> tuple[float, float]:
+        """The mean and the sd of d0's marginal (its cells at their centres)."""
+        dc = self.d[:-1] + 0.5 * self.w
+        mean = float(self.cell_mass @ dc)
+        return mean, math.sqrt(max(float(self.cell_mass @ (dc - mean) ** 2), 0.0))
 
     def quantiles(self, start: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """The quantiles (P + M + 1, 3) in the order of the names (d0 and the other parameter as the scale-marginal
         names them), the linear variables and the scale, and their sds; ``start``: the coarser level's, where
         Newton's steps start."""
         nodes, sm = self.nodes, self.nodes.sm
-        wn = self.node_weights()
-        with np.errstate(invalid="ignore"):
-            w = wn[:, None] * np.exp(self.logmass - self.lm[:, None])
-        w = np.where(self.valid & np.isfinite(w), w, 0.0)
+        w = np.where(self.valid, self.node_weights()[:, None] * np.exp(self.share), 0.0)
         ii, jj = np.nonzero(w > 0)
         wk = w[ii, jj]
         order = np.argsort(wk)
@@ -312,8 +321,7 @@ class _Level:
         m_off = m_off - uc                                   # the cell's mean from its evaluation point
         q_mode, q_scale = self.m[ii], self.s[ii]
         P = len(sm.names)
-        at = (lambda r: None) if start is None else (lambda r: start[r])
-        qs_q = cell_quantiles(wk, a, b, q_mode, q_scale, start=at(nodes.i_q))
+        qs_q = cell_quantiles(wk, a, b, q_mode, q_scale, start=None if start is None else start[nodes.i_q])
         # the linear variables and the scale: each cell a normal with its conditional moments, shifted and
         # spread by their slope across the cell in the other parameter (central differences along the lattice)
         mean, Q = self.mean, self.Q
@@ -350,8 +358,7 @@ class _Level:
         out[P:-1] = qs_lin
         out[-1] = qs_s[0]
         # the sds: d0's from its cells (centres), the others' from the cells' mixtures
-        dc = self.d[:-1] + 0.5 * self.w
-        sd_d = math.sqrt(max(float(self.cell_mass @ (dc - self.cell_mass @ dc) ** 2), 1e-300))
+        sd_d = max(self.d0_spread()[1], 1e-150)
         x_q = q_mode + q_scale * (uc + m_off)
         mq = float(wk @ x_q)
         sd_q = math.sqrt(max(float(wk @ (q_scale**2 * var + x_q**2)) - mq * mq, 1e-300))
@@ -384,20 +391,12 @@ class _Level:
         linear variables' and the scale's log prior weights: (values, log weights) for the resampling."""
         nodes, sm = self.nodes, self.nodes.sm
         c = rng.choice(self.cell_mass.size, size=n, p=self.cell_mass / self.cell_mass.sum())
-        f = rng.uniform(size=n)
-        d = self.slope[c]
-        small = np.abs(d) <= 1e-8
-        with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
-            s = np.where(small, f, np.log1p(f * np.expm1(d)) / np.where(small, 1.0, d))
-        s = np.clip(s, 0.0, 1.0)
+        s = self.place(c, rng.uniform(size=n))
         d0 = self.d[c] + s * self.w[c]
         # the other parameter from the lattice of the cell's left or right node, as likely as the point is near it
         right = rng.uniform(size=n) < s
         i = np.where(right, c + 1, c)
-        with np.errstate(invalid="ignore"):
-            share = np.exp(self.logmass - self.lm[:, None])
-        share = np.where(np.isfinite(share), share, 0.0)
-        cum = np.cumsum(share[i], axis=1)
+        cum = np.cumsum(np.exp(self.share[i]), axis=1)
         cum /= cum[:, -1:]
         j = np.minimum(np.sum(cum < rng.uniform(size=(n, 1)), axis=1), self.J - 1)
         u = truncated_draw(self.a[i, j], self.b[i, j], rng.uniform(size=n))
@@ -484,9 +483,7 @@ def _run(sm, basins, rng, n_draws, tol, rec):
         level = _Level(nodes, h0, (-RHO_WIDTH, RHO_WIDTH), sel=_every_other(nodes.d.size))
         grow_lo = level.lm[0] > np.max(level.lm) - EDGE_NATS and lo > d_lo
         grow_hi = level.lm[-1] > np.max(level.lm) - EDGE_NATS and hi < d_hi
-        dc = level.d[:-1] + 0.5 * level.w
-        mean = float(level.cell_mass @ dc)
-        spread = math.sqrt(max(float(level.cell_mass @ (dc - mean) ** 2), 0.0))
+        mean, spread = level.d0_spread()
         # no interval wider than 1/CELLS_PER_SD of the marginal's sd as far as it is seen: beyond the first sample
         # (every point in contact) and between sparse samples the density is smooth, but not straight in its log
         # over microns (a cell from -650 nm to the first sample put a noisy curve's quantiles 0.3-0.9 sd off)
@@ -547,13 +544,17 @@ def _run(sm, basins, rng, n_draws, tol, rec):
     return level.draws(DRAW_FACTOR * n_draws, rng)
 
 
-def _capped(base: np.ndarray, cap: float) -> np.ndarray:
-    """The nodes ``base`` with every interval wider than ``cap`` split into equal ones no wider."""
-    parts = np.maximum(np.ceil(np.diff(base) / cap), 1).astype(int)
+def _subdivided(base: np.ndarray, parts: np.ndarray) -> np.ndarray:
+    """The nodes ``base`` with interval i split into ``parts[i]`` equal ones."""
     if np.all(parts == 1):
         return base
     pieces = [base[i] + (base[i + 1] - base[i]) * np.arange(k) / k for i, k in enumerate(parts)]
     return np.concatenate([*pieces, base[-1:]])
+
+
+def _capped(base: np.ndarray, cap: float) -> np.ndarray:
+    """The nodes ``base`` with every interval wider than ``cap`` split into equal ones no wider."""
+    return _subdivided(base, np.maximum(np.ceil(np.diff(base) / cap), 1).astype(int))
 
 
 def _every_other(n: int) -> np.ndarray:
@@ -563,8 +564,4 @@ def _every_other(n: int) -> np.ndarray:
 
 def _split(base: np.ndarray, k: int) -> np.ndarray:
     """The nodes ``base`` with every interval split into ``2^k`` equal ones."""
-    if k == 0:
-        return base
-    t = np.arange(2**k) / 2**k
-    inner = (base[:-1, None] + t[None, :] * np.diff(base)[:, None]).reshape(-1)
-    return np.concatenate([inner, base[-1:]])
+    return _subdivided(base, np.full(base.size - 1, 2**k))

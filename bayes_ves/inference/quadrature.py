@@ -1268,7 +1268,7 @@ def posterior(mpost: MarginalPosterior, starts: list[dict], rng: np.random.Gener
         tried.append(f"{rec['path']}: {out.reason}")
     elif basins and sm.ndim <= GRID_MAX_DIM and sm.nm.rough_contact and "d0" in sm.names:
         # (a fixed contact offset leaves no roughness: the grid below)
-        if sm.ndim == 2 and "d0" in sm.names and sm.nm.quadratic in sm.names:
+        if sm.ndim == 2 and sm.nm.quadratic in sm.names:
             # the grid on the sample depths, where the kinks are (bayes_ves.inference.contact_grid)
             found, why_not = contact_grid(sm, basins, rng, n_draws, quantile_tol, rec)
             out = _finish(Outcome(True, values=found, record=rec) if found is not None else

@@ -128,8 +128,9 @@ class NoiseModel:
     #: Laplace approximation: the Gaussian process's length, whose posterior runs along a ridge with the
     #: amplitude into the curve's span (None: none).
     profiled: ClassVar[str | None] = None
-    #: The contact offset's posterior is rough at a fraction of its sd, so the deterministic path's grid cannot
-    #: converge and is not tried (the profile sampler, whose weights correct the roughness, runs instead).
+    #: The contact offset's posterior is rough at a fraction of its sd, so the deterministic path's grid in whitened
+    #: coordinates cannot converge and is not tried: the contact grid runs where :attr:`quadratic` allows it, the
+    #: profile sampler (whose weights correct the roughness) otherwise.
     rough_contact: ClassVar[bool] = False
     #: A parameter in which the columns' moments (:meth:`moments_reduction`) are a quadratic at a fixed geometry
     #: (AR(1)'s rho): three passes over the curve give them at any value, and a grid over the contact offset and
