@@ -43,7 +43,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy.special import logsumexp
 
 from bayes_ves.inference.cells import (
     QUANTILES,
@@ -53,6 +52,7 @@ from bayes_ves.inference.cells import (
     truncated_draw,
     truncated_moments,
 )
+from bayes_ves.inference.logsum import log_sum_exp
 
 __all__ = ["EDGE_NATS", "MAX_NODES", "PRUNE_MASS", "RHO_STEPS", "RHO_WIDTH", "contact_grid"]
 
@@ -224,7 +224,7 @@ class _Level:
             self.Q[idx_n, idx_j] = aux["Q"]
         self.logmass = np.where(np.isfinite(logmass), logmass, -np.inf)
         with np.errstate(divide="ignore"):
-            self.lm = logsumexp(self.logmass, axis=1)                          # log of d0's marginal at the nodes
+            self.lm = log_sum_exp(self.logmass, axis=1)                          # log of d0's marginal at the nodes
         # each cell's log share of its node's mass (-inf at a node without any)
         self.share = np.full_like(self.logmass, -np.inf)
         np.subtract(self.logmass, self.lm[:, None], out=self.share, where=np.isfinite(self.lm)[:, None])
@@ -238,7 +238,7 @@ class _Level:
             self.cell_logmass = np.where(finite, la + mean_exp + np.log(self.w), -np.inf)
         if not np.any(np.isfinite(self.cell_logmass)):
             raise _Decline("the grid found no posterior mass")
-        self.cell_mass = np.exp(self.cell_logmass - logsumexp(self.cell_logmass))
+        self.cell_mass = np.exp(self.cell_logmass - log_sum_exp(self.cell_logmass))
 
     def edge_nats(self) -> float:
         """How far below the peak of d0's marginal its ends lie (nats; the smaller end)."""

@@ -8,7 +8,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy.special import gammaln, logsumexp
+from scipy.special import gammaln
+
+from bayes_ves.inference.logsum import log_sum_exp
 
 __all__ = ["psis", "psis_ess", "t_draws", "t_logpdf"]
 
@@ -42,7 +44,7 @@ def psis(logw: np.ndarray) -> tuple[np.ndarray, float]:
     slw = np.where(finite, np.asarray(slw, dtype=float), -np.inf)
     if not np.all(slw < np.inf) or np.isnan(slw).any():
         return np.where(finite, x, -np.inf).reshape(shape), math.inf
-    slw = slw - logsumexp(slw)
+    slw = slw - log_sum_exp(slw)
     k = float(k)
     return slw.reshape(shape), (k if math.isfinite(k) else math.inf)
 

@@ -68,7 +68,7 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.special import expit, gammainc, gammaincc, gammaincinv, gammaln, logit, logsumexp
+from scipy.special import expit, gammainc, gammaincc, gammaincinv, gammaln, logit
 
 from bayes_ves.errors import BadNameError, BadValueError, BayesVesError
 from bayes_ves.inference._finite_differences import derivatives, stencil
@@ -82,6 +82,7 @@ from bayes_ves.inference.cells import (
 )
 from bayes_ves.inference.contact_grid import contact_grid
 from bayes_ves.inference.importance import psis_ess, t_logpdf
+from bayes_ves.inference.logsum import log_sum_exp
 from bayes_ves.inference.marginal import (
     NUISANCE,
     Z_MIN,
@@ -306,8 +307,10 @@ class ScaleMarginal:
         x_hi, x_lo = quad / (2.0 * hi * hi), quad / (2.0 * lo * lo)
         # the Gamma(m/2) mass between them, from the tail that keeps the digits
         upper = x_hi > half
-        mass = np.where(upper, gammaincc(half, x_hi) - gammaincc(half, x_lo),
-                        gammainc(half, x_lo) - gammainc(half, x_hi))
+        mass = np.empty(quad.shape)        # each row's own tail only: a function costs 0.3 us at m/2 ~ 1000
+        lower = ~upper
+        mass[upper] = gammaincc(half, x_hi[upper]) - gammaincc(half, x_lo[upper])
+        mass[lower] = gammainc(half, x_lo[lower]) - gammainc(half, x_hi[lower])
         good &= mass > 0
         with np.errstate(divide="ignore", invalid="ignore"):
             logml = -half * np.log(math.pi * quad) - 0.5 * logdet1 - 0.5 * logdet_a + np.log(mass) + self._const
@@ -354,7 +357,7 @@ class ScaleMarginal:
         logs = self._log_exact_of(np.repeat(mean[:, q], EXACT_NODES),
                                   (sj * unit[:, None]).reshape(-1)).reshape(mean.shape[0], EXACT_NODES)
         with np.errstate(divide="ignore"):
-            return logsumexp(logs, axis=1) - math.log(EXACT_NODES)
+            return log_sum_exp(logs, axis=1) - math.log(EXACT_NODES)
 
     def _logh(self, mean, root, s_hat):
         """log h(phi): the linear variables' priors at their conditional means (positive amplitudes at
@@ -869,7 +872,7 @@ def _parent_log_mass(parent: _Grid, j: int, nodes: np.ndarray) -> np.ndarray:
 def _prune_floor(logmass: np.ndarray) -> float:
     """The smallest log mass among the fewest cells of a grid that hold all but :data:`PRUNE_MASS` of its mass."""
     lm = np.sort(logmass[np.isfinite(logmass)])[::-1]
-    cum = np.exp(np.logaddexp.accumulate(lm) - logsumexp(lm))
+    cum = np.exp(np.logaddexp.accumulate(lm) - log_sum_exp(lm))
     return float(lm[min(int(np.searchsorted(cum, 1.0 - PRUNE_MASS)), lm.size - 1)])
 
 
@@ -949,8 +952,8 @@ def _grid(sm: ScaleMarginal, basins: list[_Basin], step: float, width: float, pa
     lp, aux, reused = _evaluate_reusing(sm, z, x, owner, node, step, parent)
     logmass = lp + base
     edge = np.any(np.abs(node) >= width - 1e-9, axis=1)
-    total = logsumexp(logmass) if np.any(np.isfinite(logmass)) else -np.inf
-    edge_mass = float(np.exp(logsumexp(logmass[edge]) - total)) if np.any(np.isfinite(logmass[edge])) else 0.0
+    total = log_sum_exp(logmass) if np.any(np.isfinite(logmass)) else -np.inf
+    edge_mass = float(np.exp(log_sum_exp(logmass[edge]) - total)) if np.any(np.isfinite(logmass[edge])) else 0.0
     g = _Grid(step, width, z, x, owner, logmass, aux, node, a, b, edge_mass=edge_mass, lp=lp, reused=reused)
     # per basin its cells' log mass on the mesh: -inf where a cell of its own was left out or lies outside the box,
     # +inf at another basin's nodes (what a finer grid's pruning judges by)
@@ -965,7 +968,7 @@ def _grid(sm: ScaleMarginal, basins: list[_Basin], step: float, width: float, pa
         # at most the parent cells' mass below the floor (the cells beside a parent above it are kept)
         fin = parent.logmass[np.isfinite(parent.logmass)]
         lost = fin[fin < floor]
-        g.pruned_mass = float(np.exp(logsumexp(lost) - logsumexp(fin))) if lost.size else 0.0
+        g.pruned_mass = float(np.exp(log_sum_exp(lost) - log_sum_exp(fin))) if lost.size else 0.0
     g.jac = _cell_gradients(g, u, P, len(basins))
     return g
 
@@ -1016,7 +1019,7 @@ def _grid_draws(sm: ScaleMarginal, g: _Grid, basins: list[_Basin], n: int, rng: 
     """``n`` draws from the grid: a cell by its mass, a point in it from the basin's normal truncated
     to the cell, the linear variables from the conditional interpolated to that point.  Returns
     (Z (n, P), values, log-weights (n,))."""
-    w = np.exp(g.logmass - logsumexp(g.logmass))
+    w = np.exp(g.logmass - log_sum_exp(g.logmass))
     cells = rng.choice(w.size, size=n, p=w / w.sum())
     zc = g.z[cells]
     zz = truncated_draw(g.a[cells], g.b[cells], rng.uniform(size=zc.shape))
@@ -1040,7 +1043,7 @@ def _grid_quantiles(sm: ScaleMarginal, g: _Grid, basins: list[_Basin],
     the cell; the linear variables' conditional interpolated within it).  ``start`` (P + M + 1, 3): the grid of
     twice the step's quantiles, where Newton's steps start."""
     ok = np.isfinite(g.logmass)
-    w = np.exp(g.logmass[ok] - logsumexp(g.logmass[ok]))
+    w = np.exp(g.logmass[ok] - log_sum_exp(g.logmass[ok]))
     z = g.z[ok]
     m, var = truncated_moments(g.a[ok], g.b[ok])
     m = m - z                                      # the offset of the cell's mean from its evaluation point
@@ -1145,7 +1148,7 @@ _LOG2PI = math.log(2.0 * math.pi)
 
 def _resample(slw: np.ndarray, n: int, rng: np.random.Generator) -> np.ndarray:
     """Systematic resampling: ``n`` indices, in random order."""
-    c = np.cumsum(np.exp(slw - logsumexp(slw)))
+    c = np.cumsum(np.exp(slw - log_sum_exp(slw)))
     c[-1] = 1.0
     idx = np.searchsorted(c, (rng.uniform() + np.arange(n)) / n)
     return rng.permutation(idx)
@@ -1324,7 +1327,7 @@ def quantile_mcse(values: dict, slw: np.ndarray, q=QUANTILES) -> dict[str, list[
     weighted CDF; Hesterberg 1995), ``w`` the normalised Pareto-smoothed weights, the density ``f`` from
     the weighted mass within 0.1 sd of the quantile (the window cut to the draws' range).  Per parameter: the
     errors at ``q``."""
-    w = np.exp(slw - logsumexp(slw))
+    w = np.exp(slw - log_sum_exp(slw))
     live = w > 0                                     # zero-weight rows (outside the box) may hold anything
     out = {}
     for name, a in values.items():
@@ -1476,7 +1479,7 @@ class _Rounds:
                          (self.auxs, aux)):
             store.append(x)
         self.Z, self.lp = np.concatenate(self.Zs), np.concatenate(self.lps)
-        self.lq = logsumexp(np.stack([math.log(m / self.n) + q(self.Z)
+        self.lq = log_sum_exp(np.stack([math.log(m / self.n) + q(self.Z)
                                       for q, m in zip(self.logqs, self.sizes, strict=True)]), axis=0)
         self.slw, self.k, self.ess = _psis(self.lp - self.lq)
         self.history.append({"draws": int(self.Z.shape[0]), "pareto_k": self.k, "importance_ess": self.ess})
@@ -1485,11 +1488,11 @@ class _Rounds:
     def efficiency(self, logq) -> float:
         """The importance efficiency (ESS per draw) a proposal of log density ``logq(Z)`` would have, from the
         weighted draws so far: ``1 / E_p[p / q]``, p the normalised target."""
-        w = np.exp(self.slw - logsumexp(self.slw))
-        logz = logsumexp(self.lp - self.lq) - math.log(self.lp.size)
+        w = np.exp(self.slw - log_sum_exp(self.slw))
+        logz = log_sum_exp(self.lp - self.lq) - math.log(self.lp.size)
         with np.errstate(invalid="ignore"):
             lr = np.where(w > 0, self.lp - logz - logq(self.Z), -np.inf)
-        return float(1.0 / max(np.exp(logsumexp(lr, b=w)), 1.0))
+        return float(1.0 / max(np.exp(log_sum_exp(lr, b=w)), 1.0))
 
     def adapt(self, state, draw, logq, refit, n_prop: int, min_ess: float, max_k: float,
               tune=None) -> tuple[object, int]:
@@ -1704,7 +1707,7 @@ def _refit(g: _Grid, basins: list[_Basin]) -> list[_Basin]:
         if sel.sum() < 3:
             out.append(b)
             continue
-        w = np.exp(g.logmass[sel] - logsumexp(g.logmass[sel]))
+        w = np.exp(g.logmass[sel] - log_sum_exp(g.logmass[sel]))
         L = b.chol
         mu_c = b.mode + (g.z[sel] + m[sel]) @ L.T
         mean = w @ mu_c
@@ -1795,7 +1798,7 @@ def _t_mixture_draw(comps: list[tuple[float, np.ndarray, np.ndarray]], n: int, r
 def _t_mixture_logpdf(comps: list[tuple[float, np.ndarray, np.ndarray]], Z: np.ndarray) -> np.ndarray:
     w = np.array([c[0] for c in comps])
     w = w / w.sum()
-    return logsumexp(np.stack([math.log(wj) + _mvt_logpdf(Z, mu, chol, _T_DOF)
+    return log_sum_exp(np.stack([math.log(wj) + _mvt_logpdf(Z, mu, chol, _T_DOF)
                                for wj, (_, mu, chol) in zip(w, comps, strict=True)]), axis=0)
 
 
@@ -1811,13 +1814,13 @@ def _by_importance(sm, basins, rng, n_draws, min_ess, rec, max_k: float = MAX_K)
     n_prop = max(3 * n_draws, int(2.5 * min_ess))
     logdet = np.array([np.sum(np.log(np.diag(b.chol))) for b in basins])
     logmix = np.array([b.log_post for b in basins]) + logdet
-    mix = np.exp(logmix - logsumexp(logmix))
+    mix = np.exp(logmix - log_sum_exp(logmix))
     scale = 1.2                                     # a little wider than the Laplace normal
     laplace = [(float(m), b.mode, scale * b.chol) for m, b in zip(mix, basins, strict=True)]
     rounds = _Rounds(sm, rec)
 
     def refit(_):
-        w = np.exp(rounds.slw - logsumexp(rounds.slw))
+        w = np.exp(rounds.slw - log_sum_exp(rounds.slw))
         mean = w @ rounds.Z
         d = rounds.Z - mean
         cov = np.einsum("n,ni,nj->ij", w, d, d) / max(1.0 - float(w @ w), 1e-12)
@@ -2177,7 +2180,7 @@ def _by_nested(sm, z_best, rng, n_draws, min_ess, rec, max_k: float = MAX_K) -> 
     rounds = _Rounds(sm, rec)
 
     def refit(st):
-        w = np.exp(rounds.slw - logsumexp(rounds.slw))
+        w = np.exp(rounds.slw - log_sum_exp(rounds.slw))
         Zall = rounds.Z
         j = np.clip(np.searchsorted(v, Zall[:, k], side="right") - 1, 0, v.size - 2)
         hist = np.bincount(j, weights=w, minlength=width.size)
@@ -2201,7 +2204,7 @@ def _by_nested(sm, z_best, rng, n_draws, min_ess, rec, max_k: float = MAX_K) -> 
         a, b = math.log1p(-st["share"]) + cond, math.log(st["share"]) + by_prof
         with np.errstate(invalid="ignore"):
             resp = np.where(np.isfinite(b), np.exp(b - np.logaddexp(a, b)), 0.0)
-        w = np.exp(rounds.slw - logsumexp(rounds.slw))
+        w = np.exp(rounds.slw - log_sum_exp(rounds.slw))
         return {**st, "share": float(np.clip(w @ resp, D0_PROFILE_SHARE_MIN, 1.0 - D0_PROFILE_SHARE_MIN))}
 
     st, _ = rounds.adapt(st, propose, logq, refit, n_prop, min_ess, max_k, tune=tune)

@@ -86,13 +86,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import pandas as pd
-from scipy.special import logsumexp
 
 from bayes_ves import compiled
 from bayes_ves.errors import BadValueError, BayesVesError, BayesVesWarning, ComputationError, NumericalError
 from bayes_ves.inference import engine
 from bayes_ves.inference._finite_differences import derivatives, stencil
 from bayes_ves.inference.importance import psis_ess, t_draws, t_logpdf
+from bayes_ves.inference.logsum import log_sum_exp
 from bayes_ves.models import DEFAULT_MODEL
 from bayes_ves.population import _pool_kernel
 from bayes_ves.population.groups import short_list
@@ -921,7 +921,7 @@ def _psis(logw):
 
 
 def _moments(x, logw):
-    w = np.exp(logw - logsumexp(logw))
+    w = np.exp(logw - log_sum_exp(logw))
     m = w @ x
     d = x - m
     return m, (d * w[:, None]).T @ d
@@ -1116,7 +1116,7 @@ def _summarise(layout, members, labels, gidx, chain, diag, method, min_ess, extr
         ess = float(w.sum() ** 2 / np.sum(w**2))
         mu_s, tau_s, rho_s = layout.split(sub, gi)
         lws = log_normal2(m.samples, mu_s, tau_s, rho_s) - m.log_p0[None, :]
-        ws = np.exp(lws - logsumexp(lws, axis=1, keepdims=True)).mean(axis=0)
+        ws = np.exp(lws - log_sum_exp(lws, axis=1, keepdims=True)).mean(axis=0)
         row = {"group": g, "ess": ess}
         for i, par in enumerate(_PARS):
             own = 10 ** _quant(m.samples[:, i])
