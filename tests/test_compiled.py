@@ -66,3 +66,38 @@ def test_a_kernel_asked_for_by_name_runs_inside_disabled():
     with compiled.disabled():
         fused = gp.loglike(r, v, backend="numba")
     np.testing.assert_allclose(fused, gp.loglike(r, v, backend="celerite2"), rtol=1e-9)
+
+
+@pytest.mark.skipif(not compiled.INSTALLED, reason="numba is not installed: only the numpy path exists")
+def test_both_paths_solve_the_same_gaussian_blocks():
+    """solve_block's fused kernel against its numpy steps, and both against a direct solve: scales ten orders
+    apart (amplitudes and baseline), rows with a zero, a non-finite or an indefinite block, a row passed as bad."""
+    from bayes_ves.inference.marginal import solve_block
+
+    rng = np.random.default_rng(5)
+    W, m = 40, 4
+    X = rng.normal(size=(W, 30, m)) * np.array([1e-6, 1e-5, 1e-4, 1e5])
+    A = np.einsum("wna,wnb->wab", X, X)
+    bvec = np.einsum("wna,wn->wa", X, rng.normal(size=(W, 30)))
+    s = np.einsum("wa,wa->w", bvec, np.linalg.solve(A, bvec[:, :, None])[:, :, 0]) + rng.uniform(1, 2, W)
+    A[3, 1, 1] = 0.0                                   # a zero diagonal
+    A[5, 0, 2] = np.nan                                # a non-finite entry
+    A[7] = -A[7]                                       # not positive definite
+    good = np.ones(W, dtype=bool)
+    good[9] = False
+    fast = solve_block(A, bvec, s, good)
+    with compiled.disabled():
+        slow = solve_block(A, bvec, s, good)
+    bad = [3, 5, 7, 9]
+    np.testing.assert_array_equal(fast[4], np.isin(np.arange(W), bad, invert=True))
+    np.testing.assert_array_equal(slow[4], fast[4])
+    for a, b in zip(fast[:4], slow[:4], strict=True):
+        np.testing.assert_allclose(a, b, rtol=1e-10, atol=0)
+    ok = fast[4]
+    mean, root, quad, logdet_a = (a[ok] for a in fast[:4])
+    np.testing.assert_allclose(mean, np.linalg.solve(A[ok], bvec[ok][:, :, None])[:, :, 0], rtol=1e-8)
+    np.testing.assert_allclose(root @ np.swapaxes(root, 1, 2), np.linalg.inv(A[ok]), rtol=1e-8, atol=0)
+    np.testing.assert_allclose(logdet_a, np.linalg.slogdet(A[ok])[1], rtol=1e-12)
+    np.testing.assert_allclose(quad, s[ok] - np.einsum("wa,wa->w", bvec[ok], mean), rtol=1e-8)
+    assert np.all(fast[1][~ok] == 0) and np.all(fast[0][~ok] == 0)
+    np.testing.assert_array_equal(fast[2][~ok], s[~ok])

@@ -533,6 +533,13 @@ def solve_block(A: np.ndarray, bvec: np.ndarray, s: np.ndarray, good: np.ndarray
     """
     m = A.shape[1]
     good = np.array(good, dtype=bool)
+    if compiled.enabled():
+        # the whole block in one loop (the numpy steps below cost 1 us a row of the contact grid's lattices)
+        w = A.shape[0]
+        mean, root, quad, logdet_a = np.empty((w, m)), np.empty((w, m, m)), np.empty(w), np.empty(w)
+        _kernels.solve_blocks(np.ascontiguousarray(A, dtype=float), np.ascontiguousarray(bvec, dtype=float),
+                              np.ascontiguousarray(s, dtype=float), good, mean, root, quad, logdet_a)
+        return mean, root, quad, logdet_a, good
     # Jacobi scaling: amplitudes [N/m] and the baseline [N] differ by ten orders of magnitude
     dg = np.sqrt(np.abs(np.einsum("wii->wi", A)))
     good &= np.all(dg > 0, axis=1) & np.all(np.isfinite(A), axis=(1, 2))
@@ -540,30 +547,29 @@ def solve_block(A: np.ndarray, bvec: np.ndarray, s: np.ndarray, good: np.ndarray
     As = A / (dg[:, :, None] * dg[:, None, :])
     As[~good] = np.eye(m)
     bs = np.where(good[:, None], bvec / dg, 0.0)
-    if compiled.enabled():
-        w = As.shape[0]
-        linv, u, xs, logdiag = np.zeros((w, m, m)), np.zeros((w, m)), np.zeros((w, m)), np.zeros(w)
-        _kernels.small_cholesky(np.ascontiguousarray(As), np.ascontiguousarray(bs), good, linv, u, xs, logdiag)
-    else:
-        try:
-            L = np.linalg.cholesky(As)
-        except np.linalg.LinAlgError:
-            L = np.empty_like(As)
-            for k in range(As.shape[0]):
-                try:
-                    L[k] = np.linalg.cholesky(As[k])
-                except np.linalg.LinAlgError:
-                    L[k], good[k] = np.eye(m), False
-        u = np.linalg.solve(L, bs[:, :, None])[:, :, 0]              # L⁻¹ b_s
-        xs = np.linalg.solve(np.swapaxes(L, 1, 2), u[:, :, None])[:, :, 0]
-        logdiag = np.sum(np.log(np.einsum("wii->wi", L)), axis=1)
-        linv = np.linalg.inv(L)
+    try:
+        L = np.linalg.cholesky(As)
+    except np.linalg.LinAlgError:
+        L = np.empty_like(As)
+        for k in range(As.shape[0]):
+            try:
+                L[k] = np.linalg.cholesky(As[k])
+            except np.linalg.LinAlgError:
+                L[k], good[k] = np.eye(m), False
+    u = np.linalg.solve(L, bs[:, :, None])[:, :, 0]              # L⁻¹ b_s
+    xs = np.linalg.solve(np.swapaxes(L, 1, 2), u[:, :, None])[:, :, 0]
+    logdiag = np.sum(np.log(np.einsum("wii->wi", L)), axis=1)
+    linv = np.linalg.inv(L)
+    # a row that is not positive definite: as the compiled path (mean and root 0, quad = s)
+    bad = ~good
+    u[bad], xs[bad], logdiag[bad], linv[bad] = 0.0, 0.0, 0.0, 0.0
     mean = xs / dg
     quad = s - np.sum(u * u, axis=1)
     logdet_a = 2.0 * logdiag + 2.0 * np.sum(np.log(dg), axis=1)
     # A⁻¹ = D⁻¹ L⁻ᵀ L⁻¹ D⁻¹  ->  R = D⁻¹ L⁻ᵀ
     root = np.swapaxes(linv, 1, 2) / dg[:, :, None]
     return mean, root, quad, logdet_a, good
+
 
 def to_sample(mpost: MarginalPosterior, start: dict) -> tuple[str, ...]:
     """Amplitudes whose conditional normal at ``start`` reaches a bound of their prior: a conditional

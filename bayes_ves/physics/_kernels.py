@@ -24,7 +24,7 @@ import numpy as np
 
 from bayes_ves.compiled import numba
 
-__all__ = ["basis_moments", "basis_rows", "force_angle_rows", "force_rows", "residual_sums", "small_cholesky",
+__all__ = ["basis_moments", "basis_rows", "force_angle_rows", "force_rows", "residual_sums", "solve_blocks",
            "store5"]
 
 force_rows = None
@@ -32,7 +32,7 @@ basis_rows = None
 force_angle_rows = None
 residual_sums = None
 basis_moments = None
-small_cholesky = None
+solve_blocks = None
 store5 = None
 
 if numba is not None:
@@ -284,19 +284,45 @@ if numba is not None:
     store5 = _store5
 
     @numba.njit(cache=True)
-    def small_cholesky(A, b, ok, Linv, u, x, logdiag):  # pragma: no cover - compiled
-        """Per row of small SPD matrices A (W, m, m): L = chol(A), Linv = L⁻¹, u = L⁻¹ b,
-        x = A⁻¹ b, logdiag = sum log L_ii; ok[w] set False where A is not positive definite."""
-        W, m = b.shape
+    def solve_blocks(A, bvec, s, ok, mean, root, quad, logdet_a):  # pragma: no cover - compiled
+        """Per row the Gaussian block of :func:`bayes_ves.inference.marginal.solve_block`, in one loop: A (W, m, m)
+        Jacobi-scaled by d = sqrt|diag A|, L = chol(A_s), mean = A⁻¹ b, root = D⁻¹ L⁻ᵀ (root rootᵀ = A⁻¹),
+        quad = s - |L⁻¹ b_s|², logdet_a = log|A|.  ``ok[w]`` is set False where A has a zero or non-finite
+        diagonal, a non-finite entry, or is not positive definite; such a row gets mean 0, root 0, quad = s and
+        logdet_a = 2 sum log d (d = 1 where the diagonal was unusable), as the numpy path."""
+        W, m = bvec.shape
         L = np.empty((m, m))
+        Li = np.empty((m, m))
+        d = np.empty(m)
+        u = np.empty(m)
+        x = np.empty(m)
         for w in range(W):
-            if not ok[w]:
+            quad[w] = s[w]
+            for i in range(m):
+                mean[w, i] = 0.0
+                for j in range(m):
+                    root[w, i, j] = 0.0
+            usable = ok[w]
+            for i in range(m):
+                di = math.sqrt(abs(A[w, i, i]))
+                if not di > 0.0:
+                    usable = False
+                for j in range(m):
+                    if not math.isfinite(A[w, i, j]):
+                        usable = False
+                d[i] = di
+            if not usable:
+                ok[w] = False
+                logdet_a[w] = 0.0
                 continue
-            L[:, :] = 0.0
+            logd = 0.0
+            for i in range(m):
+                logd += math.log(d[i])
+            logdet_a[w] = 2.0 * logd
             good = True
             for i in range(m):
                 for j in range(i + 1):
-                    acc = A[w, i, j]
+                    acc = A[w, i, j] / (d[i] * d[j])
                     for k in range(j):
                         acc -= L[i, k] * L[j, k]
                     if i == j:
@@ -312,25 +338,31 @@ if numba is not None:
                 ok[w] = False
                 continue
             ld = 0.0
-            for i in range(m):
+            uu = 0.0
+            for i in range(m):                      # u = L⁻¹ b_s
                 ld += math.log(L[i, i])
-            logdiag[w] = ld
-            for i in range(m):                      # u = L⁻¹ b
-                acc = b[w, i]
+                acc = bvec[w, i] / d[i]
                 for k in range(i):
-                    acc -= L[i, k] * u[w, k]
-                u[w, i] = acc / L[i, i]
-            for i in range(m - 1, -1, -1):          # x = L⁻ᵀ u
-                acc = u[w, i]
+                    acc -= L[i, k] * u[k]
+                u[i] = acc / L[i, i]
+                uu += u[i] * u[i]
+            logdet_a[w] += 2.0 * ld
+            quad[w] = s[w] - uu
+            for i in range(m - 1, -1, -1):          # x = L⁻ᵀ u, mean = x / d
+                acc = u[i]
                 for k in range(i + 1, m):
-                    acc -= L[k, i] * x[w, k]
-                x[w, i] = acc / L[i, i]
-            for c in range(m):                      # Linv = L⁻¹ (lower)
+                    acc -= L[k, i] * x[k]
+                x[i] = acc / L[i, i]
+                mean[w, i] = x[i] / d[i]
+            for c in range(m):                      # L⁻¹ (lower), root[i, c] = L⁻¹[c, i] / d[i]
                 for i in range(m):
                     acc = 1.0 if i == c else 0.0
                     for k in range(i):
-                        acc -= L[i, k] * Linv[w, k, c]
-                    Linv[w, i, c] = acc / L[i, i] if i >= c else 0.0
+                        acc -= L[i, k] * Li[k, c]
+                    Li[i, c] = acc / L[i, i] if i >= c else 0.0
+            for i in range(m):
+                for c in range(m):
+                    root[w, i, c] = Li[c, i] / d[i]
 
     @numba.njit(cache=True)
     def force_angle_rows(depth, shift, invr, a, b, nodes, k, wts, e_min, e_max, kk, off,
