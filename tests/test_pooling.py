@@ -146,20 +146,35 @@ def _fits(n, seed):
     return results
 
 
-def test_two_stage_agrees_with_joint():
-    """Four well-measured vesicles (the joint run then centres T0 and K_A and mixes well).
-
-    With weakly measured K_A and so few vesicles the spread's lower tail is a funnel that
-    emcee explores slowly in the joint mode; the two-stage method has no such problem."""
+def _two_stage_and_joint(joint_steps):
     results = _fits(4, seed=9)
     labels = ["g"] * 4
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", PoolingWarning)
         two = pool(results, labels, seed=1, steps=3000)
-        joint = pool(results, labels, method="joint", seed=2, steps=4000)
+        joint = pool(results, labels, method="joint", seed=2, steps=joint_steps)
     a, b = two.datatree["posterior"], joint.datatree["posterior"]
-    for name in a.data_vars:
-        x, y = np.asarray(a[name]).ravel(), np.asarray(b[name]).ravel()
+    return [(name, np.asarray(a[name]).ravel(), np.asarray(b[name]).ravel()) for name in a.data_vars]
+
+
+def test_two_stage_agrees_with_joint_reduced():
+    """The default suite's version of :func:`test_two_stage_agrees_with_joint`: the joint run at 1500 steps (12000
+    iterations, a third of the full test's 130 s) is not yet converged in its spreads (the group mean of T0's sd
+    0.69 of the two-stage one), so only the centres are held to the full test's 0.15 sd and the spreads to a
+    factor of 1.6 either way (a joint mode that lost a vesicle or a group's spread moves both by more)."""
+    for name, x, y in _two_stage_and_joint(1500):
+        pooled = np.sqrt(0.5 * (x.var() + y.var()))
+        assert abs(x.mean() - y.mean()) < 0.15 * pooled + 0.01, name
+        assert 1 / 1.6 < np.std(x) / np.std(y) < 1.6, name
+
+
+@pytest.mark.slow
+def test_two_stage_agrees_with_joint():
+    """Four well-measured vesicles (the joint run then centres T0 and K_A and mixes well).
+
+    With weakly measured K_A and so few vesicles the spread's lower tail is a funnel that
+    emcee explores slowly in the joint mode; the two-stage method has no such problem."""
+    for name, x, y in _two_stage_and_joint(4000):
         # Monte Carlo error of the difference of means (ESS ~ draws / (2 tau))... plus the two-stage
         # method's importance-sampling error: 0.15 posterior sd is well above both here
         assert abs(x.mean() - y.mean()) < 0.15 * np.sqrt(0.5 * (x.var() + y.var())) + 0.01, name
