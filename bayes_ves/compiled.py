@@ -4,7 +4,8 @@ numba is optional (``pip install bayes_ves[fast]``).  Where it is installed, thr
 hot loops into compiled kernels: the forward model and the exact amplitude integration
 (:mod:`bayes_ves.physics._kernels`), the Gaussian-process likelihood (:mod:`bayes_ves.noise._gp_kernel`)
 and the pooling's per-vesicle terms (:mod:`bayes_ves.population._pool_kernel`); the AR(1) noise draws'
-recursion (:mod:`bayes_ves.noise.ar1`) is one more small loop.  Each has a numpy (or
+recursion (:mod:`bayes_ves.noise.ar1`) and the CDF of the deterministic grids' normal mixtures
+(:mod:`bayes_ves.inference.cells`) are two more small loops.  Each has a numpy (or
 celerite2) path with the same arithmetic, and the two are tested against each other.
 
 Which path runs is decided here, in one place:

@@ -721,11 +721,18 @@ def test_importance_sampler_refits_a_poor_laplace_proposal():
         quadrature.ADAPT_ROUNDS = saved
 
 
-def test_mixture_quantiles_are_the_mixtures_cdf_inverted():
+@pytest.mark.parametrize("path", ["compiled", "numpy"])
+def test_mixture_quantiles_are_the_mixtures_cdf_inverted(path):
     """The grid's quantiles of normal mixtures (Newton's steps inside a bracket) against the CDF inverted by
     halving 90 times: a skewed column, two lumps, a Student-t spread of means (K_A's long tail), a column of
-    means 1e-7 with sds 1e-15 (the scale's units) - each within 1e-6 of its sd."""
+    means 1e-7 with sds 1e-15 (the scale's units) - each within 1e-6 of its sd; on both paths of the mixture's
+    CDF (the compiled one takes a cell 9 sds away whole or not at all)."""
     from scipy.special import ndtr
+
+    from bayes_ves import compiled
+
+    if path == "compiled" and not compiled.INSTALLED:
+        pytest.skip("numba is not installed: only the numpy path exists")
 
     rng = np.random.default_rng(21)
     K = 3000
@@ -734,7 +741,11 @@ def test_mixture_quantiles_are_the_mixtures_cdf_inverted():
     mu = np.column_stack([rng.gamma(2.0, size=K), np.where(rng.uniform(size=K) < 0.3, 4.0, 0.0) + rng.normal(size=K),
                           3.0 * rng.standard_t(2, size=K), 1e-7 + 1e-13 * rng.normal(size=K)])
     sd = np.column_stack([rng.uniform(0.05, 0.3, size=(K, 3)), np.full(K, 1e-15)])
-    got = cells.mixture_quantiles(w, mu, sd)
+    if path == "numpy":
+        with compiled.disabled():
+            got = cells.mixture_quantiles(w, mu, sd)
+    else:
+        got = cells.mixture_quantiles(w, mu, sd)
     lo, hi = np.min(mu - 10 * sd, axis=0)[:, None] + 0 * got, np.max(mu + 10 * sd, axis=0)[:, None] + 0 * got
     target = np.array(cells.QUANTILES)
     for _ in range(90):

@@ -12,6 +12,8 @@ import math
 import numpy as np
 from scipy.special import log_ndtr, ndtr, ndtri
 
+from bayes_ves import compiled
+
 __all__ = ["QUANTILES", "cell_quantiles", "log_cell_mass", "mixture_quantiles", "tail_side", "truncated_draw",
            "truncated_moments"]
 
@@ -77,6 +79,49 @@ def _safe_newton(x: np.ndarray, lo: np.ndarray, hi: np.ndarray, live: np.ndarray
     return live[~done]
 
 
+#: Beyond this many of its sds from a point a cell's normal adds its whole weight (or nothing) to the mixture's CDF
+#: there and nothing to its density (erfc(9 / sqrt 2) = 2e-19 of the cell's weight), without an erfc or an exp.
+_FAR_SD = 9.0
+
+
+def _mixture_cdf_numpy(w, mu, inv, x, col):
+    """The mixture's CDF and density (L,), (L,) at the points ``x`` (L,) of columns ``col`` (L,)."""
+    u = (x[None, :] - mu[:, col]) * inv[:, col]                               # (K, L)
+    cdf = w @ ndtr(u)
+    u *= u
+    u *= -0.5
+    return cdf, w @ (np.exp(u) * inv[:, col]) / math.sqrt(2 * math.pi)
+
+
+_mixture_cdf_compiled = None
+if compiled.numba is not None:
+
+    @compiled.numba.njit(cache=True)
+    def _mixture_cdf_compiled(w, mu, inv, x, col):  # pragma: no cover - compiled
+        """:func:`_mixture_cdf_numpy` in one loop, a cell :data:`_FAR_SD` sds or more from a point taken whole
+        (or not at all) there."""
+        K = w.size
+        L = x.size
+        cdf = np.zeros(L)
+        pdf = np.zeros(L)
+        r2 = 1.0 / math.sqrt(2.0)
+        c2 = 1.0 / math.sqrt(2.0 * math.pi)
+        for l in range(L):
+            c = col[l]
+            xl = x[l]
+            acc, dens = 0.0, 0.0
+            for k in range(K):
+                u = (xl - mu[k, c]) * inv[k, c]
+                if u >= _FAR_SD:
+                    acc += w[k]
+                elif u > -_FAR_SD:
+                    acc += w[k] * 0.5 * math.erfc(-u * r2)
+                    dens += w[k] * math.exp(-0.5 * u * u) * inv[k, c]
+            cdf[l] = acc
+            pdf[l] = dens * c2
+        return cdf, pdf
+
+
 def mixture_quantiles(w: np.ndarray, mu: np.ndarray, sd: np.ndarray, q=QUANTILES,
                        start: np.ndarray | None = None) -> np.ndarray:
     """Quantiles of the normal mixtures sum_c w_c N(mu_cr, sd_cr), one per column r (``w`` (K,) normalised;
@@ -109,14 +154,14 @@ def mixture_quantiles(w: np.ndarray, mu: np.ndarray, sd: np.ndarray, q=QUANTILES
             x[m] = mu[order[min(int(np.searchsorted(cw[:, r], target[m])), K - 1), r], r]
     x = np.clip(x, lo, hi)
     live = np.arange(R * nq)
+    inv = 1.0 / sd
+    if compiled.enabled():
+        kernel = _mixture_cdf_compiled
+        w, mu, inv = (np.ascontiguousarray(a, dtype=float) for a in (w, mu, inv))
+    else:
+        kernel = _mixture_cdf_numpy
     for _ in range(_bisections(hi[::nq] - lo[::nq], total)):
-        c = col[live]
-        inv = 1.0 / sd[:, c]
-        u = (x[live] - mu[:, c]) * inv                                   # (K, live)
-        cdf = w @ ndtr(u)
-        u *= u
-        u *= -0.5
-        pdf = w @ (np.exp(u) * inv) / math.sqrt(2 * math.pi)
+        cdf, pdf = kernel(w, mu, inv, x[live], col[live])
         live = _safe_newton(x, lo, hi, live, cdf - target[live], pdf, tol[live])
         if live.size == 0:
             break
