@@ -291,9 +291,13 @@ class ScaleMarginal:
         lp = np.where(np.isnan(lp), -np.inf, lp)
         inside = np.all((Z >= self.lo) & (Z <= self.hi), axis=1)
         lp[~inside] = -np.inf
-        aux = {"mean": np.zeros((W, M)), "root": np.zeros((W, M, M)), "Q": np.ones(W), "lo": np.ones(W),
-               "hi": np.ones(W), "logh": np.zeros(W), "logdet1": np.zeros(W), "log_prior": lp.copy()}
         ok = np.isfinite(lp)
+        every = bool(ok.all())
+        if every:                           # the rows' own arrays below (no masked copies: the grids' lattices)
+            aux = {"log_prior": lp.copy()}
+        else:
+            aux = {"mean": np.zeros((W, M)), "root": np.zeros((W, M, M)), "Q": np.ones(W), "lo": np.ones(W),
+                   "hi": np.ones(W), "logh": np.zeros(W), "logdet1": np.zeros(W), "log_prior": lp.copy()}
         if not ok.any():
             return lp, aux
         v = self.unit_rows(Z[ok])
@@ -318,10 +322,16 @@ class ScaleMarginal:
         if self.exact_k is not None:
             logh = logh + self._log_exact(mean, root, quad, lo, hi)
         val = np.where(good, logml + logh, -np.inf)
-        lp[ok] += val
         for key, a in (("mean", mean), ("root", root), ("Q", quad), ("lo", lo), ("hi", hi), ("logh", logh),
                        ("logdet1", logdet1)):
-            aux[key][ok] = a
+            if every:
+                aux[key] = a if np.ndim(a) and len(a) == W else np.full(W, a)
+            else:
+                aux[key][ok] = a
+        if every:
+            lp += val
+        else:
+            lp[ok] += val
         if np.isnan(lp).any():
             raise BadValueError(f"the scale-marginal posterior is NaN at {Z[np.isnan(lp)][0]}: a bug, please report it")
         return lp, aux

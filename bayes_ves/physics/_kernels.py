@@ -315,10 +315,17 @@ if numba is not None:
                 ok[w] = False
                 logdet_a[w] = 0.0
                 continue
-            logd = 0.0
+            pd = 1.0
             for i in range(m):
-                logd += math.log(d[i])
-            logdet_a[w] = 2.0 * logd
+                pd *= d[i]
+            # one logarithm a row where the product is a normal float (a log costs as much as the Cholesky)
+            if pd > 1e-300 and pd < 1e300:
+                logdet_a[w] = 2.0 * math.log(pd)
+            else:
+                logd = 0.0
+                for i in range(m):
+                    logd += math.log(d[i])
+                logdet_a[w] = 2.0 * logd
             good = True
             for i in range(m):
                 for j in range(i + 1):
@@ -337,16 +344,20 @@ if numba is not None:
             if not good:
                 ok[w] = False
                 continue
-            ld = 0.0
+            pl = 1.0
             uu = 0.0
             for i in range(m):                      # u = L⁻¹ b_s
-                ld += math.log(L[i, i])
+                pl *= L[i, i]
                 acc = bvec[w, i] / d[i]
                 for k in range(i):
                     acc -= L[i, k] * u[k]
                 u[i] = acc / L[i, i]
                 uu += u[i] * u[i]
-            logdet_a[w] += 2.0 * ld
+            if pl > 1e-300 and pl < 1e300:
+                logdet_a[w] += 2.0 * math.log(pl)
+            else:
+                for i in range(m):
+                    logdet_a[w] += 2.0 * math.log(L[i, i])
             quad[w] = s[w] - uu
             for i in range(m - 1, -1, -1):          # x = L⁻ᵀ u, mean = x / d
                 acc = u[i]
