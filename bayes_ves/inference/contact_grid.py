@@ -224,7 +224,7 @@ class _Level:
             self.Q[idx_n, idx_j] = aux["Q"]
         self.logmass = np.where(np.isfinite(logmass), logmass, -np.inf)
         with np.errstate(divide="ignore"):
-            self.lm = log_sum_exp(self.logmass, axis=1)                          # log of d0's marginal at the nodes
+            self.lm = log_sum_exp(self.logmass, axis=1)                        # log of d0's marginal at the nodes
         # each cell's log share of its node's mass (-inf at a node without any)
         self.share = np.full_like(self.logmass, -np.inf)
         np.subtract(self.logmass, self.lm[:, None], out=self.share, where=np.isfinite(self.lm)[:, None])

@@ -322,15 +322,13 @@ class ScaleMarginal:
         if self.exact_k is not None:
             logh = logh + self._log_exact(mean, root, quad, lo, hi)
         val = np.where(good, logml + logh, -np.inf)
-        for key, a in (("mean", mean), ("root", root), ("Q", quad), ("lo", lo), ("hi", hi), ("logh", logh),
-                       ("logdet1", logdet1)):
-            if every:
-                aux[key] = a if np.ndim(a) and len(a) == W else np.full(W, a)
-            else:
-                aux[key][ok] = a
+        rows = {"mean": mean, "root": root, "Q": quad, "lo": lo, "hi": hi, "logh": logh, "logdet1": logdet1}
         if every:
+            aux.update(rows)
             lp += val
         else:
+            for key, a in rows.items():
+                aux[key][ok] = a
             lp[ok] += val
         if np.isnan(lp).any():
             raise BadValueError(f"the scale-marginal posterior is NaN at {Z[np.isnan(lp)][0]}: a bug, please report it")
@@ -1490,7 +1488,7 @@ class _Rounds:
             store.append(x)
         self.Z, self.lp = np.concatenate(self.Zs), np.concatenate(self.lps)
         self.lq = log_sum_exp(np.stack([math.log(m / self.n) + q(self.Z)
-                                      for q, m in zip(self.logqs, self.sizes, strict=True)]), axis=0)
+                                        for q, m in zip(self.logqs, self.sizes, strict=True)]), axis=0)
         self.slw, self.k, self.ess = _psis(self.lp - self.lq)
         self.history.append({"draws": int(self.Z.shape[0]), "pareto_k": self.k, "importance_ess": self.ess})
         return lpz, aux
@@ -1809,7 +1807,7 @@ def _t_mixture_logpdf(comps: list[tuple[float, np.ndarray, np.ndarray]], Z: np.n
     w = np.array([c[0] for c in comps])
     w = w / w.sum()
     return log_sum_exp(np.stack([math.log(wj) + _mvt_logpdf(Z, mu, chol, _T_DOF)
-                               for wj, (_, mu, chol) in zip(w, comps, strict=True)]), axis=0)
+                                 for wj, (_, mu, chol) in zip(w, comps, strict=True)]), axis=0)
 
 
 def _by_importance(sm, basins, rng, n_draws, min_ess, rec, max_k: float = MAX_K) -> Outcome:
