@@ -116,14 +116,13 @@ def scan_marginal(mpost, start: dict, *, radii: bool = True) -> tuple[dict, dict
     rp = pri.get("radius")
     radii = (np.geomspace(rp.lo, rp.hi, 25) if radii and "radius" in sampled and math.isfinite(rp.lo) and rp.lo > 0
              and math.isfinite(rp.hi) else np.array([start.get("radius", math.nan)]))
-    rows = []
-    for d in d0s:
-        for r in radii:
-            node = {**start, "d0": float(d)}
-            if "radius" in start:
-                node["radius"] = float(r)
-            rows.append(mpost.pack(node))
-    lp = mpost(np.array(rows)).reshape(d0s.size, radii.size)
+    # the nodes d0-major, radius-minor, the other parameters at the start (each packed on its own)
+    nodes = {name: np.full(d0s.size * radii.size, float(v)) for name, v in start.items() if np.ndim(v) == 0}
+    nodes["d0"] = np.repeat(d0s, radii.size)
+    if "radius" in start:
+        nodes["radius"] = np.tile(radii, d0s.size)
+    rows = np.column_stack([p.sampling(nodes[p.name]) for p in mpost.params])
+    lp = mpost(rows).reshape(d0s.size, radii.size)
     x0 = mpost.pack(start)
     lp0 = float(mpost(x0[None, :])[0])
     rec = {"nodes": [int(d0s.size), int(radii.size)], "start_log_post": lp0}
