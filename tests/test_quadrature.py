@@ -402,14 +402,16 @@ def test_grid_cells_cut_by_the_prior_box_follow_the_posterior_to_its_bound():
     """A cell the box's bound crosses keeps the part inside (evaluated at that part's centre): the grid's mass
     and quantiles of a normal cut by the bound converge at once.  Cells counted whole or not at all (by their
     centres) erred by O(step): x1's 95 % quantile 0.20 sd off at step 1, 0.02 at 1/4, 0.01 at 1/8 - an
-    unmeasured radius's grid never met the 1 % rule."""
+    unmeasured radius's grid never met the 1 % rule.  (The cut cells' own error at step 1 is about 0.02 sd in x1's
+    95 % quantile: the bound is slanted in z, the cut level within a cell is that at its centre.  One normal a cell
+    showed 0.017, half of it cancelled by that normal's own error; sub-cells show 0.021, three a side 0.023.)"""
     t = _TruncatedNormal()
     basin = quadrature._Basin(np.zeros(2), 0.0, np.array([[1.0, t.r], [t.r, 1.0]]))
     pc = stats.norm.cdf(t.c)
     exact1 = stats.norm.ppf(np.array([0.05, 0.5, 0.95]) * pc)
     draws = stats.multivariate_normal([0, 0], [[1, t.r], [t.r, 1]]).rvs(400000, random_state=1)
     exact0 = np.quantile(draws[draws[:, 1] <= t.c, 0], [0.05, 0.5, 0.95])      # x0's: +-0.005
-    for step, tol1 in ((1.0, 0.02), (0.5, 0.003), (0.25, 0.001)):
+    for step, tol1 in ((1.0, 0.03), (0.5, 0.003), (0.25, 0.001)):
         g = quadrature._grid(t, [basin], step, 7.0)
         qs, _ = quadrature._grid_quantiles(t, g, [basin])
         # the cells' masses are in the frame's coordinates (dx = |L| dz) of exp(lp), lp unnormalised by 2 pi |L|

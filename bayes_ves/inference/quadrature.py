@@ -130,6 +130,16 @@ GRID_GAIN = 6.0
 #: unmeasured it cut the cells of the step 1/8 from 21000 to 6000 and left every quantile change of the halvings
 #: the same to 1e-4 sd.
 PRUNE_MASS = 1e-6
+#: The grid's quantiles take each cell as this many sub-cells along every axis, each a normal with its exact
+#: first two moments: the cell's own distribution (the basin's normal truncated to the cell, the linear variables
+#: interpolated across it) is the same, but one normal a cell misplaces the quantiles of every parameter but the
+#: first (whose cells' CDFs are exact) by O(step²).
+QUANTILE_SPLIT = 2
+#: The basins' frames are refitted to the grid's own moments at step 1 a second time where the first refit moved
+#: one by this much (:func:`_frame_change`: 0.4 sd, or a sd by a factor 1.5) - its moments were then taken in a poor
+#: frame.  On the equivalence curves and the bench's the first refit moved them by 0.06-0.47 sd and factors of
+#: 0.87-1.65, the second by at most 0.01 sd and 5 %.
+REFIT_AGAIN = 0.4
 _T_DOF = 4.0
 #: Nodes of the scale's conditional over which an exact amplitude's prior is averaged.
 EXACT_NODES = 8
@@ -833,7 +843,7 @@ class _Grid:
     pruned_mass: float = 0.0  # at most this share of the mass lies in cells left out (``_grid``'s ``parent``)
     lattice: list = field(default_factory=list)   # per basin (n,) * P: log mass on the mesh (``_parent_log_mass``)
     lp: np.ndarray | None = None   # (K,) the scale-marginal log density at ``x`` (what a halved grid reuses)
-    reused: int = 0                # cells whose evaluation was taken from the grid of twice the step
+    reused: int = 0                # cells whose evaluation was taken from an earlier grid (``_grid``)
 
 
 def _box_cut(mode: np.ndarray, L: np.ndarray, lo: np.ndarray, hi: np.ndarray, mesh: np.ndarray, step: float):
@@ -894,42 +904,56 @@ def _lattice_keys(owner: np.ndarray, node: np.ndarray, step: float) -> np.ndarra
 
 
 def _evaluate_reusing(sm: ScaleMarginal, z: np.ndarray, x: np.ndarray, owner: np.ndarray, node: np.ndarray,
-                      step: float, parent: _Grid | None) -> tuple[np.ndarray, dict, int]:
-    """:meth:`ScaleMarginal.evaluate` at the cells' points ``x`` (K, P), taking from ``parent`` (the grid of twice
-    the step, the same basins and frames) the rows evaluated at the very same point: the halved mesh holds the
-    coarser one's nodes, so 1/2^P of its cells lie where the parent's did (a cell the prior box cuts is
-    evaluated at its own cut centre, and is taken only where that centre is the parent's, bit for bit).
-    ``x`` of the taken rows is set to the parent's (the same point, the same bits).  Returns the log density
-    (K,), the rows' ``aux`` and the number of rows taken."""
-    if parent is None or parent.lp is None or x.shape[0] == 0:
+                      step: float, sources: tuple[_Grid | None, ...]) -> tuple[np.ndarray, dict, int]:
+    """:meth:`ScaleMarginal.evaluate` at the cells' points ``x`` (K, P), taking from ``sources`` (grids of the
+    same basins and frames: the grid of twice the step, and one of this step over a narrower width) the rows
+    evaluated at the very same point: the halved mesh holds the coarser one's nodes, so 1/2^P of its cells lie
+    where the parent's did, and a widened grid holds all the narrower one's (a cell the prior box cuts is
+    evaluated at its own cut centre, and is taken only where that centre is the source's, bit for bit).  ``x`` of
+    the taken rows is set to the source's (the same point, the same bits).  Returns the log density (K,), the
+    rows' ``aux`` and the number of rows taken."""
+    K = x.shape[0]
+    left = np.arange(K)
+    taken = []
+    for src in sources:
+        if src is None or src.lp is None or left.size == 0:
+            continue
+        mine = _lattice_keys(owner[left], node[left], step)
+        theirs = _lattice_keys(src.owner, src.node, step)
+        order = np.argsort(theirs, kind="stable")
+        pos = np.minimum(np.searchsorted(theirs[order], mine), order.size - 1)
+        at = order[pos]
+        same = (theirs[at] == mine) & np.all(src.z[at] == z[left], axis=1)
+        if same.any():
+            taken.append((left[same], src, at[same]))
+            left = left[~same]
+    if not taken:
         return (*sm.evaluate(x), 0)
-    mine = _lattice_keys(owner, node, step)
-    theirs = _lattice_keys(parent.owner, parent.node, step)
-    order = np.argsort(theirs, kind="stable")
-    pos = np.minimum(np.searchsorted(theirs[order], mine), order.size - 1)
-    src = order[pos]
-    same = (theirs[src] == mine) & np.all(parent.z[src] == z, axis=1)
-    if not same.any():
-        return (*sm.evaluate(x), 0)
-    fresh = np.flatnonzero(~same)
-    lp_new, aux_new = sm.evaluate(x[fresh])
-    taken = src[same]
-    lp = np.empty(x.shape[0])
-    lp[fresh], lp[same] = lp_new, parent.lp[taken]
+    lp = np.empty(K)
+    parts = []
+    if left.size:
+        lp[left], aux_new = sm.evaluate(x[left])
+        parts.append((left, aux_new))
+    for rows, src, at in taken:
+        lp[rows] = src.lp[at]
+        parts.append((rows, {key: val[at] for key, val in src.aux.items()}))
+        x[rows] = src.x[at]
     aux = {}
-    for key, val in aux_new.items():
-        full = np.empty((x.shape[0], *val.shape[1:]), dtype=val.dtype)
-        full[fresh], full[same] = val, parent.aux[key][taken]
+    for key, val in parts[0][1].items():
+        full = np.empty((K, *val.shape[1:]), dtype=val.dtype)
+        for rows, part in parts:
+            full[rows] = part[key]
         aux[key] = full
-    x[same] = parent.x[taken]
-    return lp, aux, int(taken.size)
+    return lp, aux, K - int(left.size)
 
 
-def _grid(sm: ScaleMarginal, basins: list[_Basin], step: float, width: float, parent: _Grid | None = None) -> _Grid:
+def _grid(sm: ScaleMarginal, basins: list[_Basin], step: float, width: float, parent: _Grid | None = None,
+          narrower: _Grid | None = None) -> _Grid:
     """The cells of ``step`` (in each basin's whitened sd) over ``± width`` around each basin, cut to the prior
     box, evaluated.  With ``parent`` (the grid of twice the step) only the cells beside the parent cells that hold
     all but :data:`PRUNE_MASS` of its mass are evaluated (:func:`_prune_floor`); the mass left out is at most that of
-    the other parent cells (``pruned_mass``, of the total)."""
+    the other parent cells (``pruned_mass``, of the total).  The cells evaluated in ``parent`` or in ``narrower``
+    (this step's grid over a smaller width, widened because its edge held mass) are taken from them."""
     P = sm.ndim
     u = np.arange(-width, width + 1e-9, step)
     mesh = np.stack(np.meshgrid(*([u] * P), indexing="ij"), axis=-1).reshape(-1, P)
@@ -957,7 +981,7 @@ def _grid(sm: ScaleMarginal, basins: list[_Basin], step: float, width: float, pa
             parts[key].append(val)
     z, x, owner, base, node, a, b = (np.concatenate(parts[key]) for key in ("z", "x", "owner", "base", "node",
                                                                           "a", "b"))
-    lp, aux, reused = _evaluate_reusing(sm, z, x, owner, node, step, parent)
+    lp, aux, reused = _evaluate_reusing(sm, z, x, owner, node, step, (parent, narrower))
     logmass = lp + base
     edge = np.any(np.abs(node) >= width - 1e-9, axis=1)
     total = log_sum_exp(logmass) if np.any(np.isfinite(logmass)) else -np.inf
@@ -1043,18 +1067,38 @@ def _grid_draws(sm: ScaleMarginal, g: _Grid, basins: list[_Basin], n: int, rng: 
     return Z, v, logw
 
 
+def _sub_cells(a: np.ndarray, b: np.ndarray, split: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Each cell ``[a, b]`` (K, P) cut into ``split`` equal parts along every axis: the sub-cells' bounds
+    (K split^P, P), the cell each comes from (K split^P,) and its share of the cell's normal mass."""
+    K, P = a.shape
+    frac = np.arange(split + 1) / split
+    edges = a[:, :, None] + (b - a)[:, :, None] * frac                # (K, P, split + 1)
+    lo, hi = edges[..., :-1], edges[..., 1:]
+    log_share = log_cell_mass(lo, hi) - log_cell_mass(a, b)[..., None]  # (K, P, split)
+    pick = np.stack(np.meshgrid(*([np.arange(split)] * P), indexing="ij"), axis=-1).reshape(-1, P)   # (S, P)
+    axes = np.arange(P)
+    sa, sb = lo[:, axes, pick], hi[:, axes, pick]                       # (K, S, P)
+    share = np.exp(np.sum(log_share[:, axes, pick], axis=2))
+    src = np.repeat(np.arange(K), pick.shape[0])
+    return sa.reshape(-1, P), sb.reshape(-1, P), src, share.reshape(-1)
+
+
 def _grid_quantiles(sm: ScaleMarginal, g: _Grid, basins: list[_Basin],
                     start: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """The reported quantiles (5, 50, 95 %) of every parameter of the grid's distribution: rows of
     (P + M + 1, 3) for phi, the linear variables and the scale, and their sds.  Computed, not drawn:
-    each cell is the normal with the cell's exact first two moments (the basin's normal truncated to
-    the cell; the linear variables' conditional interpolated within it).  ``start`` (P + M + 1, 3): the grid of
-    twice the step's quantiles, where Newton's steps start."""
-    ok = np.isfinite(g.logmass)
-    w = np.exp(g.logmass[ok] - log_sum_exp(g.logmass[ok]))
+    each of :data:`QUANTILE_SPLIT`^P sub-cells of a cell is the normal with its exact first two moments (the
+    basin's normal truncated to the sub-cell; the linear variables' conditional interpolated within it), and the
+    first parameter's quantiles are those of the cells' exact CDFs.  ``start`` (P + M + 1, 3): the grid of twice
+    the step's quantiles, where Newton's steps start."""
+    cells = np.flatnonzero(np.isfinite(g.logmass))
+    w_cell = np.exp(g.logmass[cells] - log_sum_exp(g.logmass[cells]))
+    a_s, b_s, src, share = _sub_cells(g.a[cells], g.b[cells], QUANTILE_SPLIT)
+    w = w_cell[src] * share
+    ok = cells[src]                                # a sub-cell takes its cell's evaluation point and interpolants
     z = g.z[ok]
-    m, var = truncated_moments(g.a[ok], g.b[ok])
-    m = m - z                                      # the offset of the cell's mean from its evaluation point
+    m, var = truncated_moments(a_s, b_s)
+    m = m - z                                      # the offset of the sub-cell's mean from its evaluation point
     chol = np.stack([b.chol for b in basins])[g.owner[ok]]          # (K, P, P)
     modes = np.stack([b.mode for b in basins])[g.owner[ok]]
     mus = [modes + np.einsum("kij,kj->ki", chol, z + m)]
@@ -1077,8 +1121,10 @@ def _grid_quantiles(sm: ScaleMarginal, g: _Grid, basins: list[_Basin],
     # the first parameter depends on the first whitened coordinate alone (the frames are lower-triangular
     # Cholesky factors): the cells' exact CDFs there (a normal per cell errs by O(step) in its quantiles,
     # which for d0 - nearly one cell wide along that axis - kept a 2-d grid from converging)
-    qs[0] = cell_quantiles(w, g.a[ok, 0], g.b[ok, 0], modes[:, 0], chol[:, 0, 0],
-                            start=None if start is None else start[0])
+    own = g.owner[cells]
+    mode0, scale0 = (np.array([b.mode[0] for b in basins])[own], np.array([b.chol[0, 0] for b in basins])[own])
+    qs[0] = cell_quantiles(w_cell, g.a[cells, 0], g.b[cells, 0], mode0, scale0,
+                           start=None if start is None else start[0])
     mean = w @ mu
     total_sd = np.sqrt(w @ (sd**2 + mu**2) - mean**2)
     return qs, total_sd
@@ -1731,15 +1777,29 @@ def _refit(g: _Grid, basins: list[_Basin]) -> list[_Basin]:
     return out
 
 
+def _frame_change(old: list[_Basin], new: list[_Basin]) -> float:
+    """How far the frames moved: the largest shift of a basin's centre in its old frame's sd, or log of the
+    factor by which a sd of the new frame's normal differs from the old's."""
+    worst = 0.0
+    for a, b in zip(old, new, strict=True):
+        Li = np.linalg.inv(a.chol)
+        ratio = np.linalg.eigvalsh(Li @ b.cov @ Li.T)
+        worst = max(worst, float(np.max(np.abs(Li @ (b.mode - a.mode)))), float(np.max(np.abs(0.5 * np.log(ratio)))))
+    return worst
+
+
 def _by_grid(sm, basins, rng, n_draws, tol, rec) -> Outcome:
     rec["path"] = "grid"
     width = 6.0
-    for _ in range(2):                     # the frames from the grid's own moments, twice at h = 1
+    for refits in range(1, 3):            # the frames from the grid's own moments at h = 1, again if they moved far
         g = _grid(sm, basins, 1.0, 8.0)
         rec["evaluations"] += int(g.x.shape[0])
         if not np.any(np.isfinite(g.logmass)):
             return Outcome(False, "the grid found no posterior mass", record=rec)
-        basins = _refit(g, basins)
+        basins, moved = _refit(g, basins), basins
+        rec["frame_refits"] = refits
+        if _frame_change(moved, basins) < REFIT_AGAIN:
+            break
     prev, stopped = None, ""
     history = []
     # two dimensions: a third and a fourth halving where the radius is unmeasured (its tail against its prior's
@@ -1749,12 +1809,14 @@ def _by_grid(sm, basins, rng, n_draws, tol, rec) -> Outcome:
     steps = _STEPS[:4 if sm.ndim == 1 else 5 if sm.radius_unmeasured else 3]
     parent = None
     for i, step in enumerate(steps):
+        narrower = None
         for _ in range(4):
-            g = _grid(sm, basins, step, width, parent)
+            g = _grid(sm, basins, step, width, parent, narrower)
             rec["evaluations"] += int(g.x.shape[0]) - g.reused
             if g.edge_mass < 1e-6 or width > 20:
                 break
             width *= 1.5
+            narrower = g
         if not np.any(np.isfinite(g.logmass)):
             return Outcome(False, "the grid found no posterior mass", record=rec)
         q, sd = _grid_quantiles(sm, g, basins, start=prev)         # from the coarser grid's: fewer Newton passes
