@@ -398,6 +398,48 @@ class _TruncatedNormal:
         return np.where(x1 <= self.c, lp, -np.inf), aux
 
 
+def test_sub_cells_are_the_cell_cut_into_parts_of_its_own_normal_mass():
+    """The sub-cells of a cell tile it, their shares are each part's exact share of the normal's mass in the cell,
+    and their normals' mixture has the cell's own truncated first two moments (the law of total variance)."""
+    rng = np.random.default_rng(5)
+    a = rng.uniform(-4.0, 2.0, size=(40, 2))
+    b = a + rng.uniform(0.05, 2.5, size=(40, 2))
+    a[0, 1], b[0, 1] = 6.0, 7.5                        # far in the tail, where the shares are ratios of tiny masses
+    for split in (2, 3):
+        sa, sb, src, share = quadrature._sub_cells(a, b, split)
+        assert sa.shape == (40 * split**2, 2) and np.array_equal(np.bincount(src), np.full(40, split**2))
+        np.testing.assert_allclose(np.bincount(src, share), 1.0, rtol=1e-12)
+        exact = np.exp(cells.log_cell_mass(sa, sb) - cells.log_cell_mass(a, b)[src])
+        np.testing.assert_allclose(share, np.prod(exact, axis=1), rtol=1e-10)
+        # each sub-cell's box lies inside its cell, and their volumes add up to the cell's
+        assert np.all(sa >= a[src] - 1e-15) and np.all(sb <= b[src] + 1e-15)
+        np.testing.assert_allclose(np.bincount(src, np.prod(sb - sa, axis=1)), np.prod(b - a, axis=1), rtol=1e-12)
+        m, v = cells.truncated_moments(sa, sb)
+        m_cell, v_cell = cells.truncated_moments(a, b)
+        mean = np.stack([np.bincount(src, share * m[:, k]) for k in range(2)], axis=1)
+        second = np.stack([np.bincount(src, share * (v[:, k] + m[:, k] ** 2)) for k in range(2)], axis=1)
+        np.testing.assert_allclose(mean, m_cell, rtol=1e-9, atol=1e-12)
+        np.testing.assert_allclose(second - mean**2, v_cell, rtol=1e-7, atol=1e-14)
+
+
+def test_frame_change_is_the_shift_in_the_old_sd_or_the_log_sd_ratio():
+    """What decides a second refit of the grid's frames: a basin's centre moved by so many of its old sd (along
+    the worst whitened axis), or a sd of the new normal grown or shrunk by a factor exp(change)."""
+    cov = np.array([[4.0, 1.2], [1.2, 1.0]])
+    old = [quadrature._Basin(np.zeros(2), 0.0, cov)]
+    assert quadrature._frame_change(old, [quadrature._Basin(np.zeros(2), 0.0, cov)]) == pytest.approx(0.0, abs=1e-12)
+    shift = old[0].chol @ np.array([0.3, -0.7])
+    assert quadrature._frame_change(old, [quadrature._Basin(shift, 0.0, cov)]) == pytest.approx(0.7, rel=1e-9)
+    for factor in (1.6, 1 / 1.6):
+        wider = [quadrature._Basin(np.zeros(2), 0.0, cov * factor**2)]
+        assert quadrature._frame_change(old, wider) == pytest.approx(math.log(1.6), rel=1e-9)
+    # two basins: the worst of them
+    two = [*old, quadrature._Basin(np.ones(2), 0.0, cov)]
+    moved = [old[0], quadrature._Basin(np.ones(2) + old[0].chol @ np.array([0.0, 0.5]), 0.0, cov)]
+    assert quadrature._frame_change(two, moved) == pytest.approx(0.5, rel=1e-9)
+    assert quadrature._frame_change(old, [quadrature._Basin(shift, 0.0, cov)]) > quadrature.REFIT_AGAIN
+
+
 def test_grid_cells_cut_by_the_prior_box_follow_the_posterior_to_its_bound():
     """A cell the box's bound crosses keeps the part inside (evaluated at that part's centre): the grid's mass
     and quantiles of a normal cut by the bound converge at once.  Cells counted whole or not at all (by their

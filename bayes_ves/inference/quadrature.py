@@ -27,13 +27,16 @@ half-angle), has 1-5 dimensions:
 
 * **1-2 dimensions: a grid.** Around each basin (Newton on finite-difference derivatives from
   every start the start scan found; basins closer than 3 sd merged) the grid is uniform in the
-  basin's whitened coordinates ``z`` (Laplace covariance ``L Lᵀ``), cells of width ``h`` over
+  basin's whitened coordinates ``z`` (Laplace covariance ``L Lᵀ``, refitted to a grid of step 1's own
+  moments - a second time where the first refit moved it far, :data:`REFIT_AGAIN`), cells of width ``h`` over
   ``|z| <= 6`` (widened while the edge cells carry mass).  Each cell's mass is the ratio of the
   posterior to the Laplace normal at its centre times the normal's mass of the cell, so the rule is
   exact for a normal posterior; a node belongs to the basin nearest in that basin's metric.  The
   step is halved (``h`` = 1, 1/2, 1/4, 1/8, 1/16) until halving it moves every reported quantile (5, 50,
   95 % of every parameter, the amplitudes and the noise scale included) by less than
-  :data:`QUANTILE_TOL` of its sd; that change is recorded as the grid's error estimate.  When only
+  :data:`QUANTILE_TOL` of its sd; that change is recorded as the grid's error estimate.  The quantiles are
+  computed, not drawn: the contact offset's from the cells' exact CDFs, the others' from a normal per sub-cell
+  (:data:`QUANTILE_SPLIT` a side) with its exact first two moments.  When only
   the last halving is left and the change would have to shrink more than :data:`GRID_GAIN`-fold in
   it, the grid stops (it would fail) and the next path runs.  A cell that a bound of the prior box crosses
   keeps the part inside, evaluated at its centre (:func:`_box_cut`): a posterior that reaches its bound - an
