@@ -206,3 +206,24 @@ def test_sphere_larger_than_the_vesicle_is_warned():
     assert [w for w in r.warnings if "larger than the vesicle" in w and "--sphere" in w]
     ok = _fit(c, indenter=bv.Sphere(2e-6), radius=10e-6, seed=1, max_steps=300)
     assert not [w for w in ok.warnings if "larger than the vesicle" in w]
+
+
+def test_the_drift_check_scans_the_fits_own_basis_only_where_it_is_this_curves():
+    """tilt_gain takes the fit's contact basis (the signal checks'; a 241-offset pass over the curve saved) and
+    gives the same gain as with one of its own; a basis of other data or other depths is not taken."""
+    from bayes_ves.inference.checks import tilt_gain
+    from bayes_ves.inference.config import ModelSpec
+    from bayes_ves.inference.linear import contact_basis
+    from bayes_ves.inference.sampling import posterior_for
+
+    c = demo_curve()
+    drifted = _with(c, c.force + 200.0 * PER_UM * (c.depth - c.depth.min()))
+    lpost = posterior_for(drifted, ModelSpec(noise="gaussian", tilt=False))
+    own = tilt_gain(lpost)
+    assert own > 25
+    fm, pri = lpost.force_model, lpost.priors
+    basis = contact_basis(fm, pri, lpost.curve.depth, lpost.curve.force)
+    assert tilt_gain(lpost, basis) == pytest.approx(own, rel=1e-9)
+    # another curve's basis (the clean one: no drift) or another depth axis: the check builds its own
+    for other in (contact_basis(fm, pri, c.depth, c.force), contact_basis(fm, pri, c.depth * 0.999, drifted.force)):
+        assert tilt_gain(lpost, other) == pytest.approx(own, rel=1e-9)

@@ -165,12 +165,13 @@ def _inflation(r: np.ndarray) -> float:
     return math.sqrt(max(tau, 1.0))
 
 
-def tilt_gain(lpost) -> float:
+def tilt_gain(lpost, basis=None) -> float:
     """How much a baseline tilt would improve the least-squares fit of ``lpost``'s curve (a fit without
     one): the drop of chi-square, in white-noise variances (successive differences), of the best
     contact-offset scan with a tilt over the one without.  An unmodelled drift can hide from the
     residuals before contact by moving the fitted contact into the indentation; it cannot hide from
-    this."""
+    this.  ``basis``: a :func:`~bayes_ves.inference.linear.contact_basis` of these priors, taken where it holds
+    this curve's depths and force (the fit's own, which its signal checks scanned), else built."""
     from bayes_ves.inference.linear import contact_basis, scan_contact
     from bayes_ves.priors.distributions import Normal
     from bayes_ves.priors.parameters import TILT_PRIOR_SD
@@ -183,7 +184,9 @@ def tilt_gain(lpost) -> float:
     if not sd > 0:
         return 0.0
     fm = lpost.force_model
-    basis = contact_basis(fm, pri, d, y)                   # one set of moments for both scans
+    if basis is None or not (np.array_equal(basis.depth, d) and basis.force is not None
+                             and np.array_equal(basis.force, y)):
+        basis = contact_basis(fm, pri, d, y)               # one set of moments for both scans
     without = float(np.min(scan_contact(fm, pri, d, y, basis=basis).sse))
     with_tilt = float(np.min(scan_contact(fm, pri.replace(tilt=Normal(0.0, TILT_PRIOR_SD)), d, y, basis=basis).sse))
     return max(0.0, (without - with_tilt) / sd**2)

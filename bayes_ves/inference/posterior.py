@@ -77,7 +77,7 @@ def _summary_rows(draws: dict[str, np.ndarray], map_v: dict[str, float]) -> pd.D
 def build_result(curve, lpost: LogPosterior, spec: ModelSpec, settings: SamplerSettings, chain: Chain,
                  diag: dict, start: dict, seed: int, rng: np.random.Generator,
                  baseline: np.ndarray | None = None, *, deferred_lp=None,
-                 peaks: np.ndarray | None = None) -> FitResult:
+                 peaks: np.ndarray | None = None, basis=None) -> FitResult:
     """The result of a fit (see the module docstring).
 
     ``baseline`` (steps, walkers) [N]: draws of a baseline that ``lpost`` integrates out, one beside each of
@@ -87,7 +87,9 @@ def build_result(curve, lpost: LogPosterior, spec: ModelSpec, settings: SamplerS
     ``deferred_lp``: for a chain without ``log_prob`` (the deterministic path), a callable returning it
     (steps, walkers), called when the result's ``sample_stats`` is first used.  ``peaks`` (K, P): sampling
     vectors of the deterministic path's own candidates for the mode; the MAP is the best of them, the
-    optimiser's start and the chain's best draw where its density is known."""
+    optimiser's start and the chain's best draw where its density is known.  ``basis``: the
+    :class:`~bayes_ves.inference.linear.ContactBasis` of the curve and priors that the signal checks scanned, which
+    the drift check (:func:`~bayes_ves.inference.checks.tilt_gain`) scans again rather than build its own."""
     samples, lps = chain.samples, chain.log_prob
     burn, thin = chain.burn, chain.thin
     post_chain = samples[burn:]
@@ -158,7 +160,7 @@ def build_result(curve, lpost: LogPosterior, spec: ModelSpec, settings: SamplerS
     diag["checks"] = model_checks(curve.force, model_curve, lpost.noise_model, med, replicates=replicates)
     base = baseline_checks(curve.depth, curve.force, model_curve,
                            map_v["d0"], tilt_fitted="tilt" in lpost.priors and not lpost.priors["tilt"].fixed,
-                           tilt_gain=tilt_gain(lpost))
+                           tilt_gain=tilt_gain(lpost, basis))
     diag["checks"]["warnings"] += base.pop("warnings")
     diag["checks"]["baseline"] = base
     depends = {a: ("d0", *fm.geometry()) for a in fm.amplitudes}

@@ -123,7 +123,7 @@ def fit_spec(curve: ForceCurve, spec: ModelSpec, settings: SamplerSettings | Non
         scanned, scan = scan_marginal(mpost, start, radii=not quick)
         if settings.method != "emcee":
             det = _deterministic(curve, lpost, mpost, spec, settings, start, scanned, scan, seed, rng, t_start,
-                                 signal)
+                                 signal, basis)
             if isinstance(det, FitResult):
                 return det
             path["fallback"] = det
@@ -193,10 +193,10 @@ def fit_spec(curve: ForceCurve, spec: ModelSpec, settings: SamplerSettings | Non
     diag["wall_time_s"] = time.perf_counter() - t_start
     diag["n_walkers"] = nwalkers
     diag["signal"] = signal
-    return build_result(curve, lpost, spec, settings, chain, diag, start, seed, rng)
+    return build_result(curve, lpost, spec, settings, chain, diag, start, seed, rng, basis=basis)
 
 
-def _deterministic(curve, lpost, mpost, spec, settings, start, scanned, scan, seed, rng, t_start, signal):
+def _deterministic(curve, lpost, mpost, spec, settings, start, scanned, scan, seed, rng, t_start, signal, basis):
     """The deterministic path (:mod:`bayes_ves.inference.quadrature`): a FitResult, or the reason (str) it did
     not apply or its diagnostics failed."""
     starts = [scanned, start]
@@ -243,7 +243,7 @@ def _deterministic(curve, lpost, mpost, spec, settings, start, scanned, scan, se
     base = as_chains(kept["baseline"]) if lpost.marginal_baseline is not None and "baseline" in kept else None
     return build_result(curve, lpost, spec, settings, chain, diag, start, seed, rng, baseline=base,
                         deferred_lp=(lambda: as_chains(mpost.full_log_posterior(kept))) if deferred else None,
-                        peaks=mpost.full_rows(out.peaks) if out.peaks is not None else None)
+                        peaks=mpost.full_rows(out.peaks) if out.peaks is not None else None, basis=basis)
 
 
 def fit(curve: ForceCurve, *, radius=FROM_CURVE, radius_sd: float | None = None,
