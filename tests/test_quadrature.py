@@ -381,6 +381,51 @@ def test_quantile_mcse_of_equal_weights_is_the_binomial_error():
     assert err5 == pytest.approx(math.sqrt(0.05 * 0.95 / n) / stats.expon.pdf(xi), rel=0.15)
 
 
+def test_draws_mcse_is_the_binomial_error_of_the_weighted_and_the_resampled_draws():
+    """The error of the stored draws' quantiles: sqrt(q (1 - q) (1/ess + 1/n)) / f(xi_q), the worst over the
+    parameters and quantiles (a constant parameter left out); beside a bound the density's window is cut to the
+    draws' range."""
+    rng = np.random.default_rng(9)
+    n = 20000
+    x, e = rng.standard_normal(n), rng.exponential(size=n)
+    for ess in (n, 4.0 * n, 0.25 * n):
+        got = quadrature.draws_mcse({"x": x, "flat": np.full(n, 2.0)}, ess)
+        want = math.sqrt(0.05 * 0.95 * (1 / ess + 1 / n)) / stats.norm.pdf(stats.norm.ppf(0.05))
+        assert got["parameter"] == "x" and got["quantile"] in (0.05, 0.95)
+        assert got["worst"] == pytest.approx(want, rel=0.15), ess
+    got = quadrature.draws_mcse({"x": x, "e": e}, n)
+    # the exponential's 5 % quantile: 0.05 from its bound, its density 0.95 there (in sd units, sd = 1)
+    assert got["parameter"] == "e" and got["quantile"] == 0.95
+    assert got["worst"] == pytest.approx(math.sqrt(0.05 * 0.95 * 2 / n) / stats.expon.pdf(stats.expon.ppf(0.95)),
+                                         rel=0.15)
+    assert quadrature.draws_mcse({"flat": np.ones(10)}, 10.0) == {}
+
+
+def test_the_stated_monte_carlo_error_of_a_grids_draws_is_their_scatter_between_seeds():
+    """A grid's own error estimate is that of its distribution (its halvings: 0.005 sd); the summary's quantiles
+    come from draws of it and carry their Monte Carlo error, which the result states (``draws_mcse_sd``, printed
+    in the method line).  Over 24 seeds of one curve the worst quantile's scatter is what that says (measured on
+    an unmeasured radius's K_A 95 %: 0.075 sd against 0.064 stated, where the grid said 0.005)."""
+    c = _sim(21)
+    qs, stated = [], []
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        for seed in range(24):
+            r = fit(c, seed=seed, max_draws=1000, noise="gaussian")
+            m = r.diagnostics["method"]
+            assert m["method"] == PosteriorPath.GRID
+            qs.append(r.summary[["q05", "median", "q95"]].values)
+            stated.append(m["draws_mcse_sd"])
+    names = list(r.summary.index)
+    assert {s["parameter"] for s in stated} <= set(names)
+    scatter = np.std(qs, axis=0, ddof=1) / r.summary[["sd"]].values        # (parameters, 3) in sd
+    worst = float(np.median([s["worst"] for s in stated]))
+    assert 0.04 < worst < 0.2 and m["quantile_error_sd"] < 0.3 * worst
+    # the largest scatter over the parameters the draws carry (sds within a factor of about 1.3 over 24 seeds)
+    assert 0.6 * worst < float(np.max(scatter)) < 1.6 * worst, (scatter.round(3), worst)
+    assert "Monte Carlo error of the draws' quantiles up to about" in r.format_summary()
+
+
 class _TruncatedNormal:
     """x ~ N(0, [[1, r], [r, 1]]) cut to x1 <= c by the prior box (a posterior that reaches its prior's bound, as
     an unmeasured radius's does at 50 um), in the shape the grid sees."""
@@ -1000,7 +1045,8 @@ def _worst_difference(a_fit, b_fit) -> tuple[float, dict]:
 # -- the recorded states ------------------------------------------------------------------------------------
 _RECORDS = {
     PosteriorPath.GRID: {"grid": [{"step": 0.25, "cells": 2401, "quantile_change_sd": 0.004}],
-                         "quantile_error_sd": 0.004},
+                         "quantile_error_sd": 0.004,
+                         "draws_mcse_sd": {"worst": 0.07, "parameter": "K_A", "quantile": 0.95}},
     PosteriorPath.CONTACT_GRID: {"contact_grid": [{"rho_step_sd": 0.5, "d0_nodes": 300, "cells": 6000,
                                                    "quantile_change_sd": 0.006}], "quantile_error_sd": 0.006},
     PosteriorPath.IMPORTANCE: {"n_proposals": 3000},
@@ -1019,6 +1065,10 @@ def test_every_deterministic_path_is_said_as_such(path):
     lines = method_lines({"method": m, "wall_time_s": 1.0})
     assert len(lines) == 1 and lines[0].startswith("deterministic posterior: ") and "emcee" not in lines[0]
     assert "Pareto k 0.20" in lines[0] and "d0, log10_radius" in lines[0]
+    if path is PosteriorPath.GRID:     # the draws' error where recorded, else (files before it) the weighted draws'
+        assert "Monte Carlo error of the draws' quantiles up to about 0.07 sd (K_A's 95%)" in lines[0]
+    elif path is PosteriorPath.NESTED_LAPLACE:
+        assert "quantiles' Monte Carlo error <= 0.08 sd" in lines[0]
 
 
 def test_states_read_back_from_files_written_before_the_enums():

@@ -36,7 +36,8 @@ half-angle), has 1-5 dimensions:
   95 % of every parameter, the amplitudes and the noise scale included) by less than
   :data:`QUANTILE_TOL` of its sd; that change is recorded as the grid's error estimate.  The quantiles are
   computed, not drawn: the contact offset's from the cells' exact CDFs, the others' from a normal per sub-cell
-  (:data:`QUANTILE_SPLIT` a side) with its exact first two moments.  When only
+  (:data:`QUANTILE_SPLIT` a side) with its exact first two moments.  The draws from the grid (what the summary's
+  quantiles are taken from) carry a Monte Carlo error besides, stated for every path (:func:`draws_mcse`).  When only
   the last halving is left and the change would have to shrink more than :data:`GRID_GAIN`-fold in
   it, the grid stops (it would fail) and the next path runs.  A cell that a bound of the prior box crosses
   keeps the part inside, evaluated at its centre (:func:`_box_cut`): a posterior that reaches its bound - an
@@ -98,7 +99,7 @@ from bayes_ves.models.likelihood import physical_values
 from bayes_ves.priors.distributions import LogUniform
 from bayes_ves.priors.parameters import PARAMETERS
 
-__all__ = ["GRID_MAX_DIM", "MAX_K", "MIN_ESS", "QUANTILE_TOL", "Outcome", "ScaleMarginal", "posterior"]
+__all__ = ["GRID_MAX_DIM", "MAX_K", "MIN_ESS", "QUANTILE_TOL", "Outcome", "ScaleMarginal", "draws_mcse", "posterior"]
 
 #: Largest number of parameters left that a grid integrates (more: importance sampling).
 GRID_MAX_DIM = 2
@@ -1418,6 +1419,33 @@ def _worst_mcse(values: dict, slw: np.ndarray) -> dict:
             "quantile": float(QUANTILES[int(np.argmax(errs[worst]))])}
 
 
+def draws_mcse(values: dict, ess: float, q=QUANTILES) -> dict:
+    """The Monte Carlo error of the quantiles of ``n`` equal-weight draws ``values`` (name -> (n,)) resampled
+    from weighted draws of importance ESS ``ess``, in each parameter's sd: ``sqrt(q (1 - q) (1/ess + 1/n)) /
+    f(xi_q)`` - the weighted draws' error (:func:`quantile_mcse` with weights uncorrelated with the indicator) and
+    the resampling's (multinomial; systematic resampling's is smaller) - the density ``f`` from the draws within
+    0.1 sd of the quantile.  The error of what the summary prints, whatever the path's own error estimate (a grid's
+    halvings: the grid's distribution, not the draws from it).  Returns the worst: ``worst`` (sd), ``parameter``
+    and ``quantile``; empty where no parameter varies."""
+    names = [n for n, a in values.items() if np.ptp(np.asarray(a, dtype=float)) > 0]
+    if not names:
+        return {}
+    x = np.sort(np.stack([np.asarray(values[n], dtype=float).reshape(-1) for n in names]), axis=1)   # (P, n)
+    P, n = x.shape
+    sd = np.std(x, axis=1)
+    qs = np.asarray(q, dtype=float)
+    xi = x[:, np.minimum((qs * n).astype(int), n - 1)]                                # (P, Q)
+    lo = np.maximum(xi - 0.1 * sd[:, None], x[:, :1])
+    hi = np.minimum(xi + 0.1 * sd[:, None], x[:, -1:])
+    width = np.maximum(hi - lo, 0.1 * sd[:, None])
+    inside = np.stack([np.searchsorted(x[i], hi[i], side="right") - np.searchsorted(x[i], lo[i], side="left")
+                       for i in range(P)])
+    with np.errstate(divide="ignore"):
+        err = np.sqrt(qs * (1.0 - qs) * (1.0 / max(ess, 1.0) + 1.0 / n)) / (inside / (n * width) * sd[:, None])
+    i, j = np.unravel_index(int(np.argmax(err)), err.shape)
+    return {"worst": float(err[i, j]), "parameter": names[i], "quantile": float(qs[j])}
+
+
 #: The paths that judge themselves by their halvings (no ESS or Monte Carlo error limit on their weights).
 _GRIDS = ("grid", "contact-grid")
 
@@ -1467,8 +1495,9 @@ def _finish(out: Outcome, rec: dict, rng, n_draws, max_k, min_ess) -> Outcome:
                               f"is {mcse['worst']:.2f} sd (limit {QUANTILE_MCSE_MAX:g}): the weights leave part of "
                               "the posterior to a few draws", record=rec)
     idx = _resample(slw, n_draws, rng)
-    return Outcome(True, values={name: np.asarray(a)[idx] for name, a in v.items()}, record=rec, best=out.best,
-                   lp=None if lp is None else lp[idx])
+    drawn = {name: np.asarray(a)[idx] for name, a in v.items()}
+    rec["draws_mcse_sd"] = draws_mcse(drawn, ess)   # what the summary's quantiles carry from the draws
+    return Outcome(True, values=drawn, record=rec, best=out.best, lp=None if lp is None else lp[idx])
 
 
 class _Section:

@@ -422,8 +422,11 @@ def method_lines(d: dict) -> list[str]:
             how = (f"deterministic posterior: importance sampling over {where} ({m['n_proposals']} proposals"
                    + (f"; the Laplace mixture refitted to the weights {refits} time{'s' * (refits > 1)}" if refits
                       else "") + ")")
-        mcse = m.get("quantile_mcse_sd")
-        err = f"; quantiles' Monte Carlo error <= {mcse['worst']:.2f} sd" if mcse else ""
+        # the Monte Carlo error of the printed quantiles (the draws'; files before it: the weighted draws')
+        drawn, mcse = m.get("draws_mcse_sd"), m.get("quantile_mcse_sd")
+        err = (f"; Monte Carlo error of the draws' quantiles up to about {drawn['worst']:.2f} sd "
+               f"({drawn['parameter']}'s {drawn['quantile']:.0%})" if drawn else
+               f"; quantiles' Monte Carlo error <= {mcse['worst']:.2f} sd" if mcse else "")
         out = [f"{how}; {', '.join(m['integrated_out'])} integrated out exactly; Pareto k {m['pareto_k']:.2f}, "
                f"importance ESS {m['importance_ess']:.0f}{err}; {m['evaluations']} evaluations; "
                f"{d['wall_time_s']:.2f} s"]
