@@ -1169,3 +1169,29 @@ def test_the_map_holds_an_amplitude_on_its_bound():
     lp_map, lp = _map_and_draws_lp(r)
     assert lp_map >= lp.max() - 1e-6
     assert r.summary.loc["K_A", "map"] <= r.priors["K_A"].hi
+
+
+def test_a_grid_whose_draws_leave_the_quantiles_noisy_says_so_and_more_draws_help():
+    """The shipped JPK curve (a stiff cell, not a vesicle) under white noise: K_A piles on its prior's bound, so the
+    amplitudes' prior weights leave most of the grid's mass to few draws (importance ESS ~400 of 16000) and d0's
+    5 % quantile carries ~0.3 sd of Monte Carlo error, where the grid's halvings said 0.001.  The fit warns, names
+    the fix, and four times the draws halve the error."""
+    from importlib import resources
+
+    from bayes_ves import load_curve
+    from bayes_ves.errors import ConvergenceWarning
+
+    curve = load_curve(resources.files("bayes_ves") / "data" / "fmt-jpk-fd_spot3-0192.jpk-force")
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        r = fit(curve, noise="gaussian", radius=11.4e-6, seed=1)
+        more = fit(curve, noise="gaussian", radius=11.4e-6, seed=1, max_draws=16000)
+    m = r.diagnostics["method"]
+    assert m["method"] == PosteriorPath.GRID and m["quantile_error_sd"] < 0.01
+    err = m["draws_mcse_sd"]
+    assert err["worst"] > quadrature.QUANTILE_MCSE_MAX
+    said = [w for w in r.warnings if "Monte Carlo error of up to" in w]
+    assert said and f"{err['worst']:.2f} sd" in said[0] and "--method emcee" in said[0] and "max_draws=" in said[0]
+    assert any(issubclass(c.category, ConvergenceWarning) and "Monte Carlo error of up to" in str(c.message)
+               for c in caught)
+    assert more.diagnostics["method"]["draws_mcse_sd"]["worst"] < 0.65 * err["worst"]

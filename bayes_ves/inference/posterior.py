@@ -279,6 +279,8 @@ def _warnings(summary: pd.DataFrame, diag: dict, lpost: LogPosterior, map_v: dic
                            f"tail {r['ess_tail']:.0f} < {diag['min_ess']:.0f})")
     by_emcee = diag.get("method", {}).get("method", "emcee") == "emcee"
     out += _mode_warnings(summary, diag.get("start_scan"), deterministic=not by_emcee)
+    if not by_emcee and diag["method"].get("draws_warning"):      # the draws' Monte Carlo error above its limit
+        out.append(diag["method"]["draws_warning"])
     if by_emcee and not 0.15 <= diag["acceptance"] <= 0.7:
         out.append(f"mean acceptance fraction {diag['acceptance']:.2f} is outside [0.15, 0.7]")
     # geometry: a spherical probe as large as the vesicle is more likely swapped or mistyped radii

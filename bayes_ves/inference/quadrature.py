@@ -1496,7 +1496,13 @@ def _finish(out: Outcome, rec: dict, rng, n_draws, max_k, min_ess) -> Outcome:
                               "the posterior to a few draws", record=rec)
     idx = _resample(slw, n_draws, rng)
     drawn = {name: np.asarray(a)[idx] for name, a in v.items()}
-    rec["draws_mcse_sd"] = draws_mcse(drawn, ess)   # what the summary's quantiles carry from the draws
+    rec["draws_mcse_sd"] = err = draws_mcse(drawn, ess)   # what the summary's quantiles carry from the draws
+    if err.get("worst", 0.0) > QUANTILE_MCSE_MAX:
+        rec["draws_warning"] = (
+            f"the quantiles carry a Monte Carlo error of up to {err['worst']:.2f} sd ({err['parameter']}'s "
+            f"{err['quantile']:.0%}; limit {QUANTILE_MCSE_MAX:g}): few of the deterministic path's draws carry the "
+            f"weight (importance ESS {ess:.0f} of {logw.size}) - typically where a parameter piles on a bound of its "
+            "prior; refit with more draws (library: max_draws=) or by emcee (method='emcee', CLI --method emcee)")
     return Outcome(True, values=drawn, record=rec, best=out.best, lp=None if lp is None else lp[idx])
 
 
