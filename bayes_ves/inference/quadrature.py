@@ -37,7 +37,8 @@ half-angle), has 1-5 dimensions:
   :data:`QUANTILE_TOL` of its sd; that change is recorded as the grid's error estimate.  The quantiles are
   computed, not drawn: the contact offset's from the cells' exact CDFs, the others' from a normal per sub-cell
   (:data:`QUANTILE_SPLIT` a side) with its exact first two moments.  The draws from the grid (what the summary's
-  quantiles are taken from) carry a Monte Carlo error besides, stated for every path (:func:`draws_mcse`).  When only
+  quantiles are taken from) carry a Monte Carlo error besides, stated (:func:`draws_mcse`) and warned of above
+  :data:`QUANTILE_MCSE_MAX`.  When only
   the last halving is left and the change would have to shrink more than :data:`GRID_GAIN`-fold in
   it, the grid stops (it would fail) and the next path runs.  A cell that a bound of the prior box crosses
   keeps the part inside, evaluated at its centre (:func:`_box_cut`): a posterior that reaches its bound - an
@@ -1424,9 +1425,11 @@ def draws_mcse(values: dict, ess: float, q=QUANTILES) -> dict:
     from weighted draws of importance ESS ``ess``, in each parameter's sd: ``sqrt(q (1 - q) (1/ess + 1/n)) /
     f(xi_q)`` - the weighted draws' error (:func:`quantile_mcse` with weights uncorrelated with the indicator) and
     the resampling's (multinomial; systematic resampling's is smaller) - the density ``f`` from the draws within
-    0.1 sd of the quantile.  The error of what the summary prints, whatever the path's own error estimate (a grid's
-    halvings: the grid's distribution, not the draws from it).  Returns the worst: ``worst`` (sd), ``parameter``
-    and ``quantile``; empty where no parameter varies."""
+    0.1 sd of the quantile.  The error of what the summary prints where the path's own error estimate is not about
+    draws (a grid's halvings: the grid's distribution, not the draws from it; its weights, the amplitudes' priors,
+    are near even or uncorrelated with the quantiles' indicators there - where heavy weights sit in the bulk, as
+    the nested sampler's can, 1/ess overstates the weighted part and :func:`quantile_mcse` is the estimate).
+    Returns the worst: ``worst`` (sd), ``parameter`` and ``quantile``; empty where no parameter varies."""
     names = [n for n, a in values.items() if np.ptp(np.asarray(a, dtype=float)) > 0]
     if not names:
         return {}
@@ -1496,7 +1499,11 @@ def _finish(out: Outcome, rec: dict, rng, n_draws, max_k, min_ess) -> Outcome:
                               "the posterior to a few draws", record=rec)
     idx = _resample(slw, n_draws, rng)
     drawn = {name: np.asarray(a)[idx] for name, a in v.items()}
-    rec["draws_mcse_sd"] = err = draws_mcse(drawn, ess)   # what the summary's quantiles carry from the draws
+    # a grid's halvings judge its distribution, not the draws the summary's quantiles come from: their Monte Carlo
+    # error (the weighted paths state and judge theirs, quantile_mcse_sd, on the weights themselves)
+    err = draws_mcse(drawn, ess) if grid else {}
+    if grid:
+        rec["draws_mcse_sd"] = err
     if err.get("worst", 0.0) > QUANTILE_MCSE_MAX:
         rec["draws_warning"] = (
             f"the quantiles carry a Monte Carlo error of up to {err['worst']:.2f} sd ({err['parameter']}'s "
