@@ -1501,15 +1501,15 @@ def _finish(out: Outcome, rec: dict, rng, n_draws, max_k, min_ess) -> Outcome:
     drawn = {name: np.asarray(a)[idx] for name, a in v.items()}
     # a grid's halvings judge its distribution, not the draws the summary's quantiles come from: their Monte Carlo
     # error (the weighted paths state and judge theirs, quantile_mcse_sd, on the weights themselves)
-    err = draws_mcse(drawn, ess) if grid else {}
     if grid:
-        rec["draws_mcse_sd"] = err
-    if err.get("worst", 0.0) > QUANTILE_MCSE_MAX:
-        rec["draws_warning"] = (
-            f"the quantiles carry a Monte Carlo error of up to {err['worst']:.2f} sd ({err['parameter']}'s "
-            f"{err['quantile']:.0%}; limit {QUANTILE_MCSE_MAX:g}): few of the deterministic path's draws carry the "
-            f"weight (importance ESS {ess:.0f} of {logw.size}) - typically where a parameter piles on a bound of its "
-            "prior; refit with more draws (library: max_draws=) or by emcee (method='emcee', CLI --method emcee)")
+        rec["draws_mcse_sd"] = err = draws_mcse(drawn, ess)
+        if err.get("worst", 0.0) > QUANTILE_MCSE_MAX:
+            rec["draws_warning"] = (
+                f"the quantiles carry a Monte Carlo error of up to {err['worst']:.2f} sd ({err['parameter']}'s "
+                f"{err['quantile']:.0%}; limit {QUANTILE_MCSE_MAX:g}): few of the deterministic path's draws carry "
+                f"the weight (importance ESS {ess:.0f} of {logw.size}) - typically where a parameter piles on a bound "
+                "of its prior; refit with more draws (library: max_draws=) or by emcee (method='emcee', CLI "
+                "--method emcee)")
     return Outcome(True, values=drawn, record=rec, best=out.best, lp=None if lp is None else lp[idx])
 
 
