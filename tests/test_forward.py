@@ -186,3 +186,20 @@ def test_bad_construction():
     fs = ForwardModel(Sphere(2 * UM))
     with pytest.raises(ValueError, match="one vesicle radius"):
         fs.force([1e-6], 1e-4, 0.1, np.array([8e-6, 9e-6]))
+
+
+@pytest.mark.parametrize("ind, angle_free", [(Cone(17.5), False), (Cone(17.5), True), (Sphere(2.5e-6), False),
+                                             (FlatPlate(), False)], ids=["cone", "cone-angle", "sphere", "plate"])
+def test_area_strain_is_the_solvers_at_the_depth(ind, angle_free):
+    """The force model's area strain (the basis's H / G, what the lysis-strain warning reads) is the exact
+    solver's strain of the shape at that depth; outside the domain it is None, as the shape is."""
+    from bayes_ves.models.tension import TensionModel
+
+    m = TensionModel(ind, angle_free=angle_free)
+    v = {"radius": 11.4e-6, "half_angle_deg": 25.0}
+    for depth in (1e-9, 1e-7, 1e-6, 5e-6):
+        shape = solve_shape(depth, radius=v["radius"], indenter=Cone(25.0) if angle_free else ind)
+        assert m.area_strain(depth, v) == pytest.approx(float(shape.area_strain), rel=1e-7)
+    assert m.area_strain(0.0, v) == 0.0
+    assert m.area_strain(20 * v["radius"], v) is None
+    assert m.deepest_shape(20 * v["radius"], v) is None

@@ -152,3 +152,31 @@ def test_a_basis_keeps_its_own_copy_of_the_data():
     want = scan_contact(fm, pri, d, y, basis=contact_basis(fm, pri, d, y))
     assert got.best == want.best
     np.testing.assert_allclose(got.a[got.best], want.a[want.best], rtol=1e-8)
+
+
+def test_the_coarse_to_fine_minimum_is_the_full_scans():
+    """least_sse (a third of the offsets: every fourth, then around the coarse scan's lowest local minima) finds the
+    full contact scan's minimum - of a curve, of its negation and of its reversed depth axis (the signal check's
+    case), with and without the tilt, on a curve with two basins - and is never below it."""
+    from bayes_ves.inference.config import ModelSpec
+    from bayes_ves.inference.linear import COARSE_STRIDE, contact_basis, d0_grid, least_sse, scan_contact
+    from bayes_ves.inference.sampling import posterior_for
+
+    from support import small_curve
+
+    curves = [small_curve(k, n_points=600, noise_sd=s) for k, s in ((7, 5e-12), (8, 50e-12), (9, 200e-12))]
+    curves.append(bv.simulate_curve(T0=0.76e-3, K_A=0.026, radius=11.4e-6, n_points=800, max_depth_m=6e-6,
+                                    noise_sd=20e-12, d0=-400e-9, rng=3))
+    checked = 0
+    for curve in curves:
+        lp = posterior_for(curve, ModelSpec(radius=11.4e-6, noise="gaussian"))
+        assert d0_grid(lp.priors.d0).size > 4 * COARSE_STRIDE
+        for pri in (lp.priors, lp.priors.replace(tilt=None)):
+            for d, y in ((curve.depth, curve.force), (curve.depth, -curve.force), (-curve.depth, curve.force)):
+                full = float(np.min(scan_contact(lp.force_model, pri, d, y, basis=contact_basis(
+                    lp.force_model, pri, d, y)).sse))
+                got = least_sse(lp.force_model, pri, d, y)
+                assert got == pytest.approx(full, rel=1e-12, abs=1e-30)
+                assert got >= full * (1 - 1e-12)
+                checked += 1
+    assert checked == 24

@@ -16,8 +16,9 @@ import numpy as np
 from bayes_ves.errors import BadValueError
 from bayes_ves.priors.distributions import Normal, Uniform
 
-__all__ = ["ContactBasis", "ContactScan", "NnlsMoments", "baseline_columns", "baseline_fit", "contact_basis", "d0_grid",
-           "nnls2", "nnls2_moments", "nnls2_of_moments", "nnls2_solve", "scan_contact"]
+__all__ = ["COARSE_STRIDE", "REFINED_MINIMA", "ContactBasis", "ContactScan", "NnlsMoments", "baseline_columns",
+           "baseline_fit", "contact_basis", "d0_grid", "least_sse", "nnls2", "nnls2_moments", "nnls2_of_moments",
+           "nnls2_solve", "scan_contact"]
 
 
 def _baseline_terms(priors) -> list[str]:
@@ -256,6 +257,12 @@ def contact_basis(force_model, priors, depth: np.ndarray, force: np.ndarray | No
 
     Raises BadValueError when every offset puts the curve beyond the model's domain.
     """
+    geo, d0s = _contact_offsets(force_model, priors, depth)
+    return ContactBasis(force_model, depth, d0s, geo, force)
+
+
+def _contact_offsets(force_model, priors, depth: np.ndarray) -> tuple[dict, np.ndarray]:
+    """The geometry (prior medians) and the contact offsets of :func:`contact_basis`."""
     geo = {name: priors[name].median() for name in force_model.geometry()}
     d0s = d0_grid(priors.d0)
     dmax = force_model.max_depth(geo)
@@ -267,7 +274,37 @@ def contact_basis(force_model, priors, depth: np.ndarray, force: np.ndarray | No
                             f"({dmax:.4g} m, for {shape}) for every contact offset in the prior: check the radii "
                             "and their units (the vesicle's: radius=, CLI --radius 11.4um; a spherical probe's: "
                             "CLI --sphere 2.5um), or crop the curve (max_force=, CLI --max-force 20nN)")
-    return ContactBasis(force_model, depth, d0s, geo, force)
+    return geo, d0s
+
+
+#: :func:`least_sse`'s coarse stride over :func:`contact_basis`'s offsets, and how many of the coarse scan's local
+#: minima it refines.
+COARSE_STRIDE, REFINED_MINIMA = 4, 3
+
+
+def least_sse(force_model, priors, depth: np.ndarray, force: np.ndarray) -> float:
+    """The smallest residual sum of squares [N²] of :func:`scan_contact` over :func:`contact_basis`'s offsets, found
+    coarse to fine: every :data:`COARSE_STRIDE`-th offset (and the last), then every offset around the
+    :data:`REFINED_MINIMA` lowest local minima of that coarse scan - about a third of the rows.  The full scan's
+    minimum wherever its lowest offset lies beside one of those minima (a smooth profile: always on the curves
+    tried); above it otherwise, never below.  For a check that needs the minimum only (the reversed depth axis
+    of :func:`bayes_ves.inference.signal_checks.check_signal`), not the offsets' profile.
+
+    Raises BadValueError as :func:`contact_basis`.
+    """
+    geo, d0s = _contact_offsets(force_model, priors, depth)
+    coarse = np.unique(np.r_[np.arange(0, d0s.size, COARSE_STRIDE), d0s.size - 1])
+    sse = ContactBasis(force_model, depth, d0s[coarse], geo, force).fit(force, priors)[2]
+    pad = np.r_[np.inf, sse, np.inf]
+    minima = np.flatnonzero((sse <= pad[:-2]) & (sse <= pad[2:]))
+    minima = minima[np.argsort(sse[minima], kind="stable")[:REFINED_MINIMA]]
+    near = np.unique(np.concatenate([np.arange(coarse[i] - COARSE_STRIDE + 1, coarse[i] + COARSE_STRIDE)
+                                     for i in minima] + [np.zeros(0, dtype=int)]))
+    near = np.setdiff1d(near[(near >= 0) & (near < d0s.size)], coarse)
+    if near.size == 0:
+        return float(np.min(sse))
+    fine = ContactBasis(force_model, depth, d0s[near], geo, force).fit(force, priors)[2]
+    return float(min(np.min(sse), np.min(fine)))
 
 
 def scan_contact(force_model, priors, depth: np.ndarray, force: np.ndarray, *,

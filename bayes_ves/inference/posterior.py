@@ -316,9 +316,8 @@ def _warnings(summary: pd.DataFrame, diag: dict, lpost: LogPosterior, map_v: dic
     # physics: the strain at the deepest point for the MAP parameters
     deepest = float(np.max(lpost.curve.depth) - map_v["d0"])
     if deepest > 0:
-        shape = lpost.force_model.deepest_shape(deepest, map_v)
-        if shape is not None:
-            eps = float(shape.area_strain)
+        eps = lpost.force_model.area_strain(deepest, map_v)
+        if eps is not None:
             diag["max_area_strain"] = eps
             if eps > LYSIS_STRAIN:
                 out.append(f"the area strain at the deepest point is {eps:.1%}, past typical lysis strains "

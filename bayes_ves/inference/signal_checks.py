@@ -26,7 +26,14 @@ import numpy as np
 
 from bayes_ves._validation import robust_noise
 from bayes_ves.errors import BadValueError, NoSignalError
-from bayes_ves.inference.linear import ContactBasis, baseline_columns, baseline_fit, contact_basis, scan_contact
+from bayes_ves.inference.linear import (
+    ContactBasis,
+    baseline_columns,
+    baseline_fit,
+    contact_basis,
+    least_sse,
+    scan_contact,
+)
 from bayes_ves.priors.distributions import Normal
 
 __all__ = ["MAX_BASELINE_Z", "MAX_FORCE_N", "MIN_DELTA_CHI2", "MIN_FORCE_N", "check_force_range", "check_signal"]
@@ -120,7 +127,7 @@ def check_signal(lpost, *, min_delta_chi2: float = MIN_DELTA_CHI2, basis: Contac
     as_given = sse1 if flat is lpost.priors else _best_sse(fm, flat, y, d, basis)
     flipped = (as_given - _best_sse(fm, flat, -y, d, basis)) / sd**2
     try:
-        reversed_ = (as_given - _best_sse(fm, flat, y, -d)) / sd**2
+        reversed_ = (as_given - least_sse(fm, flat, -d, y)) / sd**2       # a third of the offsets: its minimum
     except BadValueError:            # the reversed axis reaches beyond the domain: not the explanation
         reversed_ = -np.inf
     if max(flipped, reversed_) >= min_delta_chi2 and reversed_ >= flipped:

@@ -134,6 +134,12 @@ class ForceModel:
         None when the model has no shape (elastic half-space)."""
         return None
 
+    def area_strain(self, depth: float, v: dict) -> float | None:
+        """The membrane's area strain (dimensionless) at indentation ``depth`` [m] for the geometry in ``v``
+        (floats), or None when the model has no membrane (elastic half-space) or the depth lies outside its
+        domain: :meth:`deepest_shape`'s ``area_strain`` without solving the shape."""
+        return None
+
     def to_dict(self) -> dict:
         """Plain-dict record of the model (stored in results)."""
         return {"name": self.name, "indenter": indenter_to_dict(self.indenter), "angle_free": self.angle_free}

@@ -11,6 +11,8 @@ needs a fixed (measured) vesicle radius.
 
 from __future__ import annotations
 
+import numpy as np
+
 from bayes_ves.errors import BadValueError
 from bayes_ves.models.base import ForceModel, is_sharp_cone
 from bayes_ves.physics.forward import ForwardModel
@@ -80,6 +82,16 @@ class TensionModel(ForceModel):
     def max_depth(self, v):
         return self.forward.max_depth(float(v["radius"]),
                                       float(v["half_angle_deg"]) if self.angle_free else None)
+
+    def area_strain(self, depth, v):
+        # the basis's H / G: R g(x) eps(x) over R g(x) (tests/test_forward.py: the solver's strain within 1e-7)
+        geo = {k: np.array([float(v[k])]) for k in ("radius", *(("half_angle_deg",) if self.angle_free else ()))}
+        try:
+            G, H = self.forward.basis(np.array([float(depth)]), geo["radius"], shift=np.zeros(1), **self._angle(geo))
+        except ValueError:
+            return None
+        g, h = float(G.reshape(-1)[0]), float(H.reshape(-1)[0])
+        return h / g if g > 0.0 else 0.0
 
     def deepest_shape(self, depth, v):
         from bayes_ves.physics.solver import solve_shape
