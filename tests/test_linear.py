@@ -155,9 +155,10 @@ def test_a_basis_keeps_its_own_copy_of_the_data():
 
 
 def test_the_coarse_to_fine_minimum_is_the_full_scans():
-    """least_sse (a third of the offsets: every fourth, then around the coarse scan's lowest local minima) finds the
-    full contact scan's minimum - of a curve, of its negation and of its reversed depth axis (the signal check's
-    case), with and without the tilt, on a curve with two basins - and is never below it."""
+    """A coarse basis (every fourth offset, then around its scans' lowest local minima) and least_sse (one such
+    scan) find the full contact scan's minimum, where it lies and its amplitudes - of a curve, of its negation and
+    of its reversed depth axis (the signal check's case), with and without the tilt, one coarse basis serving
+    several scans as in a fit - and are never below it; the rows never computed are inf."""
     from bayes_ves.inference.config import ModelSpec
     from bayes_ves.inference.linear import COARSE_STRIDE, contact_basis, d0_grid, least_sse, scan_contact
     from bayes_ves.inference.sampling import posterior_for
@@ -171,12 +172,22 @@ def test_the_coarse_to_fine_minimum_is_the_full_scans():
     for curve in curves:
         lp = posterior_for(curve, ModelSpec(radius=11.4e-6, noise="gaussian"))
         assert d0_grid(lp.priors.d0).size > 4 * COARSE_STRIDE
-        for pri in (lp.priors, lp.priors.replace(tilt=None)):
-            for d, y in ((curve.depth, curve.force), (curve.depth, -curve.force), (-curve.depth, curve.force)):
-                full = float(np.min(scan_contact(lp.force_model, pri, d, y, basis=contact_basis(
-                    lp.force_model, pri, d, y)).sse))
-                got = least_sse(lp.force_model, pri, d, y)
-                assert got == pytest.approx(full, rel=1e-12, abs=1e-30)
-                assert got >= full * (1 - 1e-12)
-                checked += 1
+        for d, signs in ((curve.depth, (1, -1)), (-curve.depth, (1,))):      # the scans the signal check runs
+            y = curve.force
+            coarse = contact_basis(lp.force_model, lp.priors, d, y, coarse=True)     # one basis, many scans
+            full_basis = contact_basis(lp.force_model, lp.priors, d, y)
+            for pri in (lp.priors, lp.priors.replace(tilt=None)):
+                for data in (sign * y for sign in signs):
+                    full = scan_contact(lp.force_model, pri, d, data, basis=full_basis)
+                    got = scan_contact(lp.force_model, pri, d, data, basis=coarse)
+                    assert got.best == full.best
+                    assert float(np.min(got.sse)) == pytest.approx(float(np.min(full.sse)), rel=1e-12, abs=1e-30)
+                    np.testing.assert_allclose([got.a[got.best], got.c[got.best]], [full.a[full.best],
+                                               full.c[full.best]], rtol=1e-9, atol=1e-15)
+                    assert np.all(got.sse[~coarse.done] == np.inf)
+                    one = least_sse(lp.force_model, pri, d, data)
+                    assert one == pytest.approx(float(np.min(full.sse)), rel=1e-12, abs=1e-30)
+                    assert one >= float(np.min(full.sse)) * (1 - 1e-12)
+                    checked += 1
+            assert 0.25 < coarse.done.mean() < 0.6
     assert checked == 24

@@ -186,7 +186,7 @@ def tilt_gain(lpost, basis=None) -> float:
     fm = lpost.force_model
     if basis is None or not (np.array_equal(basis.depth, d) and basis.force is not None
                              and np.array_equal(basis.force, y)):
-        basis = contact_basis(fm, pri, d, y)               # one set of moments for both scans
+        basis = contact_basis(fm, pri, d, y, coarse=True)  # one set of moments for both scans' minima
     without = float(np.min(scan_contact(fm, pri, d, y, basis=basis).sse))
     with_tilt = float(np.min(scan_contact(fm, pri.replace(tilt=Normal(0.0, TILT_PRIOR_SD)), d, y, basis=basis).sse))
     return max(0.0, (without - with_tilt) / sd**2)

@@ -178,6 +178,10 @@ class ContactScan:
         return force - self.a[k] * g - self.c[k] * h
 
 
+#: A coarse :class:`ContactBasis`'s stride over the offsets, and how many of its scans' local minima it refines.
+COARSE_STRIDE, REFINED_MINIMA = 4, 3
+
+
 class ContactBasis:
     """The amplitude columns of a force model over contact offsets: the offsets (K,), the geometry (the
     priors' medians) and the number of amplitudes.  One basis serves every scan of the same depths,
@@ -189,23 +193,65 @@ class ContactBasis:
     a 2000-point curve); other scans build the columns ``G``, ``H`` (K, N) on first use.  The moments are
     those of the data less their mean: a baseline offset far above the noise (a 1 µN offset under 5 pN of
     noise) would otherwise leave the sums of squares too few digits for the fit's residual; a free offset
-    absorbs the shift exactly, and a fit without one adds it back (:func:`nnls2_of_moments`'s ``level``)."""
+    absorbs the shift exactly, and a fit without one adds it back (:func:`nnls2_of_moments`'s ``level``).
+    ``coarse``: the moments of every :data:`COARSE_STRIDE`-th offset only, the others computed as scans need them
+    (:func:`contact_basis`)."""
 
     def __init__(self, force_model, depth: np.ndarray, d0: np.ndarray, geometry: dict,
-                 force: np.ndarray | None = None) -> None:
+                 force: np.ndarray | None = None, *, coarse: bool = False) -> None:
         self.force_model, self.depth, self.d0, self.geometry = force_model, np.asarray(depth, dtype=float), d0, \
             geometry
         self.n_amplitudes = len(force_model.amplitudes)
         self._nnls: dict = {}
         self._columns = None
-        self.force, self.M, self.level = None, None, 0.0
+        self.force, self.M, self.level, self.done = None, None, 0.0, None
         if force is not None and self.n_amplitudes == 2:
             y = np.array(force, dtype=float)                # a copy: later scans are compared with it
             level = float(np.mean(y))
-            v = {**{k: np.full(d0.size, float(x)) for k, x in geometry.items()}, "d0": np.asarray(d0, dtype=float)}
-            got = force_model.moments(self.depth, np.ascontiguousarray(y - level), v)
+            first = np.unique(np.r_[np.arange(0, d0.size, COARSE_STRIDE), d0.size - 1]) if coarse \
+                else np.arange(d0.size)
+            got = self._moments(y - level, first)
             if got is not None:
-                self.force, self.M, self.level = y, got[0], level
+                self.force, self.level = y, level
+                self.M = np.full((d0.size, 5, 5), np.nan)
+                self.M[first] = got
+                self.done = np.zeros(d0.size, dtype=bool)
+                self.done[first] = True
+
+    def _moments(self, yc: np.ndarray, rows: np.ndarray) -> np.ndarray | None:
+        """The moments (len(rows), 5, 5) of the centred data ``yc`` at the offsets ``rows``, or None."""
+        d0 = np.asarray(self.d0, dtype=float)[rows]
+        v = {**{k: np.full(d0.size, float(x)) for k, x in self.geometry.items()}, "d0": d0}
+        got = self.force_model.moments(self.depth, np.ascontiguousarray(yc), v)
+        return None if got is None else got[0]
+
+    def _fit_moments(self, cols: tuple, sign: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:func:`nnls2_of_moments` over the offsets; a coarse basis (``coarse=True``: every
+        :data:`COARSE_STRIDE`-th offset first) computes the moments of the offsets around the
+        :data:`REFINED_MINIMA` lowest local minima of the rows it has, until those minima's neighbours are all
+        in; rows it never computed get sse ``inf`` (amplitudes 0)."""
+        level = 0.0 if 3 in cols else sign * self.level
+        while True:
+            rows = np.flatnonzero(self.done)
+            a, c, sse = nnls2_of_moments(self.M[rows], cols, sign, level)
+            if rows.size == self.d0.size:
+                return a, c, sse
+            pad = np.r_[np.inf, sse, np.inf]
+            minima = np.flatnonzero((sse <= pad[:-2]) & (sse <= pad[2:]))
+            minima = minima[np.argsort(sse[minima], kind="stable")[:REFINED_MINIMA]]
+            # the offsets between each minimum's computed neighbours
+            edge = np.r_[-1, rows, self.d0.size]
+            want = np.zeros(self.d0.size, dtype=bool)
+            for i in minima:
+                want[edge[i] + 1:edge[i + 2]] = True
+            new = np.flatnonzero(want & ~self.done)
+            if new.size == 0:
+                out = [np.zeros(self.d0.size), np.zeros(self.d0.size), np.full(self.d0.size, np.inf)]
+                for full, part in zip(out, (a, c, sse), strict=True):
+                    full[rows] = part
+                return out[0], out[1], out[2]
+            self.M[new] = self._moments(self.force - self.level, new)
+            self.done[new] = True
 
     def _built(self) -> tuple[np.ndarray, np.ndarray]:
         if self._columns is None:
@@ -245,20 +291,24 @@ class ContactBasis:
             sign = 1.0 if np.array_equal(force, self.force) else (-1.0 if np.array_equal(force, -self.force)
                                                                    else 0.0)
             if sign:
-                cols = tuple({"baseline": 3, "tilt": 4}[n] for n in _baseline_terms(priors))
-                return nnls2_of_moments(self.M, cols, sign, 0.0 if 3 in cols else sign * self.level)
+                return self._fit_moments(tuple({"baseline": 3, "tilt": 4}[n] for n in _baseline_terms(priors)), sign)
         return nnls2_solve(self.moments(baseline_columns(priors, self.depth)), self.G, self.H, force)
 
 
-def contact_basis(force_model, priors, depth: np.ndarray, force: np.ndarray | None = None) -> ContactBasis:
+def contact_basis(force_model, priors, depth: np.ndarray, force: np.ndarray | None = None, *,
+                  coarse: bool = False) -> ContactBasis:
     """The columns :func:`scan_contact` fits: offsets over the prior of d0, at the geometry's prior medians.
     ``force`` (N,): the data the scans will fit (and its negation), which then run on the columns' moments
-    (see :class:`ContactBasis`).
+    (see :class:`ContactBasis`).  ``coarse``: the scans of ``force`` (and its negation) find their minimum coarse
+    to fine (every :data:`COARSE_STRIDE`-th offset, then every offset around the :data:`REFINED_MINIMA` lowest
+    local minima of what is computed; 70-110 of 241 rows), for callers that need a scan's minimum and where it
+    lies, not its profile: the full scan's minimum wherever its lowest offset lies beside one of those minima (a
+    smooth profile: on every curve tested), above it otherwise, never below; the offsets left out get sse ``inf``.
 
     Raises BadValueError when every offset puts the curve beyond the model's domain.
     """
     geo, d0s = _contact_offsets(force_model, priors, depth)
-    return ContactBasis(force_model, depth, d0s, geo, force)
+    return ContactBasis(force_model, depth, d0s, geo, force, coarse=coarse)
 
 
 def _contact_offsets(force_model, priors, depth: np.ndarray) -> tuple[dict, np.ndarray]:
@@ -277,34 +327,15 @@ def _contact_offsets(force_model, priors, depth: np.ndarray) -> tuple[dict, np.n
     return geo, d0s
 
 
-#: :func:`least_sse`'s coarse stride over :func:`contact_basis`'s offsets, and how many of the coarse scan's local
-#: minima it refines.
-COARSE_STRIDE, REFINED_MINIMA = 4, 3
-
-
 def least_sse(force_model, priors, depth: np.ndarray, force: np.ndarray) -> float:
-    """The smallest residual sum of squares [N²] of :func:`scan_contact` over :func:`contact_basis`'s offsets, found
-    coarse to fine: every :data:`COARSE_STRIDE`-th offset (and the last), then every offset around the
-    :data:`REFINED_MINIMA` lowest local minima of that coarse scan - about a third of the rows.  The full scan's
-    minimum wherever its lowest offset lies beside one of those minima (a smooth profile: always on the curves
-    tried); above it otherwise, never below.  For a check that needs the minimum only (the reversed depth axis
-    of :func:`bayes_ves.inference.signal_checks.check_signal`), not the offsets' profile.
+    """The smallest residual sum of squares [N²] of :func:`scan_contact` of ``force`` on the coarse
+    :func:`contact_basis` (``coarse=True``), built for this one scan: for a check that needs the minimum only
+    (the reversed depth axis of :func:`bayes_ves.inference.signal_checks.check_signal`).
 
     Raises BadValueError as :func:`contact_basis`.
     """
-    geo, d0s = _contact_offsets(force_model, priors, depth)
-    coarse = np.unique(np.r_[np.arange(0, d0s.size, COARSE_STRIDE), d0s.size - 1])
-    sse = ContactBasis(force_model, depth, d0s[coarse], geo, force).fit(force, priors)[2]
-    pad = np.r_[np.inf, sse, np.inf]
-    minima = np.flatnonzero((sse <= pad[:-2]) & (sse <= pad[2:]))
-    minima = minima[np.argsort(sse[minima], kind="stable")[:REFINED_MINIMA]]
-    near = np.unique(np.concatenate([np.arange(coarse[i] - COARSE_STRIDE + 1, coarse[i] + COARSE_STRIDE)
-                                     for i in minima] + [np.zeros(0, dtype=int)]))
-    near = np.setdiff1d(near[(near >= 0) & (near < d0s.size)], coarse)
-    if near.size == 0:
-        return float(np.min(sse))
-    fine = ContactBasis(force_model, depth, d0s[near], geo, force).fit(force, priors)[2]
-    return float(min(np.min(sse), np.min(fine)))
+    b = contact_basis(force_model, priors, depth, force, coarse=True)
+    return float(np.min(b.fit(force, priors)[2]))
 
 
 def scan_contact(force_model, priors, depth: np.ndarray, force: np.ndarray, *,

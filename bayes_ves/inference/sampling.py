@@ -105,8 +105,8 @@ def fit_spec(curve: ForceCurve, spec: ModelSpec, settings: SamplerSettings | Non
                        tau_rtol=settings.tau_rtol, max_rhat=settings.max_rhat, min_ess=settings.min_ess)
     t_start = time.perf_counter()
     check_force_range(curve)                       # the force's unit first: its message names the likely mistake
-    # one basis for the signal check's scans and the start's
-    basis = contact_basis(lpost.force_model, lpost.priors, curve.depth, curve.force)
+    # one basis for the signal check's scans and the start's (their minima: coarse to fine)
+    basis = contact_basis(lpost.force_model, lpost.priors, curve.depth, curve.force, coarse=True)
     signal = check_signal(lpost, basis=basis)
     start = initial_estimate(lpost, polish=False, basis=basis)
     linear = {"method": Amplitudes.SAMPLED}

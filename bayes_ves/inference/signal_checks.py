@@ -118,7 +118,7 @@ def check_signal(lpost, *, min_delta_chi2: float = MIN_DELTA_CHI2, basis: Contac
     sd = sd if sd > 0 else span * 1e-6
     X = baseline_columns(lpost.priors, d)                 # the baseline-only model: offset (and tilt)
     sse0 = float(np.sum((y - (0.0 if X is None else X @ np.linalg.lstsq(X, y, rcond=None)[0])) ** 2))
-    basis = contact_basis(fm, lpost.priors, d, y) if basis is None else basis   # one basis: the tilt, the
+    basis = contact_basis(fm, lpost.priors, d, y, coarse=True) if basis is None else basis   # one basis: the tilt, the
     scan = scan_contact(fm, lpost.priors, d, y, basis=basis)                     # sign change keep it
     sse1 = float(np.min(scan.sse))
     delta = (sse0 - sse1) / sd**2
