@@ -96,6 +96,7 @@ def test_summary_is_arviz_summary_of_the_draws(recovered):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         ref = azs.summary(azb.from_dict({"posterior": r.draws()}), ci_prob=0.9, ci_kind="eti", round_to="none")
+    assert r.summary.index.is_unique and set(r.summary.index) == set(ref.index)    # the baseline in the one pass
     s = r.summary.loc[ref.index]
     for ours, theirs in (("mean", "mean"), ("sd", "sd"), ("q05", "eti90_lb"), ("q95", "eti90_ub"),
                          ("ess_bulk", "ess_bulk"), ("ess_tail", "ess_tail"), ("r_hat", "r_hat")):

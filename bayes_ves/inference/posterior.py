@@ -104,7 +104,6 @@ def build_result(curve, lpost: LogPosterior, spec: ModelSpec, settings: SamplerS
     cands = cands[np.all(np.isfinite(cands), axis=1)]          # an amplitude's mode below zero has no log
     x_best = cands[int(np.argmax(lpost(cands)))]
     map_v = {name: float(a[0]) for name, a in lpost.unpack(x_best[None, :]).items()}
-    summary = _summary_rows(_physical_chain(lpost, post_chain[::thin]), map_v)
 
     # stored draws: thinned to at most max_draws
     nwalk = post_chain.shape[1]
@@ -118,7 +117,15 @@ def build_result(curve, lpost: LogPosterior, spec: ModelSpec, settings: SamplerS
         posterior["baseline"] = (lpost.baseline_draws(flat, rng).reshape(nwalk, per_chain) if baseline is None
                                  else np.ascontiguousarray(np.asarray(baseline, dtype=float)[burn:][idx].T))
         map_v["baseline"] = float(lpost.baseline_draws(x_best, None)[0])
-        summary = pd.concat([summary, _summary_rows({"baseline": posterior["baseline"]}, map_v)])
+    # the summary: of the chain the convergence check judged (thinned by tau_min / 2), the integrated-out baseline
+    # of the stored draws; where those are the chain (the deterministic paths' draws) in one pass (a second pass
+    # and its concatenation cost 4 ms, a tenth of a white-noise fit)
+    if thin == 1 and per_chain == post_chain.shape[0]:
+        summary = _summary_rows(posterior, map_v)
+    else:
+        summary = _summary_rows(_physical_chain(lpost, post_chain[::thin]), map_v)
+        if lpost.marginal_baseline is not None:
+            summary = pd.concat([summary, _summary_rows({"baseline": posterior["baseline"]}, map_v)])
     lp_stored = None if lps is None else lps[burn:][idx].T
     # the deterministic path's density at the draws: computed when the result's datatree is first used
     pending = None if lps is not None else {
