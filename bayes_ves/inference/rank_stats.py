@@ -166,13 +166,22 @@ def rank_diagnostics(a: np.ndarray, prob: float) -> tuple[np.ndarray, np.ndarray
     ok = _valid(a, 1)
     if ok.any():
         x = a[ok]
+        P = x.shape[0]
         s = _split(x)
-        z = _z_scale(s)
-        out[0, ok] = _ess(z)
-        q = np.quantile(x.reshape(x.shape[0], -1), sorted((prob, 1.0 - prob)), axis=1)     # (2, P)
-        out[1, ok] = np.minimum(*(_ess(_split((x <= qk[:, None, None]).astype(float))) for qk in q))
-        if a.shape[1] >= 2:
-            med = np.median(s.reshape(s.shape[0], -1), axis=1)
-            bulk, tail = _rhat(z), _rhat(_z_scale(np.abs(s - med[:, None, None])))
+        two = a.shape[1] >= 2
+        # every parameter's rows independent: the z-scores of the draws and of their distances from the median in
+        # one ranking, the bulk and the two tails' ESS in one pass (the same numbers as one call each)
+        if two:
+            med = np.median(s.reshape(P, -1), axis=1)
+            z_all = _z_scale(np.concatenate([s, np.abs(s - med[:, None, None])]))
+            z, z_fold = z_all[:P], z_all[P:]
+        else:
+            z = _z_scale(s)
+        q = np.quantile(x.reshape(P, -1), sorted((prob, 1.0 - prob)), axis=1)     # (2, P)
+        ess = _ess(np.concatenate([z] + [_split((x <= qk[:, None, None]).astype(float)) for qk in q]))
+        out[0, ok] = ess[:P]
+        out[1, ok] = np.minimum(ess[P:2 * P], ess[2 * P:])
+        if two:
+            bulk, tail = _rhat(z), _rhat(z_fold)
             out[2, ok] = np.where(tail > bulk, tail, bulk)
     return out[0], out[1], out[2]
