@@ -155,13 +155,15 @@ def test_a_basis_keeps_its_own_copy_of_the_data():
 
 
 def test_the_coarse_to_fine_minimum_is_the_full_scans():
-    """A coarse basis (every fourth offset, then around its scans' lowest local minima) and least_sse (one such
-    scan) find the full contact scan's minimum, where it lies and its amplitudes - of a curve, of its negation and
-    of its reversed depth axis (the signal check's case), with and without the tilt, one coarse basis serving
-    several scans as in a fit - and are never below it; the rows never computed are inf."""
+    """A coarse basis (every fourth offset, then around its scans' lowest local minima) and the signal check's
+    _best_sse (one such scan on a basis of its own) find the full contact scan's minimum, where it lies and its
+    amplitudes - of a curve, of its negation and of its reversed depth axis (the signal check's case), with and
+    without the tilt, one coarse basis serving several scans as in a fit - and are never below it; the rows never
+    computed are inf."""
     from bayes_ves.inference.config import ModelSpec
-    from bayes_ves.inference.linear import COARSE_STRIDE, contact_basis, d0_grid, least_sse, scan_contact
+    from bayes_ves.inference.linear import COARSE_STRIDE, contact_basis, d0_grid, scan_contact
     from bayes_ves.inference.sampling import posterior_for
+    from bayes_ves.inference.signal_checks import _best_sse
 
     from support import small_curve
 
@@ -185,7 +187,7 @@ def test_the_coarse_to_fine_minimum_is_the_full_scans():
                     np.testing.assert_allclose([got.a[got.best], got.c[got.best]], [full.a[full.best],
                                                full.c[full.best]], rtol=1e-9, atol=1e-15)
                     assert np.all(got.sse[~coarse.done] == np.inf)
-                    one = least_sse(lp.force_model, pri, d, data)
+                    one = _best_sse(lp.force_model, pri, data, d)
                     assert one == pytest.approx(float(np.min(full.sse)), rel=1e-12, abs=1e-30)
                     assert one >= float(np.min(full.sse)) * (1 - 1e-12)
                     checked += 1

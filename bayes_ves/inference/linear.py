@@ -17,8 +17,8 @@ from bayes_ves.errors import BadValueError
 from bayes_ves.priors.distributions import Normal, Uniform
 
 __all__ = ["COARSE_STRIDE", "REFINED_MINIMA", "ContactBasis", "ContactScan", "NnlsMoments", "baseline_columns",
-           "baseline_fit", "contact_basis", "d0_grid", "least_sse", "nnls2", "nnls2_moments", "nnls2_of_moments",
-           "nnls2_solve", "scan_contact"]
+           "baseline_fit", "contact_basis", "d0_grid", "nnls2", "nnls2_moments", "nnls2_of_moments", "nnls2_solve",
+           "scan_contact"]
 
 
 def _baseline_terms(priors) -> list[str]:
@@ -325,17 +325,6 @@ def _contact_offsets(force_model, priors, depth: np.ndarray) -> tuple[dict, np.n
                             "and their units (the vesicle's: radius=, CLI --radius 11.4um; a spherical probe's: "
                             "CLI --sphere 2.5um), or crop the curve (max_force=, CLI --max-force 20nN)")
     return geo, d0s
-
-
-def least_sse(force_model, priors, depth: np.ndarray, force: np.ndarray) -> float:
-    """The smallest residual sum of squares [N²] of :func:`scan_contact` of ``force`` on the coarse
-    :func:`contact_basis` (``coarse=True``), built for this one scan: for a check that needs the minimum only
-    (the reversed depth axis of :func:`bayes_ves.inference.signal_checks.check_signal`).
-
-    Raises BadValueError as :func:`contact_basis`.
-    """
-    b = contact_basis(force_model, priors, depth, force, coarse=True)
-    return float(np.min(b.fit(force, priors)[2]))
 
 
 def scan_contact(force_model, priors, depth: np.ndarray, force: np.ndarray, *,

@@ -26,14 +26,7 @@ import numpy as np
 
 from bayes_ves._validation import robust_noise
 from bayes_ves.errors import BadValueError, NoSignalError
-from bayes_ves.inference.linear import (
-    ContactBasis,
-    baseline_columns,
-    baseline_fit,
-    contact_basis,
-    least_sse,
-    scan_contact,
-)
+from bayes_ves.inference.linear import ContactBasis, baseline_columns, baseline_fit, contact_basis, scan_contact
 from bayes_ves.priors.distributions import Normal
 
 __all__ = ["MAX_BASELINE_Z", "MAX_FORCE_N", "MIN_DELTA_CHI2", "MIN_FORCE_N", "check_force_range", "check_signal"]
@@ -49,7 +42,10 @@ MAX_BASELINE_Z = 10.0
 
 def _best_sse(force_model, priors, force: np.ndarray, depth: np.ndarray, basis: ContactBasis | None = None) -> float:
     """Smallest residual sum of squares of the force model (non-negative amplitudes), scanning the
-    contact offset over its prior range at the geometry's prior medians."""
+    contact offset over its prior range at the geometry's prior medians; without ``basis`` on a coarse one of
+    its own (:func:`~bayes_ves.inference.linear.contact_basis`, ``coarse=True``: the minimum, from a third of the
+    offsets)."""
+    basis = contact_basis(force_model, priors, depth, force, coarse=True) if basis is None else basis
     return float(np.min(scan_contact(force_model, priors, depth, force, basis=basis).sse))
 
 
@@ -118,8 +114,9 @@ def check_signal(lpost, *, min_delta_chi2: float = MIN_DELTA_CHI2, basis: Contac
     sd = sd if sd > 0 else span * 1e-6
     X = baseline_columns(lpost.priors, d)                 # the baseline-only model: offset (and tilt)
     sse0 = float(np.sum((y - (0.0 if X is None else X @ np.linalg.lstsq(X, y, rcond=None)[0])) ** 2))
-    basis = contact_basis(fm, lpost.priors, d, y, coarse=True) if basis is None else basis   # one basis: the tilt, the
-    scan = scan_contact(fm, lpost.priors, d, y, basis=basis)                     # sign change keep it
+    # one basis: the tilt and the sign change keep it
+    basis = contact_basis(fm, lpost.priors, d, y, coarse=True) if basis is None else basis
+    scan = scan_contact(fm, lpost.priors, d, y, basis=basis)
     sse1 = float(np.min(scan.sse))
     delta = (sse0 - sse1) / sd**2
     out = {"force_range": span, "noise_sd": sd, "delta_chi2": delta}
@@ -127,7 +124,7 @@ def check_signal(lpost, *, min_delta_chi2: float = MIN_DELTA_CHI2, basis: Contac
     as_given = sse1 if flat is lpost.priors else _best_sse(fm, flat, y, d, basis)
     flipped = (as_given - _best_sse(fm, flat, -y, d, basis)) / sd**2
     try:
-        reversed_ = (as_given - least_sse(fm, flat, -d, y)) / sd**2       # a third of the offsets: its minimum
+        reversed_ = (as_given - _best_sse(fm, flat, y, -d)) / sd**2
     except BadValueError:            # the reversed axis reaches beyond the domain: not the explanation
         reversed_ = -np.inf
     if max(flipped, reversed_) >= min_delta_chi2 and reversed_ >= flipped:
