@@ -98,3 +98,79 @@ def test_other_maxima_separates_basins_from_ridges():
     ridge = -40 * (y - x) ** 2 + 0.5 * x                   # one curved ridge: no second basin
     best = np.unravel_index(np.argmax(ridge), ridge.shape)
     assert other_maxima(ridge, best, d0s, radii, ridge[best] - 5.0) == []
+
+
+def _scan_of(lp, d0s, radii):
+    """The best node and the other maxima of a scan grid, as scan_marginal reports them."""
+    from bayes_ves.inference.start import SECOND_MODE_NATS, other_maxima
+
+    best = np.unravel_index(int(np.argmax(lp)), lp.shape)
+    return best, other_maxima(lp, best, d0s, radii, float(lp[best]) - SECOND_MODE_NATS)
+
+
+def test_the_coarse_to_fine_scan_is_the_full_grids(monkeypatch):
+    """scan_grid computes every second node, then the neighbours of the nodes within SCAN_REFINE_NATS of the best:
+    on grids of the scan's shape with two basins, a ridge, a peak between coarse nodes (dropping 50 nats a node)
+    and a corner outside the domain, the best node, the other maxima and every value within the margin are the
+    full grid's, from about a third of the nodes; with the refinement off they are not."""
+    from bayes_ves.inference import start
+
+    d0s, radii = np.linspace(-1, 1, 61), np.linspace(-1, 1, 25)
+    x, y = np.meshgrid(d0s, radii, indexing="ij")
+    step = d0s[1] - d0s[0]
+    grids = {
+        "two basins": np.maximum(-300 * ((x - 0.5) ** 2 + (y - 0.5) ** 2),
+                                 -2.0 - 300 * ((x + 0.5) ** 2 + (y + 0.5) ** 2)),
+        "ridge": -400 * (y - x) ** 2 + 3.0 * x,
+        # its peak on an odd contact node and an odd radius node, 50 nats down at the nearest coarse nodes
+        "narrow peak": -50 * (((x - d0s[31]) / step) ** 2 + ((y - radii[11]) / (radii[1] - radii[0])) ** 2),
+        "outside the domain": np.where(x + y > 1.2, -np.inf, -200 * ((x - 0.3) ** 2 + (y - 0.2) ** 2)),
+    }
+    for name, full in grids.items():
+        calls = []
+
+        def evaluate(i, j, full=full, calls=calls):
+            calls.append(i.size)
+            return full[i, j]
+
+        lp, computed = start.scan_grid(evaluate, full.shape)
+        assert computed == sum(calls) < 0.6 * full.size, name
+        assert _scan_of(lp, d0s, radii) == _scan_of(full, d0s, radii), name
+        top = np.max(full)
+        near = full >= top - start.SCAN_REFINE_NATS
+        np.testing.assert_array_equal(lp[near], full[near], err_msg=name)
+        assert np.all(lp[~near] <= top - start.SCAN_REFINE_NATS), name
+    assert _scan_of(grids["two basins"], d0s, radii)[1], "the two-basin grid has a second maximum"
+    monkeypatch.setattr(start, "SCAN_REFINE_NATS", -1.0)      # the coarse nodes alone miss the peak between them
+    lp, _ = start.scan_grid(lambda i, j: grids["narrow peak"][i, j], grids["narrow peak"].shape)
+    assert _scan_of(lp, d0s, radii)[0] != _scan_of(grids["narrow peak"], d0s, radii)[0]
+
+
+@pytest.mark.parametrize("make, kw, share", [
+    (lambda: bv.simulate_curve(T0=0.5e-3, K_A=0.05, radius=9e-6, n_points=1500, max_depth_m=4e-6,
+                               noise_sd=15e-12, d0=-60e-9, rng=22), {"noise": "gaussian"}, 0.6),
+    (lambda: bv.simulate_real_like(1010, n_points=2000), {"noise": "ar1", "tilt": False}, 1.0),
+], ids=["white", "AR(1) two basins"])
+def test_the_scan_of_a_fit_is_the_full_grids(make, kw, share, monkeypatch):
+    """The start scan of a fit with the radius unmeasured, coarse to fine and over the full grid in one call: the
+    same start, best node and other modes; on the white-noise curve from fewer than 60 % of the 1525 nodes (on
+    the drifting AR(1) curve, whose posterior is flat over much of the grid, from most of them)."""
+    from bayes_ves.inference import marginal, start
+    from bayes_ves.inference.config import ModelSpec
+    from bayes_ves.inference.sampling import posterior_for
+
+    c = make()
+    lpost = posterior_for(c, ModelSpec(radius=None, **kw))
+    mpost = marginal.MarginalPosterior(lpost)
+    first = start.initial_estimate(lpost, polish=False)
+    scanned, rec = start.scan_marginal(mpost, first)
+
+    def every_node(evaluate, shape):
+        i, j = np.indices(shape)
+        return evaluate(i.ravel(), j.ravel()).reshape(shape), i.size
+
+    monkeypatch.setattr(start, "scan_grid", every_node)
+    scanned_full, full = start.scan_marginal(mpost, first)
+    assert scanned == scanned_full
+    assert rec["best"] == full["best"] and rec["other_modes"] == full["other_modes"]
+    assert full["computed"] == 1525 and rec["computed"] <= share * 1525

@@ -19,8 +19,8 @@ from bayes_ves.inference.linear import ContactBasis, baseline_fit, scan_contact
 from bayes_ves.models.likelihood import LogPosterior
 from bayes_ves.priors.parameters import PARAMETERS
 
-__all__ = ["SECOND_MODE_NATS", "initial_estimate", "initial_walkers", "other_maxima", "polish_estimate",
-           "polish_marginal", "scan_marginal"]
+__all__ = ["SCAN_REFINE_NATS", "SECOND_MODE_NATS", "initial_estimate", "initial_walkers", "other_maxima",
+           "polish_estimate", "polish_marginal", "scan_grid", "scan_marginal"]
 
 
 # -- deterministic start -----------------------------------------------------------
@@ -94,17 +94,58 @@ def polish_marginal(mpost, start: dict) -> dict[str, float]:
 
 #: A second basin of the start scan within this many nats of the best is reported (a possible mode).
 SECOND_MODE_NATS = 5.0
+#: The scan over contact offset x radius runs coarse to fine (:func:`scan_grid`): every node next to one within
+#: this many nats of the best is computed, until none is left.  A node the rule leaves out lies this far below the
+#: best at each computed neighbour: within 5 nats of the best it would need a drop of more than 55 nats within
+#: one node spacing (a 61st of the contact's prior range, 14 % of radius), several times the steepest of the test
+#: scans.
+SCAN_REFINE_NATS = 60.0
+
+
+def scan_grid(evaluate, shape: tuple[int, int]) -> tuple[np.ndarray, int]:
+    """A log density on a grid of ``shape``, coarse to fine: every second node of each axis (and the last), then,
+    until none is left, the nodes next to (8 neighbours) one within :data:`SCAN_REFINE_NATS` of the best so far.
+
+    ``evaluate(i, j)`` returns the log density (n,) at the nodes of index arrays ``i``, ``j`` (n,).  Nodes left
+    out are ``-inf``.  Every node within the margin of the best has all its neighbours computed, so the best node,
+    the nodes within :data:`SECOND_MODE_NATS` of it, their flood fill and their local maxima
+    (:func:`other_maxima`) are the full grid's wherever the density falls less than the margin between
+    neighbours.  Returns the grid and the number of nodes computed.
+    """
+    lp = np.full(shape, -np.inf)
+    done = np.zeros(shape, dtype=bool)
+    todo = np.zeros(shape, dtype=bool)
+    todo[::2, ::2] = True
+    todo[-1, ::2] = todo[::2, -1] = todo[-1, -1] = True
+    while np.any(todo):
+        i, j = np.nonzero(todo)
+        lp[i, j] = evaluate(i, j)
+        done |= todo
+        finite = np.isfinite(lp)
+        if not np.any(finite):
+            break
+        near = finite & (lp >= float(np.max(lp[finite])) - SCAN_REFINE_NATS)
+        grown = near.copy()
+        grown[1:] |= near[:-1]
+        grown[:-1] |= near[1:]
+        rows = grown.copy()
+        grown[:, 1:] |= rows[:, :-1]
+        grown[:, :-1] |= rows[:, 1:]
+        todo = grown & ~done
+    return lp, int(done.sum())
 
 
 def scan_marginal(mpost, start: dict, *, radii: bool = True) -> tuple[dict, dict]:
     """A global look before the local polish: the marginal posterior on a grid of contact offsets
     (the d0 prior range, 61 nodes) x vesicle radii (25 nodes in log spacing over a sampled radius's
     prior range, else - or with ``radii=False`` - the start's radius), the other parameters at ``start``.
+    With radii the grid runs coarse to fine (:func:`scan_grid`): 400-800 of its 1525 nodes on white-noise test
+    curves, the others far below the best (most of them where the posterior is flat over the grid).
 
-    Returns the best node as a start (when it beats ``start``) and a record: the nodes, the best
-    value, and any other local maximum of the grid within :data:`SECOND_MODE_NATS` of the best and
+    Returns the best node as a start (when it beats ``start``) and a record: the nodes, how many were computed,
+    the best value, and any other local maximum of the grid within :data:`SECOND_MODE_NATS` of the best and
     separated from it (a posterior with two basins: the walkers start in the better one, and the
-    fit warns).  Cost: ~1500 marginal evaluations (0.4 s for a 5000-point GP curve).
+    fit warns).  Cost: 61 marginal evaluations, up to 1525 with radii.
     """
     from bayes_ves.inference.linear import d0_grid
 
@@ -116,16 +157,24 @@ def scan_marginal(mpost, start: dict, *, radii: bool = True) -> tuple[dict, dict
     rp = pri.get("radius")
     radii = (np.geomspace(rp.lo, rp.hi, 25) if radii and "radius" in sampled and math.isfinite(rp.lo) and rp.lo > 0
              and math.isfinite(rp.hi) else np.array([start.get("radius", math.nan)]))
-    # the nodes d0-major, radius-minor, the other parameters at the start (each packed on its own)
-    nodes = {name: np.full(d0s.size * radii.size, float(v)) for name, v in start.items() if np.ndim(v) == 0}
-    nodes["d0"] = np.repeat(d0s, radii.size)
-    if "radius" in start:
-        nodes["radius"] = np.tile(radii, d0s.size)
-    rows = np.column_stack([p.sampling(nodes[p.name]) for p in mpost.params])
-    lp = mpost(rows).reshape(d0s.size, radii.size)
+    scalars = {name: float(v) for name, v in start.items() if np.ndim(v) == 0}
+
+    def evaluate(i, j):
+        # the nodes' rows, the other parameters at the start (each packed on its own)
+        nodes = {name: np.full(i.size, v) for name, v in scalars.items()}
+        nodes["d0"] = d0s[i]
+        if "radius" in start:
+            nodes["radius"] = radii[j]
+        return mpost(np.column_stack([p.sampling(nodes[p.name]) for p in mpost.params]))
+
+    if radii.size > 1:
+        lp, computed = scan_grid(evaluate, (d0s.size, radii.size))
+    else:
+        i = np.arange(d0s.size)
+        lp, computed = evaluate(i, np.zeros_like(i)).reshape(d0s.size, 1), int(d0s.size)
     x0 = mpost.pack(start)
     lp0 = float(mpost(x0[None, :])[0])
-    rec = {"nodes": [int(d0s.size), int(radii.size)], "start_log_post": lp0}
+    rec = {"nodes": [int(d0s.size), int(radii.size)], "computed": computed, "start_log_post": lp0}
     if not np.any(np.isfinite(lp)):
         return start, rec
     i, j = np.unravel_index(int(np.nanargmax(np.where(np.isfinite(lp), lp, -np.inf))), lp.shape)
