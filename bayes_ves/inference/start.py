@@ -19,8 +19,8 @@ from bayes_ves.inference.linear import ContactBasis, baseline_fit, scan_contact
 from bayes_ves.models.likelihood import LogPosterior
 from bayes_ves.priors.parameters import PARAMETERS
 
-__all__ = ["SCAN_REFINE_NATS", "SECOND_MODE_NATS", "initial_estimate", "initial_walkers", "other_maxima",
-           "polish_estimate", "polish_marginal", "scan_grid", "scan_marginal"]
+__all__ = ["NM_FATOL", "SCAN_REFINE_NATS", "SECOND_MODE_NATS", "initial_estimate", "initial_walkers",
+           "other_maxima", "polish_estimate", "polish_marginal", "scan_grid", "scan_marginal"]
 
 
 # -- deterministic start -----------------------------------------------------------
@@ -54,8 +54,17 @@ def initial_estimate(lpost: LogPosterior, *, polish: bool = True,
     return polish_estimate(lpost, start) if polish else {**start, **lpost.fixed}
 
 
+#: The polishes stop when the simplex's log densities lie within this many nats of its best (no tolerance on the
+#: coordinates, whose units differ: metres, log10, logits).  A start for the walkers and their Laplace
+#: covariance needs no more; 1e-9 nats with 1e-10 on the coordinates took 2000-3700 evaluations a polish on the
+#: contract curves (2-5 s with a ripple term), most of them within 1e-3 nats of the end, and as many again from a
+#: start already within 1e-3 nats.
+NM_FATOL = 1e-6
+
+
 def _nelder_mead(post, x0: np.ndarray) -> np.ndarray:
-    """Nelder-Mead from x0 on the log-posterior callable ``post``; the better of the two."""
+    """Nelder-Mead from x0 on the log-posterior callable ``post`` until the simplex's log densities lie within
+    :data:`NM_FATOL` nats of its best; the better of the two."""
     from scipy.optimize import minimize
 
     def nlp(x):
@@ -63,7 +72,7 @@ def _nelder_mead(post, x0: np.ndarray) -> np.ndarray:
         return -v if np.isfinite(v) else 1e300
 
     res = minimize(nlp, x0, method="Nelder-Mead",
-                   options={"maxiter": 4000, "maxfev": 8000, "xatol": 1e-10, "fatol": 1e-9, "adaptive": True})
+                   options={"maxiter": 4000, "maxfev": 8000, "xatol": math.inf, "fatol": NM_FATOL, "adaptive": True})
     return res.x if res.fun <= nlp(x0) else x0
 
 
