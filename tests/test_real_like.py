@@ -112,7 +112,7 @@ def test_the_coarse_to_fine_scan_is_the_full_grids(monkeypatch):
     """scan_grid computes every second node, then the neighbours of the nodes within SCAN_REFINE_NATS of the best:
     on grids of the scan's shape with two basins, a ridge, a peak between coarse nodes (dropping 50 nats a node)
     and a corner outside the domain, the best node, the other maxima and every value within the margin are the
-    full grid's, from about a third of the nodes; with the refinement off they are not."""
+    full grid's, from fewer than 60 % of the nodes; with the refinement off they are not."""
     from bayes_ves.inference import start
 
     d0s, radii = np.linspace(-1, 1, 61), np.linspace(-1, 1, 25)
